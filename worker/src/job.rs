@@ -1,0 +1,241 @@
+//! Job kinds, their typed parameters, and the one entry point that runs a job.
+//!
+//! The server parses a request into a [`JobSpec`] (serde, with unknown fields refused), checks
+//! it with [`JobSpec::validate`] and [`JobSpec::check_inputs`] before queueing, and a worker
+//! later calls [`run`] on the rayon pool with the datasets loaded.
+
+use std::sync::Arc;
+
+use serde::{Deserialize, Deserializer, Serialize};
+
+use crate::meta::{DatasetKind, EngineMeta};
+use crate::progress::{Cancelled, Ctx};
+use crate::qss::{QssParams, QssResult};
+use crate::spec::SpecError;
+use crate::table::Table;
+
+/// Every job kind the service knows (api.md, "Job kinds").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobKind {
+    Qss,
+    #[cfg(feature = "test-jobs")]
+    /// Test-only: spins for a given time reporting progress (crash-recovery tests).
+    Spin,
+}
+
+impl JobKind {
+    pub const ALL: &'static [JobKind] = &[
+        JobKind::Qss,
+        #[cfg(feature = "test-jobs")]
+        JobKind::Spin,
+    ];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobKind::Qss => "qss",
+            #[cfg(feature = "test-jobs")]
+            JobKind::Spin => "spin",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.iter().copied().find(|k| k.as_str() == s)
+    }
+
+    /// How many input datasets the kind takes: (at least, at most).
+    pub fn dataset_count(self) -> (usize, usize) {
+        match self {
+            JobKind::Qss => (1, 1),
+            #[cfg(feature = "test-jobs")]
+            JobKind::Spin => (0, 8),
+        }
+    }
+}
+
+/// Typed parameters, one variant per kind.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum JobParams {
+    Qss(QssParams),
+    #[cfg(feature = "test-jobs")]
+    Spin(SpinParams),
+}
+
+impl JobParams {
+    /// Deserializes the `params` object of a job of `kind`. Unknown fields are refused by
+    /// each params type (`deny_unknown_fields`); the caller adds the `params.` path prefix.
+    pub fn deserialize_for<'de, D: Deserializer<'de>>(kind: JobKind, d: D) -> Result<Self, D::Error> {
+        Ok(match kind {
+            JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
+            #[cfg(feature = "test-jobs")]
+            JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
+        })
+    }
+
+    pub fn kind(&self) -> JobKind {
+        match self {
+            JobParams::Qss(_) => JobKind::Qss,
+            #[cfg(feature = "test-jobs")]
+            JobParams::Spin(_) => JobKind::Spin,
+        }
+    }
+}
+
+/// A complete, typed job request.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct JobSpec {
+    pub kind: JobKind,
+    pub datasets: Vec<String>,
+    pub params: JobParams,
+    pub seed: u64,
+}
+
+/// What the server knows about an input dataset before loading its rows.
+#[derive(Debug, Clone)]
+pub struct DatasetInfo {
+    pub id: String,
+    pub kind: DatasetKind,
+    pub columns: Vec<String>,
+    pub meta: Option<EngineMeta>,
+}
+
+/// An input dataset, loaded.
+#[derive(Debug, Clone)]
+pub struct DatasetInput {
+    pub id: String,
+    pub name: String,
+    pub kind: DatasetKind,
+    pub meta: Option<EngineMeta>,
+    pub table: Arc<Table>,
+}
+
+/// A dataset a job produces (qss's derived table, the test bench's measurements).
+#[derive(Debug, Clone)]
+pub struct NewDataset {
+    pub name: String,
+    pub kind: DatasetKind,
+    pub meta: Option<EngineMeta>,
+    pub table: Table,
+}
+
+/// The typed result of a job, one variant per kind.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum JobResult {
+    Qss(QssResult),
+    #[cfg(feature = "test-jobs")]
+    Spin(SpinResult),
+}
+
+/// A finished job: its result and the datasets it produced.
+#[derive(Debug, Clone)]
+pub struct JobOutput {
+    pub result: JobResult,
+    pub datasets: Vec<NewDataset>,
+}
+
+/// Why a job did not succeed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum JobError {
+    #[error("cancelled")]
+    Cancelled,
+    /// The inputs turned out unusable in a way only the method can see (e.g. no base-map rows).
+    #[error("{0}")]
+    Invalid(SpecError),
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl From<Cancelled> for JobError {
+    fn from(_: Cancelled) -> Self {
+        JobError::Cancelled
+    }
+}
+
+impl From<SpecError> for JobError {
+    fn from(e: SpecError) -> Self {
+        JobError::Invalid(e)
+    }
+}
+
+impl JobSpec {
+    /// Range checks of the parameters, independent of the data.
+    pub fn validate(&self) -> Result<(), SpecError> {
+        let (lo, hi) = self.kind.dataset_count();
+        let n = self.datasets.len();
+        if n < lo || n > hi {
+            let want = if lo == hi { format!("exactly {lo}") } else { format!("{lo} to {hi}") };
+            return Err(SpecError::new("datasets", format!("a {} job takes {want} datasets, got {n}", self.kind.as_str())));
+        }
+        match &self.params {
+            JobParams::Qss(p) => p.validate(),
+            #[cfg(feature = "test-jobs")]
+            JobParams::Spin(p) => p.validate(),
+        }
+    }
+
+    /// Checks the parameters against the input datasets (kinds, required columns, metadata).
+    /// `datasets` is in the order of `self.datasets`.
+    pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        match &self.params {
+            JobParams::Qss(p) => p.check_inputs(datasets),
+            #[cfg(feature = "test-jobs")]
+            JobParams::Spin(_) => Ok(()),
+        }
+    }
+}
+
+/// Runs a job to the end on the calling thread (which should be on the rayon pool: the
+/// methods parallelise with rayon and inherit the pool they are called from).
+pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutput, JobError> {
+    ctx.check()?;
+    match &spec.params {
+        JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
+        #[cfg(feature = "test-jobs")]
+        JobParams::Spin(p) => spin(p, ctx),
+    }
+}
+
+/// Parameters of the test-only `spin` kind.
+#[cfg(feature = "test-jobs")]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpinParams {
+    /// How long to run [s].
+    pub seconds: f64,
+    /// Fail with this message at the end instead of succeeding.
+    #[serde(default)]
+    pub fail: Option<String>,
+}
+
+#[cfg(feature = "test-jobs")]
+impl SpinParams {
+    fn validate(&self) -> Result<(), SpecError> {
+        crate::spec::in_range(self.seconds, 0.0, 600.0, "params.seconds")
+    }
+}
+
+#[cfg(feature = "test-jobs")]
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SpinResult {
+    pub spun_seconds: f64,
+}
+
+#[cfg(feature = "test-jobs")]
+fn spin(p: &SpinParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
+    let start = std::time::Instant::now();
+    loop {
+        ctx.check()?;
+        let el = start.elapsed().as_secs_f64();
+        if el >= p.seconds {
+            break;
+        }
+        ctx.report(el / p.seconds.max(1e-9), "spinning", || format!("{el:.1} s of {} s", p.seconds), &[("elapsed", el)]);
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    if let Some(msg) = &p.fail {
+        return Err(JobError::Failed(msg.clone()));
+    }
+    Ok(JobOutput { result: JobResult::Spin(SpinResult { spun_seconds: p.seconds }), datasets: vec![] })
+}
