@@ -1,0 +1,123 @@
+//! Command-line flags with environment fallbacks (flags override the environment, the
+//! environment overrides the defaults).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "calib",
+    version,
+    about = "Model-based emission calibration service (M. Benz, ETH 2010)"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Serve REST and gRPC with an in-process worker pool.
+    Serve(ServeConfig),
+    /// Run jobs only (no API), on the same database file as a `calib serve`.
+    Worker(WorkerConfig),
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct WorkerConfig {
+    /// SQLite database file (created if missing).
+    #[arg(long, env = "CALIB_DB", default_value = "data/calib.db")]
+    pub db: PathBuf,
+    /// Compute threads of the rayon pool; 0 = one per core.
+    #[arg(long, env = "CALIB_THREADS", default_value_t = 0)]
+    pub threads: usize,
+    /// Jobs running at once.
+    #[arg(long, env = "CALIB_MAX_JOBS", default_value_t = 2)]
+    pub max_jobs: usize,
+    /// Attempts before a job whose worker keeps dying is failed.
+    #[arg(long, env = "CALIB_MAX_ATTEMPTS", default_value_t = 3)]
+    pub max_attempts: u32,
+    /// Lease of a claimed job [s]; a heartbeat renews it every third of that.
+    #[arg(long, env = "CALIB_LEASE_SECS", default_value_t = 15.0)]
+    pub lease_secs: f64,
+}
+
+impl WorkerConfig {
+    pub fn lease(&self) -> Duration {
+        Duration::from_secs_f64(self.lease_secs.clamp(0.3, 3600.0))
+    }
+}
+
+#[derive(Debug, Clone, Args)]
+pub struct ServeConfig {
+    /// Address to listen on (REST and gRPC). Beyond loopback, bearer tokens are required.
+    #[arg(long, env = "CALIB_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: String,
+    #[command(flatten)]
+    pub worker: WorkerConfig,
+    /// Largest dataset upload, e.g. `64MiB` or a number of bytes.
+    #[arg(long, env = "CALIB_UPLOAD_LIMIT", default_value = "64MiB", value_parser = parse_size)]
+    pub upload_limit: usize,
+    /// File with one bearer token per line.
+    #[arg(long, env = "CALIB_TOKENS_FILE")]
+    pub tokens_file: Option<PathBuf>,
+    /// Comma-separated bearer tokens.
+    #[arg(long = "tokens", env = "CALIB_TOKENS", hide_env_values = true)]
+    pub tokens: Option<String>,
+    /// Do not load the demo data into an empty database.
+    #[arg(long)]
+    pub no_demo: bool,
+    /// Do not run jobs in this process (leave them to `calib worker`).
+    #[arg(long)]
+    pub no_worker: bool,
+    /// The dashboard's static files.
+    #[arg(long, env = "CALIB_WEB_DIR", default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../web"))]
+    pub web_dir: PathBuf,
+}
+
+impl ServeConfig {
+    /// All configured tokens (file and list), without blanks.
+    pub fn tokens(&self) -> anyhow::Result<Vec<String>> {
+        let mut out = Vec::new();
+        if let Some(path) = &self.tokens_file {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| anyhow::anyhow!("reading the tokens file {}: {e}", path.display()))?;
+            out.extend(
+                text.lines()
+                    .map(str::trim)
+                    .filter(|l| !l.is_empty() && !l.starts_with('#'))
+                    .map(String::from),
+            );
+        }
+        if let Some(list) = &self.tokens {
+            out.extend(
+                list.split(',')
+                    .map(str::trim)
+                    .filter(|t| !t.is_empty())
+                    .map(String::from),
+            );
+        }
+        Ok(out)
+    }
+}
+
+/// `64MiB`, `10M`, `512k`, `1048576`.
+pub fn parse_size(s: &str) -> Result<usize, String> {
+    let s = s.trim();
+    let split = s.find(|c: char| !c.is_ascii_digit()).unwrap_or(s.len());
+    let (num, unit) = s.split_at(split);
+    let n: usize = num
+        .parse()
+        .map_err(|_| format!("`{s}` is not a size such as 64MiB"))?;
+    let mult = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1,
+        "k" | "kb" | "kib" => 1 << 10,
+        "m" | "mb" | "mib" => 1 << 20,
+        "g" | "gb" | "gib" => 1 << 30,
+        u => return Err(format!("unknown size unit `{u}`")),
+    };
+    n.checked_mul(mult)
+        .ok_or_else(|| "size too large".to_string())
+}

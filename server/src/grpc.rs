@@ -1,0 +1,355 @@
+//! The gRPC door (`calib.v1.Calibration`): the same [`Service`] operations as REST, with
+//! proto messages converted here and errors mapped to status codes.
+
+use std::pin::Pin;
+
+use axum::http::StatusCode;
+use calib_proto as pb;
+use calib_proto::calibration_server::Calibration;
+use futures_util::{Stream, StreamExt};
+use serde_json::{Value, json};
+use tonic::{Request, Response, Status, Streaming};
+
+use crate::events;
+use crate::http::error::ApiError;
+use crate::service::{Service, UploadMeta};
+use crate::store::datasets::DatasetRecord;
+use crate::store::jobs::JobRecord;
+
+pub struct Grpc {
+    pub service: Service,
+}
+
+/// REST status -> gRPC code, with the same message (and the field or line appended).
+pub fn status(e: ApiError) -> Status {
+    let mut msg = e.message.clone();
+    if let Some(f) = e.details.get("field").and_then(Value::as_str) {
+        msg = format!("{msg} [field {f}]");
+    }
+    match e.status {
+        StatusCode::BAD_REQUEST | StatusCode::UNPROCESSABLE_ENTITY => Status::invalid_argument(msg),
+        StatusCode::UNAUTHORIZED => Status::unauthenticated(msg),
+        StatusCode::NOT_FOUND => Status::not_found(msg),
+        StatusCode::CONFLICT => Status::failed_precondition(msg),
+        StatusCode::PAYLOAD_TOO_LARGE => Status::resource_exhausted(msg),
+        _ => Status::internal(msg),
+    }
+}
+
+fn meta_to_pb(m: &calib_worker::meta::EngineMeta) -> pb::EngineMeta {
+    pb::EngineMeta {
+        name: m.name.clone(),
+        displacement: m.displacement,
+        stroke: m.stroke,
+        cylinders: m.cylinders,
+        compression_ratio: m.compression_ratio,
+        lower_heating_value: Some(m.lower_heating_value),
+        stoich_afr: Some(m.stoich_afr),
+    }
+}
+
+fn dataset_to_pb(r: &DatasetRecord, with_stats: bool, existing: bool) -> pb::Dataset {
+    pb::Dataset {
+        id: r.id.clone(),
+        name: r.name.clone(),
+        kind: r.kind.as_str().into(),
+        rows: r.rows,
+        columns: r.columns.clone(),
+        sha256: r.sha256.clone(),
+        created_at: r.created_at.clone(),
+        meta: r.meta.as_ref().map(meta_to_pb),
+        stats: if with_stats {
+            r.stats
+                .iter()
+                .filter_map(|(n, s)| {
+                    s.map(|s| pb::ColumnStats {
+                        name: n.clone(),
+                        min: s.min,
+                        max: s.max,
+                        mean: s.mean,
+                    })
+                })
+                .collect()
+        } else {
+            vec![]
+        },
+        bytes: r.bytes,
+        source_job: r.source_job.clone(),
+        existing,
+    }
+}
+
+fn progress_to_pb(v: &Value) -> pb::Progress {
+    pb::Progress {
+        fraction: v.get("fraction").and_then(Value::as_f64).unwrap_or(0.0),
+        phase: v.get("phase").and_then(Value::as_str).unwrap_or("").into(),
+        message: v
+            .get("message")
+            .and_then(Value::as_str)
+            .unwrap_or("")
+            .into(),
+        metrics: v
+            .get("metrics")
+            .and_then(Value::as_object)
+            .map(|m| {
+                m.iter()
+                    .filter_map(|(k, v)| Some((k.clone(), v.as_f64()?)))
+                    .collect()
+            })
+            .unwrap_or_default(),
+    }
+}
+
+fn job_to_pb(j: &JobRecord) -> pb::Job {
+    pb::Job {
+        id: j.id.clone(),
+        kind: j.kind.clone(),
+        state: j.state.as_str().into(),
+        progress: Some(progress_to_pb(&j.progress)),
+        attempts: j.attempts,
+        created_at: j.created_at.clone(),
+        started_at: j.started_at.clone(),
+        finished_at: j.finished_at.clone(),
+        error: j.error.clone(),
+        datasets: j.datasets.clone(),
+    }
+}
+
+/// A typed gRPC spec as the JSON spec REST takes, so both are validated by one path.
+pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
+    use pb::job_spec::Params;
+    let (kind, params) = match spec.params {
+        Some(Params::Qss(q)) => {
+            let mut p = json!({});
+            if !q.outputs.is_empty() {
+                p["outputs"] = json!(q.outputs);
+            }
+            if let Some(c) = q.candidates {
+                p["candidates"] = json!(c.values);
+            }
+            ("qss", p)
+        }
+        None => {
+            return Err(Status::invalid_argument(
+                "params: one of the job kinds must be set [field params]",
+            ));
+        }
+    };
+    let mut v = json!({"kind": kind, "datasets": spec.datasets, "params": params});
+    if let Some(seed) = spec.seed {
+        v["seed"] = json!(seed);
+    }
+    Ok(v)
+}
+
+type EventStream = Pin<Box<dyn Stream<Item = Result<pb::JobEvent, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl Calibration for Grpc {
+    async fn upload_dataset(
+        &self,
+        request: Request<Streaming<pb::UploadChunk>>,
+    ) -> Result<Response<pb::Dataset>, Status> {
+        use pb::upload_chunk::Part;
+        let limit = self.service.upload_limit;
+        let mut stream = request.into_inner();
+        let first = stream
+            .message()
+            .await?
+            .ok_or_else(|| Status::invalid_argument("empty upload stream"))?;
+        let Some(Part::Meta(meta)) = first.part else {
+            return Err(Status::invalid_argument(
+                "the first chunk must carry the metadata",
+            ));
+        };
+        let mut bytes = Vec::new();
+        while let Some(chunk) = stream.message().await? {
+            match chunk.part {
+                Some(Part::Data(d)) => {
+                    if bytes.len() + d.len() > limit {
+                        return Err(status(ApiError::too_large(limit)));
+                    }
+                    bytes.extend_from_slice(&d);
+                }
+                Some(Part::Meta(_)) => {
+                    return Err(Status::invalid_argument(
+                        "metadata may only come in the first chunk",
+                    ));
+                }
+                None => {}
+            }
+        }
+        let (engine, meta_json) = match meta.engine_ref {
+            Some(pb::upload_meta::EngineRef::Engine(e)) => (Some(e), None),
+            Some(pb::upload_meta::EngineRef::Meta(m)) => {
+                let mut v = json!({"name": m.name, "displacement": m.displacement, "stroke": m.stroke,
+                    "cylinders": m.cylinders, "compression_ratio": m.compression_ratio});
+                if let Some(h) = m.lower_heating_value {
+                    v["lower_heating_value"] = json!(h);
+                }
+                if let Some(a) = m.stoich_afr {
+                    v["stoich_afr"] = json!(a);
+                }
+                (None, Some(v))
+            }
+            None => (None, None),
+        };
+        let up = UploadMeta {
+            name: meta.name,
+            kind: meta.kind,
+            engine,
+            meta: meta_json,
+        };
+        let (rec, existed) = self.service.upload(up, bytes).await.map_err(status)?;
+        Ok(Response::new(dataset_to_pb(&rec, true, existed)))
+    }
+
+    async fn list_datasets(
+        &self,
+        _: Request<pb::ListDatasetsRequest>,
+    ) -> Result<Response<pb::ListDatasetsResponse>, Status> {
+        let all = self
+            .service
+            .store
+            .datasets()
+            .await
+            .map_err(|e| status(e.into()))?;
+        Ok(Response::new(pb::ListDatasetsResponse {
+            datasets: all.iter().map(|r| dataset_to_pb(r, false, false)).collect(),
+        }))
+    }
+
+    async fn get_dataset(
+        &self,
+        request: Request<pb::DatasetRef>,
+    ) -> Result<Response<pb::Dataset>, Status> {
+        let rec = self
+            .service
+            .dataset(&request.into_inner().id)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(dataset_to_pb(&rec, true, false)))
+    }
+
+    async fn delete_dataset(
+        &self,
+        request: Request<pb::DatasetRef>,
+    ) -> Result<Response<pb::DeleteDatasetResponse>, Status> {
+        self.service
+            .delete_dataset(&request.into_inner().id)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(pb::DeleteDatasetResponse {}))
+    }
+
+    async fn submit_job(&self, request: Request<pb::JobSpec>) -> Result<Response<pb::Job>, Status> {
+        let spec = spec_to_json(request.into_inner())?;
+        let job = self.service.submit(spec).await.map_err(status)?;
+        Ok(Response::new(job_to_pb(&job)))
+    }
+
+    async fn get_job(&self, request: Request<pb::JobRef>) -> Result<Response<pb::Job>, Status> {
+        let job = self
+            .service
+            .job(&request.into_inner().id)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(job_to_pb(&job)))
+    }
+
+    async fn list_jobs(
+        &self,
+        request: Request<pb::ListJobsRequest>,
+    ) -> Result<Response<pb::ListJobsResponse>, Status> {
+        let q = request.into_inner();
+        let jobs = self
+            .service
+            .store
+            .jobs(q.state.as_deref(), q.kind.as_deref())
+            .await
+            .map_err(|e| status(e.into()))?;
+        Ok(Response::new(pb::ListJobsResponse {
+            jobs: jobs.iter().map(job_to_pb).collect(),
+        }))
+    }
+
+    async fn cancel_job(&self, request: Request<pb::JobRef>) -> Result<Response<pb::Job>, Status> {
+        let job = self
+            .service
+            .cancel(&request.into_inner().id)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(job_to_pb(&job)))
+    }
+
+    type WatchJobStream = EventStream;
+
+    async fn watch_job(
+        &self,
+        request: Request<pb::JobRef>,
+    ) -> Result<Response<Self::WatchJobStream>, Status> {
+        let id = request.into_inner().id;
+        self.service.job(&id).await.map_err(status)?;
+        let stream = events::watch(&self.service.hub, &id, 0).map(|ev| {
+            let data: Value = serde_json::from_str(&ev.data).unwrap_or_default();
+            let event = if ev.event == "state" {
+                pb::job_event::Event::State(
+                    data.get("state")
+                        .and_then(Value::as_str)
+                        .unwrap_or("")
+                        .to_string(),
+                )
+            } else {
+                pb::job_event::Event::Progress(progress_to_pb(&data))
+            };
+            Ok(pb::JobEvent {
+                seq: ev.seq,
+                event: Some(event),
+            })
+        });
+        Ok(Response::new(Box::pin(stream)))
+    }
+
+    async fn get_result(
+        &self,
+        request: Request<pb::JobRef>,
+    ) -> Result<Response<pb::JobResult>, Status> {
+        let id = request.into_inner().id;
+        let (job, result_json) = self.service.result(&id).await.map_err(status)?;
+        let value: Value = serde_json::from_str(&result_json).unwrap_or_default();
+        let produced: Vec<String> = value
+            .get("produced_datasets")
+            .and_then(Value::as_array)
+            .map(|a| {
+                a.iter()
+                    .filter_map(|d| d.get("id")?.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
+        let summary = match job.kind.as_str() {
+            "qss" => Some(pb::job_result::Summary::Qss(pb::QssSummary {
+                derived_datasets: produced,
+                base_map_points: value
+                    .pointer("/base_maps/points")
+                    .and_then(Value::as_array)
+                    .map_or(0, |a| a.len() as u32),
+                columns: value
+                    .pointer("/base_maps/columns")
+                    .and_then(Value::as_array)
+                    .map(|a| {
+                        a.iter()
+                            .filter_map(|c| c.get("name")?.as_str().map(String::from))
+                            .collect()
+                    })
+                    .unwrap_or_default(),
+            })),
+            _ => None,
+        };
+        Ok(Response::new(pb::JobResult {
+            id: job.id,
+            kind: job.kind,
+            result_json,
+            summary,
+        }))
+    }
+}

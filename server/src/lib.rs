@@ -1,0 +1,170 @@
+//! calib's service: REST (axum) and gRPC (tonic) on one port over the SQLite store and the
+//! durable queue, with compute delegated to `calib-worker` on a rayon pool.
+
+pub mod auth;
+pub mod config;
+pub mod events;
+pub mod grpc;
+pub mod http;
+pub mod runner;
+pub mod service;
+pub mod spec;
+pub mod store;
+pub mod util;
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use calib_worker::pool::ComputePool;
+use tokio::net::TcpListener;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::{ServeConfig, WorkerConfig};
+use crate::events::EventHub;
+use crate::runner::{Runner, RunnerConfig};
+use crate::service::Service;
+use crate::store::Store;
+
+/// A running server: where it listens and how to stop it.
+pub struct Running {
+    pub addr: SocketAddr,
+    pub shutdown: CancellationToken,
+    pub done: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+fn runner_config(w: &WorkerConfig) -> RunnerConfig {
+    RunnerConfig {
+        max_jobs: w.max_jobs,
+        lease: w.lease(),
+        poll: std::time::Duration::from_millis(250),
+    }
+}
+
+/// Opens the store, binds, and serves until `shutdown` is cancelled.
+pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Result<Running> {
+    let tokens = cfg.tokens()?;
+    let listener = TcpListener::bind(&cfg.addr).await?;
+    let addr = listener.local_addr()?;
+    if !addr.ip().is_loopback() && tokens.is_empty() {
+        anyhow::bail!(
+            "listening on {addr} (not loopback) needs bearer tokens: pass --tokens-file or CALIB_TOKENS"
+        );
+    }
+    let store = Store::open(&cfg.worker.db).await?;
+    let hub = EventHub::new(store.clone(), shutdown.clone());
+    let runner = if cfg.no_worker {
+        None
+    } else {
+        let pool = Arc::new(ComputePool::new(cfg.worker.threads)?);
+        Some(Runner::new(
+            store.clone(),
+            Some(hub.clone()),
+            pool,
+            runner_config(&cfg.worker),
+        ))
+    };
+    let service = Service {
+        store,
+        hub,
+        runner: runner.clone(),
+        upload_limit: cfg.upload_limit,
+        max_attempts: cfg.worker.max_attempts,
+    };
+    let app = app(
+        service,
+        &cfg,
+        if addr.ip().is_loopback() && tokens.is_empty() {
+            None
+        } else {
+            Some(tokens)
+        },
+    )
+    .await?;
+    tracing::info!(%addr, db = %cfg.worker.db.display(), "calib listening (REST and gRPC)");
+    let sd = shutdown.clone();
+    let done = tokio::spawn(async move {
+        let worker = runner.map(|r| tokio::spawn(r.run(sd.clone())));
+        axum::serve(listener, app)
+            .with_graceful_shutdown(sd.clone().cancelled_owned())
+            .await?;
+        if let Some(w) = worker {
+            w.await?;
+        }
+        anyhow::Ok(())
+    });
+    Ok(Running {
+        addr,
+        shutdown,
+        done,
+    })
+}
+
+/// The whole HTTP/1 + HTTP/2 application: REST routes, the dashboard, and the gRPC services.
+async fn app(
+    service: Service,
+    cfg: &ServeConfig,
+    tokens: Option<Vec<String>>,
+) -> anyhow::Result<axum::Router> {
+    use calib_proto::calibration_server::CalibrationServer;
+    let rest = http::router(service.clone())
+        .fallback_service(tower_http::services::ServeDir::new(&cfg.web_dir))
+        .layer(tower_http::trace::TraceLayer::new_for_http());
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter
+        .set_serving::<CalibrationServer<grpc::Grpc>>()
+        .await;
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(calib_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let calib = CalibrationServer::new(grpc::Grpc { service }).max_decoding_message_size(16 << 20);
+    let routes = tonic::service::Routes::from(rest)
+        .add_service(calib)
+        .add_service(health)
+        .add_service(reflection().build_v1()?)
+        .add_service(reflection().build_v1alpha()?);
+    let mut router = routes.into_axum_router();
+    if let Some(tokens) = tokens {
+        let tokens = auth::Tokens(Arc::new(tokens));
+        router = router.layer(axum::middleware::from_fn_with_state(
+            tokens,
+            auth::require_token,
+        ));
+    }
+    Ok(router)
+}
+
+/// `calib worker`: a compute-only process on the same database.
+pub async fn work(cfg: WorkerConfig, shutdown: CancellationToken) -> anyhow::Result<()> {
+    let store = Store::open(&cfg.db).await?;
+    let pool = Arc::new(ComputePool::new(cfg.threads)?);
+    Runner::new(store, None, pool, runner_config(&cfg))
+        .run(shutdown)
+        .await;
+    Ok(())
+}
+
+/// Cancels `token` on SIGINT or SIGTERM.
+pub fn cancel_on_signal(token: CancellationToken) {
+    tokio::spawn(async move {
+        let term = async {
+            #[cfg(unix)]
+            if let Ok(mut s) =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            {
+                s.recv().await;
+                return;
+            }
+            std::future::pending::<()>().await
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term => {}
+        }
+        tracing::info!(
+            "shutting down: no new jobs are claimed, running ones stop and are requeued"
+        );
+        token.cancel();
+    });
+}

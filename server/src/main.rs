@@ -1,0 +1,42 @@
+//! The `calib` binary: a thin shell over the `calib-server` library.
+
+use std::process::ExitCode;
+
+use calib_server::config::{Cli, Command};
+use clap::Parser;
+use tokio_util::sync::CancellationToken;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,tower_http=info".into()),
+        )
+        .init();
+    let rt = match tokio::runtime::Runtime::new() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: starting the runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = rt.block_on(async {
+        let shutdown = CancellationToken::new();
+        calib_server::cancel_on_signal(shutdown.clone());
+        match cli.command {
+            Command::Serve(cfg) => {
+                let running = calib_server::serve(cfg, shutdown).await?;
+                running.done.await?
+            }
+            Command::Worker(cfg) => calib_server::work(cfg, shutdown).await,
+        }
+    });
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

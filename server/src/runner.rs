@@ -1,0 +1,334 @@
+//! The worker side of the queue: claims jobs, runs them on the rayon pool, streams their
+//! progress into the store, keeps their leases alive and stores their results.
+//!
+//! The same runner serves `calib serve` (in-process, beside the API) and `calib worker`
+//! (a compute-only process on the same database file).
+
+use std::collections::HashMap;
+use std::panic::AssertUnwindSafe;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use calib_worker::job::{self, DatasetInput, JobError, JobKind, JobOutput};
+use calib_worker::pool::ComputePool;
+use calib_worker::progress::{CancelFlag, Ctx, Observer, Progress};
+use tokio::sync::{Notify, Semaphore, mpsc, oneshot};
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
+
+use crate::events::EventHub;
+use crate::spec;
+use crate::store::Store;
+use crate::store::datasets::NewDataset;
+use crate::store::jobs::{Claimed, Finish, Lease};
+use crate::util;
+
+#[derive(Debug, Clone)]
+pub struct RunnerConfig {
+    /// Jobs running at once.
+    pub max_jobs: usize,
+    /// How long a claim holds without a heartbeat.
+    pub lease: Duration,
+    /// How often to look for new jobs when idle (in-process submissions wake it at once).
+    pub poll: Duration,
+}
+
+pub struct Runner {
+    store: Store,
+    hub: Option<EventHub>,
+    pool: Arc<ComputePool>,
+    cfg: RunnerConfig,
+    owner: String,
+    running: Mutex<HashMap<String, CancelFlag>>,
+    wake: Notify,
+}
+
+struct ChannelObserver(mpsc::UnboundedSender<Progress>);
+impl Observer for ChannelObserver {
+    fn observe(&self, progress: &Progress) {
+        let _ = self.0.send(progress.clone());
+    }
+}
+
+type RunOutcome = std::thread::Result<Result<JobOutput, JobError>>;
+
+impl Runner {
+    pub fn new(
+        store: Store,
+        hub: Option<EventHub>,
+        pool: Arc<ComputePool>,
+        cfg: RunnerConfig,
+    ) -> Arc<Self> {
+        let owner = util::new_id("worker");
+        Arc::new(Runner {
+            store,
+            hub,
+            pool,
+            cfg,
+            owner,
+            running: Mutex::default(),
+            wake: Notify::new(),
+        })
+    }
+
+    /// A job was submitted in this process: look now instead of at the next poll.
+    pub fn wake(&self) {
+        self.wake.notify_one();
+    }
+
+    /// Raises the cancel flag of a job running in this process (cross-process cancels arrive
+    /// through the store within a poll interval).
+    pub fn cancel_local(&self, id: &str) {
+        if let Some(flag) = self
+            .running
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(id)
+        {
+            flag.cancel();
+        }
+    }
+
+    /// Claims and runs jobs until `shutdown`; then stops claiming, lets running jobs stop
+    /// and puts them back in the queue.
+    pub async fn run(self: Arc<Self>, shutdown: CancellationToken) {
+        let kinds: Vec<&str> = JobKind::ALL.iter().map(|k| k.as_str()).collect();
+        let slots = Arc::new(Semaphore::new(self.cfg.max_jobs.max(1)));
+        let mut tasks = JoinSet::new();
+        tracing::info!(owner = %self.owner, max_jobs = self.cfg.max_jobs, threads = self.pool.threads(), "runner started");
+        loop {
+            let permit = tokio::select! {
+                p = slots.clone().acquire_owned() => p.expect("semaphore never closes"),
+                _ = shutdown.cancelled() => break,
+            };
+            while tasks.try_join_next().is_some() {}
+            match self
+                .store
+                .claim(&self.owner, self.cfg.lease.as_millis() as i64, &kinds)
+                .await
+            {
+                Ok(Some(job)) => {
+                    let me = self.clone();
+                    let sd = shutdown.clone();
+                    tasks.spawn(async move {
+                        let _permit = permit;
+                        me.execute(job, sd).await;
+                    });
+                }
+                Ok(None) => {
+                    drop(permit);
+                    tokio::select! {
+                        _ = self.wake.notified() => {}
+                        _ = tokio::time::sleep(self.cfg.poll) => {}
+                        _ = shutdown.cancelled() => break,
+                    }
+                }
+                Err(e) => {
+                    drop(permit);
+                    tracing::warn!(error = %e, "claiming a job failed");
+                    tokio::time::sleep(self.cfg.poll).await;
+                }
+            }
+        }
+        while tasks.join_next().await.is_some() {}
+        tracing::info!(owner = %self.owner, "runner stopped");
+    }
+
+    async fn load_inputs(&self, job: &Claimed) -> anyhow::Result<Vec<DatasetInput>> {
+        let mut inputs = Vec::with_capacity(job.datasets.len());
+        for id in &job.datasets {
+            let rec = self
+                .store
+                .dataset(id)
+                .await?
+                .ok_or_else(|| anyhow::anyhow!("input dataset {id} no longer exists"))?;
+            let table = self.store.load_table(&rec).await?;
+            inputs.push(DatasetInput {
+                id: rec.id,
+                name: rec.name,
+                kind: rec.kind,
+                meta: rec.meta,
+                table: Arc::new(table),
+            });
+        }
+        Ok(inputs)
+    }
+
+    #[tracing::instrument(skip_all, fields(job = %job.id, kind = %job.kind, attempt = job.attempts))]
+    async fn execute(self: Arc<Self>, job: Claimed, shutdown: CancellationToken) {
+        tracing::info!("job started");
+        let spec = match serde_json::from_str(&job.spec_json)
+            .map_err(|e| e.to_string())
+            .and_then(|v| {
+                spec::from_value(v).map_err(|r| match r {
+                    spec::SpecRefusal::Malformed(m) => m,
+                    spec::SpecRefusal::Invalid(e) => e.to_string(),
+                })
+            }) {
+            Ok(s) => s,
+            Err(e) => {
+                return self
+                    .end(
+                        &job.id,
+                        Finish::Failed {
+                            error: format!("stored spec is invalid: {e}"),
+                        },
+                    )
+                    .await;
+            }
+        };
+        let inputs = match self.load_inputs(&job).await {
+            Ok(i) => i,
+            Err(e) => {
+                return self
+                    .end(
+                        &job.id,
+                        Finish::Failed {
+                            error: e.to_string(),
+                        },
+                    )
+                    .await;
+            }
+        };
+
+        let cancel = CancelFlag::new();
+        self.running
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(job.id.clone(), cancel.clone());
+        let (ptx, mut prx) = mpsc::unbounded_channel();
+        let (rtx, mut rrx) = oneshot::channel::<RunOutcome>();
+        {
+            let cancel = cancel.clone();
+            self.pool.spawn(move || {
+                let observer = ChannelObserver(ptx);
+                let ctx = Ctx::new(&observer, cancel);
+                let out =
+                    std::panic::catch_unwind(AssertUnwindSafe(|| job::run(&spec, &inputs, &ctx)));
+                let _ = rtx.send(out);
+            });
+        }
+
+        let lease_ms = self.cfg.lease.as_millis() as i64;
+        let mut heartbeat = tokio::time::interval(self.cfg.lease / 3);
+        let mut cancel_poll = tokio::time::interval(Duration::from_millis(250));
+        let mut lost = false;
+        let outcome = loop {
+            tokio::select! {
+                biased;
+                out = &mut rrx => break out.unwrap_or_else(|_| Ok(Err(JobError::Failed("the job's thread ended without a result".into())))),
+                Some(p) = prx.recv() => self.progress(&job.id, &p).await,
+                _ = heartbeat.tick() => match self.store.heartbeat(&job.id, &self.owner, lease_ms).await {
+                    Ok(Lease::Held { cancel_requested }) => if cancel_requested { cancel.cancel() },
+                    Ok(Lease::Lost) => { tracing::warn!("lease lost; stopping"); lost = true; cancel.cancel() }
+                    Err(e) => tracing::warn!(error = %e, "heartbeat failed"),
+                },
+                _ = cancel_poll.tick() => if let Ok(true) = self.store.cancel_requested(&job.id).await { cancel.cancel() },
+                _ = shutdown.cancelled(), if !cancel.is_cancelled() => cancel.cancel(),
+            }
+        };
+        while let Ok(p) = prx.try_recv() {
+            self.progress(&job.id, &p).await;
+        }
+        self.running
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .remove(&job.id);
+        if lost {
+            return;
+        }
+        let finish = match outcome {
+            Ok(Ok(output)) => match self.store_output(&job.id, output).await {
+                Ok(result_json) => Finish::Succeeded { result_json },
+                Err(e) => Finish::Failed {
+                    error: format!("storing the result failed: {e}"),
+                },
+            },
+            Ok(Err(JobError::Cancelled)) => {
+                if self.store.cancel_requested(&job.id).await.unwrap_or(false) {
+                    Finish::Cancelled
+                } else {
+                    Finish::Requeue
+                }
+            }
+            Ok(Err(e)) => Finish::Failed {
+                error: e.to_string(),
+            },
+            Err(panic) => {
+                let msg = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned())
+                    .unwrap_or_else(|| "unknown panic".into());
+                Finish::Failed {
+                    error: format!("internal error: the job panicked: {msg}"),
+                }
+            }
+        };
+        self.end(&job.id, finish).await;
+    }
+
+    async fn progress(&self, id: &str, p: &Progress) {
+        let json = serde_json::to_string(p).unwrap_or_default();
+        match self.store.record_progress(id, &self.owner, &json).await {
+            Ok(Some(_)) => self.poke(id),
+            Ok(None) => {}
+            Err(e) => tracing::warn!(error = %e, "recording progress failed"),
+        }
+    }
+
+    fn poke(&self, id: &str) {
+        if let Some(hub) = &self.hub {
+            hub.poke(id);
+        }
+    }
+
+    async fn end(&self, id: &str, finish: Finish) {
+        let what = match &finish {
+            Finish::Succeeded { .. } => "succeeded".to_string(),
+            Finish::Failed { error } => format!("failed: {error}"),
+            Finish::Cancelled => "cancelled".into(),
+            Finish::Requeue => "requeued".into(),
+        };
+        match self.store.finish(id, &self.owner, finish).await {
+            Ok(true) => tracing::info!(job = %id, "job {what}"),
+            Ok(false) => tracing::warn!(job = %id, "lease lost before the job could end ({what})"),
+            Err(e) => tracing::error!(job = %id, error = %e, "ending the job failed"),
+        }
+        self.poke(id);
+    }
+
+    /// Stores the datasets a job produced and returns the result JSON naming them.
+    async fn store_output(&self, job_id: &str, output: JobOutput) -> anyhow::Result<String> {
+        let mut produced = Vec::new();
+        for ds in output.datasets {
+            let (csv, ds) =
+                tokio::task::spawn_blocking(move || (calib_worker::csv::write(&ds.table), ds))
+                    .await?;
+            let (rec, _) = self
+                .store
+                .insert_dataset(NewDataset {
+                    name: &ds.name,
+                    kind: ds.kind,
+                    meta: ds.meta.as_ref(),
+                    sha256: util::sha256_hex(&csv),
+                    table: &ds.table,
+                    source_job: Some(job_id),
+                })
+                .await?;
+            produced.push(serde_json::json!({"id": rec.id, "name": rec.name, "kind": rec.kind}));
+        }
+        let result = output.result;
+        tokio::task::spawn_blocking(move || {
+            let mut value = serde_json::to_value(&result)?;
+            if let Some(obj) = value.as_object_mut() {
+                obj.insert(
+                    "produced_datasets".into(),
+                    serde_json::Value::Array(produced),
+                );
+            }
+            anyhow::Ok(serde_json::to_string(&value)?)
+        })
+        .await?
+    }
+}

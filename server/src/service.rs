@@ -1,0 +1,232 @@
+//! The operations both front doors offer, so REST and gRPC behave alike: upload, submit,
+//! cancel and the reads. Errors are [`ApiError`]s; gRPC maps them to status codes.
+
+use std::sync::Arc;
+
+use calib_worker::csv;
+use calib_worker::job::DatasetInfo;
+use calib_worker::meta::{DatasetKind, EngineMeta};
+use calib_worker::spec::SpecError;
+use serde::Deserialize;
+use serde_json::json;
+
+use crate::events::EventHub;
+use crate::http::error::ApiError;
+use crate::runner::Runner;
+use crate::spec::{self, SpecRefusal};
+use crate::store::Store;
+use crate::store::datasets::{DatasetRecord, DeleteError, NewDataset};
+use crate::store::jobs::{CancelError, JobRecord};
+use crate::util;
+
+/// Metadata of an upload (query string of a raw CSV upload, the `meta` part of a multipart one).
+#[derive(Debug, Clone, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct UploadMeta {
+    #[serde(default)]
+    pub name: String,
+    #[serde(default)]
+    pub kind: String,
+    /// A built-in engine name.
+    #[serde(default)]
+    pub engine: Option<String>,
+    /// Explicit engine metadata (data-format.md).
+    #[serde(default)]
+    pub meta: Option<serde_json::Value>,
+}
+
+#[derive(Clone)]
+pub struct Service {
+    pub store: Store,
+    pub hub: EventHub,
+    pub runner: Option<Arc<Runner>>,
+    pub upload_limit: usize,
+    pub max_attempts: u32,
+}
+
+fn invalid(field: &str, message: impl Into<String>) -> ApiError {
+    ApiError::spec(SpecError::new(field, message))
+}
+
+impl Service {
+    /// Validates the upload's metadata and CSV and stores it; `true` when the same bytes existed.
+    pub async fn upload(
+        &self,
+        meta: UploadMeta,
+        bytes: Vec<u8>,
+    ) -> Result<(DatasetRecord, bool), ApiError> {
+        if bytes.len() > self.upload_limit {
+            return Err(ApiError::too_large(self.upload_limit));
+        }
+        let name = meta.name.trim().to_string();
+        if name.is_empty() {
+            return Err(invalid("name", "a dataset needs a non-empty name"));
+        }
+        let kind = match DatasetKind::parse(&meta.kind) {
+            Some(k @ (DatasetKind::Static | DatasetKind::Transient | DatasetKind::Table)) => k,
+            _ => {
+                return Err(invalid(
+                    "kind",
+                    format!(
+                        "kind must be static, transient or table, got `{}`",
+                        meta.kind
+                    ),
+                ));
+            }
+        };
+        let engine = match (meta.engine.as_deref().filter(|e| !e.is_empty()), meta.meta) {
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "engine",
+                    "give either `engine` or `meta`, not both",
+                ));
+            }
+            (Some(e), None) => Some(EngineMeta::builtin(e).ok_or_else(|| {
+                invalid(
+                    "engine",
+                    format!(
+                        "unknown engine `{e}`; built in: {}",
+                        EngineMeta::BUILTIN.join(", ")
+                    ),
+                )
+            })?),
+            (None, Some(m)) => {
+                let m: EngineMeta = serde_path_to_error::deserialize(m).map_err(|e| {
+                    let p = e.path().to_string();
+                    invalid(
+                        &if p == "." {
+                            "meta".into()
+                        } else {
+                            format!("meta.{p}")
+                        },
+                        e.into_inner().to_string(),
+                    )
+                })?;
+                m.validate("meta").map_err(ApiError::spec)?;
+                Some(m)
+            }
+            (None, None) => None,
+        };
+        let (table, bytes) = tokio::task::spawn_blocking(move || (csv::parse(&bytes, kind), bytes))
+            .await
+            .map_err(ApiError::internal)?;
+        let table = table.map_err(ApiError::csv)?;
+        let sha256 = tokio::task::spawn_blocking(move || util::sha256_hex(&bytes))
+            .await
+            .map_err(ApiError::internal)?;
+        let rec = self
+            .store
+            .insert_dataset(NewDataset {
+                name: &name,
+                kind,
+                meta: engine.as_ref(),
+                sha256,
+                table: &table,
+                source_job: None,
+            })
+            .await?;
+        Ok(rec)
+    }
+
+    pub async fn dataset(&self, id: &str) -> Result<DatasetRecord, ApiError> {
+        self.store
+            .dataset(id)
+            .await?
+            .ok_or_else(|| ApiError::not_found("dataset", id))
+    }
+
+    pub async fn dataset_csv(&self, id: &str) -> Result<Vec<u8>, ApiError> {
+        let rec = self.dataset(id).await?;
+        let table = self.store.load_table(&rec).await?;
+        tokio::task::spawn_blocking(move || csv::write(&table))
+            .await
+            .map_err(ApiError::internal)
+    }
+
+    pub async fn delete_dataset(&self, id: &str) -> Result<(), ApiError> {
+        self.store.delete_dataset(id).await.map_err(|e| match e {
+            DeleteError::NotFound(id) => ApiError::not_found("dataset", &id),
+            DeleteError::InUse { id, jobs } => {
+                ApiError::conflict(format!("dataset {id} is used by queued or running jobs"))
+                    .with_details(json!({"jobs": jobs}))
+            }
+            DeleteError::Db(e) => ApiError::internal(e),
+        })
+    }
+
+    /// Parses, validates against the input datasets, and queues a job.
+    pub async fn submit(&self, value: serde_json::Value) -> Result<JobRecord, ApiError> {
+        let spec = spec::from_value(value).map_err(|r| match r {
+            SpecRefusal::Malformed(m) => ApiError::bad_request(m),
+            SpecRefusal::Invalid(e) => ApiError::spec(e),
+        })?;
+        let mut infos = Vec::with_capacity(spec.datasets.len());
+        for (i, id) in spec.datasets.iter().enumerate() {
+            let Some(rec) = self.store.dataset(id).await? else {
+                let mut e = SpecError::new(
+                    format!("datasets[{i}]"),
+                    format!("no dataset with id `{id}`"),
+                );
+                e.unknown_id = Some(id.clone());
+                return Err(ApiError::spec(e));
+            };
+            infos.push(DatasetInfo {
+                id: rec.id,
+                kind: rec.kind,
+                columns: rec.columns,
+                meta: rec.meta,
+            });
+        }
+        spec.check_inputs(&infos).map_err(ApiError::spec)?;
+        let json = spec::to_json(&spec);
+        let rec = self
+            .store
+            .insert_job(spec.kind.as_str(), &json, &spec.datasets, self.max_attempts)
+            .await?;
+        let rec = rec.map_err(|missing| {
+            let mut e = SpecError::new("datasets", format!("no dataset with id `{missing}`"));
+            e.unknown_id = Some(missing);
+            ApiError::spec(e)
+        })?;
+        if let Some(r) = &self.runner {
+            r.wake();
+        }
+        Ok(rec)
+    }
+
+    pub async fn job(&self, id: &str) -> Result<JobRecord, ApiError> {
+        self.store
+            .job(id)
+            .await?
+            .ok_or_else(|| ApiError::not_found("job", id))
+    }
+
+    pub async fn cancel(&self, id: &str) -> Result<JobRecord, ApiError> {
+        self.store.request_cancel(id).await.map_err(|e| match e {
+            CancelError::NotFound(id) => ApiError::not_found("job", &id),
+            CancelError::Ended(id, state) => {
+                ApiError::conflict(format!("job {id} already ended ({state})"))
+                    .with_details(json!({"state": state}))
+            }
+            CancelError::Db(e) => ApiError::internal(e),
+        })?;
+        if let Some(r) = &self.runner {
+            r.cancel_local(id);
+        }
+        self.hub.poke(id);
+        self.job(id).await
+    }
+
+    /// The result JSON of a succeeded job; 409 before that.
+    pub async fn result(&self, id: &str) -> Result<(JobRecord, String), ApiError> {
+        let job = self.job(id).await?;
+        match self.store.result(id).await? {
+            Some(r) => Ok((job, r)),
+            None => Err(ApiError::conflict(format!(
+                "job {id} has no result: it is {}",
+                job.state.as_str()
+            ))
+            .with_details(json!({"state": job.state.as_str()}))),
+        }
+    }
+}

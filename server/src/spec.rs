@@ -1,0 +1,99 @@
+//! Job requests from JSON into the worker's typed [`JobSpec`], with the field path of every
+//! refusal. gRPC requests are turned into the same JSON first, so both doors refuse alike.
+
+use calib_worker::job::{JobKind, JobParams, JobSpec};
+use calib_worker::spec::SpecError;
+use serde::Deserialize;
+
+/// The request envelope (api.md: `{"kind", "datasets", "params", "seed"}`).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Envelope {
+    kind: String,
+    #[serde(default)]
+    datasets: Vec<String>,
+    #[serde(default)]
+    params: Option<serde_json::Value>,
+    #[serde(default)]
+    seed: Option<u64>,
+}
+
+/// Why a request body is not a job spec: malformed JSON (400) or invalid content (422).
+pub enum SpecRefusal {
+    Malformed(String),
+    Invalid(SpecError),
+}
+
+fn join_path(prefix: &str, path: &str) -> String {
+    match (prefix, path) {
+        ("", p) => p.to_string(),
+        (pre, ".") => pre.to_string(),
+        (pre, p) if p.starts_with('[') => format!("{pre}{p}"),
+        (pre, p) => format!("{pre}.{p}"),
+    }
+}
+
+/// Parses and range-checks a job request.
+pub fn parse(body: &[u8]) -> Result<JobSpec, SpecRefusal> {
+    let value: serde_json::Value = serde_json::from_slice(body)
+        .map_err(|e| SpecRefusal::Malformed(format!("the body is not JSON: {e}")))?;
+    from_value(value)
+}
+
+/// Range-checks a job request already in JSON form.
+pub fn from_value(value: serde_json::Value) -> Result<JobSpec, SpecRefusal> {
+    if !value.is_object() {
+        return Err(SpecRefusal::Invalid(SpecError::new(
+            ".",
+            "a job spec must be a JSON object",
+        )));
+    }
+    let env: Envelope = serde_path_to_error::deserialize(value).map_err(|e| {
+        SpecRefusal::Invalid(SpecError::new(
+            join_path("", &e.path().to_string()),
+            e.into_inner().to_string(),
+        ))
+    })?;
+    let kind = JobKind::parse(&env.kind).ok_or_else(|| {
+        let known: Vec<&str> = JobKind::ALL.iter().map(|k| k.as_str()).collect();
+        SpecRefusal::Invalid(SpecError::new(
+            "kind",
+            format!(
+                "unknown job kind `{}`; known: {}",
+                env.kind,
+                known.join(", ")
+            ),
+        ))
+    })?;
+    let params = env.params.unwrap_or_else(|| serde_json::json!({}));
+    if !params.is_object() {
+        return Err(SpecRefusal::Invalid(SpecError::new(
+            "params",
+            "must be a JSON object",
+        )));
+    }
+    let mut track = serde_path_to_error::Track::new();
+    let params = JobParams::deserialize_for(
+        kind,
+        serde_path_to_error::Deserializer::new(params, &mut track),
+    )
+    .map_err(|e| {
+        SpecRefusal::Invalid(SpecError::new(
+            join_path("params", &track.path().to_string()),
+            e.to_string(),
+        ))
+    })?;
+    let spec = JobSpec {
+        kind,
+        datasets: env.datasets,
+        params,
+        seed: env.seed.unwrap_or(0),
+    };
+    spec.validate().map_err(SpecRefusal::Invalid)?;
+    Ok(spec)
+}
+
+/// The normalised JSON form that is stored with the job (defaults filled in).
+pub fn to_json(spec: &JobSpec) -> String {
+    serde_json::to_string(spec).expect("job specs serialise")
+}

@@ -1,0 +1,504 @@
+//! Jobs: the durable queue (claim with a lease, heartbeat, fenced completion), events, results.
+
+use serde::Serialize;
+use sqlx::Row as _;
+use sqlx::sqlite::SqliteConnection;
+
+use super::Store;
+use crate::util;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JobState {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Cancelled,
+}
+
+impl JobState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobState::Queued => "queued",
+            JobState::Running => "running",
+            JobState::Succeeded => "succeeded",
+            JobState::Failed => "failed",
+            JobState::Cancelled => "cancelled",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "queued" => JobState::Queued,
+            "running" => JobState::Running,
+            "succeeded" => JobState::Succeeded,
+            "failed" => JobState::Failed,
+            "cancelled" => JobState::Cancelled,
+            _ => return None,
+        })
+    }
+    pub fn is_terminal(self) -> bool {
+        matches!(
+            self,
+            JobState::Succeeded | JobState::Failed | JobState::Cancelled
+        )
+    }
+}
+
+/// A job as the API shows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct JobRecord {
+    pub id: String,
+    pub kind: String,
+    pub state: JobState,
+    pub progress: serde_json::Value,
+    pub attempts: u32,
+    pub max_attempts: u32,
+    pub datasets: Vec<String>,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub error: Option<String>,
+    pub cancel_requested: bool,
+    #[serde(skip)]
+    pub spec_json: String,
+}
+
+/// One stored event.
+#[derive(Debug, Clone)]
+pub struct EventRow {
+    pub seq: u64,
+    pub event: String,
+    pub data: String,
+}
+
+/// A job this worker now holds the lease of.
+#[derive(Debug, Clone)]
+pub struct Claimed {
+    pub id: String,
+    pub kind: String,
+    pub spec_json: String,
+    pub datasets: Vec<String>,
+    pub attempts: u32,
+}
+
+/// What the heartbeat learned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lease {
+    Held { cancel_requested: bool },
+    Lost,
+}
+
+/// How a job ended, as the runner reports it.
+pub enum Finish {
+    Succeeded {
+        result_json: String,
+    },
+    Failed {
+        error: String,
+    },
+    Cancelled,
+    /// Put back in the queue (graceful shutdown); the attempt does not count.
+    Requeue,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CancelError {
+    #[error("no job {0}")]
+    NotFound(String),
+    #[error("job {0} already ended ({1})")]
+    Ended(String, &'static str),
+    #[error(transparent)]
+    Db(#[from] anyhow::Error),
+}
+
+const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json";
+
+async fn job_datasets(conn: &mut SqliteConnection, id: &str) -> anyhow::Result<Vec<String>> {
+    Ok(
+        sqlx::query_scalar(
+            "SELECT dataset_id FROM job_datasets WHERE job_id = ? ORDER BY position",
+        )
+        .bind(id)
+        .fetch_all(&mut *conn)
+        .await?,
+    )
+}
+
+fn job_record(row: &sqlx::sqlite::SqliteRow, datasets: Vec<String>) -> anyhow::Result<JobRecord> {
+    let state: String = row.get("state");
+    let progress: Option<String> = row.get("progress_json");
+    Ok(JobRecord {
+        id: row.get("id"),
+        kind: row.get("kind"),
+        state: JobState::parse(&state).ok_or_else(|| anyhow::anyhow!("bad state {state}"))?,
+        progress: match progress {
+            Some(p) => serde_json::from_str(&p)?,
+            None => {
+                serde_json::json!({"fraction": 0.0, "phase": "queued", "message": "", "metrics": {}})
+            }
+        },
+        attempts: row.get::<i64, _>("attempts") as u32,
+        max_attempts: row.get::<i64, _>("max_attempts") as u32,
+        datasets,
+        created_at: row.get("created_at"),
+        started_at: row.get("started_at"),
+        finished_at: row.get("finished_at"),
+        error: row.get("error"),
+        cancel_requested: row.get::<i64, _>("cancel_requested") != 0,
+        spec_json: row.get("spec_json"),
+    })
+}
+
+/// Appends an event in the caller's transaction; returns its sequence number.
+async fn append_event(
+    conn: &mut SqliteConnection,
+    id: &str,
+    event: &str,
+    data: &str,
+) -> anyhow::Result<u64> {
+    let seq: i64 = sqlx::query_scalar(
+        "INSERT INTO job_events (job_id, seq, event, data, at)
+         VALUES (?1, (SELECT COALESCE(MAX(seq), 0) + 1 FROM job_events WHERE job_id = ?1), ?2, ?3, ?4)
+         RETURNING seq",
+    )
+    .bind(id)
+    .bind(event)
+    .bind(data)
+    .bind(util::now_rfc3339())
+    .fetch_one(&mut *conn)
+    .await?;
+    Ok(seq as u64)
+}
+
+fn state_event(state: JobState, error: Option<&str>) -> String {
+    serde_json::json!({"state": state.as_str(), "error": error}).to_string()
+}
+
+impl Store {
+    /// Queues a job. Fails with the id of the first input dataset that does not exist.
+    pub async fn insert_job(
+        &self,
+        kind: &str,
+        spec_json: &str,
+        datasets: &[String],
+        max_attempts: u32,
+    ) -> anyhow::Result<Result<JobRecord, String>> {
+        let id = util::new_id("job");
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        for ds in datasets {
+            let found = sqlx::query("SELECT 1 FROM datasets WHERE id = ?")
+                .bind(ds)
+                .fetch_optional(&mut *tx)
+                .await?;
+            if found.is_none() {
+                return Ok(Err(ds.clone()));
+            }
+        }
+        sqlx::query(
+            "INSERT INTO jobs (id, kind, spec_json, state, max_attempts, created_at) VALUES (?, ?, ?, 'queued', ?, ?)",
+        )
+        .bind(&id)
+        .bind(kind)
+        .bind(spec_json)
+        .bind(i64::from(max_attempts))
+        .bind(util::now_rfc3339())
+        .execute(&mut *tx)
+        .await?;
+        for (pos, ds) in datasets.iter().enumerate() {
+            sqlx::query("INSERT INTO job_datasets (job_id, position, dataset_id) VALUES (?, ?, ?)")
+                .bind(&id)
+                .bind(pos as i64)
+                .bind(ds)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(Ok(self
+            .job(&id)
+            .await?
+            .ok_or_else(|| anyhow::anyhow!("job vanished"))?))
+    }
+
+    pub async fn job(&self, id: &str) -> anyhow::Result<Option<JobRecord>> {
+        let mut conn = self.pool.acquire().await?;
+        let q = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?");
+        let Some(row) = sqlx::query(sqlx::AssertSqlSafe(q))
+            .bind(id)
+            .fetch_optional(&mut *conn)
+            .await?
+        else {
+            return Ok(None);
+        };
+        let ds = job_datasets(&mut conn, id).await?;
+        Ok(Some(job_record(&row, ds)?))
+    }
+
+    pub async fn jobs(
+        &self,
+        state: Option<&str>,
+        kind: Option<&str>,
+    ) -> anyhow::Result<Vec<JobRecord>> {
+        let mut conn = self.pool.acquire().await?;
+        let q = format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR kind = ?2) ORDER BY num"
+        );
+        let rows = sqlx::query(sqlx::AssertSqlSafe(q))
+            .bind(state)
+            .bind(kind)
+            .fetch_all(&mut *conn)
+            .await?;
+        let mut out = Vec::with_capacity(rows.len());
+        for row in &rows {
+            let ds = job_datasets(&mut conn, row.get("id")).await?;
+            out.push(job_record(row, ds)?);
+        }
+        Ok(out)
+    }
+
+    /// Cancels a queued job at once (it never starts) or flags a running one.
+    pub async fn request_cancel(&self, id: &str) -> Result<JobState, CancelError> {
+        let run = async {
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+            let state: Option<String> = sqlx::query_scalar("SELECT state FROM jobs WHERE id = ?")
+                .bind(id)
+                .fetch_optional(&mut *tx)
+                .await?;
+            let Some(state) = state.and_then(|s| JobState::parse(&s)) else {
+                return Ok(Err(CancelError::NotFound(id.to_string())));
+            };
+            match state {
+                JobState::Queued => {
+                    sqlx::query("UPDATE jobs SET state = 'cancelled', finished_at = ?, lease_owner = NULL WHERE id = ?")
+                        .bind(util::now_rfc3339())
+                        .bind(id)
+                        .execute(&mut *tx)
+                        .await?;
+                    append_event(
+                        &mut tx,
+                        id,
+                        "state",
+                        &state_event(JobState::Cancelled, None),
+                    )
+                    .await?;
+                }
+                JobState::Running => {
+                    sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ?")
+                        .bind(id)
+                        .execute(&mut *tx)
+                        .await?;
+                }
+                s => return Ok(Err(CancelError::Ended(id.to_string(), s.as_str()))),
+            }
+            tx.commit().await?;
+            anyhow::Ok(Ok(state))
+        };
+        run.await.map_err(CancelError::Db)?
+    }
+
+    /// Claims the oldest runnable job: queued, or running with an expired lease (its worker
+    /// died). A job whose attempts reached the cap fails instead of running again.
+    pub async fn claim(
+        &self,
+        owner: &str,
+        lease_ms: i64,
+        kinds: &[&str],
+    ) -> anyhow::Result<Option<Claimed>> {
+        let kinds_json = serde_json::to_string(kinds)?;
+        loop {
+            let now = util::now_ms();
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+            let row = sqlx::query(
+                "SELECT id, kind, spec_json, attempts, max_attempts FROM jobs
+                 WHERE (state = 'queued' OR (state = 'running' AND lease_until < ?1))
+                   AND kind IN (SELECT value FROM json_each(?2))
+                 ORDER BY num LIMIT 1",
+            )
+            .bind(now)
+            .bind(&kinds_json)
+            .fetch_optional(&mut *tx)
+            .await?;
+            let Some(row) = row else { return Ok(None) };
+            let id: String = row.get("id");
+            let attempts = row.get::<i64, _>("attempts");
+            if attempts >= row.get::<i64, _>("max_attempts") {
+                let error = format!(
+                    "gave up after {attempts} attempts: the worker running it stopped each time"
+                );
+                sqlx::query("UPDATE jobs SET state = 'failed', error = ?, finished_at = ?, lease_owner = NULL WHERE id = ?")
+                    .bind(&error)
+                    .bind(util::now_rfc3339())
+                    .bind(&id)
+                    .execute(&mut *tx)
+                    .await?;
+                append_event(
+                    &mut tx,
+                    &id,
+                    "state",
+                    &state_event(JobState::Failed, Some(&error)),
+                )
+                .await?;
+                tx.commit().await?;
+                continue;
+            }
+            sqlx::query(
+                "UPDATE jobs SET state = 'running', lease_owner = ?, lease_until = ?, attempts = attempts + 1,
+                 started_at = COALESCE(started_at, ?) WHERE id = ?",
+            )
+            .bind(owner)
+            .bind(now + lease_ms)
+            .bind(util::now_rfc3339())
+            .bind(&id)
+            .execute(&mut *tx)
+            .await?;
+            let datasets = job_datasets(&mut tx, &id).await?;
+            tx.commit().await?;
+            return Ok(Some(Claimed {
+                kind: row.get("kind"),
+                spec_json: row.get("spec_json"),
+                attempts: attempts as u32 + 1,
+                id,
+                datasets,
+            }));
+        }
+    }
+
+    /// Extends the lease; tells whether it is still held and whether cancel was requested.
+    pub async fn heartbeat(&self, id: &str, owner: &str, lease_ms: i64) -> anyhow::Result<Lease> {
+        let row: Option<i64> = sqlx::query_scalar(
+            "UPDATE jobs SET lease_until = ? WHERE id = ? AND lease_owner = ? AND state = 'running' RETURNING cancel_requested",
+        )
+        .bind(util::now_ms() + lease_ms)
+        .bind(id)
+        .bind(owner)
+        .fetch_optional(&self.pool)
+        .await?;
+        Ok(match row {
+            Some(c) => Lease::Held {
+                cancel_requested: c != 0,
+            },
+            None => Lease::Lost,
+        })
+    }
+
+    /// Whether cancel was requested (a cheap read between heartbeats).
+    pub async fn cancel_requested(&self, id: &str) -> anyhow::Result<bool> {
+        let c: Option<i64> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(c.unwrap_or(0) != 0)
+    }
+
+    /// Records progress of a job this worker holds. Returns the event's sequence number, or
+    /// `None` when the lease was lost (the event is dropped).
+    pub async fn record_progress(
+        &self,
+        id: &str,
+        owner: &str,
+        progress_json: &str,
+    ) -> anyhow::Result<Option<u64>> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let held = sqlx::query("UPDATE jobs SET progress_json = ? WHERE id = ? AND lease_owner = ? AND state = 'running'")
+            .bind(progress_json)
+            .bind(id)
+            .bind(owner)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        if held == 0 {
+            return Ok(None);
+        }
+        let seq = append_event(&mut tx, id, "progress", progress_json).await?;
+        tx.commit().await?;
+        Ok(Some(seq))
+    }
+
+    /// Ends a job this worker holds (fenced by the lease owner). Produced datasets must have
+    /// been stored before; their ids are in the result JSON. Returns false if the lease was lost.
+    pub async fn finish(&self, id: &str, owner: &str, finish: Finish) -> anyhow::Result<bool> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let held: Option<i64> = sqlx::query_scalar(
+            "SELECT 1 FROM jobs WHERE id = ? AND lease_owner = ? AND state = 'running'",
+        )
+        .bind(id)
+        .bind(owner)
+        .fetch_optional(&mut *tx)
+        .await?;
+        if held.is_none() {
+            return Ok(false);
+        }
+        let now = util::now_rfc3339();
+        let (state, error) = match &finish {
+            Finish::Succeeded { result_json } => {
+                sqlx::query(
+                    "INSERT OR REPLACE INTO job_results (job_id, result_json) VALUES (?, ?)",
+                )
+                .bind(id)
+                .bind(result_json)
+                .execute(&mut *tx)
+                .await?;
+                (JobState::Succeeded, None)
+            }
+            Finish::Failed { error } => (JobState::Failed, Some(error.as_str())),
+            Finish::Cancelled => (JobState::Cancelled, None),
+            Finish::Requeue => {
+                sqlx::query(
+                    "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_until = NULL,
+                     attempts = MAX(attempts - 1, 0) WHERE id = ?",
+                )
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+                tx.commit().await?;
+                return Ok(true);
+            }
+        };
+        if state == JobState::Succeeded {
+            let done =
+                serde_json::json!({"fraction": 1.0, "phase": "done", "message": "", "metrics": {}});
+            sqlx::query("UPDATE jobs SET progress_json = COALESCE(json_set(progress_json, '$.fraction', 1.0), ?) WHERE id = ?")
+                .bind(done.to_string())
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        sqlx::query("UPDATE jobs SET state = ?, error = ?, finished_at = ?, lease_owner = NULL, lease_until = NULL WHERE id = ?")
+            .bind(state.as_str())
+            .bind(error)
+            .bind(&now)
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        append_event(&mut tx, id, "state", &state_event(state, error)).await?;
+        tx.commit().await?;
+        Ok(true)
+    }
+
+    pub async fn events_after(&self, id: &str, after: u64) -> anyhow::Result<Vec<EventRow>> {
+        let rows = sqlx::query(
+            "SELECT seq, event, data FROM job_events WHERE job_id = ? AND seq > ? ORDER BY seq",
+        )
+        .bind(id)
+        .bind(after as i64)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| EventRow {
+                seq: r.get::<i64, _>("seq") as u64,
+                event: r.get("event"),
+                data: r.get("data"),
+            })
+            .collect())
+    }
+
+    pub async fn result(&self, id: &str) -> anyhow::Result<Option<String>> {
+        Ok(
+            sqlx::query_scalar("SELECT result_json FROM job_results WHERE job_id = ?")
+                .bind(id)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+}

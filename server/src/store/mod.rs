@@ -1,0 +1,61 @@
+//! The SQLite store: datasets (metadata rows + columnar payloads), jobs, events and results.
+//!
+//! SQLite runs in WAL mode with a busy timeout. Write transactions are short, start with
+//! `BEGIN IMMEDIATE` when they read before writing, and are never held across compute.
+
+pub mod columnar;
+pub mod datasets;
+pub mod jobs;
+
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::time::Duration;
+
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+};
+
+/// Payloads above this size go to content-addressed files instead of SQLite blobs
+/// (SQLite's own measurements put the break-even near 100 KB; a 300 x 45 static set is
+/// ~110 KB of f64, a 100 Hz transient many MB).
+pub const FILE_THRESHOLD: usize = 1 << 20;
+
+#[derive(Clone)]
+pub struct Store {
+    pub pool: SqlitePool,
+    blob_dir: PathBuf,
+}
+
+static MIGRATOR: sqlx::migrate::Migrator = sqlx::migrate!("../migrations");
+
+impl Store {
+    /// Opens (creating if needed) the database at `path` and applies the migrations.
+    pub async fn open(path: &Path) -> anyhow::Result<Store> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        let opts = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))?
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Normal)
+            .busy_timeout(Duration::from_secs(10))
+            .foreign_keys(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(8)
+            .connect_with(opts)
+            .await?;
+        MIGRATOR.run(&pool).await?;
+        let blob_dir = path.parent().unwrap_or(Path::new(".")).join("blobs");
+        Ok(Store { pool, blob_dir })
+    }
+
+    pub async fn journal_mode(&self) -> anyhow::Result<String> {
+        Ok(sqlx::query_scalar::<_, String>("PRAGMA journal_mode")
+            .fetch_one(&self.pool)
+            .await?)
+    }
+
+    fn blob_path(&self, sha: &str) -> PathBuf {
+        self.blob_dir.join(&sha[..2]).join(format!("{sha}.cols"))
+    }
+}
