@@ -71,12 +71,13 @@ impl Table {
         &self.names
     }
 
-    /// All column names as they appear in the CSV (numeric ones, then a text `point_id`).
+    /// All column names as [`crate::csv::write`] writes them (a text `point_id` first).
     pub fn all_names(&self) -> Vec<String> {
-        let mut v = self.names.clone();
+        let mut v = Vec::with_capacity(self.names.len() + 1);
         if self.labels.is_some() {
             v.push(POINT_ID.to_string());
         }
+        v.extend(self.names.iter().cloned());
         v
     }
 

@@ -1,0 +1,294 @@
+use std::time::{Duration, Instant};
+
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+
+use crate::util::*;
+
+async fn dataset(p: &Proc) -> String {
+    let (_, ds) = upload(
+        p,
+        "name=s&kind=static&engine=light_duty",
+        &small_static_csv(),
+    )
+    .await;
+    ds["id"].as_str().unwrap().to_string()
+}
+
+#[tokio::test]
+async fn spec_refusals_carry_the_field_path() {
+    let dir = TempDir::new("spec");
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let ds = dataset(&p).await;
+    let cases = vec![
+        (
+            json!({"kind": "qss", "datasets": [ds], "params": {"bogus": 1}}),
+            422,
+            "params.bogus",
+        ),
+        (
+            json!({"kind": "qss", "datasets": [ds], "params": {"outputs": "nox"}}),
+            422,
+            "params.outputs",
+        ),
+        (json!({"kind": "warp", "datasets": [ds]}), 422, "kind"),
+        (
+            json!({"kind": "qss", "datasets": [ds], "colour": "red"}),
+            422,
+            "colour",
+        ),
+        (json!({"kind": "qss", "datasets": []}), 422, "datasets"),
+        (
+            json!({"kind": "qss", "datasets": [ds], "seed": -1}),
+            422,
+            "seed",
+        ),
+        (
+            json!({"kind": "spin", "params": {"seconds": 1e6}}),
+            422,
+            "params.seconds",
+        ),
+        (json!({"kind": "spin", "params": {}}), 422, "params"),
+        (
+            json!({"kind": "qss", "datasets": ["ds_nope"]}),
+            404,
+            "datasets[0]",
+        ),
+        (json!([1, 2]), 422, "."),
+    ];
+    for (body, status, field) in cases {
+        let (st, e) = post_json(&p, "/api/v1/jobs", &body).await;
+        assert_eq!(st, status, "{body}: {e}");
+        assert_eq!(e["error"]["details"]["field"], field, "{body}: {e}");
+    }
+    let (_, e) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "qss", "datasets": ["ds_nope"]}),
+    )
+    .await;
+    assert_eq!(e["error"]["details"]["id"], "ds_nope");
+    let r = client()
+        .post(p.url("/api/v1/jobs"))
+        .body("{not json")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 400);
+    let (_, jobs) = get_json(&p, "/api/v1/jobs").await;
+    assert_eq!(
+        jobs["jobs"].as_array().unwrap().len(),
+        0,
+        "refused specs queue nothing"
+    );
+}
+
+#[tokio::test]
+async fn queued_job_cancels_at_once_and_guards_its_dataset() {
+    let dir = TempDir::new("queued");
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let ds = dataset(&p).await;
+    let (st, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "qss", "datasets": [ds]}),
+    )
+    .await;
+    assert_eq!((st, job["state"].as_str()), (202, Some("queued")));
+    let id = job["id"].as_str().unwrap();
+    let r = client()
+        .delete(p.url(&format!("/api/v1/datasets/{ds}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 409);
+    let e: Value = r.json().await.unwrap();
+    assert_eq!(e["error"]["details"]["jobs"], json!([id]));
+    let (st, _) = get_json(&p, &format!("/api/v1/jobs/{id}/result")).await;
+    assert_eq!(st, 409);
+    let (st, j) = post_json(&p, &format!("/api/v1/jobs/{id}/cancel"), &json!({})).await;
+    assert_eq!((st, j["state"].as_str()), (202, Some("cancelled")));
+    let (st, _) = post_json(&p, &format!("/api/v1/jobs/{id}/cancel"), &json!({})).await;
+    assert_eq!(st, 409, "an ended job cannot be cancelled");
+    let (st, _) = post_json(&p, "/api/v1/jobs/job_nope/cancel", &json!({})).await;
+    assert_eq!(st, 404);
+    let r = client()
+        .delete(p.url(&format!("/api/v1/datasets/{ds}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 204);
+    // Filters.
+    let (_, l) = get_json(&p, "/api/v1/jobs?state=cancelled&kind=qss").await;
+    assert_eq!(l["jobs"].as_array().unwrap().len(), 1);
+    let (_, l) = get_json(&p, "/api/v1/jobs?state=queued").await;
+    assert_eq!(l["jobs"].as_array().unwrap().len(), 0);
+}
+
+/// Reads an SSE stream to its end: (id, event, data) triples.
+pub async fn read_sse(url: &str, last_event_id: Option<u64>) -> Vec<(u64, String, Value)> {
+    let mut req = client().get(url);
+    if let Some(l) = last_event_id {
+        req = req.header("Last-Event-ID", l.to_string());
+    }
+    let resp = req.send().await.unwrap();
+    assert_eq!(resp.status().as_u16(), 200);
+    let mut body = resp.bytes_stream();
+    let mut buf = String::new();
+    while let Some(chunk) = body.next().await {
+        buf.push_str(std::str::from_utf8(&chunk.unwrap()).unwrap());
+    }
+    buf.split("\n\n")
+        .filter_map(|block| {
+            let (mut id, mut ev, mut data) = (None, None, None);
+            for line in block.lines() {
+                if let Some(v) = line.strip_prefix("id: ") {
+                    id = v.parse().ok();
+                } else if let Some(v) = line.strip_prefix("event: ") {
+                    ev = Some(v.to_string());
+                } else if let Some(v) = line.strip_prefix("data: ") {
+                    data = serde_json::from_str(v).ok();
+                }
+            }
+            Some((id?, ev?, data?))
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn running_job_streams_progress_resumes_and_cancels_within_a_second() {
+    let dir = TempDir::new("sse");
+    let p = Proc::serve(&dir.db(), &[]);
+    let (_, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 1.2}}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap().to_string();
+    let events = read_sse(&p.url(&format!("/api/v1/jobs/{id}/events")), None).await;
+    let (last, rest) = events.split_last().unwrap();
+    assert_eq!(
+        (last.1.as_str(), last.2["state"].as_str()),
+        ("state", Some("succeeded"))
+    );
+    assert!(
+        rest.len() >= 3,
+        "progress events a few times a second: {events:?}"
+    );
+    assert!(
+        rest.iter()
+            .all(|e| e.1 == "progress" && e.2["phase"] == "spinning")
+    );
+    assert!(
+        events.windows(2).all(|w| w[1].0 == w[0].0 + 1),
+        "ids are consecutive"
+    );
+    assert!(
+        rest.len() <= 12,
+        "at most a few reports per second: {}",
+        rest.len()
+    );
+    // Resume after the second event: the rest of the stream, exactly.
+    let resumed = read_sse(
+        &p.url(&format!("/api/v1/jobs/{id}/events")),
+        Some(events[1].0),
+    )
+    .await;
+    assert_eq!(
+        resumed.iter().map(|e| e.0).collect::<Vec<_>>(),
+        events[2..].iter().map(|e| e.0).collect::<Vec<_>>()
+    );
+    let (st, r) = get_json(&p, &format!("/api/v1/jobs/{id}/result")).await;
+    assert_eq!((st, r["spun_seconds"].as_f64()), (200, Some(1.2)));
+
+    // Cancel a long one while it runs.
+    let (_, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 60}}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap().to_string();
+    wait_state(&p, &id, &["running"], Duration::from_secs(10)).await;
+    let t = Instant::now();
+    let (st, _) = post_json(&p, &format!("/api/v1/jobs/{id}/cancel"), &json!({})).await;
+    assert_eq!(st, 202);
+    let j = wait_state(&p, &id, &["cancelled"], Duration::from_secs(5)).await;
+    assert!(
+        t.elapsed() < Duration::from_secs(1),
+        "cancel took {:?}",
+        t.elapsed()
+    );
+    assert!(j["finished_at"].is_string());
+}
+
+#[tokio::test]
+async fn a_job_that_fails_for_its_own_reason_fails_once() {
+    let dir = TempDir::new("fail");
+    let p = Proc::serve(&dir.db(), &[]);
+    let (_, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 0.1, "fail": "diverged"}}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap();
+    let j = wait_state(&p, id, &["failed"], Duration::from_secs(10)).await;
+    assert_eq!(
+        (j["error"].as_str(), j["attempts"].as_u64()),
+        (Some("diverged"), Some(1))
+    );
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let (_, j) = get_json(&p, &format!("/api/v1/jobs/{id}")).await;
+    assert_eq!(
+        (j["state"].as_str(), j["attempts"].as_u64()),
+        (Some("failed"), Some(1)),
+        "not retried"
+    );
+    let (st, e) = get_json(&p, &format!("/api/v1/jobs/{id}/result")).await;
+    assert_eq!(
+        (st, e["error"]["details"]["state"].as_str()),
+        (409, Some("failed"))
+    );
+}
+
+#[tokio::test]
+async fn openapi_lists_every_route() {
+    let dir = TempDir::new("openapi");
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let (_, doc) = get_json(&p, "/api/v1/openapi.json").await;
+    let paths = doc["paths"].as_object().unwrap();
+    let expect = [
+        ("/healthz", "get"),
+        ("/api/v1/openapi.json", "get"),
+        ("/api/v1/datasets", "post"),
+        ("/api/v1/datasets", "get"),
+        ("/api/v1/datasets/{id}", "get"),
+        ("/api/v1/datasets/{id}", "delete"),
+        ("/api/v1/datasets/{id}/csv", "get"),
+        ("/api/v1/jobs", "post"),
+        ("/api/v1/jobs", "get"),
+        ("/api/v1/jobs/{id}", "get"),
+        ("/api/v1/jobs/{id}/events", "get"),
+        ("/api/v1/jobs/{id}/result", "get"),
+        ("/api/v1/jobs/{id}/cancel", "post"),
+    ];
+    for (path, method) in expect {
+        assert!(
+            paths.get(path).and_then(|p| p.get(method)).is_some(),
+            "{method} {path} missing from the OpenAPI document"
+        );
+    }
+    let (st, h) = get_json(&p, "/healthz").await;
+    assert_eq!((st, h["status"].as_str()), (200, Some("ok")));
+    let page = client()
+        .get(p.url("/"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(page.contains("<title>calib"));
+}

@@ -1,0 +1,10 @@
+//! End-to-end tests of the real `calib` binary on real loopback ports, each with its own
+//! SQLite file. One test binary with a module per area (as ripgrep does).
+
+mod auth;
+mod datasets;
+mod grpc;
+mod jobs;
+mod load;
+mod process;
+mod util;

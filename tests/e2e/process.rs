@@ -1,0 +1,114 @@
+//! Crash recovery, attempt caps, the separate worker process, and graceful shutdown.
+
+use std::time::Duration;
+
+use serde_json::json;
+
+use crate::jobs::read_sse;
+use crate::util::*;
+
+#[tokio::test]
+async fn sigkill_mid_job_then_restart_runs_it_to_the_end() {
+    let dir = TempDir::new("crash");
+    let mut p = Proc::serve(&dir.db(), &["--lease-secs", "1"]);
+    let (_, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 2.0}}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap().to_string();
+    let running = wait_state(&p, &id, &["running"], Duration::from_secs(10)).await;
+    assert_eq!(running["attempts"], 1);
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    p.kill(); // SIGKILL: no chance to clean up
+    let p = Proc::serve(&dir.db(), &["--lease-secs", "1"]);
+    let done = wait_state(&p, &id, &["succeeded", "failed"], Duration::from_secs(30)).await;
+    assert_eq!(done["state"], "succeeded", "{done}");
+    assert_eq!(done["attempts"], 2);
+    let (st, r) = get_json(&p, &format!("/api/v1/jobs/{id}/result")).await;
+    assert_eq!((st, r["spun_seconds"].as_f64()), (200, Some(2.0)));
+}
+
+#[tokio::test]
+async fn attempts_are_capped() {
+    let dir = TempDir::new("cap");
+    let args = ["--lease-secs", "0.6", "--max-attempts", "1"];
+    let mut p = Proc::serve(&dir.db(), &args);
+    let (_, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 30}}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap().to_string();
+    wait_state(&p, &id, &["running"], Duration::from_secs(10)).await;
+    p.kill();
+    let p = Proc::serve(&dir.db(), &args);
+    let j = wait_state(&p, &id, &["failed"], Duration::from_secs(20)).await;
+    assert!(
+        j["error"]
+            .as_str()
+            .unwrap()
+            .contains("gave up after 1 attempts"),
+        "{j}"
+    );
+}
+
+#[tokio::test]
+async fn a_separate_worker_process_runs_jobs_and_the_api_streams_them() {
+    let dir = TempDir::new("worker");
+    let api = Proc::serve(&dir.db(), &["--no-worker"]);
+    let (_, job) = post_json(
+        &api,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 0.8}}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap().to_string();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let (_, j) = get_json(&api, &format!("/api/v1/jobs/{id}")).await;
+    assert_eq!(j["state"], "queued", "the API process runs no jobs");
+    let db = dir.db();
+    let _worker = Proc::spawn(&["worker", "--db", db.to_str().unwrap()], &[]);
+    let events = read_sse(&api.url(&format!("/api/v1/jobs/{id}/events")), None).await;
+    assert_eq!(events.last().unwrap().2["state"], "succeeded");
+    assert!(
+        events.iter().filter(|e| e.1 == "progress").count() >= 2,
+        "{events:?}"
+    );
+}
+
+#[tokio::test]
+async fn sigint_with_open_streams_exits_promptly_and_requeues_running_jobs() {
+    let dir = TempDir::new("shutdown");
+    let mut p = Proc::serve(&dir.db(), &[]);
+    let (_, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 60}}),
+    )
+    .await;
+    let id = job["id"].as_str().unwrap().to_string();
+    wait_state(&p, &id, &["running"], Duration::from_secs(10)).await;
+    let url = p.url(&format!("/api/v1/jobs/{id}/events"));
+    let stream = tokio::spawn(async move { read_sse(&url, None).await });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let took = p.interrupt();
+    assert!(took < Duration::from_secs(3), "shutdown took {took:?}");
+    let events = tokio::time::timeout(Duration::from_secs(5), stream)
+        .await
+        .expect("the SSE stream ended")
+        .unwrap();
+    assert!(
+        events.iter().all(|e| e.1 == "progress"),
+        "no terminal event: the job was not finished"
+    );
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let (_, j) = get_json(&p, &format!("/api/v1/jobs/{id}")).await;
+    assert_eq!(
+        (j["state"].as_str(), j["attempts"].as_u64()),
+        (Some("queued"), Some(0)),
+        "{j}"
+    );
+}

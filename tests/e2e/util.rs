@@ -1,0 +1,203 @@
+//! The harness: the real `calib` binary on a free loopback port with a fresh database.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+pub const BIN: &str = env!("CARGO_BIN_EXE_calib");
+
+/// A fresh directory under the system temp dir, removed on drop.
+pub struct TempDir(pub PathBuf);
+
+impl TempDir {
+    pub fn new(tag: &str) -> TempDir {
+        static N: AtomicU64 = AtomicU64::new(0);
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos();
+        let p = std::env::temp_dir().join(format!(
+            "calib-e2e-{tag}-{}-{nanos}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::Relaxed)
+        ));
+        std::fs::create_dir_all(&p).unwrap();
+        TempDir(p)
+    }
+    pub fn db(&self) -> PathBuf {
+        self.0.join("calib.db")
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A running `calib serve` (or `calib worker`) process.
+pub struct Proc {
+    pub child: Child,
+    pub addr: Option<String>,
+    pub log: Arc<Mutex<String>>,
+}
+
+impl Proc {
+    /// Starts `calib serve --addr 127.0.0.1:0 --db <db> --no-demo <args>` and waits until it listens.
+    pub fn serve(db: &Path, args: &[&str]) -> Proc {
+        Self::serve_at("127.0.0.1:0", db, args)
+    }
+
+    pub fn serve_at(addr: &str, db: &Path, args: &[&str]) -> Proc {
+        let mut all = vec![
+            "serve",
+            "--addr",
+            addr,
+            "--db",
+            db.to_str().unwrap(),
+            "--no-demo",
+        ];
+        all.extend_from_slice(args);
+        let mut p = Self::spawn(&all, &[]);
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            if let Some(a) = p.log.lock().unwrap().split("addr=").nth(1) {
+                let a: String = a.chars().take_while(|c| !c.is_whitespace()).collect();
+                p.addr = Some(a.replace("0.0.0.0", "127.0.0.1"));
+                break;
+            }
+            if let Ok(Some(st)) = p.child.try_wait() {
+                panic!(
+                    "calib exited with {st} before listening:\n{}",
+                    p.log.lock().unwrap()
+                );
+            }
+            assert!(
+                Instant::now() < deadline,
+                "calib did not start:\n{}",
+                p.log.lock().unwrap()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        p
+    }
+
+    /// Starts `calib <args>` with extra environment, collecting its stderr log.
+    pub fn spawn(args: &[&str], env: &[(&str, &str)]) -> Proc {
+        let mut cmd = Command::new(BIN);
+        cmd.args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .env("RUST_LOG", "info");
+        for (k, v) in env {
+            cmd.env(k, v);
+        }
+        let mut child = cmd.spawn().expect("start calib");
+        let log = Arc::new(Mutex::new(String::new()));
+        let stderr = child.stderr.take().unwrap();
+        let sink = log.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let mut l = sink.lock().unwrap();
+                l.push_str(&line);
+                l.push('\n');
+            }
+        });
+        Proc {
+            child,
+            addr: None,
+            log,
+        }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("http://{}{path}", self.addr.as_ref().expect("serving"))
+    }
+
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Sends SIGINT and waits for the exit; returns how long it took.
+    pub fn interrupt(&mut self) -> Duration {
+        let t = Instant::now();
+        let _ = Command::new("kill")
+            .args(["-INT", &self.child.id().to_string()])
+            .status();
+        let deadline = t + Duration::from_secs(20);
+        while self.child.try_wait().unwrap().is_none() {
+            assert!(
+                Instant::now() < deadline,
+                "calib did not exit after SIGINT:\n{}",
+                self.log.lock().unwrap()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        t.elapsed()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+pub fn client() -> reqwest::Client {
+    reqwest::Client::builder()
+        .timeout(Duration::from_secs(60))
+        .build()
+        .unwrap()
+}
+
+/// POSTs a raw CSV; returns (status, body JSON).
+pub async fn upload(p: &Proc, query: &str, csv: &[u8]) -> (u16, Value) {
+    let r = client()
+        .post(p.url(&format!("/api/v1/datasets?{query}")))
+        .header("content-type", "text/csv")
+        .body(csv.to_vec())
+        .send()
+        .await
+        .unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+pub async fn post_json(p: &Proc, path: &str, body: &Value) -> (u16, Value) {
+    let r = client().post(p.url(path)).json(body).send().await.unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+pub async fn get_json(p: &Proc, path: &str) -> (u16, Value) {
+    let r = client().get(p.url(path)).send().await.unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+/// Polls a job until it is in one of `states`.
+pub async fn wait_state(p: &Proc, id: &str, states: &[&str], within: Duration) -> Value {
+    let deadline = Instant::now() + within;
+    loop {
+        let (_, j) = get_json(p, &format!("/api/v1/jobs/{id}")).await;
+        if states.contains(&j["state"].as_str().unwrap_or("")) {
+            return j;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "job {id} did not reach {states:?}: {j}"
+        );
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+}
+
+/// A small static table in the data format (n_e, m_f, one output).
+pub fn small_static_csv() -> Vec<u8> {
+    b"point_id,n_e,m_f,nox,pm\nP1,1000,0.0010,1.0e-5,0.5\nP2,2000,0.0020,3.0e-5,0.7\nP3,3000,0.0030,6.0e-5,1.1\n".to_vec()
+}
