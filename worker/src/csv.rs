@@ -426,7 +426,7 @@ mod tests {
 
     #[test]
     fn write_then_parse_round_trips_bits() {
-        let vals = vec![0.1, -0.0, 1e-300, 123456789.123456789, f64::MIN_POSITIVE, -2.5e17, 1.0 / 3.0];
+        let vals = vec![0.1, -0.0, 1e-300, 123_456_789.123_456_79, f64::MIN_POSITIVE, -2.5e17, 1.0 / 3.0];
         let mut t = Table::with_rows(vals.len());
         t.push("a", vals.clone());
         t.push("b,c", vals.iter().map(|v| v * 7.0).collect());

@@ -1,37 +1,583 @@
-//! `qss`: the extended quasi-static preprocessing (thesis 5.1-5.2).
-//! (Skeleton; the method lands in its own commit.)
+//! `qss`: the extended quasi-static preprocessing of a static dataset (thesis 5.1-5.2).
+//!
+//! Every row's operating point is scaled to mean piston speed c_m (5.1) and fuel mean
+//! effective pressure p_mf (5.2). The rows with `base_map = 1` span base maps over (c_m, p_mf)
+//! (piecewise linear on a Delaunay triangulation, [`BaseMap`]), one per candidate process
+//! variable u and per emission output. Each row then gets u's base-map value u_0 (5.7) and the
+//! correction factor gamma_u = u / u_0 (5.6), and the scaled outputs mu_y, mu_y0 and gamma_y
+//! (5.8), (5.9). The job writes these as a `derived` dataset for the `ivs` and `sr` jobs and
+//! returns the base maps ([`QssResult`]).
+
+mod base_map;
+mod operating_point;
+mod scaling;
+mod triangulation;
+
+use std::cmp::Ordering;
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput};
-use crate::progress::Ctx;
-use crate::spec::SpecError;
+pub use base_map::{BaseMap, BaseMapError, BaseMapMesh, merge_duplicates};
+pub use operating_point::{
+    angular_speed, fuel_mean_effective_pressure, mean_piston_speed, operating_point,
+};
+pub use scaling::{CRANK_ANGLE_POSITIONS, CRANK_ANGLE_SHIFT, Output, correction_factor, shift_of};
+pub use triangulation::{Location, Triangulation, TriangulationError};
 
+use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult, NewDataset};
+use crate::meta::DatasetKind;
+use crate::progress::Ctx;
+use crate::spec::{SpecError, in_range};
+use crate::table::{POINT_ID, Table};
+
+/// Columns that are never candidates, not even when named: the operating point (`n_e`, `m_f`:
+/// the base maps' own coordinates, so gamma would be 1 by construction), the bookkeeping
+/// columns (`base_map`, `point_id`) and the emission outputs (`nox`, `pm`), which are modelled,
+/// not inputs.
+pub const NEVER_CANDIDATES: &[&str] = &["n_e", "m_f", "base_map", POINT_ID, "nox", "pm"];
+
+/// Columns left out of the default candidate list but accepted when named: the time stamp `t`
+/// and the brake torque `t_e` (an outcome of the operating point (5.3), not a boundary
+/// condition of combustion, and zero at idle, where no ratio exists; thesis Table 5.1 omits it).
+pub const NOT_DEFAULT_CANDIDATES: &[&str] = &["t", "t_e"];
+
+/// A base value counts as zero when |u_0| is at most this fraction of the largest |value| at
+/// the base-map points (or when all of those are 0).
+const ZERO_BASE: f64 = 1e-9;
+
+/// Parameters of a `qss` job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct QssParams {
+    /// Emission outputs to scale: any of "nox", "pm". Default both.
     #[serde(default = "default_outputs")]
     pub outputs: Vec<String>,
+    /// Candidate process variables u. Default (`None`): every numeric column except
+    /// [`NEVER_CANDIDATES`] and [`NOT_DEFAULT_CANDIDATES`]; then a column whose base value
+    /// vanishes at some row is skipped (listed in [`QssResult::skipped`]) instead of refused.
     #[serde(default)]
     pub candidates: Option<Vec<String>>,
+    /// Points per axis of the regular grid on which the result evaluates each base map for
+    /// plotting, 2..=200. Default 30.
+    #[serde(default = "default_grid")]
+    pub grid: usize,
 }
 
 fn default_outputs() -> Vec<String> {
     vec!["nox".into(), "pm".into()]
 }
 
+fn default_grid() -> usize {
+    30
+}
+
+impl Default for QssParams {
+    fn default() -> Self {
+        QssParams {
+            outputs: default_outputs(),
+            candidates: None,
+            grid: default_grid(),
+        }
+    }
+}
+
 impl QssParams {
     pub fn validate(&self) -> Result<(), SpecError> {
-        Ok(())
+        for (i, o) in self.outputs.iter().enumerate() {
+            let field = format!("params.outputs[{i}]");
+            if Output::parse(o).is_none() {
+                return Err(SpecError::new(
+                    field,
+                    format!("unknown output `{o}`; the outputs are `nox` and `pm`"),
+                ));
+            }
+            if self.outputs[..i].contains(o) {
+                return Err(SpecError::new(
+                    field,
+                    format!("output `{o}` is listed twice"),
+                ));
+            }
+        }
+        for (i, c) in self.candidates.iter().flatten().enumerate() {
+            let field = format!("params.candidates[{i}]");
+            if c.trim().is_empty() {
+                return Err(SpecError::new(
+                    field,
+                    "a candidate column name must not be empty",
+                ));
+            }
+            if NEVER_CANDIDATES.contains(&c.as_str()) {
+                return Err(SpecError::new(
+                    field,
+                    format!(
+                        "`{c}` cannot be a candidate: the operating point, base_map, point_id and the outputs never are"
+                    ),
+                ));
+            }
+            if self.candidates.iter().flatten().take(i).any(|x| x == c) {
+                return Err(SpecError::new(
+                    field,
+                    format!("candidate `{c}` is listed twice"),
+                ));
+            }
+        }
+        in_range(self.grid, 2, 200, "params.grid")
     }
-    pub fn check_inputs(&self, _datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+
+    pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        let d = datasets
+            .first()
+            .ok_or_else(|| SpecError::new("datasets", "a qss job takes one dataset"))?;
+        self.check_dataset(
+            &d.id,
+            d.kind,
+            |c| d.columns.iter().any(|n| n == c),
+            d.meta.is_some(),
+        )
+    }
+
+    /// The checks that the dataset's kind, metadata and column names allow.
+    fn check_dataset(
+        &self,
+        id: &str,
+        kind: DatasetKind,
+        has: impl Fn(&str) -> bool,
+        has_meta: bool,
+    ) -> Result<(), SpecError> {
+        if kind != DatasetKind::Static {
+            return Err(SpecError::new(
+                "datasets[0]",
+                format!("qss takes a static dataset; {id} is {}", kind.as_str()),
+            ));
+        }
+        if !has_meta {
+            return Err(SpecError::new(
+                "datasets[0]",
+                format!(
+                    "dataset {id} has no engine metadata; qss needs its stroke, displacement and lower heating value"
+                ),
+            ));
+        }
+        for c in ["n_e", "m_f", "base_map"] {
+            if !has(c) {
+                return Err(SpecError::missing_column("datasets[0]", id, c));
+            }
+        }
+        for (i, o) in self.outputs.iter().enumerate() {
+            if !has(o) {
+                return Err(SpecError::missing_column(
+                    format!("params.outputs[{i}]"),
+                    id,
+                    o,
+                ));
+            }
+        }
+        for (i, c) in self.candidates.iter().flatten().enumerate() {
+            if !has(c) {
+                return Err(SpecError::missing_column(
+                    format!("params.candidates[{i}]"),
+                    id,
+                    c,
+                ));
+            }
+        }
         Ok(())
     }
 }
 
+/// The result of a `qss` job: the base maps (for a dashboard heat map and for rebuilding them
+/// with [`QssResult::base_map`]) and the range of every correction factor.
 #[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct QssResult {}
+pub struct QssResult {
+    /// Name of the derived dataset the job wrote.
+    pub dataset: String,
+    /// Rows of the input (and of the derived dataset).
+    pub rows: usize,
+    /// Rows with `base_map = 1`.
+    pub base_rows: usize,
+    /// The distinct base-map operating points (c_m [m/s], p_mf [Pa]); rows at the same point
+    /// are averaged into one.
+    pub points: Vec<[f64; 2]>,
+    /// The triangulation of `points`: index triples.
+    pub triangles: Vec<[usize; 3]>,
+    /// The candidate columns that got `u0_` and `gamma_` columns, in order.
+    pub candidates: Vec<String>,
+    /// Default candidates left out, and why.
+    pub skipped: Vec<SkippedColumn>,
+    /// Axes of the plotting grid over the points' bounding box.
+    pub grid: GridAxes,
+    /// One base map per candidate, then per output.
+    pub maps: Vec<MapSummary>,
+}
 
-pub fn run(_p: &QssParams, _input: &DatasetInput, _ctx: &Ctx) -> Result<JobOutput, JobError> {
-    Err(JobError::Failed("qss is not implemented yet".into()))
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SkippedColumn {
+    pub column: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GridAxes {
+    /// [m/s], ascending.
+    pub c_m: Vec<f64>,
+    /// [Pa], ascending.
+    pub p_mf: Vec<f64>,
+}
+
+/// One base map and the correction factors formed with it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MapSummary {
+    /// The source column: a candidate, or `nox` / `pm`.
+    pub column: String,
+    /// The derived column of its base value (`u0_<u>`, `mu_nox0`, `mu_pm0`).
+    pub base_column: String,
+    /// The derived column of its correction factor (`gamma_<u>`, `gamma_nox`, `gamma_pm`).
+    pub gamma_column: String,
+    /// Added to the source values first (+20 deg for crank-angle positions).
+    pub shift: f64,
+    /// The map's value at each of [`QssResult::points`]: the shifted candidate, or the scaled
+    /// output (mu_nox in kg/kg, mu_pm in FSN).
+    pub values: Vec<f64>,
+    pub gamma_min: f64,
+    pub gamma_max: f64,
+    /// The map on the grid, `grid[j][i]` at (c_m[i], p_mf[j]); `None` outside the points' hull.
+    pub grid: Vec<Vec<Option<f64>>>,
+}
+
+impl QssResult {
+    /// Rebuilds the base map of a source column (a candidate, `nox` or `pm`).
+    pub fn base_map(&self, column: &str) -> Option<Result<BaseMap, BaseMapError>> {
+        let m = self.maps.iter().find(|m| m.column == column)?;
+        Some(BaseMap::from_stored(
+            self.points.clone(),
+            &self.triangles,
+            m.values.clone(),
+        ))
+    }
+}
+
+/// `row 3` or `row 3 (point_id A7)`, 1-based as a spreadsheet shows data rows.
+fn row_name(table: &Table, r: usize) -> String {
+    match table.point_id(r) {
+        Some(id) => format!("row {} (point_id {id})", r + 1),
+        None => format!("row {}", r + 1),
+    }
+}
+
+fn data_error(message: String) -> JobError {
+    JobError::Invalid(SpecError::new("datasets[0]", message))
+}
+
+/// One map's source data: name, per-row values (shifted or scaled) and where to blame a zero.
+struct MapInput {
+    column: String,
+    base_column: String,
+    gamma_column: String,
+    shift: f64,
+    values: Vec<f64>,
+    /// The field of an explicit request (refuse a zero base value), or `None` (skip it).
+    field: Option<String>,
+    output: Option<Output>,
+}
+
+/// A computed map: base value and correction factor per row.
+struct MapOutput {
+    summary: MapSummary,
+    base: Vec<f64>,
+    gamma: Vec<f64>,
+}
+
+pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, JobError> {
+    let table = input.table.as_ref();
+    p.check_dataset(
+        &input.id,
+        input.kind,
+        |c| table.has(c),
+        input.meta.is_some(),
+    )?;
+    let meta = input.meta.as_ref().expect("checked above");
+    let column = |c: &str| table.column(c).expect("checked above");
+    let (n_e, m_f, base_flag) = (column("n_e"), column("m_f"), column("base_map"));
+    ctx.report_now(
+        0.0,
+        "operating points",
+        format!("{} rows", table.rows()),
+        &[],
+    );
+
+    if let Some(r) = n_e.iter().position(|&v| v <= 0.0) {
+        return Err(data_error(format!(
+            "{}: n_e = {}; the mean piston speed and p_mf (5.1), (5.2) need a positive engine speed",
+            row_name(table, r),
+            n_e[r]
+        )));
+    }
+    let points: Vec<[f64; 2]> = (0..table.rows())
+        .map(|r| operating_point(n_e[r], m_f[r], meta))
+        .collect();
+
+    // Base maps: the mesh over the distinct base-map points.
+    ctx.check()?;
+    ctx.report_now(0.05, "base maps", "triangulating the base-map points", &[]);
+    let base_rows: Vec<usize> = (0..table.rows()).filter(|&r| base_flag[r] == 1.0).collect();
+    if base_rows.is_empty() {
+        return Err(data_error(format!(
+            "dataset {} has no rows with base_map = 1 to build base maps from",
+            input.id
+        )));
+    }
+    let (distinct, groups) =
+        merge_duplicates(&base_rows.iter().map(|&r| points[r]).collect::<Vec<_>>());
+    let groups: Vec<Vec<usize>> = groups
+        .into_iter()
+        .map(|g| g.into_iter().map(|k| base_rows[k]).collect())
+        .collect();
+    if distinct.len() < 3 {
+        return Err(data_error(format!(
+            "the rows with base_map = 1 give {} distinct operating point(s) (c_m, p_mf); base maps need at least 3",
+            distinct.len()
+        )));
+    }
+    let mesh = Arc::new(BaseMapMesh::new(distinct).map_err(|e| match e {
+        TriangulationError::Collinear => data_error(
+            "the base-map operating points (c_m, p_mf) lie on one line; base maps need points that span an area".into(),
+        ),
+        other => data_error(format!("the base-map operating points cannot be triangulated: {other}")),
+    })?);
+    let locations: Vec<Location> = points.iter().map(|&[c, pm]| mesh.locate(c, pm)).collect();
+    let axes = grid_axes(&mesh, p.grid);
+    let grid_locations: Vec<Vec<Option<Location>>> = axes
+        .p_mf
+        .iter()
+        .map(|&pm| {
+            axes.c_m
+                .iter()
+                .map(|&c| mesh.covers(c, pm).then(|| mesh.locate(c, pm)))
+                .collect()
+        })
+        .collect();
+
+    // The maps: candidates, then outputs.
+    let explicit = p.candidates.is_some();
+    let candidate_names: Vec<String> = match &p.candidates {
+        Some(c) => c.clone(),
+        None => table
+            .names()
+            .iter()
+            .filter(|n| {
+                !NEVER_CANDIDATES.contains(&n.as_str())
+                    && !NOT_DEFAULT_CANDIDATES.contains(&n.as_str())
+            })
+            .cloned()
+            .collect(),
+    };
+    let mut inputs: Vec<MapInput> = candidate_names
+        .iter()
+        .enumerate()
+        .map(|(i, u)| {
+            let shift = shift_of(u);
+            MapInput {
+                column: u.clone(),
+                base_column: format!("u0_{u}"),
+                gamma_column: format!("gamma_{u}"),
+                shift,
+                values: column(u).iter().map(|v| v + shift).collect(),
+                field: explicit.then(|| format!("params.candidates[{i}]")),
+                output: None,
+            }
+        })
+        .collect();
+    for (i, o) in p.outputs.iter().enumerate() {
+        let out = Output::parse(o).expect("validated");
+        let measured = column(o);
+        if out == Output::Nox
+            && let Some(r) = m_f.iter().position(|&v| v <= 0.0)
+        {
+            return Err(JobError::Invalid(SpecError::new(
+                format!("params.outputs[{i}]"),
+                format!(
+                    "{}: m_f = {}; mu_nox = nox / m_f needs a positive fuel mass flow",
+                    row_name(table, r),
+                    m_f[r]
+                ),
+            )));
+        }
+        inputs.push(MapInput {
+            column: o.clone(),
+            base_column: format!("{}0", out.scaled_name()),
+            gamma_column: format!("gamma_{o}"),
+            shift: 0.0,
+            values: (0..table.rows())
+                .map(|r| out.scale(measured[r], m_f[r]))
+                .collect(),
+            field: Some(format!("params.outputs[{i}]")),
+            output: Some(out),
+        });
+    }
+
+    let mut maps: Vec<(MapInput, MapOutput)> = Vec::new();
+    let mut skipped = Vec::new();
+    let total = inputs.len().max(1) as f64;
+    for (k, m) in inputs.into_iter().enumerate() {
+        ctx.check()?;
+        ctx.report(
+            0.1 + 0.8 * k as f64 / total,
+            "correction factors",
+            || format!("column {}", m.column),
+            &[],
+        );
+        match compute_map(&m, &mesh, &groups, &locations, &grid_locations, table) {
+            Ok(out) => maps.push((m, out)),
+            Err(reason) => match &m.field {
+                Some(field) => {
+                    return Err(JobError::Invalid(SpecError::new(field.clone(), reason)));
+                }
+                None => skipped.push(SkippedColumn {
+                    column: m.column.clone(),
+                    reason,
+                }),
+            },
+        }
+    }
+
+    ctx.check()?;
+    ctx.report_now(0.95, "writing", "building the derived dataset", &[]);
+    let derived = derived_table(table, &points, &maps);
+    let name = format!("{} qss", input.name);
+    let result = QssResult {
+        dataset: name.clone(),
+        rows: table.rows(),
+        base_rows: base_rows.len(),
+        points: mesh.points().to_vec(),
+        triangles: mesh.triangles().to_vec(),
+        candidates: maps
+            .iter()
+            .filter(|(m, _)| m.output.is_none())
+            .map(|(m, _)| m.column.clone())
+            .collect(),
+        skipped,
+        grid: axes,
+        maps: maps.into_iter().map(|(_, o)| o.summary).collect(),
+    };
+    ctx.report_now(1.0, "done", format!("{} maps", result.maps.len()), &[]);
+    Ok(JobOutput {
+        result: JobResult::Qss(result),
+        datasets: vec![NewDataset {
+            name,
+            kind: DatasetKind::Derived,
+            meta: Some(meta.clone()),
+            table: derived,
+        }],
+    })
+}
+
+fn grid_axes(mesh: &BaseMapMesh, n: usize) -> GridAxes {
+    let (lo, hi) = mesh.bounds();
+    let axis = |k: usize| {
+        (0..n)
+            .map(|i| lo[k] + (hi[k] - lo[k]) * i as f64 / (n - 1) as f64)
+            .collect()
+    };
+    GridAxes {
+        c_m: axis(0),
+        p_mf: axis(1),
+    }
+}
+
+/// Base values (the mean over each point's rows, then interpolated (5.7)) and correction
+/// factors ((5.6), or (5.8)/(5.9) for outputs) of one map; `Err` names the row where the base
+/// value vanishes.
+fn compute_map(
+    m: &MapInput,
+    mesh: &Arc<BaseMapMesh>,
+    groups: &[Vec<usize>],
+    locations: &[Location],
+    grid: &[Vec<Option<Location>>],
+    table: &Table,
+) -> Result<MapOutput, String> {
+    let at_points: Vec<f64> = groups
+        .iter()
+        .map(|g| g.iter().map(|&r| m.values[r]).sum::<f64>() / g.len() as f64)
+        .collect();
+    let map = BaseMap::new(mesh.clone(), at_points).expect("one value per point");
+    let denominator = |v: f64| m.output.map_or(v, |o| o.denominator(v));
+    let scale = map
+        .values()
+        .iter()
+        .map(|&v| denominator(v).abs())
+        .fold(0.0, f64::max);
+    let base: Vec<f64> = locations.iter().map(|l| l.apply(map.values())).collect();
+    // A NaN base value is not greater than anything, so it counts as vanishing too.
+    let vanishes =
+        |b: f64| denominator(b).abs().partial_cmp(&(ZERO_BASE * scale)) != Some(Ordering::Greater);
+    if let Some(r) = base.iter().position(|&b| vanishes(b)) {
+        let what = if m.shift != 0.0 {
+            format!(" (shifted by +{} deg)", m.shift)
+        } else {
+            String::new()
+        };
+        return Err(format!(
+            "column `{}`{what}: its base-map value at {} is {}, so the correction factor {} has no finite value",
+            m.column,
+            row_name(table, r),
+            base[r],
+            m.gamma_column
+        ));
+    }
+    let gamma: Vec<f64> = (0..base.len())
+        .map(|r| match m.output {
+            Some(o) => o.correction(m.values[r], base[r]),
+            None => correction_factor(m.values[r], base[r]),
+        })
+        .collect();
+    let summary = MapSummary {
+        column: m.column.clone(),
+        base_column: m.base_column.clone(),
+        gamma_column: m.gamma_column.clone(),
+        shift: m.shift,
+        gamma_min: gamma.iter().copied().fold(f64::INFINITY, f64::min),
+        gamma_max: gamma.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        grid: grid
+            .iter()
+            .map(|row| {
+                row.iter()
+                    .map(|l| l.map(|l| l.apply(map.values())))
+                    .collect()
+            })
+            .collect(),
+        values: map.values().to_vec(),
+    };
+    Ok(MapOutput {
+        summary,
+        base,
+        gamma,
+    })
+}
+
+/// The derived dataset (data-format.md, "Columns of a derived dataset"): `point_id` (when the
+/// source had one), `c_m` [m/s], `p_mf` [Pa], `u0_<u>` and `gamma_<u>` per candidate, then per
+/// output `mu_<y>`, `mu_<y>0`, `gamma_<y>`; then the source's `n_e`, `m_f` and `base_map`, so
+/// that later jobs can tell base-map rows and recompute the operating point.
+fn derived_table(source: &Table, points: &[[f64; 2]], maps: &[(MapInput, MapOutput)]) -> Table {
+    let mut t = Table::with_rows(source.rows());
+    if let Some(ids) = source.column(POINT_ID) {
+        t.push(POINT_ID, ids.to_vec());
+    }
+    if let Some(labels) = source.labels() {
+        t.set_labels(labels.to_vec());
+    }
+    t.push("c_m", points.iter().map(|p| p[0]).collect());
+    t.push("p_mf", points.iter().map(|p| p[1]).collect());
+    for (m, out) in maps {
+        if let Some(o) = m.output {
+            t.push(o.scaled_name(), m.values.clone());
+        }
+        t.push(m.base_column.clone(), out.base.clone());
+        t.push(m.gamma_column.clone(), out.gamma.clone());
+    }
+    for c in ["n_e", "m_f", "base_map"] {
+        t.push(c, source.column(c).expect("checked").to_vec());
+    }
+    t
 }
