@@ -74,8 +74,8 @@ fn ok(p: &QssParams, i: &DatasetInput) -> (QssResult, Table) {
     assert_eq!(out.datasets.len(), 1);
     let d = out.datasets.pop().unwrap();
     assert_eq!(d.kind, DatasetKind::Derived);
-    assert_eq!(d.name, "bench qss");
-    assert_eq!(d.meta, Some(engine()));
+    assert_eq!(d.name, format!("{} qss", i.name));
+    assert_eq!(d.meta, i.meta);
     match out.result {
         JobResult::Qss(r) => (r, d.table),
         #[allow(unreachable_patterns)]
@@ -619,4 +619,145 @@ fn validate_refuses_bad_parameters() {
         }),
         "params.grid"
     );
+}
+
+/// The VW 1.9 l TDI hot map (ORNL, shared/data/real): base maps from a coarse sub-grid (every
+/// 200 rpm and 10 ft lbf) must predict the held-out points of the fine grid: gamma close to 1,
+/// and closer than the nearest base point's value would be (linear beats constant).
+#[test]
+fn base_maps_of_a_real_engine_map_predict_held_out_points() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/real/diesel_vw19tdi_engine_map_ornl/vw19tdi_hot_map_long.csv"
+    );
+    let Ok(bytes) = std::fs::read(path) else {
+        panic!("shared data missing at {path}");
+    };
+    let raw = csv::parse(&bytes, DatasetKind::Table).unwrap();
+    let keep: Vec<bool> = raw
+        .column("within_max_torque")
+        .unwrap()
+        .iter()
+        .map(|&w| w == 1.0)
+        .collect();
+    let raw = raw.filter_rows(&keep);
+    let speed = raw.column("speed_rpm").unwrap();
+    let torque = raw.column("torque_ftlbf").unwrap();
+    let base: Vec<f64> = speed
+        .iter()
+        .zip(torque)
+        .map(|(&n, &t)| {
+            if n % 200.0 == 0.0 && t % 10.0 == 0.0 {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let t = Table::from_columns(vec![
+        ("n_e".into(), speed.to_vec()),
+        (
+            "m_f".into(),
+            raw.column("fuel_g_per_s")
+                .unwrap()
+                .iter()
+                .map(|v| v * 1e-3)
+                .collect(),
+        ),
+        ("base_map".into(), base.clone()),
+        (
+            "temp_3".into(),
+            raw.column("exhaust_temp_degC")
+                .unwrap()
+                .iter()
+                .map(|v| v + 273.15)
+                .collect(),
+        ),
+        (
+            "nox".into(),
+            raw.column("NOx_g_per_s")
+                .unwrap()
+                .iter()
+                .map(|v| v * 1e-3)
+                .collect(),
+        ),
+    ]);
+    // VW 1.9 TDI (ALH): 4 cylinders, 79.5 x 95.5 mm, 1.896 l, r_c 19.5.
+    let meta = EngineMeta {
+        name: "VW 1.9 TDI".into(),
+        displacement: 1.896e-3,
+        stroke: 0.0955,
+        cylinders: 4,
+        compression_ratio: 19.5,
+        lower_heating_value: 42.8e6,
+        stoich_afr: 14.5,
+    };
+    let i = DatasetInput {
+        id: "vw".into(),
+        name: "vw".into(),
+        kind: DatasetKind::Static,
+        meta: Some(meta),
+        table: Arc::new(t),
+    };
+    let p = QssParams {
+        outputs: vec!["nox".into()],
+        candidates: Some(vec!["temp_3".into()]),
+        grid: 30,
+    };
+    let (r, d) = ok(&p, &i);
+    let held_out: Vec<usize> = (0..d.rows()).filter(|&k| base[k] == 0.0).collect();
+    assert!(
+        r.points.len() > 150 && held_out.len() > 600,
+        "{} base points, {} held out",
+        r.points.len(),
+        held_out.len()
+    );
+
+    // The nearest base point's value, in the same normalised coordinates.
+    let (c_m, p_mf) = (d.column("c_m").unwrap(), d.column("p_mf").unwrap());
+    let (lo, hi) = (
+        [r.grid.c_m[0], r.grid.p_mf[0]],
+        [*r.grid.c_m.last().unwrap(), *r.grid.p_mf.last().unwrap()],
+    );
+    let unit = |c: f64, p: f64| [(c - lo[0]) / (hi[0] - lo[0]), (p - lo[1]) / (hi[1] - lo[1])];
+    let nearest = |k: usize| {
+        let q = unit(c_m[k], p_mf[k]);
+        (0..r.points.len())
+            .min_by(|&a, &b| {
+                let d = |j: usize| {
+                    let u = unit(r.points[j][0], r.points[j][1]);
+                    (u[0] - q[0]).powi(2) + (u[1] - q[1]).powi(2)
+                };
+                d(a).total_cmp(&d(b))
+            })
+            .unwrap()
+    };
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for (column, gamma, values, tol) in [
+        ("temp_3", "gamma_temp_3", "temp_3", 0.02),
+        ("nox", "gamma_nox", "mu_nox", 0.05),
+    ] {
+        let map = &r.maps.iter().find(|m| m.column == column).unwrap().values;
+        let actual: Vec<f64> = if column == "nox" {
+            d.column("mu_nox").unwrap().to_vec()
+        } else {
+            i.table.column(values).unwrap().to_vec()
+        };
+        let g = d.column(gamma).unwrap();
+        let linear = median(held_out.iter().map(|&k| (g[k] - 1.0).abs()).collect());
+        let constant = median(
+            held_out
+                .iter()
+                .map(|&k| (actual[k] / map[nearest(k)] - 1.0).abs())
+                .collect(),
+        );
+        assert!(linear < tol, "{column}: median |gamma - 1| = {linear}");
+        assert!(
+            linear < 0.3 * constant,
+            "{column}: linear {linear} vs nearest point {constant}"
+        );
+    }
 }

@@ -480,6 +480,33 @@ mod tests {
     }
 
     #[test]
+    fn random_lattice_subsets_full_of_collinear_and_cocircular_points_are_covered() {
+        for seed in 0..300 {
+            let mut rng = Rng::new(seed);
+            let mut pts: Vec<[f64; 2]> = (0..7)
+                .flat_map(|i| (0..7).map(move |j| [i as f64 / 6.0, j as f64 / 6.0]))
+                .filter(|_| rng.uniform() < 0.4)
+                .collect();
+            rng.shuffle(&mut pts);
+            match Triangulation::delaunay(&pts) {
+                Ok(t) => {
+                    assert!((area(&t) - hull_area(&pts)).abs() < 1e-12, "seed {seed}");
+                    for tr in t.triangles() {
+                        assert!(
+                            orient(pts[tr[0]], pts[tr[1]], pts[tr[2]]) > 1e-9,
+                            "seed {seed}: no sliver"
+                        );
+                    }
+                }
+                Err(e) => assert!(
+                    pts.len() < 3 || e == TriangulationError::Collinear,
+                    "seed {seed}: {e}"
+                ),
+            }
+        }
+    }
+
+    #[test]
     fn refuses_too_few_collinear_and_coincident_points() {
         assert_eq!(
             Triangulation::delaunay(&[[0.0, 0.0], [1.0, 1.0]]),
