@@ -127,6 +127,9 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             if let Some(c) = q.candidates {
                 p["candidates"] = json!(c.values);
             }
+            if let Some(g) = q.grid {
+                p["grid"] = json!(g);
+            }
             ("qss", p)
         }
         None => {

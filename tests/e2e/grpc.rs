@@ -93,13 +93,23 @@ async fn upload_submit_watch_result_health_reflection() {
         .unwrap_err();
     assert_eq!(e.code(), tonic::Code::InvalidArgument);
 
+    let qss_meta = pb::UploadMeta {
+        name: "q".into(),
+        ..meta.clone()
+    };
+    let qds = c
+        .upload_dataset(upload_stream(qss_meta, qss_static_csv(), 64))
+        .await
+        .unwrap()
+        .into_inner();
     let job = c
         .submit_job(pb::JobSpec {
-            datasets: vec![ds.id.clone()],
+            datasets: vec![qds.id.clone()],
             seed: Some(3),
             params: Some(pb::job_spec::Params::Qss(pb::QssParams {
                 outputs: vec!["nox".into()],
                 candidates: None,
+                grid: Some(5),
             })),
         })
         .await

@@ -6,12 +6,7 @@ use serde_json::{Value, json};
 use crate::util::*;
 
 async fn dataset(p: &Proc) -> String {
-    let (_, ds) = upload(
-        p,
-        "name=s&kind=static&engine=light_duty",
-        &small_static_csv(),
-    )
-    .await;
+    let (_, ds) = upload(p, "name=s&kind=static&engine=light_duty", &qss_static_csv()).await;
     ds["id"].as_str().unwrap().to_string()
 }
 
@@ -291,4 +286,72 @@ async fn openapi_lists_every_route() {
         .await
         .unwrap();
     assert!(page.contains("<title>calib"));
+}
+
+#[tokio::test]
+async fn qss_job_produces_a_derived_dataset_and_base_maps() {
+    let dir = TempDir::new("qss");
+    let p = Proc::serve(&dir.db(), &[]);
+    let (_, ds) = upload(
+        &p,
+        "name=static&kind=static&engine=light_duty",
+        &qss_static_csv(),
+    )
+    .await;
+    let id = ds["id"].as_str().unwrap();
+    // A candidate the dataset lacks: 422 naming the column.
+    let (st, e) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "qss", "datasets": [id], "params": {"candidates": ["p_3"]}}),
+    )
+    .await;
+    assert_eq!(
+        (st, e["error"]["details"]["column"].as_str()),
+        (422, Some("p_3")),
+        "{e}"
+    );
+    assert_eq!(e["error"]["details"]["field"], "params.candidates[0]");
+
+    let (st, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "qss", "datasets": [id], "params": {"candidates": ["p_2", "u_soi"]}}),
+    )
+    .await;
+    assert_eq!(st, 202, "{job}");
+    let jid = job["id"].as_str().unwrap();
+    let j = wait_state(&p, jid, &["succeeded", "failed"], Duration::from_secs(30)).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let (_, r) = get_json(&p, &format!("/api/v1/jobs/{jid}/result")).await;
+    assert_eq!(r["base_rows"], 16);
+    let derived = r["produced_datasets"][0]["id"].as_str().unwrap();
+    let csv = client()
+        .get(p.url(&format!("/api/v1/datasets/{derived}/csv")))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no {name} in {header:?}"))
+    };
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let v1 = rows.iter().find(|r| r[col("point_id")] == "V1").unwrap();
+    let v2 = rows.iter().find(|r| r[col("point_id")] == "V2").unwrap();
+    let num = |r: &Vec<&str>, c: &str| r[col(c)].parse::<f64>().unwrap();
+    // V1 sits on a base-map point: u0 is that point's value, so gamma_p2 = 1.2 and gamma_nox = 0.8.
+    assert!((num(v1, "gamma_p_2") - 1.2).abs() < 1e-12);
+    assert!((num(v1, "gamma_nox") - 0.8).abs() < 1e-12);
+    // SOI shifted by +20 deg before the ratio: (2 + 20) / (-2 + 20).
+    assert!((num(v2, "gamma_u_soi") - 22.0 / 18.0).abs() < 1e-12);
+    assert!((num(v2, "gamma_nox") - 0.5).abs() < 1e-12);
+    // (5.9): gamma_pm = (0.9 + 1) / (pm_0 + 1), pm_0 = 0.5 + 100 * 1.5e-3.
+    assert!((num(v2, "gamma_pm") - 1.9 / 1.65).abs() < 1e-12);
 }

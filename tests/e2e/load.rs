@@ -16,11 +16,12 @@ async fn two_hundred_concurrent_uploads_and_submissions_all_answered_no_5xx() {
     for i in 0..200 {
         let (c, base) = (c.clone(), base.clone());
         tasks.push(tokio::spawn(async move {
-            let csv = format!(
-                "n_e,m_f,nox\n{},0.001,1e-5\n2000,0.002,{}\n",
-                1000 + i,
-                i as f64 * 1e-6
-            );
+            let mut csv = String::from_utf8(qss_static_csv()).unwrap();
+            csv.push_str(&format!(
+                "L{i},2000,1.5e-3,0,{},-2,1e-5,{}\n",
+                1.2e5 + i as f64,
+                0.5 + i as f64 / 100.0
+            ));
             let r = c
                 .post(format!(
                     "{base}/api/v1/datasets?name=l{i}&kind=static&engine=light_duty"
@@ -55,6 +56,8 @@ async fn two_hundred_concurrent_uploads_and_submissions_all_answered_no_5xx() {
         }
     }
     assert_eq!(datasets.len(), 200);
+    assert_eq!(jobs.len(), 200, "every submission was accepted");
+    assert_eq!(jobs.len(), 200, "every submission was accepted");
     let (_, l) = get_json(&p, "/api/v1/datasets").await;
     let stored: HashSet<String> = l["datasets"]
         .as_array()

@@ -201,3 +201,33 @@ pub async fn wait_state(p: &Proc, id: &str, states: &[&str], within: Duration) -
 pub fn small_static_csv() -> Vec<u8> {
     b"point_id,n_e,m_f,nox,pm\nP1,1000,0.0010,1.0e-5,0.5\nP2,2000,0.0020,3.0e-5,0.7\nP3,3000,0.0030,6.0e-5,1.1\n".to_vec()
 }
+
+/// A static engine table with a 4 x 4 base map over speed and fuel plus actuator variations:
+/// `p_2` and `nox` follow known functions so derived values can be checked.
+pub fn qss_static_csv() -> Vec<u8> {
+    let mut s = String::from("point_id,n_e,m_f,base_map,p_2,u_soi,nox,pm\n");
+    let mut k = 0;
+    for n in [1000.0, 2000.0, 3000.0, 4000.0] {
+        for mf in [0.5e-3, 1.5e-3, 2.5e-3, 3.5e-3] {
+            k += 1;
+            let p2 = 1.0e5 + 2.0e7 * mf + 10.0 * n;
+            s.push_str(&format!(
+                "B{k},{n},{mf},1,{p2},-2,{},{}\n",
+                0.01 * mf,
+                0.5 + 100.0 * mf
+            ));
+        }
+    }
+    // Variations at 2000 rpm / 1.5 g/s: boost +20 %, and SOI retarded by 4 deg.
+    let p2 = 1.0e5 + 2.0e7 * 1.5e-3 + 20000.0;
+    s.push_str(&format!(
+        "V1,2000,1.5e-3,0,{},-2,{},0.9\n",
+        p2 * 1.2,
+        0.01 * 1.5e-3 * 0.8
+    ));
+    s.push_str(&format!(
+        "V2,2000,1.5e-3,0,{p2},2,{},0.9\n",
+        0.01 * 1.5e-3 * 0.5
+    ));
+    s.into_bytes()
+}
