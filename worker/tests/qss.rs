@@ -736,16 +736,14 @@ fn base_maps_of_a_real_engine_map_predict_held_out_points() {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    for (column, gamma, values, tol) in [
-        ("temp_3", "gamma_temp_3", "temp_3", 0.02),
-        ("nox", "gamma_nox", "mu_nox", 0.05),
+    // The measured values the maps hold: temp_3 as is, NOx scaled to mu_nox.
+    let temp_3 = i.table.column("temp_3").unwrap();
+    let mu_nox = d.column("mu_nox").unwrap();
+    for (column, gamma, actual, tol) in [
+        ("temp_3", "gamma_temp_3", temp_3, 0.005),
+        ("nox", "gamma_nox", mu_nox, 0.02),
     ] {
         let map = &r.maps.iter().find(|m| m.column == column).unwrap().values;
-        let actual: Vec<f64> = if column == "nox" {
-            d.column("mu_nox").unwrap().to_vec()
-        } else {
-            i.table.column(values).unwrap().to_vec()
-        };
         let g = d.column(gamma).unwrap();
         let linear = median(held_out.iter().map(|&k| (g[k] - 1.0).abs()).collect());
         let constant = median(

@@ -94,11 +94,10 @@ impl BaseMapMesh {
         self.triangulation.locate(self.norm.apply([c_m, p_mf]))
     }
 
-    /// Whether an operating point lies inside the triangulated region.
-    pub fn covers(&self, c_m: f64, p_mf: f64) -> bool {
+    /// The weights at an operating point inside the triangulated region, `None` outside.
+    pub fn locate_inside(&self, c_m: f64, p_mf: f64) -> Option<Location> {
         self.triangulation
             .locate_inside(self.norm.apply([c_m, p_mf]))
-            .is_some()
     }
 
     /// The bounding box of the base-map points: ([c_m lo, p_mf lo], [c_m hi, p_mf hi]).
@@ -233,7 +232,7 @@ mod tests {
         // Unnormalised, p_mf would dominate every distance; normalised, the nearest boundary
         // point of (12 m/s, 1.0 MPa) is on the edge c_m = 10 at p_mf = 1.0 MPa.
         let map = BaseMap::new(mesh(), vec![1.0, 2.0, 4.0, 8.0]).unwrap();
-        assert!(!map.mesh().covers(12.0, 1.0e6));
+        assert!(map.mesh().locate_inside(12.0, 1.0e6).is_none());
         assert!((map.eval(12.0, 1.0e6) - 3.0).abs() < 1e-12);
     }
 

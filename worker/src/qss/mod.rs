@@ -288,6 +288,16 @@ struct MapOutput {
     gamma: Vec<f64>,
 }
 
+/// Runs the preprocessing on one static dataset with engine metadata.
+///
+/// Refused (`JobError::Invalid`, field `datasets[0]` unless stated): a dataset that is not
+/// `static`, has no metadata, or lacks `n_e`, `m_f` or `base_map` (the base maps need the
+/// flag: without it no row can be told to be a base-map point, so the job refuses rather than
+/// guess); a missing output or candidate (`params.outputs[i]`, `params.candidates[i]`); a row
+/// with n_e <= 0; a row with m_f <= 0 when NOx is an output (`params.outputs[i]`); no
+/// `base_map = 1` rows, fewer than 3 distinct base-map points, or collinear ones; a base
+/// value that vanishes at some row for an output or a named candidate (the field of that
+/// entry; the message names the column and the row with its point_id).
 pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, JobError> {
     let table = input.table.as_ref();
     p.check_dataset(
@@ -353,7 +363,7 @@ pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, 
         .map(|&pm| {
             axes.c_m
                 .iter()
-                .map(|&c| mesh.covers(c, pm).then(|| mesh.locate(c, pm)))
+                .map(|&c| mesh.locate_inside(c, pm))
                 .collect()
         })
         .collect();
