@@ -3,7 +3,9 @@
 use std::sync::Arc;
 
 use calib_worker::csv;
-use calib_worker::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
+use calib_worker::job::{
+    self, DatasetInfo, DatasetInput, JobError, JobKind, JobOutput, JobParams, JobResult, JobSpec,
+};
 use calib_worker::meta::{DatasetKind, EngineMeta};
 use calib_worker::progress::{CancelFlag, Ctx, Recorder, Silent};
 use calib_worker::qss::{self, QssParams, QssResult};
@@ -758,4 +760,65 @@ fn base_maps_of_a_real_engine_map_predict_held_out_points() {
             "{column}: linear {linear} vs nearest point {constant}"
         );
     }
+}
+
+#[test]
+fn params_deserialize_with_defaults_and_refuse_unknown_fields() {
+    let p: QssParams = serde_json::from_str("{}").unwrap();
+    assert_eq!(p, QssParams::default());
+    assert_eq!(
+        (p.outputs, p.candidates, p.grid),
+        (vec!["nox".to_string(), "pm".to_string()], None, 30)
+    );
+    let p: QssParams =
+        serde_json::from_str(r#"{"outputs": ["pm"], "candidates": ["p_2", "u_soi"]}"#).unwrap();
+    assert_eq!(
+        p,
+        QssParams {
+            outputs: vec!["pm".into()],
+            ..explicit(&["p_2", "u_soi"])
+        }
+    );
+    let e = serde_json::from_str::<QssParams>(r#"{"output": ["pm"]}"#).unwrap_err();
+    assert!(e.to_string().contains("unknown field `output`"), "{e}");
+    // Through the job registry, as the server parses a spec.
+    let params = serde_json::json!({"candidates": ["p_2"], "grid": 10});
+    let spec = JobSpec {
+        kind: JobKind::Qss,
+        datasets: vec!["ds1".into()],
+        params: JobParams::deserialize_for(JobKind::Qss, params).unwrap(),
+        seed: 0,
+    };
+    assert_eq!(spec.validate(), Ok(()));
+    let out = job::run(
+        &spec,
+        &[input(table())],
+        &Ctx::new(&Silent, CancelFlag::new()),
+    )
+    .unwrap();
+    assert!(
+        matches!(out.result, JobResult::Qss(ref r) if r.grid.c_m.len() == 10 && r.candidates == ["p_2"])
+    );
+}
+
+#[test]
+fn the_result_serialises_with_null_outside_the_hull() {
+    let (r, _) = ok(
+        &QssParams {
+            grid: 3,
+            ..explicit(&["p_2"])
+        },
+        &input(table()),
+    );
+    let v = serde_json::to_value(&r).unwrap();
+    assert_eq!(v["points"][1], serde_json::json!([3.0, 2.4e6]));
+    assert_eq!(v["triangles"].as_array().unwrap().len(), 1);
+    let p2 = &v["maps"][0];
+    assert_eq!(
+        (p2["column"].as_str(), p2["base_column"].as_str()),
+        (Some("p_2"), Some("u0_p_2"))
+    );
+    assert!(p2["grid"][2][2].is_null());
+    assert_eq!(p2["grid"][0][0], serde_json::json!(1.0e5));
+    assert_eq!(v["skipped"], serde_json::json!([]));
 }
