@@ -26,7 +26,7 @@ pub use scaling::{CRANK_ANGLE_POSITIONS, CRANK_ANGLE_SHIFT, Output, correction_f
 pub use triangulation::{Location, Triangulation, TriangulationError};
 
 use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult, NewDataset};
-use crate::meta::DatasetKind;
+use crate::meta::{DatasetKind, EngineMeta};
 use crate::progress::Ctx;
 use crate::spec::{SpecError, in_range};
 use crate::table::{POINT_ID, Table};
@@ -307,127 +307,36 @@ pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, 
         input.meta.is_some(),
     )?;
     let meta = input.meta.as_ref().expect("checked above");
-    let column = |c: &str| table.column(c).expect("checked above");
-    let (n_e, m_f, base_flag) = (column("n_e"), column("m_f"), column("base_map"));
     ctx.report_now(
         0.0,
         "operating points",
         format!("{} rows", table.rows()),
         &[],
     );
+    let points = operating_points(table, meta)?;
 
-    if let Some(r) = n_e.iter().position(|&v| v <= 0.0) {
-        return Err(data_error(format!(
-            "{}: n_e = {}; the mean piston speed and p_mf (5.1), (5.2) need a positive engine speed",
-            row_name(table, r),
-            n_e[r]
-        )));
-    }
-    let points: Vec<[f64; 2]> = (0..table.rows())
-        .map(|r| operating_point(n_e[r], m_f[r], meta))
-        .collect();
-
-    // Base maps: the mesh over the distinct base-map points.
     ctx.check()?;
     ctx.report_now(0.05, "base maps", "triangulating the base-map points", &[]);
-    let base_rows: Vec<usize> = (0..table.rows()).filter(|&r| base_flag[r] == 1.0).collect();
-    if base_rows.is_empty() {
-        return Err(data_error(format!(
-            "dataset {} has no rows with base_map = 1 to build base maps from",
-            input.id
-        )));
-    }
-    let (distinct, groups) =
-        merge_duplicates(&base_rows.iter().map(|&r| points[r]).collect::<Vec<_>>());
-    let groups: Vec<Vec<usize>> = groups
-        .into_iter()
-        .map(|g| g.into_iter().map(|k| base_rows[k]).collect())
+    let base = BaseRows::of(table, &points, &input.id)?;
+    let locations: Vec<Location> = points
+        .iter()
+        .map(|&[c, pm]| base.mesh.locate(c, pm))
         .collect();
-    if distinct.len() < 3 {
-        return Err(data_error(format!(
-            "the rows with base_map = 1 give {} distinct operating point(s) (c_m, p_mf); base maps need at least 3",
-            distinct.len()
-        )));
-    }
-    let mesh = Arc::new(BaseMapMesh::new(distinct).map_err(|e| match e {
-        TriangulationError::Collinear => data_error(
-            "the base-map operating points (c_m, p_mf) lie on one line; base maps need points that span an area".into(),
-        ),
-        other => data_error(format!("the base-map operating points cannot be triangulated: {other}")),
-    })?);
-    let locations: Vec<Location> = points.iter().map(|&[c, pm]| mesh.locate(c, pm)).collect();
-    let axes = grid_axes(&mesh, p.grid);
+    let axes = grid_axes(&base.mesh, p.grid);
     let grid_locations: Vec<Vec<Option<Location>>> = axes
         .p_mf
         .iter()
         .map(|&pm| {
             axes.c_m
                 .iter()
-                .map(|&c| mesh.locate_inside(c, pm))
+                .map(|&c| base.mesh.locate_inside(c, pm))
                 .collect()
         })
         .collect();
 
-    // The maps: candidates, then outputs.
-    let explicit = p.candidates.is_some();
-    let candidate_names: Vec<String> = match &p.candidates {
-        Some(c) => c.clone(),
-        None => table
-            .names()
-            .iter()
-            .filter(|n| {
-                !NEVER_CANDIDATES.contains(&n.as_str())
-                    && !NOT_DEFAULT_CANDIDATES.contains(&n.as_str())
-            })
-            .cloned()
-            .collect(),
-    };
-    let mut inputs: Vec<MapInput> = candidate_names
-        .iter()
-        .enumerate()
-        .map(|(i, u)| {
-            let shift = shift_of(u);
-            MapInput {
-                column: u.clone(),
-                base_column: format!("u0_{u}"),
-                gamma_column: format!("gamma_{u}"),
-                shift,
-                values: column(u).iter().map(|v| v + shift).collect(),
-                field: explicit.then(|| format!("params.candidates[{i}]")),
-                output: None,
-            }
-        })
-        .collect();
-    for (i, o) in p.outputs.iter().enumerate() {
-        let out = Output::parse(o).expect("validated");
-        let measured = column(o);
-        if out == Output::Nox
-            && let Some(r) = m_f.iter().position(|&v| v <= 0.0)
-        {
-            return Err(JobError::Invalid(SpecError::new(
-                format!("params.outputs[{i}]"),
-                format!(
-                    "{}: m_f = {}; mu_nox = nox / m_f needs a positive fuel mass flow",
-                    row_name(table, r),
-                    m_f[r]
-                ),
-            )));
-        }
-        inputs.push(MapInput {
-            column: o.clone(),
-            base_column: format!("{}0", out.scaled_name()),
-            gamma_column: format!("gamma_{o}"),
-            shift: 0.0,
-            values: (0..table.rows())
-                .map(|r| out.scale(measured[r], m_f[r]))
-                .collect(),
-            field: Some(format!("params.outputs[{i}]")),
-            output: Some(out),
-        });
-    }
-
     let mut maps: Vec<(MapInput, MapOutput)> = Vec::new();
     let mut skipped = Vec::new();
+    let inputs = map_inputs(p, table)?;
     let total = inputs.len().max(1) as f64;
     for (k, m) in inputs.into_iter().enumerate() {
         ctx.check()?;
@@ -437,7 +346,7 @@ pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, 
             || format!("column {}", m.column),
             &[],
         );
-        match compute_map(&m, &mesh, &groups, &locations, &grid_locations, table) {
+        match compute_map(&m, &base, &locations, &grid_locations, table) {
             Ok(out) => maps.push((m, out)),
             Err(reason) => match &m.field {
                 Some(field) => {
@@ -458,9 +367,9 @@ pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, 
     let result = QssResult {
         dataset: name.clone(),
         rows: table.rows(),
-        base_rows: base_rows.len(),
-        points: mesh.points().to_vec(),
-        triangles: mesh.triangles().to_vec(),
+        base_rows: base.rows,
+        points: base.mesh.points().to_vec(),
+        triangles: base.mesh.triangles().to_vec(),
         candidates: maps
             .iter()
             .filter(|(m, _)| m.output.is_none())
@@ -482,6 +391,133 @@ pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, 
     })
 }
 
+/// (c_m [m/s], p_mf [Pa]) of every row (5.1), (5.2); refuses a row with n_e <= 0.
+fn operating_points(table: &Table, meta: &EngineMeta) -> Result<Vec<[f64; 2]>, JobError> {
+    let (n_e, m_f) = (
+        table.column("n_e").expect("checked"),
+        table.column("m_f").expect("checked"),
+    );
+    if let Some(r) = n_e.iter().position(|&v| v <= 0.0) {
+        return Err(data_error(format!(
+            "{}: n_e = {}; the mean piston speed and p_mf (5.1), (5.2) need a positive engine speed",
+            row_name(table, r),
+            n_e[r]
+        )));
+    }
+    Ok((0..table.rows())
+        .map(|r| operating_point(n_e[r], m_f[r], meta))
+        .collect())
+}
+
+/// The base-map rows: how many, the mesh over their distinct operating points, and per mesh
+/// point the rows measured there (averaged into its value).
+struct BaseRows {
+    rows: usize,
+    mesh: Arc<BaseMapMesh>,
+    groups: Vec<Vec<usize>>,
+}
+
+impl BaseRows {
+    fn of(table: &Table, points: &[[f64; 2]], id: &str) -> Result<Self, JobError> {
+        let flag = table.column("base_map").expect("checked");
+        let rows: Vec<usize> = (0..table.rows()).filter(|&r| flag[r] == 1.0).collect();
+        if rows.is_empty() {
+            return Err(data_error(format!(
+                "dataset {id} has no rows with base_map = 1 to build base maps from"
+            )));
+        }
+        let (distinct, groups) =
+            merge_duplicates(&rows.iter().map(|&r| points[r]).collect::<Vec<_>>());
+        let groups = groups
+            .into_iter()
+            .map(|g| g.into_iter().map(|k| rows[k]).collect())
+            .collect();
+        if distinct.len() < 3 {
+            return Err(data_error(format!(
+                "the rows with base_map = 1 give {} distinct operating point(s) (c_m, p_mf); base maps need at least 3",
+                distinct.len()
+            )));
+        }
+        let mesh = BaseMapMesh::new(distinct).map_err(|e| match e {
+            TriangulationError::Collinear => data_error(
+                "the base-map operating points (c_m, p_mf) lie on one line; base maps need points that span an area"
+                    .into(),
+            ),
+            other => data_error(format!("the base-map operating points cannot be triangulated: {other}")),
+        })?;
+        Ok(BaseRows {
+            rows: rows.len(),
+            mesh: Arc::new(mesh),
+            groups,
+        })
+    }
+}
+
+/// What to map: every candidate (shifted), then every output (scaled); refuses m_f <= 0 for
+/// the NOx scaling.
+fn map_inputs(p: &QssParams, table: &Table) -> Result<Vec<MapInput>, JobError> {
+    let column = |c: &str| table.column(c).expect("checked");
+    let m_f = column("m_f");
+    let candidates: Vec<String> = match &p.candidates {
+        Some(c) => c.clone(),
+        None => table
+            .names()
+            .iter()
+            .filter(|n| {
+                !NEVER_CANDIDATES.contains(&n.as_str())
+                    && !NOT_DEFAULT_CANDIDATES.contains(&n.as_str())
+            })
+            .cloned()
+            .collect(),
+    };
+    let mut inputs: Vec<MapInput> = candidates
+        .iter()
+        .enumerate()
+        .map(|(i, u)| {
+            let shift = shift_of(u);
+            MapInput {
+                column: u.clone(),
+                base_column: format!("u0_{u}"),
+                gamma_column: format!("gamma_{u}"),
+                shift,
+                values: column(u).iter().map(|v| v + shift).collect(),
+                field: p
+                    .candidates
+                    .is_some()
+                    .then(|| format!("params.candidates[{i}]")),
+                output: None,
+            }
+        })
+        .collect();
+    for (i, o) in p.outputs.iter().enumerate() {
+        let out = Output::parse(o).expect("validated");
+        let field = format!("params.outputs[{i}]");
+        if out == Output::Nox
+            && let Some(r) = m_f.iter().position(|&v| v <= 0.0)
+        {
+            let why = format!(
+                "{}: m_f = {}; mu_nox = nox / m_f needs a positive fuel mass flow",
+                row_name(table, r),
+                m_f[r]
+            );
+            return Err(JobError::Invalid(SpecError::new(field, why)));
+        }
+        let measured = column(o);
+        inputs.push(MapInput {
+            column: o.clone(),
+            base_column: format!("{}0", out.scaled_name()),
+            gamma_column: format!("gamma_{o}"),
+            shift: 0.0,
+            values: (0..table.rows())
+                .map(|r| out.scale(measured[r], m_f[r]))
+                .collect(),
+            field: Some(field),
+            output: Some(out),
+        });
+    }
+    Ok(inputs)
+}
+
 fn grid_axes(mesh: &BaseMapMesh, n: usize) -> GridAxes {
     let (lo, hi) = mesh.bounds();
     let axis = |k: usize| {
@@ -500,17 +536,17 @@ fn grid_axes(mesh: &BaseMapMesh, n: usize) -> GridAxes {
 /// value vanishes.
 fn compute_map(
     m: &MapInput,
-    mesh: &Arc<BaseMapMesh>,
-    groups: &[Vec<usize>],
+    base: &BaseRows,
     locations: &[Location],
     grid: &[Vec<Option<Location>>],
     table: &Table,
 ) -> Result<MapOutput, String> {
-    let at_points: Vec<f64> = groups
+    let at_points: Vec<f64> = base
+        .groups
         .iter()
         .map(|g| g.iter().map(|&r| m.values[r]).sum::<f64>() / g.len() as f64)
         .collect();
-    let map = BaseMap::new(mesh.clone(), at_points).expect("one value per point");
+    let map = BaseMap::new(base.mesh.clone(), at_points).expect("one value per point");
     let denominator = |v: f64| m.output.map_or(v, |o| o.denominator(v));
     let scale = map
         .values()
