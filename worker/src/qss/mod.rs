@@ -553,11 +553,11 @@ fn compute_map(
         .iter()
         .map(|&v| denominator(v).abs())
         .fold(0.0, f64::max);
-    let base: Vec<f64> = locations.iter().map(|l| l.apply(map.values())).collect();
+    let u0: Vec<f64> = locations.iter().map(|l| l.apply(map.values())).collect();
     // A NaN base value is not greater than anything, so it counts as vanishing too.
     let vanishes =
         |b: f64| denominator(b).abs().partial_cmp(&(ZERO_BASE * scale)) != Some(Ordering::Greater);
-    if let Some(r) = base.iter().position(|&b| vanishes(b)) {
+    if let Some(r) = u0.iter().position(|&b| vanishes(b)) {
         let what = if m.shift != 0.0 {
             format!(" (shifted by +{} deg)", m.shift)
         } else {
@@ -567,14 +567,14 @@ fn compute_map(
             "column `{}`{what}: its base-map value at {} is {}, so the correction factor {} has no finite value",
             m.column,
             row_name(table, r),
-            base[r],
+            u0[r],
             m.gamma_column
         ));
     }
-    let gamma: Vec<f64> = (0..base.len())
+    let gamma: Vec<f64> = (0..u0.len())
         .map(|r| match m.output {
-            Some(o) => o.correction(m.values[r], base[r]),
-            None => correction_factor(m.values[r], base[r]),
+            Some(o) => o.correction(m.values[r], u0[r]),
+            None => correction_factor(m.values[r], u0[r]),
         })
         .collect();
     let summary = MapSummary {
@@ -596,7 +596,7 @@ fn compute_map(
     };
     Ok(MapOutput {
         summary,
-        base,
+        base: u0,
         gamma,
     })
 }
