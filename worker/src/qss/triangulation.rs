@@ -507,6 +507,34 @@ mod tests {
     }
 
     #[test]
+    fn near_duplicates_just_above_the_merge_tolerance_still_triangulate() {
+        for seed in 0..20 {
+            let mut pts = random_points(seed, 30);
+            let mut rng = Rng::new(seed + 100);
+            let twins: Vec<[f64; 2]> = pts
+                .iter()
+                .map(|p| {
+                    let a = rng.range(0.0, std::f64::consts::TAU);
+                    [p[0] + 1e-8 * a.cos(), p[1] + 1e-8 * a.sin()]
+                })
+                .collect();
+            pts.extend(twins);
+            let t = Triangulation::delaunay(&pts).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+            assert!((area(&t) - hull_area(&pts)).abs() < 1e-9, "seed {seed}");
+            for (i, &p) in pts.iter().enumerate() {
+                let l = t.locate(p);
+                assert!(l.inside, "seed {seed}: point {i} lies in the triangulation");
+                let at_vertex =
+                    (0..3).any(|k| l.vertices[k] == i && (l.weights[k] - 1.0).abs() < 1e-6);
+                assert!(
+                    at_vertex,
+                    "seed {seed}: point {i} is a vertex of its triangle: {l:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
     fn refuses_too_few_collinear_and_coincident_points() {
         assert_eq!(
             Triangulation::delaunay(&[[0.0, 0.0], [1.0, 1.0]]),
