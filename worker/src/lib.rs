@@ -8,6 +8,7 @@
 //! JSON. It takes bytes or tables in, returns tables and typed results out, reports progress
 //! through [`progress::Observer`] and stops when its [`progress::CancelFlag`] is raised.
 
+pub mod combustion;
 pub mod csv;
 pub mod job;
 pub mod meta;

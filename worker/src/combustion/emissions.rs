@@ -1,0 +1,137 @@
+//! Ground-truth engine-out emissions of the virtual engines (mvem-anchors 6.4 b, 6.5 a).
+
+use serde::Serialize;
+
+use super::{Charge, Combustion};
+
+/// Engine-out NOx and smoke of one operating point or sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Emissions {
+    /// NOx emission index [g NOx (as NO2) per kg fuel], the thesis's scaled NOx mu_NOx.
+    pub ei_nox: f64,
+    /// Filter smoke number [-] (AVL 415 range 0.002-8).
+    pub fsn: f64,
+}
+
+impl Emissions {
+    /// NOx mass flow [kg/s] for the fuel mass flow `m_f` [kg/s] (the `nox` column).
+    pub fn nox_mass_flow(&self, m_f: f64) -> f64 {
+        self.ei_nox * 1e-3 * m_f
+    }
+}
+
+/// NOx reference: 20 g/kg at 20.95 % O2, phi_B50 10 deg CA aTDC, 320 K, 1200 bar, lambda 2
+/// (mvem-anchors 6.4 b, except k_O2, see [`emissions`]).
+const EI_NOX_REF: f64 = 20.0;
+const K_O2: f64 = 0.5;
+const X_O2_REF_PCT: f64 = 20.95;
+const K_PHI: f64 = 0.06;
+const PHI_B50_REF: f64 = 10.0;
+const K_TEMP: f64 = 2.0;
+const TEMP_REF: f64 = 320.0;
+const K_RAIL_NOX: f64 = 0.3;
+const P_RAIL_REF: f64 = 1.2e8;
+const LAMBDA_NOX_REF: f64 = 2.0;
+
+/// Smoke reference: FSN 1.5 at lambda_O2 1.5, 1200 bar, Delta phi_c 50 deg CA and phi_H 3
+/// (mvem-anchors 6.5 a, except c_p, see [`emissions`]).
+const FSN_REF: f64 = 1.5;
+const C_LAMBDA: f64 = 2.5;
+const LAMBDA_O2_REF: f64 = 1.5;
+const C_RAIL_FSN: f64 = 1.2;
+const C_DURATION: f64 = 1.0;
+const DPHI_C_REF: f64 = 50.0;
+const C_LIFT_OFF: f64 = 0.5;
+const PHI_H_REF: f64 = 3.0;
+/// AVL 415 smoke-meter range.
+pub const FSN_MIN: f64 = 0.002;
+pub const FSN_MAX: f64 = 8.0;
+
+/// Ground-truth engine-out emissions.
+///
+/// **True inputs.** NOx: the O2 mole fraction of the charge X_O2 [%] (`comb.x_o2_mole_pct`,
+/// from `charge.x_bg`), the combustion centre phi_B50 [deg CA aTDC], the charge temperature at IVC
+/// T_ivc [K] (`charge.temp_ivc`, standing in for the intake temperature T_2), the rail pressure
+/// p_f [Pa], and the exhaust (global) air/fuel ratio `lambda` [-]. FSN: the oxygen-based
+/// excess-air ratio of the charge lambda_O2 (`comb.lambda_o2`), p_f, the main Wiebe duration
+/// Delta phi_c (`comb.dphi_c`), and the equivalence ratio at the lift-off length
+/// phi_H = 1/lambda_co (`comb.lambda_co`). Nothing else enters.
+///
+/// NOx (mvem-anchors 6.4 b):
+/// EI = EI_ref exp(k_O2 (X_O2 - 20.95)) exp(k_phi (10 - phi_B50)) (T_ivc/320)^2 (p_f/1200 bar)^0.3 g(lambda),
+/// with k_O2 = 0.5 per %-point (the anchor's 0.4 gives only -35 % for 10 % EGR; 0.5 gives the
+/// halving of thesis Fig. 6.9), k_phi = 0.06 per deg CA.
+/// FSN (mvem-anchors 6.5 a):
+/// FSN = 1.5 exp(-2.5 (lambda_O2 - 1.5)) (1200 bar/p_f)^1.2 (Delta phi_c/50)^1 (phi_H/3)^0.5,
+/// with c_p = 1.2 instead of 1.5 because the lift-off factor carries part of the rail-pressure
+/// effect (together still about half the soot for +50 % rail pressure).
+///
+/// **Structural twists** (mvem-anchors 9.11, so that a model fitted on these data is not
+/// trivially exact): NOx carries the Zeldovich post-flame oxygen factor
+/// g = sqrt(o(lambda)/o(2)), o(lambda) = softplus(lambda - 1)/lambda, the excess O2 per exhaust
+/// mass, which [O2]^0.5 in the thermal-NO rate (Heywood 11.8) makes enter as a square root; it
+/// is what makes NOx fall below its quasi-static value when lambda is low in the turbo lag
+/// (thesis 6.3, "reduced amount of oxygen available during combustion"). FSN carries the
+/// lift-off equivalence ratio phi_H (Pickett & Siebers: a richer lift-off mixture forms more
+/// soot), which couples charge temperature, density, rail pressure and O2 in a way none of the
+/// Table 5.1 columns gives as a product. Finally the smoke meter saturates smoothly:
+/// FSN = FSN_MIN + s (FSN_MAX - FSN_MIN)/FSN_MAX with s = f/(1 + (f/FSN_MAX)^4)^(1/4) of the raw
+/// value f, so FSN stays in [0.002, 8] without a kink.
+pub fn emissions(charge: &Charge, comb: &Combustion, lambda: f64) -> Emissions {
+    let post_flame_o2 = (excess_oxygen(lambda) / excess_oxygen(LAMBDA_NOX_REF)).sqrt();
+    let ei_nox = EI_NOX_REF
+        * (K_O2 * (comb.x_o2_mole_pct - X_O2_REF_PCT)).exp()
+        * (K_PHI * (PHI_B50_REF - comb.phi_b50)).exp()
+        * (charge.temp_ivc / TEMP_REF).powf(K_TEMP)
+        * (charge.p_f.max(1e7) / P_RAIL_REF).powf(K_RAIL_NOX)
+        * post_flame_o2;
+
+    let phi_h = 1.0 / comb.lambda_co.max(1e-3);
+    let raw = FSN_REF
+        * (-C_LAMBDA * (comb.lambda_o2 - LAMBDA_O2_REF)).exp()
+        * (P_RAIL_REF / charge.p_f.max(1e7)).powf(C_RAIL_FSN)
+        * (comb.dphi_c / DPHI_C_REF).powf(C_DURATION)
+        * (phi_h / PHI_H_REF).powf(C_LIFT_OFF);
+    Emissions {
+        ei_nox,
+        fsn: smoke_meter(raw),
+    }
+}
+
+/// Excess O2 per exhaust mass, up to a constant: softplus(lambda - 1)/lambda with a 0.05 width,
+/// so it is smooth and positive through lambda = 1.
+fn excess_oxygen(lambda: f64) -> f64 {
+    let eps = 0.05;
+    let z = (lambda - 1.0) / eps;
+    let softplus = if z > 30.0 { z } else { z.exp().ln_1p() };
+    eps * softplus / lambda.max(0.1)
+}
+
+/// Smooth saturation of a raw smoke number into the meter range [FSN_MIN, FSN_MAX].
+fn smoke_meter(raw: f64) -> f64 {
+    let f = raw.max(0.0);
+    let s = f / (1.0 + (f / FSN_MAX).powi(4)).powf(0.25);
+    FSN_MIN + s * (FSN_MAX - FSN_MIN) / FSN_MAX
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn smoke_meter_stays_in_range_and_is_near_identity_mid_range() {
+        for raw in [0.0, 1e-6, 0.1, 1.0, 3.0, 8.0, 20.0, 1e6] {
+            let f = smoke_meter(raw);
+            assert!((FSN_MIN..=FSN_MAX).contains(&f), "{raw}: {f}");
+        }
+        assert!((smoke_meter(1.0) - 1.0).abs() < 0.003);
+        assert!(smoke_meter(20.0) > smoke_meter(10.0));
+    }
+
+    #[test]
+    fn excess_oxygen_is_smooth_and_positive() {
+        assert!(excess_oxygen(0.8) > 0.0 && excess_oxygen(0.8) < 2e-3);
+        assert!((excess_oxygen(2.0) - 0.5).abs() < 1e-9);
+        assert!(excess_oxygen(1.2) < excess_oxygen(1.5));
+    }
+}
