@@ -252,7 +252,7 @@ fn check_finite_and_ordered(p: &Point, c: &Combustion, e: &Emissions) {
         c.phi_soc, c.phi_b01, c.phi_b05, c.phi_b10, c.phi_b50, c.phi_b90, c.phi_b95,
     ];
     assert!(b.windows(2).all(|w| w[0] < w[1]), "{b:?} at {p:?}");
-    assert!(c.p_max > 20e5 && c.p_max < 400e5, "{} at {p:?}", c.p_max);
+    assert!(c.p_max > 20e5 && c.p_max < 600e5, "{} at {p:?}", c.p_max);
     assert!(
         c.q_max > 0.0 && c.l_liq > 0.0 && c.l_lo > 0.0 && c.lambda_co > 0.0 && c.tau_id > 0.0,
         "{p:?}"

@@ -6,8 +6,6 @@ use super::wiebe::DoubleWiebe;
 
 /// Crank-angle step of the trace [deg CA].
 pub const STEP_DEG: f64 = 0.5;
-/// The trace starts at this angle, or at the start of combustion if earlier [deg CA aTDC].
-const START_DEG: f64 = -40.0;
 
 /// Temperature [K] and pressure [Pa] at crank angle `phi` [deg CA aTDC] by polytropic
 /// compression from the IVC state. IVC is taken at BDC, so at TDC this is the state of
@@ -32,34 +30,66 @@ pub struct PressureTrace {
 impl PressureTrace {
     /// Integrates dp = (n - 1)/V dQ - n p dV/V over crank angle, with n the polytropic exponent
     /// (wall losses lumped into it, as in a one-zone heat release analysis read backwards) and
-    /// dQ = Q_total dx_b. The step uses the exact polytropic change over the step plus the heat
-    /// released in it at the mid-step volume, so a motored trace is exactly polytropic.
-    /// `q_total` = m_f H_l [J] (complete combustion). Peaks are refined by a parabola through the
-    /// three grid points around the grid maximum, so they move smoothly with the inputs.
+    /// dQ = Q_total dx_b, `q_total` = m_f H_l [J] (complete combustion). Before the start of
+    /// combustion the trace is the polytropic compression itself, so the integration runs on a
+    /// [`STEP_DEG`] grid anchored at phi_SOC; the motored TDC pressure competes for the peak
+    /// when combustion starts after TDC. It stops at the first falling pressure after
+    /// max(phi_B50, TDC): both Wiebe rates peak before phi_B50 and fall after it while the volume
+    /// grows, so the pressure cannot rise again (a test checks this against integrating to
+    /// phi_B95 over the operating range). A step is the exact polytropic change plus the heat
+    /// released in the step at the mid-step volume, so a motored trace is exactly polytropic.
+    /// Peaks are refined by a parabola through the three grid points around the grid maximum.
     pub fn run(geo: &EngineGeometry, p_ivc: f64, burn: &DoubleWiebe, q_total: f64) -> Self {
+        Self::integrate(geo, p_ivc, burn, q_total, true)
+    }
+
+    /// The trace with the early stop of [`Self::run`] or (`early_stop = false`) up to
+    /// phi_B95 + 1 deg CA (at least 5 deg CA aTDC).
+    fn integrate(
+        geo: &EngineGeometry,
+        p_ivc: f64,
+        burn: &DoubleWiebe,
+        q_total: f64,
+        early_stop: bool,
+    ) -> Self {
         let n = geo.polytropic_exponent;
-        let start = START_DEG.min(burn.soc - STEP_DEG);
-        let end = (burn.end() + 5.0).clamp(60.0, 180.0);
+        let v_bdc = geo.volume(180.0);
+        let start = burn.soc;
+        let stop_after = burn.angle_at(0.5).max(0.0) + STEP_DEG;
+        let end = burn.angle_at(0.95).max(5.0) + 2.0 * STEP_DEG;
         let steps = ((end - start) / STEP_DEG).ceil() as usize;
-        let mut phi = start;
-        let mut v = geo.volume(phi);
-        let mut p = p_ivc * (geo.volume(180.0) / v).powf(n);
-        let mut x = burn.fraction(phi);
-        let mut p_peak = Peak::new(phi, p);
-        let mut q_peak = Peak::new(phi, q_total * burn.rate(phi));
-        for _ in 0..steps {
-            let phi_next = phi + STEP_DEG;
-            let v_next = geo.volume(phi_next);
-            let x_next = burn.fraction(phi_next);
-            let v_mid = geo.volume(phi + 0.5 * STEP_DEG);
-            p = p * (v / v_next).powf(n) + (n - 1.0) * q_total * (x_next - x) / v_mid;
-            phi = phi_next;
-            v = v_next;
-            x = x_next;
+        let mut ln_v = geo.volume(start).ln();
+        let mut p = p_ivc * (n * (v_bdc.ln() - ln_v)).exp();
+        let mut x = 0.0;
+        let mut p_peak = Peak::new(start, p);
+        let mut q_peak = Peak::new(start, 0.0);
+        // sin/cos advanced by half steps with the rotation recurrence (error ~1e-16 per step).
+        let (mut sin, mut cos) = start.to_radians().sin_cos();
+        let (sin_h, cos_h) = (0.5 * STEP_DEG).to_radians().sin_cos();
+        let mut half_step = || {
+            (sin, cos) = (sin * cos_h + cos * sin_h, cos * cos_h - sin * sin_h);
+            geo.volume_at(sin, cos)
+        };
+        for k in 1..=steps {
+            let phi = start + k as f64 * STEP_DEG;
+            let v_mid = half_step();
+            let ln_v_next = half_step().ln();
+            let (x_next, rate) = burn.fraction_and_rate(phi);
+            let p_next =
+                p * (n * (ln_v - ln_v_next)).exp() + (n - 1.0) * q_total * (x_next - x) / v_mid;
+            let falling = p_next < p;
+            (p, ln_v, x) = (p_next, ln_v_next, x_next);
             p_peak.push(phi, p);
-            q_peak.push(phi, q_total * burn.rate(phi));
+            q_peak.push(phi, q_total * rate);
+            if early_stop && falling && phi >= stop_after {
+                break;
+            }
         }
-        let (phi_pmax, p_max) = p_peak.refined();
+        let (mut phi_pmax, mut p_max) = p_peak.refined();
+        let p_tdc = p_ivc * (v_bdc / geo.clearance_volume()).powf(n);
+        if start > 0.0 && p_tdc > p_max {
+            (phi_pmax, p_max) = (0.0, p_tdc);
+        }
         let (phi_qmax, q_max) = q_peak.refined();
         PressureTrace {
             p_max,
@@ -123,11 +153,18 @@ mod tests {
     #[test]
     fn motored_trace_peaks_at_tdc_with_the_polytropic_pressure() {
         let geo = EngineGeometry::light_duty();
-        let burn = DoubleWiebe::new(200.0, 50.0, 0.0); // never burns inside the trace
-        let t = PressureTrace::run(&geo, 1.0e5, &burn, 0.0);
         let want = 1.0e5 * 17f64.powf(1.35);
-        assert!((t.p_max / want - 1.0).abs() < 1e-4, "{} vs {want}", t.p_max);
-        assert!(t.phi_pmax.abs() < 0.05, "{}", t.phi_pmax);
+        // Integrated through TDC (start at -30.3) and the analytic candidate (start after TDC).
+        for soc in [-30.3, 10.0] {
+            let burn = DoubleWiebe::new(soc, 50.0, 0.0);
+            let t = PressureTrace::run(&geo, 1.0e5, &burn, 0.0);
+            assert!(
+                (t.p_max / want - 1.0).abs() < 1e-4,
+                "{soc}: {} vs {want}",
+                t.p_max
+            );
+            assert!(t.phi_pmax.abs() < 0.05, "{soc}: {}", t.phi_pmax);
+        }
     }
 
     #[test]
@@ -139,6 +176,24 @@ mod tests {
         let t = PressureTrace::run(&geo, 1.0e5, &burn, q);
         let want = 1.0e5 * 17f64.powf(1.35) + 0.35 * q / geo.clearance_volume();
         assert!((t.p_max / want - 1.0).abs() < 0.01, "{} vs {want}", t.p_max);
+    }
+
+    #[test]
+    fn early_stop_finds_the_same_peaks_as_the_full_trace() {
+        for geo in [EngineGeometry::light_duty(), EngineGeometry::heavy_duty()] {
+            for soc in [-25.0, -12.0, -4.0, -0.3, 0.0, 0.4, 3.0, 9.0, 18.0] {
+                for dphi in [12.0, 30.0, 55.0, 90.0, 140.0] {
+                    for beta in [0.0, 0.08, 0.2] {
+                        for q in [50.0, 800.0, 2500.0, 7000.0] {
+                            let burn = DoubleWiebe::new(soc, dphi, beta);
+                            let a = PressureTrace::run(&geo, 1.5e5, &burn, q);
+                            let b = PressureTrace::integrate(&geo, 1.5e5, &burn, q, false);
+                            assert_eq!(a, b, "soc {soc} dphi {dphi} beta {beta} q {q}");
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]

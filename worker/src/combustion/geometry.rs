@@ -132,10 +132,17 @@ impl EngineGeometry {
     /// Cylinder volume at crank angle `phi` [deg CA aTDC] by the slider-crank law
     /// V = V_c + V_d/2 (1 + R - cos phi - sqrt(R^2 - sin^2 phi)), R = con rod / crank radius [m^3].
     pub fn volume(&self, phi: f64) -> f64 {
-        let r = self.con_rod / (0.5 * self.stroke);
         let (s, c) = phi.to_radians().sin_cos();
+        self.volume_at(s, c)
+    }
+
+    /// [`Self::volume`] from the sine and cosine of the crank angle [m^3].
+    pub fn volume_at(&self, sin_phi: f64, cos_phi: f64) -> f64 {
+        let r = self.con_rod / (0.5 * self.stroke);
         self.clearance_volume()
-            + 0.5 * self.cylinder_displacement() * (1.0 + r - c - (r * r - s * s).sqrt())
+            + 0.5
+                * self.cylinder_displacement()
+                * (1.0 + r - cos_phi - (r * r - sin_phi * sin_phi).sqrt())
     }
 
     /// Mean piston speed c_m = 2 S n / 60 (thesis 5.1) [m/s] for `n_e` [rpm].

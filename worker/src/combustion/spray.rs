@@ -92,7 +92,7 @@ fn enthalpy_gas(t: f64) -> f64 {
 /// L = (b/a) sqrt(rho_f/rho_a) sqrt(C_a) d / tan(theta/2) sqrt((2/B + 1)^2 - 1), with
 /// B = p_s(T_s) M_f / ((p_a - p_s(T_s)) M_a) at the saturation temperature T_s of the adiabatic
 /// mixing balance h_a(T_a) - h_a(T_s) = B [h_f(T_s) - h_f(T_f)] (ideal gas, Z = 1), solved by
-/// bisection. `temp_a` [K], `p_a` [Pa], `rho_a` [kg/m^3], `d` [m].
+/// regula falsi. `temp_a` [K], `p_a` [Pa], `rho_a` [kg/m^3], `d` [m].
 pub fn liquid_length(temp_a: f64, p_a: f64, rho_a: f64, d: f64) -> f64 {
     let b = saturation_mass_ratio(temp_a, p_a);
     let x = 2.0 / b + 1.0;
@@ -113,15 +113,30 @@ pub fn saturation_mass_ratio(temp_a: f64, p_a: f64) -> f64 {
     };
     let t_sat = (vapour_pressure_inverse(0.999 * p_a)).min(T_CRIT);
     let (mut lo, mut hi) = (T_FUEL, t_sat.min(temp_a).max(T_FUEL + 1.0));
-    if excess(hi) > 0.0 {
+    let (mut g_lo, mut g_hi) = (excess(lo), excess(hi));
+    if g_hi > 0.0 {
         return ratio(hi);
     }
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if excess(mid) > 0.0 {
-            lo = mid
+    // Illinois regula falsi: the bracket shrinks superlinearly to 1e-9 K.
+    let mut side = 0;
+    for _ in 0..100 {
+        let t = (lo * g_hi - hi * g_lo) / (g_hi - g_lo);
+        let g = excess(t);
+        if g > 0.0 {
+            (lo, g_lo) = (t, g);
+            if side == 1 {
+                g_hi *= 0.5;
+            }
+            side = 1;
         } else {
-            hi = mid
+            (hi, g_hi) = (t, g);
+            if side == -1 {
+                g_lo *= 0.5;
+            }
+            side = -1;
+        }
+        if hi - lo < 1e-9 || g == 0.0 {
+            break;
         }
     }
     ratio(0.5 * (lo + hi))
