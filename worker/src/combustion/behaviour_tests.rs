@@ -356,6 +356,33 @@ mod properties {
     }
 }
 
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+    /// Any finite input at all (fuel cut, zero charge, absurd timing) gives finite outputs.
+    #[test]
+    fn any_finite_input_gives_finite_outputs(
+        n_e in 0.0..6000.0f64,
+        m_f_cyc in 0.0..300e-6f64,
+        p_ivc in 0.0..5e5f64,
+        temp_ivc in 0.0..800.0f64,
+        m_e in 0.0..5e-3f64,
+        x_bg in -0.5..1.5f64,
+        p_f in 0.0..2.5e8f64,
+        u_soi in -90.0..90.0f64,
+        lambda in 0.0..1e4f64,
+    ) {
+        let c = Charge { n_e, m_f_cyc, p_ivc, temp_ivc, m_e, x_bg, p_f, u_soi };
+        for geo in [EngineGeometry::light_duty(), EngineGeometry::heavy_duty()] {
+            let k = combustion(&c, &geo);
+            let e = emissions(&c, &k, lambda);
+            proptest::prop_assert!(k.values().iter().all(|x| x.is_finite()), "{:?}", k);
+            proptest::prop_assert!(e.ei_nox.is_finite() && e.fsn.is_finite(), "{:?}", e);
+        }
+        let e = emissions(&c, &combustion(&c, &EngineGeometry::light_duty()), f64::INFINITY);
+        proptest::prop_assert!(e.ei_nox.is_finite());
+    }
+}
+
 #[test]
 fn heavy_duty_full_load_is_plausible() {
     let geo = EngineGeometry::heavy_duty();

@@ -69,6 +69,23 @@ pub fn y_co2_burnt_gas(stoich_afr: f64) -> f64 {
 }
 
 impl Charge {
+    /// The charge limited to where the correlations are defined: n_e >= 100 rpm, m_f >= 0,
+    /// p_ivc >= 0.2 bar, 200 K <= T_ivc <= 600 K, m_e >= 1 mg, 0 <= x_bg <= 1, p_f >= 10 bar,
+    /// -60 <= u_soi <= 40 deg CA aTDC. [`super::combustion`] applies it first, so a transient
+    /// sample at the edge (fuel cut, a start-up state) still gives finite outputs.
+    pub fn bounded(&self) -> Charge {
+        Charge {
+            n_e: self.n_e.max(100.0),
+            m_f_cyc: self.m_f_cyc.max(0.0),
+            p_ivc: self.p_ivc.max(2e4),
+            temp_ivc: self.temp_ivc.clamp(200.0, 600.0),
+            m_e: self.m_e.max(1e-6),
+            x_bg: self.x_bg.clamp(0.0, 1.0),
+            p_f: self.p_f.max(1e6),
+            u_soi: self.u_soi.clamp(-60.0, 40.0),
+        }
+    }
+
     /// Composition of the charge; `x_bg` is clamped to [0, 1].
     pub fn composition(&self, geo: &EngineGeometry) -> Composition {
         let x_bg = self.x_bg.clamp(0.0, 1.0);

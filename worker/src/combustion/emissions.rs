@@ -14,6 +14,14 @@ pub struct Emissions {
 }
 
 impl Emissions {
+    /// The data-format.md output columns, in the order of [`Self::values`].
+    pub const COLUMNS: [&'static str; 2] = ["nox", "pm"];
+
+    /// `nox` NOx mass flow [kg/s] for the fuel mass flow `m_f` [kg/s], and `pm` the FSN [-].
+    pub fn values(&self, m_f: f64) -> [f64; 2] {
+        [self.nox_mass_flow(m_f), self.fsn]
+    }
+
     /// NOx mass flow [kg/s] for the fuel mass flow `m_f` [kg/s] (the `nox` column).
     pub fn nox_mass_flow(&self, m_f: f64) -> f64 {
         self.ei_nox * 1e-3 * m_f
@@ -76,8 +84,11 @@ pub const FSN_MAX: f64 = 8.0;
 /// soot), which couples charge temperature, density, rail pressure and O2 in a way none of the
 /// Table 5.1 columns gives as a product. Finally the smoke meter saturates smoothly:
 /// FSN = FSN_MIN + s (FSN_MAX - FSN_MIN)/FSN_MAX with s = f/(1 + (f/FSN_MAX)^4)^(1/4) of the raw
-/// value f, so FSN stays in [0.002, 8] without a kink.
+/// value f, so FSN stays in [0.002, 8] without a kink. `lambda` is clamped to [0.1, 100]
+/// (a fuel cut reports an infinite lambda).
 pub fn emissions(charge: &Charge, comb: &Combustion, lambda: f64) -> Emissions {
+    let charge = &charge.bounded();
+    let lambda = lambda.clamp(0.1, 100.0);
     let post_flame_o2 = (excess_oxygen(lambda) / excess_oxygen(LAMBDA_NOX_REF)).sqrt();
     let ei_nox = EI_NOX_REF
         * (K_O2 * (comb.x_o2_mole_pct - X_O2_REF_PCT)).exp()
@@ -126,6 +137,16 @@ mod tests {
         }
         assert!((smoke_meter(1.0) - 1.0).abs() < 0.003);
         assert!(smoke_meter(20.0) > smoke_meter(10.0));
+    }
+
+    #[test]
+    fn output_columns_in_data_format_units() {
+        let e = Emissions {
+            ei_nox: 8.0,
+            fsn: 1.2,
+        };
+        // 8 g/kg on 2 g/s of fuel is 16 mg/s.
+        assert_eq!(e.values(2e-3), [16e-6, 1.2]);
     }
 
     #[test]

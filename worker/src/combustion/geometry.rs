@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::meta::EngineMeta;
 use crate::spec::{SpecError, check, in_range};
 
 /// Geometry, injector and fuel constants the combustion model needs. SI units.
@@ -36,44 +37,39 @@ pub struct EngineGeometry {
 }
 
 impl EngineGeometry {
-    /// Light-duty 3.0 l six-cylinder (Table 3.1: 440 Nm, 140 kW): bore x stroke 83.0 x 92.0 mm
-    /// (OM642, 2987 cm^3, mvem-anchors 4.1), r_c 17.0 [assumed there]. Con rod 150 mm, 8 holes of
-    /// 0.12 mm, C_d 0.75 [assumed: typical passenger-car common-rail injector].
-    pub fn light_duty() -> Self {
+    /// The geometry of an engine given by its metadata (data-format.md): bore from the
+    /// displacement and stroke, con rod 1.63 strokes, 8 nozzle holes of 0.12 mm scaled with the
+    /// square root of the cylinder displacement (hole area with the fuel per cycle), C_d 0.75,
+    /// cetane number 52, n_c 1.35 [assumed: a typical common-rail injector and EN 590 fuel; the
+    /// light-duty values fit the OM642 class, 83.0 x 92.0 mm, mvem-anchors 4.1].
+    pub fn from_meta(meta: &EngineMeta) -> Self {
+        let v_cyl = meta.displacement / meta.cylinders as f64;
         EngineGeometry {
-            bore: 0.083,
-            stroke: 0.092,
-            con_rod: 0.150,
-            compression_ratio: 17.0,
-            cylinders: 6,
+            bore: (4.0 * v_cyl / (std::f64::consts::PI * meta.stroke)).sqrt(),
+            stroke: meta.stroke,
+            con_rod: 1.63 * meta.stroke,
+            compression_ratio: meta.compression_ratio,
+            cylinders: meta.cylinders,
             nozzle_holes: 8,
-            nozzle_diameter: 0.12e-3,
+            nozzle_diameter: 0.12e-3 * (v_cyl / 0.4978e-3).sqrt(),
             nozzle_discharge: 0.75,
             cetane_number: 52.0,
-            lower_heating_value: 42.9e6,
-            stoich_afr: 14.5,
+            lower_heating_value: meta.lower_heating_value,
+            stoich_afr: meta.stoich_afr,
             polytropic_exponent: 1.35,
         }
     }
 
-    /// Heavy-duty 6.5 l six-cylinder (Table 3.1: 950 Nm, 194 kW). Bore x stroke 105 x 124 mm
-    /// [assumed: gives 6.44 l, close to the 6.5 l of the table], r_c 17.5, con rod 200 mm,
-    /// 8 holes of 0.18 mm [assumed: typical truck injector].
+    /// Light-duty 3.0 l six-cylinder (Table 3.1: 440 Nm, 140 kW) of [`EngineMeta::light_duty`]:
+    /// 83.0 x 92.0 mm (OM642), r_c 17, con rod 150 mm, 8 holes of 0.12 mm.
+    pub fn light_duty() -> Self {
+        Self::from_meta(&EngineMeta::light_duty())
+    }
+
+    /// Heavy-duty 6.5 l six-cylinder (Table 3.1: 950 Nm, 194 kW) of [`EngineMeta::heavy_duty`]:
+    /// 105 x 124 mm [assumed, 6.44 l], r_c 17.2, con rod 202 mm, 8 holes of 0.176 mm.
     pub fn heavy_duty() -> Self {
-        EngineGeometry {
-            bore: 0.105,
-            stroke: 0.124,
-            con_rod: 0.200,
-            compression_ratio: 17.5,
-            cylinders: 6,
-            nozzle_holes: 8,
-            nozzle_diameter: 0.18e-3,
-            nozzle_discharge: 0.75,
-            cetane_number: 52.0,
-            lower_heating_value: 42.9e6,
-            stoich_afr: 14.5,
-            polytropic_exponent: 1.35,
-        }
+        Self::from_meta(&EngineMeta::heavy_duty())
     }
 
     /// Refuses a geometry that makes the correlations meaningless; `field` is the JSON path of

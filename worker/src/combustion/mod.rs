@@ -167,6 +167,7 @@ impl Combustion {
 /// durations come from the physics-flavoured recipe of mvem-anchors 6.2 instead, so that the
 /// correction-factor models of the thesis have a non-trivial truth to learn.
 pub fn combustion(charge: &Charge, geo: &EngineGeometry) -> Combustion {
+    let charge = &charge.bounded();
     let comp = charge.composition(geo);
     let soi = charge.u_soi;
     let (temp_soi, p_soi) = cylinder::compressed_state(geo, charge.temp_ivc, charge.p_ivc, soi);

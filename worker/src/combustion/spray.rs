@@ -94,14 +94,15 @@ fn enthalpy_gas(t: f64) -> f64 {
 /// mixing balance h_a(T_a) - h_a(T_s) = B [h_f(T_s) - h_f(T_f)] (ideal gas, Z = 1), solved by
 /// regula falsi. `temp_a` [K], `p_a` [Pa], `rho_a` [kg/m^3], `d` [m].
 pub fn liquid_length(temp_a: f64, p_a: f64, rho_a: f64, d: f64) -> f64 {
-    let b = saturation_mass_ratio(temp_a, p_a);
+    let (_, b) = saturation(temp_a, p_a);
     let x = 2.0 / b + 1.0;
     SIEBERS_B / SIEBERS_A * (RHO_FUEL / rho_a).sqrt() * C_AREA.sqrt() * d / tan_half_angle(rho_a)
         * (x * x - 1.0).sqrt()
 }
 
-/// The fuel/ambient mass ratio B at saturation of Siebers' mixing balance [-].
-pub fn saturation_mass_ratio(temp_a: f64, p_a: f64) -> f64 {
+/// Saturation temperature T_s [K] and fuel/ambient mass ratio B [-] of Siebers' mixing balance
+/// for ambient gas at `temp_a` [K] and `p_a` [Pa].
+pub fn saturation(temp_a: f64, p_a: f64) -> (f64, f64) {
     let ratio = |t: f64| {
         let ps = vapour_pressure(t).min(0.999 * p_a);
         ps * M_FUEL / ((p_a - ps) * M_AIR)
@@ -115,7 +116,7 @@ pub fn saturation_mass_ratio(temp_a: f64, p_a: f64) -> f64 {
     let (mut lo, mut hi) = (T_FUEL, t_sat.min(temp_a).max(T_FUEL + 1.0));
     let (mut g_lo, mut g_hi) = (excess(lo), excess(hi));
     if g_hi > 0.0 {
-        return ratio(hi);
+        return (hi, ratio(hi));
     }
     // Illinois regula falsi: the bracket shrinks superlinearly to 1e-9 K.
     let mut side = 0;
@@ -139,7 +140,8 @@ pub fn saturation_mass_ratio(temp_a: f64, p_a: f64) -> f64 {
             break;
         }
     }
-    ratio(0.5 * (lo + hi))
+    let t_s = 0.5 * (lo + hi);
+    (t_s, ratio(t_s))
 }
 
 /// Temperature at which the surrogate's vapour pressure is `p` [K].
@@ -225,9 +227,24 @@ mod tests {
 
     #[test]
     fn saturation_balance_is_satisfied() {
-        let (ta, pa) = (900.0, 80e5);
-        let b = saturation_mass_ratio(ta, pa);
-        assert!(b > 0.1 && b < 2.0, "{b}");
+        for (ta, pa) in [(700.0, 40e5), (900.0, 80e5), (1100.0, 120e5)] {
+            let (ts, b) = saturation(ta, pa);
+            let gained = enthalpy_gas(ta) - enthalpy_gas(ts);
+            let spent = b * (CP_LIQUID * (ts - T_FUEL) + heat_of_vaporisation(ts));
+            assert!(
+                (gained - spent).abs() < 1e-6 * gained,
+                "{ta} {pa}: {gained} vs {spent}"
+            );
+            let pv = vapour_pressure(ts);
+            assert!((b - pv * M_FUEL / ((pa - pv) * M_AIR)).abs() < 1e-12);
+            assert!(ts > T_FUEL && ts < ta.min(T_CRIT), "{ts}");
+        }
+        // Clausius-Clapeyron line through the boiling and critical points.
+        assert!((vapour_pressure(T_BOIL) / P_BOIL - 1.0).abs() < 1e-12);
+        assert!((vapour_pressure(T_CRIT) / P_CRIT - 1.0).abs() < 1e-12);
+        assert!((vapour_pressure_inverse(5e5) - 560.0).abs() < 20.0);
+        // Hotter ambient -> more fuel vaporised at saturation -> shorter liquid length.
+        assert!(saturation(1000.0, 80e5).1 > saturation(900.0, 80e5).1);
     }
 
     #[test]
@@ -238,10 +255,11 @@ mod tests {
         assert!((0.2..0.5).contains(&lam), "{lam}");
         assert!(lambda_at_lift_off(25e-3, 30.0, 0.12e-3, 0.2315) > lam);
         // 30 mg through 8 x 0.12 mm holes at 1200 bar: about 1 ms.
-        let t = injection_duration(&super::super::EngineGeometry::light_duty(), 30e-6, 1.2e8);
+        let geo = super::super::EngineGeometry::light_duty();
+        let t = injection_duration(&geo, 30e-6, 1.2e8);
         let want = 30e-6
             / (0.75 * 8.0 * std::f64::consts::PI / 4.0
-                * 0.12e-3f64.powi(2)
+                * geo.nozzle_diameter.powi(2)
                 * (2.0 * 830.0 * 1.2e8f64).sqrt());
         assert!(
             (t - want).abs() < 1e-12 && (0.8e-3..1.2e-3).contains(&t),
