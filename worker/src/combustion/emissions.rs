@@ -139,6 +139,116 @@ mod tests {
         assert!(smoke_meter(20.0) > smoke_meter(10.0));
     }
 
+    use crate::combustion::{EngineGeometry, combustion};
+
+    /// A charge and combustion set to the reference of both formulas.
+    fn reference() -> (Charge, Combustion) {
+        let geo = EngineGeometry::light_duty();
+        let c = Charge {
+            n_e: 2000.0,
+            m_f_cyc: 30e-6,
+            p_ivc: 1.6e5,
+            temp_ivc: 320.0,
+            m_e: 800e-6,
+            x_bg: 0.0,
+            p_f: 1.2e8,
+            u_soi: -2.0,
+        };
+        let k = combustion(&c, &geo);
+        let k = Combustion {
+            x_o2_mole_pct: 20.95,
+            phi_b50: 10.0,
+            lambda_o2: 1.5,
+            dphi_c: 50.0,
+            lambda_co: 1.0 / 3.0,
+            ..k
+        };
+        (c, k)
+    }
+
+    #[test]
+    fn nox_formula_hand_checked() {
+        let (c, k) = reference();
+        let e0 = emissions(&c, &k, 2.0).ei_nox;
+        assert!((e0 - 20.0).abs() < 1e-12, "{e0}");
+        let ei = |c: &Charge, k: &Combustion, l: f64| emissions(c, k, l).ei_nox / e0;
+        // One %-point less O2: exp(-0.5); 5 deg CA later: exp(-0.3); 352 K: 1.1^2; 1800 bar: 1.5^0.3.
+        let less_o2 = Combustion {
+            x_o2_mole_pct: 19.95,
+            ..k
+        };
+        assert!((ei(&c, &less_o2, 2.0) - (-0.5f64).exp()).abs() < 1e-12);
+        assert!((ei(&c, &Combustion { phi_b50: 15.0, ..k }, 2.0) - (-0.3f64).exp()).abs() < 1e-12);
+        assert!(
+            (ei(
+                &Charge {
+                    temp_ivc: 352.0,
+                    ..c
+                },
+                &k,
+                2.0
+            ) - 1.21)
+                .abs()
+                < 1e-12
+        );
+        assert!((ei(&Charge { p_f: 1.8e8, ..c }, &k, 2.0) - 1.5f64.powf(0.3)).abs() < 1e-12);
+        // Post-flame oxygen twist: lambda 1.5 -> sqrt((0.5/1.5)/(1/2)) = 0.8165 (softplus ~ identity).
+        assert!((ei(&c, &k, 1.5) - (2.0f64 / 3.0).sqrt()).abs() < 1e-5);
+        assert!(ei(&c, &k, 0.9) < 0.15, "rich: little post-flame oxygen");
+    }
+
+    #[test]
+    fn fsn_formula_hand_checked() {
+        let (c, k) = reference();
+        let f0 = emissions(&c, &k, 2.0).fsn;
+        assert!(
+            (f0 - smoke_meter(1.5)).abs() < 1e-12 && (f0 - 1.5).abs() < 0.01,
+            "{f0}"
+        );
+        let raw = |c: &Charge, k: &Combustion| {
+            let f = emissions(c, k, 2.0).fsn;
+            // Undo the meter saturation (monotone) by bisection to compare raw values.
+            let (mut lo, mut hi) = (0.0, 100.0);
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if smoke_meter(mid) < f {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
+            }
+            0.5 * (lo + hi) / 1.5
+        };
+        assert!(
+            (raw(
+                &c,
+                &Combustion {
+                    lambda_o2: 2.0,
+                    ..k
+                }
+            ) - (-1.25f64).exp())
+            .abs()
+                < 1e-9
+        );
+        assert!((raw(&Charge { p_f: 1.8e8, ..c }, &k) - 1.5f64.powf(-1.2)).abs() < 1e-9);
+        assert!((raw(&c, &Combustion { dphi_c: 60.0, ..k }) - 1.2).abs() < 1e-9);
+        // Lift-off twist: phi_H 4 instead of 3 -> sqrt(4/3).
+        assert!(
+            (raw(
+                &c,
+                &Combustion {
+                    lambda_co: 0.25,
+                    ..k
+                }
+            ) - (4.0f64 / 3.0).sqrt())
+            .abs()
+                < 1e-9
+        );
+        // Anchor levels (mvem-anchors 6.5 a): about 3 at lambda_O2 1.25, 0.4 at 2, < 0.1 at 3.
+        let at = |l: f64| emissions(&c, &Combustion { lambda_o2: l, ..k }, 2.0).fsn;
+        assert!((at(1.25) - 2.8).abs() < 0.2 && (at(2.0) - 0.43).abs() < 0.03 && at(3.0) < 0.1);
+    }
+
     #[test]
     fn output_columns_in_data_format_units() {
         let e = Emissions {

@@ -159,9 +159,19 @@ impl Combustion {
     }
 }
 
-/// The combustion of one cycle: ignition delay at the compressed state at SOI (6.1), double
-/// Wiebe burn law with the ground-truth duration (6.2), single-zone pressure trace, and the
-/// spray correlations (6.3), for the charge at intake valve closing.
+/// The combustion of one cycle for the charge at intake valve closing (inputs first limited by
+/// [`Charge::bounded`]):
+/// - ignition delay by Hardenberg-Hase (mvem-anchors 6.1), evaluated at the polytropically
+///   compressed state at SOI rather than at TDC, so that injection after TDC (expansion already
+///   started) lengthens the delay; at u_soi = 0 it is 6.1's TDC state. phi_SOC = u_soi + 6 n tau_id;
+/// - double Wiebe burn law with the ground-truth duration (6.2, [`wiebe::burn_duration`]) and
+///   the burn points phi_Bxx by inverting it ([`wiebe::DoubleWiebe::angle_at`]);
+/// - peak pressure and heat release rate from a single-zone trace ([`cylinder::PressureTrace`]);
+/// - liquid length, lift-off length and lambda_co at the cylinder state at SOI (6.3, [`spray`]).
+///
+/// Cost: about 10 us per call on one core (bench `combustion`). No peak-pressure limit is
+/// applied: extreme corners (very early SOI at high boost and fuel) exceed 250 bar, and it is the
+/// ECU's or the test plan's job not to go there.
 ///
 /// Thesis eqs. (6.5)-(6.10) model phi_B50 and phi_B90 as u_soi plus a duration; here the
 /// durations come from the physics-flavoured recipe of mvem-anchors 6.2 instead, so that the

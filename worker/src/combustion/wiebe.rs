@@ -242,6 +242,16 @@ mod tests {
         );
         assert!(burn_duration(&geo, &c, 17.0, 2.0) > burn_duration(&geo, &c, 20.95, 2.0));
         assert!(burn_duration(&geo, &c, 20.95, 1.1) > 1.2 * burn_duration(&geo, &c, 20.95, 2.5));
+        // The heavy-duty engine at equal fuel per displacement and equal piston speed.
+        let hd = EngineGeometry::heavy_duty();
+        let scale = hd.cylinder_displacement() / geo.cylinder_displacement();
+        let c_hd = Charge {
+            m_f_cyc: 30e-6 * scale,
+            n_e: 2000.0 * geo.stroke / hd.stroke,
+            ..c
+        };
+        assert!((burn_duration(&hd, &c_hd, 20.95, 50.0) - d).abs() < 0.05);
+        assert!((premixed_fraction(6.0) - 0.15).abs() < 1e-15 && premixed_fraction(-1.0) == 0.0);
         // B10-B90 of 20-30 deg CA at the reference (mvem-anchors 6.2).
         let b10_90 = angle(0.9, 0.0, d, M_DIFFUSION) - angle(0.1, 0.0, d, M_DIFFUSION);
         assert!((20.0..30.0).contains(&b10_90), "{b10_90}");
