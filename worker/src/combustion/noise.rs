@@ -159,58 +159,58 @@ impl NoiseModel {
         }
     }
 
-    /// A static data set as measured: every row perturbed independently, row by row with one
-    /// stream, so the result depends only on the table and the generator's state.
-    pub fn perturb_static(&self, table: &Table, rng: &mut Rng) -> Table {
-        let names: Vec<&str> = table.names().iter().map(String::as_str).collect();
-        let mut cols: Vec<Vec<f64>> = names
-            .iter()
-            .map(|n| table.column(n).unwrap().to_vec())
-            .collect();
-        let mut row = vec![0.0; names.len()];
-        for r in 0..table.rows() {
-            row.iter_mut().zip(&cols).for_each(|(v, c)| *v = c[r]);
-            self.perturb_row(&names, &mut row, rng);
-            cols.iter_mut().zip(&row).for_each(|(c, v)| c[r] = *v);
-        }
-        rebuild(table, names, cols)
+    /// A static data set as measured. Each column draws from its own stream
+    /// `Rng::derive(seed, [hash of its name])`, one number per row, so the noise of a cell depends
+    /// only on the seed, the column name and the row index: adding or reordering columns leaves
+    /// the other columns' noise unchanged. The ppm floor of NOx uses the row's true `m_f` and
+    /// `lambda`.
+    pub fn perturb_static(&self, table: &Table, seed: u64) -> Table {
+        self.perturb(table, |_, c| c.to_vec(), seed)
     }
 
     /// A transient data set sampled every `dt` [s] as recorded: the NOx and FSN analysers lag
     /// behind the true signal ([`AnalyserLag`] with `t90_nox`, `t90_pm`), then every sample gets
-    /// white noise of the static sizes.
-    pub fn perturb_transient(&self, table: &Table, dt: f64, rng: &mut Rng) -> Table {
-        let names: Vec<&str> = table.names().iter().map(String::as_str).collect();
-        let mut cols: Vec<Vec<f64>> = names
-            .iter()
-            .map(|n| {
-                let c = table.column(n).unwrap();
-                match channel(n) {
-                    Channel::Nox => AnalyserLag::new(self.t90_nox, dt).filter(c),
-                    Channel::Fsn => AnalyserLag::new(self.t90_pm, dt).filter(c),
-                    _ => c.to_vec(),
-                }
-            })
-            .collect();
-        let mut row = vec![0.0; names.len()];
-        for r in 0..table.rows() {
-            row.iter_mut().zip(&cols).for_each(|(v, c)| *v = c[r]);
-            self.perturb_row(&names, &mut row, rng);
-            cols.iter_mut().zip(&row).for_each(|(c, v)| c[r] = *v);
+    /// white noise of the static sizes, drawn as in [`Self::perturb_static`].
+    pub fn perturb_transient(&self, table: &Table, dt: f64, seed: u64) -> Table {
+        let lagged = |name: &str, c: &[f64]| match channel(name) {
+            Channel::Nox => AnalyserLag::new(self.t90_nox, dt).filter(c),
+            Channel::Fsn => AnalyserLag::new(self.t90_pm, dt).filter(c),
+            _ => c.to_vec(),
+        };
+        self.perturb(table, lagged, seed)
+    }
+
+    fn perturb(
+        &self,
+        table: &Table,
+        prepare: impl Fn(&str, &[f64]) -> Vec<f64>,
+        seed: u64,
+    ) -> Table {
+        let zeros = vec![0.0; table.rows()];
+        let m_f = table.column("m_f").unwrap_or(&zeros);
+        let lambda = table.column("lambda").unwrap_or(&zeros);
+        let mut out = Table::with_rows(table.rows());
+        for (name, c) in table.columns() {
+            let mut rng = Rng::derive(seed, &[name_key(name)]);
+            let noisy = prepare(name, c)
+                .iter()
+                .enumerate()
+                .map(|(r, &v)| self.reading(name, v, m_f[r], lambda[r], &mut rng))
+                .collect();
+            out.push(name, noisy);
         }
-        rebuild(table, names, cols)
+        if let Some(labels) = table.labels() {
+            out.set_labels(labels.to_vec());
+        }
+        out
     }
 }
 
-fn rebuild(src: &Table, names: Vec<&str>, cols: Vec<Vec<f64>>) -> Table {
-    let mut t = Table::with_rows(src.rows());
-    for (n, c) in names.into_iter().zip(cols) {
-        t.push(n, c);
-    }
-    if let Some(labels) = src.labels() {
-        t.set_labels(labels.to_vec());
-    }
-    t
+/// FNV-1a hash of a column name: the stream key of its noise.
+fn name_key(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
 }
 
 /// First-order analyser lag y' = (u - y)/tau with tau = t90/ln 10 (the time to 90 % of a step),
@@ -274,10 +274,10 @@ mod tests {
     fn static_noise_is_deterministic_and_of_the_stated_size() {
         let nm = NoiseModel::default();
         let t = sample_table(20_000);
-        let a = nm.perturb_static(&t, &mut Rng::new(11));
-        let b = nm.perturb_static(&t, &mut Rng::new(11));
+        let a = nm.perturb_static(&t, 11);
+        let b = nm.perturb_static(&t, 11);
         assert_eq!(a, b, "same seed, same bits");
-        assert_ne!(a, nm.perturb_static(&t, &mut Rng::new(12)));
+        assert_ne!(a, nm.perturb_static(&t, 12));
         assert_eq!(a.column("n_e"), t.column("n_e"), "set points exact");
         assert_eq!(a.labels(), t.labels());
         let rel = |name: &str| std_dev(a.column(name).unwrap()) / t.column(name).unwrap()[0];
@@ -299,9 +299,33 @@ mod tests {
     }
 
     #[test]
+    fn noise_of_a_column_does_not_depend_on_the_other_columns() {
+        let nm = NoiseModel::default();
+        let t = sample_table(50);
+        let fewer = Table::from_columns(vec![
+            ("p_2".into(), t.column("p_2").unwrap().to_vec()),
+            ("phi_b50".into(), t.column("phi_b50").unwrap().to_vec()),
+        ]);
+        let a = nm.perturb_static(&t, 4);
+        let b = nm.perturb_static(&fewer, 4);
+        assert_eq!(a.column("p_2"), b.column("p_2"));
+        assert_eq!(a.column("phi_b50"), b.column("phi_b50"));
+        assert_ne!(a.column("p_2"), t.column("p_2"));
+        // A single row with an explicit stream: deterministic, set points untouched.
+        let names = ["n_e", "p_2", "nox", "m_f", "lambda"];
+        let mut r1 = [2000.0, 1.6e5, 2e-5, 2e-3, 1.8];
+        let mut r2 = r1;
+        nm.perturb_row(&names, &mut r1, &mut Rng::new(9));
+        nm.perturb_row(&names, &mut r2, &mut Rng::new(9));
+        assert_eq!(r1, r2);
+        assert_eq!(r1[0], 2000.0);
+        assert_ne!(r1[1], 1.6e5);
+    }
+
+    #[test]
     fn none_is_exact_and_ppm_conversion_is_consistent() {
         let t = sample_table(10);
-        assert_eq!(NoiseModel::none().perturb_static(&t, &mut Rng::new(1)), t);
+        assert_eq!(NoiseModel::none().perturb_static(&t, 1), t);
         // 100 ppm NO2 in 2 g/s fuel at lambda 1.8: exhaust 54.2 g/s -> 8.63 mg/s.
         let m = nox_mass_flow_of_ppm(100.0, 2e-3, 1.8);
         assert!(
@@ -332,14 +356,14 @@ mod tests {
             ("nox".into(), step),
             ("p_2".into(), vec![1.5e5; n]),
         ]);
-        let quiet = NoiseModel::none().perturb_transient(&t, 0.01, &mut Rng::new(3));
+        let quiet = NoiseModel::none().perturb_transient(&t, 0.01, 3);
         let nox = quiet.column("nox").unwrap();
         assert!((nox[69] - (1e-5 + 0.9 * 2e-5)).abs() < 1e-12, "{}", nox[69]);
         assert_eq!(quiet.column("p_2"), t.column("p_2"));
         let nm = NoiseModel::default();
         assert_eq!(
-            nm.perturb_transient(&t, 0.01, &mut Rng::new(5)),
-            nm.perturb_transient(&t, 0.01, &mut Rng::new(5))
+            nm.perturb_transient(&t, 0.01, 5),
+            nm.perturb_transient(&t, 0.01, 5)
         );
     }
 }
