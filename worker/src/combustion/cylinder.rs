@@ -40,23 +40,43 @@ impl PressureTrace {
     /// released in the step at the mid-step volume, so a motored trace is exactly polytropic.
     /// Peaks are refined by a parabola through the three grid points around the grid maximum.
     pub fn run(geo: &EngineGeometry, p_ivc: f64, burn: &DoubleWiebe, q_total: f64) -> Self {
-        Self::integrate(geo, p_ivc, burn, q_total, true)
+        Self::run_with_points(
+            geo,
+            p_ivc,
+            burn,
+            q_total,
+            burn.angle_at(0.5),
+            burn.angle_at(0.95),
+        )
     }
 
-    /// The trace with the early stop of [`Self::run`] or (`early_stop = false`) up to
-    /// phi_B95 + 1 deg CA (at least 5 deg CA aTDC).
+    /// [`Self::run`] with phi_B50 and phi_B95 of `burn` already known [deg CA aTDC].
+    pub fn run_with_points(
+        geo: &EngineGeometry,
+        p_ivc: f64,
+        burn: &DoubleWiebe,
+        q_total: f64,
+        phi_b50: f64,
+        phi_b95: f64,
+    ) -> Self {
+        Self::integrate(geo, p_ivc, burn, q_total, Some(phi_b50), phi_b95)
+    }
+
+    /// The trace with the early stop of [`Self::run`] after `phi_b50`, or without it (`None`) up
+    /// to phi_B95 + 1 deg CA (at least 5 deg CA aTDC).
     fn integrate(
         geo: &EngineGeometry,
         p_ivc: f64,
         burn: &DoubleWiebe,
         q_total: f64,
-        early_stop: bool,
+        phi_b50: Option<f64>,
+        phi_b95: f64,
     ) -> Self {
         let n = geo.polytropic_exponent;
         let v_bdc = geo.volume(180.0);
         let start = burn.soc;
-        let stop_after = burn.angle_at(0.5).max(0.0) + STEP_DEG;
-        let end = burn.angle_at(0.95).max(5.0) + 2.0 * STEP_DEG;
+        let stop_after = phi_b50.map(|b| b.max(0.0) + STEP_DEG);
+        let end = phi_b95.max(5.0) + 2.0 * STEP_DEG;
         let steps = ((end - start) / STEP_DEG).ceil() as usize;
         let mut ln_v = geo.volume(start).ln();
         let mut p = p_ivc * (n * (v_bdc.ln() - ln_v)).exp();
@@ -81,7 +101,7 @@ impl PressureTrace {
             (p, ln_v, x) = (p_next, ln_v_next, x_next);
             p_peak.push(phi, p);
             q_peak.push(phi, q_total * rate);
-            if early_stop && falling && phi >= stop_after {
+            if falling && stop_after.is_some_and(|a| phi >= a) {
                 break;
             }
         }
@@ -187,7 +207,8 @@ mod tests {
                         for q in [50.0, 800.0, 2500.0, 7000.0] {
                             let burn = DoubleWiebe::new(soc, dphi, beta);
                             let a = PressureTrace::run(&geo, 1.5e5, &burn, q);
-                            let b = PressureTrace::integrate(&geo, 1.5e5, &burn, q, false);
+                            let b95 = burn.angle_at(0.95);
+                            let b = PressureTrace::integrate(&geo, 1.5e5, &burn, q, None, b95);
                             assert_eq!(a, b, "soc {soc} dphi {dphi} beta {beta} q {q}");
                         }
                     }

@@ -199,7 +199,8 @@ pub fn combustion(charge: &Charge, geo: &EngineGeometry) -> Combustion {
         [0.01, 0.05, 0.10, 0.50, 0.90, 0.95].map(|x| burn.angle_at(x));
 
     let q_total = charge.m_f_cyc * geo.lower_heating_value;
-    let trace = cylinder::PressureTrace::run(geo, charge.p_ivc, &burn, q_total);
+    let trace =
+        cylinder::PressureTrace::run_with_points(geo, charge.p_ivc, &burn, q_total, b50, b95);
 
     let p_rail = charge.p_f;
     let spray = spray::Spray::at(geo, temp_soi, rho_soi, p_rail - p_soi, comp.y_o2());
