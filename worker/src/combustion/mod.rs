@@ -7,6 +7,13 @@
 //! bench. Correlations and their constants are from `mvem-anchors.md` section 6; each function cites
 //! its source. Crank angles are deg CA after TDC (negative = before TDC) as in data-format.md.
 //!
+//! Figures (light duty, 2000 rpm, 30 mg, 1.6 bar, 320 K, 10 % EGR, 1200 bar, SOI -2 deg CA aTDC):
+//! tau_id 200 us, phi_B10/B50/B90 3.3/11.2/26.1 deg CA aTDC, p_max 116 bar at 12.0 deg CA,
+//! q_max 82 J/deg CA, l_liq 16 mm, l_lo 20 mm, lambda_co 0.29, EI_NOx 6.9 g/kg, FSN 1.1.
+//! Load step 20 -> 80 % at 2250 rpm: quasi-static (2.1 bar) EI 12.5 g/kg, FSN 0.86; in the turbo
+//! lag (1.3 bar, lambda 1.1) EI 5.2 g/kg (0.42x), FSN 4.75 (5.5x, thesis 6.3: "approximately five
+//! times"). 0 -> 10 % EGR at held boost: NOx x0.46 (Fig. 6.9). About 10 us per evaluation.
+//!
 //! Module map: [`geometry`] (engine data, slider-crank volume), [`charge`] (composition of the
 //! charge), [`ignition`] (delay), [`wiebe`] (burn law), [`cylinder`] (single-zone pressure trace),
 //! [`spray`] (liquid and lift-off length), [`emissions`], [`smoke`] (FSN to soot mass), [`noise`].
