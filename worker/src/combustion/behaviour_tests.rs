@@ -383,6 +383,38 @@ proptest::proptest! {
     }
 }
 
+/// The same measured behaviour on the heavy-duty engine (1400 rpm, half load).
+#[test]
+fn heavy_duty_egr_step_and_turbo_lag() {
+    let geo = EngineGeometry::heavy_duty();
+    let b = Point {
+        n_e: 1400.0,
+        fuel_mg: 70.0,
+        p2_bar: 1.8,
+        temp2: 320.0,
+        egr: 0.0,
+        rail_bar: 1200.0,
+        soi: -4.0,
+    };
+    let nox = |p: Point| eval(&geo, p).1.ei_nox;
+    let ratio = nox(Point { egr: 0.10, ..b }) / nox(b);
+    assert!((0.35..0.7).contains(&ratio), "NOx ratio {ratio}");
+    let full = Point {
+        fuel_mg: 120.0,
+        p2_bar: 2.6,
+        ..b
+    };
+    let lag = Point {
+        p2_bar: 1.6,
+        ..full
+    };
+    let (eq, el) = (eval(&geo, full).1, eval(&geo, lag).1);
+    assert!(
+        el.fsn > 3.0 * eq.fsn && el.ei_nox < 0.8 * eq.ei_nox,
+        "{eq:?} {el:?}"
+    );
+}
+
 #[test]
 fn heavy_duty_full_load_is_plausible() {
     let geo = EngineGeometry::heavy_duty();
