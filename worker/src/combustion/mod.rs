@@ -3,7 +3,7 @@
 //! Pure functions, no state, no I/O. From the cylinder charge at intake valve closing and the
 //! injection of one operating point (or one sample of a transient) they give the combustion and
 //! spray variables of thesis Table 5.1 ([`combustion`]) and the ground-truth engine-out NOx and
-//! smoke ([`emissions`]); [`NoiseModel`] adds the measurement noise and analyser dynamics of a test
+//! smoke ([`emissions()`]); [`NoiseModel`] adds the measurement noise and analyser dynamics of a test
 //! bench. Correlations and their constants are from `mvem-anchors.md` section 6; each function cites
 //! its source. Crank angles are deg CA after TDC (negative = before TDC) as in data-format.md.
 //!
@@ -16,7 +16,7 @@
 //!
 //! Module map: [`geometry`] (engine data, slider-crank volume), [`charge`] (composition of the
 //! charge), [`ignition`] (delay), [`wiebe`] (burn law), [`cylinder`] (single-zone pressure trace),
-//! [`spray`] (liquid and lift-off length), [`emissions`], [`smoke`] (FSN to soot mass), [`noise`].
+//! [`spray`] (liquid and lift-off length), [`mod@emissions`], [`smoke`] (FSN to soot mass), [`noise`].
 
 pub mod charge;
 pub mod cylinder;
