@@ -27,7 +27,10 @@ fn wide_csv(rows: usize, cols: usize, salt: u64) -> Vec<u8> {
     for r in 0..rows {
         s.push_str(&format!("{},{}", 1000 + r, 1e-3 + r as f64 * 1e-6));
         for c in 2..cols {
-            s.push_str(&format!(",{}", ((r * 31 + c * 17) as f64).sin() * 1e5 + salt as f64));
+            s.push_str(&format!(
+                ",{}",
+                ((r * 31 + c * 17) as f64).sin() * 1e5 + salt as f64
+            ));
         }
         s.push('\n');
     }
@@ -41,7 +44,12 @@ fn qss_csv() -> Vec<u8> {
         for j in 0..8 {
             k += 1;
             let (n, mf) = (1000.0 + 400.0 * i as f64, 0.4e-3 + 0.45e-3 * j as f64);
-            s.push_str(&format!("B{k},{n},{mf},1,{},-2,{},{}\n", 1e5 + 2e7 * mf + 10.0 * n, 0.01 * mf, 0.5 + 100.0 * mf));
+            s.push_str(&format!(
+                "B{k},{n},{mf},1,{},-2,{},{}\n",
+                1e5 + 2e7 * mf + 10.0 * n,
+                0.01 * mf,
+                0.5 + 100.0 * mf
+            ));
         }
     }
     s.into_bytes()
@@ -53,24 +61,51 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 async fn upload(c: &reqwest::Client, base: &str, q: &str, body: Vec<u8>) -> Value {
-    c.post(format!("{base}/api/v1/datasets?{q}")).header("content-type", "text/csv").body(body).send().await.unwrap().json().await.unwrap()
+    c.post(format!("{base}/api/v1/datasets?{q}"))
+        .header("content-type", "text/csv")
+        .body(body)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
 }
 
 async fn run_job(c: &reqwest::Client, base: &str, spec: &Value) -> (String, Duration) {
     let t = Instant::now();
-    let job: Value = c.post(format!("{base}/api/v1/jobs")).json(spec).send().await.unwrap().json().await.unwrap();
+    let job: Value = c
+        .post(format!("{base}/api/v1/jobs"))
+        .json(spec)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     let id = job["id"].as_str().unwrap().to_string();
-    let resp = c.get(format!("{base}/api/v1/jobs/{id}/events")).send().await.unwrap();
+    let resp = c
+        .get(format!("{base}/api/v1/jobs/{id}/events"))
+        .send()
+        .await
+        .unwrap();
     let mut s = resp.bytes_stream();
     while let Some(chunk) = s.next().await {
-        if std::str::from_utf8(&chunk.unwrap()).unwrap().contains("event: state") {
+        if std::str::from_utf8(&chunk.unwrap())
+            .unwrap()
+            .contains("event: state")
+        {
             break;
         }
     }
     (id, t.elapsed())
 }
 
-async fn watcher(c: reqwest::Client, url: String, ready: Arc<tokio::sync::Barrier>) -> Vec<(u64, Instant)> {
+async fn watcher(
+    c: reqwest::Client,
+    url: String,
+    ready: Arc<tokio::sync::Barrier>,
+) -> Vec<(u64, Instant)> {
     let resp = c.get(url).send().await.unwrap();
     ready.wait().await;
     let mut s = resp.bytes_stream();
@@ -96,7 +131,17 @@ async fn main() {
     let dir = std::env::temp_dir().join(format!("calib-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let db = dir.join("calib.db");
-    let Command::Serve(cfg) = Cli::parse_from(["calib", "serve", "--addr", "127.0.0.1:0", "--db", db.to_str().unwrap(), "--no-demo"]).command else {
+    let Command::Serve(cfg) = Cli::parse_from([
+        "calib",
+        "serve",
+        "--addr",
+        "127.0.0.1:0",
+        "--db",
+        db.to_str().unwrap(),
+        "--no-demo",
+    ])
+    .command
+    else {
         unreachable!()
     };
     let shutdown = CancellationToken::new();
@@ -120,12 +165,23 @@ async fn main() {
         store.push(t.elapsed().as_secs_f64());
     }
     let store = median(store);
-    println!("upload 300x45 CSV ({} KiB): parse {:.2} ms, parse+validate+hash+store over HTTP {:.2} ms (median), ratio {:.1}x",
-        csvs[0].len() / 1024, parse * 1e3, store * 1e3, store / parse);
+    println!(
+        "upload 300x45 CSV ({} KiB): parse {:.2} ms, parse+validate+hash+store over HTTP {:.2} ms (median), ratio {:.1}x",
+        csvs[0].len() / 1024,
+        parse * 1e3,
+        store * 1e3,
+        store / parse
+    );
 
     // 2. Submit -> succeeded for a small qss job.
     let bytes = qss_csv();
-    let ds = upload(&c, &base, "name=q&kind=static&engine=light_duty", bytes.clone()).await;
+    let ds = upload(
+        &c,
+        &base,
+        "name=q&kind=static&engine=light_duty",
+        bytes.clone(),
+    )
+    .await;
     let id = ds["id"].as_str().unwrap();
     let input = DatasetInput {
         id: id.into(),
@@ -138,7 +194,9 @@ async fn main() {
     let t = Instant::now();
     let reps = 20;
     for _ in 0..reps {
-        std::hint::black_box(calib_worker::qss::run(&params, &input, &Ctx::new(&Silent, CancelFlag::new())).unwrap());
+        std::hint::black_box(
+            calib_worker::qss::run(&params, &input, &Ctx::new(&Silent, CancelFlag::new())).unwrap(),
+        );
     }
     let compute = t.elapsed().as_secs_f64() / reps as f64;
     let mut lat = Vec::new();
@@ -147,16 +205,29 @@ async fn main() {
         lat.push(d.as_secs_f64());
     }
     let lat = median(lat);
-    println!("qss job (64 rows): compute {:.2} ms, submit->succeeded {:.2} ms (median of {reps}), ratio {:.1}x",
-        compute * 1e3, lat * 1e3, lat / compute);
+    println!(
+        "qss job (64 rows): compute {:.2} ms, submit->succeeded {:.2} ms (median of {reps}), ratio {:.1}x",
+        compute * 1e3,
+        lat * 1e3,
+        lat / compute
+    );
 
     // 3. SSE fan-out.
     for watchers in [1usize, 100] {
-        let job: Value = c.post(format!("{base}/api/v1/jobs")).json(&json!({"kind": "spin", "params": {"seconds": 2.0}}))
-            .send().await.unwrap().json().await.unwrap();
+        let job: Value = c
+            .post(format!("{base}/api/v1/jobs"))
+            .json(&json!({"kind": "spin", "params": {"seconds": 2.0}}))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
         let url = format!("{base}/api/v1/jobs/{}/events", job["id"].as_str().unwrap());
         let ready = Arc::new(tokio::sync::Barrier::new(watchers + 1));
-        let tasks: Vec<_> = (0..watchers).map(|_| tokio::spawn(watcher(reqwest::Client::new(), url.clone(), ready.clone()))).collect();
+        let tasks: Vec<_> = (0..watchers)
+            .map(|_| tokio::spawn(watcher(reqwest::Client::new(), url.clone(), ready.clone())))
+            .collect();
         ready.wait().await;
         let mut all = Vec::new();
         for t in tasks {
@@ -171,8 +242,11 @@ async fn main() {
             let (lo, hi) = (times.iter().min().unwrap(), times.iter().max().unwrap());
             spread.push(hi.duration_since(*lo).as_secs_f64());
         }
-        println!("SSE fan-out to {watchers} watchers: {events} events each, {complete}/{watchers} complete, delivery spread median {:.2} ms, max {:.2} ms",
-            median(spread.clone()) * 1e3, spread.iter().cloned().fold(0.0, f64::max) * 1e3);
+        println!(
+            "SSE fan-out to {watchers} watchers: {events} events each, {complete}/{watchers} complete, delivery spread median {:.2} ms, max {:.2} ms",
+            median(spread.clone()) * 1e3,
+            spread.iter().cloned().fold(0.0, f64::max) * 1e3
+        );
     }
     shutdown.cancel();
     let _ = running.done.await;
