@@ -425,6 +425,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::excessive_precision)]
     fn write_then_parse_round_trips_bits() {
         let vals = vec![0.1, -0.0, 1e-300, 123456789.123456789, f64::MIN_POSITIVE, -2.5e17, 1.0 / 3.0];
         let mut t = Table::with_rows(vals.len());

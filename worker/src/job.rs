@@ -9,6 +9,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::meta::{DatasetKind, EngineMeta};
+use crate::ivs::{IvsParams, IvsResult};
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
 use crate::spec::SpecError;
@@ -19,6 +20,7 @@ use crate::table::Table;
 #[serde(rename_all = "snake_case")]
 pub enum JobKind {
     Qss,
+    Ivs,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -27,6 +29,7 @@ pub enum JobKind {
 impl JobKind {
     pub const ALL: &'static [JobKind] = &[
         JobKind::Qss,
+        JobKind::Ivs,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -34,6 +37,7 @@ impl JobKind {
     pub fn as_str(self) -> &'static str {
         match self {
             JobKind::Qss => "qss",
+            JobKind::Ivs => "ivs",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -47,6 +51,8 @@ impl JobKind {
     pub fn dataset_count(self) -> (usize, usize) {
         match self {
             JobKind::Qss => (1, 1),
+            // One dataset per engine (5.10).
+            JobKind::Ivs => (1, 8),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -58,6 +64,7 @@ impl JobKind {
 #[serde(untagged)]
 pub enum JobParams {
     Qss(QssParams),
+    Ivs(IvsParams),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -68,6 +75,7 @@ impl JobParams {
     pub fn deserialize_for<'de, D: Deserializer<'de>>(kind: JobKind, d: D) -> Result<Self, D::Error> {
         Ok(match kind {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
+            JobKind::Ivs => JobParams::Ivs(IvsParams::deserialize(d)?),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -76,6 +84,7 @@ impl JobParams {
     pub fn kind(&self) -> JobKind {
         match self {
             JobParams::Qss(_) => JobKind::Qss,
+            JobParams::Ivs(_) => JobKind::Ivs,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -124,6 +133,7 @@ pub struct NewDataset {
 #[serde(untagged)]
 pub enum JobResult {
     Qss(QssResult),
+    Ivs(Box<IvsResult>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -170,6 +180,7 @@ impl JobSpec {
         }
         match &self.params {
             JobParams::Qss(p) => p.validate(),
+            JobParams::Ivs(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -180,6 +191,7 @@ impl JobSpec {
     pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
         match &self.params {
             JobParams::Qss(p) => p.check_inputs(datasets),
+            JobParams::Ivs(p) => p.check_inputs(datasets),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -192,6 +204,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
     ctx.check()?;
     match &spec.params {
         JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
+        JobParams::Ivs(p) => crate::ivs::run(p, spec.seed, inputs, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }

@@ -9,6 +9,7 @@
 //! through [`progress::Observer`] and stops when its [`progress::CancelFlag`] is raised.
 
 pub mod csv;
+pub mod ivs;
 pub mod job;
 pub mod meta;
 pub mod pool;

@@ -85,10 +85,12 @@ impl<'a> Ctx<'a> {
         let now = Instant::now();
         {
             let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some((at, p)) = last.as_ref() {
-                if p == phase && now.duration_since(*at) < Self::MIN_INTERVAL && fraction < 1.0 {
-                    return;
-                }
+            if let Some((at, p)) = last.as_ref()
+                && p == phase
+                && now.duration_since(*at) < Self::MIN_INTERVAL
+                && fraction < 1.0
+            {
+                return;
             }
             *last = Some((now, phase.to_string()));
         }

@@ -1,0 +1,372 @@
+//! Refusals of `ivs` params (validate and check_inputs), each with its field path.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use super::*;
+use crate::job::{DatasetInfo, JobKind, JobParams, JobSpec};
+use crate::meta::DatasetKind;
+use crate::progress::{CancelFlag, Silent};
+use crate::table::Table;
+
+fn refused(p: IvsParams) -> String {
+    p.validate().expect_err("should be refused").field
+}
+
+fn names(v: &[&str]) -> Option<Vec<String>> {
+    Some(v.iter().map(|s| s.to_string()).collect())
+}
+
+#[test]
+fn defaults_are_valid_and_follow_table_4_1() {
+    let p = IvsParams::new("gamma_nox");
+    p.validate().unwrap();
+    assert_eq!(
+        (p.population, p.generations, p.n_desired, p.hidden_neurons),
+        (500, 100, 3, 5)
+    );
+    assert_eq!(
+        (p.elite_fraction, p.crossover_fraction, p.train_fraction),
+        (0.1, 0.25, 0.7)
+    );
+    assert_eq!(p.mutation, Mutation::Point);
+}
+
+#[test]
+fn validate_refuses_each_bad_field_with_its_path() {
+    let base = || IvsParams::new("y");
+    let cases: Vec<(IvsParams, &str)> = vec![
+        (
+            IvsParams {
+                target: " ".into(),
+                ..base()
+            },
+            "params.target",
+        ),
+        (
+            IvsParams {
+                candidates: Some(vec![]),
+                ..base()
+            },
+            "params.candidates",
+        ),
+        (
+            IvsParams {
+                candidates: names(&["a", ""]),
+                ..base()
+            },
+            "params.candidates[1]",
+        ),
+        (
+            IvsParams {
+                candidates: names(&["a", "a"]),
+                ..base()
+            },
+            "params.candidates[1]",
+        ),
+        (
+            IvsParams {
+                candidates: names(&["y"]),
+                ..base()
+            },
+            "params.candidates[0]",
+        ),
+        (
+            IvsParams {
+                always_in: names(&["c_m"]),
+                candidates: names(&["x", "c_m"]),
+                ..base()
+            },
+            "params.candidates[1]",
+        ),
+        (
+            IvsParams {
+                always_in: names(&["y"]),
+                ..base()
+            },
+            "params.always_in[0]",
+        ),
+        (
+            IvsParams {
+                split_column: Some("y".into()),
+                ..base()
+            },
+            "params.split_column",
+        ),
+        (
+            IvsParams {
+                split_column: Some("".into()),
+                ..base()
+            },
+            "params.split_column",
+        ),
+        (
+            IvsParams {
+                n_desired: 0,
+                ..base()
+            },
+            "params.n_desired",
+        ),
+        (
+            IvsParams {
+                population: 3,
+                ..base()
+            },
+            "params.population",
+        ),
+        (
+            IvsParams {
+                generations: 0,
+                ..base()
+            },
+            "params.generations",
+        ),
+        (
+            IvsParams {
+                hidden_neurons: 0,
+                ..base()
+            },
+            "params.hidden_neurons",
+        ),
+        (
+            IvsParams {
+                restarts: 0,
+                ..base()
+            },
+            "params.restarts",
+        ),
+        (
+            IvsParams {
+                train_fraction: 1.0,
+                ..base()
+            },
+            "params.train_fraction",
+        ),
+        (
+            IvsParams {
+                train_fraction: f64::NAN,
+                ..base()
+            },
+            "params.train_fraction",
+        ),
+        (
+            IvsParams {
+                elite_fraction: 0.95,
+                ..base()
+            },
+            "params.elite_fraction",
+        ),
+        (
+            IvsParams {
+                crossover_fraction: -0.1,
+                ..base()
+            },
+            "params.crossover_fraction",
+        ),
+        (
+            IvsParams {
+                elite_fraction: 0.5,
+                crossover_fraction: 0.6,
+                ..base()
+            },
+            "params.crossover_fraction",
+        ),
+        (IvsParams { top_k: 0, ..base() }, "params.top_k"),
+        (
+            IvsParams {
+                max_epochs: 0,
+                ..base()
+            },
+            "params.max_epochs",
+        ),
+        (
+            IvsParams {
+                max_fail: 0,
+                ..base()
+            },
+            "params.max_fail",
+        ),
+        (
+            IvsParams {
+                costs: Some(BTreeMap::from([("x1".to_string(), -1.0)])),
+                ..base()
+            },
+            "params.costs.x1",
+        ),
+        (
+            IvsParams {
+                costs: Some(BTreeMap::from([("x2".to_string(), f64::INFINITY)])),
+                ..base()
+            },
+            "params.costs.x2",
+        ),
+    ];
+    for (p, field) in cases {
+        assert_eq!(refused(p), field);
+    }
+}
+
+fn info(id: &str, cols: &[&str]) -> DatasetInfo {
+    DatasetInfo {
+        id: id.into(),
+        kind: DatasetKind::Table,
+        columns: cols.iter().map(|s| s.to_string()).collect(),
+        meta: None,
+    }
+}
+
+#[test]
+fn check_inputs_names_the_missing_column_and_the_dataset() {
+    let d = [
+        info("e1", &["c_m", "p_mf", "y", "x1", "x2", "point_id"]),
+        info("e2", &["c_m", "p_mf", "y", "x1"]),
+    ];
+    let err = |p: IvsParams| p.check_inputs(&d).expect_err("should be refused");
+    let e = err(IvsParams::new("nox"));
+    assert_eq!(
+        (e.field.as_str(), e.column.as_deref()),
+        ("params.target", Some("nox"))
+    );
+    assert!(e.message.contains("e1"));
+    let e = err(IvsParams {
+        candidates: names(&["x1", "x2"]),
+        n_desired: 1,
+        ..IvsParams::new("y")
+    });
+    assert_eq!(
+        (e.field.as_str(), e.column.as_deref()),
+        ("params.candidates[1]", Some("x2"))
+    );
+    assert!(e.message.contains("e2"));
+    let e = err(IvsParams {
+        always_in: names(&["n_e"]),
+        ..IvsParams::new("y")
+    });
+    assert_eq!(e.field, "params.always_in[0]");
+    let e = err(IvsParams {
+        split_column: Some("year".into()),
+        ..IvsParams::new("y")
+    });
+    assert_eq!(e.field, "params.split_column");
+    // Only x1 is in both datasets: one candidate, fewer than the three desired.
+    assert_eq!(err(IvsParams::new("y")).field, "params.n_desired");
+    let e = err(IvsParams {
+        n_desired: 1,
+        costs: Some(BTreeMap::from([("x2".to_string(), 1.0)])),
+        ..IvsParams::new("y")
+    });
+    assert_eq!(e.field, "params.costs.x2");
+    let only = [info("e1", &["c_m", "p_mf", "y", "point_id"])];
+    assert_eq!(
+        IvsParams::new("y").check_inputs(&only).unwrap_err().field,
+        "params.candidates"
+    );
+    IvsParams {
+        n_desired: 1,
+        ..IvsParams::new("y")
+    }
+    .check_inputs(&d)
+    .unwrap();
+}
+
+#[test]
+fn default_candidates_leave_out_bookkeeping_outputs_and_base_map_values() {
+    let d = [info(
+        "e",
+        &[
+            "point_id",
+            "base_map",
+            "c_m",
+            "p_mf",
+            "u0_p_2",
+            "gamma_p_2",
+            "mu_nox",
+            "gamma_nox",
+            "gamma_pm",
+        ],
+    )];
+    let cols: Vec<(&str, &[String])> = d
+        .iter()
+        .map(|d| (d.id.as_str(), d.columns.as_slice()))
+        .collect();
+    let r = IvsParams {
+        n_desired: 1,
+        ..IvsParams::new("gamma_nox")
+    }
+    .resolve(&cols)
+    .unwrap();
+    assert_eq!(r.always_in, ["c_m", "p_mf"]);
+    assert_eq!(r.candidates, ["gamma_p_2"]);
+}
+
+#[test]
+fn the_job_registry_knows_ivs() {
+    let spec = JobSpec {
+        kind: JobKind::Ivs,
+        datasets: vec![],
+        params: JobParams::Ivs(IvsParams::new("y")),
+        seed: 1,
+    };
+    assert_eq!(JobKind::parse("ivs"), Some(JobKind::Ivs));
+    assert_eq!(spec.validate().unwrap_err().field, "datasets");
+    let nine = JobSpec {
+        datasets: vec!["d".into(); 9],
+        ..spec.clone()
+    };
+    assert_eq!(nine.validate().unwrap_err().field, "datasets");
+    JobSpec {
+        datasets: vec!["d".into(); 2],
+        ..spec
+    }
+    .validate()
+    .unwrap();
+}
+
+#[test]
+fn too_few_rows_for_a_split_is_refused_at_run_time() {
+    let t = Table::from_columns(vec![
+        ("y".into(), vec![1.0, 2.0, 3.0]),
+        ("x".into(), vec![1.0, 0.0, 1.0]),
+    ]);
+    let input = DatasetInput {
+        id: "d".into(),
+        name: "d".into(),
+        kind: DatasetKind::Table,
+        meta: None,
+        table: Arc::new(t),
+    };
+    let p = IvsParams {
+        n_desired: 1,
+        split_column: Some("x".into()),
+        candidates: names(&["y2"]),
+        ..IvsParams::new("y")
+    };
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let err = run(&p, 1, std::slice::from_ref(&input), &ctx).unwrap_err();
+    assert!(
+        matches!(err, JobError::Invalid(ref e) if e.field == "params.candidates[0]"),
+        "{err:?}"
+    );
+    let p = IvsParams {
+        candidates: names(&["x"]),
+        split_column: None,
+        population: 4,
+        generations: 1,
+        ..p
+    };
+    let mut t2 = (*input.table).clone();
+    t2.push("s", vec![1.0, 1.0, 0.0]);
+    let input = DatasetInput {
+        table: Arc::new(t2),
+        ..input
+    };
+    let p = IvsParams {
+        split_column: Some("s".into()),
+        ..p
+    };
+    let err = run(&p, 1, &[input], &ctx).unwrap_err();
+    assert!(
+        matches!(err, JobError::Invalid(ref e) if e.field == "params.split_column"),
+        "{err:?}"
+    );
+}

@@ -1,0 +1,195 @@
+//! The `ivs` job end to end: planted-input recovery, determinism across thread counts, cancellation.
+
+mod support {
+    pub mod planted;
+}
+
+use calib_worker::ivs::{IvsParams, IvsResult, Mutation, run};
+use calib_worker::job::{DatasetInput, JobResult};
+use calib_worker::progress::{CancelFlag, Ctx, Recorder, Silent};
+use support::planted::{DRIVERS, planted_input};
+
+/// A budget far below the thesis's 500 x 100 that still finds the planted subset.
+fn small(mutation: Mutation) -> IvsParams {
+    IvsParams {
+        population: 150,
+        generations: 25,
+        restarts: 2,
+        mutation,
+        ..IvsParams::new("y")
+    }
+}
+
+fn ivs(p: &IvsParams, seed: u64, inputs: &[DatasetInput]) -> IvsResult {
+    match run(p, seed, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+        .unwrap()
+        .result
+    {
+        JobResult::Ivs(r) => *r,
+        _ => unreachable!(),
+    }
+}
+
+fn best_of_size(r: &IvsResult, size: usize) -> Vec<String> {
+    let mut v = r.front[size].entries[0].inputs.clone();
+    v.sort();
+    v
+}
+
+#[test]
+fn the_planted_subset_is_the_best_of_size_three() {
+    let mut found = 0;
+    let seeds = [1, 2, 3, 4];
+    for seed in seeds {
+        let r = ivs(
+            &small(Mutation::Point),
+            seed,
+            &[planted_input("d", 300, seed)],
+        );
+        assert_eq!(r.always_in, ["c_m", "p_mf"]);
+        assert_eq!(r.candidates.len(), 40);
+        let best = best_of_size(&r, 3);
+        if best == DRIVERS {
+            found += 1;
+        }
+        let entry = &r.front[3].entries[0];
+        eprintln!(
+            "seed {seed}: {best:?} J {:.5} R2 {:.4} ({} subsets)",
+            entry.fitness, entry.datasets[0].score.r2, r.unique_subsets
+        );
+        // The front in target units is the normalised MSE times the target's variance.
+        let std = r.datasets[0].target_std;
+        let s = entry.datasets[0].score;
+        assert!((s.validation_mse_units - s.validation_mse * std * std).abs() < 1e-12);
+        assert!(r.history.len() == 25 && r.networks_trained == r.unique_subsets * 2);
+    }
+    assert_eq!(
+        found,
+        seeds.len(),
+        "planted subset recovered in {found} of {} seeds",
+        seeds.len()
+    );
+}
+
+#[test]
+fn two_engines_sum_their_errors_and_still_find_the_drivers() {
+    let inputs = [
+        planted_input("light", 300, 11),
+        planted_input("heavy", 300, 12),
+    ];
+    let r = ivs(&small(Mutation::Point), 5, &inputs);
+    assert_eq!(best_of_size(&r, 3), DRIVERS);
+    let e = &r.front[3].entries[0];
+    assert_eq!(e.datasets.len(), 2);
+    assert_eq!(e.datasets[1].dataset, "heavy");
+    assert_eq!(
+        e.mse_sum,
+        e.datasets[0].score.validation_mse + e.datasets[1].score.validation_mse
+    );
+}
+
+#[test]
+fn same_seed_same_bits_on_one_and_two_threads() {
+    let p = IvsParams {
+        population: 30,
+        generations: 4,
+        ..small(Mutation::PerBit)
+    };
+    let inputs = [planted_input("d", 150, 3)];
+    let on = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| ivs(&p, 9, &inputs))
+    };
+    let (one, two) = (on(1), on(2));
+    assert_eq!(one, two);
+    let bits = |r: &IvsResult| {
+        r.history
+            .iter()
+            .map(|h| (h.best.to_bits(), h.mean.to_bits()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&one), bits(&two));
+    assert_ne!(
+        bits(&one),
+        bits(&ivs(&p, 10, &inputs)),
+        "another seed gives another search"
+    );
+}
+
+#[test]
+fn progress_every_generation_and_cancel_stops_the_job() {
+    let rec = Recorder::default();
+    let p = IvsParams {
+        population: 20,
+        generations: 3,
+        ..small(Mutation::Point)
+    };
+    run(
+        &p,
+        1,
+        &[planted_input("d", 120, 1)],
+        &Ctx::new(&rec, CancelFlag::new()),
+    )
+    .unwrap();
+    let got = rec.0.lock().unwrap();
+    let last = got.last().unwrap();
+    assert_eq!(last.fraction, 1.0);
+    let search = got.iter().find(|g| g.phase == "search").unwrap();
+    for m in [
+        "best",
+        "mean",
+        "distinct",
+        "networks",
+        "cache_hits",
+        "generation",
+    ] {
+        assert!(search.metrics.contains_key(m), "{m}");
+    }
+    let flag = CancelFlag::new();
+    flag.cancel();
+    let err = run(
+        &p,
+        1,
+        &[planted_input("d", 120, 1)],
+        &Ctx::new(&Silent, flag),
+    )
+    .unwrap_err();
+    assert_eq!(err, calib_worker::job::JobError::Cancelled);
+}
+
+#[test]
+fn a_split_column_chooses_the_validation_rows_and_costs_give_a_cost_front() {
+    let mut input = planted_input("d", 200, 4);
+    let mut t = (*input.table).clone();
+    t.push(
+        "is_val",
+        (0..200).map(|k| if k >= 150 { 1.0 } else { 0.0 }).collect(),
+    );
+    input.table = std::sync::Arc::new(t);
+    let mut costs = std::collections::BTreeMap::new();
+    costs.insert("drv_a".to_string(), 5.0);
+    costs.insert("drv_a_copy0".to_string(), 1.0);
+    let p = IvsParams {
+        split_column: Some("is_val".into()),
+        costs: Some(costs),
+        population: 20,
+        generations: 3,
+        ..small(Mutation::Point)
+    };
+    let r = ivs(&p, 2, &[input]);
+    assert_eq!(
+        (r.datasets[0].train_rows, r.datasets[0].validation_rows),
+        (150, 50)
+    );
+    assert!(!r.candidates.contains(&"is_val".to_string()));
+    let front = r.cost_front.unwrap();
+    assert!(
+        front
+            .windows(2)
+            .all(|w| w[0].cost < w[1].cost && w[0].mse_sum > w[1].mse_sum)
+    );
+    assert_eq!(front[0].cost, Some(0.0));
+}
