@@ -322,12 +322,13 @@ impl IvsParams {
         check(!candidates.is_empty(), "params.candidates", || {
             "there is no candidate column to select from".into()
         })?;
+        // With n_des = n_tot the rates (4.1), (4.2) are 1 and 0: the search could never drop an input.
         check(
-            self.n_desired <= candidates.len(),
+            self.n_desired < candidates.len(),
             "params.n_desired",
             || {
                 format!(
-                    "must not exceed the number of candidates ({}), got {}",
+                    "must be less than the number of candidates ({}), got {}",
                     candidates.len(),
                     self.n_desired
                 )
@@ -428,7 +429,8 @@ fn validation_rows(
             let mut order: Vec<usize> = (0..n).collect();
             Rng::derive(seed, &[SPLIT_KEY, index as u64]).shuffle(&mut order);
             let train = ((p.train_fraction * n as f64).round() as usize)
-                .clamp(2.min(n), n.saturating_sub(1));
+                .max(2)
+                .min(n.saturating_sub(1));
             let mut v = vec![true; n];
             order[..train].iter().for_each(|&k| v[k] = false);
             v

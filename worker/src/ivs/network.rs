@@ -66,6 +66,13 @@ impl Default for LmOptions {
     }
 }
 
+/// MATLAB's `tansig`, 2 / (1 + exp(-2z)) - 1: the same function as tanh, about twice as fast
+/// as libm's `tanh`, and saturating cleanly to +-1 (exp overflow gives -1, never NaN).
+#[inline]
+pub fn tansig(z: f64) -> f64 {
+    2.0 / (1.0 + (-2.0 * z).exp()) - 1.0
+}
+
 /// A network y = c + sum_j v_j tanh(b_j + sum_i w_ji x_i) (one hidden layer, linear output).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Mlp {
@@ -109,7 +116,7 @@ impl Mlp {
         let mut y = out[self.hidden];
         for (w, v) in self.weights.chunks_exact(n + 1).zip(&out[..self.hidden]) {
             let z = w[n] + w[..n].iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
-            y += v * z.tanh();
+            y += v * tansig(z);
         }
         y
     }
@@ -122,8 +129,9 @@ impl Mlp {
         sse / data.rows().max(1) as f64
     }
 
-    /// Residuals e = y - yhat and the Jacobian d yhat / d weights (rows x weights).
-    fn residuals_and_jacobian(&self, data: Samples, e: &mut DVector<f64>, jac: &mut DMatrix<f64>) {
+    /// Residuals e = y - yhat and the transposed Jacobian (d yhat / d weights)' (weights x
+    /// rows, so that each row's derivatives are one contiguous column).
+    fn residuals_and_jacobian(&self, data: Samples, e: &mut DVector<f64>, jt: &mut DMatrix<f64>) {
         let n = self.inputs;
         let h = self.hidden;
         let out = &self.weights[h * (n + 1)..];
@@ -131,24 +139,54 @@ impl Mlp {
         for k in 0..data.rows() {
             let x = data.row(k);
             let mut y = out[h];
-            for (j, a) in act.iter_mut().enumerate() {
-                let w = &self.weights[j * (n + 1)..(j + 1) * (n + 1)];
-                *a = (w[n] + w[..n].iter().zip(x).map(|(p, q)| p * q).sum::<f64>()).tanh();
-                y += out[j] * *a;
+            for ((a, w), v) in act
+                .iter_mut()
+                .zip(self.weights.chunks_exact(n + 1))
+                .zip(out)
+            {
+                *a = tansig(w[n] + w[..n].iter().zip(x).map(|(p, q)| p * q).sum::<f64>());
+                y += v * *a;
             }
             e[k] = data.y[k] - y;
+            let mut col = jt.column_mut(k);
             for (j, &a) in act.iter().enumerate() {
                 let d = out[j] * (1.0 - a * a);
                 let base = j * (n + 1);
                 for (i, &xi) in x.iter().enumerate() {
-                    jac[(k, base + i)] = d * xi;
+                    col[base + i] = d * xi;
                 }
-                jac[(k, base + n)] = d;
-                jac[(k, h * (n + 1) + j)] = a;
+                col[base + n] = d;
+                col[h * (n + 1) + j] = a;
             }
-            jac[(k, h * (n + 2))] = 1.0;
+            col[h * (n + 2)] = 1.0;
         }
     }
+}
+
+/// J'J and J'e from the transposed Jacobian, accumulated row by row into the upper triangle
+/// (contiguous, vectorisable updates; no dependence on a BLAS's blocking, so the same bits on
+/// every build profile).
+fn normal_equations(jt: &DMatrix<f64>, e: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+    let p = jt.nrows();
+    let mut upper = vec![0.0; p * p];
+    let mut jte = DVector::zeros(p);
+    for (k, r) in jt.column_iter().enumerate() {
+        let r = r.as_slice();
+        for (a, &ra) in r.iter().enumerate() {
+            for (acc, &rb) in upper[a * p + a..(a + 1) * p].iter_mut().zip(&r[a..]) {
+                *acc += ra * rb;
+            }
+            jte[a] += ra * e[k];
+        }
+    }
+    let jtj = DMatrix::from_fn(p, p, |i, j| {
+        if i <= j {
+            upper[i * p + j]
+        } else {
+            upper[j * p + i]
+        }
+    });
+    (jtj, jte)
 }
 
 /// A trained network and how training went.
@@ -179,7 +217,7 @@ pub fn train_lm(
     let p = net.weights.len();
     let m = train.rows();
     let mut e = DVector::zeros(m);
-    let mut jac = DMatrix::zeros(m, p);
+    let mut jt = DMatrix::zeros(p, m);
     let mut mu = opts.mu;
     let mut sse = net.mse(train) * m as f64;
     let mut best = Trained {
@@ -194,9 +232,8 @@ pub fn train_lm(
         if cancel.is_cancelled() {
             break;
         }
-        net.residuals_and_jacobian(train, &mut e, &mut jac);
-        let jtj = jac.tr_mul(&jac);
-        let jte = jac.tr_mul(&e);
+        net.residuals_and_jacobian(train, &mut e, &mut jt);
+        let (jtj, jte) = normal_equations(&jt, &e);
         if 2.0 * jte.norm() / (m.max(1) as f64) < opts.min_grad {
             break;
         }

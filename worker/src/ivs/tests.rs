@@ -248,14 +248,25 @@ fn check_inputs_names_the_missing_column_and_the_dataset() {
         ..IvsParams::new("y")
     });
     assert_eq!(e.field, "params.split_column");
-    // Only x1 is in both datasets: one candidate, fewer than the three desired.
-    assert_eq!(err(IvsParams::new("y")).field, "params.n_desired");
-    let e = err(IvsParams {
+    // Only x1 is in both datasets: one candidate, not more than the one desired.
+    assert_eq!(
+        err(IvsParams {
+            n_desired: 1,
+            ..IvsParams::new("y")
+        })
+        .field,
+        "params.n_desired"
+    );
+    let two = [info("e1", &["c_m", "p_mf", "y", "x1", "x2"])];
+    let costs = Some(BTreeMap::from([("x3".to_string(), 1.0)]));
+    let e = IvsParams {
         n_desired: 1,
-        costs: Some(BTreeMap::from([("x2".to_string(), 1.0)])),
+        costs,
         ..IvsParams::new("y")
-    });
-    assert_eq!(e.field, "params.costs.x2");
+    }
+    .check_inputs(&two)
+    .unwrap_err();
+    assert_eq!(e.field, "params.costs.x3");
     let only = [info("e1", &["c_m", "p_mf", "y", "point_id"])];
     assert_eq!(
         IvsParams::new("y").check_inputs(&only).unwrap_err().field,
@@ -265,7 +276,7 @@ fn check_inputs_names_the_missing_column_and_the_dataset() {
         n_desired: 1,
         ..IvsParams::new("y")
     }
-    .check_inputs(&d)
+    .check_inputs(&two)
     .unwrap();
 }
 
@@ -280,6 +291,7 @@ fn default_candidates_leave_out_bookkeeping_outputs_and_base_map_values() {
             "p_mf",
             "u0_p_2",
             "gamma_p_2",
+            "gamma_x_o2",
             "mu_nox",
             "gamma_nox",
             "gamma_pm",
@@ -296,7 +308,7 @@ fn default_candidates_leave_out_bookkeeping_outputs_and_base_map_values() {
     .resolve(&cols)
     .unwrap();
     assert_eq!(r.always_in, ["c_m", "p_mf"]);
-    assert_eq!(r.candidates, ["gamma_p_2"]);
+    assert_eq!(r.candidates, ["gamma_p_2", "gamma_x_o2"]);
 }
 
 #[test]
@@ -323,10 +335,13 @@ fn the_job_registry_knows_ivs() {
 }
 
 #[test]
-fn too_few_rows_for_a_split_is_refused_at_run_time() {
+fn too_few_rows_for_a_split_are_refused_at_run_time() {
+    let column = |name: &str, v: &[f64]| (name.to_string(), v.to_vec());
     let t = Table::from_columns(vec![
-        ("y".into(), vec![1.0, 2.0, 3.0]),
-        ("x".into(), vec![1.0, 0.0, 1.0]),
+        column("y", &[1.0, 2.0, 3.0]),
+        column("x1", &[1.0, 0.0, 1.0]),
+        column("x2", &[0.0, 5.0, 1.0]),
+        column("s", &[1.0, 1.0, 0.0]),
     ]);
     let input = DatasetInput {
         id: "d".into(),
@@ -335,38 +350,42 @@ fn too_few_rows_for_a_split_is_refused_at_run_time() {
         meta: None,
         table: Arc::new(t),
     };
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let field =
+        |p: &IvsParams, input: &DatasetInput| match run(p, 1, std::slice::from_ref(input), &ctx) {
+            Err(JobError::Invalid(e)) => e.field,
+            other => panic!("{:?}", other.map(|_| ())),
+        };
     let p = IvsParams {
         n_desired: 1,
-        split_column: Some("x".into()),
-        candidates: names(&["y2"]),
+        candidates: names(&["x1", "x2"]),
         ..IvsParams::new("y")
     };
-    let ctx = Ctx::new(&Silent, CancelFlag::new());
-    let err = run(&p, 1, std::slice::from_ref(&input), &ctx).unwrap_err();
-    assert!(
-        matches!(err, JobError::Invalid(ref e) if e.field == "params.candidates[0]"),
-        "{err:?}"
+    // The split column leaves one training row.
+    assert_eq!(
+        field(
+            &IvsParams {
+                split_column: Some("s".into()),
+                ..p.clone()
+            },
+            &input
+        ),
+        "params.split_column"
     );
-    let p = IvsParams {
-        candidates: names(&["x"]),
-        split_column: None,
-        population: 4,
-        generations: 1,
-        ..p
-    };
-    let mut t2 = (*input.table).clone();
-    t2.push("s", vec![1.0, 1.0, 0.0]);
-    let input = DatasetInput {
-        table: Arc::new(t2),
+    assert_eq!(
+        field(
+            &IvsParams {
+                candidates: names(&["x1", "x9"]),
+                ..p.clone()
+            },
+            &input
+        ),
+        "params.candidates[1]"
+    );
+    // A random split of two rows cannot have two training rows and a validation row.
+    let two = DatasetInput {
+        table: Arc::new(input.table.filter_rows(&[true, true, false])),
         ..input
     };
-    let p = IvsParams {
-        split_column: Some("s".into()),
-        ..p
-    };
-    let err = run(&p, 1, &[input], &ctx).unwrap_err();
-    assert!(
-        matches!(err, JobError::Invalid(ref e) if e.field == "params.split_column"),
-        "{err:?}"
-    );
+    assert_eq!(field(&p, &two), "datasets");
 }

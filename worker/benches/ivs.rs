@@ -1,0 +1,316 @@
+//! Benchmarks of the `ivs` job. Run: `cargo bench -p calib-worker --bench ivs [-- network recovery thesis real]`
+//! (no section names = all). Prints figures; never asserts on time.
+
+#[path = "../tests/support/planted.rs"]
+mod planted;
+
+use std::time::Instant;
+
+use calib_worker::ivs::fitness::{Fitness, Prepared};
+use calib_worker::ivs::network::{LmOptions, Mlp, Samples, train_lm};
+use calib_worker::ivs::{IvsParams, IvsResult, Mutation, run};
+use calib_worker::job::{DatasetInput, JobResult};
+use calib_worker::progress::{CancelFlag, Ctx, Silent};
+use calib_worker::rng::Rng;
+
+fn ivs(p: &IvsParams, seed: u64, inputs: &[DatasetInput]) -> IvsResult {
+    match run(p, seed, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+        .unwrap()
+        .result
+    {
+        JobResult::Ivs(r) => *r,
+        _ => unreachable!(),
+    }
+}
+
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    (
+        mean,
+        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1).max(1) as f64).sqrt(),
+    )
+}
+
+/// Row-major training and validation samples of `names` (scaled as the fitness scales them).
+fn samples(
+    t: &calib_worker::table::Table,
+    names: &[&str],
+    is_val: &[bool],
+) -> (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>) {
+    let scaled = |c: &[f64]| {
+        let lo = c.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        c.iter()
+            .map(|v| 2.0 * (v - lo) / (hi - lo) - 1.0)
+            .collect::<Vec<_>>()
+    };
+    let cols: Vec<Vec<f64>> = names.iter().map(|n| scaled(t.column(n).unwrap())).collect();
+    let y = scaled(t.column("y").unwrap());
+    let (mut xt, mut yt, mut xv, mut yv) = (vec![], vec![], vec![], vec![]);
+    for k in 0..y.len() {
+        let (x, yy) = if is_val[k] {
+            (&mut xv, &mut yv)
+        } else {
+            (&mut xt, &mut yt)
+        };
+        x.extend(cols.iter().map(|c| c[k]));
+        yy.push(y[k]);
+    }
+    (xt, yt, xv, yv)
+}
+
+/// Network speed, and the fitness noise with the first start only vs the best of three.
+fn network() {
+    println!("== network: 5 tanh neurons on 300 rows (210 train / 90 validation), planted data");
+    let t = planted::planted_table(300, 1);
+    let names = ["c_m", "p_mf", "drv_a", "drv_b", "drv_c", "drv_b_copy0"];
+    let cols: Vec<&[f64]> = names.iter().map(|n| t.column(n).unwrap()).collect();
+    let is_val: Vec<bool> = (0..300).map(|k| k % 10 >= 7).collect();
+    let data = Prepared::new(&cols, t.column("y").unwrap(), &is_val);
+    let fit = |restarts, seed| Fitness {
+        datasets: vec![data.clone()],
+        always_in: 2,
+        n_desired: 3,
+        hidden: 5,
+        restarts,
+        lm: LmOptions::default(),
+        seed,
+    };
+    let cancel = CancelFlag::new();
+    let truth = [true, true, true, false];
+    let copy = [true, false, true, true];
+    let seeds = 40;
+    let (xt, yt, xv, yv) = samples(&t, &names[..5], &is_val);
+    let (train, val) = (
+        Samples {
+            x: &xt,
+            y: &yt,
+            inputs: 5,
+        },
+        Samples {
+            x: &xv,
+            y: &yv,
+            inputs: 5,
+        },
+    );
+    let start = Instant::now();
+    let fits: Vec<_> = (0..seeds)
+        .map(|s| {
+            train_lm(
+                Mlp::random(5, 5, &mut Rng::new(s)),
+                train,
+                val,
+                &LmOptions::default(),
+                &cancel,
+            )
+        })
+        .collect();
+    let dt = start.elapsed().as_secs_f64() / seeds as f64;
+    let epochs = fits.iter().map(|f| f.epochs as f64).sum::<f64>() / seeds as f64;
+    println!(
+        "  train_lm alone: {:.2} ms per network, {epochs:.0} epochs on average",
+        1e3 * dt
+    );
+    let mut per_start = 0.0;
+    for restarts in [1, 3] {
+        let start = Instant::now();
+        let t: Vec<f64> = (0..seeds)
+            .map(|s| fit(restarts, s).evaluate(&truth, &cancel).mse_sum)
+            .collect();
+        let c: Vec<f64> = (0..seeds)
+            .map(|s| fit(restarts, s).evaluate(&copy, &cancel).mse_sum)
+            .collect();
+        let dt = start.elapsed().as_secs_f64() / (2 * seeds) as f64;
+        let ((tm, ts), (cm, cs)) = (mean_sd(&t), mean_sd(&c));
+        let wrong = t.iter().zip(&c).filter(|(a, b)| a >= b).count();
+        if restarts == 1 {
+            per_start = dt;
+            println!(
+                "  first start only: {:.0} networks/s ({:.2} ms per network, 5 inputs)",
+                1.0 / dt,
+                1e3 * dt
+            );
+        } else {
+            println!(
+                "  best of 3 starts: {:.2} ms per subset = {:.2}x the first-start-only time",
+                1e3 * dt,
+                dt / per_start
+            );
+        }
+        println!(
+            "    fitness over {seeds} seeds: planted {tm:.5} (sd {ts:.5}), near-copy drv_b_copy0 {cm:.5} (sd {cs:.5}); \
+             near-copy judged better in {wrong} of {seeds}"
+        );
+    }
+}
+
+/// Planted-subset recovery, `point` vs `per_bit`, at a reduced budget.
+fn recovery() {
+    let (population, generations, seeds) = (150, 25, 10);
+    println!(
+        "== recovery: planted subset best of size 3, population {population} x {generations} generations, restarts 2, {seeds} seeds"
+    );
+    for mutation in [Mutation::Point, Mutation::PerBit] {
+        let p = IvsParams {
+            population,
+            generations,
+            restarts: 2,
+            mutation,
+            ..IvsParams::new("y")
+        };
+        let start = Instant::now();
+        let (mut found, mut subsets) = (0, 0);
+        for seed in 1..=seeds {
+            let r = ivs(&p, seed, &[planted::planted_input("d", 300, seed)]);
+            let mut best = r.front[3].entries[0].inputs.clone();
+            best.sort();
+            found += (best == planted::DRIVERS) as usize;
+            subsets += r.unique_subsets;
+        }
+        let dt = start.elapsed().as_secs_f64();
+        println!(
+            "  {mutation:?}: recovered {found}/{seeds}, {:.0} unique subsets per run, {:.1} s per run",
+            subsets as f64 / seeds as f64,
+            dt / seeds as f64
+        );
+    }
+}
+
+/// The thesis-scale run: population 500, 100 generations, 40 candidates, two engines of 300 points.
+fn thesis() {
+    let threads = rayon::current_num_threads();
+    println!(
+        "== thesis scale: population 500 x 100 generations, 40 candidates, 2 datasets x 300 rows, {threads} threads"
+    );
+    let inputs = [
+        planted::planted_input("light", 300, 21),
+        planted::planted_input("heavy", 300, 22),
+    ];
+    let p = IvsParams::new("y");
+    let start = Instant::now();
+    let r = ivs(&p, 1, &inputs);
+    let dt = start.elapsed().as_secs_f64();
+    let mut best = r.front[3].entries[0].inputs.clone();
+    best.sort();
+    println!(
+        "  wall {dt:.1} s, {} networks ({:.0} networks/s; thesis ~0.1 networks/s = {:.0}x), {} unique subsets, {} cache hits",
+        r.networks_trained,
+        r.networks_trained as f64 / dt,
+        r.networks_trained as f64 / dt / 0.1,
+        r.unique_subsets,
+        r.cache_hits
+    );
+    println!(
+        "  best of size 3: {best:?} (planted: {})",
+        best == planted::DRIVERS
+    );
+    for size in 1..r.front.len().min(7) {
+        if let Some(e) = r.front[size].entries.first() {
+            println!("    size {size}: {:?} mse_sum {:.5}", e.inputs, e.mse_sum);
+        }
+    }
+}
+
+/// Real data: gas-turbine NOx (UCI 551), trained on 2011-2012 and validated on 2013 as the
+/// paper does (every `STRIDE`-th hour, to keep the run short; the rows are hourly and strongly
+/// autocorrelated, so little information is lost).
+fn real() {
+    const STRIDE: usize = 8;
+    let dir = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/real/gas_turbine_uci551/"
+    );
+    let inputs = ["AT", "AP", "AH", "AFDP", "GTEP", "TIT", "TAT", "TEY", "CDP"];
+    let mut cols: Vec<Vec<f64>> = vec![vec![]; inputs.len() + 2];
+    for (year, validation) in [("2011", 0.0), ("2012", 0.0), ("2013", 1.0)] {
+        let bytes = std::fs::read(format!("{dir}gt_{year}.csv")).expect("gas turbine data");
+        let t = calib_worker::csv::parse(&bytes, calib_worker::meta::DatasetKind::Table).unwrap();
+        for (c, name) in inputs.iter().chain(["NOX"].iter()).enumerate() {
+            cols[c].extend(t.column(name).unwrap().iter().step_by(STRIDE));
+        }
+        let rows = t.rows().div_ceil(STRIDE);
+        cols[inputs.len() + 1].extend(std::iter::repeat_n(validation, rows));
+    }
+    let names = inputs
+        .iter()
+        .chain(["NOX", "year_2013"].iter())
+        .map(|s| s.to_string());
+    let table = calib_worker::table::Table::from_columns(names.zip(cols).collect());
+    let input = DatasetInput {
+        id: "gas_turbine".into(),
+        name: "gas turbine 2011-2013".into(),
+        kind: calib_worker::meta::DatasetKind::Table,
+        meta: None,
+        table: std::sync::Arc::new(table),
+    };
+    let p = IvsParams {
+        candidates: Some(inputs.iter().map(|s| s.to_string()).collect()),
+        always_in: Some(vec![]),
+        split_column: Some("year_2013".into()),
+        n_desired: 7,
+        population: 40,
+        generations: 12,
+        restarts: 2,
+        ..IvsParams::new("NOX")
+    };
+    println!(
+        "== real: gas turbine NOx, train 2011-2012 / validate 2013, every {STRIDE}th hour, n_desired 7, population 40 x 12, restarts 2"
+    );
+    let start = Instant::now();
+    let r = ivs(&p, 1, &[input]);
+    let d = &r.datasets[0];
+    println!(
+        "  {} train / {} validation rows, {} unique subsets of 511, {} networks, {:.1} s",
+        d.train_rows,
+        d.validation_rows,
+        r.unique_subsets,
+        r.networks_trained,
+        start.elapsed().as_secs_f64()
+    );
+    let mut best: Option<(f64, Vec<String>)> = None;
+    for size in &r.front {
+        for (i, e) in size.entries.iter().take(3).enumerate() {
+            let s = e.datasets[0].score;
+            println!(
+                "    size {} #{}: {:?} MSE {:.4} (std-y^2) = {:.2} (mg/m3)^2, RMSE {:.2} mg/m3, R2 {:.3}",
+                size.size,
+                i + 1,
+                e.inputs,
+                s.validation_mse,
+                s.validation_mse_units,
+                s.validation_mse_units.sqrt(),
+                s.r2
+            );
+            if best.as_ref().is_none_or(|(m, _)| e.mse_sum < *m) {
+                best = Some((e.mse_sum, e.inputs.clone()));
+            }
+        }
+    }
+    let (_, inputs) = best.unwrap();
+    let has = |n: &str| inputs.iter().any(|i| i == n);
+    println!(
+        "  lowest validation MSE at any size: {inputs:?}; AH left out: {}, GTEP left out: {}",
+        !has("AH"),
+        !has("GTEP")
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let want = |s: &str| args.is_empty() || args.iter().any(|a| a == s);
+    if want("network") {
+        network();
+    }
+    if want("recovery") {
+        recovery();
+    }
+    if want("thesis") {
+        thesis();
+    }
+    if want("real") {
+        real();
+    }
+}
