@@ -6,6 +6,8 @@ mod planted;
 
 use std::time::Instant;
 
+use rayon::prelude::*;
+
 use calib_worker::ivs::fitness::{Fitness, Prepared};
 use calib_worker::ivs::network::{LmOptions, Mlp, Samples, train_lm};
 use calib_worker::ivs::{IvsParams, IvsResult, Mutation, run};
@@ -248,16 +250,15 @@ fn real() {
         always_in: Some(vec![]),
         split_column: Some("year_2013".into()),
         n_desired: 7,
-        population: 40,
-        generations: 12,
-        restarts: 2,
+        population: 100,
+        generations: 30,
         ..IvsParams::new("NOX")
     };
     println!(
-        "== real: gas turbine NOx, train 2011-2012 / validate 2013, every {STRIDE}th hour, n_desired 7, population 40 x 12, restarts 2"
+        "== real: gas turbine NOx, train 2011-2012 / validate 2013, every {STRIDE}th hour, n_desired 7, population 100 x 30, restarts 3"
     );
     let start = Instant::now();
-    let r = ivs(&p, 1, &[input]);
+    let r = ivs(&p, 1, std::slice::from_ref(&input));
     let d = &r.datasets[0];
     println!(
         "  {} train / {} validation rows, {} unique subsets of 511, {} networks, {:.1} s",
@@ -286,12 +287,85 @@ fn real() {
             }
         }
     }
-    let (_, inputs) = best.unwrap();
-    let has = |n: &str| inputs.iter().any(|i| i == n);
+    let (_, best) = best.unwrap();
+    let has = |n: &str| best.iter().any(|i| i == n);
     println!(
-        "  lowest validation MSE at any size: {inputs:?}; AH left out: {}, GTEP left out: {}",
+        "  GA: lowest validation MSE at any size: {best:?}; AH left out: {}, GTEP left out: {}",
         !has("AH"),
         !has("GTEP")
+    );
+    exhaustive(&input, &inputs, &r);
+}
+
+/// All 511 subsets of the gas-turbine inputs with the fitness the job uses (same seed, so the
+/// same values the search saw): the true best per size, and the paper's comparison.
+fn exhaustive(input: &DatasetInput, inputs: &[&str], r: &IvsResult) {
+    let t = &input.table;
+    let cols: Vec<&[f64]> = inputs.iter().map(|n| t.column(n).unwrap()).collect();
+    let is_val: Vec<bool> = t
+        .column("year_2013")
+        .unwrap()
+        .iter()
+        .map(|v| *v != 0.0)
+        .collect();
+    let fit = Fitness {
+        datasets: vec![Prepared::new(&cols, t.column("NOX").unwrap(), &is_val)],
+        always_in: 0,
+        n_desired: inputs.len(),
+        hidden: 5,
+        restarts: 3,
+        lm: LmOptions::default(),
+        seed: 1,
+    };
+    let start = Instant::now();
+    let cancel = CancelFlag::new();
+    let all: Vec<(Vec<bool>, f64)> = (1u32..1 << inputs.len())
+        .into_par_iter()
+        .map(|m| {
+            let s: Vec<bool> = (0..inputs.len()).map(|i| m >> i & 1 == 1).collect();
+            let e = fit.evaluate(&s, &cancel);
+            (s, e.scores[0].validation_mse_units)
+        })
+        .collect();
+    println!(
+        "  exhaustive: 511 subsets in {:.1} s",
+        start.elapsed().as_secs_f64()
+    );
+    let label = |s: &[bool]| {
+        inputs
+            .iter()
+            .zip(s)
+            .filter(|(_, b)| **b)
+            .map(|(n, _)| n.to_string())
+            .collect::<Vec<_>>()
+    };
+    for size in 1..=inputs.len() {
+        let best = all
+            .iter()
+            .filter(|(s, _)| s.iter().filter(|b| **b).count() == size)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap();
+        let found = r
+            .front
+            .get(size)
+            .and_then(|f| f.entries.first())
+            .is_some_and(|e| e.inputs == label(&best.0));
+        println!(
+            "    size {size}: {:?} MSE {:.2} (mg/m3)^2; the search found it: {found}",
+            label(&best.0),
+            best.1
+        );
+    }
+    let mse_without = |drop: &[&str]| {
+        let s: Vec<bool> = inputs.iter().map(|n| !drop.contains(n)).collect();
+        all.iter().find(|(x, _)| *x == s).unwrap().1
+    };
+    println!(
+        "  all 9 inputs {:.2}, without AH and GTEP {:.2}, without AH {:.2}, without GTEP {:.2} (mg/m3)^2",
+        mse_without(&[]),
+        mse_without(&["AH", "GTEP"]),
+        mse_without(&["AH"]),
+        mse_without(&["GTEP"])
     );
 }
 
