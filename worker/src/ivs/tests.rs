@@ -389,3 +389,67 @@ fn too_few_rows_for_a_split_are_refused_at_run_time() {
     };
     assert_eq!(field(&p, &two), "datasets");
 }
+
+#[test]
+fn params_parse_from_json_with_defaults_and_refuse_unknown_fields() {
+    let parse = |text: &str| {
+        JobParams::deserialize_for(JobKind::Ivs, &mut serde_json::Deserializer::from_str(text))
+    };
+    let JobParams::Ivs(p) =
+        parse(r#"{"target": "gamma_nox", "mutation": "per_bit", "costs": {"x_air": 0.5}}"#)
+            .unwrap()
+    else {
+        panic!("not ivs")
+    };
+    assert_eq!(p.mutation, Mutation::PerBit);
+    assert_eq!(p.costs.unwrap()["x_air"], 0.5);
+    assert_eq!(
+        (p.population, p.restarts, p.top_k, p.max_fail),
+        (500, 3, 5, 6)
+    );
+    let unknown = parse(r#"{"target": "y", "populaton": 5}"#)
+        .unwrap_err()
+        .to_string();
+    assert!(unknown.contains("populaton"), "{unknown}");
+    assert!(parse(r#"{"target": "y", "mutation": "uniform"}"#).is_err());
+    assert!(parse(r#"{"population": 5}"#).is_err(), "target is required");
+}
+
+/// Cancels its flag on the first progress report (as a cancel request arriving mid-run would).
+struct CancelOnReport(CancelFlag);
+impl crate::progress::Observer for CancelOnReport {
+    fn observe(&self, _: &crate::progress::Progress) {
+        self.0.cancel();
+    }
+}
+
+#[test]
+fn a_cancel_during_the_search_stops_it_before_the_next_generation() {
+    let t = Table::from_columns(
+        (0..6)
+            .map(|c| {
+                (
+                    format!("x{c}"),
+                    (0..60).map(|k| ((k * (c + 3)) % 17) as f64).collect(),
+                )
+            })
+            .collect(),
+    );
+    let input = DatasetInput {
+        id: "d".into(),
+        name: "d".into(),
+        kind: DatasetKind::Table,
+        meta: None,
+        table: Arc::new(t),
+    };
+    let flag = CancelFlag::new();
+    let observer = CancelOnReport(flag.clone());
+    let p = IvsParams {
+        n_desired: 2,
+        population: 10,
+        generations: 1000,
+        ..IvsParams::new("x0")
+    };
+    let err = run(&p, 1, &[input], &Ctx::new(&observer, flag)).unwrap_err();
+    assert_eq!(err, JobError::Cancelled);
+}
