@@ -95,24 +95,33 @@ fn network() {
             inputs: 5,
         },
     );
-    let start = Instant::now();
-    let fits: Vec<_> = (0..seeds)
-        .map(|s| {
-            train_lm(
-                Mlp::random(5, 5, &mut Rng::new(s)),
-                train,
-                val,
-                &LmOptions::default(),
-                &cancel,
-            )
-        })
-        .collect();
-    let dt = start.elapsed().as_secs_f64() / seeds as f64;
-    let epochs = fits.iter().map(|f| f.epochs as f64).sum::<f64>() / seeds as f64;
-    println!(
-        "  train_lm alone: {:.2} ms per network, {epochs:.0} epochs on average",
-        1e3 * dt
-    );
+    for max_epochs in [200, 1000] {
+        let opts = LmOptions {
+            max_epochs,
+            ..LmOptions::default()
+        };
+        let start = Instant::now();
+        let fits: Vec<_> = (0..seeds)
+            .map(|s| {
+                train_lm(
+                    Mlp::random(5, 5, &mut Rng::new(s)),
+                    train,
+                    val,
+                    &opts,
+                    &cancel,
+                )
+            })
+            .collect();
+        let dt = start.elapsed().as_secs_f64() / seeds as f64;
+        let epochs = fits.iter().map(|f| f.epochs as f64).sum::<f64>() / seeds as f64;
+        let capped = fits.iter().filter(|f| f.epochs == max_epochs).count();
+        let mse = fits.iter().map(|f| f.validation_mse).sum::<f64>() / seeds as f64;
+        println!(
+            "  train_lm, max_epochs {max_epochs}: {:.2} ms per network, {epochs:.0} epochs on average, \
+             {capped}/{seeds} at the cap, mean validation MSE {mse:.5}",
+            1e3 * dt
+        );
+    }
     let mut per_start = 0.0;
     for restarts in [1, 3] {
         let start = Instant::now();
