@@ -157,33 +157,35 @@ fn network() {
 
 /// Planted-subset recovery, `point` vs `per_bit`, at a reduced budget.
 fn recovery() {
-    let (population, generations, seeds) = (150, 25, 10);
+    let seeds = 10;
     println!(
-        "== recovery: planted subset best of size 3, population {population} x {generations} generations, restarts 2, {seeds} seeds"
+        "== recovery: planted subset best of size 3, restarts 2, {seeds} seeds (data and search seeded alike)"
     );
-    for mutation in [Mutation::Point, Mutation::PerBit] {
-        let p = IvsParams {
-            population,
-            generations,
-            restarts: 2,
-            mutation,
-            ..IvsParams::new("y")
-        };
-        let start = Instant::now();
-        let (mut found, mut subsets) = (0, 0);
-        for seed in 1..=seeds {
-            let r = ivs(&p, seed, &[planted::planted_input("d", 300, seed)]);
-            let mut best = r.front[3].entries[0].inputs.clone();
-            best.sort();
-            found += (best == planted::DRIVERS) as usize;
-            subsets += r.unique_subsets;
+    for (population, generations) in [(80, 20), (150, 25)] {
+        for mutation in [Mutation::Point, Mutation::PerBit] {
+            let p = IvsParams {
+                population,
+                generations,
+                restarts: 2,
+                mutation,
+                ..IvsParams::new("y")
+            };
+            let start = Instant::now();
+            let (mut found, mut subsets) = (0, 0);
+            for seed in 1..=seeds {
+                let r = ivs(&p, seed, &[planted::planted_input("d", 300, seed)]);
+                let mut best = r.front[3].entries[0].inputs.clone();
+                best.sort();
+                found += (best == planted::DRIVERS) as usize;
+                subsets += r.unique_subsets;
+            }
+            let dt = start.elapsed().as_secs_f64();
+            println!(
+                "  {population} x {generations}, {mutation:?}: recovered {found}/{seeds}, {:.0} unique subsets per run, {:.1} s per run",
+                subsets as f64 / seeds as f64,
+                dt / seeds as f64
+            );
         }
-        let dt = start.elapsed().as_secs_f64();
-        println!(
-            "  {mutation:?}: recovered {found}/{seeds}, {:.0} unique subsets per run, {:.1} s per run",
-            subsets as f64 / seeds as f64,
-            dt / seeds as f64
-        );
     }
 }
 

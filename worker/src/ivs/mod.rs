@@ -81,9 +81,11 @@ pub struct IvsParams {
     /// random `train_fraction` split. Never a candidate.
     #[serde(default)]
     pub split_column: Option<String>,
-    /// Reading of the mutation rates (4.1), (4.2). Default `point`: in the benchmark
-    /// (`benches/ivs.rs`, planted inputs, 10 seeds at a reduced budget) it recovered the planted
-    /// subset more reliably than `per_bit` (see the bench output in the commit message).
+    /// Reading of the mutation rates (4.1), (4.2). Default `point`: in the recovery benchmark
+    /// (`benches/ivs.rs`, planted inputs, 10 seeds, restarts 2) it found the planted subset in
+    /// 10/10 runs at population 150 x 25 generations (`per_bit`: 9/10) while training ~6x fewer
+    /// networks (415 vs 2368 unique subsets per run); at 80 x 20 the two were 6/10 and 7/10,
+    /// `per_bit` then spending 5x the networks. Per network trained, `point` is the more reliable.
     #[serde(default = "default_mutation")]
     pub mutation: Mutation,
     /// Cost per candidate column (a cheap sensor costs less, thesis 5.4); candidates without an
