@@ -137,6 +137,10 @@ fn progress_every_generation_and_cancel_stops_the_job() {
     let got = rec.0.lock().unwrap();
     let last = got.last().unwrap();
     assert_eq!(last.fraction, 1.0);
+    assert!(
+        got.iter()
+            .any(|g| g.phase == "evaluate" && g.metrics.contains_key("evaluated"))
+    );
     let search = got.iter().find(|g| g.phase == "search").unwrap();
     for m in [
         "best",

@@ -1,6 +1,7 @@
 //! The genetic search over input subsets (thesis 4.1, Fig. 4.2, Table 4.1, eqs. (4.1), (4.2)).
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -209,9 +210,33 @@ pub fn search(
             }
         }
         let cancel = ctx.cancel_flag();
+        let done = AtomicUsize::new(0);
         let evaluated: Vec<Option<Evaluation>> = new
             .par_iter()
-            .map(|s| (!cancel.is_cancelled()).then(|| fitness.evaluate(s, cancel)))
+            .map(|s| {
+                let e = (!cancel.is_cancelled()).then(|| fitness.evaluate(s, cancel));
+                // Progress inside a long batch (throttled by `Ctx`); not part of the result.
+                let done = done.fetch_add(1, Ordering::Relaxed) + 1;
+                let fraction = (generation as f64 + done as f64 / new.len() as f64)
+                    / settings.generations as f64;
+                let message = || {
+                    format!(
+                        "generation {}: {done} of {} new subsets evaluated",
+                        generation + 1,
+                        new.len()
+                    )
+                };
+                ctx.report(
+                    fraction,
+                    "evaluate",
+                    message,
+                    &[
+                        ("generation", generation as f64),
+                        ("evaluated", done as f64),
+                    ],
+                );
+                e
+            })
             .collect();
         ctx.check()?;
         out.networks += new.len() * fitness.networks_per_subset();
