@@ -552,6 +552,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::excessive_precision)]
     fn write_then_parse_round_trips_bits() {
         let vals = vec![
             0.1,

@@ -1,0 +1,455 @@
+//! Refusals of `ivs` params (validate and check_inputs), each with its field path.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use super::*;
+use crate::job::{DatasetInfo, JobKind, JobParams, JobSpec};
+use crate::meta::DatasetKind;
+use crate::progress::{CancelFlag, Silent};
+use crate::table::Table;
+
+fn refused(p: IvsParams) -> String {
+    p.validate().expect_err("should be refused").field
+}
+
+fn names(v: &[&str]) -> Option<Vec<String>> {
+    Some(v.iter().map(|s| s.to_string()).collect())
+}
+
+#[test]
+fn defaults_are_valid_and_follow_table_4_1() {
+    let p = IvsParams::new("gamma_nox");
+    p.validate().unwrap();
+    assert_eq!(
+        (p.population, p.generations, p.n_desired, p.hidden_neurons),
+        (500, 100, 3, 5)
+    );
+    assert_eq!(
+        (p.elite_fraction, p.crossover_fraction, p.train_fraction),
+        (0.1, 0.25, 0.7)
+    );
+    assert_eq!(p.mutation, Mutation::Point);
+}
+
+#[test]
+fn validate_refuses_each_bad_field_with_its_path() {
+    let base = || IvsParams::new("y");
+    let cases: Vec<(IvsParams, &str)> = vec![
+        (
+            IvsParams {
+                target: " ".into(),
+                ..base()
+            },
+            "params.target",
+        ),
+        (
+            IvsParams {
+                candidates: Some(vec![]),
+                ..base()
+            },
+            "params.candidates",
+        ),
+        (
+            IvsParams {
+                candidates: names(&["a", ""]),
+                ..base()
+            },
+            "params.candidates[1]",
+        ),
+        (
+            IvsParams {
+                candidates: names(&["a", "a"]),
+                ..base()
+            },
+            "params.candidates[1]",
+        ),
+        (
+            IvsParams {
+                candidates: names(&["y"]),
+                ..base()
+            },
+            "params.candidates[0]",
+        ),
+        (
+            IvsParams {
+                always_in: names(&["c_m"]),
+                candidates: names(&["x", "c_m"]),
+                ..base()
+            },
+            "params.candidates[1]",
+        ),
+        (
+            IvsParams {
+                always_in: names(&["y"]),
+                ..base()
+            },
+            "params.always_in[0]",
+        ),
+        (
+            IvsParams {
+                split_column: Some("y".into()),
+                ..base()
+            },
+            "params.split_column",
+        ),
+        (
+            IvsParams {
+                split_column: Some("".into()),
+                ..base()
+            },
+            "params.split_column",
+        ),
+        (
+            IvsParams {
+                n_desired: 0,
+                ..base()
+            },
+            "params.n_desired",
+        ),
+        (
+            IvsParams {
+                population: 3,
+                ..base()
+            },
+            "params.population",
+        ),
+        (
+            IvsParams {
+                generations: 0,
+                ..base()
+            },
+            "params.generations",
+        ),
+        (
+            IvsParams {
+                hidden_neurons: 0,
+                ..base()
+            },
+            "params.hidden_neurons",
+        ),
+        (
+            IvsParams {
+                restarts: 0,
+                ..base()
+            },
+            "params.restarts",
+        ),
+        (
+            IvsParams {
+                train_fraction: 1.0,
+                ..base()
+            },
+            "params.train_fraction",
+        ),
+        (
+            IvsParams {
+                train_fraction: f64::NAN,
+                ..base()
+            },
+            "params.train_fraction",
+        ),
+        (
+            IvsParams {
+                elite_fraction: 0.95,
+                ..base()
+            },
+            "params.elite_fraction",
+        ),
+        (
+            IvsParams {
+                crossover_fraction: -0.1,
+                ..base()
+            },
+            "params.crossover_fraction",
+        ),
+        (
+            IvsParams {
+                elite_fraction: 0.5,
+                crossover_fraction: 0.6,
+                ..base()
+            },
+            "params.crossover_fraction",
+        ),
+        (IvsParams { top_k: 0, ..base() }, "params.top_k"),
+        (
+            IvsParams {
+                max_epochs: 0,
+                ..base()
+            },
+            "params.max_epochs",
+        ),
+        (
+            IvsParams {
+                max_fail: 0,
+                ..base()
+            },
+            "params.max_fail",
+        ),
+        (
+            IvsParams {
+                costs: Some(BTreeMap::from([("x1".to_string(), -1.0)])),
+                ..base()
+            },
+            "params.costs.x1",
+        ),
+        (
+            IvsParams {
+                costs: Some(BTreeMap::from([("x2".to_string(), f64::INFINITY)])),
+                ..base()
+            },
+            "params.costs.x2",
+        ),
+    ];
+    for (p, field) in cases {
+        assert_eq!(refused(p), field);
+    }
+}
+
+fn info(id: &str, cols: &[&str]) -> DatasetInfo {
+    DatasetInfo {
+        id: id.into(),
+        kind: DatasetKind::Table,
+        columns: cols.iter().map(|s| s.to_string()).collect(),
+        meta: None,
+    }
+}
+
+#[test]
+fn check_inputs_names_the_missing_column_and_the_dataset() {
+    let d = [
+        info("e1", &["c_m", "p_mf", "y", "x1", "x2", "point_id"]),
+        info("e2", &["c_m", "p_mf", "y", "x1"]),
+    ];
+    let err = |p: IvsParams| p.check_inputs(&d).expect_err("should be refused");
+    let e = err(IvsParams::new("nox"));
+    assert_eq!(
+        (e.field.as_str(), e.column.as_deref()),
+        ("params.target", Some("nox"))
+    );
+    assert!(e.message.contains("e1"));
+    let e = err(IvsParams {
+        candidates: names(&["x1", "x2"]),
+        n_desired: 1,
+        ..IvsParams::new("y")
+    });
+    assert_eq!(
+        (e.field.as_str(), e.column.as_deref()),
+        ("params.candidates[1]", Some("x2"))
+    );
+    assert!(e.message.contains("e2"));
+    let e = err(IvsParams {
+        always_in: names(&["n_e"]),
+        ..IvsParams::new("y")
+    });
+    assert_eq!(e.field, "params.always_in[0]");
+    let e = err(IvsParams {
+        split_column: Some("year".into()),
+        ..IvsParams::new("y")
+    });
+    assert_eq!(e.field, "params.split_column");
+    // Only x1 is in both datasets: one candidate, not more than the one desired.
+    assert_eq!(
+        err(IvsParams {
+            n_desired: 1,
+            ..IvsParams::new("y")
+        })
+        .field,
+        "params.n_desired"
+    );
+    let two = [info("e1", &["c_m", "p_mf", "y", "x1", "x2"])];
+    let costs = Some(BTreeMap::from([("x3".to_string(), 1.0)]));
+    let e = IvsParams {
+        n_desired: 1,
+        costs,
+        ..IvsParams::new("y")
+    }
+    .check_inputs(&two)
+    .unwrap_err();
+    assert_eq!(e.field, "params.costs.x3");
+    let only = [info("e1", &["c_m", "p_mf", "y", "point_id"])];
+    assert_eq!(
+        IvsParams::new("y").check_inputs(&only).unwrap_err().field,
+        "params.candidates"
+    );
+    IvsParams {
+        n_desired: 1,
+        ..IvsParams::new("y")
+    }
+    .check_inputs(&two)
+    .unwrap();
+}
+
+#[test]
+fn default_candidates_leave_out_bookkeeping_outputs_and_base_map_values() {
+    let d = [info(
+        "e",
+        &[
+            "point_id",
+            "base_map",
+            "c_m",
+            "p_mf",
+            "u0_p_2",
+            "gamma_p_2",
+            "gamma_x_o2",
+            "mu_nox",
+            "gamma_nox",
+            "gamma_pm",
+        ],
+    )];
+    let cols: Vec<(&str, &[String])> = d
+        .iter()
+        .map(|d| (d.id.as_str(), d.columns.as_slice()))
+        .collect();
+    let r = IvsParams {
+        n_desired: 1,
+        ..IvsParams::new("gamma_nox")
+    }
+    .resolve(&cols)
+    .unwrap();
+    assert_eq!(r.always_in, ["c_m", "p_mf"]);
+    assert_eq!(r.candidates, ["gamma_p_2", "gamma_x_o2"]);
+}
+
+#[test]
+fn the_job_registry_knows_ivs() {
+    let spec = JobSpec {
+        kind: JobKind::Ivs,
+        datasets: vec![],
+        params: JobParams::Ivs(IvsParams::new("y")),
+        seed: 1,
+    };
+    assert_eq!(JobKind::parse("ivs"), Some(JobKind::Ivs));
+    assert_eq!(spec.validate().unwrap_err().field, "datasets");
+    let nine = JobSpec {
+        datasets: vec!["d".into(); 9],
+        ..spec.clone()
+    };
+    assert_eq!(nine.validate().unwrap_err().field, "datasets");
+    JobSpec {
+        datasets: vec!["d".into(); 2],
+        ..spec
+    }
+    .validate()
+    .unwrap();
+}
+
+#[test]
+fn too_few_rows_for_a_split_are_refused_at_run_time() {
+    let column = |name: &str, v: &[f64]| (name.to_string(), v.to_vec());
+    let t = Table::from_columns(vec![
+        column("y", &[1.0, 2.0, 3.0]),
+        column("x1", &[1.0, 0.0, 1.0]),
+        column("x2", &[0.0, 5.0, 1.0]),
+        column("s", &[1.0, 1.0, 0.0]),
+    ]);
+    let input = DatasetInput {
+        id: "d".into(),
+        name: "d".into(),
+        kind: DatasetKind::Table,
+        meta: None,
+        table: Arc::new(t),
+    };
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let field =
+        |p: &IvsParams, input: &DatasetInput| match run(p, 1, std::slice::from_ref(input), &ctx) {
+            Err(JobError::Invalid(e)) => e.field,
+            other => panic!("{:?}", other.map(|_| ())),
+        };
+    let p = IvsParams {
+        n_desired: 1,
+        candidates: names(&["x1", "x2"]),
+        ..IvsParams::new("y")
+    };
+    // The split column leaves one training row.
+    assert_eq!(
+        field(
+            &IvsParams {
+                split_column: Some("s".into()),
+                ..p.clone()
+            },
+            &input
+        ),
+        "params.split_column"
+    );
+    assert_eq!(
+        field(
+            &IvsParams {
+                candidates: names(&["x1", "x9"]),
+                ..p.clone()
+            },
+            &input
+        ),
+        "params.candidates[1]"
+    );
+    // A random split of two rows cannot have two training rows and a validation row.
+    let two = DatasetInput {
+        table: Arc::new(input.table.filter_rows(&[true, true, false])),
+        ..input
+    };
+    assert_eq!(field(&p, &two), "datasets");
+}
+
+#[test]
+fn params_parse_from_json_with_defaults_and_refuse_unknown_fields() {
+    let parse = |text: &str| {
+        JobParams::deserialize_for(JobKind::Ivs, &mut serde_json::Deserializer::from_str(text))
+    };
+    let JobParams::Ivs(p) =
+        parse(r#"{"target": "gamma_nox", "mutation": "per_bit", "costs": {"x_air": 0.5}}"#)
+            .unwrap()
+    else {
+        panic!("not ivs")
+    };
+    assert_eq!(p.mutation, Mutation::PerBit);
+    assert_eq!(p.costs.unwrap()["x_air"], 0.5);
+    assert_eq!(
+        (p.population, p.restarts, p.top_k, p.max_fail),
+        (500, 3, 5, 6)
+    );
+    let unknown = parse(r#"{"target": "y", "populaton": 5}"#)
+        .unwrap_err()
+        .to_string();
+    assert!(unknown.contains("populaton"), "{unknown}");
+    assert!(parse(r#"{"target": "y", "mutation": "uniform"}"#).is_err());
+    assert!(parse(r#"{"population": 5}"#).is_err(), "target is required");
+}
+
+/// Cancels its flag on the first progress report (as a cancel request arriving mid-run would).
+struct CancelOnReport(CancelFlag);
+impl crate::progress::Observer for CancelOnReport {
+    fn observe(&self, _: &crate::progress::Progress) {
+        self.0.cancel();
+    }
+}
+
+#[test]
+fn a_cancel_during_the_search_stops_it_before_the_next_generation() {
+    let t = Table::from_columns(
+        (0..6)
+            .map(|c| {
+                (
+                    format!("x{c}"),
+                    (0..60).map(|k| ((k * (c + 3)) % 17) as f64).collect(),
+                )
+            })
+            .collect(),
+    );
+    let input = DatasetInput {
+        id: "d".into(),
+        name: "d".into(),
+        kind: DatasetKind::Table,
+        meta: None,
+        table: Arc::new(t),
+    };
+    let flag = CancelFlag::new();
+    let observer = CancelOnReport(flag.clone());
+    let p = IvsParams {
+        n_desired: 2,
+        population: 10,
+        generations: 1000,
+        ..IvsParams::new("x0")
+    };
+    let err = run(&p, 1, &[input], &Ctx::new(&observer, flag)).unwrap_err();
+    assert_eq!(err, JobError::Cancelled);
+}
