@@ -16,4 +16,5 @@ pub mod progress;
 pub mod qss;
 pub mod rng;
 pub mod spec;
+pub mod sr;
 pub mod table;
