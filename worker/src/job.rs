@@ -12,6 +12,7 @@ use crate::meta::{DatasetKind, EngineMeta};
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
 use crate::spec::SpecError;
+use crate::sr::{SrParams, SrResult};
 use crate::table::Table;
 
 /// Every job kind the service knows (api.md, "Job kinds").
@@ -19,6 +20,8 @@ use crate::table::Table;
 #[serde(rename_all = "snake_case")]
 pub enum JobKind {
     Qss,
+    /// Symbolic regression with calibrated parameters (thesis 4.2, 5.5).
+    Sr,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -27,6 +30,7 @@ pub enum JobKind {
 impl JobKind {
     pub const ALL: &'static [JobKind] = &[
         JobKind::Qss,
+        JobKind::Sr,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -34,6 +38,7 @@ impl JobKind {
     pub fn as_str(self) -> &'static str {
         match self {
             JobKind::Qss => "qss",
+            JobKind::Sr => "sr",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -47,6 +52,7 @@ impl JobKind {
     pub fn dataset_count(self) -> (usize, usize) {
         match self {
             JobKind::Qss => (1, 1),
+            JobKind::Sr => (1, crate::sr::params::MAX_DATASETS),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -58,6 +64,7 @@ impl JobKind {
 #[serde(untagged)]
 pub enum JobParams {
     Qss(QssParams),
+    Sr(Box<SrParams>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -71,6 +78,7 @@ impl JobParams {
     ) -> Result<Self, D::Error> {
         Ok(match kind {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
+            JobKind::Sr => JobParams::Sr(Box::new(SrParams::deserialize(d)?)),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -79,6 +87,7 @@ impl JobParams {
     pub fn kind(&self) -> JobKind {
         match self {
             JobParams::Qss(_) => JobKind::Qss,
+            JobParams::Sr(_) => JobKind::Sr,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -127,6 +136,7 @@ pub struct NewDataset {
 #[serde(untagged)]
 pub enum JobResult {
     Qss(QssResult),
+    Sr(Box<SrResult>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -183,6 +193,7 @@ impl JobSpec {
         }
         match &self.params {
             JobParams::Qss(p) => p.validate(),
+            JobParams::Sr(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -193,6 +204,7 @@ impl JobSpec {
     pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
         match &self.params {
             JobParams::Qss(p) => p.check_inputs(datasets),
+            JobParams::Sr(p) => p.check_inputs(datasets),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -205,6 +217,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
     ctx.check()?;
     match &spec.params {
         JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
+        JobParams::Sr(p) => crate::sr::run(p, inputs, spec.seed, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }

@@ -287,6 +287,40 @@ impl Evaluator {
     }
 }
 
+/// One function on scalars, with exactly the semantics (and rounding) of the chunk loops.
+pub fn apply_scalar(f: Func, a: f64, b: f64) -> f64 {
+    let mut out = [0.0; CHUNK];
+    let mut la = [0.0; CHUNK];
+    let mut lb = [0.0; CHUNK];
+    la[0] = a;
+    lb[0] = b;
+    apply(f, &la, &lb, &mut out);
+    out[0]
+}
+
+/// Value of a tree without variables (constants and parameters only).
+pub fn eval_scalar(nodes: &[Node], params: &[f64]) -> f64 {
+    let mut stack: Vec<f64> = Vec::with_capacity(nodes.len());
+    for n in nodes {
+        let v = match *n {
+            Node::Var(_) => f64::NAN,
+            Node::Const(c) => c,
+            Node::Param(p) => params[p as usize],
+            Node::Func(f) => {
+                let b = if f.arity() == 2 {
+                    stack.pop().unwrap_or(f64::NAN)
+                } else {
+                    0.0
+                };
+                let a = stack.pop().unwrap_or(f64::NAN);
+                apply_scalar(f, a, b)
+            }
+        };
+        stack.push(v);
+    }
+    stack.pop().unwrap_or(f64::NAN)
+}
+
 /// One function over a chunk. For unary functions `b` is ignored.
 #[inline]
 fn apply(f: Func, a: &Lane, b: &Lane, out: &mut Lane) {

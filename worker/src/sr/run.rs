@@ -1,0 +1,556 @@
+//! The `sr` job: rows prepared per dataset (lags, split), the search or a refit, simplification
+//! of the hall of fame, the Pareto front of validation error against size, and the result.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::eval::{Data, Evaluator};
+use super::expr::Expr;
+use super::format;
+use super::gp::{self, GenerationStats, GpSettings, StopReason};
+use super::local_search::{Effort, LocalSearch, Method, fit_all, fitness};
+use super::params::{Split, SrParams};
+use super::simplify::{Simplified, simplify};
+use super::tree::Grammar;
+use crate::job::{DatasetInput, JobError, JobOutput, JobResult};
+use crate::progress::Ctx;
+use crate::rng::Rng;
+use crate::spec::SpecError;
+
+/// Error measures of one dataset's rows.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FitStats {
+    pub rows: usize,
+    pub mse: f64,
+    pub rmse: f64,
+    pub mae: f64,
+    /// Coefficient of determination 1 - SSE / SST.
+    pub r2: f64,
+}
+
+/// Measured and predicted values, for regression plots (Fig. 5.7, 5.8).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Points {
+    pub measured: Vec<f64>,
+    pub predicted: Vec<f64>,
+}
+
+/// The formula's fit on one dataset (one row of Table 5.4 plus errors).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DatasetFit {
+    pub dataset_id: String,
+    pub name: String,
+    /// k1, k2, ... -> calibrated value, for the parameters the formula uses.
+    pub parameters: BTreeMap<String, f64>,
+    pub train: FitStats,
+    pub validation: Option<FitStats>,
+    pub train_points: Points,
+    pub validation_points: Points,
+}
+
+/// A formula in the three notations.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Formula {
+    pub text: String,
+    pub latex: String,
+    pub sympy: String,
+    pub nodes: usize,
+    pub variables: Vec<String>,
+    pub parameters: Vec<String>,
+}
+
+/// One point of the Pareto front of error against size (Fig. 5.5).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ParetoPoint {
+    pub nodes: usize,
+    pub text: String,
+    /// Sum of the datasets' MSEs on training rows (5.5).
+    pub train_fitness: f64,
+    /// The same on validation rows (the training value if there are none).
+    pub validation_fitness: f64,
+    /// Per dataset: k-name -> value.
+    pub parameters: Vec<BTreeMap<String, f64>>,
+}
+
+/// One training fraction of the sweep (Fig. 5.6).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SweepPoint {
+    pub train_fraction: f64,
+    /// Per dataset, in the order of `datasets`.
+    pub train_r2: Vec<f64>,
+    pub validation_r2: Vec<f64>,
+}
+
+/// How much work the job did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Counts {
+    pub generations: usize,
+    pub trees_evaluated: u64,
+    pub local_search_calls: u64,
+    pub local_search_evaluations: u64,
+    /// Tree nodes x rows evaluated in forward passes (the interpreter's unit of work).
+    pub node_evaluations: u64,
+    pub elapsed_s: f64,
+    /// Rows dropped per dataset: the first max-lag rows and rows with non-finite values.
+    pub rows_dropped: Vec<usize>,
+}
+
+/// Result of an `sr` job.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SrResult {
+    pub formula: Formula,
+    pub datasets: Vec<DatasetFit>,
+    pub train_fitness: f64,
+    pub validation_fitness: Option<f64>,
+    pub pareto_front: Vec<ParetoPoint>,
+    pub history: Vec<GenerationStats>,
+    pub stop: Option<StopReason>,
+    pub train_fraction_sweep: Vec<SweepPoint>,
+    pub counts: Counts,
+    pub settings: SrParams,
+    /// The local-search budget actually used (the default when not given).
+    pub local_search_iterations: usize,
+}
+
+/// One dataset's usable rows: variables (inputs then lags) and target, all rows.
+struct Prepared {
+    cols: Vec<Vec<f64>>,
+    y: Vec<f64>,
+    validation_flag: Option<Vec<bool>>,
+    dropped: usize,
+}
+
+fn prepare(p: &SrParams, input: &DatasetInput) -> Result<Prepared, SpecError> {
+    let t = &input.table;
+    let col = |name: &str, field: &str| -> Result<&[f64], SpecError> {
+        t.column(name)
+            .ok_or_else(|| SpecError::missing_column(field, &input.id, name))
+    };
+    let max_lag = p.lags.values().flatten().copied().max().unwrap_or(0);
+    let mut sources: Vec<(&[f64], usize)> = Vec::new();
+    for (i, name) in p.inputs.iter().enumerate() {
+        sources.push((col(name, &format!("params.inputs[{i}]"))?, 0));
+    }
+    for (name, lags) in &p.lags {
+        let c = col(name, &format!("params.lags.{name}"))?;
+        sources.extend(lags.iter().map(|&d| (c, d)));
+    }
+    let target = col(&p.target, "params.target")?;
+    let flag = match &p.split {
+        Split::Column(c) => Some(col(c, "params.split.column")?),
+        _ => None,
+    };
+    let rows: Vec<usize> = (max_lag..t.rows())
+        .filter(|&r| target[r].is_finite() && sources.iter().all(|(c, d)| c[r - d].is_finite()))
+        .collect();
+    Ok(Prepared {
+        cols: sources
+            .iter()
+            .map(|(c, d)| rows.iter().map(|&r| c[r - d]).collect())
+            .collect(),
+        y: rows.iter().map(|&r| target[r]).collect(),
+        validation_flag: flag.map(|f| rows.iter().map(|&r| f[r] != 0.0).collect()),
+        dropped: t.rows() - rows.len(),
+    })
+}
+
+/// Training and validation row indices of one prepared dataset.
+fn split_rows(
+    p: &SrParams,
+    d: &Prepared,
+    fraction: f64,
+    rng: &mut Rng,
+) -> (Vec<usize>, Vec<usize>) {
+    let n = d.y.len();
+    if let Some(flag) = &d.validation_flag {
+        return (0..n).partition(|&r| !flag[r]);
+    }
+    let n_train = ((n as f64 * fraction).round() as usize).clamp(1.min(n), n);
+    let mut idx: Vec<usize> = (0..n).collect();
+    if p.split == Split::Random {
+        rng.shuffle(&mut idx);
+    }
+    let val = idx.split_off(n_train);
+    (idx, val)
+}
+
+fn data(d: &Prepared, rows: &[usize]) -> Data {
+    let refs: Vec<&[f64]> = d.cols.iter().map(Vec::as_slice).collect();
+    Data::select(&refs, &d.y, rows)
+}
+
+fn stats(y: &[f64], f: &[f64]) -> FitStats {
+    let n = y.len().max(1) as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    let sse: f64 = y.iter().zip(f).map(|(a, b)| (a - b) * (a - b)).sum();
+    let sst: f64 = y.iter().map(|a| (a - mean) * (a - mean)).sum();
+    let mse = sse / n;
+    FitStats {
+        rows: y.len(),
+        mse,
+        rmse: mse.sqrt(),
+        mae: y.iter().zip(f).map(|(a, b)| (a - b).abs()).sum::<f64>() / n,
+        r2: if sst > 0.0 { 1.0 - sse / sst } else { f64::NAN },
+    }
+}
+
+fn named(e: &Expr, params: &[f64]) -> BTreeMap<String, f64> {
+    e.params_used()
+        .iter()
+        .map(|&k| (format!("k{}", k + 1), params[k as usize]))
+        .collect()
+}
+
+/// Refit mode: the given formula's parameters from `starts` random starts in [-1, 1], the best
+/// kept per dataset (LM polishes after NM when NM is chosen).
+fn refit(
+    p: &SrParams,
+    e: &Expr,
+    train: &[Data],
+    seed: u64,
+    starts: u64,
+) -> (Vec<Vec<f64>>, f64, Effort) {
+    let ls = LocalSearch {
+        method: p.local_search,
+        iterations: p.iterations().max(50),
+    };
+    let mut effort = Effort::default();
+    let mut ev = Evaluator::new();
+    let mut best: Vec<Vec<f64>> = Vec::new();
+    for (i, d) in train.iter().enumerate() {
+        let mut best_d = (f64::INFINITY, vec![0.0; p.max_params]);
+        for s in 0..starts {
+            let mut rng = Rng::derive(seed, &[0x5EF1, i as u64, s]);
+            let mut ps = vec![
+                (0..p.max_params)
+                    .map(|_| rng.range(-1.0, 1.0))
+                    .collect::<Vec<f64>>(),
+            ];
+            let mut f = fit_all(
+                &mut ev,
+                e,
+                std::slice::from_ref(d),
+                &mut ps,
+                ls,
+                &mut effort,
+            );
+            if ls.method == Method::NelderMead && f.is_finite() {
+                let lm = LocalSearch {
+                    method: Method::LevenbergMarquardt,
+                    iterations: 100,
+                };
+                f = fit_all(
+                    &mut ev,
+                    e,
+                    std::slice::from_ref(d),
+                    &mut ps,
+                    lm,
+                    &mut effort,
+                );
+            }
+            if f < best_d.0 {
+                best_d = (f, ps.remove(0));
+            }
+        }
+        best.push(best_d.1);
+    }
+    let f = fitness(&mut ev, e, train, &best);
+    (best, f, effort)
+}
+
+/// Runs an `sr` job on 1..=8 datasets.
+pub fn run(
+    p: &SrParams,
+    inputs: &[DatasetInput],
+    seed: u64,
+    ctx: &Ctx,
+) -> Result<JobOutput, JobError> {
+    let start = Instant::now();
+    let names = p.variable_names();
+    let prepared: Vec<Prepared> = inputs
+        .iter()
+        .map(|d| prepare(p, d))
+        .collect::<Result<_, _>>()?;
+    let mut train = Vec::new();
+    let mut val = Vec::new();
+    let mut split_idx = Vec::new();
+    for (i, (d, input)) in prepared.iter().zip(inputs).enumerate() {
+        let mut rng = Rng::derive(seed, &[0x5917, i as u64]);
+        let (tr, va) = split_rows(p, d, p.train_fraction, &mut rng);
+        let field = if matches!(p.split, Split::Column(_)) {
+            "params.split.column"
+        } else {
+            "params.train_fraction"
+        };
+        if tr.len() < 2 {
+            return Err(SpecError::new(
+                field,
+                format!(
+                    "dataset {} has {} training rows; at least 2 needed",
+                    input.id,
+                    tr.len()
+                ),
+            )
+            .into());
+        }
+        train.push(data(d, &tr));
+        val.push(data(d, &va));
+        split_idx.push((tr, va));
+    }
+    let has_validation = val.iter().all(|d| d.rows() > 0);
+    let datasets = train.len();
+    let mut ev = Evaluator::new();
+
+    // Search (or the given formula), then the candidates: one per tree size.
+    let (candidates, history, stop, mut counts) = if let Some(text) = &p.formula {
+        let e = format::parse(text, &names, p.max_params)
+            .map_err(|e| SpecError::new("params.formula", e.to_string()))?;
+        ctx.report_now(0.0, "fitting", "fitting the given formula", &[]);
+        let (params, f, effort) = refit(p, &e, &train, seed, 8);
+        ctx.check()?;
+        let ind = gp::Individual {
+            expr: e,
+            params,
+            fitness: f,
+        };
+        let counts = Counts {
+            generations: 0,
+            trees_evaluated: 1,
+            local_search_calls: effort.calls,
+            local_search_evaluations: effort.evaluations,
+            node_evaluations: 0,
+            elapsed_s: 0.0,
+            rows_dropped: vec![],
+        };
+        (vec![ind], vec![], None, counts)
+    } else {
+        let settings = GpSettings {
+            grammar: Grammar::new(&p.function_set(), names.len(), p.max_params),
+            population: p.population,
+            generations: p.generations,
+            max_nodes: p.max_nodes,
+            initial_max_depth: p.initial_max_depth,
+            local_search: LocalSearch {
+                method: p.local_search,
+                iterations: p.iterations(),
+            },
+            tournament_size: p.tournament_size,
+            elite: p.elite,
+            p_crossover: p.crossover_probability,
+            p_point_mutation: p.point_mutation_probability,
+            time_limit_s: p.time_limit_s,
+            target_mse: p.target_mse,
+        };
+        let out = gp::evolve(&settings, &train, seed, ctx)?;
+        let counts = Counts {
+            generations: out.history.len().saturating_sub(1),
+            trees_evaluated: out.trees_evaluated,
+            local_search_calls: out.effort.calls,
+            local_search_evaluations: out.effort.evaluations,
+            node_evaluations: out.node_evaluations,
+            elapsed_s: 0.0,
+            rows_dropped: vec![],
+        };
+        (
+            out.hall_of_fame.into_iter().flatten().collect::<Vec<_>>(),
+            out.history,
+            Some(out.stop),
+            counts,
+        )
+    };
+    if candidates.is_empty() {
+        return Err(JobError::Failed(
+            "no tree gave finite values on the training rows".into(),
+        ));
+    }
+
+    // Simplify every candidate (in parallel, deterministic), then the Pareto front.
+    ctx.report_now(
+        0.95,
+        "simplifying",
+        format!("simplifying {} candidates", candidates.len()),
+        &[],
+    );
+    let simplified: Vec<Simplified> = if p.formula.is_some() {
+        candidates
+            .iter()
+            .map(|c| Simplified {
+                expr: c.expr.clone(),
+                params: c.params.clone(),
+                fitness: c.fitness,
+            })
+            .collect()
+    } else {
+        candidates
+            .par_iter()
+            .map_init(Evaluator::new, |ev, c| {
+                if ctx.is_cancelled() {
+                    return Simplified {
+                        expr: c.expr.clone(),
+                        params: c.params.clone(),
+                        fitness: c.fitness,
+                    };
+                }
+                simplify(ev, &c.expr, &c.params, &train, p.simplify_tolerance)
+            })
+            .collect()
+    };
+    ctx.check()?;
+    let val_or_train = if has_validation { &val } else { &train };
+    let mut scored: Vec<(Simplified, f64)> = simplified
+        .into_iter()
+        .map(|s| (fitness(&mut ev, &s.expr, val_or_train, &s.params), s))
+        .map(|(v, s)| (s, v))
+        .collect();
+    scored.retain(|(s, v)| s.fitness.is_finite() && v.is_finite());
+    if scored.is_empty() {
+        return Err(JobError::Failed(
+            "no formula gave finite values on the validation rows".into(),
+        ));
+    }
+    scored.sort_by(|a, b| {
+        a.0.expr
+            .len()
+            .cmp(&b.0.expr.len())
+            .then(a.1.total_cmp(&b.1))
+    });
+    let mut front: Vec<(Simplified, f64)> = Vec::new();
+    for (s, v) in scored {
+        if front.last().is_none_or(|(_, best)| v < *best) {
+            if front
+                .last()
+                .is_some_and(|(f, _)| f.expr.len() == s.expr.len())
+            {
+                front.pop();
+            }
+            front.push((s, v));
+        }
+    }
+    let min_val = front.iter().map(|(_, v)| *v).fold(f64::INFINITY, f64::min);
+    let threshold = min_val * (1.0 + p.selection_tolerance) + 1e-300;
+    let (best, best_val) = front
+        .iter()
+        .find(|(_, v)| *v <= threshold)
+        .cloned()
+        .expect("front holds the minimum");
+
+    // Per-dataset fits of the chosen formula.
+    let mut fits = Vec::new();
+    for (i, input) in inputs.iter().enumerate() {
+        let ps = &best.params[i];
+        let (mut ft, mut fv) = (vec![], vec![]);
+        ev.predict(&best.expr, &train[i], ps, &mut ft);
+        ev.predict(&best.expr, &val[i], ps, &mut fv);
+        fits.push(DatasetFit {
+            dataset_id: input.id.clone(),
+            name: input.name.clone(),
+            parameters: named(&best.expr, ps),
+            train: stats(train[i].y(), &ft),
+            validation: (val[i].rows() > 0).then(|| stats(val[i].y(), &fv)),
+            train_points: Points {
+                measured: train[i].y().to_vec(),
+                predicted: ft,
+            },
+            validation_points: Points {
+                measured: val[i].y().to_vec(),
+                predicted: fv,
+            },
+        });
+    }
+
+    // Training-fraction sweep (Fig. 5.6).
+    let mut sweep = Vec::new();
+    for (j, &frac) in p.train_fractions.iter().flatten().enumerate() {
+        ctx.check()?;
+        let mut point = SweepPoint {
+            train_fraction: frac,
+            train_r2: vec![],
+            validation_r2: vec![],
+        };
+        for (i, d) in prepared.iter().enumerate() {
+            let mut rng = Rng::derive(seed, &[0x5EE9, j as u64, i as u64]);
+            let pr = SrParams {
+                split: Split::Random,
+                ..p.clone()
+            };
+            let flagless = Prepared {
+                cols: d.cols.clone(),
+                y: d.y.clone(),
+                validation_flag: None,
+                dropped: 0,
+            };
+            let (tr, va) = split_rows(&pr, &flagless, frac, &mut rng);
+            let (dt, dv) = (data(d, &tr), data(d, &va));
+            let (ps, _, _) = refit(p, &best.expr, std::slice::from_ref(&dt), seed ^ j as u64, 4);
+            let (mut ft, mut fv) = (vec![], vec![]);
+            ev.predict(&best.expr, &dt, &ps[0], &mut ft);
+            ev.predict(&best.expr, &dv, &ps[0], &mut fv);
+            point.train_r2.push(stats(dt.y(), &ft).r2);
+            point.validation_r2.push(if dv.rows() > 0 {
+                stats(dv.y(), &fv).r2
+            } else {
+                f64::NAN
+            });
+        }
+        sweep.push(point);
+    }
+
+    let formula = Formula {
+        text: format::text(&best.expr, &names),
+        latex: format::latex(&best.expr, &names),
+        sympy: format::sympy(&best.expr, &names),
+        nodes: best.expr.len(),
+        variables: best
+            .expr
+            .vars_used()
+            .iter()
+            .map(|&v| names[v as usize].clone())
+            .collect(),
+        parameters: best
+            .expr
+            .params_used()
+            .iter()
+            .map(|k| format!("k{}", k + 1))
+            .collect(),
+    };
+    let pareto_front = front
+        .iter()
+        .map(|(s, v)| ParetoPoint {
+            nodes: s.expr.len(),
+            text: format::text(&s.expr, &names),
+            train_fitness: s.fitness,
+            validation_fitness: *v,
+            parameters: (0..datasets)
+                .map(|i| named(&s.expr, &s.params[i]))
+                .collect(),
+        })
+        .collect();
+    counts.elapsed_s = start.elapsed().as_secs_f64();
+    counts.rows_dropped = prepared.iter().map(|d| d.dropped).collect();
+    let result = SrResult {
+        formula,
+        datasets: fits,
+        train_fitness: best.fitness,
+        validation_fitness: has_validation.then_some(best_val),
+        pareto_front,
+        history,
+        stop,
+        train_fraction_sweep: sweep,
+        counts,
+        settings: p.clone(),
+        local_search_iterations: p.iterations(),
+    };
+    ctx.report_now(
+        1.0,
+        "done",
+        format!("best formula: {}", result.formula.text),
+        &[("train_fitness", result.train_fitness)],
+    );
+    Ok(JobOutput {
+        result: JobResult::Sr(Box::new(result)),
+        datasets: vec![],
+    })
+}

@@ -1,0 +1,388 @@
+//! Simplification of a found formula, keeping its accuracy: constant folding, algebraic
+//! identities, parameter-only subtrees merged into one parameter, and parameters that do not
+//! matter replaced by constants (the thesis observed unused parameters in its NOx formula,
+//! 5.14-5.16). Every step that is not exact is refitted and kept only if the fitness holds.
+
+use super::eval::{Data, Evaluator, eval_scalar};
+use super::expr::{Expr, Func, Node, children};
+use super::local_search::{Effort, LocalSearch, Method, fit_all};
+
+/// A simplified formula with its refitted parameters and training fitness.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Simplified {
+    pub expr: Expr,
+    pub params: Vec<Vec<f64>>,
+    pub fitness: f64,
+}
+
+/// LM iterations for refits during simplification.
+const REFIT_ITERATIONS: usize = 60;
+
+fn is_const(n: &[Node], c: f64) -> bool {
+    n.len() == 1 && matches!(n[0], Node::Const(v) if v == c)
+}
+
+/// One bottom-up pass of constant folding and identities that hold wherever the tree is finite
+/// (x+0, x-0, 0-x, x*1, x*0, x/1, 0/x, 1^x, x^0, --x, x-x).
+fn fold_identities(nodes: &[Node], i: usize) -> Vec<Node> {
+    let ([ia, ib], arity) = children(nodes, i);
+    let node = nodes[i];
+    let Node::Func(f) = node else {
+        return vec![node];
+    };
+    let a = fold_identities(nodes, ia);
+    if arity == 1 {
+        if let [Node::Const(c)] = a[..] {
+            return vec![Node::Const(super::eval::apply_scalar(f, c, 0.0))];
+        }
+        if f == Func::Neg && a.last() == Some(&Node::Func(Func::Neg)) {
+            return a[..a.len() - 1].to_vec();
+        }
+        let mut out = a;
+        out.push(node);
+        return out;
+    }
+    let b = fold_identities(nodes, ib);
+    if let ([Node::Const(x)], [Node::Const(y)]) = (&a[..], &b[..]) {
+        return vec![Node::Const(super::eval::apply_scalar(f, *x, *y))];
+    }
+    let join = |a: Vec<Node>, b: Vec<Node>, f: Func| -> Vec<Node> {
+        let mut out = a;
+        out.extend(b);
+        out.push(Node::Func(f));
+        out
+    };
+    match f {
+        Func::Add if is_const(&a, 0.0) => b,
+        Func::Add | Func::Sub if is_const(&b, 0.0) => a,
+        Func::Sub if is_const(&a, 0.0) => {
+            let mut out = b;
+            out.push(Node::Func(Func::Neg));
+            out
+        }
+        Func::Sub if a == b => vec![Node::Const(0.0)],
+        Func::Mul if is_const(&a, 1.0) => b,
+        Func::Mul | Func::Div if is_const(&b, 1.0) => a,
+        Func::Mul if is_const(&a, 0.0) || is_const(&b, 0.0) => vec![Node::Const(0.0)],
+        // 0 / b is 0 also where b = 0 (4.5).
+        Func::Div if is_const(&a, 0.0) => vec![Node::Const(0.0)],
+        Func::Pow if is_const(&a, 1.0) || is_const(&b, 0.0) => vec![Node::Const(1.0)],
+        // a * (1 / b) = a / b and (1 / b) * a = a / b where b != 0; where b = 0 both give a.
+        Func::Mul
+            if b.len() > 2
+                && b[0] == Node::Const(1.0)
+                && b.last() == Some(&Node::Func(Func::Div)) =>
+        {
+            join(a, b[1..b.len() - 1].to_vec(), Func::Div)
+        }
+        Func::Mul
+            if a.len() > 2
+                && a[0] == Node::Const(1.0)
+                && a.last() == Some(&Node::Func(Func::Div)) =>
+        {
+            join(b, a[1..a.len() - 1].to_vec(), Func::Div)
+        }
+        _ => join(a, b, f),
+    }
+}
+
+/// Constant folding and identities to a fixed point.
+pub fn fold(e: &Expr) -> Expr {
+    let mut cur = e.clone();
+    for _ in 0..16 {
+        let next = Expr::new(fold_identities(&cur.nodes, cur.len() - 1));
+        if next == cur {
+            break;
+        }
+        cur = next;
+    }
+    cur
+}
+
+/// Maximal subtrees without variables that hold a parameter used nowhere else become that one
+/// parameter, valued per dataset (exact: the values are the subtree's values).
+pub fn merge_parameter_subtrees(e: &Expr, params: &[Vec<f64>]) -> (Expr, Vec<Vec<f64>>) {
+    let n = e.len();
+    let mut var_free = vec![false; n];
+    let mut has_param = vec![false; n];
+    for i in 0..n {
+        let ([a, b], arity) = children(&e.nodes, i);
+        (var_free[i], has_param[i]) = match (e.nodes[i], arity) {
+            (Node::Var(_), _) => (false, false),
+            (Node::Param(_), _) => (true, true),
+            (Node::Const(_), _) => (true, false),
+            (_, 1) => (var_free[a], has_param[a]),
+            _ => (var_free[a] && var_free[b], has_param[a] || has_param[b]),
+        };
+    }
+    let mut count = [0usize; 256];
+    for node in &e.nodes {
+        if let Node::Param(p) = node {
+            count[*p as usize] += 1;
+        }
+    }
+    let mut params = params.to_vec();
+    let mut out = Vec::with_capacity(n);
+    let mut i = 0;
+    // Walk the subtrees in postfix order; a maximal mergeable subtree is emitted as one node.
+    let mut parent_var_free = vec![false; n];
+    for (j, &free) in var_free.iter().enumerate() {
+        let ([a, b], arity) = children(&e.nodes, j);
+        for c in [a, b].into_iter().take(arity) {
+            parent_var_free[c] = free;
+        }
+    }
+    while i < n {
+        // Is there a maximal subtree starting at i?
+        let mut end = None;
+        for j in i..n {
+            if e.subtree_start(j) == i
+                && var_free[j]
+                && has_param[j]
+                && !parent_var_free[j]
+                && e.nodes[j].arity() > 0
+            {
+                end = Some(j);
+            }
+        }
+        if let Some(j) = end {
+            let sub = &e.nodes[i..=j];
+            let mut inside = [0usize; 256];
+            for node in sub {
+                if let Node::Param(p) = node {
+                    inside[*p as usize] += 1;
+                }
+            }
+            let own = (0..256).find(|&p| inside[p] > 0 && inside[p] == count[p]);
+            if let Some(p) = own {
+                for ps in params.iter_mut() {
+                    ps[p] = eval_scalar(sub, ps);
+                }
+                out.push(Node::Param(p as u8));
+                i = j + 1;
+                continue;
+            }
+        }
+        out.push(e.nodes[i]);
+        i += 1;
+    }
+    (Expr::new(out), params)
+}
+
+/// Renumbers the parameters used to k1, k2, ... in order of first appearance.
+pub fn compact_parameters(e: &Expr, params: &[Vec<f64>]) -> (Expr, Vec<Vec<f64>>) {
+    let mut map = [u8::MAX; 256];
+    let mut next = 0u8;
+    let mut nodes = e.nodes.clone();
+    for node in nodes.iter_mut() {
+        if let Node::Param(p) = node {
+            if map[*p as usize] == u8::MAX {
+                map[*p as usize] = next;
+                next += 1;
+            }
+            *p = map[*p as usize];
+        }
+    }
+    let width = params.first().map_or(0, Vec::len);
+    let new = params
+        .iter()
+        .map(|ps| {
+            let mut v = vec![0.0; width];
+            for (old, &to) in map.iter().enumerate().take(ps.len()) {
+                if to != u8::MAX {
+                    v[to as usize] = ps[old];
+                }
+            }
+            v
+        })
+        .collect();
+    (Expr::new(nodes), new)
+}
+
+/// `|S|^c` for c in {1, -1, 2, 0.5} written as S, 1/S, S*S, sqrt(S) where S > 0 on every row.
+fn strength_reduce(ev: &mut Evaluator, e: &Expr, params: &[Vec<f64>], data: &[Data]) -> Expr {
+    for i in 0..e.len() {
+        let Node::Func(Func::Pow) = e.nodes[i] else {
+            continue;
+        };
+        let ([ia, ib], _) = children(&e.nodes, i);
+        let Node::Const(c) = e.nodes[ib] else {
+            continue;
+        };
+        if ![1.0, -1.0, 2.0, 0.5].contains(&c) {
+            continue;
+        }
+        let base = e.subtree(ia);
+        let mut vals = Vec::new();
+        let positive = data.iter().zip(params).all(|(d, p)| {
+            ev.predict(&base, d, p, &mut vals);
+            vals.iter().all(|v| *v > 0.0 && v.is_finite())
+        });
+        if !positive {
+            continue;
+        }
+        let mut by = base.nodes.clone();
+        match c {
+            1.0 => {}
+            -1.0 => {
+                by.insert(0, Node::Const(1.0));
+                by.push(Node::Func(Func::Div));
+            }
+            2.0 => by.push(Node::Func(Func::Square)),
+            _ => by.push(Node::Func(Func::Sqrt)),
+        }
+        return strength_reduce(ev, &e.replace_subtree(i, &by), params, data);
+    }
+    e.clone()
+}
+
+/// The exact rewrites together: merge, fold, strength reduction, compact.
+fn tidy(ev: &mut Evaluator, e: &Expr, params: &[Vec<f64>], data: &[Data]) -> (Expr, Vec<Vec<f64>>) {
+    let (e, p) = merge_parameter_subtrees(e, params);
+    let e = fold(&e);
+    let e = fold(&strength_reduce(ev, &e, &p, data));
+    compact_parameters(&e, &p)
+}
+
+/// Simplifies `e` fitted on `train` (fitness = sum of MSEs, 5.5). A parameter is replaced by
+/// 0, 1, -1 or its common integer value if, after refitting the others (LM), the fitness
+/// stays within `tolerance` (relative, plus 1e-12 of the target variance). The result is never
+/// less accurate than that bound; if nothing holds, the tidied original is returned.
+pub fn simplify(
+    ev: &mut Evaluator,
+    e: &Expr,
+    params: &[Vec<f64>],
+    train: &[Data],
+    tolerance: f64,
+) -> Simplified {
+    let ls = LocalSearch {
+        method: Method::LevenbergMarquardt,
+        iterations: REFIT_ITERATIONS,
+    };
+    let scale: f64 = train.iter().map(Data::y_variance).sum::<f64>() * 1e-12;
+    let (expr, mut p) = tidy(ev, e, params, train);
+    let mut effort = Effort::default();
+    let mut fitness = fit_all(ev, &expr, train, &mut p, ls, &mut effort);
+    let original = super::local_search::fitness(ev, e, train, params);
+    let mut best = Simplified {
+        expr,
+        params: p,
+        fitness,
+    };
+    if best.fitness > original {
+        // Tidying is exact; a refit can only land elsewhere. Keep the original values then.
+        let (expr, p) = tidy(ev, e, params, train);
+        best = Simplified {
+            fitness: super::local_search::fitness(ev, &expr, train, &p),
+            expr,
+            params: p,
+        };
+    }
+    let bound = |f: f64| f * (1.0 + tolerance) + scale;
+    let limit = bound(best.fitness.min(original));
+    'outer: loop {
+        for k in best.expr.params_used() {
+            let values: Vec<f64> = best.params.iter().map(|ps| ps[k as usize]).collect();
+            let mut candidates = vec![0.0, 1.0, -1.0];
+            let r = values[0].round();
+            if r != 0.0
+                && values
+                    .iter()
+                    .all(|v| (v - r).abs() <= 1e-6 * r.abs().max(1.0))
+                && !candidates.contains(&r)
+            {
+                candidates.push(r);
+            }
+            for c in candidates {
+                let nodes: Vec<Node> = best
+                    .expr
+                    .nodes
+                    .iter()
+                    .map(|&n| {
+                        if n == Node::Param(k) {
+                            Node::Const(c)
+                        } else {
+                            n
+                        }
+                    })
+                    .collect();
+                let (cand, mut cp) = tidy(ev, &Expr::new(nodes), &best.params, train);
+                fitness = fit_all(ev, &cand, train, &mut cp, ls, &mut effort);
+                if fitness <= limit {
+                    best = Simplified {
+                        expr: cand,
+                        params: cp,
+                        fitness,
+                    };
+                    continue 'outer;
+                }
+            }
+        }
+        break;
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sr::format::{parse, text};
+
+    fn names() -> Vec<String> {
+        vec!["x1".into(), "x2".into(), "x3".into()]
+    }
+
+    fn data(f: impl Fn(f64, f64, f64) -> f64) -> Data {
+        let mut r = crate::rng::Rng::new(8);
+        let cols: Vec<Vec<f64>> = (0..3)
+            .map(|_| (0..100).map(|_| r.range(0.5, 2.0)).collect())
+            .collect();
+        let y: Vec<f64> = (0..100)
+            .map(|i| f(cols[0][i], cols[1][i], cols[2][i]))
+            .collect();
+        let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
+        Data::new(&refs, &y)
+    }
+
+    #[test]
+    fn folding_and_identities() {
+        let n = names();
+        let e = parse(
+            "(x1 * 1 + 0) * (2 * 3) + x2 ^ 0 - (x3 - x3) + -(-x2) * (1 / x3)",
+            &n,
+            8,
+        )
+        .unwrap();
+        assert_eq!(text(&fold(&e), &n), "x1 * 6 + 1 + x2 / x3");
+    }
+
+    #[test]
+    fn parameter_subtrees_merge_and_useless_parameters_go() {
+        let n = names();
+        let d = data(|a, b, c| 2.5 * a * b / c);
+        // k1 * k2 merges into one parameter; x1 ^ k3 with k3 = 1 becomes x1; k4 * 0 + ... goes.
+        let e = parse("k1 * k2 * x1 ^ k3 * x2 / x3 + k4 * x1 * 0.000001", &n, 8).unwrap();
+        let params = vec![vec![0.5, 5.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]];
+        let mut ev = Evaluator::new();
+        let s = simplify(&mut ev, &e, &params, std::slice::from_ref(&d), 1e-6);
+        assert_eq!(text(&s.expr, &n), "k1 * x1 * x2 / x3");
+        assert!((s.params[0][0] - 2.5).abs() < 1e-9, "{:?}", s.params);
+        assert!(s.fitness < 1e-20);
+    }
+
+    #[test]
+    fn a_parameter_that_matters_stays() {
+        let n = names();
+        let d = data(|a, b, _| a.powf(0.7) * b);
+        let e = parse("x1 ^ k1 * x2", &n, 8).unwrap();
+        let s = simplify(
+            &mut Evaluator::new(),
+            &e,
+            &[vec![0.7; 8]],
+            std::slice::from_ref(&d),
+            1e-3,
+        );
+        assert_eq!(text(&s.expr, &n), "x1^k1 * x2");
+        assert!((s.params[0][0] - 0.7).abs() < 1e-9);
+    }
+}

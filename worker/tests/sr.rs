@@ -1,0 +1,276 @@
+//! `sr` job end to end: planted formulas come back, one structure across datasets, determinism
+//! across thread counts, refit, lags, cancel.
+
+use std::sync::Arc;
+
+use calib_worker::job::{DatasetInput, JobError, JobKind, JobParams, JobResult, JobSpec, run};
+use calib_worker::meta::DatasetKind;
+use calib_worker::progress::{CancelFlag, Ctx, Observer, Progress, Silent};
+use calib_worker::rng::Rng;
+use calib_worker::sr::{SrParams, SrResult};
+use calib_worker::table::Table;
+
+fn dataset(id: &str, kind: DatasetKind, cols: Vec<(&str, Vec<f64>)>) -> DatasetInput {
+    let table = Table::from_columns(cols.into_iter().map(|(n, v)| (n.to_string(), v)).collect());
+    DatasetInput {
+        id: id.into(),
+        name: id.into(),
+        kind,
+        meta: None,
+        table: Arc::new(table),
+    }
+}
+
+fn spec(p: SrParams, n: usize, seed: u64) -> JobSpec {
+    let s = JobSpec {
+        kind: JobKind::Sr,
+        datasets: (0..n).map(|i| format!("ds{i}")).collect(),
+        params: JobParams::Sr(Box::new(p)),
+        seed,
+    };
+    s.validate().unwrap();
+    s
+}
+
+fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
+    let spec = spec(p, inputs.len(), seed);
+    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+        .unwrap()
+        .result
+    {
+        JobResult::Sr(r) => *r,
+        #[allow(unreachable_patterns)]
+        _ => panic!("not an sr result"),
+    }
+}
+
+/// x1..x5 uniform in [0.5, 2] and y = f(x) * (1 + noise N(0, 1)).
+fn planted(rows: usize, seed: u64, noise: f64, f: impl Fn(&[f64]) -> f64) -> DatasetInput {
+    let mut rng = Rng::new(seed);
+    let xs: Vec<Vec<f64>> = (0..5)
+        .map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect())
+        .collect();
+    let y: Vec<f64> = (0..rows)
+        .map(|r| {
+            f(&[xs[0][r], xs[1][r], xs[2][r], xs[3][r], xs[4][r]]) * (1.0 + noise * rng.normal())
+        })
+        .collect();
+    let mut cols = vec![("y", y)];
+    for (i, name) in ["x1", "x2", "x3", "x4", "x5"].iter().enumerate() {
+        cols.push((name, xs[i].clone()));
+    }
+    dataset("ds0", DatasetKind::Table, cols)
+}
+
+fn small(inputs: &[&str]) -> SrParams {
+    let mut p = SrParams::new("y", inputs);
+    p.population = 200;
+    p.generations = 30;
+    p
+}
+
+#[test]
+fn noisy_power_formula_reaches_the_noise_floor_with_the_right_variables() {
+    // y = (x1 (x3 + 0.5))^(0.3 x2) with 5 % noise and two distractors (issue 5).
+    let f = |x: &[f64]| (x[0] * (x[2] + 0.5)).powf(0.3 * x[1]);
+    let d = planted(400, 1, 0.05, f);
+    let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);
+    p.population = 300;
+    let r = sr(p, std::slice::from_ref(&d), 7);
+    // Noise floor: the noise variance E[(0.05 f(x))^2], estimated over all rows.
+    let xs: Vec<&[f64]> = ["x1", "x2", "x3"]
+        .iter()
+        .map(|c| d.table.column(c).unwrap())
+        .collect();
+    let floor = (0..400)
+        .map(|i| (0.05 * f(&[xs[0][i], xs[1][i], xs[2][i]])).powi(2))
+        .sum::<f64>()
+        / 400.0;
+    let val = r.datasets[0].validation.as_ref().unwrap();
+    eprintln!(
+        "{} val mse {} floor {floor} r2 {} nodes {}",
+        r.formula.text, val.mse, val.r2, r.formula.nodes
+    );
+    assert!(
+        val.mse < 1.15 * floor,
+        "validation MSE {} vs noise floor {floor}: {}",
+        val.mse,
+        r.formula.text
+    );
+    assert!(
+        r.formula
+            .variables
+            .iter()
+            .all(|v| ["x1", "x2", "x3"].contains(&v.as_str())),
+        "{:?}",
+        r.formula
+    );
+}
+
+fn exact(inputs: &[&str], f: impl Fn(&[f64]) -> f64, seed: u64) -> SrResult {
+    let d = planted(200, seed, 0.0, f);
+    let mut p = small(inputs);
+    p.target_mse = Some(1e-24);
+    sr(p, std::slice::from_ref(&d), seed)
+}
+
+#[test]
+fn noise_free_product_comes_back_exactly() {
+    let r = exact(&["x1", "x2", "x3", "x4"], |x| x[0] * x[1] * x[2], 3);
+    eprintln!("{} {:?}", r.formula.text, r.datasets[0].parameters);
+    assert!(r.formula.parameters.is_empty(), "{}", r.formula.text);
+    assert_eq!(r.formula.nodes, 5, "{}", r.formula.text);
+    assert_eq!(r.formula.variables, ["x1", "x2", "x3"]);
+    assert!(r.validation_fitness.unwrap() < 1e-24);
+}
+
+#[test]
+fn noise_free_ratio_comes_back_exactly() {
+    let r = exact(&["x1", "x2", "x3"], |x| x[0] / x[1], 4);
+    eprintln!("{} {:?}", r.formula.text, r.datasets[0].parameters);
+    assert_eq!(r.formula.text, "x1 / x2");
+    assert!(r.validation_fitness.unwrap() < 1e-24);
+}
+
+#[test]
+fn one_structure_two_datasets_each_with_its_parameters() {
+    // y = a x1 exp(b x2): (a, b) = (2, 0.5) and (3.5, -0.3).
+    let mk = |id: &str, a: f64, b: f64, seed| {
+        let mut d = planted(200, seed, 0.0, |x| a * x[0] * (b * x[1]).exp());
+        d.id = id.into();
+        d
+    };
+    let inputs = [mk("light", 2.0, 0.5, 5), mk("heavy", 3.5, -0.3, 6)];
+    let mut p = small(&["x1", "x2", "x3"]);
+    p.target_mse = Some(1e-20);
+    let r = sr(p, &inputs, 5);
+    eprintln!(
+        "{} {:?} {:?}",
+        r.formula.text, r.datasets[0].parameters, r.datasets[1].parameters
+    );
+    assert_eq!(r.datasets.len(), 2);
+    for fit in &r.datasets {
+        assert!(
+            fit.validation.as_ref().unwrap().mse < 1e-18,
+            "{}: {:?}",
+            r.formula.text,
+            fit.validation
+        );
+    }
+    assert!(r.formula.parameters.len() <= 3, "{}", r.formula.text);
+    // The parameters differ between the datasets (one structure, two calibrations).
+    assert_ne!(r.datasets[0].parameters, r.datasets[1].parameters);
+    // With the structure found, the refit mode gives each dataset's own values back.
+    let mut q = SrParams::new("y", &["x1", "x2", "x3"]);
+    q.formula = Some("k1 * x1 * exp(k2 * x2)".into());
+    let r = sr(q, &inputs, 1);
+    let k = |i: usize, name: &str| r.datasets[i].parameters[name];
+    assert!(
+        (k(0, "k1") - 2.0).abs() < 1e-9 && (k(0, "k2") - 0.5).abs() < 1e-9,
+        "{:?}",
+        r.datasets[0].parameters
+    );
+    assert!(
+        (k(1, "k1") - 3.5).abs() < 1e-9 && (k(1, "k2") + 0.3).abs() < 1e-9,
+        "{:?}",
+        r.datasets[1].parameters
+    );
+}
+
+fn fingerprint(r: &SrResult) -> (String, Vec<Vec<u64>>, Vec<u64>, u64, u64) {
+    (
+        r.formula.text.clone(),
+        r.datasets
+            .iter()
+            .map(|d| d.parameters.values().map(|v| v.to_bits()).collect())
+            .collect(),
+        r.history
+            .iter()
+            .map(|h| h.best_fitness.to_bits() ^ h.median_fitness.to_bits())
+            .collect(),
+        r.counts.trees_evaluated,
+        r.counts.node_evaluations,
+    )
+}
+
+#[test]
+fn same_seed_same_bits_on_one_and_two_threads() {
+    let d = planted(150, 9, 0.05, |x| x[0] * x[1].exp() + x[2]);
+    let mut p = small(&["x1", "x2", "x3"]);
+    p.population = 100;
+    p.generations = 8;
+    let go = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| fingerprint(&sr(p.clone(), std::slice::from_ref(&d), 42)))
+    };
+    let one = go(1);
+    assert_eq!(one, go(2));
+    assert_eq!(one, go(2));
+    let other = {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        pool.install(|| fingerprint(&sr(p.clone(), std::slice::from_ref(&d), 43)))
+    };
+    assert_ne!(one.2, other.2);
+}
+
+struct CancelOnFirstReport(CancelFlag);
+impl Observer for CancelOnFirstReport {
+    fn observe(&self, _: &Progress) {
+        self.0.cancel();
+    }
+}
+
+#[test]
+fn cancel_stops_the_search() {
+    let d = planted(150, 9, 0.0, |x| x[0]);
+    let spec = spec(small(&["x1"]), 1, 1);
+    let flag = CancelFlag::new();
+    let obs = CancelOnFirstReport(flag.clone());
+    let t = std::time::Instant::now();
+    let r = run(&spec, std::slice::from_ref(&d), &Ctx::new(&obs, flag));
+    assert!(matches!(r, Err(JobError::Cancelled)), "{:?}", r.map(|_| ()));
+    assert!(t.elapsed().as_secs_f64() < 5.0);
+}
+
+#[test]
+fn time_delayed_inputs_on_transient_data() {
+    // y(t) = 2 u(t - 3) + u(t): only the lagged input explains it (4.7, 4.8).
+    let mut rng = Rng::new(12);
+    let u: Vec<f64> = (0..300).map(|_| rng.range(0.0, 1.0)).collect();
+    let y: Vec<f64> = (0..300)
+        .map(|t| if t >= 3 { 2.0 * u[t - 3] + u[t] } else { 0.0 })
+        .collect();
+    let t: Vec<f64> = (0..300).map(|i| i as f64 * 0.1).collect();
+    let d = dataset(
+        "tr",
+        DatasetKind::Transient,
+        vec![("t", t), ("y", y), ("u", u)],
+    );
+    let mut p = small(&["u"]);
+    p.lags.insert("u".into(), vec![1, 2, 3]);
+    p.target_mse = Some(1e-20);
+    p.train_fractions = Some(vec![0.2, 0.5]);
+    let r = sr(p, std::slice::from_ref(&d), 3);
+    eprintln!("{}", r.formula.text);
+    assert!(
+        r.formula.variables.contains(&"u_lag3".to_string()),
+        "{}",
+        r.formula.text
+    );
+    assert!(r.validation_fitness.unwrap() < 1e-18);
+    assert_eq!(r.counts.rows_dropped, vec![3]);
+    assert_eq!(r.train_fraction_sweep.len(), 2);
+    assert!(
+        r.train_fraction_sweep
+            .iter()
+            .all(|s| s.validation_r2[0] > 0.999999),
+        "{:?}",
+        r.train_fraction_sweep
+    );
+}
