@@ -14,7 +14,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::eval::{Data, Evaluator};
-use super::expr::Expr;
+use std::collections::HashMap;
+
+use super::expr::{Expr, Node};
 use super::local_search::{Effort, LocalSearch, fit_all};
 use super::tree::Grammar;
 use crate::progress::{Cancelled, Ctx};
@@ -78,6 +80,8 @@ pub struct GpOutcome {
     pub trees_evaluated: u64,
     pub effort: Effort,
     pub node_evaluations: u64,
+    /// Offspring identical to a member of the parent population: their fit was reused.
+    pub duplicates_reused: u64,
     pub stop: StopReason,
 }
 
@@ -96,6 +100,20 @@ struct Evaluated {
     ind: Individual,
     effort: Effort,
     node_evals: u64,
+    reused: bool,
+}
+
+/// Exact identity of a structure (constants by their bits), for reusing fits of duplicates.
+fn key(e: &Expr) -> Vec<u64> {
+    e.nodes
+        .iter()
+        .map(|n| match *n {
+            Node::Var(v) => v as u64,
+            Node::Param(p) => (1 << 62) | p as u64,
+            Node::Func(f) => (2 << 62) | f as u64,
+            Node::Const(c) => c.to_bits() ^ (3 << 62),
+        })
+        .collect()
 }
 
 /// Fits and scores one tree; `None` if the run was cancelled or ran out of time.
@@ -121,6 +139,7 @@ fn evaluate(
         },
         effort,
         node_evals: ev.node_evals - before,
+        reused: false,
     })
 }
 
@@ -188,6 +207,7 @@ pub fn evolve(
         trees_evaluated: 0,
         effort: Effort::default(),
         node_evaluations: 0,
+        duplicates_reused: 0,
         stop: StopReason::Generations,
     };
 
@@ -225,11 +245,25 @@ pub fn evolve(
         pop.sort_by(order);
         let elite = s.elite.min(pop.len());
         let parents = &pop;
+        let known: HashMap<Vec<u64>, usize> = pop
+            .iter()
+            .enumerate()
+            .map(|(i, ind)| (key(&ind.expr), i))
+            .collect();
         let results: Vec<Option<Evaluated>> = (elite..s.population)
             .into_par_iter()
             .map_init(Evaluator::new, |ev, i| {
                 let mut rng = Rng::derive(seed, &[generation as u64, i as u64]);
                 let (expr, params) = offspring(s, parents, &mut rng, datasets);
+                if let Some(&j) = known.get(&key(&expr)) {
+                    let ind = parents[j].clone();
+                    return Some(Evaluated {
+                        ind,
+                        effort: Effort::default(),
+                        node_evals: 0,
+                        reused: true,
+                    });
+                }
                 evaluate(ev, s, train, expr, params, &stop)
             })
             .collect();
@@ -257,6 +291,11 @@ fn absorb(out: &mut GpOutcome, results: Vec<Option<Evaluated>>) -> Option<Vec<In
     let all = all?;
     let mut pop = Vec::with_capacity(all.len());
     for r in all {
+        if r.reused {
+            out.duplicates_reused += 1;
+            pop.push(r.ind);
+            continue;
+        }
         out.trees_evaluated += 1;
         out.effort.calls += r.effort.calls;
         out.effort.evaluations += r.effort.evaluations;

@@ -103,6 +103,8 @@ pub fn fitness(ev: &mut Evaluator, e: &Expr, datasets: &[Data], params: &[Vec<f6
 
 const MAX_K: usize = 16;
 
+/// Levenberg-Marquardt. Each trial point is evaluated with its normal equations at once (one
+/// forward and one reverse sweep), so an accepted step costs no extra pass.
 fn levenberg_marquardt(
     ev: &mut Evaluator,
     e: &Expr,
@@ -115,6 +117,7 @@ fn levenberg_marquardt(
     let k = used.len();
     assert!(k <= MAX_K);
     let (mut jtj, mut jtr) = ([0.0; MAX_K * MAX_K], [0.0; MAX_K]);
+    let (mut jtj_t, mut jtr_t) = ([0.0; MAX_K * MAX_K], [0.0; MAX_K]);
     let mut a = [0.0; MAX_K * MAX_K];
     let mut delta = [0.0; MAX_K];
     let mut trial = params.to_vec();
@@ -139,14 +142,17 @@ fn levenberg_marquardt(
                 for (j, &p) in used.iter().enumerate() {
                     trial[p as usize] += delta[j];
                 }
-                let s = ev.sse(e, data, &trial);
+                let s = ev.normal_equations(e, data, &trial, used, &mut jtj_t, &mut jtr_t);
                 effort.evaluations += 1;
                 if s < sse {
                     accepted = true;
                     lambda = (lambda * 0.2).max(1e-12);
                     let improvement = sse - s;
                     params.copy_from_slice(&trial);
-                    if improvement <= 1e-12 * sse || s == 0.0 {
+                    std::mem::swap(&mut jtj, &mut jtj_t);
+                    std::mem::swap(&mut jtr, &mut jtr_t);
+                    sse = s;
+                    if improvement <= 1e-12 * s || s == 0.0 {
                         return s;
                     }
                     break;
@@ -156,11 +162,6 @@ fn levenberg_marquardt(
         }
         if !accepted {
             break;
-        }
-        sse = ev.normal_equations(e, data, params, used, &mut jtj, &mut jtr);
-        effort.evaluations += 1;
-        if !sse.is_finite() {
-            return f64::INFINITY;
         }
     }
     sse

@@ -89,6 +89,8 @@ pub struct SweepPoint {
 pub struct Counts {
     pub generations: usize,
     pub trees_evaluated: u64,
+    /// Offspring identical to a parent-population member, whose fit was reused.
+    pub duplicates_reused: u64,
     pub local_search_calls: u64,
     pub local_search_evaluations: u64,
     /// Tree nodes x rows evaluated in forward passes (the interpreter's unit of work).
@@ -319,6 +321,7 @@ pub fn run(
         let counts = Counts {
             generations: 0,
             trees_evaluated: 1,
+            duplicates_reused: 0,
             local_search_calls: effort.calls,
             local_search_evaluations: effort.evaluations,
             node_evaluations: 0,
@@ -348,6 +351,7 @@ pub fn run(
         let counts = Counts {
             generations: out.history.len().saturating_sub(1),
             trees_evaluated: out.trees_evaluated,
+            duplicates_reused: out.duplicates_reused,
             local_search_calls: out.effort.calls,
             local_search_evaluations: out.effort.evaluations,
             node_evaluations: out.node_evaluations,
