@@ -458,8 +458,10 @@ fn gas_turbine() {
     let input = dataset("gt", concat(&train, &names));
     let mut p = SrParams::new("NOX", &GT_INPUTS);
     p.split = Split::Column("is_validation".into());
-    p.population = 500;
-    p.generations = 100;
+    // Large data: the search scores trees on 2,000 random training rows, the final formulas are
+    // refitted on all 15,039; linear scaling (k_a + k_b t) as Operon does.
+    p.search_rows = Some(2000);
+    p.linear_scaling = true;
     p.time_limit_s = Some(120.0);
     let t = Instant::now();
     let r = sr(p, std::slice::from_ref(&input), 5);
@@ -468,12 +470,12 @@ fn gas_turbine() {
     println!("   wall time {wall:.1} s");
     // Test rows: the formula with the dataset's parameters.
     let vars: Vec<String> = GT_INPUTS.iter().map(|s| s.to_string()).collect();
-    let e = format::parse(&r.formula.text, &vars, 8).expect("formula parses");
+    let e = format::parse(&r.formula.text, &vars, 18).expect("formula parses");
     let test_cols = concat(&test, &names);
     let refs: Vec<&[f64]> = test_cols[..9].iter().map(|(_, c)| c.as_slice()).collect();
     let y = &test_cols[9].1;
     let data = Data::new(&refs, y);
-    let mut params = vec![0.0; 8];
+    let mut params = vec![0.0; 18];
     for (k, v) in &r.datasets[0].parameters {
         params[k[1..].parse::<usize>().unwrap() - 1] = *v;
     }

@@ -274,3 +274,37 @@ fn time_delayed_inputs_on_transient_data() {
         r.train_fraction_sweep
     );
 }
+
+#[test]
+fn linear_scaling_and_row_subsets_for_large_data() {
+    // y = 50 + 3 x1 x2 on 2,000 rows; the search sees 100 of them, the fits use all training rows.
+    let d = planted(2000, 13, 0.0, |x| 50.0 + 3.0 * x[0] * x[1]);
+    let mut p = small(&["x1", "x2", "x3"]);
+    p.linear_scaling = true;
+    p.search_rows = Some(100);
+    p.target_mse = Some(1e-20);
+    let r = sr(p, std::slice::from_ref(&d), 2);
+    eprintln!("{} {:?}", r.formula.text, r.datasets[0].parameters);
+    assert_eq!(r.formula.variables, ["x1", "x2"], "{}", r.formula.text);
+    assert!(r.formula.parameters.len() <= 2, "{}", r.formula.text);
+    assert_eq!(r.datasets[0].train.rows, 1400);
+    assert!(
+        r.datasets[0].validation.as_ref().unwrap().mse < 1e-18,
+        "{:?}",
+        r.datasets[0].validation
+    );
+}
+
+#[test]
+fn time_limit_stops_early_and_says_so() {
+    let d = planted(300, 14, 0.05, |x| x[0].exp() * x[1] / (x[2] + 1.0));
+    let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);
+    p.generations = 100_000;
+    p.time_limit_s = Some(0.5);
+    let t = std::time::Instant::now();
+    let r = sr(p, std::slice::from_ref(&d), 2);
+    assert_eq!(r.stop, Some(calib_worker::sr::gp::StopReason::TimeLimit));
+    assert!(t.elapsed().as_secs_f64() < 10.0);
+    assert!(r.counts.generations >= 1 && r.counts.generations < 100_000);
+    assert!(!r.formula.sympy.is_empty() && !r.formula.latex.is_empty());
+}

@@ -16,7 +16,7 @@ use serde::Serialize;
 use super::eval::{Data, Evaluator};
 use std::collections::HashMap;
 
-use super::expr::{Expr, Node};
+use super::expr::{Expr, Func, Node};
 use super::local_search::{Effort, LocalSearch, fit_all};
 use super::tree::Grammar;
 use crate::progress::{Cancelled, Ctx};
@@ -38,6 +38,21 @@ pub struct GpSettings {
     pub p_point_mutation: f64,
     pub time_limit_s: Option<f64>,
     pub target_mse: Option<f64>,
+    /// Evaluate every tree t as k_a + k_b t with two extra parameters (see [`scaled`]).
+    pub linear_scaling: bool,
+}
+
+/// The tree as fitted with linear scaling: `t * k[n] + k[n + 1]`, n = the grammar's number of
+/// parameters (the two scaling parameters come after k1..k_n in every parameter vector).
+pub fn scaled(e: &Expr, n: usize) -> Expr {
+    let mut nodes = e.nodes.clone();
+    nodes.extend([
+        Node::Param(n as u8),
+        Node::Func(Func::Mul),
+        Node::Param(n as u8 + 1),
+        Node::Func(Func::Add),
+    ]);
+    Expr::new(nodes)
 }
 
 /// A structure with its parameters per dataset (all `max_params` of them, used or not, so that
@@ -130,7 +145,18 @@ fn evaluate(
     }
     let mut effort = Effort::default();
     let before = ev.node_evals;
-    let fitness = fit_all(ev, &expr, train, &mut params, s.local_search, &mut effort);
+    let fitness = if s.linear_scaling {
+        fit_all(
+            ev,
+            &scaled(&expr, s.grammar.params),
+            train,
+            &mut params,
+            s.local_search,
+            &mut effort,
+        )
+    } else {
+        fit_all(ev, &expr, train, &mut params, s.local_search, &mut effort)
+    };
     Some(Evaluated {
         ind: Individual {
             expr,
@@ -143,10 +169,18 @@ fn evaluate(
     })
 }
 
-fn random_params(rng: &mut Rng, datasets: usize, n: usize) -> Vec<Vec<f64>> {
-    // Initial parameter values uniform in [-1, 1] (thesis 4.2).
+/// Initial parameter values uniform in [-1, 1] (thesis 4.2); scaling parameters start at
+/// slope 1, offset 0.
+fn random_params(s: &GpSettings, rng: &mut Rng, datasets: usize) -> Vec<Vec<f64>> {
+    let n = s.grammar.params;
     (0..datasets)
-        .map(|_| (0..n).map(|_| rng.range(-1.0, 1.0)).collect())
+        .map(|_| {
+            let mut v: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+            if s.linear_scaling {
+                v.extend([1.0, 0.0]);
+            }
+            v
+        })
         .collect()
 }
 
@@ -182,7 +216,7 @@ fn offspring(
     };
     if expr.len() > s.max_nodes {
         let fresh = g.random_tree(rng, s.initial_max_depth, s.max_nodes);
-        return (fresh, random_params(rng, datasets, g.params));
+        return (fresh, random_params(s, rng, datasets));
     }
     (expr, a.params.clone())
 }
@@ -219,7 +253,7 @@ pub fn evolve(
             let expr = s
                 .grammar
                 .random_tree(&mut rng, s.initial_max_depth, s.max_nodes);
-            let params = random_params(&mut rng, datasets, s.grammar.params);
+            let params = random_params(s, &mut rng, datasets);
             evaluate(ev, s, train, expr, params, &stop)
         })
         .collect();

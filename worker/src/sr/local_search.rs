@@ -101,7 +101,8 @@ pub fn fitness(ev: &mut Evaluator, e: &Expr, datasets: &[Data], params: &[Vec<f6
     if f.is_finite() { f } else { f64::INFINITY }
 }
 
-const MAX_K: usize = 16;
+/// Most parameters LM handles: k1..k16 plus the two linear-scaling parameters.
+const MAX_K: usize = 18;
 
 /// Levenberg-Marquardt. Each trial point is evaluated with its normal equations at once (one
 /// forward and one reverse sweep), so an accepted step costs no extra pass.

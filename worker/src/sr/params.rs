@@ -87,6 +87,14 @@ pub struct SrParams {
     /// Point mutation share; the rest of the offspring come from tree mutation.
     #[serde(default = "default_point_mutation")]
     pub point_mutation_probability: f64,
+    /// Evaluate every tree t as k_a + k_b t with two extra parameters per dataset (Operon's
+    /// linear scaling; not in the thesis). Formulas then carry up to max_params + 2 parameters.
+    #[serde(default)]
+    pub linear_scaling: bool,
+    /// The search's fitness uses a seeded random subset of at most this many training rows per
+    /// dataset (large data); simplification and the reported fits use all training rows.
+    #[serde(default)]
+    pub search_rows: Option<usize>,
     /// Relative fitness loss a simplification step may cost.
     #[serde(default = "default_simplify_tolerance")]
     pub simplify_tolerance: f64,
@@ -172,6 +180,8 @@ impl SrParams {
             elite: default_elite(),
             crossover_probability: default_crossover(),
             point_mutation_probability: default_point_mutation(),
+            linear_scaling: false,
+            search_rows: None,
             simplify_tolerance: default_simplify_tolerance(),
             selection_tolerance: default_selection_tolerance(),
         }

@@ -223,11 +223,13 @@ fn refit(
     let mut ev = Evaluator::new();
     let mut best: Vec<Vec<f64>> = Vec::new();
     for (i, d) in train.iter().enumerate() {
-        let mut best_d = (f64::INFINITY, vec![0.0; p.max_params]);
+        // Room for the two linear-scaling parameters a simplified formula may still carry.
+        let width = p.max_params + 2;
+        let mut best_d = (f64::INFINITY, vec![0.0; width]);
         for s in 0..starts {
             let mut rng = Rng::derive(seed, &[0x5EF1, i as u64, s]);
             let mut ps = vec![
-                (0..p.max_params)
+                (0..width)
                     .map(|_| rng.range(-1.0, 1.0))
                     .collect::<Vec<f64>>(),
             ];
@@ -346,8 +348,33 @@ pub fn run(
             p_point_mutation: p.point_mutation_probability,
             time_limit_s: p.time_limit_s,
             target_mse: p.target_mse,
+            linear_scaling: p.linear_scaling,
         };
-        let out = gp::evolve(&settings, &train, seed, ctx)?;
+        let search: Vec<Data> = match p.search_rows {
+            Some(max) => split_idx
+                .iter()
+                .zip(&prepared)
+                .enumerate()
+                .map(|(i, ((tr, _), d))| {
+                    let mut rows = tr.clone();
+                    if rows.len() > max {
+                        Rng::derive(seed, &[0x5EA2, i as u64]).shuffle(&mut rows);
+                        rows.truncate(max);
+                        rows.sort_unstable();
+                    }
+                    data(d, &rows)
+                })
+                .collect(),
+            None => train.clone(),
+        };
+        let out = gp::evolve(&settings, &search, seed, ctx)?;
+        let n = settings.grammar.params;
+        let hof = out.hall_of_fame.into_iter().flatten().map(|mut ind| {
+            if p.linear_scaling {
+                ind.expr = gp::scaled(&ind.expr, n);
+            }
+            ind
+        });
         let counts = Counts {
             generations: out.history.len().saturating_sub(1),
             trees_evaluated: out.trees_evaluated,
@@ -358,12 +385,7 @@ pub fn run(
             elapsed_s: 0.0,
             rows_dropped: vec![],
         };
-        (
-            out.hall_of_fame.into_iter().flatten().collect::<Vec<_>>(),
-            out.history,
-            Some(out.stop),
-            counts,
-        )
+        (hof.collect::<Vec<_>>(), out.history, Some(out.stop), counts)
     };
     if candidates.is_empty() {
         return Err(JobError::Failed(
