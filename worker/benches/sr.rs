@@ -81,6 +81,21 @@ impl BoxTree {
     }
 }
 
+/// Process CPU time [s] (user + system) from /proc/self/stat, at the usual 100 ticks/s.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = after
+        .split_whitespace()
+        .map(|x| x.parse().unwrap_or(0.0))
+        .collect();
+    if f.len() > 12 {
+        (f[11] + f[12]) / 100.0
+    } else {
+        f64::NAN
+    }
+}
+
 fn columns(rows: usize, n: usize, rng: &mut Rng) -> Vec<Vec<f64>> {
     (0..n)
         .map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect())
@@ -188,6 +203,7 @@ fn interpreter() {
             e.len()
         );
     }
+    black_box(s);
     println!("   naive recursive Box tree:          {naive:.3e} node-evals/s");
     println!("   ratio this / naive:                {:.1}x", ours / naive);
     println!(
@@ -463,39 +479,85 @@ fn gas_turbine() {
     p.search_rows = Some(2000);
     p.linear_scaling = true;
     p.time_limit_s = Some(120.0);
-    let t = Instant::now();
+    let (t, cpu0) = (Instant::now(), cpu_seconds());
     let r = sr(p, std::slice::from_ref(&input), 5);
-    let wall = t.elapsed().as_secs_f64();
+    let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
     report(&r);
-    println!("   wall time {wall:.1} s");
-    // Test rows: the formula with the dataset's parameters.
-    let vars: Vec<String> = GT_INPUTS.iter().map(|s| s.to_string()).collect();
-    let e = format::parse(&r.formula.text, &vars, 18).expect("formula parses");
+    println!("   wall time {wall:.1} s, CPU time {cpu:.1} s");
     let test_cols = concat(&test, &names);
     let refs: Vec<&[f64]> = test_cols[..9].iter().map(|(_, c)| c.as_slice()).collect();
-    let y = &test_cols[9].1;
-    let data = Data::new(&refs, y);
-    let mut params = vec![0.0; 18];
-    for (k, v) in &r.datasets[0].parameters {
-        params[k[1..].parse::<usize>().unwrap() - 1] = *v;
-    }
-    let mut f = Vec::new();
-    Evaluator::new().predict(&e, &data, &params, &mut f);
-    let n = y.len() as f64;
-    let mean = y.iter().sum::<f64>() / n;
-    let mae = y.iter().zip(&f).map(|(a, b)| (a - b).abs()).sum::<f64>() / n;
-    let sse: f64 = y.iter().zip(&f).map(|(a, b)| (a - b).powi(2)).sum();
-    let sst: f64 = y.iter().map(|a| (a - mean).powi(2)).sum();
-    let r2 = 1.0 - sse / sst;
+    let test_data = Data::new(&refs, &test_cols[9].1);
+    let (mae, r2) = test_metrics(&r.formula.text, &r.datasets[0].parameters, &test_data);
     println!(
         "   test 2014-2015 ({} rows): MAE {mae:.2} mg/m3, R2 {r2:.3}; paper's best (ELM ensemble): MAE 7.91, R2 0.638",
-        y.len()
+        test_data.rows()
     );
     println!(
         "   ratio MAE this / paper = {:.3}; R2 this - paper = {:+.3}",
         mae / 7.91,
         r2 - 0.638
     );
+    println!("   every Pareto formula on the test years (nodes: validation MSE -> test MAE, R2):");
+    for pt in &r.pareto_front {
+        let (mae, r2) = test_metrics(&pt.text, &pt.parameters[0], &test_data);
+        println!(
+            "     {:>2}: {:>8.2} -> {mae:>6.2}, {r2:>6.3}   {}",
+            pt.nodes, pt.validation_fitness, pt.text
+        );
+    }
+    // The chosen structure with its parameters refitted on 2011-2013 (refit mode, no validation).
+    let all = dataset("gt-2011-2013", concat(&train, &names));
+    let mut q = SrParams::new("NOX", &GT_INPUTS);
+    q.formula = Some(r.formula.text.clone());
+    q.max_params = 16;
+    q.train_fraction = 1.0;
+    q.split = Split::Ordered;
+    let rf = sr(q, std::slice::from_ref(&all), 5);
+    let (mae, r2) = test_metrics(&rf.formula.text, &rf.datasets[0].parameters, &test_data);
+    println!(
+        "   same structure refitted on 2011-2013: test MAE {mae:.2} (ratio to paper {:.3}), R2 {r2:.3}",
+        mae / 7.91
+    );
+    let bias = {
+        let e = format::parse(&rf.formula.text, &GT_INPUTS.map(String::from), 18).unwrap();
+        let mut f = Vec::new();
+        Evaluator::new().predict(
+            &e,
+            &test_data,
+            &params_of(&rf.datasets[0].parameters),
+            &mut f,
+        );
+        f.iter().zip(test_data.y()).map(|(p, y)| p - y).sum::<f64>() / f.len() as f64
+    };
+    println!(
+        "   mean test error (prediction - measured) {bias:+.2} mg/m3: NOx fell by ~10 mg/m3 in 2014-2015 at similar inputs"
+    );
+}
+
+fn params_of(named: &std::collections::BTreeMap<String, f64>) -> Vec<f64> {
+    let mut params = vec![0.0; 18];
+    for (k, v) in named {
+        params[k[1..].parse::<usize>().unwrap() - 1] = *v;
+    }
+    params
+}
+
+/// MAE and R^2 of a formula (text syntax) with the given parameters on test data.
+fn test_metrics(
+    text: &str,
+    named: &std::collections::BTreeMap<String, f64>,
+    data: &Data,
+) -> (f64, f64) {
+    let e = format::parse(text, &GT_INPUTS.map(String::from), 18).expect("formula parses");
+    let mut f = Vec::new();
+    Evaluator::new().predict(&e, data, &params_of(named), &mut f);
+    let y = data.y();
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    let mae = y.iter().zip(&f).map(|(a, b)| (a - b).abs()).sum::<f64>() / n;
+    let sse: f64 = y.iter().zip(&f).map(|(a, b)| (a - b).powi(2)).sum();
+    let sst: f64 = y.iter().map(|a| (a - mean).powi(2)).sum();
+    (mae, 1.0 - sse / sst)
 }
 
 fn main() {

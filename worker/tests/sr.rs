@@ -160,6 +160,31 @@ fn one_structure_two_datasets_each_with_its_parameters() {
     assert!(r.formula.parameters.len() <= 3, "{}", r.formula.text);
     // The parameters differ between the datasets (one structure, two calibrations).
     assert_ne!(r.datasets[0].parameters, r.datasets[1].parameters);
+    // Portability (Fig. 5.9): the light-duty parameters on the heavy-duty data are worse than
+    // its own; the formula evaluates on any table with the inputs.
+    let own = calib_worker::sr::predict(
+        &r.formula.text,
+        &["x1".into(), "x2".into(), "x3".into()],
+        &r.datasets[1].parameters,
+        &inputs[1].table,
+    )
+    .unwrap();
+    let other = calib_worker::sr::predict(
+        &r.formula.text,
+        &["x1".into(), "x2".into(), "x3".into()],
+        &r.datasets[0].parameters,
+        &inputs[1].table,
+    )
+    .unwrap();
+    let y = inputs[1].table.column("y").unwrap();
+    let mse =
+        |f: &[f64]| f.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / y.len() as f64;
+    assert!(
+        mse(&own) < 1e-18 && mse(&other) > 1e-3,
+        "{} {}",
+        mse(&own),
+        mse(&other)
+    );
     // With the structure found, the refit mode gives each dataset's own values back.
     let mut q = SrParams::new("y", &["x1", "x2", "x3"]);
     q.formula = Some("k1 * x1 * exp(k2 * x2)".into());

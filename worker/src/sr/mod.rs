@@ -1,4 +1,30 @@
-//! `sr`: symbolic regression with calibrated parameters (thesis 4.2, 5.5).
+//! `sr`: symbolic regression with calibrated parameters (thesis 4.2, 5.5; Table 4.2,
+//! eqs. (4.5)-(4.8), (5.14)-(5.19), Table 5.4).
+//!
+//! A population of expression trees over the functions of the spec (default plus, times,
+//! protected divide (4.5), exp, power (4.6)) and the terminals input columns, random constants
+//! and parameters k1..k8 is evolved by subtree crossover, point mutation and tree mutation with
+//! elitism ([`gp`]). Every tree's parameters are calibrated separately for every dataset by a
+//! local search ([`local_search`]: Levenberg-Marquardt on the exact reverse-mode Jacobian by
+//! default, or the thesis's Nelder-Mead), and its fitness is the sum of the datasets' MSEs
+//! (5.5): one structure, parameters per dataset. The interpreter ([`eval`]) evaluates postfix
+//! trees ([`expr`]) over chunks of rows with vectorisable exp/log ([`fastmath`]).
+//!
+//! After the search, the best tree of every size is simplified ([`simplify`]), scored on the
+//! validation rows, and the Pareto front of validation error against nodes is formed; the
+//! reported formula is the smallest front member within `selection_tolerance` of the best
+//! validation fitness. Formulas come as text (parsed back by [`format::parse`]), LaTeX and a
+//! sympy string ([`format`]).
+//!
+//! Training and validation rows: per dataset, `split` = `random` (seeded, `train_fraction` of
+//! the rows train), `ordered` (the first `train_fraction` of the rows train: chronological data)
+//! or `{"column": name}` (rows where that column is non-zero validate: e.g. train 2011-2012 and
+//! validate 2013 in one table). Refit mode (`formula`) fits a given formula's parameters on the
+//! datasets, e.g. another engine's (portability, Fig. 5.9 uses the parameters of one engine on
+//! the other: evaluate with [`predict`]). `train_fractions` adds the sweep of Fig. 5.6.
+//!
+//! Determinism: same params and seed give the same bits on any number of threads. A
+//! `time_limit_s` is the exception: where the search stops depends on the machine's speed.
 
 pub mod eval;
 pub mod expr;
@@ -13,4 +39,4 @@ pub mod tree;
 
 pub use local_search::Method;
 pub use params::{Split, SrParams};
-pub use run::{SrResult, run};
+pub use run::{SrResult, predict, run};

@@ -580,3 +580,36 @@ pub fn run(
         datasets: vec![],
     })
 }
+
+/// Evaluates a formula (text syntax) with the given parameters (`k1` -> value) on every row of
+/// `table`, reading the inputs by name: a found model applied to new data, or one engine's
+/// parameters on another engine's data (portability, Fig. 5.9). Lagged inputs are not built.
+pub fn predict(
+    formula: &str,
+    inputs: &[String],
+    parameters: &BTreeMap<String, f64>,
+    table: &crate::table::Table,
+) -> Result<Vec<f64>, SpecError> {
+    let max_k = super::params::MAX_PARAMS + 2;
+    let e = format::parse(formula, inputs, max_k)
+        .map_err(|err| SpecError::new("formula", err.to_string()))?;
+    let mut cols = Vec::with_capacity(inputs.len());
+    for (i, name) in inputs.iter().enumerate() {
+        cols.push(
+            table
+                .column(name)
+                .ok_or_else(|| SpecError::missing_column(format!("inputs[{i}]"), "table", name))?,
+        );
+    }
+    let mut params = vec![0.0; max_k];
+    for k in e.params_used() {
+        let name = format!("k{}", k + 1);
+        params[k as usize] = *parameters
+            .get(&name)
+            .ok_or_else(|| SpecError::new("parameters", format!("no value for {name}")))?;
+    }
+    let data = Data::new(&cols, &vec![0.0; table.rows()]);
+    let mut out = Vec::new();
+    Evaluator::new().predict(&e, &data, &params, &mut out);
+    Ok(out)
+}
