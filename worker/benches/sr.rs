@@ -463,6 +463,15 @@ fn concat(tables: &[(Table, f64)], names: &[&str]) -> Vec<(String, Vec<f64>)> {
 
 fn gas_turbine() {
     println!("== 4. gas-turbine NOx (UCI 551): train 2011-2012, validate 2013, test 2014-2015");
+    println!("-- 4a. all 9 inputs");
+    gas_run(&GT_INPUTS);
+    // The paper's feature selection (its best NOx MAE 7.27): all inputs except AH and GTEP. The
+    // thesis likewise selects inputs first (IVS) and runs SR on them.
+    println!("-- 4b. the paper's selected inputs (all but AH, GTEP)");
+    gas_run(&["AT", "AP", "AFDP", "TIT", "TAT", "TEY", "CDP"]);
+}
+
+fn gas_run(inputs: &[&str]) {
     let mut names: Vec<&str> = GT_INPUTS.to_vec();
     names.push("NOX");
     let train = [
@@ -472,7 +481,7 @@ fn gas_turbine() {
     ];
     let test = [(read_gt(2014), 0.0), (read_gt(2015), 0.0)];
     let input = dataset("gt", concat(&train, &names));
-    let mut p = SrParams::new("NOX", &GT_INPUTS);
+    let mut p = SrParams::new("NOX", inputs);
     p.split = Split::Column("is_validation".into());
     // Large data: the search scores trees on 2,000 random training rows, the final formulas are
     // refitted on all 15,039; linear scaling (k_a + k_b t) as Operon does.
@@ -507,7 +516,7 @@ fn gas_turbine() {
     }
     // The chosen structure with its parameters refitted on 2011-2013 (refit mode, no validation).
     let all = dataset("gt-2011-2013", concat(&train, &names));
-    let mut q = SrParams::new("NOX", &GT_INPUTS);
+    let mut q = SrParams::new("NOX", inputs);
     q.formula = Some(r.formula.text.clone());
     q.max_params = 16;
     q.train_fraction = 1.0;

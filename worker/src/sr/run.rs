@@ -420,7 +420,14 @@ pub fn run(
                         fitness: c.fitness,
                     };
                 }
-                simplify(ev, &c.expr, &c.params, &train, p.simplify_tolerance)
+                simplify(
+                    ev,
+                    &c.expr,
+                    &c.params,
+                    &train,
+                    p.simplify_tolerance,
+                    &|| ctx.is_cancelled(),
+                )
             })
             .collect()
     };

@@ -247,13 +247,15 @@ fn tidy(ev: &mut Evaluator, e: &Expr, params: &[Vec<f64>], data: &[Data]) -> (Ex
 /// Simplifies `e` fitted on `train` (fitness = sum of MSEs, 5.5). A parameter is replaced by
 /// 0, 1, -1 or its common integer value if, after refitting the others (LM), the fitness
 /// stays within `tolerance` (relative, plus 1e-12 of the target variance). The result is never
-/// less accurate than that bound; if nothing holds, the tidied original is returned.
+/// less accurate than that bound; if nothing holds, the tidied original is returned. `stop`
+/// is polled between refits (cancel): the best so far is returned once it says so.
 pub fn simplify(
     ev: &mut Evaluator,
     e: &Expr,
     params: &[Vec<f64>],
     train: &[Data],
     tolerance: f64,
+    stop: &dyn Fn() -> bool,
 ) -> Simplified {
     let ls = LocalSearch {
         method: Method::LevenbergMarquardt,
@@ -294,6 +296,9 @@ pub fn simplify(
                 candidates.push(r);
             }
             for c in candidates {
+                if stop() {
+                    break 'outer;
+                }
                 let nodes: Vec<Node> = best
                     .expr
                     .nodes
@@ -364,7 +369,14 @@ mod tests {
         let e = parse("k1 * k2 * x1 ^ k3 * x2 / x3 + k4 * x1 * 0.000001", &n, 8).unwrap();
         let params = vec![vec![0.5, 5.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]];
         let mut ev = Evaluator::new();
-        let s = simplify(&mut ev, &e, &params, std::slice::from_ref(&d), 1e-6);
+        let s = simplify(
+            &mut ev,
+            &e,
+            &params,
+            std::slice::from_ref(&d),
+            1e-6,
+            &|| false,
+        );
         assert_eq!(text(&s.expr, &n), "k1 * x1 * x2 / x3");
         assert!((s.params[0][0] - 2.5).abs() < 1e-9, "{:?}", s.params);
         assert!(s.fitness < 1e-20);
@@ -381,6 +393,7 @@ mod tests {
             &[vec![0.7; 8]],
             std::slice::from_ref(&d),
             1e-3,
+            &|| false,
         );
         assert_eq!(text(&s.expr, &n), "x1^k1 * x2");
         assert!((s.params[0][0] - 0.7).abs() < 1e-9);
