@@ -8,11 +8,12 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::meta::{DatasetKind, EngineMeta};
 use crate::ivs::{IvsParams, IvsResult};
+use crate::meta::{DatasetKind, EngineMeta};
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
 use crate::spec::SpecError;
+use crate::sr::{SrParams, SrResult};
 use crate::table::Table;
 
 /// Every job kind the service knows (api.md, "Job kinds").
@@ -21,6 +22,8 @@ use crate::table::Table;
 pub enum JobKind {
     Qss,
     Ivs,
+    /// Symbolic regression with calibrated parameters (thesis 4.2, 5.5).
+    Sr,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -30,6 +33,7 @@ impl JobKind {
     pub const ALL: &'static [JobKind] = &[
         JobKind::Qss,
         JobKind::Ivs,
+        JobKind::Sr,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -38,6 +42,7 @@ impl JobKind {
         match self {
             JobKind::Qss => "qss",
             JobKind::Ivs => "ivs",
+            JobKind::Sr => "sr",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -53,6 +58,7 @@ impl JobKind {
             JobKind::Qss => (1, 1),
             // One dataset per engine (5.10).
             JobKind::Ivs => (1, 8),
+            JobKind::Sr => (1, crate::sr::params::MAX_DATASETS),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -65,6 +71,7 @@ impl JobKind {
 pub enum JobParams {
     Qss(QssParams),
     Ivs(IvsParams),
+    Sr(Box<SrParams>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -79,6 +86,7 @@ impl JobParams {
         Ok(match kind {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
             JobKind::Ivs => JobParams::Ivs(IvsParams::deserialize(d)?),
+            JobKind::Sr => JobParams::Sr(Box::new(SrParams::deserialize(d)?)),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -88,6 +96,7 @@ impl JobParams {
         match self {
             JobParams::Qss(_) => JobKind::Qss,
             JobParams::Ivs(_) => JobKind::Ivs,
+            JobParams::Sr(_) => JobKind::Sr,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -137,6 +146,7 @@ pub struct NewDataset {
 pub enum JobResult {
     Qss(QssResult),
     Ivs(Box<IvsResult>),
+    Sr(Box<SrResult>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -194,6 +204,7 @@ impl JobSpec {
         match &self.params {
             JobParams::Qss(p) => p.validate(),
             JobParams::Ivs(p) => p.validate(),
+            JobParams::Sr(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -205,6 +216,7 @@ impl JobSpec {
         match &self.params {
             JobParams::Qss(p) => p.check_inputs(datasets),
             JobParams::Ivs(p) => p.check_inputs(datasets),
+            JobParams::Sr(p) => p.check_inputs(datasets),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -218,6 +230,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
     match &spec.params {
         JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
         JobParams::Ivs(p) => crate::ivs::run(p, spec.seed, inputs, ctx),
+        JobParams::Sr(p) => crate::sr::run(p, inputs, spec.seed, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }
