@@ -11,6 +11,7 @@
 pub mod csv;
 pub mod job;
 pub mod meta;
+pub mod mvem;
 pub mod pool;
 pub mod progress;
 pub mod qss;

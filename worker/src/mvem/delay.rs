@@ -1,0 +1,144 @@
+//! Fixed-step history buffers for the model's time delays: actuator dead times (7.47), the three
+//! crank-angle delays of the cylinder (7.20-7.28) and the plug-flow delay of a pipe receiver
+//! (7.15, 7.16). With a fixed step the delayed values are deterministic functions of the input
+//! history, so finite differences through them are consistent (mvem-anchors 9.8).
+
+use std::collections::VecDeque;
+
+/// Records of `K` values, one per time step `h`, newest first; lookups interpolate linearly.
+#[derive(Debug, Clone)]
+pub struct DelayLine<const K: usize> {
+    h: f64,
+    cap: usize,
+    buf: VecDeque<[f64; K]>,
+}
+
+impl<const K: usize> DelayLine<K> {
+    /// A line that remembers at least `horizon` seconds at step `h`, pre-filled with `init`.
+    pub fn new(h: f64, horizon: f64, init: [f64; K]) -> Self {
+        let cap = (horizon / h).ceil() as usize + 2;
+        let mut buf = VecDeque::with_capacity(cap);
+        buf.push_front(init);
+        DelayLine { h, cap, buf }
+    }
+
+    /// Replaces the whole history by `v` (a steady state).
+    pub fn fill(&mut self, v: [f64; K]) {
+        self.buf.clear();
+        self.buf.push_front(v);
+    }
+
+    pub fn push(&mut self, v: [f64; K]) {
+        if self.buf.len() == self.cap {
+            self.buf.pop_back();
+        }
+        self.buf.push_front(v);
+    }
+
+    /// The record `age` seconds older than the newest one (linear interpolation; clamped to the
+    /// oldest record when the history is shorter, as before the start everything was steady).
+    pub fn at(&self, age: f64) -> [f64; K] {
+        let k = (age.max(0.0) / self.h).max(0.0);
+        let i = k.floor() as usize;
+        let last = self.buf.len() - 1;
+        if i >= last {
+            return self.buf[last];
+        }
+        let f = k - i as f64;
+        let (a, b) = (&self.buf[i], &self.buf[i + 1]);
+        let mut out = [0.0; K];
+        for j in 0..K {
+            out[j] = a[j] + f * (b[j] - a[j]);
+        }
+        out
+    }
+
+    pub fn newest(&self) -> [f64; K] {
+        self.buf[0]
+    }
+}
+
+/// The plug flow through the pipe part of a pipe receiver (7.15)-(7.16): each step records the
+/// cumulative volume that entered and the burnt-gas fraction it carried; the fraction leaving the
+/// pipe is the one that entered `V_p` of volume ago.
+#[derive(Debug, Clone)]
+pub struct TransportDelay {
+    cum: f64,
+    /// (cumulative volume [m^3], burnt-gas fraction [-]), newest first.
+    buf: VecDeque<(f64, f64)>,
+    cap: usize,
+}
+
+impl TransportDelay {
+    pub fn new(h: f64, horizon: f64, x0: f64) -> Self {
+        let cap = (horizon / h).ceil() as usize + 2;
+        let mut buf = VecDeque::with_capacity(cap);
+        buf.push_front((0.0, x0));
+        TransportDelay { cum: 0.0, buf, cap }
+    }
+
+    pub fn fill(&mut self, x: f64) {
+        self.buf.clear();
+        self.cum = 0.0;
+        self.buf.push_front((0.0, x));
+    }
+
+    /// Records one step: `volume` [m^3] entered the pipe carrying burnt-gas fraction `x`.
+    pub fn push(&mut self, volume: f64, x: f64) {
+        self.cum += volume.max(0.0);
+        if self.buf.len() == self.cap {
+            self.buf.pop_back();
+        }
+        self.buf.push_front((self.cum, x));
+    }
+
+    /// Burnt-gas fraction at the pipe/receiver intersection, x_bg,dt (7.15), for pipe volume `v_p`.
+    pub fn delayed(&self, v_p: f64) -> f64 {
+        let target = self.cum - v_p;
+        let last = self.buf.len() - 1;
+        if self.buf[last].0 >= target {
+            return self.buf[last].1;
+        }
+        // binary search for the first (newest-first) entry with cum <= target
+        let (mut lo, mut hi) = (0usize, last);
+        while hi - lo > 1 {
+            let mid = (lo + hi) / 2;
+            if self.buf[mid].0 > target { lo = mid } else { hi = mid }
+        }
+        let (c_new, x_new) = self.buf[lo];
+        let (c_old, x_old) = self.buf[hi];
+        if c_new - c_old <= 0.0 {
+            return x_old;
+        }
+        x_old + (target - c_old) / (c_new - c_old) * (x_new - x_old)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn delay_line_interpolates_and_clamps() {
+        let mut d = DelayLine::<1>::new(0.01, 0.1, [0.0]);
+        for i in 1..=5 {
+            d.push([i as f64]);
+        }
+        assert_eq!(d.at(0.0), [5.0]);
+        assert!((d.at(0.015)[0] - 3.5).abs() < 1e-12);
+        assert_eq!(d.at(10.0), [0.0]);
+    }
+
+    #[test]
+    fn transport_delay_returns_what_entered_one_pipe_volume_ago() {
+        let mut td = TransportDelay::new(0.001, 1.0, 0.0);
+        // 1 l per step; fraction ramps with step number
+        for i in 1..=100 {
+            td.push(1e-3, i as f64);
+        }
+        // 10 l ago the fraction was that of step 90
+        assert!((td.delayed(10e-3) - 90.0).abs() < 1e-9);
+        assert!((td.delayed(10.5e-3) - 89.5).abs() < 1e-9);
+        assert_eq!(td.delayed(1.0), 0.0);
+    }
+}

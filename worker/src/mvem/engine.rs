@@ -1,0 +1,716 @@
+//! The assembled mean-value engine model and its fixed-step integrator.
+//!
+//! Gas path (thesis Fig. 1.1 / 7.1): ambient -> compressor -> intercooler -> boost receiver ->
+//! throttle -> intake receiver (pipe receiver, EGR mixing) -> cylinders -> exhaust receiver (pipe
+//! receiver) -> turbine -> after-turbine receiver -> tail pipe -> ambient, plus the EGR valve and
+//! cooler from the exhaust to the intake receiver. Twelve states: mass and temperature of the four
+//! receivers, burnt-gas fraction of the intake and exhaust receivers, turbocharger speed and rail
+//! pressure. Actuator lags (exact exponential update), delays (history buffers), the wall lag of
+//! the engine-out temperature and the rail controller advance once per step outside the ODE.
+//!
+//! # Integrator and stiffness
+//! The receivers are stiff (mvem-anchors 5.3: eigenvalues from about -2600 1/s, the boost and
+//! intake receivers across the open throttle and the after-turbine receiver, down to -1 1/s, the
+//! turbocharger). An explicit method needs h < 2.8/2600 s (RK4) and ~30 000 RHS evaluations for a
+//! 4 s transient: too slow for the optimizer. Merging receivers would remove the throttle as an
+//! actuator. We keep all four receivers and integrate with the **linearly implicit (Rosenbrock)
+//! Euler** method on a fixed grid, `(I - h J) dy = h f(y)`, with the Jacobian J by forward
+//! differences refreshed every `jacobian_every` steps (a W-method: stable as long as J does not
+//! underestimate the fast eigenvalues by more than about a factor two, which holds over a few tens
+//! of milliseconds). It is L-stable, so the fast receiver modes are damped at any step, and the
+//! step is chosen for the slow dynamics and the delays (1-2 ms). The grid and the Jacobian refresh
+//! points are fixed, so results are deterministic and smooth in the inputs (no adaptive step-size
+//! noise in finite-difference gradients). Fixed-step RK4 (h <= 0.5 ms) is kept as the reference.
+
+use nalgebra::{SMatrix, SVector};
+
+use super::actuator::Actuator;
+use super::compressor::Compressor;
+use super::cylinder::{self, CylinderParams};
+use super::delay::{DelayLine, TransportDelay};
+use super::exhaust::LagCompensator;
+use super::fuel;
+use super::params::{EngineParams, ValveParams};
+use super::rail::RailController;
+use super::receiver::{GasProps, Inflow};
+use super::restriction::Psi;
+use super::smooth::smax;
+use super::torque::{self, TorqueInputs, TorqueOut};
+use super::turbine::Turbine;
+
+/// Number of ODE states.
+pub const N: usize = 12;
+pub type State = SVector<f64, N>;
+type Matrix = SMatrix<f64, N, N>;
+
+/// State indices.
+mod ix {
+    pub const M21: usize = 0;
+    pub const T21: usize = 1;
+    pub const M2: usize = 2;
+    pub const T2: usize = 3;
+    pub const X2: usize = 4;
+    pub const M3: usize = 5;
+    pub const T3: usize = 6;
+    pub const X3: usize = 7;
+    pub const M4: usize = 8;
+    pub const T4: usize = 9;
+    pub const WTC: usize = 10;
+    pub const PF: usize = 11;
+}
+
+/// The integration method (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Method {
+    /// Linearly implicit Euler with a Jacobian refreshed every `jacobian_every` steps.
+    LinearlyImplicitEuler { jacobian_every: usize },
+    /// Classic fixed-step RK4 (reference; needs h <= 0.5 ms).
+    Rk4,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Fixed step [s].
+    pub step: f64,
+    pub method: Method,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings { step: 2e-3, method: Method::LinearlyImplicitEuler { jacobian_every: 10 } }
+    }
+}
+
+/// How the fuel is commanded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fuel {
+    /// Fuel mass flow [kg/s].
+    Flow(f64),
+    /// Requested engine torque [N m] through the feed-forward controller (7.2), fuel capped at
+    /// `max_flow` [kg/s].
+    Torque { torque: f64, max_flow: f64 },
+}
+
+/// Desired inputs at one step. Speed is imposed (test bench in speed control).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Engine speed [rpm] and its rate [rpm/s] (for the inertia term of 7.52).
+    pub n: f64,
+    pub dn_dt: f64,
+    /// Desired actuator positions [0..1] (EGR, VTG: 0 closed, 1 open; throttle 1 open).
+    pub u_vtg: f64,
+    pub u_egr: f64,
+    pub u_thr: f64,
+    /// Rail pressure set point [Pa] and start of injection [deg CA aTDC].
+    pub p_f_des: f64,
+    pub u_soi: f64,
+    pub fuel: Fuel,
+}
+
+/// Algebraic quantities of the gas path at one state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Flows {
+    pub p_21: f64,
+    pub p_2: f64,
+    pub p_3: f64,
+    pub p_4: f64,
+    /// Compressor flow, outlet temperature, power, surge ratio Psi/Psi_0.
+    pub m_c: f64,
+    pub t_c: f64,
+    pub power_c: f64,
+    pub surge_ratio: f64,
+    pub t_ic: f64,
+    pub m_thr: f64,
+    pub m_egr: f64,
+    pub t_egr: f64,
+    /// Cylinder intake flow (7.18) and volumetric efficiency.
+    pub m_ei: f64,
+    pub lambda_l: f64,
+    pub m_t: f64,
+    pub t_t: f64,
+    pub power_t: f64,
+    pub m_tail: f64,
+    pub q_manifold: f64,
+}
+
+/// Everything held constant over one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Held {
+    n: f64,
+    u_vtg: f64,
+    u_egr: f64,
+    u_thr: f64,
+    u_dcv: f64,
+    u_pcv: f64,
+    m_f: f64,
+    /// Cylinder outflow (7.20), engine-out temperature and burnt-gas fraction (7.28).
+    m_out: f64,
+    t_eo: f64,
+    x_out: f64,
+    /// Delayed burnt-gas fractions at the pipe/receiver intersections (7.15).
+    x_pipe2: f64,
+    x_pipe3: f64,
+}
+
+/// One output sample (at the start of a step).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sample {
+    pub t: f64,
+    pub n_e: f64,
+    /// Actuator positions [-].
+    pub u_vtg: f64,
+    pub u_egr: f64,
+    pub u_thr: f64,
+    pub u_soi: f64,
+    /// Rail pressure and its set point [Pa].
+    pub p_f: f64,
+    pub p_f_des: f64,
+    /// Fuel mass flow [kg/s] and per cylinder and cycle [kg].
+    pub m_f: f64,
+    pub m_f_cyc: f64,
+    /// Brake torque [N m].
+    pub torque: f64,
+    pub p_21: f64,
+    pub p_2: f64,
+    pub p_3: f64,
+    pub p_4: f64,
+    pub temp_21: f64,
+    pub temp_2: f64,
+    pub temp_3: f64,
+    pub temp_4: f64,
+    pub temp_eo: f64,
+    /// Burnt-gas fractions of the intake and exhaust receivers [-].
+    pub x_2: f64,
+    pub x_3: f64,
+    /// EGR rate m_egr / (m_egr + m_thr) [-].
+    pub egr_rate: f64,
+    pub lambda: f64,
+    pub w_tc: f64,
+    /// Fresh air (compressor), throttle, EGR, cylinder and turbine flows [kg/s].
+    pub m_air: f64,
+    pub m_thr: f64,
+    pub m_egr: f64,
+    pub m_ei: f64,
+    pub m_t: f64,
+    pub surge_ratio: f64,
+    pub phi_b50: f64,
+    /// Cylinder charge at intake valve closing (per cylinder and cycle): total mass and air [kg],
+    /// burnt-gas fraction [-], pressure [Pa], temperature [K].
+    pub m_e: f64,
+    pub m_air_ivc: f64,
+    pub x_bg_ivc: f64,
+    pub p_ivc: f64,
+    pub temp_ivc: f64,
+    pub power_c: f64,
+    pub power_t: f64,
+}
+
+/// Cylinder history record layout.
+mod rec {
+    pub const M_EI: usize = 0;
+    pub const T2: usize = 1;
+    pub const X2: usize = 2;
+    pub const AIR_IN: usize = 3;
+    pub const BG_IN: usize = 4;
+    pub const P2: usize = 5;
+    pub const M_F: usize = 6;
+    pub const E: usize = 7;
+    pub const LAMBDA: usize = 8;
+    pub const X_CO: usize = 9;
+    pub const M_RG: usize = 10;
+    pub const X_OUT: usize = 11;
+    pub const T_IVC: usize = 12;
+    pub const K: usize = 13;
+}
+
+/// The engine: parameters, state and the histories of its delays.
+#[derive(Debug, Clone)]
+pub struct Engine {
+    pub p: EngineParams,
+    pub settings: Settings,
+    pub t: f64,
+    pub y: State,
+    air: GasProps,
+    exh: GasProps,
+    psi_thr: Psi,
+    psi_egr: Psi,
+    psi_orifice: Psi,
+    cyl: DelayLine<{ rec::K }>,
+    pipe2: TransportDelay,
+    pipe3: TransportDelay,
+    act_vtg: Actuator,
+    act_egr: Actuator,
+    act_thr: Actuator,
+    act_dcv: Actuator,
+    act_pcv: Actuator,
+    rail_ctrl: RailController,
+    wall_lag: LagCompensator,
+    /// Bypass the wall lag (steady-state search).
+    pub quasi_static_walls: bool,
+    steps: u64,
+    lu: Option<nalgebra::LU<f64, nalgebra::Const<N>, nalgebra::Const<N>>>,
+}
+
+/// Throttle area law A_eff(u) (B.4): a butterfly valve, A = A_max (leak + (1 - leak)(1 - cos(pi u / 2))).
+fn throttle_area(v: &ValveParams, u: f64) -> f64 {
+    let u = u.clamp(0.0, 1.0);
+    v.cd_area * (v.leak + (1.0 - v.leak) * (1.0 - (std::f64::consts::FRAC_PI_2 * u).cos()))
+}
+
+/// EGR valve area law A_eff(u) (B.4): linear in the position.
+fn egr_area(v: &ValveParams, u: f64) -> f64 {
+    let u = u.clamp(0.0, 1.0);
+    v.cd_area * (v.leak + (1.0 - v.leak) * u)
+}
+
+/// Longest history any delay needs [s].
+const HORIZON: f64 = 1.0;
+
+impl Engine {
+    /// An engine at a rough initial state for `cmd`; call [`Engine::settle`] to reach its steady state.
+    pub fn new(p: EngineParams, settings: Settings, cmd: &Command) -> Self {
+        let air = p.gas.air();
+        let exh = p.gas.exhaust();
+        let h = settings.step;
+        let mut y = State::zeros();
+        let r = &p.receivers;
+        y[ix::T21] = 320.0;
+        y[ix::M21] = r.boost.mass(air, 1.2e5, 320.0);
+        y[ix::T2] = 325.0;
+        y[ix::M2] = r.intake.mass(air, 1.2e5, 325.0);
+        y[ix::X2] = 0.05;
+        y[ix::T3] = 700.0;
+        y[ix::M3] = r.exhaust.mass(exh, 1.3e5, 700.0);
+        y[ix::X3] = 0.3;
+        y[ix::T4] = 650.0;
+        y[ix::M4] = r.after_turbine.mass(exh, 1.05e5, 650.0);
+        y[ix::WTC] = 8000.0;
+        y[ix::PF] = cmd.p_f_des.max(2e7);
+        let a = &p.actuators;
+        let mut e = Engine {
+            psi_thr: Psi::new(p.gas.kappa_air, p.throttle.pi_tr),
+            psi_egr: Psi::new(p.gas.kappa_exh, p.egr_valve.pi_tr),
+            psi_orifice: Psi::new(p.gas.kappa_air, 0.98),
+            cyl: DelayLine::new(h, HORIZON, [0.0; rec::K]),
+            pipe2: TransportDelay::new(h, HORIZON, 0.05),
+            pipe3: TransportDelay::new(h, HORIZON, 0.3),
+            act_vtg: Actuator::new(a.vtg, h, cmd.u_vtg),
+            act_egr: Actuator::new(a.egr, h, cmd.u_egr),
+            act_thr: Actuator::new(a.throttle, h, cmd.u_thr),
+            act_dcv: Actuator::new(a.dcv, h, 0.3),
+            act_pcv: Actuator::new(a.pcv, h, 0.0),
+            rail_ctrl: RailController::default(),
+            wall_lag: LagCompensator { z: 700.0 },
+            quasi_static_walls: false,
+            steps: 0,
+            lu: None,
+            p,
+            settings,
+            t: 0.0,
+            y,
+            air,
+            exh,
+        };
+        e.hold_histories(cmd);
+        e
+    }
+
+    /// Sets every delay history to the present (as if the engine had been running like this).
+    fn hold_histories(&mut self, cmd: &Command) {
+        let f = self.flows(&self.y, cmd.n, cmd.u_vtg, cmd.u_egr, cmd.u_thr);
+        let n = cmd.n;
+        let m_f = match cmd.fuel {
+            Fuel::Flow(m) => m,
+            Fuel::Torque { max_flow, .. } => 0.5 * max_flow,
+        };
+        let h_cyl = self.p.cylinder.h_cyl(n);
+        let x2 = self.y[ix::X2];
+        let x3 = self.y[ix::X3];
+        let t_eo = self.y[ix::T3];
+        let m_rg = cylinder::residual_mass(f.p_3, self.p.cylinder.clearance_volume(), self.p.gas.r_exh, t_eo);
+        let (air, bg) = cylinder::induction(f.m_ei * h_cyl, x2, m_rg, x3);
+        let (x_co, lambda) = cylinder::combustion(air, bg, m_f * h_cyl, self.p.fuel.sigma0);
+        let mut r = [0.0; rec::K];
+        r[rec::M_EI] = f.m_ei;
+        r[rec::T2] = self.y[ix::T2];
+        r[rec::X2] = x2;
+        r[rec::AIR_IN] = air;
+        r[rec::BG_IN] = bg;
+        r[rec::P2] = f.p_2;
+        r[rec::M_F] = m_f;
+        r[rec::E] = 0.4;
+        r[rec::LAMBDA] = lambda;
+        r[rec::X_CO] = x_co;
+        r[rec::M_RG] = m_rg;
+        r[rec::X_OUT] = x_co;
+        r[rec::T_IVC] = self.y[ix::T2];
+        self.cyl.fill(r);
+        self.pipe2.fill(x2);
+        self.pipe3.fill(x3);
+        self.wall_lag.z = t_eo;
+        self.act_vtg.hold(cmd.u_vtg);
+        self.act_egr.hold(cmd.u_egr);
+        self.act_thr.hold(cmd.u_thr);
+        let w_e = n * std::f64::consts::PI / 30.0;
+        let (u_dcv, u_pcv) = self.rail_ctrl.hold(&self.p.rail, cmd.p_f_des, w_e, m_f);
+        self.act_dcv.hold(u_dcv);
+        self.act_pcv.hold(u_pcv);
+        self.y[ix::PF] = cmd.p_f_des;
+        self.lu = None;
+    }
+
+    /// Runs `cmd` for `seconds` with the wall lag bypassed: the steady state of the model
+    /// (all states at rest; the wall lag has unit static gain so it does not change it).
+    pub fn settle(&mut self, cmd: &Command, seconds: f64) {
+        self.quasi_static_walls = true;
+        let steps = (seconds / self.settings.step).round() as usize;
+        for _ in 0..steps {
+            self.step(cmd);
+        }
+        self.quasi_static_walls = false;
+        self.t = 0.0;
+    }
+
+    /// Gas-path flows at state `y` for the given actuator positions.
+    fn flows(&self, y: &State, n: f64, u_vtg: f64, u_egr: f64, u_thr: f64) -> Flows {
+        let p = &self.p;
+        let g = &p.gas;
+        let r = &p.receivers;
+        let (t21, t2, t3, t4) = (y[ix::T21], y[ix::T2], y[ix::T3], y[ix::T4]);
+        let p_21 = r.boost.pressure(self.air, y[ix::M21], t21);
+        let p_2 = r.intake.pressure(self.air, y[ix::M2], t2);
+        let p_3 = r.exhaust.pressure(self.exh, y[ix::M3], t3);
+        let p_4 = r.after_turbine.pressure(self.exh, y[ix::M4], t4);
+        let comp = Compressor::with_orifice(&p.compressor, g.kappa_air, g.cp_air, g.r_air, self.psi_orifice);
+        let c = comp.eval(y[ix::WTC], g.p_amb, g.t_amb, p_21);
+        let t_ic = p.intercooler.outlet(c.mass_flow, c.t_out);
+        let m_thr = self.psi_thr.mass_flow(throttle_area(&p.throttle, u_thr), p_21, t21, p_2, g.r_air);
+        let m_egr = self.psi_egr.mass_flow(egr_area(&p.egr_valve, u_egr), p_3, t3, p_2, g.r_exh);
+        let t_egr = p.egr_cooler.outlet(m_egr, t3);
+        let lambda_l = p.cylinder.volumetric_efficiency(n, p_2, p_3);
+        let m_ei = p.cylinder.intake_flow(lambda_l, n, p_2 / (g.r_air * t2));
+        let turb = Turbine { p: &p.turbine, kappa: g.kappa_exh, cp: g.cp_exh(), r: g.r_exh };
+        let tu = turb.eval(u_vtg.clamp(0.0, 1.0), y[ix::WTC], p_3, t3, p_4);
+        let m_tail = p.tailpipe.mass_flow(p_4, t4, g.p_amb, g.r_exh);
+        Flows {
+            p_21,
+            p_2,
+            p_3,
+            p_4,
+            m_c: c.mass_flow,
+            t_c: c.t_out,
+            power_c: c.power,
+            surge_ratio: c.surge_ratio,
+            t_ic,
+            m_thr,
+            m_egr,
+            t_egr,
+            m_ei,
+            lambda_l,
+            m_t: tu.mass_flow,
+            t_t: tu.t_out,
+            power_t: tu.power,
+            m_tail,
+            q_manifold: p.exhaust.manifold_ha * (p.exhaust.manifold_t_wall - t3),
+        }
+    }
+
+    /// The right-hand side dy/dt for the inputs held over a step.
+    fn rhs(&self, y: &State, h: &Held) -> (State, Flows) {
+        let p = &self.p;
+        let r = &p.receivers;
+        let f = self.flows(y, h.n, h.u_vtg, h.u_egr, h.u_thr);
+        let mut d = State::zeros();
+        let r21 = r.boost.rates(
+            self.air,
+            y[ix::M21],
+            y[ix::T21],
+            0.0,
+            &[Inflow { m: f.m_c, t: f.t_ic, x: 0.0 }],
+            f.m_thr,
+            0.0,
+            0.0,
+        );
+        d[ix::M21] = r21.dm;
+        d[ix::T21] = r21.dt;
+        let r2 = r.intake.rates(
+            self.air,
+            y[ix::M2],
+            y[ix::T2],
+            y[ix::X2],
+            &[Inflow { m: f.m_thr, t: y[ix::T21], x: 0.0 }, Inflow { m: f.m_egr, t: f.t_egr, x: y[ix::X3] }],
+            f.m_ei,
+            0.0,
+            h.x_pipe2,
+        );
+        d[ix::M2] = r2.dm;
+        d[ix::T2] = r2.dt;
+        d[ix::X2] = r2.dx;
+        let r3 = r.exhaust.rates(
+            self.exh,
+            y[ix::M3],
+            y[ix::T3],
+            y[ix::X3],
+            &[Inflow { m: h.m_out, t: h.t_eo, x: h.x_out }],
+            f.m_t + f.m_egr,
+            f.q_manifold,
+            h.x_pipe3,
+        );
+        d[ix::M3] = r3.dm;
+        d[ix::T3] = r3.dt;
+        d[ix::X3] = r3.dx;
+        let r4 = r.after_turbine.rates(
+            self.exh,
+            y[ix::M4],
+            y[ix::T4],
+            0.0,
+            &[Inflow { m: f.m_t, t: f.t_t, x: 0.0 }],
+            f.m_tail,
+            0.0,
+            0.0,
+        );
+        d[ix::M4] = r4.dm;
+        d[ix::T4] = r4.dt;
+        // Turbocharger inertia (B.42) as a power balance: Theta w dw/dt = P_t - P_c - k w^2.
+        let tc = &p.turbo;
+        let w = y[ix::WTC];
+        d[ix::WTC] = (f.power_t - f.power_c) / (tc.inertia * smax(w, tc.w_floor, 0.5 * tc.w_floor))
+            - tc.damping * w / tc.inertia;
+        let w_e = h.n * std::f64::consts::PI / 30.0;
+        d[ix::PF] = p.rail.dp_dt(y[ix::PF], w_e, h.m_f, h.u_dcv, h.u_pcv);
+        (d, f)
+    }
+
+    /// Torque model at the current combustion event for fuel `m_f` [kg/s].
+    fn torque_at(
+        &self,
+        n: f64,
+        m_f: f64,
+        ivc: &[f64; rec::K],
+        f: &Flows,
+        p_f: f64,
+        u_soi: f64,
+    ) -> (TorqueOut, f64, f64) {
+        let p = &self.p;
+        let w_e = n * std::f64::consts::PI / 30.0;
+        let m_f_cyc = m_f * p.cylinder.h_cyl(n);
+        let lambda = ivc[rec::AIR_IN] / (p.fuel.sigma0 * m_f_cyc.max(1e-12));
+        let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
+        let x_bg = ivc[rec::BG_IN] / m_e.max(1e-12);
+        let phi_b50 = p.burn.phi_b50(u_soi, n, m_f_cyc, p_f);
+        let ti = TorqueInputs { w_e, m_f, p_3: f.p_3, p_2: f.p_2, lambda, x_bg, p_f, rho_f: p.rail.rho_f, phi_b50 };
+        (p.torque.eval(&ti, p.fuel.h_l, p.cylinder.displacement), lambda, phi_b50)
+    }
+
+    /// Feed-forward fuel controller (7.2) for the current state.
+    #[allow(clippy::too_many_arguments)]
+    fn fuel_for(&self, n: f64, t_req: f64, max_flow: f64, ivc: &[f64; rec::K], f: &Flows, p_f: f64, u_soi: f64) -> f64 {
+        let p = &self.p;
+        let w_e = n * std::f64::consts::PI / 30.0;
+        let v_d = p.cylinder.displacement;
+        // Table 7.2 lines 1-3: losses at p_mf = 0 and injection factors set to 1 give a lower bound.
+        let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
+        let e_b = p.torque.e_base(w_e, ivc[rec::BG_IN] / m_e.max(1e-12));
+        let c = torque::p_mf(p.fuel.h_l, 1.0, v_d, w_e);
+        let loss0 = p.torque.p_m0(w_e, 0.0, f.p_2, f.p_3, 0.0, p_f, p.rail.rho_f, v_d);
+        let per_kg = p.torque.p_m0(w_e, c, f.p_2, f.p_3, 1.0, p_f, p.rail.rho_f, v_d) - loss0;
+        let slope = e_b * c - per_kg;
+        let p_req = t_req * 4.0 * std::f64::consts::PI / v_d;
+        let m_lo = if slope > 0.0 { ((p_req + loss0) / slope).max(0.0) } else { 0.0 };
+        fuel::fuel_for_torque(|m| self.torque_at(n, m, ivc, f, p_f, u_soi).0.torque, t_req, m_lo, max_flow)
+    }
+
+    /// Advances one step with the desired inputs `cmd`; returns the outputs at the step's start.
+    pub fn step(&mut self, cmd: &Command) -> Sample {
+        let hstep = self.settings.step;
+        let n = cmd.n.max(1.0);
+        let w_e = n * std::f64::consts::PI / 30.0;
+        let u_vtg = self.act_vtg.step(cmd.u_vtg.clamp(0.0, 1.0));
+        let u_egr = self.act_egr.step(cmd.u_egr.clamp(0.0, 1.0));
+        let u_thr = self.act_thr.step(cmd.u_thr.clamp(0.0, 1.0));
+        let f0 = self.flows(&self.y, n, u_vtg, u_egr, u_thr);
+        let cp = &self.p.cylinder;
+        let [d_ex_in, d_in_co, d_co_ex] = cp.delays_deg.map(|d| CylinderParams::delay_time(d, n));
+        let age = |d: f64| d - hstep;
+        let rec_exin = self.cyl.at(age(d_ex_in));
+        let rec_ivc = self.cyl.at(age(d_in_co));
+        let rec_coex = self.cyl.at(age(d_co_ex));
+        let rec_inex = self.cyl.at(age(d_in_co + d_co_ex));
+        let p_f = self.y[ix::PF];
+        // combustion event now: fuel, composition, torque
+        let m_f = match cmd.fuel {
+            Fuel::Flow(m) => m.max(0.0),
+            Fuel::Torque { torque, max_flow } => {
+                let t_req = fuel::required_torque(torque, self.p.inertia, cmd.dn_dt * std::f64::consts::PI / 30.0);
+                self.fuel_for(n, t_req, max_flow, &rec_ivc, &f0, p_f, cmd.u_soi)
+            }
+        };
+        let h_cyl = cp.h_cyl(n);
+        let m_f_cyc = m_f * h_cyl;
+        let (tq, lambda, phi_b50) = self.torque_at(n, m_f, &rec_ivc, &f0, p_f, cmd.u_soi);
+        let (x_co, _) = cylinder::combustion(rec_ivc[rec::AIR_IN], rec_ivc[rec::BG_IN], m_f_cyc, self.p.fuel.sigma0);
+        // exhaust event now (7.20, 7.28, 7.41-7.46)
+        let m_out = rec_inex[rec::M_EI] + rec_coex[rec::M_F];
+        let x_out = rec_coex[rec::X_CO];
+        let t_static = self.p.exhaust.engine_out_static(
+            rec_inex[rec::M_EI],
+            rec_inex[rec::T2],
+            rec_inex[rec::X2],
+            rec_coex[rec::M_F],
+            rec_coex[rec::E],
+            rec_coex[rec::LAMBDA],
+            self.p.fuel.h_l,
+            x_out,
+        );
+        let lag = if self.quasi_static_walls { [0.0, 0.0] } else { self.p.exhaust.lag };
+        let t_eo = self.wall_lag.step(lag, t_static, m_out, hstep);
+        // induction event now (7.21-7.24)
+        let m_rg = cylinder::residual_mass(f0.p_3, cp.clearance_volume(), self.p.gas.r_exh, t_eo);
+        let m_in = f0.m_ei * h_cyl;
+        let (air_in, bg_in) = cylinder::induction(m_in, self.y[ix::X2], rec_exin[rec::M_RG], rec_exin[rec::X_OUT]);
+        let t_ivc = (m_in * self.y[ix::T2] + rec_exin[rec::M_RG] * t_eo) / (m_in + rec_exin[rec::M_RG]).max(1e-12);
+        // rail controller and valves
+        let (dcv_des, pcv_des) = self.rail_ctrl.step(&self.p.rail, cmd.p_f_des, p_f, w_e, m_f, hstep);
+        let u_dcv = self.act_dcv.step(dcv_des);
+        let u_pcv = self.act_pcv.step(pcv_des);
+        let held = Held {
+            n,
+            u_vtg,
+            u_egr,
+            u_thr,
+            u_dcv,
+            u_pcv,
+            m_f,
+            m_out,
+            t_eo,
+            x_out,
+            x_pipe2: self.pipe2.delayed(self.p.receivers.intake.pipe_volume()),
+            x_pipe3: self.pipe3.delayed(self.p.receivers.exhaust.pipe_volume()),
+        };
+        let sample = Sample {
+            t: self.t,
+            n_e: n,
+            u_vtg,
+            u_egr,
+            u_thr,
+            u_soi: cmd.u_soi,
+            p_f,
+            p_f_des: cmd.p_f_des,
+            m_f,
+            m_f_cyc,
+            torque: tq.torque,
+            p_21: f0.p_21,
+            p_2: f0.p_2,
+            p_3: f0.p_3,
+            p_4: f0.p_4,
+            temp_21: self.y[ix::T21],
+            temp_2: self.y[ix::T2],
+            temp_3: self.y[ix::T3],
+            temp_4: self.y[ix::T4],
+            temp_eo: t_eo,
+            x_2: self.y[ix::X2],
+            x_3: self.y[ix::X3],
+            egr_rate: f0.m_egr / (f0.m_egr + f0.m_thr).max(1e-9),
+            lambda,
+            w_tc: self.y[ix::WTC],
+            m_air: f0.m_c,
+            m_thr: f0.m_thr,
+            m_egr: f0.m_egr,
+            m_ei: f0.m_ei,
+            m_t: f0.m_t,
+            surge_ratio: f0.surge_ratio,
+            phi_b50,
+            m_e: rec_ivc[rec::AIR_IN] + rec_ivc[rec::BG_IN],
+            m_air_ivc: rec_ivc[rec::AIR_IN],
+            x_bg_ivc: rec_ivc[rec::BG_IN] / (rec_ivc[rec::AIR_IN] + rec_ivc[rec::BG_IN]).max(1e-12),
+            p_ivc: rec_ivc[rec::P2],
+            temp_ivc: rec_ivc[rec::T_IVC],
+            power_c: f0.power_c,
+            power_t: f0.power_t,
+        };
+        // integrate the gas path over [t, t + h]
+        self.integrate(&held);
+        // record this step's events in the histories
+        let mut r = [0.0; rec::K];
+        r[rec::M_EI] = f0.m_ei;
+        r[rec::T2] = sample.temp_2;
+        r[rec::X2] = sample.x_2;
+        r[rec::AIR_IN] = air_in;
+        r[rec::BG_IN] = bg_in;
+        r[rec::P2] = f0.p_2;
+        r[rec::M_F] = m_f;
+        r[rec::E] = tq.e;
+        r[rec::LAMBDA] = lambda;
+        r[rec::X_CO] = x_co;
+        r[rec::M_RG] = m_rg;
+        r[rec::X_OUT] = x_out;
+        r[rec::T_IVC] = t_ivc;
+        self.cyl.push(r);
+        let rho2 = f0.p_2 / (self.p.gas.r_air * sample.temp_2);
+        let m2_in = f0.m_thr + f0.m_egr;
+        self.pipe2.push(m2_in * hstep / rho2, f0.m_egr * sample.x_3 / m2_in.max(1e-12));
+        let rho3 = f0.p_3 / (self.p.gas.r_exh * sample.temp_3);
+        self.pipe3.push(m_out * hstep / rho3, x_out);
+        self.t += hstep;
+        self.steps += 1;
+        sample
+    }
+
+    fn integrate(&mut self, held: &Held) {
+        let h = self.settings.step;
+        match self.settings.method {
+            Method::LinearlyImplicitEuler { jacobian_every } => {
+                let (f, _) = self.rhs(&self.y, held);
+                if self.lu.is_none() || self.steps.is_multiple_of(jacobian_every.max(1) as u64) {
+                    let j = self.jacobian(&self.y, held, &f);
+                    self.lu = Some((Matrix::identity() - j * h).lu());
+                }
+                let dy = self.lu.as_ref().and_then(|lu| lu.solve(&(f * h))).unwrap_or(f * h);
+                self.y += dy;
+            }
+            Method::Rk4 => {
+                let y = self.y;
+                let k1 = self.rhs(&y, held).0;
+                let k2 = self.rhs(&(y + k1 * (0.5 * h)), held).0;
+                let k3 = self.rhs(&(y + k2 * (0.5 * h)), held).0;
+                let k4 = self.rhs(&(y + k3 * h), held).0;
+                self.y = y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+            }
+        }
+        self.sanitize();
+    }
+
+    /// Forward-difference Jacobian of the held right-hand side.
+    fn jacobian(&self, y: &State, held: &Held, f: &State) -> Matrix {
+        const SCALE: [f64; N] = [1e-4, 300.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1e4, 1e8];
+        let mut j = Matrix::zeros();
+        for i in 0..N {
+            let d = 1e-7 * (y[i].abs() + SCALE[i]);
+            let mut yp = *y;
+            yp[i] += d;
+            let (fp, _) = self.rhs(&yp, held);
+            j.set_column(i, &((fp - f) / d));
+        }
+        j
+    }
+
+    /// Keeps the state physical after a step (a guard that never acts on a normal trajectory).
+    fn sanitize(&mut self) {
+        for i in [ix::M21, ix::M2, ix::M3, ix::M4] {
+            self.y[i] = self.y[i].max(1e-7);
+        }
+        for i in [ix::T21, ix::T2, ix::T3, ix::T4] {
+            self.y[i] = self.y[i].clamp(200.0, 2500.0);
+        }
+        for i in [ix::X2, ix::X3] {
+            self.y[i] = self.y[i].clamp(0.0, 1.0);
+        }
+        self.y[ix::WTC] = self.y[ix::WTC].max(0.0);
+        self.y[ix::PF] = self.y[ix::PF].max(1e5);
+    }
+
+    /// Gas-path flows at the current state (for balances and tests).
+    pub fn current_flows(&self, n: f64) -> Flows {
+        self.flows(&self.y, n, self.act_vtg.position, self.act_egr.position, self.act_thr.position)
+    }
+}
