@@ -34,7 +34,7 @@ use super::params::{EngineParams, ValveParams};
 use super::rail::RailController;
 use super::receiver::{GasProps, Inflow};
 use super::restriction::Psi;
-use super::smooth::smax;
+use super::smooth::{smax, smin};
 use super::torque::{self, TorqueInputs, TorqueOut};
 use super::turbine::Turbine;
 
@@ -167,6 +167,8 @@ pub struct Sample {
     pub p_f_des: f64,
     /// Fuel mass flow [kg/s] and per cylinder and cycle [kg].
     pub m_f: f64,
+    /// Fuel the torque request alone would need (before the ECU's limits) [kg/s].
+    pub m_f_demand: f64,
     pub m_f_cyc: f64,
     /// Brake torque [N m].
     pub torque: f64,
@@ -220,7 +222,8 @@ mod rec {
     pub const M_RG: usize = 10;
     pub const X_OUT: usize = 11;
     pub const T_IVC: usize = 12;
-    pub const K: usize = 13;
+    pub const E_COMB: usize = 13;
+    pub const K: usize = 14;
 }
 
 /// The engine: parameters, state and the histories of its delays.
@@ -339,6 +342,7 @@ impl Engine {
         r[rec::P2] = f.p_2;
         r[rec::M_F] = m_f;
         r[rec::E] = 0.4;
+        r[rec::E_COMB] = 1.0;
         r[rec::LAMBDA] = lambda;
         r[rec::X_CO] = x_co;
         r[rec::M_RG] = m_rg;
@@ -538,11 +542,15 @@ impl Engine {
         let rec_inex = self.cyl.at(age(d_in_co + d_co_ex));
         let p_f = self.y[ix::PF];
         // combustion event now: fuel, composition, torque
-        let m_f = match cmd.fuel {
-            Fuel::Flow(m) => m.max(0.0),
+        // The torque rises monotonically with fuel, so the capped solution is the smooth minimum of
+        // the uncapped one (the driver's demand, which the ECU maps use) and the cap.
+        let (m_f, m_f_demand) = match cmd.fuel {
+            Fuel::Flow(m) => (m.max(0.0), m.max(0.0)),
             Fuel::Torque { torque, max_flow } => {
                 let t_req = fuel::required_torque(torque, self.p.inertia, cmd.dn_dt * std::f64::consts::PI / 30.0);
-                self.fuel_for(n, t_req, max_flow, &rec_ivc, &f0, p_f, cmd.u_soi)
+                let ceiling = 4.0 * max_flow.max(1e-4);
+                let demand = self.fuel_for(n, t_req, ceiling, &rec_ivc, &f0, p_f, cmd.u_soi);
+                (smin(demand, max_flow.max(0.0), 0.01 * max_flow.max(1e-6)).max(0.0), demand)
             }
         };
         let h_cyl = cp.h_cyl(n);
@@ -558,6 +566,7 @@ impl Engine {
             rec_inex[rec::X2],
             rec_coex[rec::M_F],
             rec_coex[rec::E],
+            rec_coex[rec::E_COMB],
             rec_coex[rec::LAMBDA],
             self.p.fuel.h_l,
             x_out,
@@ -597,6 +606,7 @@ impl Engine {
             p_f,
             p_f_des: cmd.p_f_des,
             m_f,
+            m_f_demand,
             m_f_cyc,
             torque: tq.torque,
             p_21: f0.p_21,
@@ -640,6 +650,7 @@ impl Engine {
         r[rec::P2] = f0.p_2;
         r[rec::M_F] = m_f;
         r[rec::E] = tq.e;
+        r[rec::E_COMB] = tq.e_comb;
         r[rec::LAMBDA] = lambda;
         r[rec::X_CO] = x_co;
         r[rec::M_RG] = m_rg;

@@ -29,7 +29,7 @@ fn cp_coeffs(x: f64) -> (f64, f64) {
 
 impl ExhaustParams {
     /// Quasi-static engine-out temperature from the enthalpy balance (7.41)-(7.43) [K]:
-    /// c_p,out(T) m_out T = c_p,in m_in T_2 + k_theta (1 - e) H_l m_f, solved in closed form (a
+    /// c_p,out(T) m_out T = c_p,in m_out T_2 + k_theta (e_comb - e) H_l m_f, solved in closed form (a
     /// quadratic in T, the positive root; no iteration, smooth). Flows [kg/s] are the delayed ones.
     #[allow(clippy::too_many_arguments)]
     pub fn engine_out_static(
@@ -39,12 +39,18 @@ impl ExhaustParams {
         x_in: f64,
         m_f: f64,
         e: f64,
+        e_comb: f64,
         lambda: f64,
         h_l: f64,
         x_out: f64,
     ) -> f64 {
         let k = self.k_theta[0] + self.k_theta[1] / lambda.max(0.5);
-        let h = cp_mix(x_in, t_2) * m_in * t_2 + k * (1.0 - e) * h_l * m_f;
+        // (1 - e) of (7.41) counts the whole fuel energy; the share a poor charge leaves unburnt
+        // (1 - e_comb, lambda near or below 1) is chemical energy, not heat: the loss heat is
+        // (e_comb - e) H_l m_f, equal to (1 - e) H_l m_f whenever the charge burns completely.
+        // The fuel's sensible enthalpy is counted at the charge temperature (7.42 counts none,
+        // which would cool the exhaust below the intake when almost nothing burns).
+        let h = cp_mix(x_in, t_2) * (m_in + m_f) * t_2 + k * (e_comb - e).max(0.0) * h_l * m_f;
         let m_out = (m_in + m_f).max(1e-9);
         let (a, b) = cp_coeffs(x_out);
         let q = h / m_out;
@@ -97,10 +103,10 @@ mod tests {
     fn enthalpy_balance_closes() {
         let p = EngineParams::light_duty().exhaust;
         let (m_in, t2, m_f, e, lambda, hl, x_out) = (0.13, 330.0, 6e-3, 0.42, 1.5, 42.9e6, 0.67);
-        let t = p.engine_out_static(m_in, t2, 0.0, m_f, e, lambda, hl, x_out);
+        let t = p.engine_out_static(m_in, t2, 0.0, m_f, e, 1.0, lambda, hl, x_out);
         let k = p.k_theta[0] + p.k_theta[1] / lambda;
         let lhs = cp_mix(x_out, t) * (m_in + m_f) * t;
-        let rhs = cp_mix(0.0, t2) * m_in * t2 + k * (1.0 - e) * hl * m_f;
+        let rhs = cp_mix(0.0, t2) * (m_in + m_f) * t2 + k * (1.0 - e) * hl * m_f;
         assert!((lhs - rhs).abs() < 1e-6 * rhs);
         assert!(t > 850.0 && t < 1050.0, "{t}");
         assert!((cp_mix(0.0, 300.0) - (965.5 + 0.152 * 300.0)).abs() < 1e-12);

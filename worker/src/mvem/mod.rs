@@ -6,6 +6,7 @@ pub mod actuator;
 pub mod compressor;
 pub mod cylinder;
 pub mod delay;
+pub mod ecu;
 pub mod engine;
 pub mod exhaust;
 pub mod fuel;
@@ -21,3 +22,6 @@ pub mod turbine;
 
 pub use engine::{Command, Engine, Fuel, Method, Sample, Settings};
 pub use params::EngineParams;
+
+#[cfg(test)]
+mod tests;

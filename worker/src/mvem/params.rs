@@ -294,9 +294,9 @@ impl EngineParams {
                 eta_hpp: 0.85,
                 pcv_area: 5e-8,
                 c_leak: 1e-14,
-                kp: 6e-9,
-                ki: 3e-8,
-                kp_pcv: 1e-7,
+                kp: 3e-9,
+                ki: 6e-9,
+                kp_pcv: 5e-9,
             },
             burn: BurnEstimate {
                 tau_id: 4.5e-4,
@@ -312,14 +312,37 @@ impl EngineParams {
                     y: vec![24e-6, 29.8e-6, 47.2e-6, 52.9e-6, 52.7e-6, 46.3e-6, 44e-6],
                 },
                 lambda_min: 1.25,
-                boost: grid(&speeds, &loads, |n, l| 1.0e5 + (full_boost.eval(n) - 1.0e5) * l.powf(1.3)),
+                boost: grid(&speeds, &loads, |n, l| 1.0e5 + (full_boost.eval(n) - 1.0e5) * l.powf(1.5)),
                 egr_rate: grid(&speeds, &loads, |n, l| {
-                    0.32 * (1.0 - l * l).max(0.0) * ((4000.0 - n) / 1500.0).clamp(0.0, 1.0)
+                    0.32 * (1.0 - l).max(0.0).powf(1.7) * ((4000.0 - n) / 1500.0).clamp(0.0, 1.0)
                 }),
-                vtg: grid(&speeds, &loads, |n, l| (0.75 - 0.4 * l + 0.15 * (n - 2250.0) / 1750.0).clamp(0.05, 1.0)),
-                egr: grid(&speeds, &loads, |n, l| {
-                    (0.7 * (1.0 - l * l).max(0.0) * ((4000.0 - n) / 1500.0).clamp(0.0, 1.0)).clamp(0.0, 1.0)
-                }),
+                // Feed-forward positions: the steady PI outputs over this grid (computed with this model).
+                vtg: Map2 {
+                    speeds: speeds.to_vec(),
+                    loads: loads.to_vec(),
+                    values: vec![
+                        vec![0.744, 0.399, 0.087, 0.092, 0.086, 0.079],
+                        vec![0.785, 0.364, 0.296, 0.312, 0.332, 0.295],
+                        vec![0.858, 0.52, 0.505, 0.569, 0.571, 0.531],
+                        vec![0.92, 0.677, 0.693, 0.748, 0.763, 0.724],
+                        vec![1.0, 0.87, 0.883, 0.906, 0.901, 0.862],
+                        vec![1.0, 1.0, 1.0, 1.0, 0.979, 0.926],
+                        vec![1.0, 1.0, 1.0, 1.0, 1.0, 0.948],
+                    ],
+                },
+                egr: Map2 {
+                    speeds: speeds.to_vec(),
+                    loads: loads.to_vec(),
+                    values: vec![
+                        vec![1.0, 0.543, 0.165, 0.099, 0.032, 0.0],
+                        vec![1.0, 0.495, 0.407, 0.613, 0.789, 0.0],
+                        vec![1.0, 0.633, 0.661, 1.0, 0.912, 0.0],
+                        vec![1.0, 0.742, 0.739, 1.0, 0.814, 0.0],
+                        vec![0.659, 0.497, 0.404, 0.275, 0.098, 0.0],
+                        vec![0.295, 0.234, 0.172, 0.099, 0.031, 0.0],
+                        vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    ],
+                },
                 soi: grid(&speeds, &loads, |n, l| 2.0 - 5.0 * l - 12.0 * (n - 1000.0) / 3000.0),
                 rail: grid(&speeds, &loads, |n, l| (4.0e7 + 1.1e8 * l + 3.0e7 * (n - 1000.0) / 3000.0).min(1.6e8)),
                 boost_pi: [2.0e-6, 6.0e-6],

@@ -59,6 +59,9 @@ pub struct TorqueOut {
     pub p_mf: f64,
     /// Total thermodynamic efficiency e (7.34) [-].
     pub e: f64,
+    /// Combustion completeness: the air/fuel-ratio factor e_p2 (<= 1), the share of the fuel's
+    /// heat that is released at all (used by the exhaust enthalpy balance).
+    pub e_comb: f64,
 }
 
 /// Fuel mean effective pressure p_mf = H_l m_f 4 pi / (V_d w_e) (5.2) [Pa].
@@ -82,11 +85,16 @@ impl TorqueParams {
     /// (7.37) is written with the burn point phi_b50 instead of u_soi, so the factor sees the
     /// combustion the injection produces (SOI, ignition delay, rail pressure together).
     pub fn e_injection(&self, lambda: f64, phi_b50: f64, p_f: f64, p_mf: f64) -> f64 {
-        let e_p2 = 1.0 - self.k_lambda[0] * (-self.k_lambda[1] * (lambda - 1.0)).exp();
+        let e_p2 = self.e_combustion(lambda);
         let e_xi = ramp(1.0 - self.k_xi * (phi_b50 - self.phi_b50_opt).powi(2), 0.02);
         let p_opt = self.p_fp[0] + self.p_fp[1] * p_mf;
         let e_fp = 1.0 - self.k_fp * ((p_f - p_opt) / 1e8).powi(2);
-        ramp(e_p2, 0.02) * e_xi * ramp(e_fp, 0.02)
+        e_p2 * e_xi * ramp(e_fp, 0.02)
+    }
+
+    /// The air/fuel-ratio factor e_p2 = 1 - k_l0 exp(-k_l1 (lambda - 1)), floored smoothly at 0.
+    pub fn e_combustion(&self, lambda: f64) -> f64 {
+        ramp(1.0 - self.k_lambda[0] * (-self.k_lambda[1] * (lambda - 1.0)).exp(), 0.02)
     }
 
     /// Loss pressures p_m0 = p_m0,fr + p_m0,g + p_m0,r (7.30)-(7.33) [Pa]. (7.33) as printed is a
@@ -105,7 +113,13 @@ impl TorqueParams {
         let p_mf = p_mf(h_l, i.m_f, v_d, i.w_e);
         let e = self.e_base(i.w_e, i.x_bg) * self.e_injection(i.lambda, i.phi_b50, i.p_f, p_mf);
         let p_me = e * p_mf - self.p_m0(i.w_e, p_mf, i.p_2, i.p_3, i.m_f, i.p_f, i.rho_f, v_d);
-        TorqueOut { torque: p_me * v_d / (4.0 * std::f64::consts::PI), p_me, p_mf, e }
+        TorqueOut {
+            torque: p_me * v_d / (4.0 * std::f64::consts::PI),
+            p_me,
+            p_mf,
+            e,
+            e_comb: self.e_combustion(i.lambda),
+        }
     }
 }
 
