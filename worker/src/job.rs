@@ -11,6 +11,7 @@ use serde::{Deserialize, Deserializer, Serialize};
 use crate::meta::{DatasetKind, EngineMeta};
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
+use crate::simulate::{SimulateParams, SimulateResult};
 use crate::spec::SpecError;
 use crate::table::Table;
 
@@ -19,6 +20,7 @@ use crate::table::Table;
 #[serde(rename_all = "snake_case")]
 pub enum JobKind {
     Qss,
+    Simulate,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -27,6 +29,7 @@ pub enum JobKind {
 impl JobKind {
     pub const ALL: &'static [JobKind] = &[
         JobKind::Qss,
+        JobKind::Simulate,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -34,6 +37,7 @@ impl JobKind {
     pub fn as_str(self) -> &'static str {
         match self {
             JobKind::Qss => "qss",
+            JobKind::Simulate => "simulate",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -47,6 +51,7 @@ impl JobKind {
     pub fn dataset_count(self) -> (usize, usize) {
         match self {
             JobKind::Qss => (1, 1),
+            JobKind::Simulate => (0, 0),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -58,6 +63,7 @@ impl JobKind {
 #[serde(untagged)]
 pub enum JobParams {
     Qss(QssParams),
+    Simulate(SimulateParams),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -68,6 +74,7 @@ impl JobParams {
     pub fn deserialize_for<'de, D: Deserializer<'de>>(kind: JobKind, d: D) -> Result<Self, D::Error> {
         Ok(match kind {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
+            JobKind::Simulate => JobParams::Simulate(SimulateParams::deserialize(d)?),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -76,6 +83,7 @@ impl JobParams {
     pub fn kind(&self) -> JobKind {
         match self {
             JobParams::Qss(_) => JobKind::Qss,
+            JobParams::Simulate(_) => JobKind::Simulate,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -124,6 +132,7 @@ pub struct NewDataset {
 #[serde(untagged)]
 pub enum JobResult {
     Qss(QssResult),
+    Simulate(SimulateResult),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -170,6 +179,7 @@ impl JobSpec {
         }
         match &self.params {
             JobParams::Qss(p) => p.validate(),
+            JobParams::Simulate(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -180,6 +190,7 @@ impl JobSpec {
     pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
         match &self.params {
             JobParams::Qss(p) => p.check_inputs(datasets),
+            JobParams::Simulate(_) => Ok(()),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -192,6 +203,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
     ctx.check()?;
     match &spec.params {
         JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
+        JobParams::Simulate(p) => crate::simulate::run(p, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }

@@ -17,5 +17,6 @@ pub mod pool;
 pub mod progress;
 pub mod qss;
 pub mod rng;
+pub mod simulate;
 pub mod spec;
 pub mod table;

@@ -473,6 +473,19 @@ impl EngineParams {
         Ok(())
     }
 
+    /// The engine metadata (data-format.md) of these parameters.
+    pub fn meta(&self) -> crate::meta::EngineMeta {
+        crate::meta::EngineMeta {
+            name: self.name.clone(),
+            displacement: self.cylinder.displacement,
+            stroke: self.cylinder.stroke,
+            cylinders: self.cylinder.cylinders,
+            compression_ratio: self.cylinder.compression_ratio,
+            lower_heating_value: self.fuel.h_l,
+            stoich_afr: self.fuel.sigma0,
+        }
+    }
+
     /// A built-in engine by its API name.
     pub fn builtin(name: &str) -> Option<Self> {
         match name {
