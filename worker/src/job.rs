@@ -63,7 +63,7 @@ impl JobKind {
 #[serde(untagged)]
 pub enum JobParams {
     Qss(QssParams),
-    Simulate(SimulateParams),
+    Simulate(Box<SimulateParams>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -74,7 +74,7 @@ impl JobParams {
     pub fn deserialize_for<'de, D: Deserializer<'de>>(kind: JobKind, d: D) -> Result<Self, D::Error> {
         Ok(match kind {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
-            JobKind::Simulate => JobParams::Simulate(SimulateParams::deserialize(d)?),
+            JobKind::Simulate => JobParams::Simulate(Box::new(SimulateParams::deserialize(d)?)),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })

@@ -278,7 +278,9 @@ pub struct SimulateResult {
 }
 
 /// The output columns and how each is read from a sample.
-const COLUMNS: &[(&str, fn(&Sample) -> f64)] = &[
+type Column = (&'static str, fn(&Sample) -> f64);
+
+const COLUMNS: &[Column] = &[
     ("n_e", |s| s.n_e),
     ("m_f", |s| s.m_f),
     ("t_e", |s| s.torque),
@@ -491,7 +493,7 @@ mod tests {
         let spec = JobSpec {
             kind: JobKind::Simulate,
             datasets: vec!["x".into()],
-            params: JobParams::Simulate(ecu_step()),
+            params: JobParams::Simulate(Box::new(ecu_step())),
             seed: 1,
         };
         assert_eq!(spec.validate().unwrap_err().field, "datasets");
