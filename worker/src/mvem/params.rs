@@ -351,6 +351,114 @@ impl EngineParams {
         }
     }
 
+    /// The heavy-duty 6.5 l six-cylinder (950 N m, 194 kW; thesis Table 3.1), after the note of
+    /// mvem-anchors 4.1: the light-duty gas path scaled by the displacement ratio s = 2.16 (volumes,
+    /// valve and turbine areas, flows), wheels by sqrt(s) at equal tip speeds (so the
+    /// non-dimensional maps stay), turbocharger inertia by sqrt(s)^5, the mean-piston-speed laws
+    /// (volumetric efficiency, friction, e_omega) re-expressed for the 124 mm stroke, and its own
+    /// full-load curve, boost and EGR set points (Table 3.2: boost to 3 bar, EGR 0-25 %, rail
+    /// 500-1600 bar, SOI down to -20 deg CA aTDC). The thesis engine has a twin-scroll turbine;
+    /// its geometry is represented by the same VTG law (an assumption; no twin-scroll data).
+    pub fn heavy_duty() -> Self {
+        let ld = Self::light_duty();
+        let s = 6.44e-3 / ld.cylinder.displacement;
+        let r = s.sqrt();
+        let stroke = 0.124;
+        let s_pi = stroke / std::f64::consts::PI;
+        let mut p = ld.clone();
+        p.name = "heavy-duty 6.5 l six-cylinder (EGR, twin-scroll turbine)".into();
+        p.rated_torque = 950.0;
+        p.rated_power = 194e3;
+        p.n_min = 600.0;
+        p.n_max = 2500.0;
+        p.inertia = 1.5;
+        p.cylinder.displacement = 6.44e-3;
+        p.cylinder.stroke = stroke;
+        p.cylinder.compression_ratio = 17.2;
+        p.torque.e_opt = 0.455;
+        p.torque.k_omega = 3.0e-4 * s_pi * s_pi;
+        p.torque.k_fr = [0.0025e5 * s_pi * s_pi, 0.02e5 * s_pi, 0.45e5, 0.0];
+        p.exhaust.manifold_ha *= s.powf(2.0 / 3.0);
+        let c = &mut p.compressor;
+        c.r_head *= r;
+        c.r_flow *= r;
+        c.mu_max *= s;
+        c.mu_opt *= s;
+        c.k_eta = [c.k_eta[0] / (s * s), c.k_eta[1] / s, c.k_eta[2] / s, c.k_eta[3]];
+        c.w_min /= r;
+        c.w_tol /= r;
+        p.turbine.r_t *= r;
+        p.turbine.ct = [p.turbine.ct[0] * s, p.turbine.ct[1] * s];
+        p.turbo.inertia *= r.powi(5);
+        p.turbo.w_floor /= r;
+        p.intercooler.k1 *= s.powf(0.2);
+        p.egr_cooler.k1 *= s.powf(0.2);
+        p.throttle.cd_area *= s;
+        p.egr_valve.cd_area *= s;
+        p.tailpipe.cd_area *= s;
+        for rc in
+            [&mut p.receivers.boost, &mut p.receivers.intake, &mut p.receivers.exhaust, &mut p.receivers.after_turbine]
+        {
+            rc.volume *= s;
+        }
+        p.rail.volume *= 1.5;
+        p.rail.v_hpp *= s;
+        p.rail.pcv_area *= s;
+        p.burn.m_ref *= s;
+        p.burn.n_ref *= 0.092 / stroke;
+        let speeds = [600.0, 800.0, 1000.0, 1200.0, 1500.0, 1800.0, 2100.0, 2500.0];
+        let loads = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0];
+        let full_boost = Curve {
+            x: vec![600.0, 800.0, 1000.0, 1200.0, 1600.0, 2000.0, 2500.0],
+            y: vec![1.3e5, 1.6e5, 2.1e5, 2.5e5, 2.7e5, 2.7e5, 2.6e5],
+        };
+        p.ecu = EcuParams {
+            full_load: Curve {
+                x: vec![600.0, 800.0, 1000.0, 1200.0, 1600.0, 2000.0, 2200.0, 2500.0],
+                y: vec![60e-6, 78e-6, 97e-6, 113e-6, 115e-6, 110e-6, 104e-6, 93e-6],
+            },
+            lambda_min: 1.25,
+            boost: grid(&speeds, &loads, |n, l| 1.0e5 + (full_boost.eval(n) - 1.0e5) * l.powf(1.5)),
+            egr_rate: grid(&speeds, &loads, |n, l| {
+                0.25 * (1.0 - l).max(0.0).powf(1.7) * ((2400.0 - n) / 900.0).clamp(0.0, 1.0)
+            }),
+            // feed-forward positions: the steady PI outputs over this grid (computed with this model)
+            vtg: Map2 {
+                speeds: speeds.to_vec(),
+                loads: loads.to_vec(),
+                values: vec![
+                    vec![0.998, 0.853, 0.484, 0.094, 0.0, 0.0],
+                    vec![0.918, 0.531, 0.032, 0.019, 0.042, 0.023],
+                    vec![0.843, 0.267, 0.077, 0.064, 0.047, 0.001],
+                    vec![0.812, 0.192, 0.159, 0.125, 0.085, 0.0],
+                    vec![0.829, 0.292, 0.269, 0.245, 0.2, 0.098],
+                    vec![0.869, 0.447, 0.399, 0.377, 0.327, 0.231],
+                    vec![0.918, 0.594, 0.525, 0.496, 0.445, 0.358],
+                    vec![0.977, 0.729, 0.639, 0.594, 0.536, 0.455],
+                ],
+            },
+            egr: Map2 {
+                speeds: speeds.to_vec(),
+                loads: loads.to_vec(),
+                values: vec![
+                    vec![1.0, 0.683, 0.272, 0.054, 0.015, 0.0],
+                    vec![1.0, 0.481, 0.096, 0.066, 0.051, 0.0],
+                    vec![0.858, 0.287, 0.173, 0.092, 0.024, 0.0],
+                    vec![0.769, 0.261, 0.301, 0.11, 0.024, 0.0],
+                    vec![0.796, 0.336, 0.356, 0.171, 0.033, 0.0],
+                    vec![0.452, 0.269, 0.238, 0.156, 0.031, 0.0],
+                    vec![0.208, 0.144, 0.116, 0.075, 0.019, 0.0],
+                    vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                ],
+            },
+            soi: grid(&speeds, &loads, |n, l| 1.0 - 6.0 * l - 8.0 * (n - 600.0) / 1900.0),
+            rail: grid(&speeds, &loads, |n, l| (5.0e7 + 0.9e8 * l + 2.0e7 * (n - 600.0) / 1900.0).min(1.6e8)),
+            boost_pi: ld.ecu.boost_pi,
+            egr_pi: ld.ecu.egr_pi,
+        };
+        p
+    }
+
     /// Range checks; `prefix` is the field path of the object (e.g. `params.engine`).
     pub fn validate(&self, prefix: &str) -> Result<(), SpecError> {
         let at = |f: &str| format!("{prefix}.{f}");
@@ -490,12 +598,13 @@ impl EngineParams {
     pub fn builtin(name: &str) -> Option<Self> {
         match name {
             "light_duty" => Some(Self::light_duty()),
+            "heavy_duty" => Some(Self::heavy_duty()),
             _ => None,
         }
     }
 
     /// Names accepted by [`EngineParams::builtin`].
-    pub const BUILTIN: &'static [&'static str] = &["light_duty"];
+    pub const BUILTIN: &'static [&'static str] = &["light_duty", "heavy_duty"];
 }
 
 #[cfg(test)]

@@ -75,6 +75,21 @@ fn steady_state_conserves_mass_and_energy() {
 }
 
 #[test]
+fn heavy_duty_full_load_matches_its_rated_curve_and_stays_physical() {
+    // 950 N m between 1200 and 1600 rpm, 194 kW (842 N m) at 2200 rpm (thesis Table 3.1)
+    let p = EngineParams::heavy_duty();
+    for (n, rated) in [(1000.0, 820.0), (1200.0, 950.0), (1600.0, 950.0), (2000.0, 900.0), (2200.0, 842.0)] {
+        let (_, _, s) = Ecu::steady(&p, Settings::default(), n, 2000.0);
+        check_physical(&s, "heavy duty");
+        assert!(rel(s.torque, rated) < 0.05, "{n} rpm: {} N m vs {rated}", s.torque);
+        assert!(s.lambda > 1.2 && s.p_2 < 3.05e5, "{n}: {s:?}");
+    }
+    let (_, _, s) = Ecu::steady(&p, Settings::default(), 2200.0, 2000.0);
+    let power = s.torque * 2200.0 * std::f64::consts::PI / 30.0;
+    assert!(rel(power, 194e3) < 0.05, "rated power {power}");
+}
+
+#[test]
 fn full_load_torque_is_within_five_percent_of_the_rated_curve() {
     let p = EngineParams::light_duty();
     for (n, rated) in [(1000.0, 250.0), (1500.0, 400.0), (2250.0, 440.0), (3000.0, 420.0), (4000.0, 334.0)] {
@@ -106,47 +121,50 @@ fn check_physical(s: &Sample, what: &str) {
 #[test]
 fn stable_for_random_input_trajectories_over_the_actuator_box() {
     // Table 7.3 box (u_thr, u_egr, u_vtg in [0, 1], SOI -10..10 deg aTDC, rail up to 1600 bar)
-    // and Table 3.2 ranges (speed 1000-4000 rpm, fuel up to full load, torque requests up to rated).
-    let p = EngineParams::light_duty();
+    // and Table 3.2 ranges (speed 1000-4000 rpm light duty, 800-2400 rpm heavy duty, fuel up to
+    // full load, torque requests up to 110 % of rated), both engines.
     let h = Settings::default().step;
-    for k in 0..30u64 {
-        let mut rng = Rng::derive(7, &[k]);
-        let n0 = 1000.0 + 3000.0 * rng.uniform();
-        let n1 = 1000.0 + 3000.0 * rng.uniform();
-        let random_cmd = |rng: &mut Rng, n: f64, dn_dt: f64| {
-            let m_fl = p.ecu.full_load.eval(n) * 6.0 * n / 120.0;
-            let fuel = if rng.uniform() < 0.5 {
-                Fuel::Flow(m_fl * rng.uniform())
-            } else {
-                Fuel::Torque { torque: -50.0 + 500.0 * rng.uniform(), max_flow: m_fl }
+    let cases = [(EngineParams::light_duty(), 1000.0, 4000.0, 30u64), (EngineParams::heavy_duty(), 800.0, 2400.0, 12)];
+    for (p, n_lo, n_hi, count) in cases {
+        for k in 0..count {
+            let mut rng = Rng::derive(7, &[k, count]);
+            let n0 = n_lo + (n_hi - n_lo) * rng.uniform();
+            let n1 = n_lo + (n_hi - n_lo) * rng.uniform();
+            let random_cmd = |rng: &mut Rng, n: f64, dn_dt: f64| {
+                let m_fl = p.ecu.full_load.eval(n) * 6.0 * n / 120.0;
+                let fuel = if rng.uniform() < 0.5 {
+                    Fuel::Flow(m_fl * rng.uniform())
+                } else {
+                    Fuel::Torque { torque: p.rated_torque * (1.1 * rng.uniform() - 0.1), max_flow: m_fl }
+                };
+                Command {
+                    n,
+                    dn_dt,
+                    u_vtg: rng.uniform(),
+                    u_egr: rng.uniform(),
+                    u_thr: if rng.uniform() < 0.3 { rng.uniform() * 0.2 } else { rng.uniform() },
+                    p_f_des: 3e7 + 1.3e8 * rng.uniform(),
+                    u_soi: -10.0 + 20.0 * rng.uniform(),
+                    fuel,
+                }
             };
-            Command {
-                n,
-                dn_dt,
-                u_vtg: rng.uniform(),
-                u_egr: rng.uniform(),
-                u_thr: if rng.uniform() < 0.3 { rng.uniform() * 0.2 } else { rng.uniform() },
-                p_f_des: 3e7 + 1.3e8 * rng.uniform(),
-                u_soi: -10.0 + 20.0 * rng.uniform(),
-                fuel,
-            }
-        };
-        let c0 = random_cmd(&mut rng, n0, 0.0);
-        let mut e = Engine::new(p.clone(), Settings::default(), &c0);
-        e.settle(&c0, 3.0);
-        let duration = 2.0;
-        let dn_dt = (n1 - n0) / duration;
-        let mut t = 0.0;
-        while t < duration {
-            let hold = 0.05 + 0.35 * rng.uniform();
-            let c = random_cmd(&mut rng, n0 + dn_dt * t, dn_dt);
-            let steps = (hold / h) as usize;
-            for _ in 0..steps {
-                let mut ci = c;
-                ci.n = n0 + dn_dt * t;
-                let s = e.step(&ci);
-                check_physical(&s, &format!("trajectory {k} at {t:.3} s"));
-                t += h;
+            let c0 = random_cmd(&mut rng, n0, 0.0);
+            let mut e = Engine::new(p.clone(), Settings::default(), &c0);
+            e.settle(&c0, 3.0);
+            let duration = 2.0;
+            let dn_dt = (n1 - n0) / duration;
+            let mut t = 0.0;
+            while t < duration {
+                let hold = 0.05 + 0.35 * rng.uniform();
+                let c = random_cmd(&mut rng, n0 + dn_dt * t, dn_dt);
+                let steps = (hold / h) as usize;
+                for _ in 0..steps {
+                    let mut ci = c;
+                    ci.n = n0 + dn_dt * t;
+                    let s = e.step(&ci);
+                    check_physical(&s, &format!("{}: trajectory {k} at {t:.3} s", p.name));
+                    t += h;
+                }
             }
         }
     }
