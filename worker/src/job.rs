@@ -12,6 +12,7 @@ use crate::meta::{DatasetKind, EngineMeta};
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
 use crate::simulate::{SimulateParams, SimulateResult};
+use crate::testbench::{TestbenchParams, TestbenchResult};
 use crate::spec::SpecError;
 use crate::table::Table;
 
@@ -21,6 +22,7 @@ use crate::table::Table;
 pub enum JobKind {
     Qss,
     Simulate,
+    Testbench,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -30,6 +32,7 @@ impl JobKind {
     pub const ALL: &'static [JobKind] = &[
         JobKind::Qss,
         JobKind::Simulate,
+        JobKind::Testbench,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -38,6 +41,7 @@ impl JobKind {
         match self {
             JobKind::Qss => "qss",
             JobKind::Simulate => "simulate",
+            JobKind::Testbench => "testbench",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -52,6 +56,7 @@ impl JobKind {
         match self {
             JobKind::Qss => (1, 1),
             JobKind::Simulate => (0, 0),
+            JobKind::Testbench => (0, 0),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -64,6 +69,7 @@ impl JobKind {
 pub enum JobParams {
     Qss(QssParams),
     Simulate(Box<SimulateParams>),
+    Testbench(TestbenchParams),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -75,6 +81,7 @@ impl JobParams {
         Ok(match kind {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
             JobKind::Simulate => JobParams::Simulate(Box::new(SimulateParams::deserialize(d)?)),
+            JobKind::Testbench => JobParams::Testbench(TestbenchParams::deserialize(d)?),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -84,6 +91,7 @@ impl JobParams {
         match self {
             JobParams::Qss(_) => JobKind::Qss,
             JobParams::Simulate(_) => JobKind::Simulate,
+            JobParams::Testbench(_) => JobKind::Testbench,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -133,6 +141,7 @@ pub struct NewDataset {
 pub enum JobResult {
     Qss(QssResult),
     Simulate(SimulateResult),
+    Testbench(TestbenchResult),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -180,6 +189,7 @@ impl JobSpec {
         match &self.params {
             JobParams::Qss(p) => p.validate(),
             JobParams::Simulate(p) => p.validate(),
+            JobParams::Testbench(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -190,7 +200,7 @@ impl JobSpec {
     pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
         match &self.params {
             JobParams::Qss(p) => p.check_inputs(datasets),
-            JobParams::Simulate(_) => Ok(()),
+            JobParams::Simulate(_) | JobParams::Testbench(_) => Ok(()),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -204,6 +214,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
     match &spec.params {
         JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
         JobParams::Simulate(p) => crate::simulate::run(p, ctx),
+        JobParams::Testbench(p) => crate::testbench::run(p, spec.seed, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }

@@ -20,3 +20,4 @@ pub mod rng;
 pub mod simulate;
 pub mod spec;
 pub mod table;
+pub mod testbench;

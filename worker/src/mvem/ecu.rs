@@ -16,6 +16,10 @@ pub struct Ecu {
     /// Last fuel demand per cylinder and cycle [kg]: the load axis of the maps (the demand, not the
     /// limited injection, so that the set points move with the driver's request).
     pub m_f_cyc: f64,
+    /// Calibration-bench offsets: added to the boost set point [Pa]; replaces the EGR-rate set
+    /// point when given [-] (the test bench's boost and EGR variations).
+    pub boost_offset: f64,
+    pub egr_rate_set: Option<f64>,
 }
 
 /// One PI step with conditional integration (anti-windup): returns the clamped output.
@@ -45,9 +49,9 @@ impl Ecu {
         let smoke_flow = s.m_ei * (1.0 - s.x_2) / (p.fuel.sigma0 * e.lambda_min);
         let max_flow = smin(fl_flow, smoke_flow.max(0.0), 0.02 * fl_flow);
         // VTG closes (u down) when boost is too low: the PI acts with a negative sign.
-        let boost_err = e.boost.eval(n, load) - s.p_2;
+        let boost_err = e.boost.eval(n, load) + self.boost_offset - s.p_2;
         let u_vtg = 1.0 - pi(1.0 - e.vtg.eval(n, load), boost_err, e.boost_pi, &mut self.boost_integral, h);
-        let egr_err = e.egr_rate.eval(n, load) - s.egr_rate;
+        let egr_err = self.egr_rate_set.unwrap_or_else(|| e.egr_rate.eval(n, load)) - s.egr_rate;
         let u_egr = pi(e.egr.eval(n, load), egr_err, e.egr_pi, &mut self.egr_integral, h);
         Command {
             n,
