@@ -30,7 +30,7 @@ fn load_step(settings: Settings, reps: usize) -> (f64, Sample) {
 
 fn main() {
     let fast = Settings::default();
-    let reference = Settings { step: 2.5e-4, method: Method::Rk4 };
+    let reference = Settings { step: 2.5e-4, method: Method::Rk4, ..Settings::default() };
     let (rt_fast, end_fast) = load_step(fast, 15);
     let (rt_ref, end_ref) = load_step(reference, 3);
     println!("mvem load step 20->80 % at 2250 rpm, 4 s simulated, best of the repetitions:");

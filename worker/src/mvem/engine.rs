@@ -37,6 +37,7 @@ use super::restriction::Psi;
 use super::smooth::{smax, smin};
 use super::torque::{self, TorqueInputs, TorqueOut};
 use super::turbine::Turbine;
+use crate::combustion::{self, Charge, EngineGeometry};
 
 /// Number of ODE states.
 pub const N: usize = 12;
@@ -73,11 +74,16 @@ pub struct Settings {
     /// Fixed step [s].
     pub step: f64,
     pub method: Method,
+    /// Every this many seconds the combustion model ([`crate::combustion`], ~10 us a call) sets
+    /// the level of phi_b50; in between, the fast [`super::params::BurnEstimate`] carries its
+    /// dependence on fuel, SOI and rail pressure (so the torque controller's iteration stays cheap
+    /// and smooth). 0: the estimate alone.
+    pub combustion_period: f64,
 }
 
 impl Default for Settings {
     fn default() -> Self {
-        Settings { step: 2e-3, method: Method::LinearlyImplicitEuler { jacobian_every: 10 } }
+        Settings { step: 2e-3, method: Method::LinearlyImplicitEuler { jacobian_every: 10 }, combustion_period: 0.05 }
     }
 }
 
@@ -248,6 +254,10 @@ pub struct Engine {
     act_pcv: Actuator,
     rail_ctrl: RailController,
     wall_lag: LagCompensator,
+    geometry: EngineGeometry,
+    /// phi_b50 of the combustion model minus the estimate, at the last update [deg CA].
+    burn_offset: f64,
+    last_m_f_cyc: f64,
     /// Bypass the wall lag (steady-state search).
     pub quasi_static_walls: bool,
     steps: u64,
@@ -304,6 +314,9 @@ impl Engine {
             act_pcv: Actuator::new(a.pcv, h, 0.0),
             rail_ctrl: RailController::default(),
             wall_lag: LagCompensator { z: 700.0 },
+            geometry: EngineGeometry::from_meta(&p.meta()),
+            burn_offset: 0.0,
+            last_m_f_cyc: 0.0,
             quasi_static_walls: false,
             steps: 0,
             lu: None,
@@ -501,7 +514,7 @@ impl Engine {
         let lambda = ivc[rec::AIR_IN] / (p.fuel.sigma0 * m_f_cyc.max(1e-12));
         let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
         let x_bg = ivc[rec::BG_IN] / m_e.max(1e-12);
-        let phi_b50 = p.burn.phi_b50(u_soi, n, m_f_cyc, p_f);
+        let phi_b50 = p.burn.phi_b50(u_soi, n, m_f_cyc, p_f) + self.burn_offset;
         let ti = TorqueInputs { w_e, m_f, p_3: f.p_3, p_2: f.p_2, lambda, x_bg, p_f, rho_f: p.rail.rho_f, phi_b50 };
         (p.torque.eval(&ti, p.fuel.h_l, p.cylinder.displacement), lambda, phi_b50)
     }
@@ -533,14 +546,17 @@ impl Engine {
         let u_egr = self.act_egr.step(cmd.u_egr.clamp(0.0, 1.0));
         let u_thr = self.act_thr.step(cmd.u_thr.clamp(0.0, 1.0));
         let f0 = self.flows(&self.y, n, u_vtg, u_egr, u_thr);
-        let cp = &self.p.cylinder;
-        let [d_ex_in, d_in_co, d_co_ex] = cp.delays_deg.map(|d| CylinderParams::delay_time(d, n));
+        let [d_ex_in, d_in_co, d_co_ex] = self.p.cylinder.delays_deg.map(|d| CylinderParams::delay_time(d, n));
         let age = |d: f64| d - hstep;
         let rec_exin = self.cyl.at(age(d_ex_in));
         let rec_ivc = self.cyl.at(age(d_in_co));
         let rec_coex = self.cyl.at(age(d_co_ex));
         let rec_inex = self.cyl.at(age(d_in_co + d_co_ex));
         let p_f = self.y[ix::PF];
+        let every = (self.settings.combustion_period / hstep).round() as u64;
+        if every > 0 && self.steps.is_multiple_of(every) {
+            self.update_burn_offset(n, &rec_ivc, p_f, cmd.u_soi);
+        }
         // combustion event now: fuel, composition, torque
         // The torque rises monotonically with fuel, so the capped solution is the smooth minimum of
         // the uncapped one (the driver's demand, which the ECU maps use) and the cap.
@@ -553,6 +569,7 @@ impl Engine {
                 (smin(demand, max_flow.max(0.0), 0.01 * max_flow.max(1e-6)).max(0.0), demand)
             }
         };
+        let cp = &self.p.cylinder;
         let h_cyl = cp.h_cyl(n);
         let m_f_cyc = m_f * h_cyl;
         let (tq, lambda, phi_b50) = self.torque_at(n, m_f, &rec_ivc, &f0, p_f, cmd.u_soi);
@@ -657,6 +674,7 @@ impl Engine {
         r[rec::X_OUT] = x_out;
         r[rec::T_IVC] = t_ivc;
         self.cyl.push(r);
+        self.last_m_f_cyc = m_f_cyc;
         let rho2 = f0.p_2 / (self.p.gas.r_air * sample.temp_2);
         let m2_in = f0.m_thr + f0.m_egr;
         self.pipe2.push(m2_in * hstep / rho2, f0.m_egr * sample.x_3 / m2_in.max(1e-12));
@@ -665,6 +683,24 @@ impl Engine {
         self.t += hstep;
         self.steps += 1;
         sample
+    }
+
+    /// Re-levels phi_b50 on the combustion model for the charge at IVC and the last fuel.
+    fn update_burn_offset(&mut self, n: f64, ivc: &[f64; rec::K], p_f: f64, u_soi: f64) {
+        let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
+        let m_f_cyc = if self.last_m_f_cyc > 0.0 { self.last_m_f_cyc } else { 0.3 * self.p.ecu.full_load.eval(n) };
+        let charge = Charge {
+            n_e: n,
+            m_f_cyc,
+            p_ivc: ivc[rec::P2],
+            temp_ivc: ivc[rec::T_IVC],
+            m_e,
+            x_bg: ivc[rec::BG_IN] / m_e.max(1e-12),
+            p_f,
+            u_soi,
+        };
+        let phi = combustion::combustion(&charge, &self.geometry).phi_b50;
+        self.burn_offset = phi - self.p.burn.phi_b50(u_soi, n, m_f_cyc, p_f);
     }
 
     fn integrate(&mut self, held: &Held) {

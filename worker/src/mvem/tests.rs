@@ -203,7 +203,7 @@ fn load_step(settings: Settings) -> Vec<Sample> {
 #[test]
 fn linearly_implicit_euler_agrees_with_fine_rk4_on_a_load_step() {
     let fast = load_step(Settings::default());
-    let fine = load_step(Settings { step: 2.5e-4, method: Method::Rk4 });
+    let fine = load_step(Settings { step: 2.5e-4, method: Method::Rk4, ..Settings::default() });
     let ratio = (Settings::default().step / 2.5e-4).round() as usize;
     let mut worst: f64 = 0.0;
     for (i, a) in fast.iter().enumerate().step_by(25) {
