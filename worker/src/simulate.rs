@@ -580,6 +580,31 @@ mod tests {
     }
 
     #[test]
+    fn acceleration_at_constant_load_adds_the_inertia_torque_of_7_52() {
+        // Table 3.2: accelerations at constant load, 1250 -> 2750 rpm
+        let ramp =
+            Signal::Trajectory(Trajectory { t: vec![0.5, 3.5], v: vec![1250.0, 2750.0], interp: Interp::Linear });
+        let p = SimulateParams {
+            ecu: Some(EcuSignals { load_torque: Signal::Constant(150.0) }),
+            speed: ramp,
+            duration: 4.0,
+            output_rate: 10.0,
+            ..ecu_step()
+        };
+        p.validate().unwrap();
+        let ctx = Ctx::new(&Silent, CancelFlag::new());
+        let r = simulate(&p, &ctx).unwrap();
+        let (t_e, n) = (&r.series["t_e"], &r.series["n_e"]);
+        let inertia = EngineParams::light_duty().inertia;
+        let dw = 1500.0 / 3.0 * std::f64::consts::PI / 30.0;
+        assert!((n[20] - 2000.0).abs() < 1.0);
+        assert!((t_e[20] - (150.0 + inertia * dw)).abs() < 1.5, "{} vs {}", t_e[20], 150.0 + inertia * dw);
+        assert!((t_e[38] - 150.0).abs() < 1.5);
+        // a run is a deterministic function of its parameters
+        assert_eq!(simulate(&p, &ctx).unwrap(), r);
+    }
+
+    #[test]
     fn open_loop_inputs_run_and_cancel_stops() {
         let p = SimulateParams {
             inputs: Some(InputSignals {
