@@ -135,3 +135,14 @@ fn testbench_job_produces_named_transient_datasets_for_the_heavy_duty_engine() {
     assert_eq!(r.datasets.len(), 7);
     assert_eq!(r.datasets[0].columns, 46);
 }
+
+#[test]
+fn heavy_duty_static_set_is_valid_data() {
+    let p = EngineParams::heavy_duty();
+    let t = static_set(&p, &NoiseModel::default(), 2, &ctx()).unwrap();
+    assert_eq!(t.rows(), static_plan(&p).len());
+    let parsed = crate::csv::parse(&crate::csv::write(&t), DatasetKind::Static).unwrap();
+    assert_eq!(parsed.column("base_map").unwrap().iter().filter(|&&b| b == 1.0).count(), 110);
+    let boost = t.column("p_2").unwrap().iter().cloned().fold(0.0, f64::max);
+    assert!(boost > 2.4e5 && boost < 3.3e5, "max boost {boost}");
+}
