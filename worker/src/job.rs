@@ -12,9 +12,11 @@ use crate::ivs::{IvsParams, IvsResult};
 use crate::meta::{DatasetKind, EngineMeta};
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
+use crate::simulate::{SimulateParams, SimulateResult};
 use crate::spec::SpecError;
 use crate::sr::{SrParams, SrResult};
 use crate::table::Table;
+use crate::testbench::{TestbenchParams, TestbenchResult};
 
 /// Every job kind the service knows (api.md, "Job kinds").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -24,6 +26,8 @@ pub enum JobKind {
     Ivs,
     /// Symbolic regression with calibrated parameters (thesis 4.2, 5.5).
     Sr,
+    Simulate,
+    Testbench,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -34,6 +38,8 @@ impl JobKind {
         JobKind::Qss,
         JobKind::Ivs,
         JobKind::Sr,
+        JobKind::Simulate,
+        JobKind::Testbench,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -43,6 +49,8 @@ impl JobKind {
             JobKind::Qss => "qss",
             JobKind::Ivs => "ivs",
             JobKind::Sr => "sr",
+            JobKind::Simulate => "simulate",
+            JobKind::Testbench => "testbench",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -59,6 +67,8 @@ impl JobKind {
             // One dataset per engine (5.10).
             JobKind::Ivs => (1, 8),
             JobKind::Sr => (1, crate::sr::params::MAX_DATASETS),
+            JobKind::Simulate => (0, 0),
+            JobKind::Testbench => (0, 0),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -72,6 +82,8 @@ pub enum JobParams {
     Qss(QssParams),
     Ivs(IvsParams),
     Sr(Box<SrParams>),
+    Simulate(Box<SimulateParams>),
+    Testbench(TestbenchParams),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -87,6 +99,8 @@ impl JobParams {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
             JobKind::Ivs => JobParams::Ivs(IvsParams::deserialize(d)?),
             JobKind::Sr => JobParams::Sr(Box::new(SrParams::deserialize(d)?)),
+            JobKind::Simulate => JobParams::Simulate(Box::new(SimulateParams::deserialize(d)?)),
+            JobKind::Testbench => JobParams::Testbench(TestbenchParams::deserialize(d)?),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -97,6 +111,8 @@ impl JobParams {
             JobParams::Qss(_) => JobKind::Qss,
             JobParams::Ivs(_) => JobKind::Ivs,
             JobParams::Sr(_) => JobKind::Sr,
+            JobParams::Simulate(_) => JobKind::Simulate,
+            JobParams::Testbench(_) => JobKind::Testbench,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -147,6 +163,8 @@ pub enum JobResult {
     Qss(QssResult),
     Ivs(Box<IvsResult>),
     Sr(Box<SrResult>),
+    Simulate(SimulateResult),
+    Testbench(TestbenchResult),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -205,6 +223,8 @@ impl JobSpec {
             JobParams::Qss(p) => p.validate(),
             JobParams::Ivs(p) => p.validate(),
             JobParams::Sr(p) => p.validate(),
+            JobParams::Simulate(p) => p.validate(),
+            JobParams::Testbench(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -217,6 +237,7 @@ impl JobSpec {
             JobParams::Qss(p) => p.check_inputs(datasets),
             JobParams::Ivs(p) => p.check_inputs(datasets),
             JobParams::Sr(p) => p.check_inputs(datasets),
+            JobParams::Simulate(_) | JobParams::Testbench(_) => Ok(()),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -231,6 +252,8 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
         JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
         JobParams::Ivs(p) => crate::ivs::run(p, spec.seed, inputs, ctx),
         JobParams::Sr(p) => crate::sr::run(p, inputs, spec.seed, ctx),
+        JobParams::Simulate(p) => crate::simulate::run(p, ctx),
+        JobParams::Testbench(p) => crate::testbench::run(p, spec.seed, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }
