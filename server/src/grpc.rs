@@ -115,22 +115,103 @@ fn job_to_pb(j: &JobRecord) -> pb::Job {
     }
 }
 
+/// Inserts `value` under `key` when present.
+fn put<T: serde::Serialize>(p: &mut Value, key: &str, value: Option<T>) {
+    if let Some(v) = value {
+        p[key] = json!(v);
+    }
+}
+
+/// Merges the `extra_json` object of a typed message into its params; typed fields win.
+fn merge_extra(p: &mut Value, extra: &str) -> Result<(), Status> {
+    if extra.trim().is_empty() {
+        return Ok(());
+    }
+    let extra: Value = serde_json::from_str(extra).map_err(|e| {
+        Status::invalid_argument(format!("extra_json is not JSON: {e} [field params]"))
+    })?;
+    let Value::Object(extra) = extra else {
+        return Err(Status::invalid_argument(
+            "extra_json must be a JSON object [field params]",
+        ));
+    };
+    for (k, v) in extra {
+        if p.get(&k).is_some() {
+            return Err(Status::invalid_argument(format!(
+                "`{k}` is set both as a field and in extra_json [field params.{k}]"
+            )));
+        }
+        p[k] = v;
+    }
+    Ok(())
+}
+
 /// A typed gRPC spec as the JSON spec REST takes, so both are validated by one path.
 pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
     use pb::job_spec::Params;
-    let (kind, params) = match spec.params {
+    let mut p = json!({});
+    let kind = match spec.params {
         Some(Params::Qss(q)) => {
-            let mut p = json!({});
             if !q.outputs.is_empty() {
                 p["outputs"] = json!(q.outputs);
             }
-            if let Some(c) = q.candidates {
-                p["candidates"] = json!(c.values);
+            put(&mut p, "candidates", q.candidates.map(|c| c.values));
+            put(&mut p, "grid", q.grid);
+            "qss"
+        }
+        Some(Params::Ivs(q)) => {
+            p["target"] = json!(q.target);
+            put(&mut p, "candidates", q.candidates.map(|c| c.values));
+            put(&mut p, "always_in", q.always_in.map(|c| c.values));
+            put(&mut p, "n_desired", q.n_desired);
+            put(&mut p, "population", q.population);
+            put(&mut p, "generations", q.generations);
+            put(&mut p, "hidden_neurons", q.hidden_neurons);
+            put(&mut p, "restarts", q.restarts);
+            put(&mut p, "train_fraction", q.train_fraction);
+            put(&mut p, "split_column", q.split_column);
+            put(&mut p, "mutation", q.mutation);
+            if !q.costs.is_empty() {
+                p["costs"] = json!(q.costs);
             }
-            if let Some(g) = q.grid {
-                p["grid"] = json!(g);
+            merge_extra(&mut p, &q.extra_json)?;
+            "ivs"
+        }
+        Some(Params::Sr(q)) => {
+            p["target"] = json!(q.target);
+            p["inputs"] = json!(q.inputs);
+            if !q.functions.is_empty() {
+                p["functions"] = json!(q.functions);
             }
-            ("qss", p)
+            put(&mut p, "population", q.population);
+            put(&mut p, "generations", q.generations);
+            put(&mut p, "max_nodes", q.max_nodes);
+            put(&mut p, "max_params", q.max_params);
+            put(&mut p, "initial_max_depth", q.initial_max_depth);
+            put(&mut p, "local_search", q.local_search);
+            put(&mut p, "train_fraction", q.train_fraction);
+            put(&mut p, "time_limit_s", q.time_limit_s);
+            put(&mut p, "target_mse", q.target_mse);
+            put(&mut p, "formula", q.formula);
+            merge_extra(&mut p, &q.extra_json)?;
+            "sr"
+        }
+        Some(Params::Simulate(q)) => {
+            put(&mut p, "engine", q.engine);
+            put(&mut p, "speed", q.speed);
+            put(&mut p, "duration", q.duration);
+            put(&mut p, "output_rate", q.output_rate);
+            merge_extra(&mut p, &q.extra_json)?;
+            "simulate"
+        }
+        Some(Params::Testbench(q)) => {
+            if !q.engines.is_empty() {
+                p["engines"] = json!(q.engines);
+            }
+            put(&mut p, "static_set", q.static_set);
+            put(&mut p, "transients", q.transients);
+            merge_extra(&mut p, &q.extra_json)?;
+            "testbench"
         }
         None => {
             return Err(Status::invalid_argument(
@@ -138,11 +219,88 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             ));
         }
     };
-    let mut v = json!({"kind": kind, "datasets": spec.datasets, "params": params});
-    if let Some(seed) = spec.seed {
-        v["seed"] = json!(seed);
-    }
+    let mut v = json!({"kind": kind, "datasets": spec.datasets, "params": p});
+    put(&mut v, "seed", spec.seed);
     Ok(v)
+}
+
+fn strings(v: Option<&Value>) -> Vec<String> {
+    v.and_then(Value::as_array)
+        .map(|a| {
+            a.iter()
+                .filter_map(|s| s.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn f64_at(v: &Value, ptr: &str) -> f64 {
+    v.pointer(ptr).and_then(Value::as_f64).unwrap_or(f64::NAN)
+}
+
+/// The typed summary of a result, per kind.
+fn summary(kind: &str, v: &Value, produced: Vec<String>) -> Option<pb::job_result::Summary> {
+    use pb::job_result::Summary;
+    Some(match kind {
+        "qss" => Summary::Qss(pb::QssSummary {
+            derived_datasets: produced,
+            base_map_points: v
+                .pointer("/points")
+                .and_then(Value::as_array)
+                .map_or(0, |a| a.len() as u32),
+            columns: v
+                .pointer("/maps")
+                .and_then(Value::as_array)
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|c| c.get("column")?.as_str().map(String::from))
+                        .collect()
+                })
+                .unwrap_or_default(),
+        }),
+        "ivs" => Summary::Ivs(pb::IvsSummary {
+            best_inputs: strings(v.pointer("/best/inputs")),
+            best_fitness: f64_at(v, "/best/fitness"),
+            networks_trained: v
+                .pointer("/networks_trained")
+                .and_then(Value::as_u64)
+                .unwrap_or(0),
+            cache_hits: v
+                .pointer("/cache_hits")
+                .and_then(Value::as_u64)
+                .unwrap_or(0),
+        }),
+        "sr" => Summary::Sr(pb::SrSummary {
+            formula: v
+                .pointer("/formula/text")
+                .and_then(Value::as_str)
+                .unwrap_or("")
+                .into(),
+            sympy: v
+                .pointer("/formula/sympy")
+                .and_then(Value::as_str)
+                .unwrap_or("")
+                .into(),
+            latex: v
+                .pointer("/formula/latex")
+                .and_then(Value::as_str)
+                .unwrap_or("")
+                .into(),
+            validation_r2: v
+                .pointer("/datasets")
+                .and_then(Value::as_array)
+                .map(|a| a.iter().map(|d| f64_at(d, "/validation/r2")).collect())
+                .unwrap_or_default(),
+        }),
+        "simulate" => Summary::Simulate(pb::SimulateSummary {
+            m_f_g: f64_at(v, "/totals/m_f"),
+            m_nox_g: f64_at(v, "/totals/m_nox"),
+            m_pm_mg: f64_at(v, "/totals/m_pm"),
+            e_mech_kj: f64_at(v, "/totals/e_mech"),
+        }),
+        "testbench" => Summary::Testbench(pb::TestbenchSummary { datasets: produced }),
+        _ => return None,
+    })
 }
 
 type EventStream = Pin<Box<dyn Stream<Item = Result<pb::JobEvent, Status>> + Send>>;
@@ -329,25 +487,7 @@ impl Calibration for Grpc {
                     .collect()
             })
             .unwrap_or_default();
-        let summary = match job.kind.as_str() {
-            "qss" => Some(pb::job_result::Summary::Qss(pb::QssSummary {
-                derived_datasets: produced,
-                base_map_points: value
-                    .pointer("/base_maps/points")
-                    .and_then(Value::as_array)
-                    .map_or(0, |a| a.len() as u32),
-                columns: value
-                    .pointer("/base_maps/columns")
-                    .and_then(Value::as_array)
-                    .map(|a| {
-                        a.iter()
-                            .filter_map(|c| c.get("name")?.as_str().map(String::from))
-                            .collect()
-                    })
-                    .unwrap_or_default(),
-            })),
-            _ => None,
-        };
+        let summary = summary(&job.kind, &value, produced);
         Ok(Response::new(pb::JobResult {
             id: job.id,
             kind: job.kind,

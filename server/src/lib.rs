@@ -70,6 +70,9 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
         upload_limit: cfg.upload_limit,
         max_attempts: cfg.worker.max_attempts,
     };
+    if !cfg.no_demo {
+        seed_demo_data(&service).await?;
+    }
     let app = app(
         service,
         &cfg,
@@ -97,6 +100,26 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
         shutdown,
         done,
     })
+}
+
+/// On an empty database, queues a `testbench` job: the virtual test bench measures both
+/// built-in engines (static sets and 100 Hz transients), so a newcomer has realistic data for
+/// every job kind. The datasets appear when the job succeeds (watch it like any other job).
+async fn seed_demo_data(service: &Service) -> anyhow::Result<()> {
+    let empty = service.store.datasets().await?.is_empty()
+        && service
+            .store
+            .jobs(None, Some("testbench"))
+            .await?
+            .is_empty();
+    if empty {
+        let job = service
+            .submit(serde_json::json!({"kind": "testbench", "params": {}, "seed": 1}))
+            .await
+            .map_err(|e| anyhow::anyhow!("queueing the demo data: {}", e.message))?;
+        tracing::info!(job = %job.id, "empty database: the virtual test bench is generating the demo datasets");
+    }
+    Ok(())
 }
 
 /// The whole HTTP/1 + HTTP/2 application: REST routes, the dashboard, and the gRPC services.
