@@ -12,6 +12,7 @@ pub mod combustion;
 pub mod csv;
 pub mod job;
 pub mod meta;
+pub mod optimize;
 pub mod pool;
 pub mod progress;
 pub mod qss;

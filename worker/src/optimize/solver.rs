@@ -1,0 +1,522 @@
+//! Bound-constrained quasi-Newton solver for the NLP (7.58): min J(q) over q in [q_lb, q_ub].
+//!
+//! The thesis solves (7.58) by SQP (MATLAB `fmincon`) with finite-difference gradients
+//! (7.3.3). With bounds as the only constraints, an SQP step is the box-constrained quadratic
+//! subproblem min g'd + d'Bd/2, lb <= q + d <= ub. This solver treats it by an active set
+//! (Bertsekas' projected quasi-Newton method): variables at a bound whose gradient pushes
+//! outward are fixed, the free ones take the reduced quasi-Newton step B_FF d_F = -g_F (Cholesky
+//! of the damped-BFGS Hessian, Powell damping as in SQP), and a backtracking Armijo line search
+//! along the projection arc P(q + alpha d) adds the new bounds the step reaches. Variables are
+//! scaled internally to their range (ub - lb where finite), so a rail pressure in Pa and a
+//! valve position in [0, 1] are equally conditioned.
+//!
+//! Gradients are forward (default) or central differences; the n (or 2n) perturbed evaluations
+//! are independent and run on the rayon pool (the thesis's 8-computer cluster). Results do not
+//! depend on the thread count: each perturbed cost is computed alone and collected in order.
+//!
+//! Guarantees (tested): the returned point is inside the bounds and its cost is never above the
+//! start (only Armijo-decreasing steps are accepted), the same bits come out for any thread count,
+//! and the run stops on `max_iterations`, a small projected gradient, small progress, or cancel.
+
+use nalgebra::{DMatrix, DVector};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::problem::TransientProblem;
+use crate::progress::{Cancelled, Ctx};
+
+/// How finite-difference gradients are formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Differences {
+    /// (J(q + h e_i) - J(q)) / h: n evaluations per gradient.
+    Forward,
+    /// (J(q + h e_i) - J(q - h e_i)) / 2h: 2n evaluations, O(h^2) error.
+    Central,
+}
+
+/// Solver settings. Tolerances refer to the scaled variables (each bounded variable mapped to
+/// a unit range).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SolverOptions {
+    pub max_iterations: usize,
+    /// Stop when the infinity norm of the scaled projected gradient, q - P(q - g), is below this.
+    pub gradient_tolerance: f64,
+    /// Stop when an iteration lowers the cost by less than this fraction of max(|J|, 1e-12).
+    pub progress_tolerance: f64,
+    pub differences: Differences,
+    /// Finite-difference step relative to the variable's range (its magnitude, at least 1, for
+    /// unbounded variables). `None`: 1e-7 forward (about sqrt of machine epsilon), 1e-5 central.
+    pub fd_step: Option<f64>,
+}
+
+impl Default for SolverOptions {
+    fn default() -> Self {
+        SolverOptions {
+            max_iterations: 200,
+            gradient_tolerance: 1e-5,
+            progress_tolerance: 1e-10,
+            differences: Differences::Forward,
+            fd_step: None,
+        }
+    }
+}
+
+/// Why the solver stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Termination {
+    MaxIterations,
+    /// First-order optimality: the projected gradient is below the tolerance.
+    ProjectedGradient,
+    /// An iteration improved the cost by less than the progress tolerance.
+    SmallProgress,
+    /// No step along the quasi-Newton or the steepest-descent direction lowered the cost
+    /// (typically finite-difference noise at the optimum).
+    LineSearchFailed,
+    /// The cost at the start is not finite; nothing was done.
+    NonFiniteStart,
+}
+
+/// One iteration of the cost history.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct IterationRecord {
+    pub iteration: usize,
+    pub cost: f64,
+    /// Cost evaluations so far (including those of the gradients).
+    pub evaluations: usize,
+    pub projected_gradient: f64,
+}
+
+/// The solution and its statistics.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SolverResult {
+    pub x: Vec<f64>,
+    pub cost: f64,
+    pub start_cost: f64,
+    pub iterations: usize,
+    pub evaluations: usize,
+    /// Entry 0 is the start; one entry per iteration after it.
+    pub history: Vec<IterationRecord>,
+    pub termination: Termination,
+}
+
+/// Minimises `problem` from `x0` (projected into the bounds first) by the projected quasi-Newton
+/// method of the module documentation.
+pub fn minimize(
+    problem: &dyn TransientProblem,
+    x0: &[f64],
+    options: &SolverOptions,
+    ctx: &Ctx,
+) -> Result<SolverResult, Cancelled> {
+    run(problem, x0, options, ctx, Method::QuasiNewton)
+}
+
+/// The baseline: projected gradient descent with the same gradients, line search and stopping
+/// rules, the first trial step doubling the last accepted one. For comparisons only.
+pub fn minimize_projected_gradient(
+    problem: &dyn TransientProblem,
+    x0: &[f64],
+    options: &SolverOptions,
+    ctx: &Ctx,
+) -> Result<SolverResult, Cancelled> {
+    run(problem, x0, options, ctx, Method::ProjectedGradient)
+}
+
+/// The finite-difference gradient of `problem` at x (in the original units), as the solver forms
+/// it: perturbed evaluations in parallel, steps relative to the variable ranges, one-sided at
+/// the bounds. For gradient checks against a central-difference reference.
+pub fn gradient(
+    problem: &dyn TransientProblem,
+    x: &[f64],
+    options: &SolverOptions,
+    ctx: &Ctx,
+) -> Result<Vec<f64>, Cancelled> {
+    let mut s = Scaled::new(problem);
+    let z: Vec<f64> = x.iter().zip(&s.scale).map(|(x, sc)| x / sc).collect();
+    let f = s.cost(&z);
+    let gz = s.gradient(&z, f, options, ctx)?;
+    Ok(gz.iter().zip(&s.scale).map(|(g, sc)| g / sc).collect())
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Method {
+    QuasiNewton,
+    ProjectedGradient,
+}
+
+/// The problem seen in scaled coordinates z = x / scale, with an evaluation counter.
+struct Scaled<'a> {
+    problem: &'a dyn TransientProblem,
+    scale: Vec<f64>,
+    lo: Vec<f64>,
+    hi: Vec<f64>,
+    evaluations: usize,
+}
+
+impl<'a> Scaled<'a> {
+    fn new(problem: &'a dyn TransientProblem) -> Self {
+        let (lb, ub) = problem.bounds();
+        assert!(
+            lb.len() == problem.n() && ub.len() == problem.n(),
+            "bounds of the wrong length"
+        );
+        let scale: Vec<f64> = lb
+            .iter()
+            .zip(&ub)
+            .map(|(l, u)| {
+                if (u - l).is_finite() && u > l {
+                    u - l
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let lo = lb.iter().zip(&scale).map(|(l, s)| l / s).collect();
+        let hi = ub.iter().zip(&scale).map(|(u, s)| u / s).collect();
+        Scaled {
+            problem,
+            scale,
+            lo,
+            hi,
+            evaluations: 0,
+        }
+    }
+
+    fn unscale(&self, z: &[f64]) -> Vec<f64> {
+        z.iter().zip(&self.scale).map(|(z, s)| z * s).collect()
+    }
+
+    fn cost(&mut self, z: &[f64]) -> f64 {
+        self.evaluations += 1;
+        finite_or_inf(self.problem.cost(&self.unscale(z)))
+    }
+
+    fn project(&self, z: &mut [f64]) {
+        for ((z, lo), hi) in z.iter_mut().zip(&self.lo).zip(&self.hi) {
+            *z = z.clamp(*lo, *hi);
+        }
+    }
+
+    /// Finite-difference gradient at z (cost f there), perturbed evaluations in parallel. A step
+    /// that would leave the bounds is taken the other way (forward) or made one-sided (central).
+    fn gradient(
+        &mut self,
+        z: &[f64],
+        f: f64,
+        options: &SolverOptions,
+        ctx: &Ctx,
+    ) -> Result<Vec<f64>, Cancelled> {
+        let rel = options.fd_step.unwrap_or(match options.differences {
+            Differences::Forward => 1e-7,
+            Differences::Central => 1e-5,
+        });
+        let cancel = ctx.cancel_flag();
+        let problem = self.problem;
+        let scale = &self.scale;
+        let eval = |zp: &[f64]| -> f64 {
+            if cancel.is_cancelled() {
+                return f64::NAN;
+            }
+            let x: Vec<f64> = zp.iter().zip(scale).map(|(z, s)| z * s).collect();
+            finite_or_inf(problem.cost(&x))
+        };
+        let n = z.len();
+        let per: Vec<(f64, usize)> = (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let range = if (self.hi[i] - self.lo[i]).is_finite() {
+                    self.hi[i] - self.lo[i]
+                } else {
+                    z[i].abs().max(1.0)
+                };
+                let h = rel * range;
+                let mut zp = z.to_vec();
+                let at = |zp: &mut Vec<f64>, v: f64| {
+                    zp[i] = v;
+                    eval(zp)
+                };
+                let up_ok = z[i] + h <= self.hi[i];
+                let down_ok = z[i] - h >= self.lo[i];
+                let (d, evals) = match options.differences {
+                    Differences::Central if up_ok && down_ok => {
+                        let fp = at(&mut zp, z[i] + h);
+                        let fm = at(&mut zp, z[i] - h);
+                        ((fp - fm) / (2.0 * h), 2)
+                    }
+                    _ if up_ok => ((at(&mut zp, z[i] + h) - f) / h, 1),
+                    _ if down_ok => ((f - at(&mut zp, z[i] - h)) / h, 1),
+                    _ => (0.0, 0),
+                };
+                (if d.is_finite() { d } else { 0.0 }, evals)
+            })
+            .collect();
+        ctx.check()?;
+        self.evaluations += per.iter().map(|p| p.1).sum::<usize>();
+        Ok(per.into_iter().map(|p| p.0).collect())
+    }
+}
+
+fn finite_or_inf(v: f64) -> f64 {
+    if v.is_finite() { v } else { f64::INFINITY }
+}
+
+/// Infinity norm of z - P(z - g).
+fn projected_gradient_norm(z: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> f64 {
+    (0..z.len())
+        .map(|i| (z[i] - (z[i] - g[i]).clamp(lo[i], hi[i])).abs())
+        .fold(0.0, f64::max)
+}
+
+/// The binding set: variables within `eps` of a bound with the gradient pointing outward. They
+/// take a diagonally scaled steepest-descent step that the projection keeps on the bound; the
+/// others take the reduced quasi-Newton step.
+fn binding(z: &[f64], g: &[f64], lo: &[f64], hi: &[f64], eps: f64) -> Vec<bool> {
+    (0..z.len())
+        .map(|i| (z[i] <= lo[i] + eps && g[i] > 0.0) || (z[i] >= hi[i] - eps && g[i] < 0.0))
+        .collect()
+}
+
+/// Projected quasi-Newton direction: B_FF d_F = -g_F on the free set, d_A = -g_A / B_AA on the
+/// epsilon-active set. `None` if B_FF is not positive definite (numerically) or the free part
+/// is not a descent direction.
+fn quasi_newton_direction(b: &DMatrix<f64>, g: &[f64], fixed: &[bool]) -> Option<Vec<f64>> {
+    let free: Vec<usize> = (0..g.len()).filter(|&i| !fixed[i]).collect();
+    let mut d: Vec<f64> = (0..g.len())
+        .map(|i| {
+            if fixed[i] {
+                -g[i] / b[(i, i)].max(1e-300)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    if free.is_empty() {
+        return Some(d);
+    }
+    let bff = DMatrix::from_fn(free.len(), free.len(), |r, c| b[(free[r], free[c])]);
+    let gf = DVector::from_iterator(free.len(), free.iter().map(|&i| -g[i]));
+    let df = bff.cholesky()?.solve(&gf);
+    let mut slope = 0.0;
+    for (k, &i) in free.iter().enumerate() {
+        d[i] = df[k];
+        slope += df[k] * g[i];
+    }
+    (slope <= 0.0 && d.iter().all(|v| v.is_finite())).then_some(d)
+}
+
+/// Damped BFGS update of the Hessian approximation (Powell damping keeps B positive definite
+/// whatever the curvature along s, as in SQP methods).
+fn damped_bfgs(b: &mut DMatrix<f64>, s: &[f64], y: &[f64]) {
+    let s = DVector::from_column_slice(s);
+    let y = DVector::from_column_slice(y);
+    let bs = &*b * &s;
+    let sbs = s.dot(&bs);
+    if sbs.is_nan() || sbs <= 1e-300 {
+        return;
+    }
+    let sy = s.dot(&y);
+    let theta = if sy >= 0.2 * sbs {
+        1.0
+    } else {
+        0.8 * sbs / (sbs - sy)
+    };
+    let r = &y * theta + &bs * (1.0 - theta);
+    let sr = s.dot(&r);
+    if sr.is_nan() || sr <= 1e-300 {
+        return;
+    }
+    *b += &r * r.transpose() / sr - &bs * bs.transpose() / sbs;
+}
+
+/// Outcome of a line search: the accepted point and its cost.
+struct Step {
+    z: Vec<f64>,
+    f: f64,
+    alpha: f64,
+}
+
+/// Backtracking Armijo search along the projection arc P(z + alpha d), from `alpha0`:
+/// accept when f(z_a) <= f + 1e-4 g'(z_a - z) and f(z_a) < f. Halving, at most 40 trials.
+fn line_search(
+    s: &mut Scaled,
+    z: &[f64],
+    f: f64,
+    g: &[f64],
+    d: &[f64],
+    alpha0: f64,
+    ctx: &Ctx,
+) -> Result<Option<Step>, Cancelled> {
+    let mut alpha = alpha0;
+    for _ in 0..40 {
+        ctx.check()?;
+        let mut za: Vec<f64> = z.iter().zip(d).map(|(z, d)| z + alpha * d).collect();
+        s.project(&mut za);
+        let decrease: f64 = g
+            .iter()
+            .zip(za.iter().zip(z))
+            .map(|(g, (a, b))| g * (a - b))
+            .sum();
+        if za.iter().zip(z).all(|(a, b)| a == b) {
+            return Ok(None);
+        }
+        let fa = s.cost(&za);
+        if fa < f && fa <= f + 1e-4 * decrease {
+            return Ok(Some(Step {
+                z: za,
+                f: fa,
+                alpha,
+            }));
+        }
+        alpha *= 0.5;
+    }
+    Ok(None)
+}
+
+fn run(
+    problem: &dyn TransientProblem,
+    x0: &[f64],
+    options: &SolverOptions,
+    ctx: &Ctx,
+    method: Method,
+) -> Result<SolverResult, Cancelled> {
+    let n = problem.n();
+    assert_eq!(
+        x0.len(),
+        n,
+        "start point has {} entries, the problem {n}",
+        x0.len()
+    );
+    let (lb, ub) = problem.bounds();
+    let mut s = Scaled::new(problem);
+
+    let mut z: Vec<f64> = x0.iter().zip(&s.scale).map(|(x, sc)| x / sc).collect();
+    s.project(&mut z);
+    ctx.check()?;
+    let mut f = s.cost(&z);
+    let start_cost = f;
+    let finish = |s: &Scaled, z: &[f64], f: f64, history: Vec<IterationRecord>, termination| {
+        let x = s.unscale(z);
+        // Unscaling may round a value just past its bound: clamp to the original bounds.
+        let x = x
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v.clamp(lb[i], ub[i]))
+            .collect();
+        SolverResult {
+            x,
+            cost: f,
+            start_cost,
+            iterations: history.len().saturating_sub(1),
+            evaluations: s.evaluations,
+            history,
+            termination,
+        }
+    };
+    if !f.is_finite() {
+        return Ok(finish(&s, &z, f, Vec::new(), Termination::NonFiniteStart));
+    }
+    let mut g = s.gradient(&z, f, options, ctx)?;
+    let mut pg = projected_gradient_norm(&z, &g, &s.lo, &s.hi);
+    let record = |iteration, f, evaluations, pg| IterationRecord {
+        iteration,
+        cost: f,
+        evaluations,
+        projected_gradient: pg,
+    };
+    let mut history = vec![record(0, f, s.evaluations, pg)];
+    let mut b = DMatrix::<f64>::identity(n, n);
+    let mut fresh_b = true;
+    let mut last_alpha = 1.0;
+    let mut termination = Termination::MaxIterations;
+    for iteration in 1..=options.max_iterations {
+        ctx.check()?;
+        if pg <= options.gradient_tolerance {
+            termination = Termination::ProjectedGradient;
+            break;
+        }
+        let fixed = binding(&z, &g, &s.lo, &s.hi, 1e-12);
+        // The projected-gradient arc P(z - alpha g).
+        let steepest: Vec<f64> = g.iter().map(|g| -g).collect();
+        let gmax = steepest.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        let (mut d, mut alpha0) = match method {
+            Method::QuasiNewton => match quasi_newton_direction(&b, &g, &fixed) {
+                Some(d) if !fresh_b => (d, 1.0),
+                // First step (or after a reset): a unit step in the largest component.
+                Some(d) => {
+                    let dmax = d.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+                    (d, (1.0 / dmax.max(1e-300)).min(1.0))
+                }
+                None => (steepest.clone(), 1.0 / gmax.max(1e-300)),
+            },
+            Method::ProjectedGradient => {
+                let a = if iteration == 1 {
+                    0.1 / gmax.max(1e-300)
+                } else {
+                    2.0 * last_alpha
+                };
+                (steepest.clone(), a)
+            }
+        };
+        let mut step = line_search(&mut s, &z, f, &g, &d, alpha0, ctx)?;
+        if step.is_none() && method == Method::QuasiNewton {
+            // Reset the Hessian approximation and retry along steepest descent.
+            b = DMatrix::identity(n, n);
+            fresh_b = true;
+            d = steepest;
+            alpha0 = 0.1 / gmax.max(1e-300);
+            step = line_search(&mut s, &z, f, &g, &d, alpha0, ctx)?;
+        }
+        let Some(step) = step else {
+            termination = Termination::LineSearchFailed;
+            break;
+        };
+        let g_new = s.gradient(&step.z, step.f, options, ctx)?;
+        if method == Method::QuasiNewton {
+            let sv: Vec<f64> = step.z.iter().zip(&z).map(|(a, b)| a - b).collect();
+            let yv: Vec<f64> = g_new.iter().zip(&g).map(|(a, b)| a - b).collect();
+            if fresh_b {
+                // Initial Hessian B0 = (s'y / s's) I, the mean curvature along the first step.
+                // Underestimating curvature costs a few cheap backtracking evaluations; the
+                // larger Shanno-Phua (y'y / s'y) makes the low-curvature directions crawl, and
+                // every crawling iteration costs a whole gradient (n evaluations).
+                let sy: f64 = sv.iter().zip(&yv).map(|(a, b)| a * b).sum();
+                let ss: f64 = sv.iter().map(|v| v * v).sum();
+                if sy > 0.0 && ss > 0.0 {
+                    b = DMatrix::identity(n, n) * (sy / ss);
+                }
+                fresh_b = false;
+            }
+            damped_bfgs(&mut b, &sv, &yv);
+        }
+        last_alpha = step.alpha;
+        let improvement = f - step.f;
+        let f_old = f;
+        z = step.z;
+        f = step.f;
+        g = g_new;
+        pg = projected_gradient_norm(&z, &g, &s.lo, &s.hi);
+        history.push(record(iteration, f, s.evaluations, pg));
+        let converged = pg <= options.gradient_tolerance;
+        ctx.report(
+            iteration as f64 / options.max_iterations as f64,
+            "optimize",
+            || format!("iteration {iteration}: cost {f:.6e}"),
+            &[
+                ("cost", f),
+                ("iteration", iteration as f64),
+                ("evaluations", s.evaluations as f64),
+                ("projected_gradient", pg),
+            ],
+        );
+        if converged {
+            termination = Termination::ProjectedGradient;
+            break;
+        }
+        if improvement <= options.progress_tolerance * f_old.abs().max(1e-12) {
+            termination = Termination::SmallProgress;
+            break;
+        }
+    }
+    Ok(finish(&s, &z, f, history, termination))
+}
