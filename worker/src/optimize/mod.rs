@@ -7,6 +7,7 @@
 //! The engine model is not used here: the job implements [`TransientProblem`] by simulating the
 //! transient with the MVEM and feeding the sampled series to [`cost`].
 
+pub mod cost;
 pub mod problem;
 pub mod solver;
 pub mod testproblems;

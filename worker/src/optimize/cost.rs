@@ -1,0 +1,402 @@
+//! Cost functions of the transient optimisation (7.59), (7.62), the totals of Tables 7.5-7.7,
+//! and optional path-constraint penalties, all over a sampled transient [`Transient`].
+//!
+//! Units: time s, mass flows kg/s, NOx emission index g/kg (the combustion module's
+//! [`Emissions::ei_nox`](crate::combustion::Emissions)), FSN [-], torque Nm, speed rad/s. Integrals
+//! are trapezoidal over the samples given (the job passes the whole simulated horizon: inputs in
+//! the window act on the emissions after it, e.g. through the boost pressure).
+//!
+//! PM from FSN: C_soot [mg/m^3] = (1/0.405) 4.95 FSN exp(0.38 FSN) (AVL 415 correlation,
+//! [`soot_concentration`](crate::combustion::soot_concentration)) per m^3 of exhaust at standard
+//! conditions (273.15 K, 101 325 Pa); the exhaust volume flow there is m_exh / 1.29 kg/m^3
+//! ([`exhaust_volume_flow_std`]); m_PM [kg/s] = C_soot 1e-6 V_std ([`pm_mass_flow`]).
+
+use serde::{Deserialize, Serialize};
+
+use crate::combustion::{exhaust_volume_flow_std, pm_mass_flow};
+
+/// A simulated (or measured) transient, one entry per sample. `lambda`, `p_exh`, `omega_tc` and
+/// `surge_margin` are needed only by the path constraints that use them.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Transient {
+    /// Time [s], strictly increasing.
+    pub t: Vec<f64>,
+    /// Fuel mass flow m_f [kg/s].
+    pub m_f: Vec<f64>,
+    /// NOx emission index mu_NOx [g/kg fuel] (the thesis's scaled NOx times 1000).
+    pub mu_nox: Vec<f64>,
+    /// Filter smoke number [-].
+    pub fsn: Vec<f64>,
+    /// Exhaust mass flow to the tailpipe (intake air plus fuel; the recirculated part excluded) [kg/s].
+    pub m_exh: Vec<f64>,
+    /// Engine torque T_e [Nm].
+    pub torque: Vec<f64>,
+    /// Engine speed omega_e [rad/s].
+    pub omega: Vec<f64>,
+    /// Air/fuel ratio lambda [-].
+    pub lambda: Vec<f64>,
+    /// Exhaust manifold pressure p_3 [Pa].
+    pub p_exh: Vec<f64>,
+    /// Turbocharger speed [rad/s].
+    pub omega_tc: Vec<f64>,
+    /// Surge margin of the compressor [-] (positive = away from the surge line).
+    pub surge_margin: Vec<f64>,
+}
+
+impl Transient {
+    /// NOx mass flow [kg/s]: mu_NOx [g/kg] 1e-3 m_f (thesis 5.2: the scaled NOx is the NOx mass
+    /// flow divided by the fuel flow).
+    pub fn nox_flow(&self, i: usize) -> f64 {
+        self.mu_nox[i] * 1e-3 * self.m_f[i]
+    }
+
+    /// PM mass flow [kg/s] from the FSN and the exhaust volume flow at standard conditions
+    /// (module documentation).
+    pub fn pm_flow(&self, i: usize) -> f64 {
+        pm_mass_flow(self.fsn[i], exhaust_volume_flow_std(self.m_exh[i]))
+    }
+
+    /// Trapezoidal integral of f(i) over the samples.
+    pub fn integrate(&self, f: impl Fn(usize) -> f64) -> f64 {
+        (1..self.t.len())
+            .map(|i| 0.5 * (f(i - 1) + f(i)) * (self.t[i] - self.t[i - 1]))
+            .sum()
+    }
+
+    /// The totals of Tables 7.5-7.7.
+    pub fn totals(&self) -> Totals {
+        Totals {
+            m_f: self.integrate(|i| self.m_f[i]) * 1e3,
+            m_nox: self.integrate(|i| self.nox_flow(i)) * 1e3,
+            m_pm: self.integrate(|i| self.pm_flow(i)) * 1e6,
+            e_mech: self.integrate(|i| self.torque[i] * self.omega[i]) * 1e-3,
+        }
+    }
+}
+
+/// Totals over a transient, in the units of Tables 7.5-7.7.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Totals {
+    /// Fuel [g].
+    pub m_f: f64,
+    /// NOx [g].
+    pub m_nox: f64,
+    /// PM [mg].
+    pub m_pm: f64,
+    /// Mechanical (crankshaft) energy [kJ].
+    pub e_mech: f64,
+}
+
+impl Totals {
+    /// Each total as a percentage of `reference`'s (the tables' "(96%)").
+    pub fn percent_of(&self, reference: &Totals) -> Totals {
+        let p = |a: f64, b: f64| 100.0 * a / b;
+        Totals {
+            m_f: p(self.m_f, reference.m_f),
+            m_nox: p(self.m_nox, reference.m_nox),
+            m_pm: p(self.m_pm, reference.m_pm),
+            e_mech: p(self.e_mech, reference.e_mech),
+        }
+    }
+}
+
+/// European emission standards of Table 7.4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EmissionStandard {
+    Euro2,
+    Euro3,
+    Euro4,
+    Euro5,
+    Euro6,
+}
+
+/// Vehicle classes of Table 7.4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum VehicleClass {
+    Passenger,
+    LightDuty,
+    HeavyDuty,
+}
+
+/// The weight w of (7.59): the ratio of the allowed NOx to the allowed PM emissions (Table 7.4,
+/// Benz 2010, from the European emission standards). `None` where the table has no entry
+/// (passenger cars and light-duty vehicles under Euro II).
+pub fn emission_weight(standard: EmissionStandard, vehicle: VehicleClass) -> Option<f64> {
+    use EmissionStandard::*;
+    use VehicleClass::*;
+    let row: [Option<f64>; 5] = match vehicle {
+        Passenger => [None, Some(10.0), Some(10.0), Some(36.0), Some(16.0)],
+        LightDuty => [None, Some(7.8), Some(6.5), Some(56.0), Some(25.0)],
+        HeavyDuty => [Some(22.2), Some(46.7), Some(38.5), Some(175.0), Some(100.0)],
+    };
+    let column = match standard {
+        Euro2 => 0,
+        Euro3 => 1,
+        Euro4 => 2,
+        Euro5 => 3,
+        Euro6 => 4,
+    };
+    row[column]
+}
+
+/// Emission cost (7.59): J = int (m_NOx + w m_PM) dt [g], both flows in the same mass unit so
+/// that w is the ratio of the legal limits.
+pub fn emission_cost(tr: &Transient, w: f64) -> f64 {
+    tr.integrate(|i| tr.nox_flow(i) + w * tr.pm_flow(i)) * 1e3
+}
+
+/// Fuel flow below which (7.62)'s emissions per fuel are evaluated at this floor [kg/s]
+/// (fuel cut-off; idle needs about 1e-4 kg/s).
+pub const FUEL_FLOOR: f64 = 1e-5;
+/// Brake power below which (7.62)'s power term is evaluated at this floor [W].
+pub const POWER_FLOOR: f64 = 1e3;
+
+/// Driveability cost (7.62): J = int ((m_NOx + w1 m_PM)/m_f + w2 H_l m_f/(T_e omega_e)) dt [s],
+/// lower heating value `h_l` [J/kg].
+///
+/// Reading: as printed, the second term is H_l/(T_e omega_e) [s/kg], which cannot be added to
+/// the dimensionless first term; we read it as H_l m_f/(T_e omega_e), the inverse brake
+/// efficiency (fuel power over crankshaft power), which is dimensionless, falls as the engine
+/// delivers more torque at a speed (the thesis: "maximizes the power provided by the engine")
+/// and keeps the thesis's w2 = 0.9 commensurate with w1 = 40 on emissions per fuel. Fuel flow
+/// and power are floored at [`FUEL_FLOOR`] and [`POWER_FLOOR`] (motoring, fuel cut-off).
+pub fn driveability_cost(tr: &Transient, w1: f64, w2: f64, h_l: f64) -> f64 {
+    tr.integrate(|i| {
+        let m_f = tr.m_f[i].max(FUEL_FLOOR);
+        let power = (tr.torque[i] * tr.omega[i]).max(POWER_FLOOR);
+        (tr.nox_flow(i) + w1 * tr.pm_flow(i)) / m_f + w2 * h_l * m_f / power
+    })
+}
+
+/// Optional path constraints (off unless set), enforced by a quadratic penalty
+/// rho int sum_k max(0, v_k)^2 dt of the relative violations v_k, e.g. (lambda_min - lambda) /
+/// lambda_min. A quadratic penalty leaves a violation of order (dJ/du)/rho at the optimum;
+/// the default rho = 1e4 keeps it below 0.1 % for costs of order one per second.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PathConstraints {
+    /// Minimum air/fuel ratio lambda [-] (smoke limit).
+    pub lambda_min: Option<f64>,
+    /// Maximum exhaust manifold pressure [Pa].
+    pub p_exh_max: Option<f64>,
+    /// Maximum turbocharger speed [rad/s].
+    pub omega_tc_max: Option<f64>,
+    /// Minimum compressor surge margin [-].
+    pub surge_margin_min: Option<f64>,
+    /// Penalty weight rho (per second of violation of relative size 1).
+    pub weight: f64,
+}
+
+impl Default for PathConstraints {
+    fn default() -> Self {
+        PathConstraints {
+            lambda_min: None,
+            p_exh_max: None,
+            omega_tc_max: None,
+            surge_margin_min: None,
+            weight: 1e4,
+        }
+    }
+}
+
+impl PathConstraints {
+    pub fn is_active(&self) -> bool {
+        self.lambda_min.is_some()
+            || self.p_exh_max.is_some()
+            || self.omega_tc_max.is_some()
+            || self.surge_margin_min.is_some()
+    }
+
+    /// Relative violation at sample i, summed in squares (0 where all constraints hold).
+    fn violation_squared(&self, tr: &Transient, i: usize) -> f64 {
+        let sq = |v: f64| v.max(0.0).powi(2);
+        let mut total = 0.0;
+        if let Some(l) = self.lambda_min {
+            total += sq((l - tr.lambda[i]) / l);
+        }
+        if let Some(p) = self.p_exh_max {
+            total += sq((tr.p_exh[i] - p) / p);
+        }
+        if let Some(w) = self.omega_tc_max {
+            total += sq((tr.omega_tc[i] - w) / w);
+        }
+        if let Some(m) = self.surge_margin_min {
+            // Margins are of order 0.1: relative to 0.1 rather than to a possibly zero minimum.
+            total += sq((m - tr.surge_margin[i]) / 0.1);
+        }
+        total
+    }
+
+    /// The penalty rho int sum max(0, v)^2 dt (0 when no constraint is set).
+    pub fn penalty(&self, tr: &Transient) -> f64 {
+        if !self.is_active() {
+            return 0.0;
+        }
+        self.weight * tr.integrate(|i| self.violation_squared(tr, i))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::combustion::{Emissions, soot_concentration};
+    use crate::optimize::problem::{Parametrisation, TimeGrid, TransientProblem};
+    use crate::optimize::solver::{SolverOptions, minimize};
+    use crate::progress::{CancelFlag, Ctx, Silent};
+
+    fn constant(n: usize, dt: f64) -> Transient {
+        let t: Vec<f64> = (0..n).map(|i| i as f64 * dt).collect();
+        let v = |x: f64| vec![x; n];
+        Transient {
+            t,
+            m_f: v(2e-3),
+            mu_nox: v(8.0),
+            fsn: v(2.0),
+            m_exh: v(0.05),
+            torque: v(200.0),
+            omega: v(235.6),
+            lambda: v(1.6),
+            p_exh: v(2e5),
+            omega_tc: v(1e4),
+            surge_margin: v(0.2),
+        }
+    }
+
+    #[test]
+    fn totals_of_a_constant_transient_by_hand() {
+        // 2 s at 2 g/s fuel, 8 g/kg NOx, FSN 2 in 0.05 kg/s exhaust, 200 Nm at 2250 rpm.
+        let tr = constant(201, 0.01);
+        let tot = tr.totals();
+        assert!((tot.m_f - 4.0).abs() < 1e-12);
+        assert!((tot.m_nox - 0.032).abs() < 1e-12);
+        // FSN 2: 52.3 mg/m^3 (anchor table); 0.05 kg/s / 1.2903 kg/m^3 = 0.03875 m^3/s; 2 s.
+        let rho_std = 101_325.0 * 28.9e-3 / (8.3145 * 273.15);
+        let want_pm = soot_concentration(2.0) * 0.05 / rho_std * 2.0;
+        assert!(
+            (tot.m_pm - want_pm).abs() < 1e-9 && (want_pm - 4.05).abs() < 0.01,
+            "{}",
+            tot.m_pm
+        );
+        assert!((tot.e_mech - 200.0 * 235.6 * 2.0 / 1e3).abs() < 1e-9);
+        let pct = tot.percent_of(&tot);
+        assert_eq!(pct.m_f, 100.0);
+        // NOx flow agrees with the combustion module's definition.
+        let e = Emissions {
+            ei_nox: 8.0,
+            fsn: 2.0,
+        };
+        assert_eq!(tr.nox_flow(3), e.nox_mass_flow(2e-3));
+    }
+
+    #[test]
+    fn trapezoid_is_exact_for_a_ramp() {
+        let mut tr = constant(11, 0.1);
+        tr.m_f = (0..11).map(|i| i as f64 * 1e-3).collect();
+        assert!((tr.totals().m_f - 0.5 * 1.0 * 10.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn costs_by_hand() {
+        let tr = constant(101, 0.01);
+        let tot = tr.totals();
+        // (7.59) in g: m_NOx + w m_PM.
+        assert!((emission_cost(&tr, 10.0) - (tot.m_nox + 10.0 * tot.m_pm * 1e-3)).abs() < 1e-12);
+        // (7.62): 1 s x ((NOx + 40 PM)/fuel + 0.9 H_l m_f / P).
+        let (nox, pm) = (tr.nox_flow(0), tr.pm_flow(0));
+        let want = (nox + 40.0 * pm) / 2e-3 + 0.9 * 42.8e6 * 2e-3 / (200.0 * 235.6);
+        assert!((driveability_cost(&tr, 40.0, 0.9, 42.8e6) - want).abs() < 1e-12);
+        // More torque for the same fuel lowers the driveability cost.
+        let mut strong = tr.clone();
+        strong.torque = vec![240.0; 101];
+        assert!(
+            driveability_cost(&strong, 40.0, 0.9, 42.8e6)
+                < driveability_cost(&tr, 40.0, 0.9, 42.8e6)
+        );
+    }
+
+    #[test]
+    fn table_7_4_weights() {
+        use EmissionStandard::*;
+        use VehicleClass::*;
+        assert_eq!(emission_weight(Euro4, Passenger), Some(10.0));
+        assert_eq!(emission_weight(Euro5, HeavyDuty), Some(175.0));
+        assert_eq!(emission_weight(Euro3, LightDuty), Some(7.8));
+        assert_eq!(emission_weight(Euro2, Passenger), None);
+    }
+
+    #[test]
+    fn penalty_is_zero_when_satisfied_and_off_by_default() {
+        let tr = constant(11, 0.1);
+        assert_eq!(PathConstraints::default().penalty(&tr), 0.0);
+        let c = PathConstraints {
+            lambda_min: Some(1.2),
+            p_exh_max: Some(3e5),
+            omega_tc_max: Some(2e4),
+            surge_margin_min: Some(0.1),
+            ..Default::default()
+        };
+        assert_eq!(c.penalty(&tr), 0.0);
+        let c = PathConstraints {
+            lambda_min: Some(2.0),
+            ..Default::default()
+        };
+        // (2 - 1.6)/2 = 0.2 for 1 s: rho 0.04.
+        assert!((c.penalty(&tr) - 1e4 * 0.04).abs() < 1e-6);
+    }
+
+    /// A toy transient: the input u (EGR-like, in [0, 1.5]) on a 0.1 s grid over [0, 1] s wants
+    /// to be 1.5 (cost int (u - 1.5)^2 dt), while lambda = 2 - u must stay >= 1.2: the
+    /// constrained optimum is u = 0.8, lambda = 1.2 on the whole window.
+    struct SmokeLimited {
+        par: Parametrisation,
+        constraints: PathConstraints,
+    }
+    impl TransientProblem for SmokeLimited {
+        fn n(&self) -> usize {
+            self.par.n()
+        }
+        fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+            self.par.bounds(&[(0.0, 1.5)])
+        }
+        fn cost(&self, q: &[f64]) -> f64 {
+            let mut tr = constant(201, 0.005);
+            let u: Vec<f64> = tr.t.iter().map(|&t| self.par.input(q, 0, t, 0.0)).collect();
+            tr.lambda = u.iter().map(|u| 2.0 - u).collect();
+            tr.integrate(|i| (u[i] - 1.5).powi(2)) + self.constraints.penalty(&tr)
+        }
+    }
+
+    #[test]
+    fn an_active_lambda_constraint_is_respected_at_the_optimum() {
+        let par = Parametrisation::new(TimeGrid::with_step([0.0, 1.0], 0.1), 1);
+        let ctx = Ctx::new(&Silent, CancelFlag::new());
+        let free = SmokeLimited {
+            par,
+            constraints: PathConstraints::default(),
+        };
+        let r = minimize(&free, &[0.0; 10], &SolverOptions::default(), &ctx).unwrap();
+        assert!(
+            r.x.iter().all(|u| (u - 1.5).abs() < 1e-6),
+            "unconstrained optimum {:?}",
+            r.x
+        );
+        let limited = SmokeLimited {
+            par,
+            constraints: PathConstraints {
+                lambda_min: Some(1.2),
+                ..Default::default()
+            },
+        };
+        let r = minimize(&limited, &[0.0; 10], &SolverOptions::default(), &ctx).unwrap();
+        for u in &r.x {
+            let lambda = 2.0 - u;
+            assert!(lambda >= 1.2 * (1.0 - 1e-3), "lambda {lambda}");
+            assert!(
+                lambda < 1.2 * (1.0 + 1e-6),
+                "the constraint should be active: lambda {lambda}"
+            );
+        }
+    }
+}
