@@ -8,6 +8,7 @@
 //! transient with the MVEM and feeding the sampled series to [`cost`].
 
 pub mod cost;
+pub mod params;
 pub mod problem;
 pub mod solver;
 pub mod testproblems;
