@@ -2,13 +2,15 @@
 //!
 //! The thesis solves (7.58) by SQP (MATLAB `fmincon`) with finite-difference gradients
 //! (7.3.3). With bounds as the only constraints, an SQP step is the box-constrained quadratic
-//! subproblem min g'd + d'Bd/2, lb <= q + d <= ub. This solver treats it by an active set
-//! (Bertsekas' projected quasi-Newton method): variables at a bound whose gradient pushes
-//! outward are fixed, the free ones take the reduced quasi-Newton step B_FF d_F = -g_F (Cholesky
-//! of the damped-BFGS Hessian, Powell damping as in SQP), and a backtracking Armijo line search
-//! along the projection arc P(q + alpha d) adds the new bounds the step reaches. Variables are
-//! scaled internally to their range (ub - lb where finite), so a rail pressure in Pa and a
-//! valve position in [0, 1] are equally conditioned.
+//! subproblem min g'd + d'Bd/2, lb <= q + d <= ub. This solver treats it as L-BFGS-B does, with
+//! a dense Hessian approximation (n <= a few hundred): the generalised Cauchy point along the
+//! projected gradient path picks the variables that go to a bound, the free ones minimise the
+//! model exactly (Cholesky of B_FF), and the result is projected into the box. B is a damped
+//! BFGS approximation (Powell damping keeps it positive definite, as in SQP). A backtracking
+//! Armijo line search (with a few doubling trials when the full step is accepted: each costs one
+//! evaluation, a gradient costs n) guarantees descent. Variables are scaled internally to their
+//! range (ub - lb where finite), so a rail pressure in Pa and a valve position in [0, 1] are
+//! equally conditioned.
 //!
 //! Gradients are forward (default) or central differences; the n (or 2n) perturbed evaluations
 //! are independent and run on the rayon pool (the thesis's 8-computer cluster). Results do not
@@ -268,41 +270,116 @@ fn projected_gradient_norm(z: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> f64 
         .fold(0.0, f64::max)
 }
 
-/// The binding set: variables within `eps` of a bound with the gradient pointing outward. They
-/// take a diagonally scaled steepest-descent step that the projection keeps on the bound; the
-/// others take the reduced quasi-Newton step.
-fn binding(z: &[f64], g: &[f64], lo: &[f64], hi: &[f64], eps: f64) -> Vec<bool> {
-    (0..z.len())
-        .map(|i| (z[i] <= lo[i] + eps && g[i] > 0.0) || (z[i] >= hi[i] - eps && g[i] < 0.0))
-        .collect()
+/// Generalised Cauchy point (Byrd, Lu, Nocedal, Zhu 1995, the L-BFGS-B step): the first local
+/// minimiser of the quadratic model m(x) = g'(x - z) + (x - z)'B(x - z)/2 along the projected
+/// steepest-descent path P(z - t g), found segment by segment between the breakpoints where
+/// variables reach their bounds. Returns the Cauchy point and which variables sit on a bound.
+fn cauchy_point(
+    b: &DMatrix<f64>,
+    z: &[f64],
+    g: &[f64],
+    lo: &[f64],
+    hi: &[f64],
+) -> (Vec<f64>, Vec<bool>) {
+    let n = z.len();
+    let breakpoint = |i: usize| {
+        if g[i] < 0.0 {
+            (z[i] - hi[i]) / g[i]
+        } else if g[i] > 0.0 {
+            (z[i] - lo[i]) / g[i]
+        } else {
+            f64::INFINITY
+        }
+    };
+    let t_break: Vec<f64> = (0..n).map(breakpoint).collect();
+    let mut order: Vec<usize> = (0..n)
+        .filter(|&i| t_break[i] > 0.0 && t_break[i].is_finite())
+        .collect();
+    order.sort_by(|&a, &c| t_break[a].total_cmp(&t_break[c]).then(a.cmp(&c)));
+    let mut at_bound: Vec<bool> = (0..n).map(|i| t_break[i] <= 0.0).collect();
+    let mut d = DVector::from_iterator(n, (0..n).map(|i| if at_bound[i] { 0.0 } else { -g[i] }));
+    let mut p = DVector::<f64>::zeros(n);
+    let gv = DVector::from_column_slice(g);
+    let mut t_prev = 0.0;
+    let mut next = 0;
+    loop {
+        let t_next = order.get(next).map_or(f64::INFINITY, |&i| t_break[i]);
+        let bd = b * &d;
+        let f1 = gv.dot(&d) + p.dot(&bd);
+        let f2 = d.dot(&bd);
+        if f1 >= 0.0 || d.iter().all(|v| *v == 0.0) {
+            break;
+        }
+        let dt = if f2 > 0.0 { -f1 / f2 } else { f64::INFINITY };
+        if dt < t_next - t_prev {
+            p += &d * dt;
+            break;
+        }
+        if !t_next.is_finite() {
+            // Unbounded descent of a non-convex model along the path: stop at a unit-length
+            // step in the largest component (the line search shortens it if needed).
+            let dmax = d.amax().max(1e-300);
+            p += &d * (1.0 / dmax);
+            break;
+        }
+        p += &d * (t_next - t_prev);
+        t_prev = t_next;
+        // Every variable whose breakpoint is t_next now sits on its bound.
+        while next < order.len() && t_break[order[next]] <= t_next {
+            let i = order[next];
+            at_bound[i] = true;
+            d[i] = 0.0;
+            next += 1;
+        }
+    }
+    let mut xc: Vec<f64> = (0..n).map(|i| z[i] + p[i]).collect();
+    for i in 0..n {
+        if at_bound[i] {
+            xc[i] = if g[i] > 0.0 { lo[i] } else { hi[i] };
+        }
+        xc[i] = xc[i].clamp(lo[i], hi[i]);
+    }
+    (xc, at_bound)
 }
 
-/// Projected quasi-Newton direction: B_FF d_F = -g_F on the free set, d_A = -g_A / B_AA on the
-/// epsilon-active set. `None` if B_FF is not positive definite (numerically) or the free part
-/// is not a descent direction.
-fn quasi_newton_direction(b: &DMatrix<f64>, g: &[f64], fixed: &[bool]) -> Option<Vec<f64>> {
-    let free: Vec<usize> = (0..g.len()).filter(|&i| !fixed[i]).collect();
-    let mut d: Vec<f64> = (0..g.len())
-        .map(|i| {
-            if fixed[i] {
-                -g[i] / b[(i, i)].max(1e-300)
-            } else {
-                0.0
-            }
-        })
-        .collect();
+/// The quasi-Newton step of the box-constrained QP subproblem min g'd + d'Bd/2, lb <= z + d <=
+/// ub (the SQP subproblem with bounds only): the Cauchy point fixes the variables it puts on a
+/// bound; the free ones minimise the model exactly (B_FF d_F = -g_F - B_FA d_A, Cholesky), and the
+/// result is projected into the box. Falls back to the Cauchy step when that is not a descent
+/// direction. Returns the step d (z + d is feasible).
+fn quasi_newton_step(b: &DMatrix<f64>, z: &[f64], g: &[f64], lo: &[f64], hi: &[f64]) -> Vec<f64> {
+    let n = z.len();
+    let (xc, fixed) = cauchy_point(b, z, g, lo, hi);
+    let cauchy: Vec<f64> = (0..n).map(|i| xc[i] - z[i]).collect();
+    let free: Vec<usize> = (0..n).filter(|&i| !fixed[i]).collect();
     if free.is_empty() {
-        return Some(d);
+        return cauchy;
     }
     let bff = DMatrix::from_fn(free.len(), free.len(), |r, c| b[(free[r], free[c])]);
-    let gf = DVector::from_iterator(free.len(), free.iter().map(|&i| -g[i]));
-    let df = bff.cholesky()?.solve(&gf);
-    let mut slope = 0.0;
+    let rhs = DVector::from_iterator(
+        free.len(),
+        free.iter().map(|&i| {
+            -g[i]
+                - (0..n)
+                    .filter(|&j| fixed[j])
+                    .map(|j| b[(i, j)] * cauchy[j])
+                    .sum::<f64>()
+        }),
+    );
+    let Some(chol) = bff.cholesky() else {
+        return cauchy;
+    };
+    let df = chol.solve(&rhs);
+    let mut d = cauchy.clone();
     for (k, &i) in free.iter().enumerate() {
-        d[i] = df[k];
-        slope += df[k] * g[i];
+        d[i] = (z[i] + df[k]).clamp(lo[i], hi[i]) - z[i];
     }
-    (slope <= 0.0 && d.iter().all(|v| v.is_finite())).then_some(d)
+    let slope: f64 = d.iter().zip(g).map(|(d, g)| d * g).sum();
+    if slope < 0.0 && d.iter().all(|v| v.is_finite()) {
+        d
+    } else {
+        cauchy
+    }
 }
 
 /// Damped BFGS update of the Hessian approximation (Powell damping keeps B positive definite
@@ -336,20 +413,28 @@ struct Step {
     alpha: f64,
 }
 
-/// Backtracking Armijo search along the projection arc P(z + alpha d), from `alpha0`:
-/// accept when f(z_a) <= f + 1e-4 g'(z_a - z) and f(z_a) < f. Halving, at most 40 trials.
+/// Armijo search along the projection arc P(z + alpha d), from `alpha0`: accept when
+/// f(z_a) <= f + 1e-4 g'(z_a - z) and f(z_a) < f, halving alpha (at most 40 trials). With
+/// `extrapolate`, a first trial that is accepted is followed by doubled steps (at most 4) as
+/// long as they keep lowering the cost: one evaluation each, against n for a gradient, so
+/// an underestimated step is cheaper to stretch here than to repeat in another iteration.
+/// Where a line search starts: the point, its cost and gradient.
+struct Base<'a> {
+    z: &'a [f64],
+    f: f64,
+    g: &'a [f64],
+}
+
 fn line_search(
     s: &mut Scaled,
-    z: &[f64],
-    f: f64,
-    g: &[f64],
+    base: Base,
     d: &[f64],
     alpha0: f64,
+    extrapolate: bool,
     ctx: &Ctx,
 ) -> Result<Option<Step>, Cancelled> {
-    let mut alpha = alpha0;
-    for _ in 0..40 {
-        ctx.check()?;
+    let Base { z, f, g } = base;
+    let trial = |s: &mut Scaled, alpha: f64| -> (Vec<f64>, f64, f64) {
         let mut za: Vec<f64> = z.iter().zip(d).map(|(z, d)| z + alpha * d).collect();
         s.project(&mut za);
         let decrease: f64 = g
@@ -358,15 +443,41 @@ fn line_search(
             .map(|(g, (a, b))| g * (a - b))
             .sum();
         if za.iter().zip(z).all(|(a, b)| a == b) {
-            return Ok(None);
+            return (za, f, decrease);
         }
         let fa = s.cost(&za);
-        if fa < f && fa <= f + 1e-4 * decrease {
-            return Ok(Some(Step {
+        (za, fa, decrease)
+    };
+    let accepted = |fa: f64, decrease: f64| fa < f && fa <= f + 1e-4 * decrease;
+    let mut alpha = alpha0;
+    for k in 0..40 {
+        ctx.check()?;
+        let (za, fa, decrease) = trial(s, alpha);
+        if za.iter().zip(z).all(|(a, b)| a == b) {
+            return Ok(None);
+        }
+        if accepted(fa, decrease) {
+            let mut best = Step {
                 z: za,
                 f: fa,
                 alpha,
-            }));
+            };
+            if extrapolate && k == 0 {
+                for _ in 0..4 {
+                    ctx.check()?;
+                    let a = 2.0 * best.alpha;
+                    let (zb, fb, decrease) = trial(s, a);
+                    if zb == best.z || !(accepted(fb, decrease) && fb < best.f) {
+                        break;
+                    }
+                    best = Step {
+                        z: zb,
+                        f: fb,
+                        alpha: a,
+                    };
+                }
+            }
+            return Ok(Some(best));
         }
         alpha *= 0.5;
     }
@@ -435,20 +546,17 @@ fn run(
             termination = Termination::ProjectedGradient;
             break;
         }
-        let fixed = binding(&z, &g, &s.lo, &s.hi, 1e-12);
         // The projected-gradient arc P(z - alpha g).
         let steepest: Vec<f64> = g.iter().map(|g| -g).collect();
         let gmax = steepest.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
         let (mut d, mut alpha0) = match method {
-            Method::QuasiNewton => match quasi_newton_direction(&b, &g, &fixed) {
-                Some(d) if !fresh_b => (d, 1.0),
-                // First step (or after a reset): a unit step in the largest component.
-                Some(d) => {
-                    let dmax = d.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-                    (d, (1.0 / dmax.max(1e-300)).min(1.0))
+            Method::QuasiNewton => {
+                if fresh_b {
+                    // B0 = |g|_inf I: the first step moves the largest component by one range.
+                    b = DMatrix::identity(n, n) * gmax.max(1e-300);
                 }
-                None => (steepest.clone(), 1.0 / gmax.max(1e-300)),
-            },
+                (quasi_newton_step(&b, &z, &g, &s.lo, &s.hi), 1.0)
+            }
             Method::ProjectedGradient => {
                 let a = if iteration == 1 {
                     0.1 / gmax.max(1e-300)
@@ -458,14 +566,22 @@ fn run(
                 (steepest.clone(), a)
             }
         };
-        let mut step = line_search(&mut s, &z, f, &g, &d, alpha0, ctx)?;
+        let extrapolate = method == Method::QuasiNewton;
+        let mut step = line_search(
+            &mut s,
+            Base { z: &z, f, g: &g },
+            &d,
+            alpha0,
+            extrapolate,
+            ctx,
+        )?;
         if step.is_none() && method == Method::QuasiNewton {
             // Reset the Hessian approximation and retry along steepest descent.
             b = DMatrix::identity(n, n);
             fresh_b = true;
             d = steepest;
             alpha0 = 0.1 / gmax.max(1e-300);
-            step = line_search(&mut s, &z, f, &g, &d, alpha0, ctx)?;
+            step = line_search(&mut s, Base { z: &z, f, g: &g }, &d, alpha0, false, ctx)?;
         }
         let Some(step) = step else {
             termination = Termination::LineSearchFailed;

@@ -88,7 +88,14 @@ fn bounded_rosenbrock_stops_on_the_bound() {
     assert_eq!(r.x[0], 0.5);
     assert!((r.x[1] - 0.25).abs() < 1e-5, "{:?}", r.x);
     assert!((r.cost - 0.25).abs() < 1e-9);
-    assert_eq!(r.termination, Termination::ProjectedGradient);
+    assert!(
+        matches!(
+            r.termination,
+            Termination::ProjectedGradient | Termination::SmallProgress
+        ),
+        "{:?}",
+        r.termination
+    );
 }
 
 #[test]

@@ -145,3 +145,67 @@ impl TransientProblem for Separable {
             .sum()
     }
 }
+
+/// A toy load step standing in for the engine model in the benchmark: four inputs (VTG, EGR,
+/// rail pressure [bar], SOI [deg CA aTDC]) piecewise constant on a window, a 4 s forward-Euler
+/// simulation of first-order boost, EGR-rate and rail dynamics at a fixed step `dt` [s], and the
+/// cost int (NOx + w PM) dt of smooth NOx/smoke correlations shaped like the ground truth's.
+/// Not an engine model: only its cost per evaluation (about 2-5 ms at dt = 50 us) and its
+/// structure (turbo lag, PM/NOx trade-off, bounds) resemble the real problem.
+pub struct ToyLoadStep {
+    pub par: super::problem::Parametrisation,
+    pub dt: f64,
+}
+
+impl ToyLoadStep {
+    pub const HORIZON: f64 = 4.0;
+    /// Bounds per channel: u_vtg, u_egr in [0, 1], p_f in [200, 1600] bar, u_soi in [-10, 10].
+    pub const BOUNDS: [(f64, f64); 4] = [(0.0, 1.0), (0.0, 1.0), (200.0, 1600.0), (-10.0, 10.0)];
+
+    /// The reference (baseline ECU) inputs: a step at 0.5 s.
+    pub fn reference(channel: usize, t: f64) -> f64 {
+        let after = t >= 0.5;
+        match (channel, after) {
+            (0, false) => 0.6,
+            (0, true) => 0.35,
+            (1, false) => 0.5,
+            (1, true) => 0.25,
+            (2, false) => 800.0,
+            (2, true) => 1100.0,
+            (_, false) => -2.0,
+            (_, true) => -4.0,
+        }
+    }
+}
+
+impl TransientProblem for ToyLoadStep {
+    fn n(&self) -> usize {
+        self.par.n()
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        self.par.bounds(&Self::BOUNDS)
+    }
+    fn cost(&self, q: &[f64]) -> f64 {
+        let steps = (Self::HORIZON / self.dt).round() as usize;
+        let (mut p2, mut x, mut pf) = (1.2, 0.2, 800.0);
+        let mut cost = 0.0;
+        for i in 0..steps {
+            let t = i as f64 * self.dt;
+            let u = |c: usize| self.par.input(q, c, t, Self::reference(c, t));
+            let (vtg, egr, pf_des, soi) = (u(0), u(1), u(2), u(3));
+            let m_f = if t < 0.5 { 1.0e-3 } else { 3.0e-3 };
+            let p2_target = 1.0 + 0.45 * (m_f / 1e-3) * (1.25 - vtg) * (1.0 - 0.25 * egr);
+            p2 += self.dt * (p2_target - p2) / 0.6;
+            x += self.dt * (0.4 * egr * (1.2 - 0.25 * (p2 - 1.0)) - x) / 0.1;
+            pf += self.dt * (pf_des - pf) / 0.05;
+            let air = 0.04 * p2 * (1.0 - x);
+            let lambda = air / (14.5 * m_f);
+            let ei_nox = 12.0 * (-3.0 * x).exp() * (-0.06 * soi).exp() * (pf / 1200.0).powf(0.3);
+            let fsn =
+                1.5 * (-2.5 * (lambda - 1.5)).exp() * (1200.0 / pf).powf(1.2) * (1.0 + 0.02 * soi);
+            let pm = 4.95 / 0.405 * fsn * (0.38 * fsn.min(8.0)).exp() * 1e-6 * (air + m_f) / 1.29;
+            cost += (ei_nox * 1e-3 * m_f + 10.0 * pm) * 1e3 * self.dt;
+        }
+        cost
+    }
+}
