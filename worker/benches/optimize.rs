@@ -99,12 +99,12 @@ fn compare(name: &str, p: &dyn TransientProblem, x0: &[f64], baseline_iterations
 
 fn main() {
     let threads = rayon::current_num_threads();
-    let heavy = toy(50e-6);
+    let heavy = toy(70e-6);
     let x = start(&heavy);
     let t = Instant::now();
     let c = heavy.cost(&x);
     println!(
-        "toy load step, 80 parameters, dt 50 us: one evaluation {:.2} ms (cost {c:.4} g)",
+        "toy load step, 80 parameters, dt 70 us: one evaluation {:.2} ms (cost {c:.4} g)",
         t.elapsed().as_secs_f64() * 1e3
     );
     let one = gradient_rate(&heavy, 1, 3);

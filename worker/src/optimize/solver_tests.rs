@@ -403,3 +403,78 @@ fn forward_and_central_gradients_match_the_analytic_one() {
     }
     assert!(max_abs_diff(&cen, &exact) < 1e3 * h * scale);
 }
+
+#[test]
+fn forward_gradient_agrees_with_central_reference_on_a_toy_load_step() {
+    use super::problem::{Parametrisation, TimeGrid};
+    use super::testproblems::ToyLoadStep;
+    let p = ToyLoadStep {
+        par: Parametrisation::new(TimeGrid::with_step([0.3, 2.3], 0.1), 4),
+        dt: 2e-3,
+    };
+    let x = p.par.sample(&ToyLoadStep::reference);
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let fwd = gradient(&p, &x, &SolverOptions::default(), &ctx).unwrap();
+    let central = SolverOptions {
+        differences: Differences::Central,
+        fd_step: Some(1e-4),
+        ..Default::default()
+    };
+    let reference = gradient(&p, &x, &central, &ctx).unwrap();
+    // Compare in scaled units (gradient times variable range), as the solver sees them.
+    let ranges: Vec<f64> = ToyLoadStep::BOUNDS
+        .iter()
+        .flat_map(|(l, u)| [u - l; 20])
+        .collect();
+    let scaled = |g: &[f64]| {
+        g.iter()
+            .zip(&ranges)
+            .map(|(g, r)| g * r)
+            .collect::<Vec<f64>>()
+    };
+    let (a, b) = (scaled(&fwd), scaled(&reference));
+    let norm = b.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+    assert!(norm > 1e-3, "the reference trajectory is not stationary");
+    assert!(
+        max_abs_diff(&a, &b) < 1e-4 * norm,
+        "{} vs {norm}",
+        max_abs_diff(&a, &b)
+    );
+}
+
+#[test]
+fn coarse_to_fine_on_a_four_input_toy_load_step() {
+    use super::problem::{TimeGrid, default_refinement, refine};
+    use super::testproblems::ToyLoadStep;
+    let grids = default_refinement(TimeGrid::with_step([0.3, 2.3], 0.1));
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let make = |par: &super::problem::Parametrisation| ToyLoadStep {
+        par: *par,
+        dt: 2e-3,
+    };
+    let r = refine(
+        &grids,
+        4,
+        &ToyLoadStep::reference,
+        make,
+        &SolverOptions::default(),
+        &ctx,
+    )
+    .unwrap();
+    assert_eq!(r.q.len(), 80);
+    let costs: Vec<f64> = r.stages.iter().map(|s| s.result.cost).collect();
+    assert!(costs.windows(2).all(|w| w[1] <= w[0]), "{costs:?}");
+    // Each finer grid starts where the coarser one ended (nested grids: same trajectory).
+    for w in r.stages.windows(2) {
+        assert!((w[1].result.start_cost - w[0].result.cost).abs() <= 1e-12 * w[0].result.cost);
+    }
+    // The optimum beats the reference by a wide margin and lies inside the bounds.
+    let start = r.stages[0].result.start_cost;
+    assert!(r.cost < 0.7 * start, "{} vs {start}", r.cost);
+    let (lb, ub) = make(&r.parametrisation).bounds();
+    assert!(
+        r.q.iter()
+            .zip(lb.iter().zip(&ub))
+            .all(|(q, (l, u))| q >= l && q <= u)
+    );
+}
