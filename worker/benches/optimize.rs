@@ -117,6 +117,17 @@ fn main() {
         "  => one forward-difference gradient of 80 parameters takes {:.2} s on {threads} threads",
         81.0 / all
     );
+    // The same problem at a coarse step converges in about as many evaluations; at this
+    // evaluation cost that is the wall time of case 1 with all four inputs at 100 ms.
+    let light = toy(2e-3);
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let r = minimize(&light, &start(&light), &SolverOptions::default(), &ctx).unwrap();
+    println!(
+        "  => converging (80 parameters, {} evaluations) at {:.1} ms each: about {:.0} s on {threads} threads",
+        r.evaluations,
+        1e3 / one,
+        r.evaluations as f64 / all
+    );
 
     compare(
         "separable, 80 variables",
@@ -124,7 +135,6 @@ fn main() {
         &[0.0; 80],
         3000,
     );
-    let light = toy(2e-3);
     compare(
         "toy load step, 80 parameters, dt 2 ms",
         &light,
