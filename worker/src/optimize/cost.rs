@@ -100,6 +100,28 @@ impl Totals {
     }
 }
 
+/// One row of a Table 7.5-7.7 style comparison: which inputs were optimised, their totals and
+/// the totals as percentages of the reference row.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TotalsRow {
+    /// "reference", or the optimised inputs joined by ", " (e.g. "u_vtg, u_egr").
+    pub label: String,
+    pub totals: Totals,
+    pub percent: Totals,
+}
+
+/// The comparison table: the reference first (100 %), then each optimised combination.
+pub fn totals_table(reference: Totals, optimised: &[(String, Totals)]) -> Vec<TotalsRow> {
+    std::iter::once(("reference".to_string(), reference))
+        .chain(optimised.iter().cloned())
+        .map(|(label, totals)| TotalsRow {
+            label,
+            totals,
+            percent: totals.percent_of(&reference),
+        })
+        .collect()
+}
+
 /// European emission standards of Table 7.4.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -288,6 +310,28 @@ mod tests {
             fsn: 2.0,
         };
         assert_eq!(tr.nox_flow(3), e.nox_mass_flow(2e-3));
+    }
+
+    #[test]
+    fn totals_table_reproduces_the_percentages_of_table_7_5() {
+        let t = |m_f, m_nox, m_pm| Totals {
+            m_f,
+            m_nox,
+            m_pm,
+            e_mech: 1.0,
+        };
+        let rows = totals_table(
+            t(8.13, 0.063, 7.63),
+            &[("u_vtg, u_egr".into(), t(7.79, 0.076, 2.96))],
+        );
+        assert_eq!(rows[0].label, "reference");
+        assert_eq!(rows[0].percent.m_pm, 100.0);
+        let p = rows[1].percent;
+        // Table 7.5: 7.79 (96 %), 0.076 (121 %), 2.960 (39 %).
+        assert_eq!(
+            (p.m_f.round(), p.m_nox.round(), p.m_pm.round()),
+            (96.0, 121.0, 39.0)
+        );
     }
 
     #[test]

@@ -4,8 +4,17 @@
 //! emission and driveability costs (7.59), (7.62) with totals and optional path-constraint
 //! penalties ([`cost`]), and the job parameters with the built-in test cases ([`params`]).
 //!
-//! The engine model is not used here: the job implements [`TransientProblem`] by simulating the
-//! transient with the MVEM and feeding the sampled series to [`cost`].
+//! The engine model is not used here. Hooking it up is a thin adapter:
+//! 1. [`params::OptimizeParams::resolve`] gives the transient, the inputs with their bounds, the
+//!    window, the coarse-to-fine grids, the cost and the path constraints.
+//! 2. For each grid, a struct holding the engine, the reference (baseline ECU) trajectories and a
+//!    [`Parametrisation`] implements [`TransientProblem`]: `cost(q)` simulates the whole horizon
+//!    with input c at time t = `par.input(q, c, t, reference_c(t))` (fixed-step integrator, so
+//!    finite differences are not spoilt by step-size noise), fills a [`cost::Transient`] and
+//!    returns [`cost::emission_cost`] or [`cost::driveability_cost`] plus
+//!    [`cost::PathConstraints::penalty`].
+//! 3. [`refine`] runs the grids from the reference; [`cost::Transient::totals`] and
+//!    [`cost::totals_table`] give the Table 7.5-7.7 rows.
 
 pub mod cost;
 pub mod params;

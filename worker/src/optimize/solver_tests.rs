@@ -478,3 +478,18 @@ fn coarse_to_fine_on_a_four_input_toy_load_step() {
             .all(|(q, (l, u))| q >= l && q <= u)
     );
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(32))]
+    #[test]
+    fn random_starts_never_end_worse_or_outside(
+        x0 in proptest::collection::vec(-3.0f64..3.0, 4),
+        max_iterations in 1usize..40,
+    ) {
+        let p = Rosenbrock { lb: vec![-1.5, -0.5, -1.0, 0.2], ub: vec![0.8, 1.5, 2.0, 0.9] };
+        let r = solve(&Fenced(&p), &x0, &SolverOptions { max_iterations, ..Default::default() });
+        let projected: Vec<f64> = x0.iter().enumerate().map(|(i, v)| v.clamp(p.lb[i], p.ub[i])).collect();
+        proptest::prop_assert!(r.cost <= p.cost(&projected));
+        proptest::prop_assert!(r.x.iter().enumerate().all(|(i, v)| *v >= p.lb[i] && *v <= p.ub[i]));
+    }
+}
