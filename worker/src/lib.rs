@@ -14,6 +14,7 @@ pub mod ivs;
 pub mod job;
 pub mod meta;
 pub mod mvem;
+pub mod optimize;
 pub mod pool;
 pub mod progress;
 pub mod qss;

@@ -1,0 +1,33 @@
+//! Optimal actuator trajectories by direct single shooting (issue 6, thesis 7.3-7.4): the
+//! bound-constrained NLP (7.58) and its solver ([`solver`]), the problem trait with the
+//! piecewise-constant input parametrisation and coarse-to-fine refinement ([`problem`]), the
+//! emission and driveability costs (7.59), (7.62) with totals and optional path-constraint
+//! penalties ([`cost`]), and the job parameters with the built-in test cases ([`params`]).
+//!
+//! The engine model is not used here. Hooking it up is a thin adapter:
+//! 1. [`params::OptimizeParams::resolve`] gives the transient, the inputs with their bounds, the
+//!    window, the coarse-to-fine grids, the cost and the path constraints.
+//! 2. For each grid, a struct holding the engine, the reference (baseline ECU) trajectories and a
+//!    [`Parametrisation`] implements [`TransientProblem`]: `cost(q)` simulates the whole horizon
+//!    with input c at time t = `par.input(q, c, t, reference_c(t))` (fixed-step integrator, so
+//!    finite differences are not spoilt by step-size noise), fills a [`cost::Transient`] and
+//!    returns [`cost::emission_cost`] or [`cost::driveability_cost`] plus
+//!    [`cost::PathConstraints::penalty`].
+//! 3. [`refine`] runs the grids from the reference; [`cost::Transient::totals`] and
+//!    [`cost::totals_table`] give the Table 7.5-7.7 rows.
+
+pub mod cost;
+pub mod params;
+pub mod problem;
+pub mod solver;
+pub mod testproblems;
+
+#[cfg(test)]
+mod solver_tests;
+
+pub use problem::{
+    Parametrisation, Refinement, TimeGrid, TransientProblem, default_refinement, refine,
+};
+pub use solver::{
+    Differences, SolverOptions, SolverResult, Termination, minimize, minimize_projected_gradient,
+};
