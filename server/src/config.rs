@@ -23,6 +23,14 @@ pub enum Command {
     Serve(ServeConfig),
     /// Run jobs only (no API), on the same database file as a `calib serve`.
     Worker(WorkerConfig),
+    /// Client: upload a CSV dataset to a running service; prints the stored dataset.
+    Upload(crate::client::UploadArgs),
+    /// Client: submit a job; prints the queued job (its `id` is what `watch` and `result` take).
+    Submit(crate::client::SubmitArgs),
+    /// Client: follow a job's progress until it ends; fails unless it succeeded.
+    Watch(crate::client::WatchArgs),
+    /// Client: print a job's result JSON, or with `--csv` a dataset it produced.
+    Result(crate::client::ResultArgs),
 }
 
 #[derive(Debug, Clone, Args)]

@@ -2,6 +2,7 @@
 //! durable queue, with compute delegated to `calib-worker` on a rayon pool.
 
 pub mod auth;
+pub mod client;
 pub mod config;
 pub mod events;
 pub mod grpc;

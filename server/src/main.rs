@@ -32,6 +32,10 @@ fn main() -> ExitCode {
                 running.done.await?
             }
             Command::Worker(cfg) => calib_server::work(cfg, shutdown).await,
+            Command::Upload(a) => calib_server::client::upload(a).await,
+            Command::Submit(a) => calib_server::client::submit(a).await,
+            Command::Watch(a) => calib_server::client::watch(a).await,
+            Command::Result(a) => calib_server::client::result(a).await,
         }
     });
     match result {

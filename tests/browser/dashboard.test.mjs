@@ -1,0 +1,258 @@
+// End-to-end tests of the dashboard in Debian's headless Chromium against the real `calib`
+// binary (built with --features test-jobs; its path in CALIB_BIN). Run: `npm ci && npm test`.
+
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import { spawn } from 'node:child_process';
+import { mkdtempSync, rmSync, mkdirSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join, dirname, resolve } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+const here = dirname(fileURLToPath(import.meta.url));
+const BIN = process.env.CALIB_BIN;
+const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
+const WEB = resolve(here, '../../web');
+const ARTIFACTS = join(here, 'artifacts');
+const T = { timeout: 60_000 };
+
+/** A `calib serve` on a free port with a fresh database; resolves once it listens. */
+function serve(extra = [], addr = '127.0.0.1:0') {
+  const dir = mkdtempSync(join(tmpdir(), 'calib-browser-'));
+  const child = spawn(BIN, ['serve', '--addr', addr, '--db', join(dir, 'calib.db'), '--no-demo', '--web-dir', WEB, ...extra],
+    { stdio: ['ignore', 'ignore', 'pipe'], env: { ...process.env, RUST_LOG: 'info' } });
+  let log = '';
+  return new Promise((ok, fail) => {
+    const timer = setTimeout(() => fail(new Error('calib did not start:\n' + log)), 30_000);
+    child.stderr.on('data', (b) => {
+      log += b;
+      const m = log.match(/addr=(\S+)/);
+      if (m && timer) {
+        clearTimeout(timer);
+        const url = 'http://' + m[1].replace('0.0.0.0', '127.0.0.1');
+        ok({ url, log: () => log, stop() { child.kill('SIGINT'); rmSync(dir, { recursive: true, force: true }); } });
+      }
+    });
+    child.on('exit', (code) => fail(new Error(`calib exited with ${code}:\n${log}`)));
+  });
+}
+
+/** A static engine table with a 4 x 4 base map (as tests/e2e/util.rs qss_static_csv). */
+function benchCsv() {
+  let s = 'point_id,n_e,m_f,base_map,p_2,u_soi,nox,pm\n';
+  let k = 0;
+  for (const n of [1000, 2000, 3000, 4000]) {
+    for (const mf of [0.5e-3, 1.5e-3, 2.5e-3, 3.5e-3]) {
+      k += 1;
+      s += `B${k},${n},${mf},1,${1e5 + 2e7 * mf + 10 * n},-2,${0.01 * mf * (1 + n / 4000)},${0.5 + 100 * mf}\n`;
+    }
+  }
+  const p2 = 1e5 + 2e7 * 1.5e-3 + 20000;
+  s += `V1,2000,1.5e-3,0,${p2 * 1.2},-2,${0.01 * 1.5e-3 * 0.8},0.9\n`;
+  s += `V2,2000,1.5e-3,0,${p2},2,${0.01 * 1.5e-3 * 0.5},0.9\n`;
+  return s;
+}
+
+/** Pixels of a canvas that are drawn (opaque and not white), and distinct colours among them. */
+async function inked(locator) {
+  return locator.evaluate((c) => {
+    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+    let n = 0;
+    const colours = new Set();
+    for (let i = 0; i < d.length; i += 4) {
+      if (d[i + 3] > 0 && !(d[i] > 245 && d[i + 1] > 245 && d[i + 2] > 245)) {
+        n++;
+        colours.add((d[i] >> 4) * 256 + (d[i + 1] >> 4) * 16 + (d[i + 2] >> 4));
+      }
+    }
+    return { n, colours: colours.size, total: c.width * c.height };
+  });
+}
+
+let server, browser, page;
+const problems = []; // page errors and console errors: none may be left at the end
+// Console errors a step provokes on purpose (Chromium logs every 4xx answer): `allow(s)` lets
+// errors containing `s` pass until the next `allow`, and `allowedSeen` counts them.
+let allowed = null;
+let allowedSeen = 0;
+const allow = (s) => { allowed = s; allowedSeen = 0; };
+
+before(async () => {
+  assert.ok(BIN, 'set CALIB_BIN to the calib binary built with --features test-jobs');
+  mkdirSync(ARTIFACTS, { recursive: true });
+  server = await serve();
+  browser = await chromium.launch({
+    executablePath: CHROMIUM,
+    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+      '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+  });
+  const context = await browser.newContext({ viewport: { width: 1280, height: 900 } });
+  page = await context.newPage();
+  page.on('pageerror', (e) => problems.push('pageerror: ' + e.message));
+  page.on('console', (m) => {
+    if (m.type() !== 'error') return;
+    if (allowed && m.text().includes(allowed)) allowedSeen++;
+    else problems.push('console: ' + m.text());
+  });
+});
+
+after(async () => {
+  await browser?.close();
+  server?.stop();
+});
+
+const shot = (name) => page.screenshot({ path: join(ARTIFACTS, name + '.png'), fullPage: true });
+
+test('uploads a dataset with the file picker', T, async () => {
+  await page.goto(server.url + '/');
+  await page.setInputFiles('#upload-file', { name: 'bench.csv', mimeType: 'text/csv', buffer: Buffer.from(benchCsv()) });
+  assert.equal(await page.inputValue('#upload-name'), 'bench', 'the name comes from the file');
+  await page.selectOption('#upload-kind', 'static');
+  await page.selectOption('#upload-engine', 'light_duty');
+  await page.click('#upload-submit');
+  await page.waitForSelector('#upload-ok');
+  await page.waitForSelector('#dataset-list >> text=bench');
+  await shot('01-uploaded');
+});
+
+test('refuses a bad file, pointing at the line and the cell', T, async () => {
+  allow('status of 422');
+  const bad = 'point_id,n_e,m_f,nox\nP1,1000,0.001,1e-5\nP2,2000,fast,2e-5\n';
+  await page.setInputFiles('#upload-file', { name: 'bad.csv', mimeType: 'text/csv', buffer: Buffer.from(bad) });
+  await page.fill('#upload-name', 'bad');
+  await page.click('#upload-submit');
+  const refusal = page.locator('#upload-refusal');
+  await refusal.waitFor();
+  const heading = await refusal.locator('h3').textContent();
+  assert.match(heading, /line 3, column 3 \(m_f\)/);
+  assert.equal(await refusal.locator('pre').getAttribute('data-line'), '3');
+  assert.equal(await refusal.locator('mark').textContent(), 'fast', 'the offending cell is highlighted');
+  assert.match(await refusal.locator('pre').textContent(), /P2,2000,fast,2e-5/);
+  await shot('02-refused');
+  assert.ok(allowedSeen >= 1, 'the 422 was seen');
+  allow(null);
+  assert.equal((await page.$$('#dataset-list tbody tr')).length, 1, 'nothing stored');
+});
+
+test('dataset page shows column statistics and a scatter plot', T, async () => {
+  await page.click('#dataset-list >> text=bench');
+  await page.waitForSelector('#column-stats tbody tr');
+  const rows = await page.$$eval('#column-stats tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+  const ne = rows.find((r) => r[0] === 'n_e');
+  assert.deepEqual(ne.slice(1), ['1000', '2444', '4000'], 'min, mean (16 points at 2500 rpm on average, 2 at 2000), max');
+  await page.selectOption('#scatter-x', 'm_f');
+  await page.selectOption('#scatter-y', 'p_2');
+  const canvas = page.locator('[data-plot=scatter] canvas').first();
+  await canvas.waitFor();
+  const ink = await inked(canvas);
+  assert.ok(ink.n > 500, `scatter drawn: ${JSON.stringify(ink)}`);
+  await shot('03-dataset');
+});
+
+/** Reads the progress bar's width in percent. */
+const barWidth = () => page.$eval('#job-progress > div', (d) => parseFloat(d.style.width) || 0);
+
+test('a spin job moves the progress bar live and charts its metric', T, async () => {
+  await page.goto(server.url + '/#/new/spin');
+  await page.fill('#param-seconds', '3');
+  await page.click('#job-submit');
+  await page.waitForSelector('#job-progress');
+  const seen = [];
+  for (let i = 0; i < 40; i++) {
+    seen.push(await barWidth());
+    if ((await page.textContent('#job-state')) === 'succeeded') break;
+    await page.waitForTimeout(100);
+  }
+  await page.waitForSelector('#job-state >> text=succeeded');
+  const mid = seen.filter((w) => w > 0 && w < 100);
+  assert.ok(new Set(mid).size >= 3, `the bar moved through several widths: ${seen}`);
+  assert.ok(seen.every((w, i) => i === 0 || w >= seen[i - 1]), `never backwards: ${seen}`);
+  assert.equal(await barWidth(), 100);
+  assert.equal(await page.textContent('#job-phase'), 'spinning');
+  const ink = await inked(page.locator('[data-plot=live] canvas').first());
+  assert.ok(ink.n > 200, `metric chart drawn: ${JSON.stringify(ink)}`);
+  await shot('04-spin');
+});
+
+test('a qss job runs to the end and its base map is drawn', T, async () => {
+  await page.goto(server.url + '/#/new/qss');
+  await page.fill('#param-grid', '40');
+  await page.click('#job-submit');
+  await page.waitForSelector('#job-state >> text=succeeded', { timeout: 30_000 });
+  const canvas = page.locator('[data-plot=qss-map] canvas');
+  await canvas.waitFor();
+  const ink = await inked(canvas);
+  assert.ok(ink.n > ink.total / 4, `heat map covers the plot: ${JSON.stringify(ink)}`);
+  assert.ok(ink.colours > 20, `a colour ramp, not one fill: ${JSON.stringify(ink)}`);
+  assert.equal(await barWidth(), 100);
+  const tabs = await page.$$eval('.tabs button', (bs) => bs.map((b) => b.textContent));
+  assert.ok(tabs.includes('nox') && tabs.includes('p_2'), `${tabs}`);
+  await shot('05-qss');
+  await page.click('.tabs button[data-column=p_2]');
+  assert.equal(await page.getAttribute('.tabs button[data-column=p_2]', 'aria-pressed'), 'true');
+  const ink2 = await inked(page.locator('[data-plot=qss-map] canvas'));
+  assert.ok(ink2.n > ink2.total / 4);
+  // The job list shows it.
+  await page.click('nav >> text=Jobs');
+  await page.waitForSelector('#job-list >> text=qss');
+  assert.ok((await page.$$('#job-list .state.succeeded')).length >= 2);
+  await shot('06-jobs');
+});
+
+test('a refused job spec is shown at its field', T, async () => {
+  allow('status of 422');
+  await page.goto(server.url + '/#/new/qss');
+  await page.fill('#param-grid', '1');
+  await page.click('#job-submit');
+  await page.waitForSelector('#err-grid:not(:empty)');
+  assert.match(await page.textContent('#err-grid'), /grid/);
+  assert.ok(allowedSeen >= 1);
+  allow(null);
+});
+
+test('cancel stops a running job', T, async () => {
+  await page.goto(server.url + '/#/new/spin');
+  await page.fill('#param-seconds', '60');
+  await page.click('#job-submit');
+  await page.waitForFunction(() => parseFloat(document.querySelector('#job-progress > div')?.style.width) > 0);
+  await page.keyboard.press('Tab'); // keyboard focus must not break anything
+  await page.click('#job-cancel');
+  await page.waitForSelector('#job-state >> text=cancelled', { timeout: 10_000 });
+  assert.equal(await page.isVisible('#job-cancel'), false);
+});
+
+test('with a token the dashboard works, event stream included', T, async () => {
+  const secured = await serve(['--tokens', 'browser-token'], '0.0.0.0:0');
+  try {
+    allow('status of 401');
+    await page.goto(secured.url + '/');
+    await page.waitForSelector('.refusal >> text=token');
+    await page.fill('#token-input', 'browser-token');
+    await page.press('#token-input', 'Enter');
+    await page.waitForSelector('#upload-form');
+    assert.ok(allowedSeen >= 1);
+    allow(null);
+    assert.equal(await page.evaluate(() => sessionStorage.getItem('calib.token')), 'browser-token');
+    await page.goto(secured.url + '/#/new/spin');
+    await page.fill('#param-seconds', '1');
+    await page.click('#job-submit');
+    await page.waitForSelector('#job-state >> text=succeeded', { timeout: 20_000 });
+    assert.equal(await barWidth(), 100);
+  } finally {
+    secured.stop();
+  }
+});
+
+test('readable on a tablet', T, async () => {
+  await page.setViewportSize({ width: 768, height: 1024 });
+  await page.goto(server.url + '/#/datasets');
+  await page.waitForSelector('#dataset-list');
+  const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+  assert.ok(overflow <= 0, `no horizontal scrolling: ${overflow}px`);
+  await shot('07-tablet');
+});
+
+test('no page errors and no unexpected console errors', () => {
+  assert.deepEqual(problems, []);
+});

@@ -1,0 +1,373 @@
+// The calib dashboard: hash routes over the REST API (api.md). No build step.
+
+import { api, token, watchJob, isTerminal, ApiError } from './api.js';
+import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.js';
+import { liveChart, scatter } from './plot.js';
+import { KINDS, kindOf } from './kinds/index.js';
+
+const main = document.getElementById('main');
+let leave = null; // stops the current page's streams
+
+const routes = [
+  [/^#\/datasets\/([^/]+)$/, datasetPage],
+  [/^#\/datasets$/, datasetsPage],
+  [/^#\/jobs\/([^/]+)$/, jobPage],
+  [/^#\/jobs$/, jobsPage],
+  [/^#\/new(?:\/([a-z_]+))?(?:\?.*)?$/, newJobPage],
+];
+
+async function route() {
+  if (leave) { leave(); leave = null; }
+  const hash = location.hash || '#/datasets';
+  const [re, page] = routes.find(([re]) => re.test(hash)) || [/^/, datasetsPage];
+  const args = (hash.match(re) || []).slice(1).map((a) => a && decodeURIComponent(a));
+  for (const a of document.querySelectorAll('[data-nav]')) {
+    if (hash.startsWith('#/' + a.dataset.nav)) a.setAttribute('aria-current', 'page');
+    else a.removeAttribute('aria-current');
+  }
+  main.replaceChildren(h('p', { class: 'muted' }, 'Loading…'));
+  try {
+    await page(...args);
+  } catch (e) {
+    main.replaceChildren(h('h1', {}, 'Something went wrong'), errorBox(e));
+  }
+  main.focus({ preventScroll: true });
+}
+
+function errorBox(e) {
+  const msg = e instanceof ApiError ? `${e.message} (${e.code})` : String(e.message || e);
+  return h('p', { class: 'refusal', role: 'alert' }, msg,
+    e instanceof ApiError && e.status === 401 ? ' Enter the API token at the top right.' : '');
+}
+
+// ---------------------------------------------------------------- datasets
+
+async function datasetsPage() {
+  const [{ datasets }, { engines }] = await Promise.all([api('/datasets'), api('/engines')]);
+  main.replaceChildren(h('h1', {}, 'Datasets'), uploadCard(engines), listCard(datasets));
+}
+
+function listCard(datasets) {
+  if (!datasets.length) return h('div', { class: 'card', id: 'dataset-card' }, h('p', { class: 'muted' }, 'No datasets yet: upload one above.'));
+  return h('div', { class: 'card scroll', id: 'dataset-card' }, h('table', { id: 'dataset-list' },
+    h('thead', {}, h('tr', {}, ['name', 'kind', 'rows', 'columns', 'uploaded', 'id'].map((c) => h('th', { class: c === 'rows' ? 'num' : '' }, c)))),
+    h('tbody', {}, [...datasets].reverse().map((d) => h('tr', {},
+      h('td', {}, h('a', { href: `#/datasets/${d.id}` }, d.name)), h('td', {}, d.kind), h('td', { class: 'num' }, d.rows),
+      h('td', { class: 'small' }, (d.columns || []).join(', ')), h('td', { class: 'small' }, when(d.created_at)),
+      h('td', { class: 'small muted' }, d.id))))));
+}
+
+function uploadCard(engines) {
+  const file = h('input', { type: 'file', id: 'upload-file', accept: '.csv,text/csv' });
+  const name = h('input', { id: 'upload-name', placeholder: 'from the file name' });
+  const kind = h('select', { id: 'upload-kind' }, ['static', 'transient', 'table'].map((k) => h('option', { value: k }, k)));
+  const engine = h('select', { id: 'upload-engine' }, h('option', { value: '' }, '(none)'),
+    engines.map((e) => h('option', { value: e.name }, e.name)));
+  const out = h('div', { id: 'upload-result', 'aria-live': 'polite' });
+  const drop = h('div', { class: 'drop', id: 'drop-zone' }, 'Drop a CSV file here, or choose one: ', file);
+  let chosen = null;
+  const pick = (f) => {
+    chosen = f;
+    if (f && !name.value) name.value = f.name.replace(/\.csv$/i, '');
+    out.replaceChildren(f ? h('p', { class: 'small' }, `Selected ${f.name} (${f.size} bytes).`) : '');
+  };
+  file.addEventListener('change', () => pick(file.files[0]));
+  drop.addEventListener('dragover', (e) => { e.preventDefault(); drop.classList.add('over'); });
+  drop.addEventListener('dragleave', () => drop.classList.remove('over'));
+  drop.addEventListener('drop', (e) => {
+    e.preventDefault();
+    drop.classList.remove('over');
+    if (e.dataTransfer.files[0]) pick(e.dataTransfer.files[0]);
+  });
+  const submit = h('button', { type: 'submit', id: 'upload-submit' }, 'Upload');
+  const form = h('form', { class: 'card', id: 'upload-form' }, h('h2', {}, 'Upload'), drop,
+    h('div', { class: 'row' }, field('Name', name), field('Kind', kind), field('Engine', engine, 'Built-in engine metadata (needed by some job kinds).'), submit), out);
+  form.addEventListener('submit', async (e) => {
+    e.preventDefault();
+    if (!chosen) { out.replaceChildren(h('p', { class: 'field-error' }, 'Choose a file first.')); return; }
+    submit.disabled = true;
+    const text = await chosen.text();
+    const q = new URLSearchParams({ name: name.value || chosen.name, kind: kind.value });
+    if (engine.value) q.set('engine', engine.value);
+    try {
+      const ds = await api('/datasets?' + q, { method: 'POST', body: text, type: 'text/csv' });
+      out.replaceChildren(h('p', { id: 'upload-ok' }, 'Stored ', h('a', { href: `#/datasets/${ds.id}` }, ds.name), ` (${ds.rows} rows).`));
+      toast(`Uploaded ${ds.name}`);
+      const { datasets } = await api('/datasets');
+      document.getElementById('dataset-card')?.replaceWith(listCard(datasets));
+    } catch (err) {
+      out.replaceChildren(refusalView(err, text));
+    } finally {
+      submit.disabled = false;
+    }
+  });
+  return form;
+}
+
+/** The refusal of an upload, with the offending line of the file and its cell highlighted. */
+function refusalView(err, text) {
+  if (!(err instanceof ApiError)) return errorBox(err);
+  const d = err.details || {};
+  const box = h('div', { class: 'refusal', role: 'alert', id: 'upload-refusal' },
+    h('h3', {}, 'Refused' + (d.line ? ` at line ${d.line}` : '') + (d.column ? `, column ${d.column}` : '') + (d.column_name ? ` (${d.column_name})` : '')),
+    h('p', {}, err.message), d.rule ? h('p', { class: 'small muted' }, 'rule: ', h('code', {}, d.rule)) : null);
+  if (d.line) {
+    const lines = text.split(/\r?\n/);
+    const line = lines[d.line - 1];
+    if (line !== undefined) {
+      const pre = h('pre', { 'data-line': d.line }, h('span', { class: 'lineno' }, `${d.line} │ `));
+      if (d.column) {
+        const cells = splitCsvLine(line);
+        cells.forEach((c, i) => {
+          if (i) pre.append(',');
+          pre.append(i === d.column - 1 ? h('mark', { title: `column ${d.column}` }, c === '' ? '\u2423' : c) : c);
+        });
+      } else pre.append(line);
+      box.append(pre);
+    }
+  }
+  return box;
+}
+
+function field(label, input, help) {
+  const id = input.id || 'f-' + Math.random().toString(36).slice(2);
+  input.id = id;
+  return h('div', { class: 'field' }, h('label', { for: id }, label), input, help ? h('span', { class: 'help' }, help) : null);
+}
+
+async function datasetPage(id) {
+  const ds = await api(`/datasets/${encodeURIComponent(id)}`);
+  const csv = parseCsv(await api(`/datasets/${encodeURIComponent(id)}/csv`, { as: 'text' }));
+  const numeric = csv.header.filter((_, i) => csv.columns[i].some((v) => typeof v === 'number'));
+  const stats = h('table', { id: 'column-stats' },
+    h('thead', {}, h('tr', {}, h('th', {}, 'column'), ['min', 'mean', 'max'].map((c) => h('th', { class: 'num' }, c)))),
+    h('tbody', {}, (ds.stats || []).map((s) => h('tr', {}, h('td', {}, s.name),
+      h('td', { class: 'num' }, fmt(s.min)), h('td', { class: 'num' }, fmt(s.mean)), h('td', { class: 'num' }, fmt(s.max))))));
+  const sel = (id, pick) => h('select', { id }, numeric.map((c) => h('option', { value: c, selected: c === pick }, c)));
+  const xs = sel('scatter-x', numeric.includes('n_e') ? 'n_e' : numeric[0]);
+  const ys = sel('scatter-y', numeric.includes('nox') ? 'nox' : numeric[1] || numeric[0]);
+  const plot = h('div', { class: 'plot', 'data-plot': 'scatter' });
+  const draw = () => {
+    plot.replaceChildren();
+    const col = (n) => csv.columns[csv.header.indexOf(n)].map((v) => (typeof v === 'number' ? v : NaN));
+    scatter(plot, [{ label: ds.name, xs: col(xs.value), ys: col(ys.value) }], { xLabel: xs.value, yLabel: ys.value });
+  };
+  xs.addEventListener('change', draw);
+  ys.addEventListener('change', draw);
+  const del = h('button', { type: 'button', class: 'danger', onclick: async () => {
+    if (!confirm(`Delete ${ds.name}?`)) return;
+    try { await api(`/datasets/${encodeURIComponent(id)}`, { method: 'DELETE' }); location.hash = '#/datasets'; } catch (e) { toast(e.message, true); }
+  } }, 'Delete');
+  main.replaceChildren(h('h1', {}, ds.name),
+    h('div', { class: 'card' }, h('dl', { class: 'kv' },
+      h('dt', {}, 'id'), h('dd', {}, ds.id), h('dt', {}, 'kind'), h('dd', {}, ds.kind), h('dt', {}, 'rows'), h('dd', {}, ds.rows),
+      h('dt', {}, 'uploaded'), h('dd', {}, when(ds.created_at)), h('dt', {}, 'sha256'), h('dd', { class: 'small' }, ds.sha256)),
+    h('p', {}, h('a', { class: 'button secondary', href: `#/new/qss?dataset=${ds.id}` }, 'Run a job on it'), ' ', del)),
+    h('div', { class: 'grid2' },
+      h('div', { class: 'card scroll' }, h('h2', {}, 'Column statistics'), stats),
+      h('div', { class: 'card' }, h('h2', {}, 'Scatter plot'), h('div', { class: 'row' }, field('x', xs), field('y', ys)), plot)));
+  if (numeric.length) draw();
+}
+
+// ---------------------------------------------------------------- jobs
+
+async function jobsPage() {
+  const { jobs } = await api('/jobs');
+  main.replaceChildren(h('h1', {}, 'Jobs'), h('p', {}, h('a', { class: 'button', href: '#/new' }, 'New job')),
+    h('div', { class: 'card scroll' }, jobs.length ? h('table', { id: 'job-list' },
+      h('thead', {}, h('tr', {}, ['job', 'kind', 'state', 'progress', 'created', 'finished'].map((c) => h('th', {}, c)))),
+      h('tbody', {}, [...jobs].reverse().map((j) => h('tr', {}, h('td', {}, h('a', { href: `#/jobs/${j.id}` }, j.id)), h('td', {}, j.kind),
+        h('td', {}, stateBadge(j.state)), h('td', { class: 'small' }, j.progress ? `${Math.round(100 * (j.progress.fraction || 0))} % ${j.progress.phase || ''}` : '–'),
+        h('td', { class: 'small' }, when(j.created_at)), h('td', { class: 'small' }, when(j.finished_at))))))
+      : h('p', { class: 'muted' }, 'No jobs yet.')));
+}
+
+/** Reads a form input back into a parameter value; undefined = leave to the server's default. */
+function readParam(p, input) {
+  const raw = input.type === 'checkbox' ? input.checked : input.value.trim();
+  if (p.type === 'bool') return raw === Boolean(p.default) ? undefined : raw;
+  if (raw === '') {
+    if (p.required) throw fieldError(p.name, 'required');
+    return undefined;
+  }
+  let v;
+  if (p.type === 'int' || p.type === 'number') {
+    v = Number(raw);
+    if (!Number.isFinite(v) || (p.type === 'int' && !Number.isInteger(v))) throw fieldError(p.name, `not ${p.type === 'int' ? 'a whole number' : 'a number'}`);
+  } else if (p.type === 'list') v = raw.split(',').map((s) => s.trim()).filter(Boolean);
+  else if (p.type === 'json') {
+    try { v = JSON.parse(raw); } catch { throw fieldError(p.name, 'not JSON'); }
+  } else v = raw;
+  if (!p.required && JSON.stringify(v) === JSON.stringify(p.default)) return undefined;
+  return v;
+}
+
+function fieldError(name, message) {
+  const e = new Error(message);
+  e.field = 'params.' + name;
+  return e;
+}
+
+function paramInput(p) {
+  const id = 'param-' + p.name;
+  const show = (v) => (v === null || v === undefined ? '' : Array.isArray(v) ? v.join(', ') : typeof v === 'object' ? JSON.stringify(v) : String(v));
+  let input;
+  if (p.type === 'bool') input = h('input', { type: 'checkbox', id, checked: Boolean(p.default) });
+  else if (p.type === 'enum') input = h('select', { id }, p.options.map((o) => h('option', { value: o, selected: o === p.default }, o)));
+  else input = h('input', { id, value: show(p.default), inputmode: p.type === 'int' || p.type === 'number' ? 'decimal' : undefined,
+    placeholder: p.default === null ? 'default' : undefined, 'aria-describedby': id + '-help' });
+  return input;
+}
+
+async function newJobPage(kindName) {
+  const query = new URLSearchParams(location.hash.split('?')[1] || '');
+  const preselect = query.get('dataset');
+  const { datasets } = await api('/datasets');
+  const kindSel = h('select', { id: 'job-kind' }, KINDS.map((k) => h('option', { value: k.kind, selected: k.kind === (kindName || 'qss') }, `${k.kind} — ${k.title}`)));
+  const body = h('div');
+  const form = h('form', { class: 'card', id: 'job-form' }, h('div', { class: 'row' }, field('Kind', kindSel)), body);
+  main.replaceChildren(h('h1', {}, 'New job'), form);
+  let current = null;
+  const build = () => {
+    const kind = kindOf(kindSel.value);
+    const inputs = new Map();
+    const errs = new Map();
+    const usable = [...datasets].reverse().filter((d) => !kind.datasets.kinds || kind.datasets.kinds.includes(d.kind));
+    const dsSel = h('select', { id: 'job-datasets', multiple: kind.datasets.max > 1, size: kind.datasets.max > 1 ? Math.min(6, Math.max(2, usable.length)) : undefined },
+      kind.datasets.max <= 1 && kind.datasets.min === 0 ? h('option', { value: '' }, '(none)') : null,
+      usable.map((d, i) => h('option', { value: d.id, selected: preselect ? d.id === preselect : i === 0 && kind.datasets.min > 0 }, `${d.name} (${d.kind}, ${d.rows} rows)`)));
+    const dsErr = h('span', { class: 'err', id: 'err-datasets' });
+    const seed = h('input', { id: 'job-seed', value: '0', inputmode: 'numeric' });
+    const seedErr = h('span', { class: 'err' });
+    const params = h('fieldset', { class: 'params' }, h('legend', {}, 'Parameters'),
+      kind.params.map((p) => {
+        const input = paramInput(p);
+        inputs.set(p.name, input);
+        const err = h('span', { class: 'err', id: 'err-' + p.name });
+        errs.set('params.' + p.name, err);
+        return h('div', { class: 'field' }, h('label', { for: input.id }, p.name + (p.required ? ' *' : '')), input,
+          h('span', { class: 'help', id: input.id + '-help' }, p.help, p.default !== null && p.default !== undefined && !p.required ? ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : p.default}.` : ''), err);
+      }));
+    errs.set('datasets', dsErr);
+    errs.set('seed', seedErr);
+    const general = h('p', { class: 'field-error', id: 'job-error', role: 'alert' });
+    body.replaceChildren(h('p', {}, kind.summary),
+      h('div', { class: 'row' }, h('div', { class: 'field' }, h('label', { for: dsSel.id }, 'Datasets'), dsSel, h('span', { class: 'help' }, kind.datasets.help), dsErr),
+        h('div', { class: 'field' }, h('label', { for: seed.id }, 'Seed'), seed, h('span', { class: 'help' }, 'Same seed and parameters, same result.'), seedErr)),
+      params, general, h('button', { type: 'submit', id: 'job-submit' }, 'Submit'));
+    current = { kind, inputs, errs, dsSel, seed, general };
+  };
+  kindSel.addEventListener('change', build);
+  build();
+  form.addEventListener('submit', async (e) => {
+    e.preventDefault();
+    const { kind, inputs, errs, dsSel, seed, general } = current;
+    for (const el of errs.values()) el.textContent = '';
+    general.textContent = '';
+    const show = (fieldPath, message) => {
+      const key = [...errs.keys()].find((k) => fieldPath === k || fieldPath.startsWith(k + '[') || fieldPath.startsWith(k + '.'));
+      const target = key ? errs.get(key) : general;
+      target.textContent = key ? message : `${fieldPath}: ${message}`;
+      target.parentElement.querySelector('input, select, textarea')?.focus();
+    };
+    try {
+      const params = {};
+      for (const p of kind.params) {
+        const v = readParam(p, inputs.get(p.name));
+        if (v !== undefined) params[p.name] = v;
+      }
+      const spec = { kind: kind.kind, datasets: [...dsSel.selectedOptions].map((o) => o.value).filter(Boolean), params, seed: Number(seed.value || 0) };
+      const job = await api('/jobs', { method: 'POST', body: spec });
+      location.hash = `#/jobs/${job.id}`;
+    } catch (err) {
+      if (err.field) show(err.field, err.message);
+      else if (err instanceof ApiError && err.details?.field) show(err.details.field, err.message);
+      else general.textContent = err.message;
+    }
+  });
+}
+
+async function jobPage(id) {
+  let job = await api(`/jobs/${encodeURIComponent(id)}`);
+  const kind = kindOf(job.kind);
+  const badge = h('span', { id: 'job-state' }, stateBadge(job.state));
+  const bar = h('div', { style: `width: ${100 * (job.progress?.fraction || 0)}%` });
+  const barBox = h('div', { class: 'bar', id: 'job-progress', role: 'progressbar', 'aria-valuemin': 0, 'aria-valuemax': 100, 'aria-label': 'progress' }, bar);
+  const pct = h('span', { id: 'job-percent' });
+  const phase = h('span', { id: 'job-phase' });
+  const message = h('span', { id: 'job-message', class: 'muted' });
+  const chartBox = h('div', { class: 'plot', 'data-plot': 'live' });
+  const chart = liveChart(chartBox, { names: kind?.metric || null });
+  const cancel = h('button', { type: 'button', class: 'danger', id: 'job-cancel', onclick: async () => {
+    cancel.disabled = true;
+    try { await api(`/jobs/${encodeURIComponent(id)}/cancel`, { method: 'POST' }); toast('Cancel requested'); } catch (e) { toast(e.message, true); cancel.disabled = false; }
+  } }, 'Cancel');
+  const resultBox = h('section', { id: 'job-result' });
+  const errorLine = h('p', { class: 'field-error', id: 'job-error' });
+  let latest = job.progress || {};
+  const setProgress = (p) => {
+    if (!p) return;
+    latest = p;
+    const f = Math.max(0, Math.min(1, p.fraction || 0));
+    bar.style.width = `${100 * f}%`;
+    barBox.setAttribute('aria-valuenow', Math.round(100 * f));
+    pct.textContent = `${Math.round(100 * f)} %`;
+    phase.textContent = p.phase || '';
+    message.textContent = p.message || '';
+  };
+  const setState = (state, error) => {
+    job.state = state;
+    badge.replaceChildren(stateBadge(state));
+    cancel.hidden = isTerminal(state);
+    errorLine.textContent = error ? (typeof error === 'string' ? error : JSON.stringify(error)) : '';
+  };
+  main.replaceChildren(h('h1', {}, `${job.kind} job `, h('code', { class: 'small' }, job.id), ' ', badge),
+    h('div', { class: 'card' },
+      h('dl', { class: 'kv' }, h('dt', {}, 'datasets'), h('dd', {}, (job.datasets || []).map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d}` }, d)])),
+        h('dt', {}, 'created'), h('dd', {}, when(job.created_at)), h('dt', {}, 'attempts'), h('dd', {}, job.attempts)),
+      h('h2', {}, 'Progress'), barBox, h('p', {}, pct, ' ', h('strong', {}, phase), ' ', message, ' ', cancel), errorLine, chartBox),
+    resultBox);
+  setProgress(job.progress);
+  setState(job.state, job.error);
+  const showResult = async () => {
+    const result = await api(`/jobs/${encodeURIComponent(id)}/result`);
+    setProgress({ ...latest, fraction: 1 });
+    resultBox.replaceChildren(h('h2', {}, 'Result'));
+    const card = h('div', { class: 'card' });
+    resultBox.append(card);
+    if (kind) kind.render(result, card, { job });
+    else card.append(h('p', { class: 'muted' }, `No view for kind ${job.kind} yet; the raw result is below.`));
+    const produced = result.produced_datasets || [];
+    if (produced.length) {
+      card.append(h('p', {}, 'Produced datasets: ', produced.map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d.id}` }, d.name)])));
+    }
+    card.append(h('details', {}, h('summary', {}, 'Result JSON'), h('pre', { class: 'json' }, JSON.stringify(result, null, 1).slice(0, 200000))));
+  };
+  if (job.state === 'succeeded') { await showResult(); return; }
+  if (isTerminal(job.state)) return;
+  leave = watchJob(id, {
+    onProgress: (p) => { setProgress(p); chart.push(p.metrics); if (job.state === 'queued') setState('running'); },
+    onState: async (s) => {
+      setState(s.state, s.error);
+      if (s.state === 'succeeded') {
+        try { await showResult(); } catch (e) { resultBox.replaceChildren(errorBox(e)); }
+      }
+    },
+    onError: (e) => toast(`Event stream: ${e.message}`, true),
+  });
+}
+
+// ---------------------------------------------------------------- token and start
+
+const tokenForm = document.getElementById('token-form');
+const tokenInput = document.getElementById('token-input');
+tokenInput.value = token.get();
+tokenForm.addEventListener('submit', (e) => {
+  e.preventDefault();
+  token.set(tokenInput.value.trim());
+  toast(token.get() ? 'Token set for this session' : 'Token cleared');
+  route();
+});
+window.addEventListener('calib:unauthorized', () => tokenInput.focus());
+window.addEventListener('hashchange', route);
+route();

@@ -1,0 +1,86 @@
+// Small DOM helpers: an element builder and number formatting.
+
+/** h('div', {class: 'x', onclick: f}, child, ...): children are nodes, strings or arrays. */
+export function h(tag, attrs = {}, ...children) {
+  const el = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) {
+    if (v === undefined || v === null || v === false) continue;
+    if (k.startsWith('on')) el.addEventListener(k.slice(2), v);
+    else if (k === 'class') el.className = v;
+    else if (k === 'text') el.textContent = v;
+    else if (k in el && typeof v !== 'string') el[k] = v;
+    else el.setAttribute(k, v === true ? '' : v);
+  }
+  append(el, children);
+  return el;
+}
+
+function append(el, children) {
+  for (const c of children) {
+    if (c === null || c === undefined || c === false) continue;
+    if (Array.isArray(c)) append(el, c);
+    else el.append(c instanceof Node ? c : String(c));
+  }
+}
+
+/** A number for people: 4 significant digits, exponent for very large or small values. */
+export function fmt(x) {
+  if (x === null || x === undefined) return '–';
+  if (typeof x !== 'number') return String(x);
+  if (!Number.isFinite(x)) return String(x);
+  if (x === 0) return '0';
+  const a = Math.abs(x);
+  if (a >= 1e5 || a < 1e-3) return x.toExponential(3);
+  return Number(x.toPrecision(4)).toString();
+}
+
+export function when(iso) {
+  if (!iso) return '–';
+  const d = new Date(iso);
+  return Number.isNaN(d.getTime()) ? iso : d.toLocaleString();
+}
+
+export function stateBadge(state) {
+  return h('span', { class: 'state ' + state }, state);
+}
+
+export function toast(message, bad = false) {
+  const item = h('div', { class: bad ? 'bad' : '' }, message);
+  document.getElementById('toast').append(item);
+  setTimeout(() => item.remove(), 4000);
+}
+
+/** Splits one CSV line into cells (double quotes group; "" is a quote). */
+export function splitCsvLine(line) {
+  const cells = [];
+  let cur = '', quoted = false;
+  for (let i = 0; i < line.length; i++) {
+    const c = line[i];
+    if (quoted) {
+      if (c === '"' && line[i + 1] === '"') { cur += '"'; i++; }
+      else if (c === '"') quoted = false;
+      else cur += c;
+    } else if (c === '"') quoted = true;
+    else if (c === ',') { cells.push(cur); cur = ''; }
+    else cur += c;
+  }
+  cells.push(cur);
+  return cells;
+}
+
+/** Parses our own CSV (`/datasets/{id}/csv`): header and numeric columns (text stays text). */
+export function parseCsv(text) {
+  const lines = text.split(/\r?\n/).filter((l) => l.length && !l.startsWith('#'));
+  const header = splitCsvLine(lines[0] || '');
+  const columns = header.map(() => []);
+  for (const line of lines.slice(1)) {
+    const cells = splitCsvLine(line);
+    cells.forEach((c, i) => {
+      if (i < columns.length) {
+        const n = Number(c);
+        columns[i].push(c.trim() !== '' && Number.isFinite(n) ? n : c);
+      }
+    });
+  }
+  return { header, columns };
+}

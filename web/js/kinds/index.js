@@ -1,0 +1,11 @@
+// The job kinds the dashboard knows. Adding a kind is adding one module here: its form
+// (params with defaults and explanations), its dataset needs, its live metric and its view.
+
+import qss from './qss.js';
+import ivs from './ivs.js';
+import sr from './sr.js';
+import spin from './spin.js';
+
+export const KINDS = [qss, ivs, sr, spin];
+
+export const kindOf = (name) => KINDS.find((k) => k.kind === name);

@@ -1,0 +1,54 @@
+// ivs: input variable selection by a genetic algorithm over network fits (thesis 4.1, 5.4).
+
+import { h, fmt } from '../dom.js';
+import { lineChart } from '../plot.js';
+
+export default {
+  kind: 'ivs',
+  title: 'Input variable selection',
+  summary: 'A genetic algorithm searches the subset of candidate inputs whose small neural network predicts the target best on validation rows, penalising subsets larger than n_desired (thesis 4.1, Table 4.1, 5.4).',
+  datasets: { min: 1, max: 8, kinds: null, help: 'One or more datasets (one per engine) with the target and candidate columns, e.g. the derived dataset of a qss job.' },
+  metric: ['best', 'mean'],
+  params: [
+    { name: 'target', type: 'string', required: true, default: 'gamma_nox', help: 'The column to model, e.g. gamma_nox.' },
+    { name: 'candidates', type: 'list', default: null, help: 'Columns the search chooses from. Empty: every suitable numeric column.' },
+    { name: 'always_in', type: 'list', default: null, help: 'Columns in every model. Empty: c_m and p_mf where present.' },
+    { name: 'n_desired', type: 'int', default: 3, help: 'Desired number of selected candidates (n_des of (4.1), (4.2), (4.4)).' },
+    { name: 'population', type: 'int', default: 500, help: 'Individuals per generation.' },
+    { name: 'generations', type: 'int', default: 100, help: 'Generations evaluated, the initial population included.' },
+    { name: 'hidden_neurons', type: 'int', default: 5, help: 'Hidden neurons of each network.' },
+    { name: 'restarts', type: 'int', default: 3, help: 'Network starts per subset and dataset; the best by validation MSE counts.' },
+    { name: 'train_fraction', type: 'number', default: 0.7, help: 'Share of rows used for training; the rest validates.' },
+    { name: 'split_column', type: 'string', default: null, help: 'A column whose non-zero rows validate, instead of the random split.' },
+    { name: 'mutation', type: 'enum', options: ['point', 'per_bit'], default: 'point', help: 'Reading of the mutation rates (4.1), (4.2).' },
+    { name: 'elite_fraction', type: 'number', default: 0.1, help: 'Elitism fraction (Table 4.1).' },
+    { name: 'crossover_fraction', type: 'number', default: 0.25, help: 'Crossover fraction (Table 4.1); the rest are mutation children.' },
+    { name: 'top_k', type: 'int', default: 5, help: 'Subsets per size kept on the front.' },
+    { name: 'costs', type: 'json', default: null, help: 'Cost per candidate, e.g. {"p_2": 1}; adds the front of error against cost.' },
+  ],
+  render(result, el) {
+    const best = result.best;
+    el.append(h('p', {}, 'Best subset: ', h('strong', {}, [...result.always_in, ...best.inputs].join(', ') || '(none)'),
+      ` — fitness J ${fmt(best.fitness)}, validation MSE sum ${fmt(best.mse_sum)}; ${result.networks_trained} networks trained, ${result.unique_subsets} distinct subsets.`));
+    const front = result.front.filter((f) => f.entries.length);
+    const grid = h('div', { class: 'grid2' });
+    const p1 = h('div', { class: 'plot', 'data-plot': 'ivs-front' });
+    const p2 = h('div', { class: 'plot', 'data-plot': 'ivs-history' });
+    grid.append(h('div', {}, h('h3', {}, 'Pareto front: error against number of inputs'), p1),
+      h('div', {}, h('h3', {}, 'Fitness per generation'), p2));
+    el.append(grid);
+    lineChart(p1, { x: front.map((f) => f.size), xLabel: 'selected inputs', yLabel: 'validation MSE (sum)', points: true,
+      series: [{ label: 'best subset', values: front.map((f) => f.entries[0].mse_sum) }] });
+    const hist = result.history || [];
+    lineChart(p2, { x: hist.map((g) => g.generation), xLabel: 'generation', yLabel: 'fitness J',
+      series: [{ label: 'best', values: hist.map((g) => g.best) }, { label: 'mean', values: hist.map((g) => g.mean) }] });
+    const ids = result.datasets.map((d) => d.dataset);
+    el.append(h('h3', {}, 'Best subsets per size (Tables 5.2, 5.3)'), h('div', { class: 'scroll' }, h('table', {},
+      h('thead', {}, h('tr', {}, h('th', { class: 'num' }, 'size'), h('th', { class: 'num' }, 'rank'), h('th', {}, 'inputs'),
+        h('th', { class: 'num' }, 'J'), h('th', { class: 'num' }, 'MSE sum'), ids.map((id) => h('th', { class: 'num' }, `R² ${id}`)))),
+      h('tbody', {}, front.flatMap((f) => f.entries.map((e, k) => h('tr', {},
+        h('td', { class: 'num' }, f.size), h('td', { class: 'num' }, k + 1), h('td', {}, e.inputs.join(', ') || '–'),
+        h('td', { class: 'num' }, fmt(e.fitness)), h('td', { class: 'num' }, fmt(e.mse_sum)),
+        ids.map((id) => h('td', { class: 'num' }, fmt(e.datasets.find((d) => d.dataset === id)?.r2))))))))));
+  },
+};
