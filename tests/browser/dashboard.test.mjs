@@ -9,6 +9,7 @@ import { tmpdir } from 'node:os';
 import { join, dirname, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { ivsResult, srResult } from './fixtures.mjs';
 
 const here = dirname(fileURLToPath(import.meta.url));
 const BIN = process.env.CALIB_BIN;
@@ -242,6 +243,42 @@ test('with a token the dashboard works, event stream included', T, async () => {
   } finally {
     secured.stop();
   }
+});
+
+/** Serves a succeeded job of `kind` with `result` from page.route (the kind is not on this server). */
+async function fixtureJob(kind, result) {
+  const id = 'job_fixture_' + kind;
+  const job = { id, kind, state: 'succeeded', progress: { fraction: 1, phase: 'done', message: '', metrics: {} }, attempts: 1,
+    datasets: ['ds_a', 'ds_b'], created_at: '2026-12-13T20:00:00Z', started_at: null, finished_at: null, error: null };
+  await page.route((url) => url.pathname.startsWith('/api/v1/jobs/' + id), (route) => route.fulfill({
+    contentType: 'application/json', body: JSON.stringify(new URL(route.request().url()).pathname.endsWith('/result') ? result : job),
+  }));
+  await page.goto(`${server.url}/#/jobs/${id}`);
+  await page.waitForSelector('#job-result .card');
+}
+
+test('the ivs view draws the Pareto front, the history and the table of best subsets', T, async () => {
+  await fixtureJob('ivs', ivsResult);
+  for (const plot of ['ivs-front', 'ivs-history']) {
+    const ink = await inked(page.locator(`[data-plot=${plot}] canvas`).first());
+    assert.ok(ink.n > 300, `${plot} drawn: ${JSON.stringify(ink)}`);
+  }
+  const rows = await page.$$('#ivs-subsets tbody tr');
+  assert.equal(rows.length, 7, 'one row per subset on the front');
+  assert.match(await page.textContent('#job-result'), /c_m, p_mf, gamma_u_soi, gamma_x_egr, gamma_p_2/);
+  await shot('08-ivs');
+});
+
+test('the sr view shows the formula, parameters per dataset, fits and the front', T, async () => {
+  await fixtureJob('sr', srResult);
+  assert.equal(await page.textContent('[data-formula]'), srResult.formula.text);
+  assert.equal((await page.$$('[data-plot=sr-fit]')).length, 2, 'one measured-against-predicted plot per dataset');
+  for (const loc of [page.locator('[data-plot=sr-fit] canvas').first(), page.locator('[data-plot=sr-front] canvas').first()]) {
+    const ink = await inked(loc);
+    assert.ok(ink.n > 300, JSON.stringify(ink));
+  }
+  assert.match(await page.textContent('#sr-parameters'), /heavy duty/);
+  await shot('09-sr');
 });
 
 test('readable on a tablet', T, async () => {

@@ -54,12 +54,14 @@ export function liveChart(el, { names = null, xLabel = 'report', height = 240 } 
 }
 
 /** Lines of y against a shared x: series = [{label, values, color?, dash?}]. */
-export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points = false }) {
+export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points = false, integerX = false }) {
   const colors = ['#1f6feb', '#d97706', '#16a34a', '#9333ea', '#dc2626', '#0891b2'];
+  const ax = axes(xLabel, yLabel);
+  if (integerX) ax[0].incrs = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000];
   const u = new uPlot({
     width: widthOf(el), height,
     scales: { x: { time: false } },
-    axes: axes(xLabel, yLabel),
+    axes: ax,
     series: [{ label: xLabel }, ...series.map((s, i) => ({
       label: s.label, stroke: s.color || colors[i % colors.length], width: 2, dash: s.dash,
       points: { show: points },

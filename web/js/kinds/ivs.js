@@ -37,13 +37,13 @@ export default {
     grid.append(h('div', {}, h('h3', {}, 'Pareto front: error against number of inputs'), p1),
       h('div', {}, h('h3', {}, 'Fitness per generation'), p2));
     el.append(grid);
-    lineChart(p1, { x: front.map((f) => f.size), xLabel: 'selected inputs', yLabel: 'validation MSE (sum)', points: true,
+    lineChart(p1, { x: front.map((f) => f.size), xLabel: 'selected inputs', yLabel: 'validation MSE (sum)', points: true, integerX: true,
       series: [{ label: 'best subset', values: front.map((f) => f.entries[0].mse_sum) }] });
     const hist = result.history || [];
-    lineChart(p2, { x: hist.map((g) => g.generation), xLabel: 'generation', yLabel: 'fitness J',
+    lineChart(p2, { x: hist.map((g) => g.generation), xLabel: 'generation', yLabel: 'fitness J', integerX: true,
       series: [{ label: 'best', values: hist.map((g) => g.best) }, { label: 'mean', values: hist.map((g) => g.mean) }] });
     const ids = result.datasets.map((d) => d.dataset);
-    el.append(h('h3', {}, 'Best subsets per size (Tables 5.2, 5.3)'), h('div', { class: 'scroll' }, h('table', {},
+    el.append(h('h3', {}, 'Best subsets per size (Tables 5.2, 5.3)'), h('div', { class: 'scroll' }, h('table', { id: 'ivs-subsets' },
       h('thead', {}, h('tr', {}, h('th', { class: 'num' }, 'size'), h('th', { class: 'num' }, 'rank'), h('th', {}, 'inputs'),
         h('th', { class: 'num' }, 'J'), h('th', { class: 'num' }, 'MSE sum'), ids.map((id) => h('th', { class: 'num' }, `R² ${id}`)))),
       h('tbody', {}, front.flatMap((f) => f.entries.map((e, k) => h('tr', {},

@@ -28,7 +28,7 @@ export default {
     const f = result.formula;
     el.append(h('p', {}, 'Formula (', f.nodes, ' nodes): '), h('pre', { class: 'json', 'data-formula': '' }, f.text),
       h('details', {}, h('summary', {}, 'LaTeX and SymPy'), h('pre', { class: 'json' }, f.latex + '\n\n' + f.sympy)));
-    el.append(h('h3', {}, 'Parameters per dataset'), h('div', { class: 'scroll' }, h('table', {},
+    el.append(h('h3', {}, 'Parameters per dataset'), h('div', { class: 'scroll' }, h('table', { id: 'sr-parameters' },
       h('thead', {}, h('tr', {}, h('th', {}, 'dataset'), f.parameters.map((p) => h('th', { class: 'num' }, p)),
         h('th', { class: 'num' }, 'R² train'), h('th', { class: 'num' }, 'R² validation'), h('th', { class: 'num' }, 'RMSE validation'))),
       h('tbody', {}, result.datasets.map((d) => h('tr', {}, h('td', {}, d.name || d.dataset_id),
@@ -48,7 +48,7 @@ export default {
     if (front.length) {
       const p = h('div', { class: 'plot', 'data-plot': 'sr-front' });
       el.append(h('h3', {}, 'Error against size (Fig. 5.5)'), p);
-      lineChart(p, { x: front.map((q) => q.nodes), xLabel: 'nodes', yLabel: 'fitness', points: true,
+      lineChart(p, { x: front.map((q) => q.nodes), xLabel: 'nodes', yLabel: 'fitness', points: true, integerX: true,
         series: [{ label: 'training', values: front.map((q) => q.train_fitness) }, { label: 'validation', values: front.map((q) => q.validation_fitness) }] });
     }
   },
