@@ -136,6 +136,22 @@ test('refuses a bad file, pointing at the line and the cell', T, async () => {
   assert.equal((await page.$$('#dataset-list tbody tr')).length, 1, 'nothing stored');
 });
 
+test('uploads a dataset dropped on the drop zone', T, async () => {
+  const csv = 'point_id,n_e,m_f,nox,pm\nP1,1000,0.0010,1.0e-5,0.5\nP2,2000,0.0020,3.0e-5,0.7\n';
+  const dropped = await page.evaluateHandle((text) => {
+    const dt = new DataTransfer();
+    dt.items.add(new File([text], 'dropped.csv', { type: 'text/csv' }));
+    return dt;
+  }, csv);
+  await page.fill('#upload-name', '');
+  await page.dispatchEvent('#drop-zone', 'dragover', { dataTransfer: dropped });
+  await page.dispatchEvent('#drop-zone', 'drop', { dataTransfer: dropped });
+  assert.equal(await page.inputValue('#upload-name'), 'dropped');
+  await page.click('#upload-submit');
+  await page.waitForSelector('#dataset-list >> text=dropped');
+  assert.equal((await page.$$('#dataset-list tbody tr')).length, 2);
+});
+
 test('dataset page shows column statistics and a scatter plot', T, async () => {
   await page.click('#dataset-list >> text=bench');
   await page.waitForSelector('#column-stats tbody tr');
@@ -178,6 +194,14 @@ test('a spin job moves the progress bar live and charts its metric', T, async ()
 
 test('a qss job runs to the end and its base map is drawn', T, async () => {
   await page.goto(server.url + '/#/new/qss');
+  await page.waitForSelector('#param-grid');
+  assert.equal(await page.inputValue('#param-grid'), '30', 'defaults are filled in');
+  assert.equal(await page.inputValue('#param-outputs'), 'nox, pm');
+  assert.match(await page.textContent('#param-grid-help'), /Points per axis/);
+  assert.match(await page.textContent('#job-datasets option:checked'), /^dropped /, 'the newest static dataset is chosen');
+  const bench = await page.$eval('#job-datasets', (s) => [...s.options].find((o) => o.text.startsWith('bench ')).value);
+  await page.selectOption('#job-datasets', bench);
+  await shot('05a-qss-form');
   await page.fill('#param-grid', '40');
   await page.click('#job-submit');
   await page.waitForSelector('#job-state >> text=succeeded', { timeout: 30_000 });
