@@ -97,3 +97,98 @@ pub fn from_value(value: serde_json::Value) -> Result<JobSpec, SpecRefusal> {
 pub fn to_json(spec: &JobSpec) -> String {
     serde_json::to_string(spec).expect("job specs serialise")
 }
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use serde_json::{Value, json};
+
+    use super::{SpecRefusal, from_value, parse};
+
+    /// Arbitrary JSON, biased towards the shapes of real specs.
+    fn json_value() -> impl Strategy<Value = Value> {
+        let leaf = prop_oneof![
+            Just(Value::Null),
+            any::<bool>().prop_map(Value::from),
+            any::<i64>().prop_map(Value::from),
+            any::<f64>()
+                .prop_filter("finite", |f| f.is_finite())
+                .prop_map(Value::from),
+            "[a-z_]{0,12}".prop_map(Value::from),
+            prop::sample::select(vec![
+                "qss",
+                "ivs",
+                "sr",
+                "simulate",
+                "testbench",
+                "nox",
+                "gamma_nox",
+                "light_duty"
+            ])
+            .prop_map(Value::from),
+        ];
+        leaf.prop_recursive(4, 48, 6, |inner| {
+            prop_oneof![
+                prop::collection::vec(inner.clone(), 0..6).prop_map(Value::Array),
+                prop::collection::btree_map(
+                    prop::sample::select(vec![
+                        "kind",
+                        "datasets",
+                        "params",
+                        "seed",
+                        "target",
+                        "inputs",
+                        "outputs",
+                        "candidates",
+                        "population",
+                        "generations",
+                        "engine",
+                        "speed",
+                        "duration",
+                        "ecu",
+                        "load_torque",
+                        "t",
+                        "v",
+                        "interp",
+                        "lags",
+                        "split",
+                        "column",
+                        "grid",
+                        "costs",
+                        "mutation",
+                        "x",
+                    ])
+                    .prop_map(String::from),
+                    inner,
+                    0..6,
+                )
+                .prop_map(|m| Value::Object(m.into_iter().collect())),
+            ]
+        })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        /// Hostile specs never panic the parser and validator; refusals always name a field.
+        #[test]
+        fn any_json_is_parsed_or_refused_with_a_field(v in json_value(), kind in prop::sample::select(vec!["qss", "ivs", "sr", "simulate", "testbench"])) {
+            let mut spec = v.clone();
+            if let Value::Object(m) = &mut spec {
+                m.insert("kind".into(), json!(kind));
+            }
+            for candidate in [v, spec] {
+                match from_value(candidate) {
+                    Ok(s) => prop_assert!(s.validate().is_ok()),
+                    Err(SpecRefusal::Invalid(e)) => prop_assert!(!e.field.is_empty()),
+                    Err(SpecRefusal::Malformed(m)) => prop_assert!(!m.is_empty()),
+                }
+            }
+        }
+
+        #[test]
+        fn arbitrary_bytes_never_panic(bytes in prop::collection::vec(any::<u8>(), 0..256)) {
+            let _ = parse(&bytes);
+        }
+    }
+}

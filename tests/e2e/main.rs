@@ -6,6 +6,7 @@ mod cli;
 mod datasets;
 mod grpc;
 mod jobs;
+mod kinds;
 mod load;
 mod process;
 mod util;

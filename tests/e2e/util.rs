@@ -63,6 +63,21 @@ impl Proc {
             "--no-demo",
         ];
         all.extend_from_slice(args);
+        Self::serve_with(all)
+    }
+
+    /// Starts `calib serve` on a free port with the demo data (the virtual test bench).
+    pub fn serve_with_demo(db: &Path) -> Proc {
+        Self::serve_with(vec![
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--db",
+            db.to_str().unwrap(),
+        ])
+    }
+
+    fn serve_with(all: Vec<&str>) -> Proc {
         let mut p = Self::spawn(&all, &[]);
         let deadline = Instant::now() + Duration::from_secs(30);
         loop {

@@ -1,0 +1,136 @@
+//! The method chain on the embedded demo data: first start seeds the virtual test bench's
+//! datasets; qss, ivs and sr then run on them, and simulate drives the engine model.
+
+use std::time::Duration;
+
+use serde_json::{Value, json};
+
+use crate::util::*;
+
+async fn run(p: &Proc, spec: Value) -> Value {
+    let (st, job) = post_json(p, "/api/v1/jobs", &spec).await;
+    assert_eq!(st, 202, "{spec}: {job}");
+    let id = job["id"].as_str().unwrap().to_string();
+    let j = wait_state(
+        p,
+        &id,
+        &["succeeded", "failed", "cancelled"],
+        Duration::from_secs(240),
+    )
+    .await;
+    assert_eq!(j["state"], "succeeded", "{spec}: {j}");
+    get_json(p, &format!("/api/v1/jobs/{id}/result")).await.1
+}
+
+#[tokio::test]
+async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
+    let dir = TempDir::new("demo");
+    let p = Proc::serve_with_demo(&dir.db());
+    let (_, jobs) = get_json(&p, "/api/v1/jobs?kind=testbench").await;
+    let seed = jobs["jobs"][0]["id"]
+        .as_str()
+        .expect("a testbench job is queued on an empty database")
+        .to_string();
+    let j = wait_state(
+        &p,
+        &seed,
+        &["succeeded", "failed"],
+        Duration::from_secs(240),
+    )
+    .await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let (_, list) = get_json(&p, "/api/v1/datasets").await;
+    let datasets = list["datasets"].as_array().unwrap();
+    assert_eq!(
+        datasets.len(),
+        16,
+        "a static set and seven transients per engine"
+    );
+    let light = datasets
+        .iter()
+        .find(|d| d["name"] == "light_duty static")
+        .expect("light-duty static set");
+    let cols: Vec<&str> = light["columns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    for c in [
+        "n_e", "m_f", "base_map", "p_2", "x_o2", "phi_b50", "tau_id", "l_lo", "nox", "pm",
+    ] {
+        assert!(cols.contains(&c), "{c} missing from {cols:?}");
+    }
+    assert!(
+        datasets
+            .iter()
+            .filter(|d| d["kind"] == "transient")
+            .all(|d| d["rows"].as_u64().unwrap() >= 500)
+    );
+
+    // A restart on the same database does not seed again.
+    drop(p);
+    let p = Proc::serve_with_demo(&dir.db());
+    let (_, jobs) = get_json(&p, "/api/v1/jobs?kind=testbench").await;
+    assert_eq!(jobs["jobs"].as_array().unwrap().len(), 1);
+
+    let light = light["id"].as_str().unwrap();
+    let qss = run(&p, json!({"kind": "qss", "datasets": [light]})).await;
+    let derived = qss["produced_datasets"][0]["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+
+    let ivs = run(
+        &p,
+        json!({"kind": "ivs", "datasets": [derived], "seed": 5,
+               "params": {"target": "gamma_nox", "candidates": ["gamma_x_o2", "gamma_phi_b50", "gamma_p_f", "gamma_temp_2", "gamma_w_tc"],
+                          "population": 16, "generations": 3, "n_desired": 2, "restarts": 1}}),
+    )
+    .await;
+    assert!(ivs["networks_trained"].as_u64().unwrap() > 0);
+    assert!(!ivs["front"].as_array().unwrap().is_empty());
+
+    let sr = run(
+        &p,
+        json!({"kind": "sr", "datasets": [derived], "seed": 5,
+               "params": {"target": "gamma_nox", "inputs": ["gamma_x_o2", "gamma_phi_b50"], "population": 60, "generations": 4}}),
+    )
+    .await;
+    assert!(
+        sr["formula"]["text"]
+            .as_str()
+            .is_some_and(|f| !f.is_empty())
+    );
+    assert!(
+        sr["datasets"][0]["validation"]["r2"].as_f64().unwrap() > 0.0,
+        "{}",
+        sr["datasets"][0]["validation"]
+    );
+
+    let sim = run(
+        &p,
+        json!({"kind": "simulate", "params": {"engine": "light_duty", "speed": 2250, "duration": 2, "output_rate": 20,
+               "ecu": {"load_torque": {"t": [0, 0.5], "v": [90, 350], "interp": "hold"}}}}),
+    )
+    .await;
+    let totals = &sim["totals"];
+    assert!(
+        totals["m_f"].as_f64().unwrap() > 1.0 && totals["m_nox"].as_f64().unwrap() > 0.0,
+        "{totals}"
+    );
+    assert_eq!(
+        sim["t"].as_array().unwrap().len(),
+        sim["series"]["p_2"].as_array().unwrap().len()
+    );
+
+    // A bad trajectory is refused with its field path.
+    let (st, e) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "simulate", "params": {"speed": 2000, "duration": 1, "inputs": {"u_egr": {"t": [0, 1], "v": [0.2, 1.5]}, "torque": 100}}}),
+    )
+    .await;
+    assert_eq!(st, 422, "{e}");
+    assert_eq!(e["error"]["details"]["field"], "params.inputs.u_egr.v[1]");
+}
