@@ -31,6 +31,8 @@ pub enum Command {
     Watch(crate::client::WatchArgs),
     /// Client: print a job's result JSON, or with `--csv` a dataset it produced.
     Result(crate::client::ResultArgs),
+    /// Offline: write the virtual test bench's datasets as CSV with their engine metadata.
+    Testbench(crate::export::TestbenchArgs),
 }
 
 #[derive(Debug, Clone, Args)]

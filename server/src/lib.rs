@@ -5,6 +5,7 @@ pub mod auth;
 pub mod client;
 pub mod config;
 pub mod events;
+pub mod export;
 pub mod grpc;
 pub mod http;
 pub mod runner;

@@ -36,6 +36,7 @@ fn main() -> ExitCode {
             Command::Submit(a) => calib_server::client::submit(a).await,
             Command::Watch(a) => calib_server::client::watch(a).await,
             Command::Result(a) => calib_server::client::result(a).await,
+            Command::Testbench(a) => calib_server::export::testbench(a).await,
         }
     });
     match result {

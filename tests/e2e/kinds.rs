@@ -134,3 +134,47 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     assert_eq!(st, 422, "{e}");
     assert_eq!(e["error"]["details"]["field"], "params.inputs.u_egr.v[1]");
 }
+
+#[tokio::test]
+async fn the_testbench_cli_writes_csv_and_metadata_that_upload_as_is() {
+    let dir = TempDir::new("tbcli");
+    let out = dir.0.join("sets");
+    let st = std::process::Command::new(BIN)
+        .args([
+            "testbench",
+            "--out",
+            out.to_str().unwrap(),
+            "--engine",
+            "light_duty",
+            "--no-transients",
+        ])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let csv = std::fs::read(out.join("light_duty_static.csv")).unwrap();
+    let meta: Value =
+        serde_json::from_slice(&std::fs::read(out.join("light_duty_static.meta.json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["kind"], "static");
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let q = format!(
+        "name=cli&kind=static&meta={}",
+        urlencode(&meta["meta"].to_string())
+    );
+    let (st, ds) = upload(&p, &q, &csv).await;
+    assert_eq!(st, 201, "{ds}");
+    assert!(ds["rows"].as_u64().unwrap() > 250);
+}
+
+fn urlencode(s: &str) -> String {
+    s.bytes()
+        .map(|b| {
+            if b.is_ascii_alphanumeric() || b"-_.~".contains(&b) {
+                (b as char).to_string()
+            } else {
+                format!("%{b:02X}")
+            }
+        })
+        .collect()
+}
