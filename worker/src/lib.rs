@@ -10,6 +10,7 @@
 
 pub mod combustion;
 pub mod csv;
+pub mod emission_model;
 pub mod ivs;
 pub mod job;
 pub mod meta;
