@@ -24,3 +24,4 @@ pub mod spec;
 pub mod sr;
 pub mod table;
 pub mod testbench;
+pub mod vsensor;
