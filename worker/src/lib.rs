@@ -10,6 +10,7 @@
 
 pub mod combustion;
 pub mod csv;
+pub mod emission_model;
 pub mod ivs;
 pub mod job;
 pub mod meta;
@@ -24,3 +25,4 @@ pub mod spec;
 pub mod sr;
 pub mod table;
 pub mod testbench;
+pub mod vsensor;
