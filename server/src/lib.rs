@@ -8,6 +8,7 @@ pub mod events;
 pub mod export;
 pub mod grpc;
 pub mod http;
+pub mod models;
 pub mod runner;
 pub mod service;
 pub mod spec;

@@ -8,6 +8,10 @@ use serde_json::{Value, json};
 use crate::util::*;
 
 async fn run(p: &Proc, spec: Value) -> Value {
+    run_id(p, spec).await.1
+}
+
+async fn run_id(p: &Proc, spec: Value) -> (String, Value) {
     let (st, job) = post_json(p, "/api/v1/jobs", &spec).await;
     assert_eq!(st, 202, "{spec}: {job}");
     let id = job["id"].as_str().unwrap().to_string();
@@ -19,7 +23,8 @@ async fn run(p: &Proc, spec: Value) -> Value {
     )
     .await;
     assert_eq!(j["state"], "succeeded", "{spec}: {j}");
-    get_json(p, &format!("/api/v1/jobs/{id}/result")).await.1
+    let r = get_json(p, &format!("/api/v1/jobs/{id}/result")).await.1;
+    (id, r)
 }
 
 #[tokio::test]
@@ -75,7 +80,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     assert_eq!(jobs["jobs"].as_array().unwrap().len(), 1);
 
     let light = light["id"].as_str().unwrap();
-    let qss = run(&p, json!({"kind": "qss", "datasets": [light]})).await;
+    let (qss_job, qss) = run_id(&p, json!({"kind": "qss", "datasets": [light]})).await;
     let derived = qss["produced_datasets"][0]["id"]
         .as_str()
         .unwrap()
@@ -91,7 +96,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     assert!(ivs["networks_trained"].as_u64().unwrap() > 0);
     assert!(!ivs["front"].as_array().unwrap().is_empty());
 
-    let sr = run(
+    let (sr_job, sr) = run_id(
         &p,
         json!({"kind": "sr", "datasets": [derived], "seed": 5,
                "params": {"target": "gamma_nox", "inputs": ["gamma_x_o2", "gamma_phi_b50"], "population": 60, "generations": 4}}),
@@ -107,6 +112,81 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
         "{}",
         sr["datasets"][0]["validation"]
     );
+
+    // A raw emission model from the qss base maps and the sr formula, used on the static set.
+    let (st, m) = post_json(
+        &p,
+        "/api/v1/models",
+        &json!({"name": "ld nox", "qss_job": qss_job, "nox": {"sr_job": sr_job}}),
+    )
+    .await;
+    assert_eq!(st, 201, "{m}");
+    let mid = m["id"].as_str().unwrap();
+    let (st, pred) = post_json(
+        &p,
+        &format!("/api/v1/models/{mid}/predict"),
+        &json!({"dataset": light}),
+    )
+    .await;
+    assert_eq!(st, 200, "{pred}");
+    let est = pred["nox"]["estimate"].as_array().unwrap();
+    assert_eq!(est.len() as u64, 278);
+    assert_eq!(
+        pred["nox"]["quasi_static"].as_array().unwrap().len(),
+        est.len()
+    );
+    let (_, list) = get_json(&p, "/api/v1/models").await;
+    assert_eq!(list["models"].as_array().unwrap().len(), 1);
+    for (body, status, field) in [
+        (
+            json!({"name": "x", "qss_job": "job_nope", "nox": {"sr_job": sr_job}}),
+            404,
+            "qss_job",
+        ),
+        (
+            json!({"name": "x", "qss_job": sr_job, "nox": {"sr_job": sr_job}}),
+            422,
+            "qss_job",
+        ),
+        (json!({"name": "x", "qss_job": qss_job}), 422, "nox"),
+        (
+            json!({"name": "x", "qss_job": qss_job, "nox": {"sr_job": sr_job, "dataset": 3}}),
+            422,
+            "nox.dataset",
+        ),
+        (
+            json!({"name": "x", "qss_job": qss_job, "colour": 1}),
+            422,
+            "colour",
+        ),
+    ] {
+        let (st, e) = post_json(&p, "/api/v1/models", &body).await;
+        assert_eq!(
+            (st, e["error"]["details"]["field"].as_str()),
+            (status, Some(field)),
+            "{body}: {e}"
+        );
+    }
+    let (_, tiny) = upload(
+        &p,
+        "name=tiny&kind=static&engine=light_duty",
+        b"n_e,m_f\n2000,0.001\n",
+    )
+    .await;
+    let (st, e) = post_json(
+        &p,
+        &format!("/api/v1/models/{mid}/predict"),
+        &json!({"dataset": tiny["id"]}),
+    )
+    .await;
+    assert_eq!(st, 422, "a dataset without the model's columns: {e}");
+    let (st, _) = post_json(
+        &p,
+        "/api/v1/models/mdl_nope/predict",
+        &json!({"dataset": light}),
+    )
+    .await;
+    assert_eq!(st, 404);
 
     let sim = run(
         &p,

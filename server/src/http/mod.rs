@@ -3,6 +3,7 @@
 pub mod datasets;
 pub mod error;
 pub mod jobs;
+pub mod models;
 
 use axum::Json;
 use axum::Router;
@@ -15,7 +16,7 @@ use crate::service::Service;
 #[derive(OpenApi)]
 #[openapi(
     info(title = "calib", description = "Control-oriented emission models and optimal actuator trajectories from engine test-bench data (M. Benz, ETH 2010)."),
-    tags((name = "datasets"), (name = "jobs"), (name = "service"))
+    tags((name = "datasets"), (name = "jobs"), (name = "models"), (name = "service"))
 )]
 struct ApiDoc;
 
@@ -50,6 +51,9 @@ pub fn router(service: Service) -> Router {
         .routes(routes!(jobs::events))
         .routes(routes!(jobs::result))
         .routes(routes!(jobs::cancel))
+        .routes(routes!(models::create, models::list))
+        .routes(routes!(models::get, models::delete))
+        .routes(routes!(models::predict))
         .with_state(service)
         .split_for_parts();
     let _ = DOC.set(

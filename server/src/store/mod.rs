@@ -6,6 +6,7 @@
 pub mod columnar;
 pub mod datasets;
 pub mod jobs;
+pub mod models;
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;

@@ -1,0 +1,84 @@
+//! `/api/v1/models`: raw emission models (base maps + correction formulas) and predictions.
+
+use axum::Json;
+use axum::body::Body;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use super::error::ApiError;
+use crate::models::view;
+use crate::service::Service;
+
+async fn json_body(body: Body) -> Result<Value, ApiError> {
+    let b = axum::body::to_bytes(body, 1 << 20)
+        .await
+        .map_err(|_| ApiError::too_large(1 << 20))?;
+    serde_json::from_slice(&b)
+        .map_err(|e| ApiError::bad_request(format!("the body is not JSON: {e}")))
+}
+
+/// Create a model `{"name", "qss_job", "nox": {"sr_job", "dataset"}, "pm": {...}}`; 201.
+#[utoipa::path(post, path = "/api/v1/models", tag = "models",
+    responses((status = 201, description = "created"), (status = 404, description = "unknown job id"),
+              (status = 422, description = "invalid, with the field path")))]
+pub async fn create(State(svc): State<Service>, body: Body) -> Result<Response, ApiError> {
+    let m = svc.create_model(json_body(body).await?).await?;
+    Ok((StatusCode::CREATED, Json(view(&m, true))).into_response())
+}
+
+/// List models.
+#[utoipa::path(get, path = "/api/v1/models", tag = "models", responses((status = 200, description = "all models")))]
+pub async fn list(State(svc): State<Service>) -> Result<Json<Value>, ApiError> {
+    let all = svc.store.models().await?;
+    Ok(Json(
+        json!({"models": all.iter().map(|m| view(m, false)).collect::<Vec<_>>()}),
+    ))
+}
+
+/// One model with its frozen spec.
+#[utoipa::path(get, path = "/api/v1/models/{id}", tag = "models", params(("id" = String, Path)),
+    responses((status = 200, description = "the model"), (status = 404, description = "unknown id")))]
+pub async fn get(
+    State(svc): State<Service>,
+    Path(id): Path<String>,
+) -> Result<Json<Value>, ApiError> {
+    Ok(Json(view(&svc.model(&id).await?, true)))
+}
+
+/// Delete a model.
+#[utoipa::path(delete, path = "/api/v1/models/{id}", tag = "models", params(("id" = String, Path)),
+    responses((status = 204, description = "deleted"), (status = 404, description = "unknown id")))]
+pub async fn delete(
+    State(svc): State<Service>,
+    Path(id): Path<String>,
+) -> Result<StatusCode, ApiError> {
+    if svc.store.delete_model(&id).await? {
+        Ok(StatusCode::NO_CONTENT)
+    } else {
+        Err(ApiError::not_found("model", &id))
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PredictBody {
+    dataset: String,
+}
+
+/// Predict NOx and PM for every row of a dataset (with the quasi-static estimate beside).
+#[utoipa::path(post, path = "/api/v1/models/{id}/predict", tag = "models", params(("id" = String, Path)),
+    responses((status = 200, description = "per-row predictions"), (status = 404, description = "unknown model or dataset"),
+              (status = 422, description = "the dataset lacks a column the model needs")))]
+pub async fn predict(
+    State(svc): State<Service>,
+    Path(id): Path<String>,
+    body: Body,
+) -> Result<Json<Value>, ApiError> {
+    let body: PredictBody = serde_json::from_value(json_body(body).await?).map_err(|e| {
+        ApiError::spec(calib_worker::spec::SpecError::new("dataset", e.to_string()))
+    })?;
+    Ok(Json(svc.predict(&id, &body.dataset).await?))
+}
