@@ -1,0 +1,126 @@
+//! The chapter-5 pipeline on the virtual test bench (issue 4's and issue 5's proofs on bench
+//! data): testbench static sets of both engines -> qss -> ivs on the correction factors of both
+//! engines at once (5.10) -> sr with the chosen inputs (5.5), all through `job::run`.
+//!
+//! What the ground truth (`combustion/emissions.rs`) lets us expect. NOx depends on the charge
+//! O2 mole fraction X_O2, the combustion centre phi_B50, the IVC temperature, the rail pressure
+//! and (as a square root) the global lambda. FSN depends on lambda_O2, the rail pressure p_f,
+//! the main burn duration and the lift-off equivalence ratio 1/lambda_co. Within one operating
+//! point (same c_m, p_mf, so the same fuel per cycle) several Table 5.1 columns carry exactly
+//! the same information as a true input, and their correction factors gamma = u/u_0 are then
+//! functions of each other:
+//! - charge composition: x_air = 1 - x_bg, x_o2 = 0.2315 x_air, x_co2 proportional to x_bg and
+//!   the O2 mole fraction X_O2 are all functions of the burnt-gas fraction x_bg
+//!   (`Charge::composition`), so gamma_x_o2 = gamma_x_air and gamma_x_co2 = gamma_x_bg;
+//! - combustion position: phi_b01..phi_b95 are phi_B50 shifted by the (slowly varying) burn
+//!   durations, so any of them stands for phi_B50;
+//! - oxygen: lambda_O2 = m_o2 / (m_f sigma_0 Y_O2) with m_o2 = 0.2315 m_air (the burnt gas
+//!   carries no O2 in `Charge::composition`), so at fixed fuel gamma_m_o2 = gamma_m_air =
+//!   gamma_lambda_O2; the global lambda and the intake air flow m_ia (the same fresh air,
+//!   counted at the intake) nearly so;
+//! - rail pressure: t_inj = m_f / (C sqrt(p_f - p_soi)) (`spray::injection_duration`), so at
+//!   fixed fuel gamma_t_inj ~ gamma_p_f^(-1/2): the injection duration is the rail pressure.
+
+mod support {
+    pub mod chapter5;
+}
+
+use std::sync::OnceLock;
+
+use calib_worker::ivs::{IvsParams, IvsResult};
+use calib_worker::job::DatasetInput;
+use support::chapter5;
+
+/// Charge-composition equivalents of X_O2 / EGR (functions of x_bg).
+const COMPOSITION: &[&str] = &["gamma_x_o2", "gamma_x_bg", "gamma_x_air", "gamma_x_co2"];
+/// Combustion-position equivalents of phi_B50.
+const POSITION: &[&str] = &[
+    "gamma_phi_b01",
+    "gamma_phi_b05",
+    "gamma_phi_b10",
+    "gamma_phi_b50",
+    "gamma_phi_b90",
+    "gamma_phi_b95",
+];
+/// Oxygen-amount equivalents of lambda_O2 at fixed fuel.
+const OXYGEN: &[&str] = &["gamma_m_o2", "gamma_m_air", "gamma_lambda", "gamma_m_ia"];
+/// Rail-pressure equivalents at fixed fuel.
+const RAIL: &[&str] = &["gamma_p_f", "gamma_t_inj"];
+
+fn derived() -> &'static [DatasetInput] {
+    static SETS: OnceLock<Vec<DatasetInput>> = OnceLock::new();
+    SETS.get_or_init(|| chapter5::derived_sets(1))
+}
+
+/// A budget far below the thesis's 500 x 100 (about 1,200 networks per target).
+fn small_ivs(target: &str) -> IvsParams {
+    IvsParams {
+        population: 100,
+        generations: 20,
+        restarts: 2,
+        ..IvsParams::new(target)
+    }
+}
+
+fn ivs_of(target: &'static str) -> &'static IvsResult {
+    static NOX: OnceLock<IvsResult> = OnceLock::new();
+    static PM: OnceLock<IvsResult> = OnceLock::new();
+    let cell = if target == "gamma_nox" { &NOX } else { &PM };
+    cell.get_or_init(|| chapter5::ivs(target, derived(), small_ivs(target), 1))
+}
+
+fn one_of(subset: &[String], group: &[&str]) -> usize {
+    subset
+        .iter()
+        .filter(|c| group.contains(&c.as_str()))
+        .count()
+}
+
+#[test]
+fn the_derived_tables_hold_the_table_5_1_correction_factors_of_both_engines() {
+    let sets = derived();
+    assert_eq!(sets.len(), 2);
+    let candidates = chapter5::gamma_candidates(sets);
+    for group in [COMPOSITION, POSITION, OXYGEN, RAIL] {
+        for c in group {
+            assert!(candidates.iter().any(|n| n == c), "{c} missing");
+        }
+    }
+    assert!(candidates.len() >= 35, "{}", candidates.len());
+}
+
+/// NOx: the best pair names one charge-composition variable and one combustion position (the
+/// thesis's Table 5.2 pairs phi_B50 with x_bg or x_air), and it explains both engines.
+#[test]
+fn nox_front_names_the_charge_oxygen_and_the_combustion_position() {
+    let r = ivs_of("gamma_nox");
+    let pair = chapter5::best_of_size(r, 2);
+    assert_eq!(one_of(&pair, COMPOSITION), 1, "{pair:?}");
+    assert_eq!(one_of(&pair, POSITION), 1, "{pair:?}");
+    let best = &r.front[2].entries[0];
+    for d in &best.datasets {
+        assert!(d.score.r2 > 0.85, "{}: R2 {}", d.dataset, d.score.r2);
+    }
+    // The pair is far better than the operating point alone.
+    assert!(best.fitness < 0.2 * r.front[0].entries[0].fitness);
+    // Three inputs keep both groups (the third refines, as in Table 5.2).
+    let triple = chapter5::best_of_size(r, 3);
+    assert!(
+        one_of(&triple, COMPOSITION) >= 1 && one_of(&triple, POSITION) >= 1,
+        "{triple:?}"
+    );
+}
+
+/// PM: the best pair names the oxygen available per fuel (lambda_O2) and the rail pressure.
+#[test]
+fn pm_front_names_the_oxygen_and_the_rail_pressure() {
+    let r = ivs_of("gamma_pm");
+    let pair = chapter5::best_of_size(r, 2);
+    assert_eq!(one_of(&pair, OXYGEN), 1, "{pair:?}");
+    assert_eq!(one_of(&pair, RAIL), 1, "{pair:?}");
+    let best = &r.front[2].entries[0];
+    for d in &best.datasets {
+        assert!(d.score.r2 > 0.9, "{}: R2 {}", d.dataset, d.score.r2);
+    }
+    assert!(best.fitness < 0.1 * r.front[0].entries[0].fitness);
+}
