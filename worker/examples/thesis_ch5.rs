@@ -47,6 +47,39 @@ fn main() {
             t.elapsed().as_secs_f64(),
             r.networks_trained
         );
+        let size: usize = std::env::var("SIZE")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(2);
+        let mut inputs: Vec<String> = r.always_in.clone();
+        inputs.extend(r.front[size].entries[0].inputs.clone());
+        let names: Vec<&str> = inputs.iter().map(|s| s.as_str()).collect();
+        let mut sp = calib_worker::sr::SrParams::new(target, &names);
+        sp.population = std::env::var("SPOP")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(200);
+        sp.generations = std::env::var("SGENS")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(30);
+        let t = Instant::now();
+        let s = chapter5::sr(sp, &sets, seed);
+        println!(
+            "sr {:?}: {:.1} s {}",
+            names,
+            t.elapsed().as_secs_f64(),
+            s.formula.text
+        );
+        for d in &s.datasets {
+            println!(
+                "   {} {:?} train r2 {:.3} val r2 {:.3}",
+                d.name,
+                d.parameters,
+                d.train.r2,
+                d.validation.as_ref().unwrap().r2
+            );
+        }
         for f in r.front.iter().skip(1).take(3) {
             for e in &f.entries {
                 println!(
@@ -63,3 +96,6 @@ fn main() {
         }
     }
 }
+
+#[allow(dead_code)]
+fn sr_explore() {}

@@ -29,6 +29,7 @@ use std::sync::OnceLock;
 
 use calib_worker::ivs::{IvsParams, IvsResult};
 use calib_worker::job::DatasetInput;
+use calib_worker::sr::SrParams;
 use support::chapter5;
 
 /// Charge-composition equivalents of X_O2 / EGR (functions of x_bg).
@@ -123,4 +124,59 @@ fn pm_front_names_the_oxygen_and_the_rail_pressure() {
         assert!(d.score.r2 > 0.9, "{}: R2 {}", d.dataset, d.score.r2);
     }
     assert!(best.fitness < 0.1 * r.front[0].entries[0].fitness);
+}
+
+/// sr on both engines' derived tables with the operating point and the ivs-chosen pair: one
+/// structure, its parameters calibrated per engine (5.5), and a validation R^2 above `min_r2`
+/// on each engine (the networks of the front reach 0.95 for NOx and 0.96 for PM; the smaller
+/// lean formula of a 300 x 40 search is allowed a little less).
+fn sr_on_the_chosen_pair(target: &'static str, min_r2: f64) {
+    let r = ivs_of(target);
+    let mut inputs = r.always_in.clone();
+    inputs.extend(r.front[2].entries[0].inputs.clone());
+    let names: Vec<&str> = inputs.iter().map(String::as_str).collect();
+    let mut p = SrParams::new(target, &names);
+    p.population = 300;
+    p.generations = 40;
+    let s = chapter5::sr(p, derived(), 1);
+    let f = &s.formula;
+    assert!(f.variables.iter().all(|v| inputs.contains(v)), "{}", f.text);
+    assert!(
+        f.variables
+            .iter()
+            .any(|v| r.front[2].entries[0].inputs.contains(v)),
+        "{}",
+        f.text
+    );
+    assert_eq!(s.datasets.len(), 2);
+    for d in &s.datasets {
+        let keys: Vec<&String> = d.parameters.keys().collect();
+        assert_eq!(
+            keys,
+            f.parameters.iter().collect::<Vec<_>>(),
+            "one structure"
+        );
+        let r2 = d.validation.as_ref().expect("validation rows").r2;
+        assert!(
+            r2 > min_r2,
+            "{target} {}: validation R2 {r2} ({})",
+            d.name,
+            f.text
+        );
+    }
+    assert!(!f.parameters.is_empty());
+    assert_ne!(
+        s.datasets[0].parameters, s.datasets[1].parameters,
+        "parameters are calibrated per engine"
+    );
+}
+
+#[test]
+fn sr_reaches_r2_0_9_for_nox_with_one_structure_and_parameters_per_engine() {
+    sr_on_the_chosen_pair("gamma_nox", 0.9);
+}
+
+#[test]
+fn sr_reaches_r2_0_8_for_pm_with_one_structure_and_parameters_per_engine() {
+    sr_on_the_chosen_pair("gamma_pm", 0.8);
 }
