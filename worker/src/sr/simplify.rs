@@ -236,6 +236,36 @@ fn strength_reduce(ev: &mut Evaluator, e: &Expr, params: &[Vec<f64>], data: &[Da
     e.clone()
 }
 
+/// The values a parameter-free subtree that reads an input takes on the rows, if it takes one
+/// value on every row of every dataset (spread at most 1e-9 of max(|value|, 1)), e.g.
+/// exp(-0.5 p_mf) = 0 with p_mf in Pa. `None` for any other subtree.
+fn data_constant(
+    ev: &mut Evaluator,
+    sub: &Expr,
+    params: &[Vec<f64>],
+    data: &[Data],
+) -> Option<f64> {
+    let reads_input = sub.nodes.iter().any(|n| matches!(n, Node::Var(_)));
+    let has_param = sub.nodes.iter().any(|n| matches!(n, Node::Param(_)));
+    if !reads_input || has_param {
+        return None;
+    }
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut vals = Vec::new();
+    for (d, p) in data.iter().zip(params) {
+        ev.predict(sub, d, p, &mut vals);
+        for &v in &vals {
+            if !v.is_finite() {
+                return None;
+            }
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+    }
+    let c = 0.5 * (lo + hi);
+    (lo <= hi && hi - lo <= 1e-9 * c.abs().max(1.0)).then_some(c)
+}
+
 /// The exact rewrites together: merge, fold, strength reduction, compact.
 fn tidy(ev: &mut Evaluator, e: &Expr, params: &[Vec<f64>], data: &[Data]) -> (Expr, Vec<Vec<f64>>) {
     let (e, p) = merge_parameter_subtrees(e, params);
@@ -282,6 +312,31 @@ pub fn simplify(
     }
     let bound = |f: f64| f * (1.0 + tolerance) + scale;
     let limit = bound(best.fitness.min(original));
+    // Subtrees that are one number on the data become that number (largest first: in postfix
+    // an ancestor comes after its descendants), kept if the refitted fitness holds.
+    let mut i = best.expr.len();
+    while i > 0 && !stop() {
+        i -= 1;
+        let sub = best.expr.subtree(i);
+        let Some(c) = data_constant(ev, &sub, &best.params, train) else {
+            continue;
+        };
+        let (cand, mut cp) = tidy(
+            ev,
+            &best.expr.replace_subtree(i, &[Node::Const(c)]),
+            &best.params,
+            train,
+        );
+        fitness = fit_all(ev, &cand, train, &mut cp, ls, &mut effort);
+        if fitness <= limit {
+            best = Simplified {
+                expr: cand,
+                params: cp,
+                fitness,
+            };
+            i = best.expr.len();
+        }
+    }
     'outer: loop {
         for k in best.expr.params_used() {
             let values: Vec<f64> = best.params.iter().map(|ps| ps[k as usize]).collect();
@@ -380,6 +435,35 @@ mod tests {
         assert_eq!(text(&s.expr, &n), "k1 * x1 * x2 / x3");
         assert!((s.params[0][0] - 2.5).abs() < 1e-9, "{:?}", s.params);
         assert!(s.fitness < 1e-20);
+    }
+
+    #[test]
+    fn a_subtree_that_is_one_number_on_the_data_folds() {
+        // exp(-1e6 x2) is 0 on every row (x2 >= 0.5): found as exp(p_mf * -0.5) with p_mf in Pa.
+        let n = names();
+        let d = data(|a, _, _| 2.5 * a);
+        let e = parse("k1 * x1 + exp(x2 * -1000000) * x3", &n, 8).unwrap();
+        let s = simplify(
+            &mut Evaluator::new(),
+            &e,
+            &[vec![2.5; 8]],
+            std::slice::from_ref(&d),
+            1e-6,
+            &|| false,
+        );
+        assert_eq!(text(&s.expr, &n), "k1 * x1");
+        assert!((s.params[0][0] - 2.5).abs() < 1e-9 && s.fitness < 1e-20);
+        // A subtree that varies stays.
+        let e = parse("k1 * x1 + exp(x2 * -1) * 0.000001", &n, 8).unwrap();
+        let s = simplify(
+            &mut Evaluator::new(),
+            &e,
+            &[vec![2.5; 8]],
+            std::slice::from_ref(&d),
+            1e-12,
+            &|| false,
+        );
+        assert!(text(&s.expr, &n).contains("x2"), "{}", text(&s.expr, &n));
     }
 
     #[test]
