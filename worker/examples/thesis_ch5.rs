@@ -4,8 +4,9 @@
 //! -> `sr` on the operating point and the best three-input subset of each, one structure with
 //! parameters per engine (5.5), printed like Table 5.4 with training and validation R^2.
 //!
-//! Run: `cargo run --release -p calib-worker --example thesis_ch5` (2.5 minutes on 2 shared
-//! cores: testbench + qss 5 s, ivs 15 s + 23 s, sr 30 s + 78 s).
+//! Run: `cargo run --release -p calib-worker --example thesis_ch5` (about 95 s of CPU; 2.5 to
+//! 3.5 minutes of wall time on 2 cores shared with other builds: testbench + qss 5 s, ivs
+//! 15-40 s per target, sr 30-75 s per target).
 //!
 //! It printed (seed 1; ivs at the thesis's 500 x 100 with 3 starts, 8,148 and 7,134 networks;
 //! sr at 1000 x 100, 25 nodes; validation MSE of gamma [-] light / heavy duty, then R^2):
@@ -31,9 +32,9 @@
 //!             (15 nodes)    k1      k2      k3      k4    R2 train  R2 val
 //!   light duty          4.1819  0.6694 -0.3592  0.0941    0.932    0.970
 //!   heavy duty          4.9522  1.2181  0.4625 -0.0285    0.944    0.944
-//! gamma_pm = (gamma_t_inj / gamma_m_o2)^(((k1 / p_mf)^(k2 / p_mf + exp(p_mf * (-0.5006)))
-//!            + gamma_lambda_co) * (k3 + gamma_m_o2^k4))   (24 nodes; p_mf in Pa, so the exp
-//!            term is 0 on the data: the simplifier does not fold data-constant subtrees)
+//! gamma_pm = (gamma_t_inj / gamma_m_o2)^(((k1 / p_mf)^(k2 / p_mf) + gamma_lambda_co)
+//!            * (k3 + gamma_m_o2^k4))   (19 nodes; p_mf in Pa; the search's tree also had
+//!            + exp(-0.5006 p_mf), 0 on the data, which simplification now folds away)
 //!                         k1          k2      k3      k4   R2 train  R2 val
 //!   light duty       -864902.96  -7029915.3  -0.9010  0.0033   0.988    0.986
 //!   heavy duty       -967303.24  -9464942.9  -0.9451 -0.1064   0.978    0.954
@@ -42,8 +43,8 @@
 //! As the thesis's Tables 5.2, 5.3: every good NOx pair is one charge-composition variable
 //! (x_bg, x_co2 = const x_bg) with one combustion position; every good PM pair is the oxygen per
 //! fuel (lambda, m_o2 ~ lambda_O2) with the rail pressure (t_inj ~ p_f^-1/2 at fixed fuel).
-//! Unlike the thesis (x_air alone best for NOx, the combustion duration for PM), the best
-//! single NOx input here is a combustion position.
+//! As in Table 5.3 the best single PM input is a combustion duration (dphi_co); unlike
+//! Table 5.2 (x_air) the best single NOx input here is a combustion position.
 
 #[path = "../tests/support/chapter5.rs"]
 mod chapter5;
