@@ -1,7 +1,9 @@
 //! Simplification of a found formula, keeping its accuracy: constant folding, algebraic
 //! identities, parameter-only subtrees merged into one parameter, and parameters that do not
 //! matter replaced by constants (the thesis observed unused parameters in its NOx formula,
-//! 5.14-5.16). Every step that is not exact is refitted and kept only if the fitness holds.
+//! 5.14-5.16), and parameter-free subtrees that are one number on the training rows (such as
+//! exp(-0.5 p_mf) with p_mf in Pa) replaced by it. Every step that is not exact is refitted and
+//! kept only if the fitness holds.
 
 use super::eval::{Data, Evaluator, eval_scalar};
 use super::expr::{Expr, Func, Node, children};
