@@ -9,7 +9,6 @@ import { tmpdir } from 'node:os';
 import { join, dirname, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
-import { ivsResult, srResult } from './fixtures.mjs';
 
 const here = dirname(fileURLToPath(import.meta.url));
 const BIN = process.env.CALIB_BIN;
@@ -269,40 +268,126 @@ test('with a token the dashboard works, event stream included', T, async () => {
   }
 });
 
-/** Serves a succeeded job of `kind` with `result` from page.route (the kind is not on this server). */
-async function fixtureJob(kind, result) {
-  const id = 'job_fixture_' + kind;
-  const job = { id, kind, state: 'succeeded', progress: { fraction: 1, phase: 'done', message: '', metrics: {} }, attempts: 1,
-    datasets: ['ds_a', 'ds_b'], created_at: '2026-12-13T20:00:00Z', started_at: null, finished_at: null, error: null };
-  await page.route((url) => url.pathname.startsWith('/api/v1/jobs/' + id), (route) => route.fulfill({
-    contentType: 'application/json', body: JSON.stringify(new URL(route.request().url()).pathname.endsWith('/result') ? result : job),
-  }));
-  await page.goto(`${server.url}/#/jobs/${id}`);
-  await page.waitForSelector('#job-result .card');
+/**
+ * A table with a planted law: y = a x1 exp(0.5 x2) (+ 1 % noise); x3 and x4 are distractors.
+ * Two datasets (a = 2 and a = 3) share the structure, as two engines would.
+ */
+function plantedCsv(a, seed) {
+  let state = seed;
+  const next = () => { state = (state * 1103515245 + 12345) % 2147483648; return state / 2147483648; };
+  let s = 'x1,x2,x3,x4,y\n';
+  for (let i = 0; i < 80; i++) {
+    const x1 = 0.5 + next(), x2 = 2 * next() - 1, x3 = next(), x4 = next();
+    s += `${x1},${x2},${x3},${x4},${a * x1 * Math.exp(0.5 * x2) * (1 + 0.01 * (next() - 0.5))}\n`;
+  }
+  return s;
 }
 
-test('the ivs view draws the Pareto front, the history and the table of best subsets', T, async () => {
-  await fixtureJob('ivs', ivsResult);
+let planted = []; // ids of the two planted datasets
+
+async function uploadPlanted() {
+  if (planted.length) return planted;
+  for (const [name, a, seed] of [['planted_a', 2, 7], ['planted_b', 3, 11]]) {
+    const r = await page.request.post(`${server.url}/api/v1/datasets?name=${name}&kind=table`, { data: plantedCsv(a, seed), headers: { 'Content-Type': 'text/csv' } });
+    assert.equal(r.status(), 201, await r.text());
+    planted.push((await r.json()).id);
+  }
+  return planted;
+}
+
+/** Fills the job form of `kind` with `fields` (param name -> text), submits, waits for the end. */
+async function runJob(kind, datasets, fields, { timeout = 40_000, stay = false } = {}) {
+  if (!stay) await page.goto(`${server.url}/#/new/${kind}`);
+  await page.waitForSelector('#job-submit');
+  if (datasets) await page.selectOption('#job-datasets', datasets);
+  for (const [name, value] of Object.entries(fields)) {
+    if (typeof value === 'boolean') await page.setChecked('#param-' + name, value);
+    else await page.fill('#param-' + name, value);
+  }
+  await page.click('#job-submit');
+  await page.waitForSelector('#job-progress');
+  await page.waitForSelector('#job-state >> text=succeeded', { timeout });
+  await page.waitForSelector('#job-result .card');
+  const id = decodeURIComponent(page.url().split('#/jobs/')[1]);
+  const r = await page.request.get(`${server.url}/api/v1/jobs/${id}/result`);
+  return r.json();
+}
+
+test('a real ivs job runs to the end: the Pareto front, the history and the table of best subsets', T, async () => {
+  const ids = await uploadPlanted();
+  const result = await runJob('ivs', ids, { target: 'y', population: '20', generations: '3', n_desired: '2', hidden_neurons: '3', restarts: '1' });
+  assert.equal(await barWidth(), 100);
   for (const plot of ['ivs-front', 'ivs-history']) {
     const ink = await inked(page.locator(`[data-plot=${plot}] canvas`).first());
     assert.ok(ink.n > 300, `${plot} drawn: ${JSON.stringify(ink)}`);
   }
-  const rows = await page.$$('#ivs-subsets tbody tr');
-  assert.equal(rows.length, 7, 'one row per subset on the front');
-  assert.match(await page.textContent('#job-result'), /c_m, p_mf, gamma_u_soi, gamma_x_egr, gamma_p_2/);
+  const entries = result.front.reduce((n, f) => n + f.entries.length, 0);
+  assert.ok(entries >= 2, `a front with several subsets: ${entries}`);
+  assert.equal((await page.$$('#ivs-subsets tbody tr')).length, entries, 'one row per subset on the front');
+  assert.equal(result.history.length, 3, 'one history entry per generation');
+  assert.match(await page.textContent('#job-result'), new RegExp('Best subset: ' + [...result.always_in, ...result.best.inputs].join(', ')));
+  const header = await page.$$eval('#ivs-subsets thead th', (ths) => ths.map((t) => t.textContent));
+  assert.ok(ids.every((id) => header.includes(`R² ${id}`)), `an R² column per dataset: ${header}`);
   await shot('08-ivs');
 });
 
-test('the sr view shows the formula, parameters per dataset, fits and the front', T, async () => {
-  await fixtureJob('sr', srResult);
-  assert.equal(await page.textContent('[data-formula]'), srResult.formula.text);
+test('a real sr job runs to the end: formula, parameters per dataset, fits and the front', T, async () => {
+  const ids = await uploadPlanted();
+  const result = await runJob('sr', ids, { target: 'y', inputs: 'x1, x2', population: '50', generations: '3' });
+  assert.equal(await page.textContent('[data-formula]'), result.formula.text);
   assert.equal((await page.$$('[data-plot=sr-fit]')).length, 2, 'one measured-against-predicted plot per dataset');
-  for (const loc of [page.locator('[data-plot=sr-fit] canvas').first(), page.locator('[data-plot=sr-front] canvas').first()]) {
-    const ink = await inked(loc);
+  for (const canvas of await page.locator('[data-plot=sr-fit] canvas').all()) {
+    const ink = await inked(canvas);
     assert.ok(ink.n > 300, JSON.stringify(ink));
   }
-  assert.match(await page.textContent('#sr-parameters'), /heavy duty/);
+  if (result.pareto_front?.length) {
+    const ink = await inked(page.locator('[data-plot=sr-front] canvas').first());
+    assert.ok(ink.n > 300, `front drawn: ${JSON.stringify(ink)}`);
+  }
+  const rows = await page.$$eval('#sr-parameters tbody tr', (trs) => trs.map((tr) => tr.cells[0].textContent));
+  assert.equal(rows.length, 2, `a parameter row per dataset: ${rows}`);
+  assert.match(rows.join(' '), /planted_a/, 'datasets are named');
   await shot('09-sr');
+});
+
+test('a real simulate job: trajectories on a shared time axis and the totals', T, async () => {
+  await page.goto(`${server.url}/#/new/simulate`);
+  await page.waitForSelector('#param-speed');
+  assert.equal(await page.inputValue('#param-speed'), '2000', 'defaults are filled in');
+  assert.equal(await page.inputValue('#param-load_after'), '200');
+  assert.match(await page.textContent('#param-load_after-help'), /after the step/);
+  await shot('10a-simulate-form');
+  const result = await runJob('simulate', null, { duration: '2', step_at: '0.5', output_rate: '50' }, { stay: true });
+  assert.equal(result.t.length, 100, '2 s at 50 Hz');
+  const panels = page.locator('[data-plot=trajectory]');
+  const names = await panels.evaluateAll((ps) => ps.map((p) => p.dataset.panel));
+  for (const p of ['actuators', 'p_2', 'egr_rate', 'lambda', 't_e', 'nox', 'pm']) assert.ok(names.includes(p), `panel ${p}: ${names}`);
+  for (const canvas of await page.locator('[data-plot=trajectory] canvas').all()) {
+    const ink = await inked(canvas);
+    assert.ok(ink.n > 300, JSON.stringify(ink));
+  }
+  // The load step reached the engine: the torque after it is far above the torque before.
+  const te = result.series.t_e;
+  assert.ok(te[te.length - 1] > te[20] + 50, `torque follows the load step: ${te[20]} -> ${te[te.length - 1]}`);
+  const totals = await page.$$eval('#simulate-totals tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+  assert.equal(totals.length, 7);
+  assert.equal(totals[0][2], String(Number(result.totals.m_f.toPrecision(4))), 'fuel total as the result says');
+  assert.ok(totals.every((r) => r[2] !== '–' && Number.isFinite(Number(r[2]))), JSON.stringify(totals));
+  await shot('10-simulate');
+});
+
+test('a real testbench job measures an engine and links the datasets it stored', T, async () => {
+  await page.goto(`${server.url}/#/new/testbench`);
+  await page.waitForSelector('#param-engines');
+  assert.equal(await page.inputValue('#param-engines'), 'light_duty, heavy_duty', 'defaults are filled in');
+  assert.equal(await page.isChecked('#param-transients'), true);
+  const result = await runJob('testbench', null, { engines: 'light_duty', transients: false }, { timeout: 60_000, stay: true });
+  assert.ok(result.datasets.length >= 1 && result.datasets.every((d) => d.kind === 'static'), JSON.stringify(result.datasets));
+  const links = await page.$$eval('#testbench-datasets tbody a[href^="#/datasets/"]', (as) => as.map((a) => a.textContent));
+  assert.deepEqual(links, result.datasets.map((d) => d.name), 'each dataset links to its page');
+  await shot('11-testbench');
+  await page.click(`#testbench-datasets >> text=${result.datasets[0].name}`);
+  await page.waitForSelector('#column-stats tbody tr');
 });
 
 test('readable on a tablet', T, async () => {

@@ -245,6 +245,7 @@ async function newJobPage(kindName) {
         inputs.set(p.name, input);
         const err = h('span', { class: 'err', id: 'err-' + p.name });
         errs.set('params.' + p.name, err);
+        if (p.field) errs.set(p.field, err); // a server field this form field stands for
         return h('div', { class: 'field' }, h('label', { for: input.id }, p.name + (p.required ? ' *' : '')), input,
           h('span', { class: 'help', id: input.id + '-help' }, p.help, p.default !== null && p.default !== undefined && !p.required ? ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : p.default}.` : ''), err);
       }));
@@ -275,8 +276,10 @@ async function newJobPage(kindName) {
       for (const p of kind.params) {
         const v = readParam(p, inputs.get(p.name));
         if (v !== undefined) params[p.name] = v;
+        else if (p.local) params[p.name] = p.default; // form-only fields: kind.toParams turns them into params
       }
-      const spec = { kind: kind.kind, datasets: [...dsSel.selectedOptions].map((o) => o.value).filter(Boolean), params, seed: Number(seed.value || 0) };
+      const spec = { kind: kind.kind, datasets: [...dsSel.selectedOptions].map((o) => o.value).filter(Boolean),
+        params: kind.toParams ? kind.toParams(params) : params, seed: Number(seed.value || 0) };
       const job = await api('/jobs', { method: 'POST', body: spec });
       location.hash = `#/jobs/${job.id}`;
     } catch (err) {

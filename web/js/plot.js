@@ -53,8 +53,11 @@ export function liveChart(el, { names = null, xLabel = 'report', height = 240 } 
   };
 }
 
-/** Lines of y against a shared x: series = [{label, values, color?, dash?}]. */
-export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points = false, integerX = false }) {
+/**
+ * Lines of y against a shared x: series = [{label, values, color?, dash?}]. Charts with the same
+ * `sync` key share the cursor (and a zoom on x).
+ */
+export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points = false, integerX = false, sync = null }) {
   const colors = ['#1f6feb', '#d97706', '#16a34a', '#9333ea', '#dc2626', '#0891b2'];
   const ax = axes(xLabel, yLabel);
   if (integerX) ax[0].incrs = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000];
@@ -66,6 +69,7 @@ export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points 
       label: s.label, stroke: s.color || colors[i % colors.length], width: 2, dash: s.dash,
       points: { show: points },
     }))],
+    ...(sync ? { cursor: { sync: { key: sync } } } : {}),
   }, [x, ...series.map((s) => s.values)], el);
   return fit(el, u, height);
 }

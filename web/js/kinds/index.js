@@ -4,8 +4,10 @@
 import qss from './qss.js';
 import ivs from './ivs.js';
 import sr from './sr.js';
+import simulate from './simulate.js';
+import testbench from './testbench.js';
 import spin from './spin.js';
 
-export const KINDS = [qss, ivs, sr, spin];
+export const KINDS = [qss, ivs, sr, simulate, testbench, spin];
 
 export const kindOf = (name) => KINDS.find((k) => k.kind === name);
