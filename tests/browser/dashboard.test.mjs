@@ -326,8 +326,12 @@ test('a real ivs job runs to the end: the Pareto front, the history and the tabl
   assert.equal((await page.$$('#ivs-subsets tbody tr')).length, entries, 'one row per subset on the front');
   assert.equal(result.history.length, 3, 'one history entry per generation');
   assert.match(await page.textContent('#job-result'), new RegExp('Best subset: ' + [...result.always_in, ...result.best.inputs].join(', ')));
+  await page.waitForSelector('#ivs-subsets thead th >> text=R² planted_b');
   const header = await page.$$eval('#ivs-subsets thead th', (ths) => ths.map((t) => t.textContent));
-  assert.ok(ids.every((id) => header.includes(`R² ${id}`)), `an R² column per dataset: ${header}`);
+  assert.ok(['planted_a', 'planted_b'].every((n) => header.includes(`R² ${n}`)), `an R² column per dataset, by name: ${header}`);
+  // The live chart drew lines of best and mean fitness (reports inside a generation carry no metric).
+  const live = await inked(page.locator('[data-plot=live] canvas').first());
+  assert.ok(live.n > 300, `live fitness chart drawn: ${JSON.stringify(live)}`);
   await shot('08-ivs');
 });
 
@@ -385,6 +389,8 @@ test('a real testbench job measures an engine and links the datasets it stored',
   assert.ok(result.datasets.length >= 1 && result.datasets.every((d) => d.kind === 'static'), JSON.stringify(result.datasets));
   const links = await page.$$eval('#testbench-datasets tbody a[href^="#/datasets/"]', (as) => as.map((a) => a.textContent));
   assert.deepEqual(links, result.datasets.map((d) => d.name), 'each dataset links to its page');
+  assert.doesNotMatch(await page.textContent('#job-result'), /Produced datasets:/, 'listed once, in the table');
+  await page.waitForTimeout(300); // the progress bar's transition
   await shot('11-testbench');
   await page.click(`#testbench-datasets >> text=${result.datasets[0].name}`);
   await page.waitForSelector('#column-stats tbody tr');

@@ -341,7 +341,7 @@ async function jobPage(id) {
     if (kind) kind.render(result, card, { job });
     else card.append(h('p', { class: 'muted' }, `No view for kind ${job.kind} yet; the raw result is below.`));
     const produced = result.produced_datasets || [];
-    if (produced.length) {
+    if (produced.length && !kind?.listsProduced) {
       card.append(h('p', {}, 'Produced datasets: ', produced.map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d.id}` }, d.name)])));
     }
     card.append(h('details', {}, h('summary', {}, 'Result JSON'), h('pre', { class: 'json' }, JSON.stringify(result, null, 1).slice(0, 200000))));

@@ -31,6 +31,8 @@ export function liveChart(el, { names = null, xLabel = 'report', height = 240 } 
   return {
     push(metrics) {
       if (!metrics) return;
+      // Reports without any charted metric (e.g. progress inside a generation) would only break the lines.
+      if (keys && !keys.some((k) => typeof metrics[k] === 'number')) return;
       if (!keys) {
         keys = Object.keys(metrics).filter((k) => typeof metrics[k] === 'number');
         if (!keys.length) { keys = null; return; }
@@ -57,13 +59,14 @@ export function liveChart(el, { names = null, xLabel = 'report', height = 240 } 
  * Lines of y against a shared x: series = [{label, values, color?, dash?}]. Charts with the same
  * `sync` key share the cursor (and a zoom on x).
  */
-export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points = false, integerX = false, sync = null }) {
+export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points = false, integerX = false, sync = null, logY = false }) {
   const colors = ['#1f6feb', '#d97706', '#16a34a', '#9333ea', '#dc2626', '#0891b2'];
   const ax = axes(xLabel, yLabel);
   if (integerX) ax[0].incrs = [1, 2, 5, 10, 20, 50, 100, 200, 500, 1000];
   const u = new uPlot({
     width: widthOf(el), height,
-    scales: { x: { time: false } },
+    // A log y axis when asked and every value is positive (errors spanning decades).
+    scales: { x: { time: false }, ...(logY && series.every((s) => s.values.every((v) => v === null || v > 0)) ? { y: { distr: 3 } } : {}) },
     axes: ax,
     series: [{ label: xLabel }, ...series.map((s, i) => ({
       label: s.label, stroke: s.color || colors[i % colors.length], width: 2, dash: s.dash,

@@ -48,7 +48,7 @@ export default {
     if (front.length) {
       const p = h('div', { class: 'plot', 'data-plot': 'sr-front' });
       el.append(h('h3', {}, 'Error against size (Fig. 5.5)'), p);
-      lineChart(p, { x: front.map((q) => q.nodes), xLabel: 'nodes', yLabel: 'fitness', points: true, integerX: true,
+      lineChart(p, { x: front.map((q) => q.nodes), xLabel: 'nodes', yLabel: 'fitness', points: true, integerX: true, logY: true,
         series: [{ label: 'training', values: front.map((q) => q.train_fitness) }, { label: 'validation', values: front.map((q) => q.validation_fitness) }] });
     }
   },
