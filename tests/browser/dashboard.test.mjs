@@ -284,6 +284,7 @@ function plantedCsv(a, seed) {
 }
 
 let planted = []; // ids of the two planted datasets
+let simulateJob = null; // the simulate job's page
 
 async function uploadPlanted() {
   if (planted.length) return planted;
@@ -377,7 +378,20 @@ test('a real simulate job: trajectories on a shared time axis and the totals', T
   assert.equal(totals.length, 7);
   assert.equal(totals[0][2], String(Number(result.totals.m_f.toPrecision(4))), 'fuel total as the result says');
   assert.ok(totals.every((r) => r[2] !== '–' && Number.isFinite(Number(r[2]))), JSON.stringify(totals));
+  simulateJob = page.url();
   await shot('10-simulate');
+});
+
+test('a refused load step is shown at the load field of the simulate form', T, async () => {
+  allow('status of 422');
+  await page.goto(`${server.url}/#/new/simulate`);
+  await page.waitForSelector('#param-load_after');
+  await page.fill('#param-load_after', '5000');
+  await page.click('#job-submit');
+  await page.waitForSelector('#err-load_after:not(:empty)');
+  assert.match(await page.textContent('#err-load_after'), /between/, 'the server\'s bound of params.ecu.load_torque');
+  assert.ok(allowedSeen >= 1);
+  allow(null);
 });
 
 test('a real testbench job measures an engine and links the datasets it stored', T, async () => {
@@ -403,6 +417,14 @@ test('readable on a tablet', T, async () => {
   const overflow = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
   assert.ok(overflow <= 0, `no horizontal scrolling: ${overflow}px`);
   await shot('07-tablet');
+  if (simulateJob) {
+    await page.goto(simulateJob);
+    await page.waitForSelector('[data-plot=trajectory] canvas');
+    await page.waitForTimeout(200); // the charts follow their containers' width
+    const wide = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+    assert.ok(wide <= 0, `simulate result without horizontal scrolling: ${wide}px`);
+    await shot('07b-tablet-simulate');
+  }
 });
 
 test('no page errors and no unexpected console errors', () => {
