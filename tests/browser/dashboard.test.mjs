@@ -18,9 +18,9 @@ const ARTIFACTS = join(here, 'artifacts');
 const T = { timeout: 60_000 };
 
 /** A `calib serve` on a free port with a fresh database; resolves once it listens. */
-function serve(extra = [], addr = '127.0.0.1:0') {
+function serve(extra = [], addr = '127.0.0.1:0', { demo = false } = {}) {
   const dir = mkdtempSync(join(tmpdir(), 'calib-browser-'));
-  const child = spawn(BIN, ['serve', '--addr', addr, '--db', join(dir, 'calib.db'), '--no-demo', '--web-dir', WEB, ...extra],
+  const child = spawn(BIN, ['serve', '--addr', addr, '--db', join(dir, 'calib.db'), ...(demo ? [] : ['--no-demo']), '--web-dir', WEB, ...extra],
     { stdio: ['ignore', 'ignore', 'pipe'], env: { ...process.env, RUST_LOG: 'info' } });
   let log = '';
   return new Promise((ok, fail) => {
@@ -408,6 +408,21 @@ test('a real testbench job measures an engine and links the datasets it stored',
   await shot('11-testbench');
   await page.click(`#testbench-datasets >> text=${result.datasets[0].name}`);
   await page.waitForSelector('#column-stats tbody tr');
+});
+
+test('on an empty database the datasets page points at the job measuring the demo data', T, async () => {
+  const demo = await serve([], '127.0.0.1:0', { demo: true });
+  try {
+    await page.goto(demo.url + '/#/datasets');
+    await page.waitForSelector('#demo-notice');
+    await page.click('#demo-notice a');
+    await page.waitForSelector('#job-progress');
+    assert.match(await page.textContent('h1'), /^testbench job/);
+    await shot('12-demo');
+  } finally {
+    await page.goto('about:blank'); // close the event stream before the server goes
+    demo.stop();
+  }
 });
 
 test('readable on a tablet', T, async () => {

@@ -44,7 +44,16 @@ function errorBox(e) {
 
 async function datasetsPage() {
   const [{ datasets }, { engines }] = await Promise.all([api('/datasets'), api('/engines')]);
-  main.replaceChildren(h('h1', {}, 'Datasets'), uploadCard(engines), listCard(datasets));
+  main.replaceChildren(h('h1', {}, 'Datasets'), await demoNotice(datasets), uploadCard(engines), listCard(datasets));
+}
+
+/** On an empty database the server queues a testbench job that measures the demo datasets: point at it. */
+async function demoNotice(datasets) {
+  if (datasets.length) return null;
+  const { jobs } = await api('/jobs?kind=testbench');
+  const pending = (jobs || []).find((j) => !isTerminal(j.state));
+  return pending ? h('p', { class: 'card', id: 'demo-notice' }, 'The virtual test bench is measuring the demo datasets: ',
+    h('a', { href: `#/jobs/${pending.id}` }, 'watch its job'), '. They appear here when it is done.') : null;
 }
 
 function listCard(datasets) {
