@@ -335,7 +335,7 @@ async function jobPage(id) {
   };
   main.replaceChildren(h('h1', {}, `${job.kind} job `, h('code', { class: 'small' }, job.id), ' ', badge),
     h('div', { class: 'card' },
-      h('dl', { class: 'kv' }, h('dt', {}, 'datasets'), h('dd', {}, (job.datasets || []).map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d}` }, d)])),
+      h('dl', { class: 'kv' }, h('dt', {}, 'datasets'), h('dd', {}, job.datasets?.length ? job.datasets.map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d}` }, d)]) : h('span', { class: 'muted' }, 'none')),
         h('dt', {}, 'created'), h('dd', {}, when(job.created_at)), h('dt', {}, 'attempts'), h('dd', {}, job.attempts)),
       h('h2', {}, 'Progress'), barBox, h('p', {}, pct, ' ', h('strong', {}, phase), ' ', message, ' ', cancel), errorLine, chartBox),
     resultBox);
