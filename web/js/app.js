@@ -44,7 +44,16 @@ function errorBox(e) {
 
 async function datasetsPage() {
   const [{ datasets }, { engines }] = await Promise.all([api('/datasets'), api('/engines')]);
-  main.replaceChildren(h('h1', {}, 'Datasets'), uploadCard(engines), listCard(datasets));
+  main.replaceChildren(h('h1', {}, 'Datasets'), await demoNotice(datasets), uploadCard(engines), listCard(datasets));
+}
+
+/** On an empty database the server queues a testbench job that measures the demo datasets: point at it. */
+async function demoNotice(datasets) {
+  if (datasets.length) return null;
+  const { jobs } = await api('/jobs?kind=testbench');
+  const pending = (jobs || []).find((j) => !isTerminal(j.state));
+  return pending ? h('p', { class: 'card', id: 'demo-notice' }, 'The virtual test bench is measuring the demo datasets: ',
+    h('a', { href: `#/jobs/${pending.id}` }, 'watch its job'), '. They appear here when it is done.') : null;
 }
 
 function listCard(datasets) {
@@ -245,6 +254,7 @@ async function newJobPage(kindName) {
         inputs.set(p.name, input);
         const err = h('span', { class: 'err', id: 'err-' + p.name });
         errs.set('params.' + p.name, err);
+        if (p.field) errs.set(p.field, err); // a server field this form field stands for
         return h('div', { class: 'field' }, h('label', { for: input.id }, p.name + (p.required ? ' *' : '')), input,
           h('span', { class: 'help', id: input.id + '-help' }, p.help, p.default !== null && p.default !== undefined && !p.required ? ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : p.default}.` : ''), err);
       }));
@@ -275,8 +285,10 @@ async function newJobPage(kindName) {
       for (const p of kind.params) {
         const v = readParam(p, inputs.get(p.name));
         if (v !== undefined) params[p.name] = v;
+        else if (p.local) params[p.name] = p.default; // form-only fields: kind.toParams turns them into params
       }
-      const spec = { kind: kind.kind, datasets: [...dsSel.selectedOptions].map((o) => o.value).filter(Boolean), params, seed: Number(seed.value || 0) };
+      const spec = { kind: kind.kind, datasets: [...dsSel.selectedOptions].map((o) => o.value).filter(Boolean),
+        params: kind.toParams ? kind.toParams(params) : params, seed: Number(seed.value || 0) };
       const job = await api('/jobs', { method: 'POST', body: spec });
       location.hash = `#/jobs/${job.id}`;
     } catch (err) {
@@ -323,7 +335,7 @@ async function jobPage(id) {
   };
   main.replaceChildren(h('h1', {}, `${job.kind} job `, h('code', { class: 'small' }, job.id), ' ', badge),
     h('div', { class: 'card' },
-      h('dl', { class: 'kv' }, h('dt', {}, 'datasets'), h('dd', {}, (job.datasets || []).map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d}` }, d)])),
+      h('dl', { class: 'kv' }, h('dt', {}, 'datasets'), h('dd', {}, job.datasets?.length ? job.datasets.map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d}` }, d)]) : h('span', { class: 'muted' }, 'none')),
         h('dt', {}, 'created'), h('dd', {}, when(job.created_at)), h('dt', {}, 'attempts'), h('dd', {}, job.attempts)),
       h('h2', {}, 'Progress'), barBox, h('p', {}, pct, ' ', h('strong', {}, phase), ' ', message, ' ', cancel), errorLine, chartBox),
     resultBox);
@@ -338,7 +350,7 @@ async function jobPage(id) {
     if (kind) kind.render(result, card, { job });
     else card.append(h('p', { class: 'muted' }, `No view for kind ${job.kind} yet; the raw result is below.`));
     const produced = result.produced_datasets || [];
-    if (produced.length) {
+    if (produced.length && !kind?.listsProduced) {
       card.append(h('p', {}, 'Produced datasets: ', produced.map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d.id}` }, d.name)])));
     }
     card.append(h('details', {}, h('summary', {}, 'Result JSON'), h('pre', { class: 'json' }, JSON.stringify(result, null, 1).slice(0, 200000))));
