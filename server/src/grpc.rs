@@ -303,6 +303,16 @@ fn summary(kind: &str, v: &Value, produced: Vec<String>) -> Option<pb::job_resul
     })
 }
 
+fn model_to_pb(m: &crate::store::models::ModelRecord) -> pb::Model {
+    pb::Model {
+        id: m.id.clone(),
+        name: m.name.clone(),
+        created_at: m.created_at.clone(),
+        sources_json: m.sources.to_string(),
+        spec_json: m.spec_json.clone(),
+    }
+}
+
 type EventStream = Pin<Box<dyn Stream<Item = Result<pb::JobEvent, Status>> + Send>>;
 
 #[tonic::async_trait]
@@ -469,6 +479,80 @@ impl Calibration for Grpc {
             })
         });
         Ok(Response::new(Box::pin(stream)))
+    }
+
+    async fn create_model(
+        &self,
+        request: Request<pb::NewModel>,
+    ) -> Result<Response<pb::Model>, Status> {
+        let m = request.into_inner();
+        let src = |s: Option<pb::FormulaSource>| {
+            s.map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset}))
+        };
+        let body =
+            json!({"name": m.name, "qss_job": m.qss_job, "nox": src(m.nox), "pm": src(m.pm)});
+        let rec = self.service.create_model(body).await.map_err(status)?;
+        Ok(Response::new(model_to_pb(&rec)))
+    }
+
+    async fn list_models(
+        &self,
+        _: Request<pb::ListModelsRequest>,
+    ) -> Result<Response<pb::ListModelsResponse>, Status> {
+        let all = self
+            .service
+            .store
+            .models()
+            .await
+            .map_err(|e| status(e.into()))?;
+        Ok(Response::new(pb::ListModelsResponse {
+            models: all.iter().map(model_to_pb).collect(),
+        }))
+    }
+
+    async fn get_model(
+        &self,
+        request: Request<pb::ModelRef>,
+    ) -> Result<Response<pb::Model>, Status> {
+        let m = self
+            .service
+            .model(&request.into_inner().id)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(model_to_pb(&m)))
+    }
+
+    async fn delete_model(
+        &self,
+        request: Request<pb::ModelRef>,
+    ) -> Result<Response<pb::DeleteModelResponse>, Status> {
+        let id = request.into_inner().id;
+        if self
+            .service
+            .store
+            .delete_model(&id)
+            .await
+            .map_err(|e| status(e.into()))?
+        {
+            Ok(Response::new(pb::DeleteModelResponse {}))
+        } else {
+            Err(status(ApiError::not_found("model", &id)))
+        }
+    }
+
+    async fn predict(
+        &self,
+        request: Request<pb::PredictRequest>,
+    ) -> Result<Response<pb::Prediction>, Status> {
+        let r = request.into_inner();
+        let v = self
+            .service
+            .predict(&r.model, &r.dataset)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(pb::Prediction {
+            prediction_json: v.to_string(),
+        }))
     }
 
     async fn get_result(

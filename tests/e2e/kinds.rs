@@ -137,6 +137,50 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     );
     let (_, list) = get_json(&p, "/api/v1/models").await;
     assert_eq!(list["models"].as_array().unwrap().len(), 1);
+    // The same over gRPC.
+    {
+        use calib_proto as pb;
+        let ch = tonic::transport::Channel::from_shared(p.url(""))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut c = pb::calibration_client::CalibrationClient::new(ch);
+        let m = c
+            .create_model(pb::NewModel {
+                name: "grpc".into(),
+                qss_job: qss_job.clone(),
+                nox: Some(pb::FormulaSource {
+                    sr_job: sr_job.clone(),
+                    dataset: 0,
+                }),
+                pm: None,
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let pr = c
+            .predict(pb::PredictRequest {
+                model: m.id.clone(),
+                dataset: light.into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let v: Value = serde_json::from_str(&pr.prediction_json).unwrap();
+        assert_eq!(
+            v["nox"]["estimate"], pred["nox"]["estimate"],
+            "both doors predict alike"
+        );
+        let e = c
+            .get_model(pb::ModelRef {
+                id: "mdl_nope".into(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::NotFound);
+        c.delete_model(pb::ModelRef { id: m.id }).await.unwrap();
+    }
     for (body, status, field) in [
         (
             json!({"name": "x", "qss_job": "job_nope", "nox": {"sr_job": sr_job}}),
