@@ -154,8 +154,32 @@ impl Service {
         })
     }
 
+    /// Replaces a model id in `params.model` (the `vsensor` job) by the model's frozen spec,
+    /// so the queued job is self-contained and later model deletions cannot change it.
+    async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), ApiError> {
+        if value.get("kind").and_then(|k| k.as_str()) != Some("vsensor") {
+            return Ok(());
+        }
+        let Some(id) = value
+            .pointer("/params/model")
+            .and_then(|m| m.as_str())
+            .map(String::from)
+        else {
+            return Ok(());
+        };
+        let Some(m) = self.store.model(&id).await? else {
+            let mut e = SpecError::new("params.model", format!("no model with id `{id}`"));
+            e.unknown_id = Some(id);
+            return Err(ApiError::spec(e));
+        };
+        value["params"]["model"] =
+            serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
+        Ok(())
+    }
+
     /// Parses, validates against the input datasets, and queues a job.
-    pub async fn submit(&self, value: serde_json::Value) -> Result<JobRecord, ApiError> {
+    pub async fn submit(&self, mut value: serde_json::Value) -> Result<JobRecord, ApiError> {
+        self.resolve_model(&mut value).await?;
         let spec = spec::from_value(value).map_err(|r| match r {
             SpecRefusal::Malformed(m) => ApiError::bad_request(m),
             SpecRefusal::Invalid(e) => ApiError::spec(e),
