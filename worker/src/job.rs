@@ -17,6 +17,7 @@ use crate::spec::SpecError;
 use crate::sr::{SrParams, SrResult};
 use crate::table::Table;
 use crate::testbench::{TestbenchParams, TestbenchResult};
+use crate::vsensor::{VsensorParams, VsensorResult};
 
 /// Every job kind the service knows (api.md, "Job kinds").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -28,6 +29,8 @@ pub enum JobKind {
     Sr,
     Simulate,
     Testbench,
+    /// The raw emission model as a virtual sensor on a transient (thesis chapter 6).
+    Vsensor,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -40,6 +43,7 @@ impl JobKind {
         JobKind::Sr,
         JobKind::Simulate,
         JobKind::Testbench,
+        JobKind::Vsensor,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -51,6 +55,7 @@ impl JobKind {
             JobKind::Sr => "sr",
             JobKind::Simulate => "simulate",
             JobKind::Testbench => "testbench",
+            JobKind::Vsensor => "vsensor",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -69,6 +74,7 @@ impl JobKind {
             JobKind::Sr => (1, crate::sr::params::MAX_DATASETS),
             JobKind::Simulate => (0, 0),
             JobKind::Testbench => (0, 0),
+            JobKind::Vsensor => (1, 1),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -84,6 +90,7 @@ pub enum JobParams {
     Sr(Box<SrParams>),
     Simulate(Box<SimulateParams>),
     Testbench(TestbenchParams),
+    Vsensor(Box<VsensorParams>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -101,6 +108,7 @@ impl JobParams {
             JobKind::Sr => JobParams::Sr(Box::new(SrParams::deserialize(d)?)),
             JobKind::Simulate => JobParams::Simulate(Box::new(SimulateParams::deserialize(d)?)),
             JobKind::Testbench => JobParams::Testbench(TestbenchParams::deserialize(d)?),
+            JobKind::Vsensor => JobParams::Vsensor(Box::new(VsensorParams::deserialize(d)?)),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -113,6 +121,7 @@ impl JobParams {
             JobParams::Sr(_) => JobKind::Sr,
             JobParams::Simulate(_) => JobKind::Simulate,
             JobParams::Testbench(_) => JobKind::Testbench,
+            JobParams::Vsensor(_) => JobKind::Vsensor,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -165,6 +174,7 @@ pub enum JobResult {
     Sr(Box<SrResult>),
     Simulate(SimulateResult),
     Testbench(TestbenchResult),
+    Vsensor(Box<VsensorResult>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -225,6 +235,7 @@ impl JobSpec {
             JobParams::Sr(p) => p.validate(),
             JobParams::Simulate(p) => p.validate(),
             JobParams::Testbench(p) => p.validate(),
+            JobParams::Vsensor(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -237,6 +248,7 @@ impl JobSpec {
             JobParams::Qss(p) => p.check_inputs(datasets),
             JobParams::Ivs(p) => p.check_inputs(datasets),
             JobParams::Sr(p) => p.check_inputs(datasets),
+            JobParams::Vsensor(p) => p.check_inputs(datasets),
             JobParams::Simulate(_) | JobParams::Testbench(_) => Ok(()),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
@@ -254,6 +266,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
         JobParams::Sr(p) => crate::sr::run(p, inputs, spec.seed, ctx),
         JobParams::Simulate(p) => crate::simulate::run(p, ctx),
         JobParams::Testbench(p) => crate::testbench::run(p, spec.seed, ctx),
+        JobParams::Vsensor(p) => crate::vsensor::run(p, &inputs[0], ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }

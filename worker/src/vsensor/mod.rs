@@ -8,6 +8,9 @@
 
 pub mod charge;
 pub mod filter;
+pub mod job;
+
+pub use job::{ErrorFigures, FilterParams, Signal, VsensorParams, VsensorResult, run};
 
 #[cfg(test)]
 mod tests;

@@ -1,0 +1,375 @@
+//! The `vsensor` job: parameters, checks, run and result.
+
+use serde::{Deserialize, Serialize};
+
+use super::charge::{self, Charge, ChargeParams, Signals};
+use super::filter::SlopeFilter;
+use crate::emission_model::{Prediction, RawEmissionModel, RawEmissionModelSpec};
+use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
+use crate::meta::{DatasetKind, EngineMeta};
+use crate::mvem::EngineParams;
+use crate::progress::Ctx;
+use crate::spec::{SpecError, in_range};
+use crate::table::Table;
+
+/// The ECU signals the charge estimate reads (thesis 6.1): time, speed, fuel, intake mass flow
+/// sensor, manifold pressures and temperatures, air/fuel ratio.
+pub const SIGNALS: [&str; 9] = [
+    "t", "n_e", "m_f", "m_ia", "p_2", "p_3", "temp_2", "temp_3", "lambda",
+];
+
+/// The charge columns the estimate provides (replacing measured ones).
+pub const ESTIMATED: [&str; 6] = ["m_egr", "m_e", "x_bg", "x_air", "m_air", "m_bg"];
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FilterParams {
+    /// Window of the pressure-derivative filter [s], 0.02..=2 (default 0.1): the lag bound of an
+    /// EGR step (see [`SlopeFilter`]).
+    #[serde(default = "default_window")]
+    pub window_s: f64,
+}
+
+fn default_window() -> f64 {
+    0.1
+}
+
+impl Default for FilterParams {
+    fn default() -> Self {
+        FilterParams {
+            window_s: default_window(),
+        }
+    }
+}
+
+/// Parameters of a `vsensor` job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VsensorParams {
+    /// The raw emission model (the server resolves a model id to its spec).
+    pub model: RawEmissionModelSpec,
+    /// Gas-path constants of a built-in engine (`light_duty`, `heavy_duty`)...
+    #[serde(default)]
+    pub engine: Option<String>,
+    /// ... or given inline; exactly one of the two.
+    #[serde(default)]
+    pub charge: Option<ChargeParams>,
+    #[serde(default)]
+    pub filter: FilterParams,
+    /// Rate of the returned time series [Hz], 0 < rate <= 1000 (default 10); the error
+    /// figures use every sample.
+    #[serde(default = "default_rate")]
+    pub output_rate_hz: f64,
+}
+
+fn default_rate() -> f64 {
+    10.0
+}
+
+fn prefixed(mut e: SpecError) -> SpecError {
+    e.field = format!("params.{}", e.field);
+    e
+}
+
+impl VsensorParams {
+    pub fn validate(&self) -> Result<(), SpecError> {
+        RawEmissionModel::new(self.model.clone()).map_err(prefixed)?;
+        self.charge_params()?;
+        if let Some(c) = &self.charge {
+            let positive = [
+                (c.kappa_vol, "kappa_vol"),
+                (c.intake_volume, "intake_volume"),
+                (c.r_air, "r_air"),
+                (c.r_exh, "r_exh"),
+            ];
+            for (v, f) in positive {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(SpecError::new(
+                        format!("params.charge.{f}"),
+                        format!("must be positive, got {v}"),
+                    ));
+                }
+            }
+            if c.delays_deg
+                .iter()
+                .any(|d| !(d.is_finite() && (0.0..=720.0).contains(d)))
+            {
+                return Err(SpecError::new(
+                    "params.charge.delays_deg",
+                    "delays must be 0..=720 deg CA",
+                ));
+            }
+        }
+        in_range(self.filter.window_s, 0.02, 2.0, "params.filter.window_s")?;
+        if !(self.output_rate_hz.is_finite()
+            && self.output_rate_hz > 0.0
+            && self.output_rate_hz <= 1000.0)
+        {
+            return Err(SpecError::new(
+                "params.output_rate_hz",
+                "must be in (0, 1000] Hz",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The gas-path constants: of the named engine or inline.
+    pub fn charge_params(&self) -> Result<ChargeParams, SpecError> {
+        match (&self.engine, &self.charge) {
+            (Some(_), Some(_)) => Err(SpecError::new(
+                "params.charge",
+                "give either `engine` or `charge`, not both",
+            )),
+            (None, None) => Err(SpecError::new(
+                "params.engine",
+                "the charge estimate needs gas-path constants: name a built-in `engine` or give `charge`",
+            )),
+            (None, Some(c)) => Ok(c.clone()),
+            (Some(name), None) => match name.as_str() {
+                "light_duty" => Ok(ChargeParams::of_engine(&EngineParams::light_duty())),
+                "heavy_duty" => Ok(ChargeParams::of_engine(&EngineParams::heavy_duty())),
+                _ => Err(SpecError::new(
+                    "params.engine",
+                    format!(
+                        "unknown engine `{name}`; the built-in engines are light_duty and heavy_duty"
+                    ),
+                )),
+            },
+        }
+    }
+
+    /// The columns a transient must have: [`SIGNALS`] and the model's inputs not estimated.
+    fn required(&self, model: &RawEmissionModel) -> Vec<String> {
+        let mut cols: Vec<String> = SIGNALS.iter().map(|s| s.to_string()).collect();
+        for c in model.required_columns() {
+            if !ESTIMATED.contains(&c.as_str()) && !cols.contains(&c) {
+                cols.push(c);
+            }
+        }
+        cols
+    }
+
+    pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        let d = datasets
+            .first()
+            .ok_or_else(|| SpecError::new("datasets", "a vsensor job takes one dataset"))?;
+        let model = RawEmissionModel::new(self.model.clone()).map_err(prefixed)?;
+        check_dataset(
+            &d.id,
+            d.kind,
+            d.meta.is_some(),
+            |c| d.columns.iter().any(|n| n == c),
+            &self.required(&model),
+        )
+    }
+}
+
+fn check_dataset(
+    id: &str,
+    kind: DatasetKind,
+    has_meta: bool,
+    has: impl Fn(&str) -> bool,
+    required: &[String],
+) -> Result<(), SpecError> {
+    if kind != DatasetKind::Transient {
+        return Err(SpecError::new(
+            "datasets[0]",
+            format!(
+                "vsensor takes a transient dataset; {id} is {}",
+                kind.as_str()
+            ),
+        ));
+    }
+    if !has_meta {
+        return Err(SpecError::new(
+            "datasets[0]",
+            format!(
+                "dataset {id} has no engine metadata; the charge estimate and the model need it"
+            ),
+        ));
+    }
+    match required.iter().find(|c| !has(c)) {
+        Some(c) => Err(SpecError::missing_column("datasets[0]", id, c)),
+        None => Ok(()),
+    }
+}
+
+/// Error figures of an estimate against the measured signal, over every sample.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ErrorFigures {
+    pub rmse: f64,
+    /// 1 - SSE / SST.
+    pub r2: f64,
+    /// Trapezoidal integrals over the transient [signal unit x s].
+    pub integral_measured: f64,
+    pub integral_estimated: f64,
+    /// (estimated - measured) / |measured| of the integrals.
+    pub integral_relative_error: f64,
+}
+
+impl ErrorFigures {
+    pub fn of(estimate: &[f64], measured: &[f64], t: &[f64]) -> Self {
+        let n = measured.len() as f64;
+        let mean = measured.iter().sum::<f64>() / n;
+        let sse: f64 = estimate
+            .iter()
+            .zip(measured)
+            .map(|(e, m)| (e - m) * (e - m))
+            .sum();
+        let sst: f64 = measured.iter().map(|m| (m - mean) * (m - mean)).sum();
+        let (im, ie) = (integral(measured, t), integral(estimate, t));
+        ErrorFigures {
+            rmse: (sse / n).sqrt(),
+            r2: if sst > 0.0 { 1.0 - sse / sst } else { f64::NAN },
+            integral_measured: im,
+            integral_estimated: ie,
+            integral_relative_error: (ie - im) / im.abs(),
+        }
+    }
+}
+
+fn integral(x: &[f64], t: &[f64]) -> f64 {
+    (1..x.len())
+        .map(|k| 0.5 * (x[k] + x[k - 1]) * (t[k] - t[k - 1]))
+        .sum()
+}
+
+/// One signal: the estimate, and where available the measured and the quasi-static series
+/// (decimated) with error figures (all samples).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Signal {
+    pub name: String,
+    pub unit: String,
+    pub estimated: Vec<f64>,
+    pub measured: Option<Vec<f64>>,
+    pub quasi_static: Option<Vec<f64>>,
+    pub error: Option<ErrorFigures>,
+    pub quasi_static_error: Option<ErrorFigures>,
+}
+
+/// Result of a `vsensor` job.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VsensorResult {
+    /// Samples of the input, its sample period [s], and every how many samples the series keep.
+    pub rows: usize,
+    pub sample_period: f64,
+    pub decimation: usize,
+    /// Time [s] of the kept samples.
+    pub t: Vec<f64>,
+    /// Charge (`m_egr` kg/s, `x_bg` -, `m_e` kg/cyl/cycle, `x_2` -; measured series and errors
+    /// where the dataset has the column) and the outputs the model has (`nox` kg/s, `pm` FSN),
+    /// with the quasi-static estimate. Combustion columns (`phi_b50`, ...) are used as measured.
+    pub signals: Vec<Signal>,
+}
+
+/// The sample period of a time column: its median step; refuses non-increasing time.
+fn sample_period(t: &[f64]) -> Result<f64, JobError> {
+    if t.len() < 3 {
+        return Err(JobError::Invalid(SpecError::new(
+            "datasets[0]",
+            "a transient needs at least 3 samples",
+        )));
+    }
+    let mut steps: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+    if let Some(k) = steps.iter().position(|&d| d.is_nan() || d <= 0.0) {
+        return Err(JobError::Invalid(SpecError::new(
+            "datasets[0]",
+            format!("column `t` does not increase at row {}", k + 2),
+        )));
+    }
+    steps.sort_by(f64::total_cmp);
+    Ok(steps[steps.len() / 2])
+}
+
+/// The transient with its charge columns replaced by the estimates.
+fn with_estimates(table: &Table, c: &Charge) -> Table {
+    let mut out = Table::with_rows(table.rows());
+    for (name, col) in table.columns() {
+        if !ESTIMATED.contains(&name) {
+            out.push(name, col.to_vec());
+        }
+    }
+    let x_air: Vec<f64> = c.x_bg.iter().map(|x| 1.0 - x).collect();
+    let m_air: Vec<f64> = c.m_e.iter().zip(&x_air).map(|(m, x)| m * x).collect();
+    let m_bg: Vec<f64> = c.m_e.iter().zip(&c.x_bg).map(|(m, x)| m * x).collect();
+    out.push("m_egr", c.m_egr.clone());
+    out.push("m_e", c.m_e.clone());
+    out.push("x_bg", c.x_bg.clone());
+    out.push("x_air", x_air);
+    out.push("m_air", m_air);
+    out.push("m_bg", m_bg);
+    out
+}
+
+/// Estimates charge and emissions on every sample of one transient (see the module doc).
+pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, JobError> {
+    let model = RawEmissionModel::new(p.model.clone()).map_err(prefixed)?;
+    let table = input.table.as_ref();
+    check_dataset(
+        &input.id,
+        input.kind,
+        input.meta.is_some(),
+        |c| table.has(c),
+        &p.required(&model),
+    )?;
+    let meta: &EngineMeta = input.meta.as_ref().expect("checked");
+    let col = |c: &str| table.column(c).expect("checked");
+    let t = col("t");
+    let dt = sample_period(t)?;
+    ctx.report_now(0.0, "charge", format!("{} samples", table.rows()), &[]);
+    let filter = SlopeFilter::of_duration(p.filter.window_s, dt);
+    let signals = Signals {
+        n_e: col("n_e"),
+        m_hfm: col("m_ia"),
+        p_2: col("p_2"),
+        temp_2: col("temp_2"),
+        p_3: col("p_3"),
+        temp_3: col("temp_3"),
+        lambda: col("lambda"),
+    };
+    let charge = charge::estimate(&signals, &p.charge_params()?, meta, filter, dt);
+    ctx.check()?;
+    ctx.report_now(0.4, "emissions", "evaluating the raw emission model", &[]);
+    let estimated = with_estimates(table, &charge);
+    let prediction: Prediction = model.predict(&estimated, meta)?;
+    ctx.check()?;
+    let decimation = ((1.0 / (p.output_rate_hz * dt)).round() as usize).max(1);
+    let keep = |x: &[f64]| x.iter().step_by(decimation).copied().collect::<Vec<f64>>();
+    let signal = |name: &str, unit: &str, est: &[f64], qs: Option<&[f64]>| {
+        let measured = table.column(name);
+        Signal {
+            name: name.into(),
+            unit: unit.into(),
+            estimated: keep(est),
+            measured: measured.map(keep),
+            quasi_static: qs.map(keep),
+            error: measured.map(|m| ErrorFigures::of(est, m, t)),
+            quasi_static_error: measured.zip(qs).map(|(m, q)| ErrorFigures::of(q, m, t)),
+        }
+    };
+    let mut out = vec![
+        signal("m_egr", "kg/s", &charge.m_egr, None),
+        signal("x_bg", "-", &charge.x_bg, None),
+        signal("m_e", "kg", &charge.m_e, None),
+        signal("x_2", "-", &charge.x_2, None),
+    ];
+    for (name, unit, o) in [
+        ("nox", "kg/s", &prediction.nox),
+        ("pm", "FSN", &prediction.pm),
+    ] {
+        if let Some(o) = o {
+            out.push(signal(name, unit, &o.estimate, Some(&o.quasi_static)));
+        }
+    }
+    ctx.report_now(1.0, "done", format!("{} signals", out.len()), &[]);
+    Ok(JobOutput {
+        result: JobResult::Vsensor(Box::new(VsensorResult {
+            rows: table.rows(),
+            sample_period: dt,
+            decimation,
+            t: keep(t),
+            signals: out,
+        })),
+        datasets: vec![],
+    })
+}
