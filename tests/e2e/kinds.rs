@@ -232,6 +232,39 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     .await;
     assert_eq!(st, 404);
 
+    // The model as a virtual sensor on the load step's transient (the id is resolved at submission).
+    let step = datasets
+        .iter()
+        .find(|d| d["name"] == "light_duty load step 20-80 % at 2250 rpm")
+        .unwrap()["id"]
+        .clone();
+    let vs = run(&p, json!({"kind": "vsensor", "datasets": [step], "params": {"model": mid, "engine": "light_duty"}})).await;
+    let nox = vs["signals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "nox")
+        .expect("a nox signal");
+    assert!(nox["estimated"].as_array().is_some_and(|a| a.len() > 10));
+    assert!(nox["quasi_static"].is_array() && nox["measured"].is_array());
+    // The fitted correction follows the transient better than the base map alone.
+    let (model, qs) = (
+        nox["error"]["integral_relative_error"].as_f64().unwrap(),
+        nox["quasi_static_error"]["integral_relative_error"]
+            .as_f64()
+            .unwrap(),
+    );
+    assert!(
+        model.abs() < qs.abs(),
+        "integrated NOx error {model} vs quasi-static {qs}"
+    );
+    let (st, e) = post_json(&p, "/api/v1/jobs", &json!({"kind": "vsensor", "datasets": [step], "params": {"model": "mdl_nope", "engine": "light_duty"}})).await;
+    assert_eq!(
+        (st, e["error"]["details"]["field"].as_str()),
+        (404, Some("params.model")),
+        "{e}"
+    );
+
     let sim = run(
         &p,
         json!({"kind": "simulate", "params": {"engine": "light_duty", "speed": 2250, "duration": 2, "output_rate": 20,
