@@ -59,7 +59,7 @@ impl Service {
                 format!("job {id} has not succeeded ({})", job.state.as_str()),
             )
         })?;
-        Ok(serde_json::from_str(&r).map_err(ApiError::internal)?)
+        serde_json::from_str(&r).map_err(ApiError::internal)
     }
 
     /// The sr job's best formula with one dataset's parameters.
@@ -92,12 +92,12 @@ impl Service {
                 "a raw emission model uses static formulas; this sr job used lagged inputs",
             ));
         }
-        Ok(serde_json::from_value(json!({
+        serde_json::from_value(json!({
             "formula": r.pointer("/formula/text").cloned().unwrap_or_default(),
             "inputs": r.pointer("/settings/inputs").cloned().unwrap_or_default(),
             "parameters": fit.get("parameters").cloned().unwrap_or_default(),
         }))
-        .map_err(ApiError::internal)?)
+        .map_err(ApiError::internal)
     }
 
     pub async fn create_model(&self, body: Value) -> Result<ModelRecord, ApiError> {
@@ -221,7 +221,7 @@ impl Service {
             }
             ApiError::spec(e)
         })?;
-        Ok(serde_json::to_value(prediction).map_err(ApiError::internal)?)
+        serde_json::to_value(prediction).map_err(ApiError::internal)
     }
 }
 
