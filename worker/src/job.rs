@@ -10,6 +10,8 @@ use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::ivs::{IvsParams, IvsResult};
 use crate::meta::{DatasetKind, EngineMeta};
+use crate::optimize::params::OptimizeParams;
+use crate::optimize::run::OptimizeResult;
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
 use crate::simulate::{SimulateParams, SimulateResult};
@@ -28,6 +30,8 @@ pub enum JobKind {
     Sr,
     Simulate,
     Testbench,
+    /// Optimal actuator trajectories in load transients (thesis 7.3-7.4).
+    Optimize,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -40,6 +44,7 @@ impl JobKind {
         JobKind::Sr,
         JobKind::Simulate,
         JobKind::Testbench,
+        JobKind::Optimize,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -51,6 +56,7 @@ impl JobKind {
             JobKind::Sr => "sr",
             JobKind::Simulate => "simulate",
             JobKind::Testbench => "testbench",
+            JobKind::Optimize => "optimize",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -69,6 +75,7 @@ impl JobKind {
             JobKind::Sr => (1, crate::sr::params::MAX_DATASETS),
             JobKind::Simulate => (0, 0),
             JobKind::Testbench => (0, 0),
+            JobKind::Optimize => (0, 0),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -84,6 +91,7 @@ pub enum JobParams {
     Sr(Box<SrParams>),
     Simulate(Box<SimulateParams>),
     Testbench(TestbenchParams),
+    Optimize(Box<OptimizeParams>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -101,6 +109,7 @@ impl JobParams {
             JobKind::Sr => JobParams::Sr(Box::new(SrParams::deserialize(d)?)),
             JobKind::Simulate => JobParams::Simulate(Box::new(SimulateParams::deserialize(d)?)),
             JobKind::Testbench => JobParams::Testbench(TestbenchParams::deserialize(d)?),
+            JobKind::Optimize => JobParams::Optimize(Box::new(OptimizeParams::deserialize(d)?)),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -113,6 +122,7 @@ impl JobParams {
             JobParams::Sr(_) => JobKind::Sr,
             JobParams::Simulate(_) => JobKind::Simulate,
             JobParams::Testbench(_) => JobKind::Testbench,
+            JobParams::Optimize(_) => JobKind::Optimize,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -165,6 +175,7 @@ pub enum JobResult {
     Sr(Box<SrResult>),
     Simulate(SimulateResult),
     Testbench(TestbenchResult),
+    Optimize(Box<OptimizeResult>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -225,6 +236,7 @@ impl JobSpec {
             JobParams::Sr(p) => p.validate(),
             JobParams::Simulate(p) => p.validate(),
             JobParams::Testbench(p) => p.validate(),
+            JobParams::Optimize(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -237,7 +249,7 @@ impl JobSpec {
             JobParams::Qss(p) => p.check_inputs(datasets),
             JobParams::Ivs(p) => p.check_inputs(datasets),
             JobParams::Sr(p) => p.check_inputs(datasets),
-            JobParams::Simulate(_) | JobParams::Testbench(_) => Ok(()),
+            JobParams::Simulate(_) | JobParams::Testbench(_) | JobParams::Optimize(_) => Ok(()),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -254,6 +266,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
         JobParams::Sr(p) => crate::sr::run(p, inputs, spec.seed, ctx),
         JobParams::Simulate(p) => crate::simulate::run(p, ctx),
         JobParams::Testbench(p) => crate::testbench::run(p, spec.seed, ctx),
+        JobParams::Optimize(p) => crate::optimize::run::run(p, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }

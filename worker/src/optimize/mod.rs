@@ -4,7 +4,7 @@
 //! emission and driveability costs (7.59), (7.62) with totals and optional path-constraint
 //! penalties ([`cost`]), and the job parameters with the built-in test cases ([`params`]).
 //!
-//! The engine model is not used here. Hooking it up is a thin adapter:
+//! The engine adapter is [`engine`] and the job [`run`]:
 //! 1. [`params::OptimizeParams::resolve`] gives the transient, the inputs with their bounds, the
 //!    window, the coarse-to-fine grids, the cost and the path constraints.
 //! 2. For each grid, a struct holding the engine, the reference (baseline ECU) trajectories and a
@@ -17,11 +17,15 @@
 //!    [`cost::totals_table`] give the Table 7.5-7.7 rows.
 
 pub mod cost;
+pub mod engine;
 pub mod params;
 pub mod problem;
+pub mod run;
 pub mod solver;
 pub mod testproblems;
 
+#[cfg(test)]
+mod engine_tests;
 #[cfg(test)]
 mod solver_tests;
 

@@ -8,12 +8,11 @@ use serde::{Deserialize, Serialize};
 
 use super::cost::{EmissionStandard, PathConstraints, VehicleClass, emission_weight};
 use super::problem::{TimeGrid, default_refinement};
+use crate::mvem::EngineParams;
 use crate::spec::{SpecError, check, in_range};
 
-/// Engines the job knows by name, with their maximum torque [Nm] (the T_l bound of Table 7.3).
-/// light_duty: the 3.0 l V6 of mvem-anchors 4.1 (full load 440 Nm at 2250 rpm). The integrator
-/// extends this list with the engine model's parameter sets.
-pub const ENGINES: &[(&str, f64)] = &[("light_duty", 440.0)];
+/// The only emission model the worker evaluates itself: the virtual engine's own NOx and PM.
+pub const GROUND_TRUTH: &str = "ground_truth";
 
 /// The actuators (and the load torque) that can be optimised, with data-format.md names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -147,7 +146,7 @@ pub enum Cost {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizeParams {
-    /// Engine name, one of [`ENGINES`]. Default "light_duty".
+    /// Engine name, one of [`EngineParams::BUILTIN`]. Default "light_duty".
     #[serde(default = "default_engine")]
     pub engine: String,
     #[serde(default)]
@@ -224,6 +223,7 @@ pub const MAX_PARAMETERS: usize = 400;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OptimizeSpec {
     pub engine: String,
+    pub case: Case,
     pub transient: LoadTransient,
     /// Optimised inputs with their bounds (lower, upper), in data-format.md units.
     pub inputs: Vec<(Input, (f64, f64))>,
@@ -289,18 +289,16 @@ impl OptimizeParams {
 
     /// Validates and resolves the defaults of the case. Refusals name the field path.
     pub fn resolve(&self) -> Result<OptimizeSpec, SpecError> {
-        let torque_max = ENGINES
-            .iter()
-            .find(|(n, _)| *n == self.engine)
-            .map(|e| e.1)
+        // The T_l bound of Table 7.3: the engine's maximum (rated) torque.
+        let torque_max = EngineParams::builtin(&self.engine)
+            .map(|p| p.rated_torque)
             .ok_or_else(|| {
-                let known: Vec<&str> = ENGINES.iter().map(|e| e.0).collect();
                 SpecError::new(
                     "params.engine",
                     format!(
                         "unknown engine `{}`; known: {}",
                         self.engine,
-                        known.join(", ")
+                        EngineParams::BUILTIN.join(", ")
                     ),
                 )
             })?;
@@ -533,11 +531,22 @@ impl OptimizeParams {
             "params.emission_model",
             || "give `ground_truth` or a model id".into(),
         )?;
+        check(
+            self.emission_model == GROUND_TRUTH,
+            "params.emission_model",
+            || {
+                format!(
+                    "model `{}`: fitted emission models are not yet available to the optimizer; use `{GROUND_TRUTH}`",
+                    self.emission_model
+                )
+            },
+        )?;
         in_range(self.max_iterations, 1, 1000, "params.max_iterations")?;
         validate_constraints(&self.constraints)?;
 
         Ok(OptimizeSpec {
             engine: self.engine.clone(),
+            case: self.case,
             transient,
             inputs: bounded,
             window,
@@ -770,6 +779,7 @@ mod tests {
                 "params.cost.w2",
             ),
             (r#"{"emission_model": " "}"#, "params.emission_model"),
+            (r#"{"emission_model": "m-123"}"#, "params.emission_model"),
             (r#"{"max_iterations": 0}"#, "params.max_iterations"),
             (
                 r#"{"constraints": {"lambda_min": 0.5}}"#,

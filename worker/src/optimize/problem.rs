@@ -5,7 +5,7 @@
 use serde::Serialize;
 
 use super::solver::{SolverOptions, SolverResult, minimize};
-use crate::progress::{Cancelled, Ctx};
+use crate::progress::{Cancelled, Ctx, Observer, Progress};
 
 /// A bound-constrained NLP (7.58): min J(q) over q in [lb, ub]. For the engine it is "simulate the
 /// transient with the inputs of q and integrate the cost": the solver calls `cost` from several
@@ -175,6 +175,25 @@ impl Refinement {
     }
 }
 
+/// Forwards a stage's solver progress to the job's context with the fraction made overall:
+/// (stage + fraction) / stages, and the grid index among the metrics.
+struct StageProgress<'a, 'b> {
+    outer: &'a Ctx<'b>,
+    stage: usize,
+    stages: usize,
+}
+
+impl Observer for StageProgress<'_, '_> {
+    fn observe(&self, p: &Progress) {
+        let fraction = (self.stage as f64 + p.fraction.clamp(0.0, 1.0)) / self.stages as f64;
+        let mut metrics: Vec<(&str, f64)> =
+            p.metrics.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+        metrics.push(("stage", self.stage as f64));
+        self.outer
+            .report(fraction, &p.phase, || p.message.clone(), &metrics);
+    }
+}
+
 /// Coarse-to-fine solution (7.3.3): the first grid starts from the reference trajectory
 /// sampled at its segment midpoints; each grid's optimum, resampled, starts the next finer grid.
 /// `make(&parametrisation)` builds the problem on one grid. Grids must share the window.
@@ -196,7 +215,13 @@ pub fn refine<P: TransientProblem>(
             Some((p, q)) => p.resample(q, &par),
         };
         let problem = make(&par);
-        let result = minimize(&problem, &start, options, ctx)?;
+        let stage = StageProgress {
+            outer: ctx,
+            stage: i,
+            stages: grids.len(),
+        };
+        let inner = Ctx::new(&stage, ctx.cancel_flag().clone());
+        let result = minimize(&problem, &start, options, &inner)?;
         ctx.report_now(
             (i + 1) as f64 / grids.len() as f64,
             "refine",

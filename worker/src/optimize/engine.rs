@@ -1,0 +1,347 @@
+//! The mean-value engine as the optimisation problem (7.58): the reference transient of a case
+//! (the baseline ECU's run), the replay of its commands with some inputs replaced by the
+//! piecewise-constant parameters (7.57), and the cost of a run (7.59), (7.62).
+//!
+//! Each simulation starts from a clone of the engine as it stands when the window opens (all
+//! runs agree before t0: the inputs there are the reference's) and steps the fixed-step
+//! integrator to the end of the horizon, so the cost is a deterministic, smooth function of q.
+//! The fuel always comes from the feed-forward torque controller (7.52, Table 7.2): the torque
+//! request is the torque the engine delivered in the reference run (the ECU's, whose smoke
+//! limiter shapes it), so the optimised run delivers the reference torque, which removes the
+//! speed path constraint (7.3.2) and keeps the comparison fair (same work). In the driveability
+//! case the request is the optimised load torque T_l instead. The fuel is capped at the
+//! full-load flow only: the ECU's smoke limiter is left out, or the optimiser would lower NOx by
+//! starving the engine of fuel and torque; inputs that leave too little air for the request are
+//! punished by the soot they produce (and, past the cap, by the torque they lose). The reference
+//! row is the replay of the ECU's commands under this rule, which reproduces the ECU run
+//! (tested).
+
+use serde::Serialize;
+
+use super::cost::{Totals, Transient, driveability_cost, emission_cost};
+use super::params::{Cost, Input, OptimizeSpec};
+use super::problem::{Parametrisation, TransientProblem};
+use crate::combustion::{self, Charge, EngineGeometry};
+use crate::mvem::ecu::Ecu;
+use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
+use crate::progress::{CancelFlag, Cancelled, Ctx};
+
+/// Integrator step [s] (the model's default fixed step).
+pub const STEP: f64 = 2e-3;
+/// The transient is sampled (emission model, cost quadrature, output) every this many steps:
+/// 10 ms, the period `simulate` evaluates emissions at.
+pub const SAMPLE_EVERY: usize = 5;
+
+/// The case prepared for optimisation: the engine settled at the initial load, the reference
+/// commands of the ECU run (one per step), and the state at the opening of the window.
+pub struct EngineCase {
+    pub p: EngineParams,
+    geo: EngineGeometry,
+    /// Reference commands, step k acting at t = k [`STEP`].
+    commands: Vec<Command>,
+    /// Torque request at step k [N m]: the torque the engine delivered under the ECU.
+    load: Vec<f64>,
+    /// Full-load fuel flow at the case's speed [kg/s].
+    max_flow: f64,
+    cost: Cost,
+    constraints: super::cost::PathConstraints,
+    /// The replay up to the first step inside the window: state, samples so far, step index.
+    prefix: Prefix,
+}
+
+#[derive(Clone)]
+struct Prefix {
+    engine: Engine,
+    last: Sample,
+    step: usize,
+    transient: Transient,
+    series: Series,
+}
+
+/// Sampled trajectories of one run (on the shared time axis of the result), in data-format.md
+/// names where one exists.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Series {
+    /// Time [s].
+    pub t: Vec<f64>,
+    /// Actuator commands: VTG, EGR valve, throttle [-], rail pressure set point [Pa], start of
+    /// injection [deg CA aTDC], load torque [N m].
+    pub u_vtg: Vec<f64>,
+    pub u_egr: Vec<f64>,
+    pub u_thr: Vec<f64>,
+    pub p_f_des: Vec<f64>,
+    pub u_soi: Vec<f64>,
+    pub t_l: Vec<f64>,
+    /// Boost pressure [Pa].
+    pub p_2: Vec<f64>,
+    /// EGR rate [-].
+    pub egr_rate: Vec<f64>,
+    /// Air/fuel ratio [-].
+    pub lambda: Vec<f64>,
+    /// Engine torque [N m].
+    pub torque: Vec<f64>,
+    /// Fuel [g/s], NOx [g/s], PM [mg/s] mass flows and the filter smoke number [-].
+    pub m_f: Vec<f64>,
+    pub nox: Vec<f64>,
+    pub pm: Vec<f64>,
+    pub fsn: Vec<f64>,
+}
+
+/// One simulated run: the sampled transient (for the cost), its series and totals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    pub transient: Transient,
+    pub series: Series,
+}
+
+impl Run {
+    pub fn totals(&self) -> Totals {
+        self.transient.totals()
+    }
+}
+
+/// The value of `input` in a command (the load torque is the torque request of the fuel).
+fn command_value(c: &Command, load: f64, input: Input) -> f64 {
+    match input {
+        Input::UVtg => c.u_vtg,
+        Input::UEgr => c.u_egr,
+        Input::UThr => c.u_thr,
+        Input::PF => c.p_f_des,
+        Input::USoi => c.u_soi,
+        Input::TL => load,
+    }
+}
+
+/// Sets `input` in a command (or the load torque) to `v`.
+fn set_value(c: &mut Command, load: &mut f64, input: Input, v: f64) {
+    match input {
+        Input::UVtg => c.u_vtg = v,
+        Input::UEgr => c.u_egr = v,
+        Input::UThr => c.u_thr = v,
+        Input::PF => c.p_f_des = v,
+        Input::USoi => c.u_soi = v,
+        Input::TL => *load = v,
+    }
+}
+
+impl EngineCase {
+    /// Settles the engine under the ECU at the initial load and records the ECU's commands and
+    /// delivered torque over the horizon (load step at `t_step`). Loads are percentages of the rated torque (the
+    /// light-duty engine's maximum, 440 N m, is at 2250 rpm; we scale every case by it).
+    pub fn new(spec: &OptimizeSpec, p: EngineParams, ctx: &Ctx) -> Result<Self, Cancelled> {
+        let tr = spec.transient;
+        let n = tr.speed_rpm;
+        let t_from = tr.load_from / 100.0 * p.rated_torque;
+        let t_to = tr.load_to / 100.0 * p.rated_torque;
+        let settings = Settings {
+            step: STEP,
+            ..Settings::default()
+        };
+        let (engine, mut ecu, s0) = Ecu::steady(&p, settings, n, t_from);
+        let mut s = s0;
+        ctx.check()?;
+        let steps = (tr.duration / STEP).round() as usize;
+        let mut ecu_engine = engine.clone();
+        let mut commands = Vec::with_capacity(steps);
+        let mut load = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let t_l = if (k as f64) * STEP < tr.t_step {
+                t_from
+            } else {
+                t_to
+            };
+            let cmd = ecu.command(&p, &s, n, 0.0, t_l, STEP);
+            s = ecu_engine.step(&cmd);
+            ecu.observe(&p, &s);
+            commands.push(cmd);
+            load.push(s.torque);
+            if k.is_multiple_of(250) {
+                ctx.check()?;
+            }
+        }
+        let mut case = EngineCase {
+            geo: EngineGeometry::from_meta(&p.meta()),
+            max_flow: Ecu::full_load_flow(&p, n),
+            p,
+            commands,
+            load,
+            cost: spec.cost,
+            constraints: spec.constraints.clone(),
+            prefix: Prefix {
+                engine,
+                last: s0,
+                step: 0,
+                transient: Transient::default(),
+                series: Series::default(),
+            },
+        };
+        // advance the shared prefix to the first step inside the window
+        let t0 = spec.window[0];
+        let k0 = (0..steps).find(|&k| k as f64 * STEP >= t0).unwrap_or(steps);
+        let mut prefix = case.prefix.clone();
+        case.advance(&mut prefix, k0, &|_, _, _| {});
+        case.prefix = prefix;
+        Ok(case)
+    }
+
+    /// The reference (ECU) value of `input` at time t [s] (the command of the step holding t).
+    pub fn reference(&self, input: Input, t: f64) -> f64 {
+        let k = ((t / STEP).floor().max(0.0) as usize).min(self.commands.len() - 1);
+        command_value(&self.commands[k], self.load[k], input)
+    }
+
+    /// Steps `run` up to (not including) step `until`, each command the reference's modified by
+    /// `modify(k, t, &mut command, &mut load)`.
+    fn advance(
+        &self,
+        run: &mut Prefix,
+        until: usize,
+        modify: &dyn Fn(f64, &mut Command, &mut f64),
+    ) {
+        while run.step < until {
+            let k = run.step;
+            let t = k as f64 * STEP;
+            let mut cmd = self.commands[k];
+            let mut t_l = self.load[k];
+            modify(t, &mut cmd, &mut t_l);
+            cmd.fuel = Fuel::Torque {
+                torque: t_l,
+                max_flow: self.max_flow,
+            };
+            let s = run.engine.step(&cmd);
+            if k.is_multiple_of(SAMPLE_EVERY) {
+                self.record(&mut run.transient, &mut run.series, &s, &cmd, t_l);
+            }
+            run.last = s;
+            run.step += 1;
+        }
+    }
+
+    /// Appends the sample of one step (emissions from the combustion module).
+    fn record(&self, tr: &mut Transient, se: &mut Series, s: &Sample, c: &Command, t_l: f64) {
+        let em = ground_truth_emissions(s, &self.geo);
+        tr.t.push(s.t);
+        tr.m_f.push(s.m_f);
+        tr.mu_nox.push(em.ei_nox);
+        tr.fsn.push(em.fsn);
+        tr.m_exh.push(s.m_t);
+        tr.torque.push(s.torque);
+        tr.omega.push(s.n_e * std::f64::consts::PI / 30.0);
+        tr.lambda.push(s.lambda);
+        tr.p_exh.push(s.p_3);
+        tr.omega_tc.push(s.w_tc);
+        tr.surge_margin.push(1.0 - s.surge_ratio);
+        let i = tr.t.len() - 1;
+        se.t.push(s.t);
+        se.u_vtg.push(c.u_vtg);
+        se.u_egr.push(c.u_egr);
+        se.u_thr.push(c.u_thr);
+        se.p_f_des.push(c.p_f_des);
+        se.u_soi.push(c.u_soi);
+        se.t_l.push(t_l);
+        se.p_2.push(s.p_2);
+        se.egr_rate.push(s.egr_rate);
+        se.lambda.push(s.lambda);
+        se.torque.push(s.torque);
+        se.m_f.push(s.m_f * 1e3);
+        se.nox.push(tr.nox_flow(i) * 1e3);
+        se.pm.push(tr.pm_flow(i) * 1e6);
+        se.fsn.push(em.fsn);
+    }
+
+    /// Simulates the horizon with `inputs` (channel c of `par`) set from q inside the window and
+    /// the reference elsewhere; `None`: the reference replay. Returns `None` once `cancel` is
+    /// raised (checked every 0.2 s of simulated time).
+    pub fn simulate(
+        &self,
+        inputs: &[Input],
+        shooting: Option<(&Parametrisation, &[f64])>,
+        cancel: Option<&CancelFlag>,
+    ) -> Option<Run> {
+        let mut run = self.prefix.clone();
+        let modify = |t: f64, cmd: &mut Command, t_l: &mut f64| {
+            if let Some((par, q)) = shooting {
+                for (c, &input) in inputs.iter().enumerate() {
+                    if let Some(k) = par.grid.segment_at(t) {
+                        set_value(cmd, t_l, input, q[par.index(c, k)]);
+                    }
+                }
+            }
+        };
+        let chunk = 100;
+        while run.step < self.commands.len() {
+            if cancel.is_some_and(|c| c.is_cancelled()) {
+                return None;
+            }
+            let until = (run.step + chunk).min(self.commands.len());
+            self.advance(&mut run, until, &modify);
+        }
+        Some(Run {
+            transient: run.transient,
+            series: run.series,
+        })
+    }
+
+    /// The cost of a run: (7.59) or (7.62), plus the path-constraint penalty (0 when off).
+    pub fn cost_of(&self, tr: &Transient) -> f64 {
+        let j = match self.cost {
+            Cost::Emissions { w } => emission_cost(tr, w),
+            Cost::Driveability { w1, w2 } => driveability_cost(tr, w1, w2, self.p.fuel.h_l),
+        };
+        j + self.constraints.penalty(tr)
+    }
+}
+
+/// The virtual engine's own emissions at a sample (the combustion and ground-truth emission
+/// model, as `simulate` uses): NOx emission index [g/kg] and FSN [-].
+fn ground_truth_emissions(s: &Sample, geo: &EngineGeometry) -> combustion::Emissions {
+    let charge = Charge {
+        n_e: s.n_e,
+        m_f_cyc: s.m_f_cyc,
+        p_ivc: s.p_ivc,
+        temp_ivc: s.temp_ivc,
+        m_e: s.m_e,
+        x_bg: s.x_bg_ivc,
+        p_f: s.p_f,
+        u_soi: s.u_soi,
+    };
+    let comb = combustion::combustion(&charge, geo);
+    combustion::emissions(&charge, &comb, s.lambda)
+}
+
+/// The NLP (7.58) of one grid: the optimised inputs with their bounds on `par`.
+pub struct EngineProblem<'a> {
+    pub case: &'a EngineCase,
+    pub inputs: Vec<(Input, (f64, f64))>,
+    pub par: Parametrisation,
+    /// The job's cancel flag: a running simulation stops early once it is raised.
+    pub cancel: CancelFlag,
+}
+
+impl EngineProblem<'_> {
+    fn names(&self) -> Vec<Input> {
+        self.inputs.iter().map(|i| i.0).collect()
+    }
+
+    /// The run at q.
+    pub fn run(&self, q: &[f64]) -> Option<Run> {
+        self.case
+            .simulate(&self.names(), Some((&self.par, q)), Some(&self.cancel))
+    }
+}
+
+impl TransientProblem for EngineProblem<'_> {
+    fn n(&self) -> usize {
+        self.par.n()
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        let per: Vec<(f64, f64)> = self.inputs.iter().map(|i| i.1).collect();
+        self.par.bounds(&per)
+    }
+    fn cost(&self, q: &[f64]) -> f64 {
+        match self.run(q) {
+            Some(run) => self.case.cost_of(&run.transient),
+            None => f64::NAN,
+        }
+    }
+}

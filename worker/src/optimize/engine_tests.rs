@@ -1,0 +1,224 @@
+//! Proof tests of the `optimize` job on the light-duty virtual engine (issue 6). Budgets are
+//! small (coarse grids, few iterations) so each test runs in seconds; the full-budget figures
+//! are printed by `benches/optimize.rs`.
+
+use super::engine::{EngineCase, EngineProblem};
+use super::params::{Input, OptimizeParams, OptimizeSpec};
+use super::problem::Parametrisation;
+use super::run::{OptimizeResult, optimize};
+use super::solver::{Differences, SolverOptions, gradient};
+use crate::job::{JobKind, JobParams, JobResult, JobSpec};
+use crate::mvem::EngineParams;
+use crate::progress::{CancelFlag, Ctx, Recorder, Silent};
+
+fn spec(inputs: &[&str], grid: f64, iterations: usize) -> OptimizeSpec {
+    OptimizeParams {
+        inputs: Some(inputs.iter().map(|s| s.to_string()).collect()),
+        grid,
+        grids: Some(vec![grid]),
+        max_iterations: iterations,
+        ..OptimizeParams::default()
+    }
+    .resolve()
+    .unwrap()
+}
+
+fn silent() -> Ctx<'static> {
+    Ctx::new(&Silent, CancelFlag::new())
+}
+
+fn solve(inputs: &[&str], grid: f64, iterations: usize) -> OptimizeResult {
+    optimize(
+        &spec(inputs, grid, iterations),
+        &SolverOptions::default(),
+        &silent(),
+    )
+    .unwrap()
+}
+
+/// Optimised totals as percentages of the reference: (m_f, m_NOx, m_PM, E_mech).
+fn percent(r: &OptimizeResult) -> [f64; 4] {
+    let p = r.totals[1].percent;
+    [p.m_f, p.m_nox, p.m_pm, p.e_mech]
+}
+
+#[test]
+fn the_replay_of_the_ecu_commands_is_the_ecu_run() {
+    let s = spec(&["u_vtg"], 0.5, 1);
+    let case = EngineCase::new(&s, EngineParams::light_duty(), &silent()).unwrap();
+    let run = case.simulate(&[Input::UVtg], None, None).unwrap();
+    let se = &run.series;
+    // The replay asks the torque controller for the torque the ECU run delivered and gets it:
+    // the same fuel, the same trajectory.
+    for i in 0..se.t.len() {
+        let want = se.t_l[i];
+        assert!(
+            (se.torque[i] - want).abs() <= 1e-6 * want.abs().max(1.0),
+            "t {}: {} vs {want}",
+            se.t[i],
+            se.torque[i]
+        );
+    }
+    // The load step: 20 % of 440 N m before, 80 % reached later under the ECU's smoke limiter.
+    assert!((se.torque[0] - 88.0).abs() < 0.5);
+    assert!((se.torque.last().unwrap() - 352.0).abs() < 0.5);
+    let i_step = se.t.iter().position(|&t| t >= 0.6).unwrap();
+    assert!(
+        se.torque[i_step] < 300.0,
+        "the ECU limits the torque rise: {}",
+        se.torque[i_step]
+    );
+    // Totals of the same order as the thesis's Table 7.5 reference (8.13 g fuel over its horizon).
+    let tot = run.totals();
+    assert!(
+        tot.m_f > 5.0 && tot.m_f < 30.0 && tot.m_pm > 0.0 && tot.m_nox > 0.0,
+        "{tot:?}"
+    );
+}
+
+#[test]
+fn forward_differences_agree_with_a_central_reference_on_the_reference_trajectory() {
+    let s = spec(&["u_vtg", "u_egr"], 0.5, 1);
+    let case = EngineCase::new(&s, EngineParams::light_duty(), &silent()).unwrap();
+    let par = Parametrisation::new(s.grids[0], 2);
+    let names = [Input::UVtg, Input::UEgr];
+    let q = par.sample(&|c, t| case.reference(names[c], t));
+    let problem = EngineProblem {
+        case: &case,
+        inputs: s.inputs.clone(),
+        par,
+        cancel: CancelFlag::new(),
+    };
+    let ctx = silent();
+    let forward = gradient(&problem, &q, &SolverOptions::default(), &ctx).unwrap();
+    let central = SolverOptions {
+        differences: Differences::Central,
+        fd_step: Some(1e-4),
+        ..SolverOptions::default()
+    };
+    let reference = gradient(&problem, &q, &central, &ctx).unwrap();
+    let norm = reference.iter().map(|g| g * g).sum::<f64>().sqrt();
+    assert!(norm > 1e-3, "the cost depends on the inputs: {reference:?}");
+    for (i, (f, c)) in forward.iter().zip(&reference).enumerate() {
+        assert!(
+            (f - c).abs() <= 2e-3 * norm,
+            "component {i}: forward {f} vs central {c}"
+        );
+    }
+}
+
+#[test]
+fn case_1_vtg_and_egr_cut_soot_never_worsen_stay_in_bounds_and_repeat() {
+    let r = solve(&["u_vtg", "u_egr"], 0.5, 12);
+    let stage = &r.stages[0].result;
+    assert!(
+        r.optimized_cost <= stage.start_cost,
+        "{} > {}",
+        r.optimized_cost,
+        stage.start_cost
+    );
+    assert!(r.optimized_cost < 0.95 * r.reference_cost);
+    assert!(r.q.iter().all(|&v| (0.0..=1.0).contains(&v)), "{:?}", r.q);
+    assert!(
+        r.optimized
+            .u_vtg
+            .iter()
+            .chain(&r.optimized.u_egr)
+            .all(|&v| (0.0..=1.0).contains(&v))
+    );
+    // The cost history never rises.
+    assert!(stage.history.windows(2).all(|w| w[1].cost <= w[0].cost));
+    let [m_f, nox, pm, e_mech] = percent(&r);
+    // Honest floor at this budget (8 parameters, 12 iterations): PM -20 % at most +10 % NOx;
+    // the thesis's -61 % / +21 % needs the 100 ms grid (benchmark). Same torque, same work.
+    assert!(pm < 80.0 && nox < 110.0, "PM {pm:.1} %, NOx {nox:.1} %");
+    assert!(
+        (e_mech - 100.0).abs() < 0.1 && (m_f - 100.0).abs() < 2.0,
+        "E {e_mech} %, fuel {m_f} %"
+    );
+    // Deterministic, whatever the thread count.
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let again = one.install(|| solve(&["u_vtg", "u_egr"], 0.5, 12));
+    assert_eq!(again.q, r.q);
+    assert_eq!(again.optimized_cost.to_bits(), r.optimized_cost.to_bits());
+}
+
+#[test]
+fn rail_pressure_alone_cuts_soot() {
+    let r = solve(&["p_f"], 0.5, 10);
+    let [_, nox, pm, e_mech] = percent(&r);
+    assert!(r.optimized_cost < r.stages[0].result.start_cost);
+    assert!(
+        r.q.iter().all(|&v| (200e5..=1600e5).contains(&v)),
+        "{:?}",
+        r.q
+    );
+    assert!(pm < 80.0, "PM {pm:.1} %, NOx {nox:.1} %");
+    assert!((e_mech - 100.0).abs() < 0.1);
+}
+
+#[test]
+fn injection_timing_alone_gains_little() {
+    let r = solve(&["u_soi"], 0.5, 10);
+    let [_, nox, pm, _] = percent(&r);
+    let gain = 1.0 - r.optimized_cost / r.reference_cost;
+    assert!(r.optimized_cost <= r.stages[0].result.start_cost);
+    assert!(
+        r.q.iter().all(|&v| (-10.0..=10.0).contains(&v)),
+        "{:?}",
+        r.q
+    );
+    assert!(
+        gain > 0.0 && gain < 0.3,
+        "gain {gain}, PM {pm:.1} %, NOx {nox:.1} %"
+    );
+}
+
+#[test]
+fn the_job_runs_with_overall_progress_and_stops_on_cancel() {
+    let params = OptimizeParams {
+        inputs: Some(vec!["u_egr".into()]),
+        grid: 0.5,
+        grids: Some(vec![1.0, 0.5]),
+        max_iterations: 2,
+        ..OptimizeParams::default()
+    };
+    let job = JobSpec {
+        kind: JobKind::Optimize,
+        datasets: vec![],
+        params: JobParams::Optimize(Box::new(params)),
+        seed: 1,
+    };
+    job.validate().unwrap();
+    let rec = Recorder(Default::default());
+    let ctx = Ctx::new(&rec, CancelFlag::new());
+    let out = crate::job::run(&job, &[], &ctx).unwrap();
+    let JobResult::Optimize(r) = out.result else {
+        panic!("wrong result kind")
+    };
+    assert_eq!(r.stages.len(), 2);
+    assert_eq!((r.grid.segments, r.q.len()), (4, 4));
+    assert_eq!(r.totals[0].label, "reference");
+    assert_eq!(r.totals[1].label, "u_egr");
+    assert_eq!(r.reference.t, r.optimized.t);
+    assert_eq!(
+        r.evaluations,
+        r.stages.iter().map(|s| s.result.evaluations).sum::<usize>()
+    );
+    let fractions: Vec<f64> = rec.0.lock().unwrap().iter().map(|p| p.fraction).collect();
+    assert!(
+        fractions.windows(2).all(|w| w[1] >= w[0] - 1e-12),
+        "{fractions:?}"
+    );
+    assert_eq!(*fractions.last().unwrap(), 1.0);
+    let cancel = CancelFlag::new();
+    cancel.cancel();
+    let ctx = Ctx::new(&Silent, cancel);
+    assert!(matches!(
+        crate::optimize::run::run(&OptimizeParams::default(), &ctx),
+        Err(crate::job::JobError::Cancelled)
+    ));
+}

@@ -1,0 +1,118 @@
+//! The `optimize` job: the reference run of the case, coarse-to-fine direct single shooting
+//! (7.3.3) on the engine, and the result with trajectories, the totals table (Tables 7.5-7.7)
+//! and the solver statistics.
+
+use serde::Serialize;
+
+use super::cost::{TotalsRow, totals_table};
+use super::engine::{EngineCase, EngineProblem, Series};
+use super::params::{Case, Cost, OptimizeParams, OptimizeSpec};
+use super::problem::{RefinementStage, TimeGrid, refine};
+use super::solver::{SolverOptions, Termination};
+use crate::job::{JobError, JobOutput, JobResult};
+use crate::mvem::EngineParams;
+use crate::progress::Ctx;
+use crate::spec::SpecError;
+
+/// Result of an `optimize` job.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OptimizeResult {
+    pub engine: String,
+    pub case: Case,
+    /// The optimised inputs (data-format.md names) in the order of the parameter vector.
+    pub inputs: Vec<String>,
+    pub cost_function: Cost,
+    /// The reference (the ECU's commands replayed, see [`super::engine`]) and the optimised run,
+    /// sampled every 10 ms on the same time axis.
+    pub reference: Series,
+    pub optimized: Series,
+    /// Cost of the reference run and of the optimum (the reference is the start of the coarsest
+    /// grid only up to its piecewise-constant sampling).
+    pub reference_cost: f64,
+    pub optimized_cost: f64,
+    /// Rows "reference" and the optimised inputs, with percentages of the reference.
+    pub totals: Vec<TotalsRow>,
+    /// The grids, coarse to fine, each with its solver statistics and cost history.
+    pub stages: Vec<RefinementStage>,
+    /// The final grid and the optimal parameters on it (input c, segment k at c * segments + k).
+    pub grid: TimeGrid,
+    pub q: Vec<f64>,
+    pub iterations: usize,
+    pub evaluations: usize,
+    pub termination: Termination,
+}
+
+/// Runs a validated `optimize` job.
+pub fn run(params: &OptimizeParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
+    let spec = params.resolve()?;
+    Ok(JobOutput {
+        result: JobResult::Optimize(Box::new(optimize(&spec, &SolverOptions::default(), ctx)?)),
+        datasets: vec![],
+    })
+}
+
+/// The optimisation of a resolved spec; `base` gives the solver settings other than
+/// `max_iterations` (the spec's).
+pub fn optimize(
+    spec: &OptimizeSpec,
+    base: &SolverOptions,
+    ctx: &Ctx,
+) -> Result<OptimizeResult, JobError> {
+    let p = EngineParams::builtin(&spec.engine)
+        .ok_or_else(|| JobError::Invalid(SpecError::new("params.engine", "unknown engine")))?;
+    ctx.report_now(0.0, "reference", "simulating the baseline ECU run", &[]);
+    let case = EngineCase::new(spec, p, ctx)?;
+    let names: Vec<_> = spec.inputs.iter().map(|i| i.0).collect();
+    let reference = case
+        .simulate(&names, None, Some(ctx.cancel_flag()))
+        .ok_or(JobError::Cancelled)?;
+    let reference_cost = case.cost_of(&reference.transient);
+    let options = SolverOptions {
+        max_iterations: spec.max_iterations,
+        ..base.clone()
+    };
+    let refinement = refine(
+        &spec.grids,
+        names.len(),
+        &|c, t| case.reference(names[c], t),
+        |par| EngineProblem {
+            case: &case,
+            inputs: spec.inputs.clone(),
+            par: *par,
+            cancel: ctx.cancel_flag().clone(),
+        },
+        &options,
+        ctx,
+    )?;
+    let problem = EngineProblem {
+        case: &case,
+        inputs: spec.inputs.clone(),
+        par: refinement.parametrisation,
+        cancel: ctx.cancel_flag().clone(),
+    };
+    let optimized = problem.run(&refinement.q).ok_or(JobError::Cancelled)?;
+    let label = names
+        .iter()
+        .map(|i| i.name())
+        .collect::<Vec<_>>()
+        .join(", ");
+    let totals = totals_table(reference.totals(), &[(label, optimized.totals())]);
+    let last = refinement.stages.last().expect("at least one grid");
+    Ok(OptimizeResult {
+        engine: spec.engine.clone(),
+        case: spec.case,
+        inputs: names.iter().map(|i| i.name().to_string()).collect(),
+        cost_function: spec.cost,
+        reference: reference.series,
+        optimized: optimized.series,
+        reference_cost,
+        optimized_cost: refinement.cost,
+        totals,
+        grid: refinement.parametrisation.grid,
+        q: refinement.q.clone(),
+        iterations: refinement.iterations(),
+        evaluations: refinement.evaluations(),
+        termination: last.result.termination,
+        stages: refinement.stages,
+    })
+}
