@@ -5,11 +5,20 @@
 //!   step at a 50 us step, a few ms), on 1 thread vs all threads;
 //! - evaluations the projected-gradient baseline needs to reach the cost the quasi-Newton
 //!   solver converges to (80-variable separable problem, and the toy load step at a coarse
-//!   step so the run stays short).
+//!   step so the run stays short);
+//! - the engine (light-duty virtual engine, case 1, load step 20 -> 80 % at 2250 rpm): one cost
+//!   evaluation (a 4 s simulation with ground-truth emissions) as the unit, evaluations per
+//!   second on 1 thread vs all threads, and the job with all four inputs (u_vtg, u_egr, p_f,
+//!   u_soi: 80 parameters at 100 ms, grids 0.4/0.2/0.1 s) and with u_vtg, u_egr: wall time, as
+//!   a multiple of one evaluation, and the totals table beside the thesis's Table 7.5.
 
 use std::time::Instant;
 
+use calib_worker::mvem::EngineParams;
+use calib_worker::optimize::engine::{EngineCase, EngineProblem};
+use calib_worker::optimize::params::OptimizeParams;
 use calib_worker::optimize::problem::{Parametrisation, TimeGrid, TransientProblem};
+use calib_worker::optimize::run::optimize;
 use calib_worker::optimize::solver::{
     SolverOptions, SolverResult, gradient, minimize, minimize_projected_gradient,
 };
@@ -97,7 +106,103 @@ fn compare(name: &str, p: &dyn TransientProblem, x0: &[f64], baseline_iterations
     }
 }
 
+/// Cost evaluations per second of the engine problem (80 parameters) on a pool of `threads`.
+fn engine_rate(problem: &EngineProblem, q: &[f64], threads: usize) -> f64 {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    pool.install(|| {
+        let t = Instant::now();
+        std::hint::black_box(gradient(problem, q, &SolverOptions::default(), &ctx).unwrap());
+        (q.len() + 1) as f64 / t.elapsed().as_secs_f64()
+    })
+}
+
+fn engine_case_1(inputs: &[&str], iterations: usize, thesis: &str) {
+    let params = OptimizeParams {
+        inputs: Some(inputs.iter().map(|s| s.to_string()).collect()),
+        max_iterations: iterations,
+        ..OptimizeParams::default()
+    };
+    let spec = params.resolve().unwrap();
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let case = EngineCase::new(&spec, EngineParams::light_duty(), &ctx).unwrap();
+    let last = *spec.grids.last().unwrap();
+    let par = Parametrisation::new(last, inputs.len());
+    let names: Vec<_> = spec.inputs.iter().map(|i| i.0).collect();
+    let q = par.sample(&|c, t| case.reference(names[c], t));
+    let problem = EngineProblem {
+        case: &case,
+        inputs: spec.inputs.clone(),
+        par,
+        cancel: CancelFlag::new(),
+    };
+    let t = Instant::now();
+    std::hint::black_box(problem.cost(&q));
+    let one_eval = t.elapsed().as_secs_f64();
+    let threads = rayon::current_num_threads();
+    let r1 = engine_rate(&problem, &q, 1);
+    let rn = engine_rate(&problem, &q, threads);
+    println!(
+        "engine case 1, {} ({} parameters at {} s): one evaluation {:.1} ms; {r1:.1} evaluations/s on 1 thread, \
+         {rn:.1} on {threads}: {:.2}x",
+        inputs.join(", "),
+        par.n(),
+        (last.step() * 1e3).round() / 1e3,
+        one_eval * 1e3,
+        rn / r1
+    );
+    let t = Instant::now();
+    let r = optimize(&spec, &SolverOptions::default(), &ctx).unwrap();
+    let wall = t.elapsed().as_secs_f64();
+    println!(
+        "  job: {:.1} s wall on {threads} threads = {:.0} single evaluations; {} iterations, {} evaluations \
+         ({:.1}/s), grids {:?}, {} iterations per grid at most, last stop {:?}",
+        wall,
+        wall / one_eval,
+        r.iterations,
+        r.evaluations,
+        r.evaluations as f64 / wall,
+        spec.grids
+            .iter()
+            .map(|g| format!("{:.2}", g.step()))
+            .collect::<Vec<_>>(),
+        iterations,
+        r.termination
+    );
+    println!(
+        "  cost {:.5} (reference) -> {:.5}: {:.1} %",
+        r.reference_cost,
+        r.optimized_cost,
+        100.0 * r.optimized_cost / r.reference_cost
+    );
+    println!(
+        "  {:<28} {:>14} {:>16} {:>16} {:>16}",
+        "", "m_f [g]", "m_NOx [g]", "m_PM [mg]", "E_mech [kJ]"
+    );
+    for row in &r.totals {
+        let (a, p) = (row.totals, row.percent);
+        println!(
+            "  {:<28} {:>7.3} ({:>3.0}%) {:>8.4} ({:>3.0}%) {:>8.3} ({:>3.0}%) {:>8.1} ({:>3.0}%)",
+            row.label, a.m_f, p.m_f, a.m_nox, p.m_nox, a.m_pm, p.m_pm, a.e_mech, p.e_mech
+        );
+    }
+    println!("  thesis Table 7.5: {thesis}");
+}
+
 fn main() {
+    engine_case_1(
+        &["u_vtg", "u_egr", "p_f", "u_soi"],
+        15,
+        "all four inputs: m_f 100 %, NOx 113 %, PM 36 %",
+    );
+    engine_case_1(
+        &["u_vtg", "u_egr"],
+        25,
+        "u_vtg, u_egr: m_f 96 %, NOx 121 %, PM 39 %; p_f alone PM 34 %, u_soi alone PM 91 %",
+    );
     let threads = rayon::current_num_threads();
     let heavy = toy(70e-6);
     let x = start(&heavy);
