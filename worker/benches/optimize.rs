@@ -200,9 +200,11 @@ fn main() {
     );
     engine_case_1(
         &["u_vtg", "u_egr"],
-        25,
-        "u_vtg, u_egr: m_f 96 %, NOx 121 %, PM 39 %; p_f alone PM 34 %, u_soi alone PM 91 %",
+        60,
+        "u_vtg, u_egr: m_f 96 %, NOx 121 %, PM 39 %",
     );
+    engine_case_1(&["p_f"], 30, "p_f,des: m_f 100 %, NOx 127 %, PM 34 %");
+    engine_case_1(&["u_soi"], 30, "u_soi: m_f 99 %, NOx 101 %, PM 91 %");
     let threads = rayon::current_num_threads();
     let heavy = toy(70e-6);
     let x = start(&heavy);
