@@ -222,3 +222,37 @@ fn the_job_runs_with_overall_progress_and_stops_on_cancel() {
         Err(crate::job::JobError::Cancelled)
     ));
 }
+
+fn solve_case(json: &str) -> OptimizeResult {
+    let params: OptimizeParams = serde_json::from_str(json).unwrap();
+    optimize(
+        &params.resolve().unwrap(),
+        &SolverOptions::default(),
+        &silent(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn load_drop_with_throttle_and_driveability_with_load_torque_run_and_never_worsen() {
+    // Case 2: the load drop at 2750 rpm with u_vtg, u_egr, u_thr.
+    let r =
+        solve_case(r#"{"case": "load_drop", "grid": 0.6, "grids": [0.6], "max_iterations": 3}"#);
+    assert_eq!(r.inputs, ["u_vtg", "u_egr", "u_thr"]);
+    assert!(r.optimized_cost <= r.stages[0].result.start_cost);
+    assert!(r.q.iter().all(|&v| (0.0..=1.0).contains(&v)));
+    assert!((r.reference.torque[0] - 0.8 * 440.0).abs() < 1.0);
+    // Case 3: (7.62) with the load torque free: the torque (and the work) may now change,
+    // within the engine's maximum torque.
+    let r = solve_case(
+        r#"{"case": "driveability", "inputs": ["t_l"], "grid": 0.5, "grids": [0.5], "max_iterations": 3}"#,
+    );
+    assert!(r.optimized_cost < r.stages[0].result.start_cost);
+    assert!(r.q.iter().all(|&v| (0.0..=440.0).contains(&v)), "{:?}", r.q);
+    let e = r.totals[1].percent.e_mech;
+    assert!((e - 100.0).abs() > 0.1, "E_mech {e} %");
+    assert_eq!(
+        r.optimized.t_l[r.optimized.t.iter().position(|&t| t >= 0.5).unwrap()],
+        r.q[0]
+    );
+}

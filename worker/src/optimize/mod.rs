@@ -4,17 +4,19 @@
 //! emission and driveability costs (7.59), (7.62) with totals and optional path-constraint
 //! penalties ([`cost`]), and the job parameters with the built-in test cases ([`params`]).
 //!
-//! The engine adapter is [`engine`] and the job [`run`]:
+//! The job ([`run::run`], result [`run::OptimizeResult`]):
 //! 1. [`params::OptimizeParams::resolve`] gives the transient, the inputs with their bounds, the
 //!    window, the coarse-to-fine grids, the cost and the path constraints.
-//! 2. For each grid, a struct holding the engine, the reference (baseline ECU) trajectories and a
-//!    [`Parametrisation`] implements [`TransientProblem`]: `cost(q)` simulates the whole horizon
-//!    with input c at time t = `par.input(q, c, t, reference_c(t))` (fixed-step integrator, so
-//!    finite differences are not spoilt by step-size noise), fills a [`cost::Transient`] and
-//!    returns [`cost::emission_cost`] or [`cost::driveability_cost`] plus
-//!    [`cost::PathConstraints::penalty`].
-//! 3. [`refine`] runs the grids from the reference; [`cost::Transient::totals`] and
-//!    [`cost::totals_table`] give the Table 7.5-7.7 rows.
+//! 2. [`engine::EngineCase::new`] settles the engine under the baseline ECU and records the ECU
+//!    run (commands and delivered torque); for each grid an [`engine::EngineProblem`] implements
+//!    [`TransientProblem`]: `cost(q)` replays the reference commands from a clone of the engine
+//!    at the opening of the window with the optimised inputs piecewise constant inside it
+//!    (fixed-step integrator, so finite differences are not spoilt by step-size noise), the
+//!    fuel from the torque controller (7.52) for the reference torque, fills a
+//!    [`cost::Transient`] with the ground-truth emissions and returns [`cost::emission_cost`] or
+//!    [`cost::driveability_cost`] plus [`cost::PathConstraints::penalty`].
+//! 3. [`refine`] runs the grids from the reference (progress as one overall fraction);
+//!    [`cost::Transient::totals`] and [`cost::totals_table`] give the Table 7.5-7.7 rows.
 
 pub mod cost;
 pub mod engine;
