@@ -96,7 +96,8 @@ pub enum Case {
 pub struct LoadTransient {
     /// Engine speed [rpm].
     pub speed_rpm: f64,
-    /// Load before and after the step [% of the maximum torque at that speed].
+    /// Load before and after the step [% of the engine's rated (maximum) torque; the light-duty
+    /// engine has its maximum, 440 N m, at 2250 rpm].
     pub load_from: f64,
     pub load_to: f64,
     /// Time of the step [s].
@@ -289,19 +290,18 @@ impl OptimizeParams {
 
     /// Validates and resolves the defaults of the case. Refusals name the field path.
     pub fn resolve(&self) -> Result<OptimizeSpec, SpecError> {
+        let engine = EngineParams::builtin(&self.engine).ok_or_else(|| {
+            SpecError::new(
+                "params.engine",
+                format!(
+                    "unknown engine `{}`; known: {}",
+                    self.engine,
+                    EngineParams::BUILTIN.join(", ")
+                ),
+            )
+        })?;
         // The T_l bound of Table 7.3: the engine's maximum (rated) torque.
-        let torque_max = EngineParams::builtin(&self.engine)
-            .map(|p| p.rated_torque)
-            .ok_or_else(|| {
-                SpecError::new(
-                    "params.engine",
-                    format!(
-                        "unknown engine `{}`; known: {}",
-                        self.engine,
-                        EngineParams::BUILTIN.join(", ")
-                    ),
-                )
-            })?;
+        let torque_max = engine.rated_torque;
         let transient = match (self.case, self.transient) {
             (Case::Custom, Some(t)) => t,
             (Case::Custom, None) => {
@@ -320,8 +320,8 @@ impl OptimizeParams {
         };
         in_range(
             transient.speed_rpm,
-            500.0,
-            6000.0,
+            engine.n_min,
+            engine.n_max,
             "params.transient.speed_rpm",
         )?;
         in_range(
@@ -688,6 +688,10 @@ mod tests {
     fn each_refusal_names_its_field() {
         let cases = [
             (r#"{"engine": "tractor"}"#, "params.engine"),
+            (
+                r#"{"engine": "heavy_duty", "case": "load_drop"}"#,
+                "params.transient.speed_rpm",
+            ),
             (r#"{"case": "custom"}"#, "params.transient"),
             (
                 r#"{"transient": {"speed_rpm": 2000, "load_from": 20, "load_to": 80, "t_step": 0.5, "duration": 4}}"#,
