@@ -52,7 +52,6 @@ pub struct EngineCase {
 #[derive(Clone)]
 struct Prefix {
     engine: Engine,
-    last: Sample,
     step: usize,
     transient: Transient,
     series: Series,
@@ -137,8 +136,7 @@ impl EngineCase {
             step: STEP,
             ..Settings::default()
         };
-        let (engine, mut ecu, s0) = Ecu::steady(&p, settings, n, t_from);
-        let mut s = s0;
+        let (engine, mut ecu, mut s) = Ecu::steady(&p, settings, n, t_from);
         ctx.check()?;
         let steps = (tr.duration / STEP).round() as usize;
         let mut ecu_engine = engine.clone();
@@ -169,7 +167,6 @@ impl EngineCase {
             constraints: spec.constraints.clone(),
             prefix: Prefix {
                 engine,
-                last: s0,
                 step: 0,
                 transient: Transient::default(),
                 series: Series::default(),
@@ -212,7 +209,6 @@ impl EngineCase {
             if k.is_multiple_of(SAMPLE_EVERY) {
                 self.record(&mut run.transient, &mut run.series, &s, &cmd, t_l);
             }
-            run.last = s;
             run.step += 1;
         }
     }
