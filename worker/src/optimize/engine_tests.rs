@@ -256,3 +256,33 @@ fn load_drop_with_throttle_and_driveability_with_load_torque_run_and_never_worse
         r.q[0]
     );
 }
+
+/// Raises the cancel flag at the first report of the solver.
+struct CancelOnFirstIteration(CancelFlag);
+
+impl crate::progress::Observer for CancelOnFirstIteration {
+    fn observe(&self, p: &crate::progress::Progress) {
+        if p.phase == "optimize" {
+            self.0.cancel();
+        }
+    }
+}
+
+#[test]
+fn a_cancel_during_the_solve_stops_the_job() {
+    let flag = CancelFlag::new();
+    let observer = CancelOnFirstIteration(flag.clone());
+    let ctx = Ctx::new(&observer, flag);
+    let params = OptimizeParams {
+        inputs: Some(vec!["u_vtg".into(), "u_egr".into()]),
+        grid: 0.5,
+        grids: Some(vec![0.5]),
+        max_iterations: 50,
+        ..OptimizeParams::default()
+    };
+    let out = crate::optimize::run::run(&params, &ctx);
+    assert!(
+        matches!(out, Err(crate::job::JobError::Cancelled)),
+        "{out:?}"
+    );
+}
