@@ -10,6 +10,8 @@ use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::ivs::{IvsParams, IvsResult};
 use crate::meta::{DatasetKind, EngineMeta};
+use crate::optimize::params::OptimizeParams;
+use crate::optimize::run::OptimizeResult;
 use crate::progress::{Cancelled, Ctx};
 use crate::qss::{QssParams, QssResult};
 use crate::simulate::{SimulateParams, SimulateResult};
@@ -31,6 +33,8 @@ pub enum JobKind {
     Testbench,
     /// The raw emission model as a virtual sensor on a transient (thesis chapter 6).
     Vsensor,
+    /// Optimal actuator trajectories in load transients (thesis 7.3-7.4).
+    Optimize,
     #[cfg(feature = "test-jobs")]
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
     Spin,
@@ -44,6 +48,7 @@ impl JobKind {
         JobKind::Simulate,
         JobKind::Testbench,
         JobKind::Vsensor,
+        JobKind::Optimize,
         #[cfg(feature = "test-jobs")]
         JobKind::Spin,
     ];
@@ -56,6 +61,7 @@ impl JobKind {
             JobKind::Simulate => "simulate",
             JobKind::Testbench => "testbench",
             JobKind::Vsensor => "vsensor",
+            JobKind::Optimize => "optimize",
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => "spin",
         }
@@ -75,6 +81,7 @@ impl JobKind {
             JobKind::Simulate => (0, 0),
             JobKind::Testbench => (0, 0),
             JobKind::Vsensor => (1, 1),
+            JobKind::Optimize => (0, 0),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => (0, 8),
         }
@@ -91,6 +98,7 @@ pub enum JobParams {
     Simulate(Box<SimulateParams>),
     Testbench(TestbenchParams),
     Vsensor(Box<VsensorParams>),
+    Optimize(Box<OptimizeParams>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinParams),
 }
@@ -109,6 +117,7 @@ impl JobParams {
             JobKind::Simulate => JobParams::Simulate(Box::new(SimulateParams::deserialize(d)?)),
             JobKind::Testbench => JobParams::Testbench(TestbenchParams::deserialize(d)?),
             JobKind::Vsensor => JobParams::Vsensor(Box::new(VsensorParams::deserialize(d)?)),
+            JobKind::Optimize => JobParams::Optimize(Box::new(OptimizeParams::deserialize(d)?)),
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
         })
@@ -122,6 +131,7 @@ impl JobParams {
             JobParams::Simulate(_) => JobKind::Simulate,
             JobParams::Testbench(_) => JobKind::Testbench,
             JobParams::Vsensor(_) => JobKind::Vsensor,
+            JobParams::Optimize(_) => JobKind::Optimize,
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => JobKind::Spin,
         }
@@ -175,6 +185,7 @@ pub enum JobResult {
     Simulate(SimulateResult),
     Testbench(TestbenchResult),
     Vsensor(Box<VsensorResult>),
+    Optimize(Box<OptimizeResult>),
     #[cfg(feature = "test-jobs")]
     Spin(SpinResult),
 }
@@ -236,6 +247,7 @@ impl JobSpec {
             JobParams::Simulate(p) => p.validate(),
             JobParams::Testbench(p) => p.validate(),
             JobParams::Vsensor(p) => p.validate(),
+            JobParams::Optimize(p) => p.validate(),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(p) => p.validate(),
         }
@@ -249,7 +261,7 @@ impl JobSpec {
             JobParams::Ivs(p) => p.check_inputs(datasets),
             JobParams::Sr(p) => p.check_inputs(datasets),
             JobParams::Vsensor(p) => p.check_inputs(datasets),
-            JobParams::Simulate(_) | JobParams::Testbench(_) => Ok(()),
+            JobParams::Simulate(_) | JobParams::Testbench(_) | JobParams::Optimize(_) => Ok(()),
             #[cfg(feature = "test-jobs")]
             JobParams::Spin(_) => Ok(()),
         }
@@ -267,6 +279,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
         JobParams::Simulate(p) => crate::simulate::run(p, ctx),
         JobParams::Testbench(p) => crate::testbench::run(p, spec.seed, ctx),
         JobParams::Vsensor(p) => crate::vsensor::run(p, &inputs[0], ctx),
+        JobParams::Optimize(p) => crate::optimize::run::run(p, ctx),
         #[cfg(feature = "test-jobs")]
         JobParams::Spin(p) => spin(p, ctx),
     }

@@ -4,24 +4,30 @@
 //! emission and driveability costs (7.59), (7.62) with totals and optional path-constraint
 //! penalties ([`cost`]), and the job parameters with the built-in test cases ([`params`]).
 //!
-//! The engine model is not used here. Hooking it up is a thin adapter:
+//! The job ([`run::run`], result [`run::OptimizeResult`]):
 //! 1. [`params::OptimizeParams::resolve`] gives the transient, the inputs with their bounds, the
 //!    window, the coarse-to-fine grids, the cost and the path constraints.
-//! 2. For each grid, a struct holding the engine, the reference (baseline ECU) trajectories and a
-//!    [`Parametrisation`] implements [`TransientProblem`]: `cost(q)` simulates the whole horizon
-//!    with input c at time t = `par.input(q, c, t, reference_c(t))` (fixed-step integrator, so
-//!    finite differences are not spoilt by step-size noise), fills a [`cost::Transient`] and
-//!    returns [`cost::emission_cost`] or [`cost::driveability_cost`] plus
-//!    [`cost::PathConstraints::penalty`].
-//! 3. [`refine`] runs the grids from the reference; [`cost::Transient::totals`] and
-//!    [`cost::totals_table`] give the Table 7.5-7.7 rows.
+//! 2. [`engine::EngineCase::new`] settles the engine under the baseline ECU and records the ECU
+//!    run (commands and delivered torque); for each grid an [`engine::EngineProblem`] implements
+//!    [`TransientProblem`]: `cost(q)` replays the reference commands from a clone of the engine
+//!    at the opening of the window with the optimised inputs piecewise constant inside it
+//!    (fixed-step integrator, so finite differences are not spoilt by step-size noise), the
+//!    fuel from the torque controller (7.52) for the reference torque, fills a
+//!    [`cost::Transient`] with the ground-truth emissions and returns [`cost::emission_cost`] or
+//!    [`cost::driveability_cost`] plus [`cost::PathConstraints::penalty`].
+//! 3. [`refine`] runs the grids from the reference (progress as one overall fraction);
+//!    [`cost::Transient::totals`] and [`cost::totals_table`] give the Table 7.5-7.7 rows.
 
 pub mod cost;
+pub mod engine;
 pub mod params;
 pub mod problem;
+pub mod run;
 pub mod solver;
 pub mod testproblems;
 
+#[cfg(test)]
+mod engine_tests;
 #[cfg(test)]
 mod solver_tests;
 

@@ -8,12 +8,11 @@ use serde::{Deserialize, Serialize};
 
 use super::cost::{EmissionStandard, PathConstraints, VehicleClass, emission_weight};
 use super::problem::{TimeGrid, default_refinement};
+use crate::mvem::EngineParams;
 use crate::spec::{SpecError, check, in_range};
 
-/// Engines the job knows by name, with their maximum torque [Nm] (the T_l bound of Table 7.3).
-/// light_duty: the 3.0 l V6 of mvem-anchors 4.1 (full load 440 Nm at 2250 rpm). The integrator
-/// extends this list with the engine model's parameter sets.
-pub const ENGINES: &[(&str, f64)] = &[("light_duty", 440.0)];
+/// The only emission model the worker evaluates itself: the virtual engine's own NOx and PM.
+pub const GROUND_TRUTH: &str = "ground_truth";
 
 /// The actuators (and the load torque) that can be optimised, with data-format.md names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -97,7 +96,8 @@ pub enum Case {
 pub struct LoadTransient {
     /// Engine speed [rpm].
     pub speed_rpm: f64,
-    /// Load before and after the step [% of the maximum torque at that speed].
+    /// Load before and after the step [% of the engine's rated (maximum) torque; the light-duty
+    /// engine has its maximum, 440 N m, at 2250 rpm].
     pub load_from: f64,
     pub load_to: f64,
     /// Time of the step [s].
@@ -147,7 +147,7 @@ pub enum Cost {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizeParams {
-    /// Engine name, one of [`ENGINES`]. Default "light_duty".
+    /// Engine name, one of [`EngineParams::BUILTIN`]. Default "light_duty".
     #[serde(default = "default_engine")]
     pub engine: String,
     #[serde(default)]
@@ -224,6 +224,7 @@ pub const MAX_PARAMETERS: usize = 400;
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OptimizeSpec {
     pub engine: String,
+    pub case: Case,
     pub transient: LoadTransient,
     /// Optimised inputs with their bounds (lower, upper), in data-format.md units.
     pub inputs: Vec<(Input, (f64, f64))>,
@@ -289,21 +290,18 @@ impl OptimizeParams {
 
     /// Validates and resolves the defaults of the case. Refusals name the field path.
     pub fn resolve(&self) -> Result<OptimizeSpec, SpecError> {
-        let torque_max = ENGINES
-            .iter()
-            .find(|(n, _)| *n == self.engine)
-            .map(|e| e.1)
-            .ok_or_else(|| {
-                let known: Vec<&str> = ENGINES.iter().map(|e| e.0).collect();
-                SpecError::new(
-                    "params.engine",
-                    format!(
-                        "unknown engine `{}`; known: {}",
-                        self.engine,
-                        known.join(", ")
-                    ),
-                )
-            })?;
+        let engine = EngineParams::builtin(&self.engine).ok_or_else(|| {
+            SpecError::new(
+                "params.engine",
+                format!(
+                    "unknown engine `{}`; known: {}",
+                    self.engine,
+                    EngineParams::BUILTIN.join(", ")
+                ),
+            )
+        })?;
+        // The T_l bound of Table 7.3: the engine's maximum (rated) torque.
+        let torque_max = engine.rated_torque;
         let transient = match (self.case, self.transient) {
             (Case::Custom, Some(t)) => t,
             (Case::Custom, None) => {
@@ -322,8 +320,8 @@ impl OptimizeParams {
         };
         in_range(
             transient.speed_rpm,
-            500.0,
-            6000.0,
+            engine.n_min,
+            engine.n_max,
             "params.transient.speed_rpm",
         )?;
         in_range(
@@ -533,11 +531,22 @@ impl OptimizeParams {
             "params.emission_model",
             || "give `ground_truth` or a model id".into(),
         )?;
+        check(
+            self.emission_model == GROUND_TRUTH,
+            "params.emission_model",
+            || {
+                format!(
+                    "model `{}`: fitted emission models are not yet available to the optimizer; use `{GROUND_TRUTH}`",
+                    self.emission_model
+                )
+            },
+        )?;
         in_range(self.max_iterations, 1, 1000, "params.max_iterations")?;
         validate_constraints(&self.constraints)?;
 
         Ok(OptimizeSpec {
             engine: self.engine.clone(),
+            case: self.case,
             transient,
             inputs: bounded,
             window,
@@ -679,6 +688,10 @@ mod tests {
     fn each_refusal_names_its_field() {
         let cases = [
             (r#"{"engine": "tractor"}"#, "params.engine"),
+            (
+                r#"{"engine": "heavy_duty", "case": "load_drop"}"#,
+                "params.transient.speed_rpm",
+            ),
             (r#"{"case": "custom"}"#, "params.transient"),
             (
                 r#"{"transient": {"speed_rpm": 2000, "load_from": 20, "load_to": 80, "t_step": 0.5, "duration": 4}}"#,
@@ -770,6 +783,7 @@ mod tests {
                 "params.cost.w2",
             ),
             (r#"{"emission_model": " "}"#, "params.emission_model"),
+            (r#"{"emission_model": "m-123"}"#, "params.emission_model"),
             (r#"{"max_iterations": 0}"#, "params.max_iterations"),
             (
                 r#"{"constraints": {"lambda_min": 0.5}}"#,
