@@ -204,6 +204,27 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             merge_extra(&mut p, &q.extra_json)?;
             "simulate"
         }
+        Some(Params::Vsensor(q)) => {
+            p["model"] = json!(q.model);
+            put(&mut p, "engine", q.engine);
+            put(&mut p, "output_rate_hz", q.output_rate_hz);
+            merge_extra(&mut p, &q.extra_json)?;
+            "vsensor"
+        }
+        Some(Params::Optimize(q)) => {
+            put(&mut p, "engine", q.engine);
+            put(&mut p, "case", q.case);
+            if !q.inputs.is_empty() {
+                p["inputs"] = json!(q.inputs);
+            }
+            if !q.window.is_empty() {
+                p["window"] = json!(q.window);
+            }
+            put(&mut p, "grid", q.grid);
+            put(&mut p, "max_iterations", q.max_iterations);
+            merge_extra(&mut p, &q.extra_json)?;
+            "optimize"
+        }
         Some(Params::Testbench(q)) => {
             if !q.engines.is_empty() {
                 p["engines"] = json!(q.engines);
@@ -297,6 +318,50 @@ fn summary(kind: &str, v: &Value, produced: Vec<String>) -> Option<pb::job_resul
             m_nox_g: f64_at(v, "/totals/m_nox"),
             m_pm_mg: f64_at(v, "/totals/m_pm"),
             e_mech_kj: f64_at(v, "/totals/e_mech"),
+        }),
+        "vsensor" => {
+            let per_signal = |key: &str| {
+                v["signals"]
+                    .as_array()
+                    .map(|a| {
+                        a.iter()
+                            .filter_map(|s| {
+                                let e = s.get(key)?.get("integral_relative_error")?.as_f64()?;
+                                Some((s["name"].as_str()?.to_string(), e))
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default()
+            };
+            Summary::Vsensor(pb::VsensorSummary {
+                integral_relative_error: per_signal("error"),
+                quasi_static_integral_error: per_signal("quasi_static_error"),
+            })
+        }
+        "optimize" => Summary::Optimize(pb::OptimizeSummary {
+            reference_cost: f64_at(v, "/reference_cost"),
+            optimized_cost: f64_at(v, "/optimized_cost"),
+            percent_of_reference: v
+                .pointer("/totals/1/percent")
+                .and_then(Value::as_object)
+                .map(|o| {
+                    o.iter()
+                        .filter_map(|(k, x)| Some((k.clone(), x.as_f64()?)))
+                        .collect()
+                })
+                .unwrap_or_default(),
+            iterations: v
+                .pointer("/iterations")
+                .and_then(Value::as_u64)
+                .unwrap_or(0) as u32,
+            evaluations: v
+                .pointer("/evaluations")
+                .and_then(Value::as_u64)
+                .unwrap_or(0) as u32,
+            termination: v
+                .pointer("/termination")
+                .map(|t| t.to_string().trim_matches('"').to_string())
+                .unwrap_or_default(),
         }),
         "testbench" => Summary::Testbench(pb::TestbenchSummary { datasets: produced }),
         _ => return None,

@@ -281,6 +281,44 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
         sim["series"]["p_2"].as_array().unwrap().len()
     );
 
+    // Optimal control over gRPC with typed params (a coarse grid and few iterations).
+    {
+        use calib_proto as pb;
+        let ch = tonic::transport::Channel::from_shared(p.url(""))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut c = pb::calibration_client::CalibrationClient::new(ch);
+        let job = c
+            .submit_job(pb::JobSpec {
+                datasets: vec![],
+                seed: Some(1),
+                params: Some(pb::job_spec::Params::Optimize(pb::OptimizeParams {
+                    case: Some("load_step".into()),
+                    inputs: vec!["u_vtg".into(), "u_egr".into()],
+                    grid: Some(0.5),
+                    max_iterations: Some(2),
+                    extra_json: r#"{"grids": [0.5]}"#.into(),
+                    ..Default::default()
+                })),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        wait_state(&p, &job.id, &["succeeded"], Duration::from_secs(120)).await;
+        let r = c
+            .get_result(pb::JobRef { id: job.id })
+            .await
+            .unwrap()
+            .into_inner();
+        let Some(pb::job_result::Summary::Optimize(o)) = r.summary else {
+            panic!("no optimize summary")
+        };
+        assert!(o.optimized_cost <= o.reference_cost, "{o:?}");
+        assert!(o.percent_of_reference.contains_key("m_pm"), "{o:?}");
+    }
+
     // A bad trajectory is refused with its field path.
     let (st, e) = post_json(
         &p,

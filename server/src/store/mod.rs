@@ -60,3 +60,16 @@ impl Store {
         self.blob_dir.join(&sha[..2]).join(format!("{sha}.cols"))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #[tokio::test]
+    async fn opens_in_wal_mode_and_migrates() {
+        let dir = std::env::temp_dir().join(format!("calib-store-{}", std::process::id()));
+        let store = super::Store::open(&dir.join("t.db")).await.unwrap();
+        assert_eq!(store.journal_mode().await.unwrap(), "wal");
+        assert!(store.datasets().await.unwrap().is_empty());
+        assert!(store.models().await.unwrap().is_empty());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
