@@ -26,7 +26,7 @@ pub struct Feed {
 }
 
 impl Feed {
-    /// Events with sequence number above `after`, and whether the terminal event is among them.
+    /// Events with a sequence number above `after`, in order.
     pub fn after(&self, after: u64) -> Vec<Arc<EventRow>> {
         let ev = self.events.lock().unwrap_or_else(|e| e.into_inner());
         let start = ev.partition_point(|e| e.seq <= after);
