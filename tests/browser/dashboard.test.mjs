@@ -330,9 +330,8 @@ test('a real ivs job runs to the end: the Pareto front, the history and the tabl
   await page.waitForSelector('#ivs-subsets thead th >> text=R² planted_b');
   const header = await page.$$eval('#ivs-subsets thead th', (ths) => ths.map((t) => t.textContent));
   assert.ok(['planted_a', 'planted_b'].every((n) => header.includes(`R² ${n}`)), `an R² column per dataset, by name: ${header}`);
-  // The live chart drew lines of best and mean fitness (reports inside a generation carry no metric).
-  const live = await inked(page.locator('[data-plot=live] canvas').first());
-  assert.ok(live.n > 300, `live fitness chart drawn: ${JSON.stringify(live)}`);
+  // (The live metric chart is checked on the spin job: a job this small can end before a second
+  // throttled report, so whether its chart has lines depends on the machine's speed.)
   await shot('08-ivs');
 });
 
