@@ -1,6 +1,11 @@
 //! The fitness of one input subset (thesis 4.1, eqs. (4.3), (4.4) and (5.10)): per dataset a
 //! network trained on the training rows and scored on the validation rows, summed over the
 //! datasets and penalised when more inputs are selected than desired.
+//!
+//! The thesis speaks of one training and one validation set; here the validation rows serve both
+//! the `trainlm` validation stop and the score, as in the thesis's two-way split. The thesis also
+//! stores each subset's model output; only the fitness and scores are kept (the memo is for
+//! avoiding repeats, and outputs of thousands of subsets would dominate the result's size).
 
 use serde::Serialize;
 
