@@ -401,14 +401,20 @@ fn thesis_scale() {
         "gamma_nox",
         &["c_m", "p_mf", "gamma_m_e", "gamma_x_air", "gamma_phi_b50"],
     );
-    let t = Instant::now();
+    let (t, cpu0) = (Instant::now(), cpu_seconds());
     let r = sr(p, &inputs, 11);
-    let wall = t.elapsed().as_secs_f64();
+    let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
     report(&r);
+    let threads = rayon::current_num_threads() as f64;
     println!(
-        "   wall time {wall:.1} s; thesis: > 50 h = {:.0} s, ratio thesis / this > {:.0}x",
+        "   wall time {wall:.1} s, CPU time {cpu:.1} s (= {:.2} of {threads} cores busy: the machine is shared)",
+        cpu / wall
+    );
+    println!(
+        "   thesis: > 50 h = {:.0} s per input combination; ratio thesis / this > {:.0}x (wall), > {:.0}x (CPU time / {threads} cores)",
         50.0 * 3600.0,
-        50.0 * 3600.0 / wall
+        50.0 * 3600.0 / wall,
+        50.0 * 3600.0 / (cpu / threads)
     );
     // The noise floor: (3 % of y)^2 on average.
     for d in &r.datasets {
@@ -518,6 +524,7 @@ fn gas_run(inputs: &[&str]) {
     let all = dataset("gt-2011-2013", concat(&train, &names));
     let mut q = SrParams::new("NOX", inputs);
     q.formula = Some(r.formula.text.clone());
+    q.formula_parameters = Some(r.datasets[0].parameters.clone());
     q.max_params = 16;
     q.train_fraction = 1.0;
     q.split = Split::Ordered;

@@ -188,6 +188,12 @@ fn one_structure_two_datasets_each_with_its_parameters() {
     // With the structure found, the refit mode gives each dataset's own values back.
     let mut q = SrParams::new("y", &["x1", "x2", "x3"]);
     q.formula = Some("k1 * x1 * exp(k2 * x2)".into());
+    // Starting from the light-duty values (the portability workflow) gives the same fits.
+    q.formula_parameters = Some(
+        [("k1".to_string(), 2.0), ("k2".to_string(), 0.5)]
+            .into_iter()
+            .collect(),
+    );
     let r = sr(q, &inputs, 1);
     let k = |i: usize, name: &str| r.datasets[i].parameters[name];
     assert!(

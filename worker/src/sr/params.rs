@@ -73,6 +73,10 @@ pub struct SrParams {
     /// Refit mode: no search, only this formula's parameters fitted per dataset.
     #[serde(default)]
     pub formula: Option<String>,
+    /// Refit mode: starting values of the formula's parameters (`{"k1": 8.36, ...}`, e.g. another
+    /// engine's calibration); the refit starts there first, then from random points in [-1, 1].
+    #[serde(default)]
+    pub formula_parameters: Option<BTreeMap<String, f64>>,
     /// Training-fraction sweep of the final formula (Fig. 5.6): R^2 on training and validation
     /// rows when its parameters are refitted on each fraction of random rows.
     #[serde(default)]
@@ -175,6 +179,7 @@ impl SrParams {
             target_mse: None,
             lags: BTreeMap::new(),
             formula: None,
+            formula_parameters: None,
             train_fractions: None,
             tournament_size: default_tournament_size(),
             elite: default_elite(),
@@ -294,6 +299,23 @@ impl SrParams {
         if let Some(f) = &self.formula {
             format::parse(f, &names, self.max_params)
                 .map_err(|e| SpecError::new("params.formula", format!("{e}")))?;
+        }
+        if let Some(m) = &self.formula_parameters {
+            check(self.formula.is_some(), "params.formula_parameters", || {
+                "needs params.formula".into()
+            })?;
+            for (k, v) in m {
+                let field = format!("params.formula_parameters.{k}");
+                let index = k.strip_prefix('k').and_then(|n| n.parse::<usize>().ok());
+                check(
+                    index.is_some_and(|i| {
+                        (1..=self.max_params).contains(&i) && *k == format!("k{}", i)
+                    }),
+                    &field,
+                    || format!("must be one of k1..k{}", self.max_params),
+                )?;
+                check(v.is_finite(), &field, || "must be finite".into())?;
+            }
         }
         if let Some(fs) = &self.train_fractions {
             check(
@@ -506,6 +528,40 @@ mod tests {
         assert_eq!(
             with(&|p| p.train_fractions = Some(vec![0.5, 1.0])),
             "params.train_fractions[1]"
+        );
+        let start = |k: &str, v: f64| Some([(k.to_string(), v)].into_iter().collect());
+        assert_eq!(
+            with(&|p| p.formula_parameters = start("k1", 1.0)),
+            "params.formula_parameters"
+        );
+        let refit = |p: &mut SrParams| p.formula = Some("k1 * x1".into());
+        assert_eq!(
+            with(&|p| {
+                refit(p);
+                p.formula_parameters = start("k9", 1.0)
+            }),
+            "params.formula_parameters.k9"
+        );
+        assert_eq!(
+            with(&|p| {
+                refit(p);
+                p.formula_parameters = start("q", 1.0)
+            }),
+            "params.formula_parameters.q"
+        );
+        assert_eq!(
+            with(&|p| {
+                refit(p);
+                p.formula_parameters = start("k01", 1.0)
+            }),
+            "params.formula_parameters.k01"
+        );
+        assert_eq!(
+            with(&|p| {
+                refit(p);
+                p.formula_parameters = start("k1", f64::NAN)
+            }),
+            "params.formula_parameters.k1"
         );
         assert_eq!(
             with(&|p| p.train_fractions = Some(vec![])),

@@ -206,14 +206,15 @@ fn named(e: &Expr, params: &[f64]) -> BTreeMap<String, f64> {
         .collect()
 }
 
-/// Refit mode: the given formula's parameters from `starts` random starts in [-1, 1], the best
-/// kept per dataset (LM polishes after NM when NM is chosen).
+/// Refit mode: the given formula's parameters from `starts` starts (the first at `initial` if
+/// given, the others random in [-1, 1]), the best kept per dataset (LM polishes after NM).
 fn refit(
     p: &SrParams,
     e: &Expr,
     train: &[Data],
     seed: u64,
     starts: u64,
+    initial: Option<&[f64]>,
 ) -> (Vec<Vec<f64>>, f64, Effort) {
     let ls = LocalSearch {
         method: p.local_search,
@@ -228,11 +229,11 @@ fn refit(
         let mut best_d = (f64::INFINITY, vec![0.0; width]);
         for s in 0..starts {
             let mut rng = Rng::derive(seed, &[0x5EF1, i as u64, s]);
-            let mut ps = vec![
-                (0..width)
-                    .map(|_| rng.range(-1.0, 1.0))
-                    .collect::<Vec<f64>>(),
-            ];
+            let mut start: Vec<f64> = (0..width).map(|_| rng.range(-1.0, 1.0)).collect();
+            if let (0, Some(init)) = (s, initial) {
+                start[..init.len().min(width)].copy_from_slice(&init[..init.len().min(width)]);
+            }
+            let mut ps = vec![start];
             let mut f = fit_all(
                 &mut ev,
                 e,
@@ -313,7 +314,17 @@ pub fn run(
         let e = format::parse(text, &names, p.max_params)
             .map_err(|e| SpecError::new("params.formula", e.to_string()))?;
         ctx.report_now(0.0, "fitting", "fitting the given formula", &[]);
-        let (params, f, effort) = refit(p, &e, &train, seed, 8);
+        let initial: Option<Vec<f64>> = p.formula_parameters.as_ref().map(|m| {
+            let mut v = vec![0.0; p.max_params];
+            for (k, value) in m {
+                // Keys are k1..k_max (validated).
+                if let Some(i) = k.strip_prefix('k').and_then(|n| n.parse::<usize>().ok()) {
+                    v[i - 1] = *value;
+                }
+            }
+            v
+        });
+        let (params, f, effort) = refit(p, &e, &train, seed, 8, initial.as_deref());
         ctx.check()?;
         let ind = gp::Individual {
             expr: e,
@@ -517,7 +528,14 @@ pub fn run(
             };
             let (tr, va) = split_rows(&pr, &flagless, frac, &mut rng);
             let (dt, dv) = (data(d, &tr), data(d, &va));
-            let (ps, _, _) = refit(p, &best.expr, std::slice::from_ref(&dt), seed ^ j as u64, 4);
+            let (ps, _, _) = refit(
+                p,
+                &best.expr,
+                std::slice::from_ref(&dt),
+                seed ^ j as u64,
+                4,
+                Some(&best.params[i]),
+            );
             let (mut ft, mut fv) = (vec![], vec![]);
             ev.predict(&best.expr, &dt, &ps[0], &mut ft);
             ev.predict(&best.expr, &dv, &ps[0], &mut fv);
