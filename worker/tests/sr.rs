@@ -75,24 +75,29 @@ fn noisy_power_formula_reaches_the_noise_floor_with_the_right_variables() {
     let f = |x: &[f64]| (x[0] * (x[2] + 0.5)).powf(0.3 * x[1]);
     let d = planted(400, 1, 0.05, f);
     let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);
-    p.population = 300;
-    let r = sr(p, std::slice::from_ref(&d), 7);
-    // Noise floor: the noise variance E[(0.05 f(x))^2], estimated over all rows.
-    let xs: Vec<&[f64]> = ["x1", "x2", "x3"]
+    p.population = 1000;
+    p.generations = 20;
+    let r = sr(p, std::slice::from_ref(&d), 5);
+    // The noise floor on the validation rows: the MSE of the true function there.
+    let col = |c: &str| d.table.column(c).unwrap();
+    let (x1, x2, x3, y) = (col("x1"), col("x2"), col("x3"), col("y"));
+    let v = &r.datasets[0].validation_points;
+    let floor = v
+        .measured
         .iter()
-        .map(|c| d.table.column(c).unwrap())
-        .collect();
-    let floor = (0..400)
-        .map(|i| (0.05 * f(&[xs[0][i], xs[1][i], xs[2][i]])).powi(2))
+        .map(|m| {
+            let i = y.iter().position(|yi| yi.to_bits() == m.to_bits()).unwrap();
+            (m - f(&[x1[i], x2[i], x3[i]])).powi(2)
+        })
         .sum::<f64>()
-        / 400.0;
+        / v.measured.len() as f64;
     let val = r.datasets[0].validation.as_ref().unwrap();
     eprintln!(
         "{} val mse {} floor {floor} r2 {} nodes {}",
         r.formula.text, val.mse, val.r2, r.formula.nodes
     );
     assert!(
-        val.mse < 1.15 * floor,
+        val.mse < 1.1 * floor,
         "validation MSE {} vs noise floor {floor}: {}",
         val.mse,
         r.formula.text

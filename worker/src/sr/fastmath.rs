@@ -13,20 +13,36 @@ pub fn exp(x: f64) -> f64 {
     let t = xc * std::f64::consts::LOG2_E + MAGIC;
     let n = t - MAGIC;
     let r = (xc - n * LN2_HI) - n * LN2_LO;
-    // Taylor series to degree 12 on |r| <= ln2/2: truncation error < 2e-16.
-    let mut p = 1.0 / 479_001_600.0;
-    p = p * r + 1.0 / 39_916_800.0;
-    p = p * r + 1.0 / 3_628_800.0;
-    p = p * r + 1.0 / 362_880.0;
-    p = p * r + 1.0 / 40_320.0;
-    p = p * r + 1.0 / 5_040.0;
-    p = p * r + 1.0 / 720.0;
-    p = p * r + 1.0 / 120.0;
-    p = p * r + 1.0 / 24.0;
-    p = p * r + 1.0 / 6.0;
-    p = p * r + 0.5;
-    p = p * r + 1.0;
-    p = p * r + 1.0;
+    // Taylor series to degree 12 on |r| <= ln2/2 (truncation error < 2e-16), evaluated by
+    // Estrin's scheme: short dependency chains, so the pipelined units stay busy.
+    const C: [f64; 13] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+    ];
+    let r2 = r * r;
+    let r4 = r2 * r2;
+    let r8 = r4 * r4;
+    let p01 = C[0] + C[1] * r;
+    let p23 = C[2] + C[3] * r;
+    let p45 = C[4] + C[5] * r;
+    let p67 = C[6] + C[7] * r;
+    let p89 = C[8] + C[9] * r;
+    let p1011 = C[10] + C[11] * r;
+    let p0_3 = p01 + r2 * p23;
+    let p4_7 = p45 + r2 * p67;
+    let p8_12 = p89 + r2 * p1011 + r4 * C[12];
+    let p = p0_3 + r4 * p4_7 + r8 * p8_12;
     // 2^n from the low bits of t (which hold n + 2^51 as an integer).
     let scale = f64::from_bits(t.to_bits().wrapping_add(1023) << 52);
     let y = p * scale;
@@ -50,16 +66,16 @@ pub fn ln(x: f64) -> f64 {
     // ln m = 2 atanh(s), s = (m - 1) / (m + 1), |s| <= 0.1716.
     let s = (m - 1.0) / (m + 1.0);
     let s2 = s * s;
-    let mut q = 1.0 / 21.0;
-    q = q * s2 + 1.0 / 19.0;
-    q = q * s2 + 1.0 / 17.0;
-    q = q * s2 + 1.0 / 15.0;
-    q = q * s2 + 1.0 / 13.0;
-    q = q * s2 + 1.0 / 11.0;
-    q = q * s2 + 1.0 / 9.0;
-    q = q * s2 + 1.0 / 7.0;
-    q = q * s2 + 1.0 / 5.0;
-    q = q * s2 + 1.0 / 3.0;
+    // q(s2) = sum_{j=0..9} s2^j / (2j + 3), by Estrin's scheme.
+    let t2 = s2 * s2;
+    let t4 = t2 * t2;
+    let t8 = t4 * t4;
+    let q01 = 1.0 / 3.0 + s2 * (1.0 / 5.0);
+    let q23 = 1.0 / 7.0 + s2 * (1.0 / 9.0);
+    let q45 = 1.0 / 11.0 + s2 * (1.0 / 13.0);
+    let q67 = 1.0 / 15.0 + s2 * (1.0 / 17.0);
+    let q89 = 1.0 / 19.0 + s2 * (1.0 / 21.0);
+    let q = (q01 + t2 * q23) + t4 * (q45 + t2 * q67) + t8 * q89;
     let lnm = 2.0 * s + 2.0 * s * s2 * q;
     let y = e * LN2_HI + (lnm + e * LN2_LO);
     let y = if x == 0.0 { f64::NEG_INFINITY } else { y };
