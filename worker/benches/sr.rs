@@ -139,40 +139,38 @@ fn interpreter() {
     );
     let work = |reps: usize| (nodes * 300 * reps) as f64;
 
+    // The machine is shared: rounds alternate the interpreters and the best round of each
+    // counts, so that both are measured under the same (least) load.
     let mut ev = Evaluator::new();
-    let reps = 20;
-    let t = Instant::now();
-    let mut s = 0.0;
-    for _ in 0..reps {
-        for e in &trees {
-            s += ev.sse(e, &data, &[]);
-        }
-    }
-    let ours = work(reps) / t.elapsed().as_secs_f64();
-    black_box(s);
-
-    let used: Vec<u8> = vec![];
-    let (mut jtj, mut jtr) = ([0.0; 64], [0.0; 8]);
-    let t = Instant::now();
-    for e in &trees {
-        s += ev.normal_equations(e, &data, &[], &used, &mut jtj, &mut jtr);
-    }
-    let with_normal_eq = work(1) / t.elapsed().as_secs_f64();
-
     let boxed: Vec<BoxTree> = trees
         .iter()
         .map(|e| BoxTree::from(e, e.len() - 1))
         .collect();
-    let t = Instant::now();
-    let reps_b = 2;
-    for _ in 0..reps_b {
+    let used: Vec<u8> = vec![];
+    let (mut jtj, mut jtr) = ([0.0; 64], [0.0; 8]);
+    let (mut ours, mut naive, mut with_normal_eq) = (0.0f64, 0.0f64, 0.0f64);
+    let mut s = 0.0;
+    for _round in 0..5 {
+        let t = Instant::now();
+        for _ in 0..4 {
+            for e in &trees {
+                s += ev.sse(e, &data, &[]);
+            }
+        }
+        ours = ours.max(work(4) / t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        for e in &trees {
+            s += ev.normal_equations(e, &data, &[], &used, &mut jtj, &mut jtr);
+        }
+        with_normal_eq = with_normal_eq.max(work(1) / t.elapsed().as_secs_f64());
+        let t = Instant::now();
         for b in &boxed {
             for r in 0..300 {
                 s += b.eval(&x, r);
             }
         }
+        naive = naive.max(work(1) / t.elapsed().as_secs_f64());
     }
-    let naive = work(reps_b) / t.elapsed().as_secs_f64();
     black_box(s);
     println!("   this interpreter (forward + SSE):  {ours:.3e} node-evals/s");
     // Per function: chains of 34 nodes of one kind.
@@ -493,7 +491,9 @@ fn gas_run(inputs: &[&str]) {
     // refitted on all 15,039; linear scaling (k_a + k_b t) as Operon does.
     p.search_rows = Some(2000);
     p.linear_scaling = true;
-    p.time_limit_s = Some(120.0);
+    // A fixed budget (no time limit) keeps the run reproducible.
+    p.population = 500;
+    p.generations = 60;
     let (t, cpu0) = (Instant::now(), cpu_seconds());
     let r = sr(p, std::slice::from_ref(&input), 5);
     let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);

@@ -56,7 +56,7 @@ pub fn scaled(e: &Expr, n: usize) -> Expr {
 }
 
 /// A structure with its parameters per dataset (all `max_params` of them, used or not, so that
-/// offspring inherit calibrated values) and its fitness (5.5) on the training rows.
+/// offspring inherit calibrated values) and its fitness (thesis Sec. 5.5) on the training rows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Individual {
     pub expr: Expr,

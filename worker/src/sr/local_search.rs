@@ -1,7 +1,7 @@
 //! Per-tree parameter calibration (thesis 4.2): the free parameters k1..k8 of one structure are
 //! fitted separately for every dataset by minimising its sum of squared errors, either with the
 //! Nelder-Mead simplex the thesis used or with Levenberg-Marquardt on the exact (reverse-mode)
-//! Jacobian of the tree. The fitness of a structure is the sum of the datasets' MSEs (5.5).
+//! Jacobian of the tree. The fitness of a structure is the sum of the datasets' MSEs (thesis Sec. 5.5).
 
 use serde::{Deserialize, Serialize};
 
@@ -68,7 +68,7 @@ pub fn fit(
     }
 }
 
-/// Fits every dataset's parameters of one structure; the fitness (5.5) is the sum of the
+/// Fits every dataset's parameters of one structure; the fitness (thesis Sec. 5.5) is the sum of the
 /// datasets' MSEs (each dataset weighted equally), +inf if any is not finite.
 pub fn fit_all(
     ev: &mut Evaluator,

@@ -7,7 +7,7 @@
 //! elitism ([`gp`]). Every tree's parameters are calibrated separately for every dataset by a
 //! local search ([`local_search`]: Levenberg-Marquardt on the exact reverse-mode Jacobian by
 //! default, or the thesis's Nelder-Mead), and its fitness is the sum of the datasets' MSEs
-//! (5.5): one structure, parameters per dataset. The interpreter ([`eval`]) evaluates postfix
+//! (thesis Sec. 5.5): one structure, parameters per dataset. The interpreter ([`eval`]) evaluates postfix
 //! trees ([`expr`]) over chunks of rows with vectorisable exp/log ([`fastmath`]).
 //!
 //! After the search, the best tree of every size is simplified ([`simplify`]), scored on the

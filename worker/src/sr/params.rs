@@ -27,7 +27,7 @@ pub enum Split {
 }
 
 /// Parameters of an `sr` job (thesis 4.2, Table 4.2, 5.5). Several datasets: one structure,
-/// parameters calibrated per dataset, fitness = sum of the datasets' MSEs (5.5).
+/// parameters calibrated per dataset, fitness = sum of the datasets' MSEs (thesis Sec. 5.5).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SrParams {

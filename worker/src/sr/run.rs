@@ -67,7 +67,7 @@ pub struct Formula {
 pub struct ParetoPoint {
     pub nodes: usize,
     pub text: String,
-    /// Sum of the datasets' MSEs on training rows (5.5).
+    /// Sum of the datasets' MSEs on training rows (thesis Sec. 5.5).
     pub train_fitness: f64,
     /// The same on validation rows (the training value if there are none).
     pub validation_fitness: f64,
