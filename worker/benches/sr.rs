@@ -41,11 +41,7 @@ impl BoxTree {
             (Node::Const(c), _) => BoxTree::Const(c),
             (Node::Param(_), _) => BoxTree::Const(0.5),
             (Node::Func(f), 1) => BoxTree::Un(f, Box::new(BoxTree::from(e, a))),
-            (Node::Func(f), _) => BoxTree::Bin(
-                f,
-                Box::new(BoxTree::from(e, a)),
-                Box::new(BoxTree::from(e, b)),
-            ),
+            (Node::Func(f), _) => BoxTree::Bin(f, Box::new(BoxTree::from(e, a)), Box::new(BoxTree::from(e, b))),
         }
     }
     fn eval(&self, x: &[Vec<f64>], r: usize) -> f64 {
@@ -85,21 +81,12 @@ impl BoxTree {
 fn cpu_seconds() -> f64 {
     let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
     let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    let f: Vec<f64> = after
-        .split_whitespace()
-        .map(|x| x.parse().unwrap_or(0.0))
-        .collect();
-    if f.len() > 12 {
-        (f[11] + f[12]) / 100.0
-    } else {
-        f64::NAN
-    }
+    let f: Vec<f64> = after.split_whitespace().map(|x| x.parse().unwrap_or(0.0)).collect();
+    if f.len() > 12 { (f[11] + f[12]) / 100.0 } else { f64::NAN }
 }
 
 fn columns(rows: usize, n: usize, rng: &mut Rng) -> Vec<Vec<f64>> {
-    (0..n)
-        .map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect())
-        .collect()
+    (0..n).map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect()).collect()
 }
 
 fn interpreter() {
@@ -110,18 +97,7 @@ fn interpreter() {
     let x = columns(300, 5, &mut rng);
     let refs: Vec<&[f64]> = x.iter().map(Vec::as_slice).collect();
     let data = Data::new(&refs, &x[0]);
-    let g = Grammar::new(
-        &[
-            Func::Add,
-            Func::Sub,
-            Func::Mul,
-            Func::Div,
-            Func::Exp,
-            Func::Pow,
-        ],
-        5,
-        0,
-    );
+    let g = Grammar::new(&[Func::Add, Func::Sub, Func::Mul, Func::Div, Func::Exp, Func::Pow], 5, 0);
     // Sizes spread over 1..=35 (mean about 18) rather than grow's many tiny trees.
     let mut trees: Vec<Expr> = Vec::new();
     while trees.len() < 2000 {
@@ -132,20 +108,13 @@ fn interpreter() {
         }
     }
     let nodes: usize = trees.iter().map(Expr::len).sum();
-    println!(
-        "   {} trees, mean {:.1} nodes",
-        trees.len(),
-        nodes as f64 / trees.len() as f64
-    );
+    println!("   {} trees, mean {:.1} nodes", trees.len(), nodes as f64 / trees.len() as f64);
     let work = |reps: usize| (nodes * 300 * reps) as f64;
 
     // The machine is shared: rounds alternate the interpreters and the best round of each
     // counts, so that both are measured under the same (least) load.
     let mut ev = Evaluator::new();
-    let boxed: Vec<BoxTree> = trees
-        .iter()
-        .map(|e| BoxTree::from(e, e.len() - 1))
-        .collect();
+    let boxed: Vec<BoxTree> = trees.iter().map(|e| BoxTree::from(e, e.len() - 1)).collect();
     let used: Vec<u8> = vec![];
     let (mut jtj, mut jtr) = ([0.0; 64], [0.0; 8]);
     let (mut ours, mut naive, mut with_normal_eq) = (0.0f64, 0.0f64, 0.0f64);
@@ -195,18 +164,12 @@ fn interpreter() {
             s += ev.sse(&e, &data, &[]);
         }
         let rate = (e.len() * 300 * reps) as f64 / t.elapsed().as_secs_f64();
-        println!(
-            "     chain of {:?} ({} nodes): {rate:.3e} node-evals/s",
-            f,
-            e.len()
-        );
+        println!("     chain of {:?} ({} nodes): {rate:.3e} node-evals/s", f, e.len());
     }
     black_box(s);
     println!("   naive recursive Box tree:          {naive:.3e} node-evals/s");
     println!("   ratio this / naive:                {:.1}x", ours / naive);
-    println!(
-        "   forward + normal equations (no params, overhead of the LM path): {with_normal_eq:.3e} /s"
-    );
+    println!("   forward + normal equations (no params, overhead of the LM path): {with_normal_eq:.3e} /s");
     println!(
         "   vs Operon's 1.5e8-3.2e8 /s per core (sr-anchors.md, measured on this machine type): {:.1}x-{:.1}x",
         ours / 3.2e8,
@@ -216,29 +179,16 @@ fn interpreter() {
 
 /// Random trees with parameters fitted to a planted target: LM vs Nelder-Mead per tree.
 fn local_search() {
-    println!(
-        "== 2. local search per tree: Levenberg-Marquardt vs Nelder-Mead (300 rows, 1 thread)"
-    );
+    println!("== 2. local search per tree: Levenberg-Marquardt vs Nelder-Mead (300 rows, 1 thread)");
     let mut rng = Rng::new(2);
     let x = columns(300, 3, &mut rng);
-    let y: Vec<f64> = (0..300)
-        .map(|r| (x[0][r] * (x[2][r] + 0.5)).powf(0.3 * x[1][r]) + 0.02 * rng.normal())
-        .collect();
+    let y: Vec<f64> = (0..300).map(|r| (x[0][r] * (x[2][r] + 0.5)).powf(0.3 * x[1][r]) + 0.02 * rng.normal()).collect();
     let refs: Vec<&[f64]> = x.iter().map(Vec::as_slice).collect();
     let data = Data::new(&refs, &y);
-    let g = Grammar::new(
-        &[Func::Add, Func::Mul, Func::Div, Func::Exp, Func::Pow],
-        3,
-        8,
-    );
-    let trees: Vec<Expr> = (0..3000)
-        .map(|_| g.random_tree(&mut rng, 6, 25))
-        .filter(|e| !e.params_used().is_empty())
-        .take(500)
-        .collect();
-    let starts: Vec<Vec<f64>> = (0..trees.len())
-        .map(|_| (0..8).map(|_| rng.range(-1.0, 1.0)).collect())
-        .collect();
+    let g = Grammar::new(&[Func::Add, Func::Mul, Func::Div, Func::Exp, Func::Pow], 3, 8);
+    let trees: Vec<Expr> =
+        (0..3000).map(|_| g.random_tree(&mut rng, 6, 25)).filter(|e| !e.params_used().is_empty()).take(500).collect();
+    let starts: Vec<Vec<f64>> = (0..trees.len()).map(|_| (0..8).map(|_| rng.range(-1.0, 1.0)).collect()).collect();
     let mut ev = Evaluator::new();
     let mut run = |method, iterations| {
         let ls = LocalSearch { method, iterations };
@@ -263,10 +213,7 @@ fn local_search() {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
     };
-    println!(
-        "   {} trees with parameters; baseline = NM 1000 evaluations",
-        trees.len()
-    );
+    println!("   {} trees with parameters; baseline = NM 1000 evaluations", trees.len());
     for (c, (t, m)) in configs.iter().zip(&results) {
         let better = m.iter().zip(&base.1).filter(|(a, b)| a <= b).count();
         let finite = m.iter().filter(|v| v.is_finite()).count();
@@ -307,10 +254,7 @@ fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
         seed,
     };
     spec.validate().expect("valid spec");
-    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
-        .expect("sr runs")
-        .result
-    {
+    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new())).expect("sr runs").result {
         JobResult::Sr(r) => *r,
         #[allow(unreachable_patterns)]
         _ => unreachable!(),
@@ -360,10 +304,7 @@ fn thesis_scale() {
         rayon::current_num_threads()
     );
     let mut rng = Rng::new(3);
-    let engines = [
-        ("light-duty", [0.8, -0.6, 0.5, 1.2, 0.9]),
-        ("heavy-duty", [0.5, -0.3, 0.8, 1.0, 1.3]),
-    ];
+    let engines = [("light-duty", [0.8, -0.6, 0.5, 1.2, 0.9]), ("heavy-duty", [0.5, -0.3, 0.8, 1.0, 1.3])];
     let inputs: Vec<DatasetInput> = engines
         .iter()
         .map(|(name, k)| {
@@ -378,10 +319,7 @@ fn thesis_scale() {
                 .map(|r| {
                     let a = (phi[r] / xair[r]).powf(k[1] * me[r] + k[0]);
                     let b = phi[r] / cm[r] + k[3];
-                    (phi[r] * xair[r] * (xair[r] + k[2]))
-                        .abs()
-                        .powf(k[4] * a * b)
-                        * (1.0 + 0.03 * rng.normal())
+                    (phi[r] * xair[r] * (xair[r] + k[2])).abs().powf(k[4] * a * b) * (1.0 + 0.03 * rng.normal())
                 })
                 .collect();
             let cols = vec![
@@ -395,10 +333,7 @@ fn thesis_scale() {
             dataset(name, cols)
         })
         .collect();
-    let p = SrParams::new(
-        "gamma_nox",
-        &["c_m", "p_mf", "gamma_m_e", "gamma_x_air", "gamma_phi_b50"],
-    );
+    let p = SrParams::new("gamma_nox", &["c_m", "p_mf", "gamma_m_e", "gamma_x_air", "gamma_phi_b50"]);
     let (t, cpu0) = (Instant::now(), cpu_seconds());
     let r = sr(p, &inputs, 11);
     let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
@@ -416,12 +351,7 @@ fn thesis_scale() {
     );
     // The noise floor: (3 % of y)^2 on average.
     for d in &r.datasets {
-        let floor: f64 = d
-            .validation_points
-            .measured
-            .iter()
-            .map(|y| (0.03 * y).powi(2))
-            .sum::<f64>()
+        let floor: f64 = d.validation_points.measured.iter().map(|y| (0.03 * y).powi(2)).sum::<f64>()
             / d.validation_points.measured.len() as f64;
         println!(
             "   {}: validation MSE / noise floor = {:.3}",
@@ -432,10 +362,7 @@ fn thesis_scale() {
 }
 
 fn read_gt(year: u32) -> Table {
-    let path = format!(
-        "{}/../../shared/data/real/gas_turbine_uci551/gt_{year}.csv",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let path = format!("{}/../../shared/data/real/gas_turbine_uci551/gt_{year}.csv", env!("CARGO_MANIFEST_DIR"));
     let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
     calib_worker::csv::parse(&bytes, DatasetKind::Table).expect("valid CSV")
 }
@@ -445,23 +372,9 @@ const GT_INPUTS: [&str; 9] = ["AT", "AP", "AH", "AFDP", "GTEP", "TIT", "TAT", "T
 fn concat(tables: &[(Table, f64)], names: &[&str]) -> Vec<(String, Vec<f64>)> {
     let mut cols: Vec<(String, Vec<f64>)> = names
         .iter()
-        .map(|n| {
-            (
-                n.to_string(),
-                tables
-                    .iter()
-                    .flat_map(|(t, _)| t.column(n).unwrap().to_vec())
-                    .collect(),
-            )
-        })
+        .map(|n| (n.to_string(), tables.iter().flat_map(|(t, _)| t.column(n).unwrap().to_vec()).collect()))
         .collect();
-    cols.push((
-        "is_validation".into(),
-        tables
-            .iter()
-            .flat_map(|(t, flag)| vec![*flag; t.rows()])
-            .collect(),
-    ));
+    cols.push(("is_validation".into(), tables.iter().flat_map(|(t, flag)| vec![*flag; t.rows()]).collect()));
     cols
 }
 
@@ -478,11 +391,7 @@ fn gas_turbine() {
 fn gas_run(inputs: &[&str]) {
     let mut names: Vec<&str> = GT_INPUTS.to_vec();
     names.push("NOX");
-    let train = [
-        (read_gt(2011), 0.0),
-        (read_gt(2012), 0.0),
-        (read_gt(2013), 1.0),
-    ];
+    let train = [(read_gt(2011), 0.0), (read_gt(2012), 0.0), (read_gt(2013), 1.0)];
     let test = [(read_gt(2014), 0.0), (read_gt(2015), 0.0)];
     let input = dataset("gt", concat(&train, &names));
     let mut p = SrParams::new("NOX", inputs);
@@ -507,18 +416,11 @@ fn gas_run(inputs: &[&str]) {
         "   test 2014-2015 ({} rows): MAE {mae:.2} mg/m3, R2 {r2:.3}; paper's best (ELM ensemble): MAE 7.91, R2 0.638",
         test_data.rows()
     );
-    println!(
-        "   ratio MAE this / paper = {:.3}; R2 this - paper = {:+.3}",
-        mae / 7.91,
-        r2 - 0.638
-    );
+    println!("   ratio MAE this / paper = {:.3}; R2 this - paper = {:+.3}", mae / 7.91, r2 - 0.638);
     println!("   every Pareto formula on the test years (nodes: validation MSE -> test MAE, R2):");
     for pt in &r.pareto_front {
         let (mae, r2) = test_metrics(&pt.text, &pt.parameters[0], &test_data);
-        println!(
-            "     {:>2}: {:>8.2} -> {mae:>6.2}, {r2:>6.3}   {}",
-            pt.nodes, pt.validation_fitness, pt.text
-        );
+        println!("     {:>2}: {:>8.2} -> {mae:>6.2}, {r2:>6.3}   {}", pt.nodes, pt.validation_fitness, pt.text);
     }
     // The chosen structure with its parameters refitted on 2011-2013 (refit mode, no validation).
     let all = dataset("gt-2011-2013", concat(&train, &names));
@@ -537,12 +439,7 @@ fn gas_run(inputs: &[&str]) {
     let bias = {
         let e = format::parse(&rf.formula.text, &GT_INPUTS.map(String::from), 18).unwrap();
         let mut f = Vec::new();
-        Evaluator::new().predict(
-            &e,
-            &test_data,
-            &params_of(&rf.datasets[0].parameters),
-            &mut f,
-        );
+        Evaluator::new().predict(&e, &test_data, &params_of(&rf.datasets[0].parameters), &mut f);
         f.iter().zip(test_data.y()).map(|(p, y)| p - y).sum::<f64>() / f.len() as f64
     };
     println!(
@@ -559,11 +456,7 @@ fn params_of(named: &std::collections::BTreeMap<String, f64>) -> Vec<f64> {
 }
 
 /// MAE and R^2 of a formula (text syntax) with the given parameters on test data.
-fn test_metrics(
-    text: &str,
-    named: &std::collections::BTreeMap<String, f64>,
-    data: &Data,
-) -> (f64, f64) {
+fn test_metrics(text: &str, named: &std::collections::BTreeMap<String, f64>, data: &Data) -> (f64, f64) {
     let e = format::parse(text, &GT_INPUTS.map(String::from), 18).expect("formula parses");
     let mut f = Vec::new();
     Evaluator::new().predict(&e, data, &params_of(named), &mut f);
@@ -577,10 +470,7 @@ fn test_metrics(
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with('-'))
-        .collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
     let want = |name: &str| args.is_empty() || args.iter().any(|a| a == name);
     if want("interp") {
         interpreter();

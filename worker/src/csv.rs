@@ -70,20 +70,8 @@ impl fmt::Display for CsvError {
 
 impl std::error::Error for CsvError {}
 
-fn err(
-    rule: Rule,
-    line: usize,
-    column: Option<usize>,
-    name: Option<&str>,
-    message: String,
-) -> CsvError {
-    CsvError {
-        rule,
-        line,
-        column,
-        column_name: name.map(str::to_string),
-        message,
-    }
+fn err(rule: Rule, line: usize, column: Option<usize>, name: Option<&str>, message: String) -> CsvError {
+    CsvError { rule, line, column, column_name: name.map(str::to_string), message }
 }
 
 /// The unit a known column must carry when its header names one, and the spellings accepted.
@@ -97,8 +85,8 @@ fn expected_units(name: &str) -> Option<&'static [&'static str]> {
         "t" => &["s"],
         "u_vtg" | "u_egr" | "u_thr" | "lambda" | "lambda_co" | "pm" | "base_map" => DIMLESS,
         "x_air" | "x_o2" | "x_co2" | "x_bg" => DIMLESS,
-        "u_soi" | "phi_b01" | "phi_b05" | "phi_b10" | "phi_b50" | "phi_b90" | "phi_b95"
-        | "dphi_b10_b50" | "dphi_b50_b90" | "dphi_co" | "phi_pmax" | "phi_qmax" => CA,
+        "u_soi" | "phi_b01" | "phi_b05" | "phi_b10" | "phi_b50" | "phi_b90" | "phi_b95" | "dphi_b10_b50"
+        | "dphi_b50_b90" | "dphi_co" | "phi_pmax" | "phi_qmax" => CA,
         "p_f" | "p_2" | "p_3" | "p_max" => &["Pa"],
         "temp_2" | "temp_3" => &["K"],
         "t_inj" | "tau_id" => &["us", "µs", "μs"],
@@ -117,17 +105,9 @@ fn physical_range(name: &str) -> Option<(f64, f64, &'static str)> {
             (0.0, f64::INFINITY, "a mass must not be negative")
         }
         "p_f" | "p_2" | "p_3" | "p_max" => (0.0, f64::INFINITY, "a pressure must not be negative"),
-        "temp_2" | "temp_3" => (
-            0.0,
-            f64::INFINITY,
-            "an absolute temperature must be positive",
-        ),
+        "temp_2" | "temp_3" => (0.0, f64::INFINITY, "an absolute temperature must be positive"),
         "n_e" => (0.0, f64::INFINITY, "engine speed must not be negative"),
-        "pm" => (
-            0.0,
-            f64::INFINITY,
-            "a filter smoke number must not be negative",
-        ),
+        "pm" => (0.0, f64::INFINITY, "a filter smoke number must not be negative"),
         "x_air" | "x_o2" | "x_co2" | "x_bg" => (0.0, 1.0, "a mass fraction must lie in 0..1"),
         "u_vtg" | "u_egr" | "u_thr" => (0.0, 1.0, "an actuator position must lie in 0..1"),
         "lambda" | "lambda_co" => (0.0, f64::INFINITY, "an air/fuel ratio must not be negative"),
@@ -169,10 +149,7 @@ fn split_record(line: &str, out: &mut Vec<String>) -> Option<()> {
 fn split_unit(cell: &str) -> (&str, Option<&str>) {
     let cell = cell.trim();
     if let (Some(open), true) = (cell.find('['), cell.ends_with(']')) {
-        return (
-            cell[..open].trim(),
-            Some(cell[open + 1..cell.len() - 1].trim()),
-        );
+        return (cell[..open].trim(), Some(cell[open + 1..cell.len() - 1].trim()));
     }
     (cell, None)
 }
@@ -199,79 +176,34 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
     let text = match std::str::from_utf8(bytes) {
         Ok(t) => t,
         Err(e) => {
-            let line = bytes[..e.valid_up_to()]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-                + 1;
-            return Err(err(
-                Rule::NotUtf8,
-                line,
-                None,
-                None,
-                "the file is not valid UTF-8".into(),
-            ));
+            let line = bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1;
+            return Err(err(Rule::NotUtf8, line, None, None, "the file is not valid UTF-8".into()));
         }
     };
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let mut lines = text
-        .split('\n')
-        .map(|l| l.strip_suffix('\r').unwrap_or(l))
-        .enumerate();
+    let mut lines = text.split('\n').map(|l| l.strip_suffix('\r').unwrap_or(l)).enumerate();
     let mut fields = Vec::new();
 
     // Header.
     let header = match lines.next() {
         Some((_, h)) if !h.trim().is_empty() => h,
-        _ => {
-            return Err(err(
-                Rule::MissingHeader,
-                1,
-                None,
-                None,
-                "missing header row".into(),
-            ));
-        }
+        _ => return Err(err(Rule::MissingHeader, 1, None, None, "missing header row".into())),
     };
     if split_record(header, &mut fields).is_none() {
-        return Err(err(
-            Rule::MissingHeader,
-            1,
-            None,
-            None,
-            "unterminated quote in the header".into(),
-        ));
+        return Err(err(Rule::MissingHeader, 1, None, None, "unterminated quote in the header".into()));
     }
     let mut names: Vec<String> = Vec::with_capacity(fields.len());
     for (c, cell) in fields.iter().enumerate() {
         let col = Some(c + 1);
         let (name, unit) = split_unit(cell);
         if name.is_empty() {
-            return Err(err(
-                Rule::EmptyColumnName,
-                1,
-                col,
-                None,
-                format!("column {} has an empty name", c + 1),
-            ));
+            return Err(err(Rule::EmptyColumnName, 1, col, None, format!("column {} has an empty name", c + 1)));
         }
         if name.chars().any(|ch| ch.is_control()) {
-            return Err(err(
-                Rule::UnprintableColumnName,
-                1,
-                col,
-                None,
-                "column name has unprintable characters".into(),
-            ));
+            return Err(err(Rule::UnprintableColumnName, 1, col, None, "column name has unprintable characters".into()));
         }
         if names.iter().any(|n| n == name) {
-            return Err(err(
-                Rule::DuplicateColumnName,
-                1,
-                col,
-                Some(name),
-                format!("duplicate column name `{name}`"),
-            ));
+            return Err(err(Rule::DuplicateColumnName, 1, col, Some(name), format!("duplicate column name `{name}`")));
         }
         if let (Some(unit), Some(allowed)) = (unit, expected_units(name)) {
             let norm: String = unit.chars().filter(|ch| !ch.is_whitespace()).collect();
@@ -281,10 +213,7 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
                     1,
                     col,
                     Some(name),
-                    format!(
-                        "column `{name}` is in [{unit}], the format requires [{}]",
-                        allowed[0]
-                    ),
+                    format!("column `{name}` is in [{unit}], the format requires [{}]", allowed[0]),
                 ));
             }
         }
@@ -319,20 +248,11 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
     let mut label_numeric = true;
     let mut rows = 0usize;
     let all: Vec<(usize, &str)> = lines.collect();
-    let last_data = all
-        .iter()
-        .rposition(|(_, l)| !l.trim().is_empty())
-        .map_or(0, |p| p + 1);
+    let last_data = all.iter().rposition(|(_, l)| !l.trim().is_empty()).map_or(0, |p| p + 1);
     for &(i, line) in &all[..last_data] {
         let lineno = i + 1;
         if split_record(line, &mut fields).is_none() {
-            return Err(err(
-                Rule::WrongFieldCount,
-                lineno,
-                None,
-                None,
-                "unterminated quote".into(),
-            ));
+            return Err(err(Rule::WrongFieldCount, lineno, None, None, "unterminated quote".into()));
         }
         if fields.len() != ncol {
             return Err(err(
@@ -348,13 +268,7 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
             if Some(c) == label_col {
                 let t = cell.trim();
                 if t.is_empty() {
-                    return Err(err(
-                        Rule::EmptyCell,
-                        lineno,
-                        Some(c + 1),
-                        Some(name),
-                        "empty point_id".into(),
-                    ));
+                    return Err(err(Rule::EmptyCell, lineno, Some(c + 1), Some(name), "empty point_id".into()));
                 }
                 match parse_number(t) {
                     Ok(v) => columns[c].push(v),
@@ -372,24 +286,12 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
                     Rule::NotFinite => format!("`{}` is not a finite number", cell.trim()),
                     _ => format!("`{}` is not a number", cell.trim()),
                 };
-                err(
-                    rule,
-                    lineno,
-                    Some(c + 1),
-                    Some(name),
-                    format!("{what} in column `{name}`"),
-                )
+                err(rule, lineno, Some(c + 1), Some(name), format!("{what} in column `{name}`"))
             })?;
             if let Some((lo, hi, why)) = physical_range(name) {
                 let bad = v < lo || v > hi || (name == "base_map" && v != 0.0 && v != 1.0);
                 if bad || (matches!(name.as_str(), "temp_2" | "temp_3") && v <= 0.0) {
-                    return Err(err(
-                        Rule::OutOfRange,
-                        lineno,
-                        Some(c + 1),
-                        Some(name),
-                        format!("{why}: `{name}` = {v}"),
-                    ));
+                    return Err(err(Rule::OutOfRange, lineno, Some(c + 1), Some(name), format!("{why}: `{name}` = {v}")));
                 }
             }
             columns[c].push(v);
@@ -397,13 +299,7 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
         rows += 1;
     }
     if rows == 0 {
-        return Err(err(
-            Rule::NoRows,
-            2,
-            None,
-            None,
-            "the file has a header but no data rows".into(),
-        ));
+        return Err(err(Rule::NoRows, 2, None, None, "the file has a header but no data rows".into()));
     }
     if kind == DatasetKind::Transient {
         let tc = names.iter().position(|n| n == "t").expect("checked above");
@@ -415,11 +311,7 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
                 k + 3,
                 Some(tc + 1),
                 Some("t"),
-                format!(
-                    "`t` must increase strictly: {} follows {}",
-                    columns[tc][k + 1],
-                    columns[tc][k]
-                ),
+                format!("`t` must increase strictly: {} follows {}", columns[tc][k + 1], columns[tc][k]),
             ));
         }
     }
@@ -440,11 +332,7 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
 }
 
 fn quote(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
+    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
 }
 
 /// Writes a table as CSV. Rust's `Display` for `f64` prints the shortest string that parses
@@ -489,11 +377,8 @@ mod tests {
 
     #[test]
     fn parses_a_static_table_with_units_and_labels() {
-        let t = parse(
-            b"point_id,n_e[rpm],m_f[kg/s],nox\r\nA1,2000,0.001,1e-5\r\nB2,2250,0.002,2e-5\r\n",
-            DatasetKind::Static,
-        )
-        .unwrap();
+        let t = parse(b"point_id,n_e[rpm],m_f[kg/s],nox\r\nA1,2000,0.001,1e-5\r\nB2,2250,0.002,2e-5\r\n", DatasetKind::Static)
+            .unwrap();
         assert_eq!(t.rows(), 2);
         assert_eq!(t.names(), ["n_e", "m_f", "nox"]);
         assert_eq!(t.labels().unwrap(), ["A1", "B2"]);
@@ -508,10 +393,7 @@ mod tests {
         let e = refuse("a,b\n1,2\n3\n", k);
         assert_eq!((e.rule, e.line), (Rule::WrongFieldCount, 3));
         let e = refuse("a,a\n1,2\n", k);
-        assert_eq!(
-            (e.rule, e.line, e.column),
-            (Rule::DuplicateColumnName, 1, Some(2))
-        );
+        assert_eq!((e.rule, e.line, e.column), (Rule::DuplicateColumnName, 1, Some(2)));
         let e = refuse("a,,c\n1,2,3\n", k);
         assert_eq!((e.rule, e.column), (Rule::EmptyColumnName, Some(2)));
         let e = refuse("a,b\n1,NaN\n", k);
@@ -529,18 +411,9 @@ mod tests {
         let e = refuse("n_e,m_f[g/s]\n1,2\n", DatasetKind::Static);
         assert_eq!((e.rule, e.line, e.column), (Rule::UnitMismatch, 1, Some(2)));
         let e = refuse("n_e,nox\n1,2\n", DatasetKind::Static);
-        assert_eq!(
-            (e.rule, e.column_name.as_deref()),
-            (Rule::MissingColumn, Some("m_f"))
-        );
-        let e = refuse(
-            "t,n_e,m_f\n0,1,1\n0.01,1,1\n0.01,1,1\n",
-            DatasetKind::Transient,
-        );
-        assert_eq!(
-            (e.rule, e.line, e.column),
-            (Rule::TimeNotIncreasing, 4, Some(1))
-        );
+        assert_eq!((e.rule, e.column_name.as_deref()), (Rule::MissingColumn, Some("m_f")));
+        let e = refuse("t,n_e,m_f\n0,1,1\n0.01,1,1\n0.01,1,1\n", DatasetKind::Transient);
+        assert_eq!((e.rule, e.line, e.column), (Rule::TimeNotIncreasing, 4, Some(1)));
         let e = refuse("n_e,m_f,p_2\n1000,0.001,-5\n", DatasetKind::Static);
         assert_eq!((e.rule, e.line, e.column), (Rule::OutOfRange, 2, Some(3)));
         let e = refuse("x_o2\n1.2\n", k);
@@ -553,15 +426,7 @@ mod tests {
 
     #[test]
     fn write_then_parse_round_trips_bits() {
-        let vals = vec![
-            0.1,
-            -0.0,
-            1e-300,
-            123456789.123456789,
-            f64::MIN_POSITIVE,
-            -2.5e17,
-            1.0 / 3.0,
-        ];
+        let vals = vec![0.1, -0.0, 1e-300, 123456789.123456789, f64::MIN_POSITIVE, -2.5e17, 1.0 / 3.0];
         let mut t = Table::with_rows(vals.len());
         t.push("a", vals.clone());
         t.push("b,c", vals.iter().map(|v| v * 7.0).collect());

@@ -72,10 +72,7 @@ pub enum JobParams {
 impl JobParams {
     /// Deserializes the `params` object of a job of `kind`. Unknown fields are refused by
     /// each params type (`deny_unknown_fields`); the caller adds the `params.` path prefix.
-    pub fn deserialize_for<'de, D: Deserializer<'de>>(
-        kind: JobKind,
-        d: D,
-    ) -> Result<Self, D::Error> {
+    pub fn deserialize_for<'de, D: Deserializer<'de>>(kind: JobKind, d: D) -> Result<Self, D::Error> {
         Ok(match kind {
             JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
             JobKind::Sr => JobParams::Sr(Box::new(SrParams::deserialize(d)?)),
@@ -178,18 +175,8 @@ impl JobSpec {
         let (lo, hi) = self.kind.dataset_count();
         let n = self.datasets.len();
         if n < lo || n > hi {
-            let want = if lo == hi {
-                format!("exactly {lo}")
-            } else {
-                format!("{lo} to {hi}")
-            };
-            return Err(SpecError::new(
-                "datasets",
-                format!(
-                    "a {} job takes {want} datasets, got {n}",
-                    self.kind.as_str()
-                ),
-            ));
+            let want = if lo == hi { format!("exactly {lo}") } else { format!("{lo} to {hi}") };
+            return Err(SpecError::new("datasets", format!("a {} job takes {want} datasets, got {n}", self.kind.as_str())));
         }
         match &self.params {
             JobParams::Qss(p) => p.validate(),
@@ -257,21 +244,11 @@ fn spin(p: &SpinParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
         if el >= p.seconds {
             break;
         }
-        ctx.report(
-            el / p.seconds.max(1e-9),
-            "spinning",
-            || format!("{el:.1} s of {} s", p.seconds),
-            &[("elapsed", el)],
-        );
+        ctx.report(el / p.seconds.max(1e-9), "spinning", || format!("{el:.1} s of {} s", p.seconds), &[("elapsed", el)]);
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
     if let Some(msg) = &p.fail {
         return Err(JobError::Failed(msg.clone()));
     }
-    Ok(JobOutput {
-        result: JobResult::Spin(SpinResult {
-            spun_seconds: p.seconds,
-        }),
-        datasets: vec![],
-    })
+    Ok(JobOutput { result: JobResult::Spin(SpinResult { spun_seconds: p.seconds }), datasets: vec![] })
 }

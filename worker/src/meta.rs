@@ -85,10 +85,7 @@ impl EngineMeta {
             if v.is_finite() && v > 0.0 && v <= hi {
                 Ok(())
             } else {
-                Err(SpecError::new(
-                    at(f),
-                    format!("must be a positive number no larger than {hi}, got {v}"),
-                ))
+                Err(SpecError::new(at(f), format!("must be a positive number no larger than {hi}, got {v}")))
             }
         };
         if self.name.trim().is_empty() {
@@ -97,19 +94,10 @@ impl EngineMeta {
         positive(self.displacement, "displacement", 1.0)?;
         positive(self.stroke, "stroke", 2.0)?;
         if self.cylinders == 0 || self.cylinders > 32 {
-            return Err(SpecError::new(
-                at("cylinders"),
-                format!("must be 1..=32, got {}", self.cylinders),
-            ));
+            return Err(SpecError::new(at("cylinders"), format!("must be 1..=32, got {}", self.cylinders)));
         }
-        if !(self.compression_ratio.is_finite()
-            && self.compression_ratio > 1.0
-            && self.compression_ratio < 40.0)
-        {
-            return Err(SpecError::new(
-                at("compression_ratio"),
-                "must be between 1 and 40",
-            ));
+        if !(self.compression_ratio.is_finite() && self.compression_ratio > 1.0 && self.compression_ratio < 40.0) {
+            return Err(SpecError::new(at("compression_ratio"), "must be between 1 and 40"));
         }
         positive(self.lower_heating_value, "lower_heating_value", 1e9)?;
         positive(self.stoich_afr, "stoich_afr", 100.0)?;

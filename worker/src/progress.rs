@@ -64,20 +64,12 @@ impl<'a> Ctx<'a> {
     pub const MIN_INTERVAL: Duration = Duration::from_millis(200);
 
     pub fn new(observer: &'a dyn Observer, cancel: CancelFlag) -> Self {
-        Ctx {
-            observer,
-            cancel,
-            last: Mutex::new(None),
-        }
+        Ctx { observer, cancel, last: Mutex::new(None) }
     }
 
     /// `Err(Cancelled)` once the flag is raised; call between units of work.
     pub fn check(&self) -> Result<(), Cancelled> {
-        if self.cancel.is_cancelled() {
-            Err(Cancelled)
-        } else {
-            Ok(())
-        }
+        if self.cancel.is_cancelled() { Err(Cancelled) } else { Ok(()) }
     }
 
     pub fn is_cancelled(&self) -> bool {
@@ -89,13 +81,7 @@ impl<'a> Ctx<'a> {
     }
 
     /// Reports progress, dropping it if the same phase reported less than MIN_INTERVAL ago.
-    pub fn report(
-        &self,
-        fraction: f64,
-        phase: &str,
-        message: impl FnOnce() -> String,
-        metrics: &[(&str, f64)],
-    ) {
+    pub fn report(&self, fraction: f64, phase: &str, message: impl FnOnce() -> String, metrics: &[(&str, f64)]) {
         let now = Instant::now();
         {
             let mut last = self.last.lock().unwrap_or_else(|e| e.into_inner());
@@ -110,15 +96,8 @@ impl<'a> Ctx<'a> {
     }
 
     /// Reports unconditionally (phase ends, final figures).
-    pub fn report_now(
-        &self,
-        fraction: f64,
-        phase: &str,
-        message: impl Into<String>,
-        metrics: &[(&str, f64)],
-    ) {
-        *self.last.lock().unwrap_or_else(|e| e.into_inner()) =
-            Some((Instant::now(), phase.to_string()));
+    pub fn report_now(&self, fraction: f64, phase: &str, message: impl Into<String>, metrics: &[(&str, f64)]) {
+        *self.last.lock().unwrap_or_else(|e| e.into_inner()) = Some((Instant::now(), phase.to_string()));
         self.emit(fraction, phase, message.into(), metrics);
     }
 
@@ -127,11 +106,7 @@ impl<'a> Ctx<'a> {
             fraction: fraction.clamp(0.0, 1.0),
             phase: phase.to_string(),
             message,
-            metrics: metrics
-                .iter()
-                .filter(|(_, v)| v.is_finite())
-                .map(|(k, v)| (k.to_string(), *v))
-                .collect(),
+            metrics: metrics.iter().filter(|(_, v)| v.is_finite()).map(|(k, v)| (k.to_string(), *v)).collect(),
         };
         self.observer.observe(&p);
     }
@@ -142,9 +117,6 @@ impl<'a> Ctx<'a> {
 pub struct Recorder(pub Mutex<Vec<Progress>>);
 impl Observer for Recorder {
     fn observe(&self, progress: &Progress) {
-        self.0
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .push(progress.clone());
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).push(progress.clone());
     }
 }

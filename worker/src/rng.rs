@@ -21,14 +21,7 @@ fn splitmix(x: &mut u64) -> u64 {
 impl Rng {
     pub fn new(seed: u64) -> Self {
         let mut x = seed;
-        Rng {
-            s: [
-                splitmix(&mut x),
-                splitmix(&mut x),
-                splitmix(&mut x),
-                splitmix(&mut x),
-            ],
-        }
+        Rng { s: [splitmix(&mut x), splitmix(&mut x), splitmix(&mut x), splitmix(&mut x)] }
     }
 
     /// An independent stream for work item `key` (a generation, an individual, a start).
@@ -90,23 +83,10 @@ mod tests {
 
     #[test]
     fn same_seed_same_stream_and_derived_streams_differ() {
-        let a: Vec<u64> = (0..5)
-            .map({
-                let mut r = Rng::new(7);
-                move |_| r.next_u64()
-            })
-            .collect();
-        let b: Vec<u64> = (0..5)
-            .map({
-                let mut r = Rng::new(7);
-                move |_| r.next_u64()
-            })
-            .collect();
+        let a: Vec<u64> = (0..5).map({ let mut r = Rng::new(7); move |_| r.next_u64() }).collect();
+        let b: Vec<u64> = (0..5).map({ let mut r = Rng::new(7); move |_| r.next_u64() }).collect();
         assert_eq!(a, b);
-        assert_ne!(
-            Rng::derive(7, &[1]).next_u64(),
-            Rng::derive(7, &[2]).next_u64()
-        );
+        assert_ne!(Rng::derive(7, &[1]).next_u64(), Rng::derive(7, &[2]).next_u64());
     }
 
     #[test]
@@ -123,13 +103,7 @@ mod tests {
         }
         assert!((s / n as f64).abs() < 0.01);
         assert!((s2 / n as f64 - 1.0).abs() < 0.02);
-        let counts = (0..60_000).fold([0usize; 3], |mut c, _| {
-            c[r.below(3)] += 1;
-            c
-        });
-        assert!(
-            counts.iter().all(|&c| (c as i64 - 20_000).abs() < 600),
-            "{counts:?}"
-        );
+        let counts = (0..60_000).fold([0usize; 3], |mut c, _| { c[r.below(3)] += 1; c });
+        assert!(counts.iter().all(|&c| (c as i64 - 20_000).abs() < 600), "{counts:?}");
     }
 }

@@ -16,12 +16,7 @@ pub struct SpecError {
 
 impl SpecError {
     pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
-        SpecError {
-            field: field.into(),
-            message: message.into(),
-            unknown_id: None,
-            column: None,
-        }
+        SpecError { field: field.into(), message: message.into(), unknown_id: None, column: None }
     }
 
     /// A dataset lacks a column the job needs.
@@ -45,21 +40,10 @@ impl std::error::Error for SpecError {}
 
 /// Shorthand for range checks in `validate` methods.
 pub fn check(ok: bool, field: &str, message: impl FnOnce() -> String) -> Result<(), SpecError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(SpecError::new(field, message()))
-    }
+    if ok { Ok(()) } else { Err(SpecError::new(field, message())) }
 }
 
 /// `lo <= v <= hi` for numbers, with a message that states the range.
-pub fn in_range<T: PartialOrd + fmt::Display + Copy>(
-    v: T,
-    lo: T,
-    hi: T,
-    field: &str,
-) -> Result<(), SpecError> {
-    check(v >= lo && v <= hi, field, || {
-        format!("must be between {lo} and {hi}, got {v}")
-    })
+pub fn in_range<T: PartialOrd + fmt::Display + Copy>(v: T, lo: T, hi: T, field: &str) -> Result<(), SpecError> {
+    check(v >= lo && v <= hi, field, || format!("must be between {lo} and {hi}, got {v}"))
 }

@@ -26,10 +26,7 @@ pub struct ColumnStats {
 impl Table {
     /// An empty table with `rows` rows and no columns.
     pub fn with_rows(rows: usize) -> Self {
-        Table {
-            rows,
-            ..Default::default()
-        }
+        Table { rows, ..Default::default() }
     }
 
     /// Builds a table from named columns. Panics if lengths differ or a name repeats: callers
@@ -46,11 +43,7 @@ impl Table {
     /// Appends a numeric column. Panics on a length mismatch or a duplicate name.
     pub fn push(&mut self, name: impl Into<String>, values: Vec<f64>) {
         let name = name.into();
-        assert_eq!(
-            values.len(),
-            self.rows,
-            "column {name} has the wrong length"
-        );
+        assert_eq!(values.len(), self.rows, "column {name} has the wrong length");
         assert!(self.index(&name).is_none(), "duplicate column {name}");
         self.names.push(name);
         self.columns.push(values);
@@ -101,10 +94,7 @@ impl Table {
     }
 
     pub fn columns(&self) -> impl Iterator<Item = (&str, &[f64])> {
-        self.names
-            .iter()
-            .map(String::as_str)
-            .zip(self.columns.iter().map(Vec::as_slice))
+        self.names.iter().map(String::as_str).zip(self.columns.iter().map(Vec::as_slice))
     }
 
     /// The row's `point_id` as text (label or number), if the table has one.
@@ -118,23 +108,13 @@ impl Table {
     /// Keeps only the rows where `keep` is true, in order.
     pub fn filter_rows(&self, keep: &[bool]) -> Table {
         assert_eq!(keep.len(), self.rows);
-        let pick = |c: &[f64]| {
-            c.iter()
-                .zip(keep)
-                .filter(|(_, k)| **k)
-                .map(|(v, _)| *v)
-                .collect()
-        };
+        let pick = |c: &[f64]| c.iter().zip(keep).filter(|(_, k)| **k).map(|(v, _)| *v).collect();
         let rows = keep.iter().filter(|k| **k).count();
         Table {
             names: self.names.clone(),
             columns: self.columns.iter().map(|c| pick(c)).collect(),
             labels: self.labels.as_ref().map(|l| {
-                l.iter()
-                    .zip(keep)
-                    .filter(|(_, k)| **k)
-                    .map(|(v, _)| v.clone())
-                    .collect()
+                l.iter().zip(keep).filter(|(_, k)| **k).map(|(v, _)| v.clone()).collect()
             }),
             rows,
         }
@@ -142,9 +122,7 @@ impl Table {
 
     /// Per-column statistics; `None` for an empty table.
     pub fn stats(&self) -> Vec<(String, Option<ColumnStats>)> {
-        self.columns()
-            .map(|(n, c)| (n.to_string(), column_stats(c)))
-            .collect()
+        self.columns().map(|(n, c)| (n.to_string(), column_stats(c))).collect()
     }
 }
 
@@ -159,9 +137,5 @@ pub fn column_stats(c: &[f64]) -> Option<ColumnStats> {
         max = max.max(v);
         sum += v;
     }
-    Some(ColumnStats {
-        min,
-        max,
-        mean: sum / c.len() as f64,
-    })
+    Some(ColumnStats { min, max, mean: sum / c.len() as f64 })
 }

@@ -12,13 +12,7 @@ use calib_worker::table::Table;
 
 fn dataset(id: &str, kind: DatasetKind, cols: Vec<(&str, Vec<f64>)>) -> DatasetInput {
     let table = Table::from_columns(cols.into_iter().map(|(n, v)| (n.to_string(), v)).collect());
-    DatasetInput {
-        id: id.into(),
-        name: id.into(),
-        kind,
-        meta: None,
-        table: Arc::new(table),
-    }
+    DatasetInput { id: id.into(), name: id.into(), kind, meta: None, table: Arc::new(table) }
 }
 
 fn spec(p: SrParams, n: usize, seed: u64) -> JobSpec {
@@ -34,10 +28,7 @@ fn spec(p: SrParams, n: usize, seed: u64) -> JobSpec {
 
 fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
     let spec = spec(p, inputs.len(), seed);
-    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
-        .unwrap()
-        .result
-    {
+    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new())).unwrap().result {
         JobResult::Sr(r) => *r,
         #[allow(unreachable_patterns)]
         _ => panic!("not an sr result"),
@@ -47,13 +38,9 @@ fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
 /// x1..x5 uniform in [0.5, 2] and y = f(x) * (1 + noise N(0, 1)).
 fn planted(rows: usize, seed: u64, noise: f64, f: impl Fn(&[f64]) -> f64) -> DatasetInput {
     let mut rng = Rng::new(seed);
-    let xs: Vec<Vec<f64>> = (0..5)
-        .map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect())
-        .collect();
+    let xs: Vec<Vec<f64>> = (0..5).map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect()).collect();
     let y: Vec<f64> = (0..rows)
-        .map(|r| {
-            f(&[xs[0][r], xs[1][r], xs[2][r], xs[3][r], xs[4][r]]) * (1.0 + noise * rng.normal())
-        })
+        .map(|r| f(&[xs[0][r], xs[1][r], xs[2][r], xs[3][r], xs[4][r]]) * (1.0 + noise * rng.normal()))
         .collect();
     let mut cols = vec![("y", y)];
     for (i, name) in ["x1", "x2", "x3", "x4", "x5"].iter().enumerate() {
@@ -92,24 +79,9 @@ fn noisy_power_formula_reaches_the_noise_floor_with_the_right_variables() {
         .sum::<f64>()
         / v.measured.len() as f64;
     let val = r.datasets[0].validation.as_ref().unwrap();
-    eprintln!(
-        "{} val mse {} floor {floor} r2 {} nodes {}",
-        r.formula.text, val.mse, val.r2, r.formula.nodes
-    );
-    assert!(
-        val.mse < 1.1 * floor,
-        "validation MSE {} vs noise floor {floor}: {}",
-        val.mse,
-        r.formula.text
-    );
-    assert!(
-        r.formula
-            .variables
-            .iter()
-            .all(|v| ["x1", "x2", "x3"].contains(&v.as_str())),
-        "{:?}",
-        r.formula
-    );
+    eprintln!("{} val mse {} floor {floor} r2 {} nodes {}", r.formula.text, val.mse, val.r2, r.formula.nodes);
+    assert!(val.mse < 1.1 * floor, "validation MSE {} vs noise floor {floor}: {}", val.mse, r.formula.text);
+    assert!(r.formula.variables.iter().all(|v| ["x1", "x2", "x3"].contains(&v.as_str())), "{:?}", r.formula);
 }
 
 fn exact(inputs: &[&str], f: impl Fn(&[f64]) -> f64, seed: u64) -> SrResult {
@@ -149,18 +121,10 @@ fn one_structure_two_datasets_each_with_its_parameters() {
     let mut p = small(&["x1", "x2", "x3"]);
     p.target_mse = Some(1e-20);
     let r = sr(p, &inputs, 5);
-    eprintln!(
-        "{} {:?} {:?}",
-        r.formula.text, r.datasets[0].parameters, r.datasets[1].parameters
-    );
+    eprintln!("{} {:?} {:?}", r.formula.text, r.datasets[0].parameters, r.datasets[1].parameters);
     assert_eq!(r.datasets.len(), 2);
     for fit in &r.datasets {
-        assert!(
-            fit.validation.as_ref().unwrap().mse < 1e-18,
-            "{}: {:?}",
-            r.formula.text,
-            fit.validation
-        );
+        assert!(fit.validation.as_ref().unwrap().mse < 1e-18, "{}: {:?}", r.formula.text, fit.validation);
     }
     assert!(r.formula.parameters.len() <= 3, "{}", r.formula.text);
     // The parameters differ between the datasets (one structure, two calibrations).
@@ -182,48 +146,24 @@ fn one_structure_two_datasets_each_with_its_parameters() {
     )
     .unwrap();
     let y = inputs[1].table.column("y").unwrap();
-    let mse =
-        |f: &[f64]| f.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / y.len() as f64;
-    assert!(
-        mse(&own) < 1e-18 && mse(&other) > 1e-3,
-        "{} {}",
-        mse(&own),
-        mse(&other)
-    );
+    let mse = |f: &[f64]| f.iter().zip(y).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / y.len() as f64;
+    assert!(mse(&own) < 1e-18 && mse(&other) > 1e-3, "{} {}", mse(&own), mse(&other));
     // With the structure found, the refit mode gives each dataset's own values back.
     let mut q = SrParams::new("y", &["x1", "x2", "x3"]);
     q.formula = Some("k1 * x1 * exp(k2 * x2)".into());
     // Starting from the light-duty values (the portability workflow) gives the same fits.
-    q.formula_parameters = Some(
-        [("k1".to_string(), 2.0), ("k2".to_string(), 0.5)]
-            .into_iter()
-            .collect(),
-    );
+    q.formula_parameters = Some([("k1".to_string(), 2.0), ("k2".to_string(), 0.5)].into_iter().collect());
     let r = sr(q, &inputs, 1);
     let k = |i: usize, name: &str| r.datasets[i].parameters[name];
-    assert!(
-        (k(0, "k1") - 2.0).abs() < 1e-9 && (k(0, "k2") - 0.5).abs() < 1e-9,
-        "{:?}",
-        r.datasets[0].parameters
-    );
-    assert!(
-        (k(1, "k1") - 3.5).abs() < 1e-9 && (k(1, "k2") + 0.3).abs() < 1e-9,
-        "{:?}",
-        r.datasets[1].parameters
-    );
+    assert!((k(0, "k1") - 2.0).abs() < 1e-9 && (k(0, "k2") - 0.5).abs() < 1e-9, "{:?}", r.datasets[0].parameters);
+    assert!((k(1, "k1") - 3.5).abs() < 1e-9 && (k(1, "k2") + 0.3).abs() < 1e-9, "{:?}", r.datasets[1].parameters);
 }
 
 fn fingerprint(r: &SrResult) -> (String, Vec<Vec<u64>>, Vec<u64>, u64, u64) {
     (
         r.formula.text.clone(),
-        r.datasets
-            .iter()
-            .map(|d| d.parameters.values().map(|v| v.to_bits()).collect())
-            .collect(),
-        r.history
-            .iter()
-            .map(|h| h.best_fitness.to_bits() ^ h.median_fitness.to_bits())
-            .collect(),
+        r.datasets.iter().map(|d| d.parameters.values().map(|v| v.to_bits()).collect()).collect(),
+        r.history.iter().map(|h| h.best_fitness.to_bits() ^ h.median_fitness.to_bits()).collect(),
         r.counts.trees_evaluated,
         r.counts.node_evaluations,
     )
@@ -236,20 +176,14 @@ fn same_seed_same_bits_on_one_and_two_threads() {
     p.population = 100;
     p.generations = 8;
     let go = |threads| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| fingerprint(&sr(p.clone(), std::slice::from_ref(&d), 42)))
     };
     let one = go(1);
     assert_eq!(one, go(2));
     assert_eq!(one, go(2));
     let other = {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
         pool.install(|| fingerprint(&sr(p.clone(), std::slice::from_ref(&d), 43)))
     };
     assert_ne!(one.2, other.2);
@@ -279,36 +213,20 @@ fn time_delayed_inputs_on_transient_data() {
     // y(t) = 2 u(t - 3) + u(t): only the lagged input explains it (4.7, 4.8).
     let mut rng = Rng::new(12);
     let u: Vec<f64> = (0..300).map(|_| rng.range(0.0, 1.0)).collect();
-    let y: Vec<f64> = (0..300)
-        .map(|t| if t >= 3 { 2.0 * u[t - 3] + u[t] } else { 0.0 })
-        .collect();
+    let y: Vec<f64> = (0..300).map(|t| if t >= 3 { 2.0 * u[t - 3] + u[t] } else { 0.0 }).collect();
     let t: Vec<f64> = (0..300).map(|i| i as f64 * 0.1).collect();
-    let d = dataset(
-        "tr",
-        DatasetKind::Transient,
-        vec![("t", t), ("y", y), ("u", u)],
-    );
+    let d = dataset("tr", DatasetKind::Transient, vec![("t", t), ("y", y), ("u", u)]);
     let mut p = small(&["u"]);
     p.lags.insert("u".into(), vec![1, 2, 3]);
     p.target_mse = Some(1e-20);
     p.train_fractions = Some(vec![0.2, 0.5]);
     let r = sr(p, std::slice::from_ref(&d), 3);
     eprintln!("{}", r.formula.text);
-    assert!(
-        r.formula.variables.contains(&"u_lag3".to_string()),
-        "{}",
-        r.formula.text
-    );
+    assert!(r.formula.variables.contains(&"u_lag3".to_string()), "{}", r.formula.text);
     assert!(r.validation_fitness.unwrap() < 1e-18);
     assert_eq!(r.counts.rows_dropped, vec![3]);
     assert_eq!(r.train_fraction_sweep.len(), 2);
-    assert!(
-        r.train_fraction_sweep
-            .iter()
-            .all(|s| s.validation_r2[0] > 0.999999),
-        "{:?}",
-        r.train_fraction_sweep
-    );
+    assert!(r.train_fraction_sweep.iter().all(|s| s.validation_r2[0] > 0.999999), "{:?}", r.train_fraction_sweep);
 }
 
 #[test]
@@ -324,11 +242,7 @@ fn linear_scaling_and_row_subsets_for_large_data() {
     assert_eq!(r.formula.variables, ["x1", "x2"], "{}", r.formula.text);
     assert!(r.formula.parameters.len() <= 2, "{}", r.formula.text);
     assert_eq!(r.datasets[0].train.rows, 1400);
-    assert!(
-        r.datasets[0].validation.as_ref().unwrap().mse < 1e-18,
-        "{:?}",
-        r.datasets[0].validation
-    );
+    assert!(r.datasets[0].validation.as_ref().unwrap().mse < 1e-18, "{:?}", r.datasets[0].validation);
 }
 
 #[test]

@@ -32,12 +32,7 @@ fn params_from_json_with_defaults_and_refusals() {
     assert_eq!(p.split, Split::Column("is_val".into()));
     assert_eq!(p.variable_names(), ["u", "u_lag1", "u_lag2"]);
     p.validate().unwrap();
-    assert_eq!(
-        params(r#"{"target": "y", "inputs": ["u"], "split": "ordered"}"#)
-            .unwrap()
-            .split,
-        Split::Ordered
-    );
+    assert_eq!(params(r#"{"target": "y", "inputs": ["u"], "split": "ordered"}"#).unwrap().split, Split::Ordered);
     let err = params(r#"{"target": "y", "inputs": ["u"], "populaton": 10}"#).unwrap_err();
     assert!(err.to_string().contains("populaton"), "{err}");
     assert!(params(r#"{"target": "y", "inputs": ["u"], "local_search": "bfgs"}"#).is_err());
@@ -49,35 +44,19 @@ fn result_serialises_to_json() {
     let x: Vec<f64> = (0..60).map(|i| 0.5 + i as f64 * 0.05).collect();
     let y: Vec<f64> = x.iter().map(|v| 2.0 * v).collect();
     let table = Table::from_columns(vec![("x".into(), x), ("y".into(), y)]);
-    let input = DatasetInput {
-        id: "d".into(),
-        name: "d".into(),
-        kind: DatasetKind::Table,
-        meta: None,
-        table: Arc::new(table),
-    };
+    let input =
+        DatasetInput { id: "d".into(), name: "d".into(), kind: DatasetKind::Table, meta: None, table: Arc::new(table) };
     let mut p = SrParams::new("y", &["x"]);
     p.population = 20;
     p.generations = 2;
     p.train_fractions = Some(vec![0.5]);
-    let spec = JobSpec {
-        kind: JobKind::Sr,
-        datasets: vec!["d".into()],
-        params: JobParams::Sr(Box::new(p)),
-        seed: 1,
-    };
+    let spec = JobSpec { kind: JobKind::Sr, datasets: vec!["d".into()], params: JobParams::Sr(Box::new(p)), seed: 1 };
     let out = run(&spec, &[input], &Ctx::new(&Silent, CancelFlag::new())).unwrap();
-    let JobResult::Sr(r) = &out.result else {
-        panic!("not sr")
-    };
+    let JobResult::Sr(r) = &out.result else { panic!("not sr") };
     let json = serde_json::to_value(&out.result).unwrap();
     assert_eq!(json["formula"]["text"], r.formula.text);
     assert!(json["datasets"][0]["parameters"].is_object());
-    assert!(
-        json["pareto_front"]
-            .as_array()
-            .is_some_and(|a| !a.is_empty())
-    );
+    assert!(json["pareto_front"].as_array().is_some_and(|a| !a.is_empty()));
     assert_eq!(json["history"].as_array().unwrap().len(), 3);
     assert_eq!(json["settings"]["population"], 20);
 }

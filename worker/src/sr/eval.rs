@@ -33,11 +33,7 @@ impl Data {
                 v
             })
             .collect();
-        Data {
-            rows: rows.len(),
-            cols,
-            y: rows.iter().map(|&r| target[r]).collect(),
-        }
+        Data { rows: rows.len(), cols, y: rows.iter().map(|&r| target[r]).collect() }
     }
 
     /// All rows.
@@ -251,13 +247,7 @@ impl Evaluator {
     }
 
     /// The full Jacobian d f / d params[used[j]] for every row: `out[j][row]` (tests, tools).
-    pub fn jacobian(
-        &mut self,
-        e: &Expr,
-        data: &Data,
-        params: &[f64],
-        used: &[u8],
-    ) -> Vec<Vec<f64>> {
+    pub fn jacobian(&mut self, e: &Expr, data: &Data, params: &[f64], used: &[u8]) -> Vec<Vec<f64>> {
         self.prepare(e);
         self.set_slots(params.len(), used);
         let mut out = vec![Vec::with_capacity(data.rows); used.len()];
@@ -274,10 +264,7 @@ impl Evaluator {
 
     fn set_slots(&mut self, n_params: usize, used: &[u8]) {
         self.slot.clear();
-        self.slot.resize(
-            n_params.max(used.iter().map(|&p| p as usize + 1).max().unwrap_or(0)),
-            usize::MAX,
-        );
+        self.slot.resize(n_params.max(used.iter().map(|&p| p as usize + 1).max().unwrap_or(0)), usize::MAX);
         for (j, &p) in used.iter().enumerate() {
             self.slot[p as usize] = j;
         }
@@ -307,11 +294,7 @@ pub fn eval_scalar(nodes: &[Node], params: &[f64]) -> f64 {
             Node::Const(c) => c,
             Node::Param(p) => params[p as usize],
             Node::Func(f) => {
-                let b = if f.arity() == 2 {
-                    stack.pop().unwrap_or(f64::NAN)
-                } else {
-                    0.0
-                };
+                let b = if f.arity() == 2 { stack.pop().unwrap_or(f64::NAN) } else { 0.0 };
                 let a = stack.pop().unwrap_or(f64::NAN);
                 apply_scalar(f, a, b)
             }
@@ -331,18 +314,10 @@ fn apply(f: Func, a: &Lane, b: &Lane, out: &mut Lane) {
         // (4.5): a / b, and a where b = 0.
         Func::Div => (0..CHUNK).for_each(|r| out[r] = if b[r] == 0.0 { a[r] } else { a[r] / b[r] }),
         // (4.6): exp(b log|a|).
-        Func::Pow => {
-            (0..CHUNK).for_each(|r| out[r] = fastmath::exp(b[r] * fastmath::ln(a[r].abs())))
-        }
+        Func::Pow => (0..CHUNK).for_each(|r| out[r] = fastmath::exp(b[r] * fastmath::ln(a[r].abs()))),
         Func::Exp => (0..CHUNK).for_each(|r| out[r] = fastmath::exp(a[r])),
         Func::Neg => (0..CHUNK).for_each(|r| out[r] = -a[r]),
-        Func::Log => (0..CHUNK).for_each(|r| {
-            out[r] = if a[r] == 0.0 {
-                0.0
-            } else {
-                fastmath::ln(a[r].abs())
-            }
-        }),
+        Func::Log => (0..CHUNK).for_each(|r| out[r] = if a[r] == 0.0 { 0.0 } else { fastmath::ln(a[r].abs()) }),
         Func::Sqrt => (0..CHUNK).for_each(|r| out[r] = a[r].abs().sqrt()),
         Func::Square => (0..CHUNK).for_each(|r| out[r] = a[r] * a[r]),
     }
@@ -419,67 +394,30 @@ mod tests {
         let c = Node::Const;
         let close = |a: Vec<f64>, b: [f64; 3]| {
             for (p, q) in a.iter().zip(b) {
-                assert!(
-                    (p - q).abs() <= 1e-14 * q.abs().max(1.0) || (p.is_nan() && q.is_nan()),
-                    "{a:?} vs {b:?}"
-                );
+                assert!((p - q).abs() <= 1e-14 * q.abs().max(1.0) || (p.is_nan() && q.is_nan()), "{a:?} vs {b:?}");
             }
         };
-        close(
-            eval1(vec![v, c(1.5), f(Func::Add)], &x, &[]),
-            [3.5, -1.5, 1.5],
-        );
-        close(
-            eval1(vec![v, c(1.5), f(Func::Sub)], &x, &[]),
-            [0.5, -4.5, -1.5],
-        );
-        close(
-            eval1(vec![v, Node::Param(1), f(Func::Mul)], &x, &[0.0, 3.0]),
-            [6.0, -9.0, 0.0],
-        );
+        close(eval1(vec![v, c(1.5), f(Func::Add)], &x, &[]), [3.5, -1.5, 1.5]);
+        close(eval1(vec![v, c(1.5), f(Func::Sub)], &x, &[]), [0.5, -4.5, -1.5]);
+        close(eval1(vec![v, Node::Param(1), f(Func::Mul)], &x, &[0.0, 3.0]), [6.0, -9.0, 0.0]);
         // Protected division (4.5): 1.5 / x, and 1.5 where x = 0.
-        close(
-            eval1(vec![c(1.5), v, f(Func::Div)], &x, &[]),
-            [0.75, -0.5, 1.5],
-        );
+        close(eval1(vec![c(1.5), v, f(Func::Div)], &x, &[]), [0.75, -0.5, 1.5]);
         // Power (4.6): |x|^1.5 = exp(1.5 log|x|); 0^1.5 = exp(-inf) = 0.
-        close(
-            eval1(vec![v, c(1.5), f(Func::Pow)], &x, &[]),
-            [2f64.powf(1.5), 3f64.powf(1.5), 0.0],
-        );
+        close(eval1(vec![v, c(1.5), f(Func::Pow)], &x, &[]), [2f64.powf(1.5), 3f64.powf(1.5), 0.0]);
         // 2^x, 0 ^ 0 = exp(0 * -inf) = NaN (such a tree gets the worst fitness).
-        close(
-            eval1(vec![c(2.0), v, f(Func::Pow)], &x, &[]),
-            [4.0, 0.125, 1.0],
-        );
-        close(
-            eval1(vec![v, v, f(Func::Pow)], &x, &[]),
-            [4.0, 1.0 / 27.0, f64::NAN],
-        );
-        close(
-            eval1(vec![v, f(Func::Exp)], &x, &[]),
-            [2f64.exp(), (-3f64).exp(), 1.0],
-        );
+        close(eval1(vec![c(2.0), v, f(Func::Pow)], &x, &[]), [4.0, 0.125, 1.0]);
+        close(eval1(vec![v, v, f(Func::Pow)], &x, &[]), [4.0, 1.0 / 27.0, f64::NAN]);
+        close(eval1(vec![v, f(Func::Exp)], &x, &[]), [2f64.exp(), (-3f64).exp(), 1.0]);
         close(eval1(vec![v, f(Func::Neg)], &x, &[]), [-2.0, 3.0, 0.0]);
-        close(
-            eval1(vec![v, f(Func::Log)], &x, &[]),
-            [2f64.ln(), 3f64.ln(), 0.0],
-        );
-        close(
-            eval1(vec![v, f(Func::Sqrt)], &x, &[]),
-            [2f64.sqrt(), 3f64.sqrt(), 0.0],
-        );
+        close(eval1(vec![v, f(Func::Log)], &x, &[]), [2f64.ln(), 3f64.ln(), 0.0]);
+        close(eval1(vec![v, f(Func::Sqrt)], &x, &[]), [2f64.sqrt(), 3f64.sqrt(), 0.0]);
         close(eval1(vec![v, f(Func::Square)], &x, &[]), [4.0, 9.0, 0.0]);
     }
 
     #[test]
     fn many_rows_cross_chunks_and_sse_is_infinite_for_nan() {
         let x: Vec<f64> = (0..200).map(|i| i as f64 * 0.01 + 0.5).collect();
-        let out = eval1(
-            vec![Node::Var(0), Node::Param(0), Node::Func(Func::Pow)],
-            &x,
-            &[0.7],
-        );
+        let out = eval1(vec![Node::Var(0), Node::Param(0), Node::Func(Func::Pow)], &x, &[0.7]);
         assert_eq!(out.len(), 200);
         for (o, xi) in out.iter().zip(&x) {
             assert!((o - xi.powf(0.7)).abs() < 1e-14);
@@ -503,47 +441,10 @@ mod tests {
         let (k0, k1, v0, v1) = (Node::Param(0), Node::Param(1), Node::Var(0), Node::Var(1));
         let trees = [
             vec![v0, k0, f(Func::Pow), k1, v1, f(Func::Mul), f(Func::Add)],
-            vec![
-                v0,
-                k0,
-                f(Func::Add),
-                v1,
-                k1,
-                f(Func::Mul),
-                f(Func::Div),
-                f(Func::Exp),
-            ],
-            vec![
-                k0,
-                v0,
-                f(Func::Mul),
-                f(Func::Log),
-                k1,
-                f(Func::Square),
-                f(Func::Sub),
-                f(Func::Sqrt),
-            ],
-            vec![
-                v0,
-                k0,
-                f(Func::Mul),
-                f(Func::Neg),
-                k0,
-                k1,
-                f(Func::Pow),
-                f(Func::Mul),
-            ],
-            vec![
-                v0,
-                k1,
-                f(Func::Add),
-                k0,
-                f(Func::Pow),
-                k1,
-                v1,
-                f(Func::Sub),
-                f(Func::Div),
-            ],
+            vec![v0, k0, f(Func::Add), v1, k1, f(Func::Mul), f(Func::Div), f(Func::Exp)],
+            vec![k0, v0, f(Func::Mul), f(Func::Log), k1, f(Func::Square), f(Func::Sub), f(Func::Sqrt)],
+            vec![v0, k0, f(Func::Mul), f(Func::Neg), k0, k1, f(Func::Pow), f(Func::Mul)],
+            vec![v0, k1, f(Func::Add), k0, f(Func::Pow), k1, v1, f(Func::Sub), f(Func::Div)],
         ];
         for nodes in trees {
             let e = Expr::new(nodes);

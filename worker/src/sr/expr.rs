@@ -123,9 +123,7 @@ impl Expr {
 
     /// The subtree rooted at node `end` as its own expression.
     pub fn subtree(&self, end: usize) -> Expr {
-        Expr {
-            nodes: self.nodes[self.subtree_start(end)..=end].to_vec(),
-        }
+        Expr { nodes: self.nodes[self.subtree_start(end)..=end].to_vec() }
     }
 
     /// A copy with the subtree rooted at `end` replaced by `by`.
@@ -140,17 +138,8 @@ impl Expr {
 
     /// Distinct parameter indices used, ascending.
     pub fn params_used(&self) -> Vec<u8> {
-        let mut v: Vec<u8> = self
-            .nodes
-            .iter()
-            .filter_map(|n| {
-                if let Node::Param(p) = n {
-                    Some(*p)
-                } else {
-                    None
-                }
-            })
-            .collect();
+        let mut v: Vec<u8> =
+            self.nodes.iter().filter_map(|n| if let Node::Param(p) = n { Some(*p) } else { None }).collect();
         v.sort_unstable();
         v.dedup();
         v
@@ -158,11 +147,8 @@ impl Expr {
 
     /// Distinct input variables used, ascending.
     pub fn vars_used(&self) -> Vec<u16> {
-        let mut v: Vec<u16> = self
-            .nodes
-            .iter()
-            .filter_map(|n| if let Node::Var(i) = n { Some(*i) } else { None })
-            .collect();
+        let mut v: Vec<u16> =
+            self.nodes.iter().filter_map(|n| if let Node::Var(i) = n { Some(*i) } else { None }).collect();
         v.sort_unstable();
         v.dedup();
         v

@@ -113,10 +113,7 @@ mod tests {
         for _ in 0..100_000 {
             let x = exp(r.range(-700.0, 700.0));
             let (a, b) = (ln(x), x.ln());
-            assert!(
-                (a - b).abs() <= 1e-15 * b.abs().max(1.0),
-                "ln({x}) = {a} vs {b}"
-            );
+            assert!((a - b).abs() <= 1e-15 * b.abs().max(1.0), "ln({x}) = {a} vs {b}");
             let x = r.range(0.5, 2.0);
             let (a, b) = (ln(x), x.ln());
             assert!((a - b).abs() <= 1e-15 * b.abs(), "ln({x}) = {a} vs {b}");

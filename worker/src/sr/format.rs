@@ -25,18 +25,12 @@ enum Style {
 
 fn is_identifier(s: &str) -> bool {
     let mut c = s.chars();
-    c.next()
-        .is_some_and(|f| f.is_ascii_alphabetic() || f == '_')
-        && c.all(|x| x.is_ascii_alphanumeric() || x == '_')
+    c.next().is_some_and(|f| f.is_ascii_alphabetic() || f == '_') && c.all(|x| x.is_ascii_alphanumeric() || x == '_')
 }
 
 fn number(c: f64, style: Style) -> String {
     let a = c.abs();
-    let s = if a != 0.0 && !(1e-4..1e15).contains(&a) {
-        format!("{c:e}")
-    } else {
-        format!("{c}")
-    };
+    let s = if a != 0.0 && !(1e-4..1e15).contains(&a) { format!("{c:e}") } else { format!("{c}") };
     match style {
         Style::Latex => match s.split_once('e') {
             Some((m, e)) => format!("{m} \\cdot 10^{{{e}}}"),
@@ -51,10 +45,7 @@ fn var_name(name: &str, style: Style) -> String {
         Style::Text if is_identifier(name) && !is_reserved(name) => name.to_string(),
         Style::Text => format!("`{name}`"),
         Style::Sympy => {
-            let mut s: String = name
-                .chars()
-                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-                .collect();
+            let mut s: String = name.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect();
             if !s.starts_with(|c: char| c.is_ascii_alphabetic())
                 || matches!(s.as_str(), "E" | "I" | "N" | "O" | "Q" | "S")
             {
@@ -62,10 +53,7 @@ fn var_name(name: &str, style: Style) -> String {
             }
             s
         }
-        Style::Latex => format!(
-            "\\mathrm{{{}}}",
-            name.replace('\\', "\\backslash ").replace('_', "\\_")
-        ),
+        Style::Latex => format!("\\mathrm{{{}}}", name.replace('\\', "\\backslash ").replace('_', "\\_")),
     }
 }
 
@@ -93,14 +81,9 @@ fn render(nodes: &[Node], i: usize, names: &[String], style: Style) -> (String, 
     let ([ia, ib], _) = children(nodes, i);
     match nodes[i] {
         Node::Var(v) => (var_name(&names[v as usize], style), P_ATOM),
-        Node::Param(p) => (
-            if style == Style::Latex {
-                format!("k_{{{}}}", p + 1)
-            } else {
-                format!("k{}", p + 1)
-            },
-            P_ATOM,
-        ),
+        Node::Param(p) => {
+            (if style == Style::Latex { format!("k_{{{}}}", p + 1) } else { format!("k{}", p + 1) }, P_ATOM)
+        }
         Node::Const(c) if c < 0.0 || (c == 0.0 && c.is_sign_negative()) => {
             (wrap((number(c, style), P_ADD), P_ATOM), P_ATOM)
         }
@@ -117,32 +100,14 @@ fn render(nodes: &[Node], i: usize, names: &[String], style: Style) -> (String, 
                 _ => format!("Abs({})", arg.0),
             };
             match f {
-                Func::Add => (
-                    format!("{} + {}", wrap(a, P_ADD), wrap(b(), P_ADD + 1)),
-                    P_ADD,
-                ),
-                Func::Sub => (
-                    format!("{} - {}", wrap(a, P_ADD), wrap(b(), P_ADD + 1)),
-                    P_ADD,
-                ),
+                Func::Add => (format!("{} + {}", wrap(a, P_ADD), wrap(b(), P_ADD + 1)), P_ADD),
+                Func::Sub => (format!("{} - {}", wrap(a, P_ADD), wrap(b(), P_ADD + 1)), P_ADD),
                 Func::Mul => {
-                    let op = if style == Style::Latex {
-                        " \\cdot "
-                    } else {
-                        " * "
-                    };
-                    (
-                        format!("{}{op}{}", wrap(a, P_MUL), wrap(b(), P_MUL + 1)),
-                        P_MUL,
-                    )
+                    let op = if style == Style::Latex { " \\cdot " } else { " * " };
+                    (format!("{}{op}{}", wrap(a, P_MUL), wrap(b(), P_MUL + 1)), P_MUL)
                 }
-                Func::Div if style == Style::Latex => {
-                    (format!("\\frac{{{}}}{{{}}}", a.0, b().0), P_ATOM)
-                }
-                Func::Div => (
-                    format!("{} / {}", wrap(a, P_MUL), wrap(b(), P_MUL + 1)),
-                    P_MUL,
-                ),
+                Func::Div if style == Style::Latex => (format!("\\frac{{{}}}{{{}}}", a.0, b().0), P_ATOM),
+                Func::Div => (format!("{} / {}", wrap(a, P_MUL), wrap(b(), P_MUL + 1)), P_MUL),
                 // A negated number keeps its parentheses so that it reads back as a negation.
                 Func::Neg if matches!(nodes[ia], Node::Const(_)) => (format!("-({})", a.0), P_NEG),
                 Func::Neg => (format!("-{}", wrap(a, P_POW)), P_NEG),
@@ -166,9 +131,7 @@ fn render(nodes: &[Node], i: usize, names: &[String], style: Style) -> (String, 
                 Func::Sqrt if style == Style::Latex => (format!("\\sqrt{{{}}}", abs(a)), P_ATOM),
                 Func::Sqrt => (call("sqrt", (abs(a), P_ATOM)), P_ATOM),
                 Func::Square if style == Style::Text => (call("square", a), P_ATOM),
-                Func::Square if style == Style::Latex => {
-                    (format!("{}^{{2}}", wrap(a, P_ATOM)), P_POW)
-                }
+                Func::Square if style == Style::Latex => (format!("{}^{{2}}", wrap(a, P_ATOM)), P_POW),
                 Func::Square => (format!("{}**2", wrap(a, P_ATOM)), P_POW),
             }
         }
@@ -207,10 +170,7 @@ enum Tok {
 }
 
 fn tokenize(s: &str) -> Result<Vec<(usize, Tok)>, ParseError> {
-    let err = |at: usize, m: &str| ParseError {
-        at,
-        message: m.to_string(),
-    };
+    let err = |at: usize, m: &str| ParseError { at, message: m.to_string() };
     let b: Vec<char> = s.chars().collect();
     let mut out = Vec::new();
     let mut i = 0;
@@ -238,9 +198,7 @@ fn tokenize(s: &str) -> Result<Vec<(usize, Tok)>, ParseError> {
                 }
             }
             let t: String = b[st..i].iter().collect();
-            let v: f64 = t
-                .parse()
-                .map_err(|_| err(st, &format!("`{t}` is not a number")))?;
+            let v: f64 = t.parse().map_err(|_| err(st, &format!("`{t}` is not a number")))?;
             out.push((st, Tok::Num(v)));
         } else if c.is_ascii_alphabetic() || c == '_' {
             let st = i;
@@ -286,10 +244,7 @@ impl Parser<'_> {
         self.toks.get(self.pos).map_or(self.end, |t| t.0)
     }
     fn err<T>(&self, m: impl Into<String>) -> Result<T, ParseError> {
-        Err(ParseError {
-            at: self.at(),
-            message: m.into(),
-        })
+        Err(ParseError { at: self.at(), message: m.into() })
     }
     fn eat(&mut self, c: char) -> bool {
         if self.peek() == Some(&Tok::Sym(c)) {
@@ -367,11 +322,7 @@ impl Parser<'_> {
             }
             Some(Tok::Ident(name, quoted)) => {
                 self.pos += 1;
-                let func = if quoted {
-                    None
-                } else {
-                    Func::parse(&name).filter(|f| f.arity() == 1 && f != &Func::Neg)
-                };
+                let func = if quoted { None } else { Func::parse(&name).filter(|f| f.arity() == 1 && f != &Func::Neg) };
                 if let Some(f) = func {
                     if !self.eat('(') {
                         return self.err(format!("expected `(` after `{name}`"));
@@ -384,10 +335,7 @@ impl Parser<'_> {
                 } else if let Some(k) = param_index(&name).filter(|_| !quoted) {
                     if k > self.max_params {
                         self.pos -= 1;
-                        return self.err(format!(
-                            "parameter `{name}` exceeds the {} allowed",
-                            self.max_params
-                        ));
+                        return self.err(format!("parameter `{name}` exceeds the {} allowed", self.max_params));
                     }
                     self.out.push(Node::Param((k - 1) as u8));
                 } else if let Some(v) = self.names.iter().position(|n| *n == name) {
@@ -406,14 +354,7 @@ impl Parser<'_> {
 /// Parses a formula in the text syntax over the given input names and parameters k1..k_max.
 pub fn parse(s: &str, names: &[String], max_params: usize) -> Result<Expr, ParseError> {
     let toks = tokenize(s)?;
-    let mut p = Parser {
-        toks,
-        pos: 0,
-        names,
-        max_params,
-        out: Vec::new(),
-        end: s.chars().count(),
-    };
+    let mut p = Parser { toks, pos: 0, names, max_params, out: Vec::new(), end: s.chars().count() };
     p.expr()?;
     if p.pos < p.toks.len() {
         return p.err("unexpected input after the formula");
@@ -435,20 +376,9 @@ mod tests {
     #[test]
     fn thesis_style_formula_in_three_notations() {
         let n = names();
-        let e = parse(
-            "(x1 * `p_2[Pa]` * (x1 + k3))^(k5 * (E / x1 + k4)) - -0.5",
-            &n,
-            8,
-        )
-        .unwrap();
-        assert_eq!(
-            text(&e, &n),
-            "(x1 * `p_2[Pa]` * (x1 + k3))^(k5 * (E / x1 + k4)) - (-0.5)"
-        );
-        assert_eq!(
-            sympy(&e, &n),
-            "Abs(x1 * p_2_Pa_ * (x1 + k3))**(k5 * (v_E / x1 + k4)) - (-0.5)"
-        );
+        let e = parse("(x1 * `p_2[Pa]` * (x1 + k3))^(k5 * (E / x1 + k4)) - -0.5", &n, 8).unwrap();
+        assert_eq!(text(&e, &n), "(x1 * `p_2[Pa]` * (x1 + k3))^(k5 * (E / x1 + k4)) - (-0.5)");
+        assert_eq!(sympy(&e, &n), "Abs(x1 * p_2_Pa_ * (x1 + k3))**(k5 * (v_E / x1 + k4)) - (-0.5)");
         assert_eq!(
             latex(&e, &n),
             "\\left|\\mathrm{x1} \\cdot \\mathrm{p\\_2[Pa]} \\cdot \\left(\\mathrm{x1} + k_{3}\\right)\\right|^{k_{5} \\cdot \\left(\\frac{\\mathrm{E}}{\\mathrm{x1}} + k_{4}\\right)} - \\left(-0.5\\right)"
@@ -460,12 +390,7 @@ mod tests {
     fn refusals_name_the_place() {
         let n = names();
         assert_eq!(parse("x1 + y", &n, 8).unwrap_err().at, 5);
-        assert!(
-            parse("k9 * x1", &n, 8)
-                .unwrap_err()
-                .message
-                .contains("exceeds")
-        );
+        assert!(parse("k9 * x1", &n, 8).unwrap_err().message.contains("exceeds"));
         assert!(parse("(x1 + 1", &n, 8).is_err());
         assert!(parse("x1 x1", &n, 8).is_err());
         assert!(parse("exp x1", &n, 8).is_err());
@@ -479,9 +404,7 @@ mod tests {
         let n = names();
         let g = Grammar::new(&crate::sr::expr::Func::ALL, 3, 8);
         let mut rng = Rng::new(2);
-        let cols: Vec<Vec<f64>> = (0..3)
-            .map(|_| (0..50).map(|_| rng.range(-2.0, 2.0)).collect())
-            .collect();
+        let cols: Vec<Vec<f64>> = (0..3).map(|_| (0..50).map(|_| rng.range(-2.0, 2.0)).collect()).collect();
         let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
         let d = Data::new(&refs, &cols[0]);
         let p: Vec<f64> = (0..8).map(|_| rng.range(-1.0, 1.0)).collect();
@@ -495,10 +418,7 @@ mod tests {
             ev.predict(&e, &d, &p, &mut a);
             ev.predict(&back, &d, &p, &mut b);
             for (x, y) in a.iter().zip(&b) {
-                assert!(
-                    x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
-                    "{t}: {x} vs {y}"
-                );
+                assert!(x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()), "{t}: {x} vs {y}");
             }
         }
     }

@@ -46,12 +46,7 @@ pub struct GpSettings {
 /// parameters (the two scaling parameters come after k1..k_n in every parameter vector).
 pub fn scaled(e: &Expr, n: usize) -> Expr {
     let mut nodes = e.nodes.clone();
-    nodes.extend([
-        Node::Param(n as u8),
-        Node::Func(Func::Mul),
-        Node::Param(n as u8 + 1),
-        Node::Func(Func::Add),
-    ]);
+    nodes.extend([Node::Param(n as u8), Node::Func(Func::Mul), Node::Param(n as u8 + 1), Node::Func(Func::Add)]);
     Expr::new(nodes)
 }
 
@@ -106,9 +101,7 @@ fn better(a: &Individual, b: &Individual) -> bool {
 }
 
 fn order(a: &Individual, b: &Individual) -> std::cmp::Ordering {
-    a.fitness
-        .total_cmp(&b.fitness)
-        .then(a.expr.len().cmp(&b.expr.len()))
+    a.fitness.total_cmp(&b.fitness).then(a.expr.len().cmp(&b.expr.len()))
 }
 
 struct Evaluated {
@@ -146,23 +139,12 @@ fn evaluate(
     let mut effort = Effort::default();
     let before = ev.node_evals;
     let fitness = if s.linear_scaling {
-        fit_all(
-            ev,
-            &scaled(&expr, s.grammar.params),
-            train,
-            &mut params,
-            s.local_search,
-            &mut effort,
-        )
+        fit_all(ev, &scaled(&expr, s.grammar.params), train, &mut params, s.local_search, &mut effort)
     } else {
         fit_all(ev, &expr, train, &mut params, s.local_search, &mut effort)
     };
     Some(Evaluated {
-        ind: Individual {
-            expr,
-            params,
-            fitness,
-        },
+        ind: Individual { expr, params, fitness },
         effort,
         node_evals: ev.node_evals - before,
         reused: false,
@@ -197,12 +179,7 @@ fn tournament<'a>(pop: &'a [Individual], size: usize, rng: &mut Rng) -> &'a Indi
 
 /// One offspring: parents by tournament, then crossover, point or tree mutation; oversized
 /// offspring are replaced by a new random tree. Parameters are inherited from the first parent.
-fn offspring(
-    s: &GpSettings,
-    pop: &[Individual],
-    rng: &mut Rng,
-    datasets: usize,
-) -> (Expr, Vec<Vec<f64>>) {
+fn offspring(s: &GpSettings, pop: &[Individual], rng: &mut Rng, datasets: usize) -> (Expr, Vec<Vec<f64>>) {
     let g = &s.grammar;
     let a = tournament(pop, s.tournament_size, rng);
     let u = rng.uniform();
@@ -222,17 +199,9 @@ fn offspring(
 }
 
 /// Runs the search on the training datasets.
-pub fn evolve(
-    s: &GpSettings,
-    train: &[Data],
-    seed: u64,
-    ctx: &Ctx,
-) -> Result<GpOutcome, Cancelled> {
+pub fn evolve(s: &GpSettings, train: &[Data], seed: u64, ctx: &Ctx) -> Result<GpOutcome, Cancelled> {
     let start = Instant::now();
-    let out_of_time = || {
-        s.time_limit_s
-            .is_some_and(|t| start.elapsed().as_secs_f64() >= t)
-    };
+    let out_of_time = || s.time_limit_s.is_some_and(|t| start.elapsed().as_secs_f64() >= t);
     let stop = || ctx.is_cancelled() || out_of_time();
     let datasets = train.len();
     let mut out = GpOutcome {
@@ -250,9 +219,7 @@ pub fn evolve(
         .into_par_iter()
         .map_init(Evaluator::new, |ev, i| {
             let mut rng = Rng::derive(seed, &[0, i as u64]);
-            let expr = s
-                .grammar
-                .random_tree(&mut rng, s.initial_max_depth, s.max_nodes);
+            let expr = s.grammar.random_tree(&mut rng, s.initial_max_depth, s.max_nodes);
             let params = random_params(s, &mut rng, datasets);
             evaluate(ev, s, train, expr, params, &stop)
         })
@@ -266,9 +233,7 @@ pub fn evolve(
     record(&mut out, &pop, 0, start, s, ctx);
 
     for generation in 1..=s.generations {
-        if s.target_mse
-            .is_some_and(|t| out.history.last().is_some_and(|h| h.best_fitness <= t))
-        {
+        if s.target_mse.is_some_and(|t| out.history.last().is_some_and(|h| h.best_fitness <= t)) {
             out.stop = StopReason::TargetMse;
             break;
         }
@@ -279,11 +244,7 @@ pub fn evolve(
         pop.sort_by(order);
         let elite = s.elite.min(pop.len());
         let parents = &pop;
-        let known: HashMap<Vec<u64>, usize> = pop
-            .iter()
-            .enumerate()
-            .map(|(i, ind)| (key(&ind.expr), i))
-            .collect();
+        let known: HashMap<Vec<u64>, usize> = pop.iter().enumerate().map(|(i, ind)| (key(&ind.expr), i)).collect();
         let results: Vec<Option<Evaluated>> = (elite..s.population)
             .into_par_iter()
             .map_init(Evaluator::new, |ev, i| {
@@ -291,12 +252,7 @@ pub fn evolve(
                 let (expr, params) = offspring(s, parents, &mut rng, datasets);
                 if let Some(&j) = known.get(&key(&expr)) {
                     let ind = parents[j].clone();
-                    return Some(Evaluated {
-                        ind,
-                        effort: Effort::default(),
-                        node_evals: 0,
-                        reused: true,
-                    });
+                    return Some(Evaluated { ind, effort: Effort::default(), node_evals: 0, reused: true });
                 }
                 evaluate(ev, s, train, expr, params, &stop)
             })
@@ -311,8 +267,7 @@ pub fn evolve(
         record(&mut out, &pop, generation, start, s, ctx);
     }
     if out.stop == StopReason::Generations
-        && s.target_mse
-            .is_some_and(|t| out.history.last().is_some_and(|h| h.best_fitness <= t))
+        && s.target_mse.is_some_and(|t| out.history.last().is_some_and(|h| h.best_fitness <= t))
     {
         out.stop = StopReason::TargetMse;
     }
@@ -346,18 +301,8 @@ fn absorb(out: &mut GpOutcome, results: Vec<Option<Evaluated>>) -> Option<Vec<In
     Some(pop)
 }
 
-fn record(
-    out: &mut GpOutcome,
-    pop: &[Individual],
-    generation: usize,
-    start: Instant,
-    s: &GpSettings,
-    ctx: &Ctx,
-) {
-    let best = pop
-        .iter()
-        .reduce(|a, b| if better(b, a) { b } else { a })
-        .expect("non-empty population");
+fn record(out: &mut GpOutcome, pop: &[Individual], generation: usize, start: Instant, s: &GpSettings, ctx: &Ctx) {
+    let best = pop.iter().reduce(|a, b| if better(b, a) { b } else { a }).expect("non-empty population");
     let mut f: Vec<f64> = pop.iter().map(|i| i.fitness).collect();
     f.sort_by(f64::total_cmp);
     let stats = GenerationStats {
@@ -371,12 +316,7 @@ fn record(
     ctx.report(
         generation as f64 / s.generations.max(1) as f64,
         "evolving",
-        || {
-            format!(
-                "generation {generation} of {}: best fitness {:.6e}",
-                s.generations, stats.best_fitness
-            )
-        },
+        || format!("generation {generation} of {}: best fitness {:.6e}", s.generations, stats.best_fitness),
         &[
             ("generation", generation as f64),
             ("best", stats.best_fitness),

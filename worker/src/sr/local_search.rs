@@ -61,9 +61,7 @@ pub fn fit(
         return ev.sse(e, data, params);
     }
     match method {
-        Method::LevenbergMarquardt => {
-            levenberg_marquardt(ev, e, data, params, used, iterations, effort)
-        }
+        Method::LevenbergMarquardt => levenberg_marquardt(ev, e, data, params, used, iterations, effort),
         Method::NelderMead => nelder_mead(ev, e, data, params, used, iterations, effort),
     }
 }
@@ -84,20 +82,12 @@ pub fn fit_all(
         let sse = fit(ev, e, d, p, &used, ls, effort);
         fitness += sse / d.rows().max(1) as f64;
     }
-    if fitness.is_finite() {
-        fitness
-    } else {
-        f64::INFINITY
-    }
+    if fitness.is_finite() { fitness } else { f64::INFINITY }
 }
 
 /// Sum of the datasets' MSEs at the given parameters (no fitting).
 pub fn fitness(ev: &mut Evaluator, e: &Expr, datasets: &[Data], params: &[Vec<f64>]) -> f64 {
-    let f: f64 = datasets
-        .iter()
-        .zip(params)
-        .map(|(d, p)| ev.sse(e, d, p) / d.rows().max(1) as f64)
-        .sum();
+    let f: f64 = datasets.iter().zip(params).map(|(d, p)| ev.sse(e, d, p) / d.rows().max(1) as f64).sum();
     if f.is_finite() { f } else { f64::INFINITY }
 }
 
@@ -238,9 +228,7 @@ fn nelder_mead(
         simplex.push((x, fx));
     }
     let mut centroid = vec![0.0; k];
-    let point = |c: &[f64], w: &[f64], t: f64| -> Vec<f64> {
-        c.iter().zip(w).map(|(c, w)| c + t * (w - c)).collect()
-    };
+    let point = |c: &[f64], w: &[f64], t: f64| -> Vec<f64> { c.iter().zip(w).map(|(c, w)| c + t * (w - c)).collect() };
     while evals.get() < max_evals {
         simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
         let (best, worst) = (simplex[0].1, simplex[k].1);
@@ -287,11 +275,7 @@ fn nelder_mead(
     for (j, &p) in used.iter().enumerate() {
         params[p as usize] = simplex[0].0[j];
     }
-    if simplex[0].1.is_finite() {
-        simplex[0].1
-    } else {
-        f64::INFINITY
-    }
+    if simplex[0].1.is_finite() { simplex[0].1 } else { f64::INFINITY }
 }
 
 #[cfg(test)]
@@ -304,11 +288,7 @@ mod tests {
     fn planted(k: [f64; 3], rng: &mut Rng) -> (Expr, Data) {
         let x0: Vec<f64> = (0..300).map(|_| rng.range(0.5, 2.0)).collect();
         let x1: Vec<f64> = (0..300).map(|_| rng.range(-1.0, 1.0)).collect();
-        let y: Vec<f64> = x0
-            .iter()
-            .zip(&x1)
-            .map(|(a, b)| k[0] * a.powf(k[1]) + (k[2] * b).exp())
-            .collect();
+        let y: Vec<f64> = x0.iter().zip(&x1).map(|(a, b)| k[0] * a.powf(k[1]) + (k[2] * b).exp()).collect();
         let f = Node::Func;
         let e = Expr::new(vec![
             Node::Param(0),
@@ -332,10 +312,7 @@ mod tests {
         let truth = [1.7, -0.6, 0.8];
         let (e, data) = planted(truth, &mut rng);
         let mut ev = Evaluator::new();
-        for (method, budget) in [
-            (Method::LevenbergMarquardt, 100),
-            (Method::NelderMead, 3000),
-        ] {
+        for (method, budget) in [(Method::LevenbergMarquardt, 100), (Method::NelderMead, 3000)] {
             let mut best = (f64::INFINITY, vec![]);
             for start in 0..4 {
                 let mut r = Rng::derive(1, &[start]);
@@ -346,10 +323,7 @@ mod tests {
                     &data,
                     &mut p,
                     &[0, 1, 2],
-                    LocalSearch {
-                        method,
-                        iterations: budget,
-                    },
+                    LocalSearch { method, iterations: budget },
                     &mut Effort::default(),
                 );
                 if sse < best.0 {
@@ -357,12 +331,7 @@ mod tests {
                 }
             }
             for (j, t) in truth.iter().enumerate() {
-                assert!(
-                    (best.1[j] - t).abs() < 1e-5,
-                    "{method:?}: k{j} = {} (sse {})",
-                    best.1[j],
-                    best.0
-                );
+                assert!((best.1[j] - t).abs() < 1e-5, "{method:?}: k{j} = {} (sse {})", best.1[j], best.0);
             }
         }
     }
@@ -379,21 +348,12 @@ mod tests {
             &e,
             &[d1, d2],
             &mut params,
-            LocalSearch {
-                method: Method::LevenbergMarquardt,
-                iterations: 100,
-            },
+            LocalSearch { method: Method::LevenbergMarquardt, iterations: 100 },
             &mut Effort::default(),
         );
         assert!(f < 1e-20, "{f}");
-        assert!(
-            (params[0][0] - 1.7).abs() < 1e-8 && (params[1][0] + 2.5).abs() < 1e-8,
-            "{params:?}"
-        );
-        assert!(
-            (params[1][1] - 1.3).abs() < 1e-8 && (params[1][2] + 0.4).abs() < 1e-8,
-            "{params:?}"
-        );
+        assert!((params[0][0] - 1.7).abs() < 1e-8 && (params[1][0] + 2.5).abs() < 1e-8, "{params:?}");
+        assert!((params[1][1] - 1.3).abs() < 1e-8 && (params[1][2] + 0.4).abs() < 1e-8, "{params:?}");
     }
 
     #[test]
@@ -402,13 +362,8 @@ mod tests {
         let cols: Vec<&[f64]> = vec![&x];
         let d = Data::new(&cols, &x);
         // x0 ^ (k0 - k0 * 1) : 0 ^ 0 = NaN on row 0 for every k0.
-        let e = Expr::new(vec![
-            Node::Var(0),
-            Node::Param(0),
-            Node::Param(0),
-            Node::Func(Func::Sub),
-            Node::Func(Func::Pow),
-        ]);
+        let e =
+            Expr::new(vec![Node::Var(0), Node::Param(0), Node::Param(0), Node::Func(Func::Sub), Node::Func(Func::Pow)]);
         for m in [Method::LevenbergMarquardt, Method::NelderMead] {
             let mut p = vec![vec![0.3]];
             let f = fit_all(
@@ -416,10 +371,7 @@ mod tests {
                 &e,
                 std::slice::from_ref(&d),
                 &mut p,
-                LocalSearch {
-                    method: m,
-                    iterations: 20,
-                },
+                LocalSearch { method: m, iterations: 20 },
                 &mut Effort::default(),
             );
             assert_eq!(f, f64::INFINITY);

@@ -109,10 +109,7 @@ pub struct SrParams {
 }
 
 fn default_functions() -> Vec<String> {
-    ["add", "mul", "div", "exp", "pow"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect()
+    ["add", "mul", "div", "exp", "pow"].iter().map(|s| s.to_string()).collect()
 }
 fn default_population() -> usize {
     1000
@@ -194,10 +191,7 @@ impl SrParams {
 
     /// The parsed function set (after `validate`).
     pub fn function_set(&self) -> Vec<Func> {
-        self.functions
-            .iter()
-            .filter_map(|f| Func::parse(f))
-            .collect()
+        self.functions.iter().filter_map(|f| Func::parse(f)).collect()
     }
 
     /// Names of the input variables the trees see: the inputs, then the lagged inputs.
@@ -210,42 +204,25 @@ impl SrParams {
     }
 
     pub fn iterations(&self) -> usize {
-        self.local_search_iterations
-            .unwrap_or_else(|| self.local_search.default_iterations())
+        self.local_search_iterations.unwrap_or_else(|| self.local_search.default_iterations())
     }
 
     pub fn validate(&self) -> Result<(), SpecError> {
-        check(!self.target.is_empty(), "params.target", || {
-            "must name a column".into()
-        })?;
-        check(!self.inputs.is_empty(), "params.inputs", || {
-            "must name at least one column".into()
-        })?;
-        check(self.inputs.len() <= 256, "params.inputs", || {
-            "at most 256 inputs".into()
-        })?;
+        check(!self.target.is_empty(), "params.target", || "must name a column".into())?;
+        check(!self.inputs.is_empty(), "params.inputs", || "must name at least one column".into())?;
+        check(self.inputs.len() <= 256, "params.inputs", || "at most 256 inputs".into())?;
         for (i, name) in self.inputs.iter().enumerate() {
             let field = format!("params.inputs[{i}]");
             check(!name.is_empty(), &field, || "must name a column".into())?;
-            check(*name != self.target, &field, || {
-                format!("`{name}` is the target")
-            })?;
-            check(!self.inputs[..i].contains(name), &field, || {
-                format!("`{name}` is listed twice")
-            })?;
+            check(*name != self.target, &field, || format!("`{name}` is the target"))?;
+            check(!self.inputs[..i].contains(name), &field, || format!("`{name}` is listed twice"))?;
         }
-        check(!self.functions.is_empty(), "params.functions", || {
-            "needs at least one function".into()
-        })?;
+        check(!self.functions.is_empty(), "params.functions", || "needs at least one function".into())?;
         for (i, f) in self.functions.iter().enumerate() {
             let field = format!("params.functions[{i}]");
             let known: Vec<&str> = Func::ALL.iter().map(|f| f.name()).collect();
-            check(Func::parse(f).is_some(), &field, || {
-                format!("unknown function `{f}`; known: {}", known.join(", "))
-            })?;
-            check(!self.functions[..i].contains(f), &field, || {
-                format!("`{f}` is listed twice")
-            })?;
+            check(Func::parse(f).is_some(), &field, || format!("unknown function `{f}`; known: {}", known.join(", ")))?;
+            check(!self.functions[..i].contains(f), &field, || format!("`{f}` is listed twice"))?;
         }
         in_range(self.population, 2, 1_000_000, "params.population")?;
         in_range(self.generations, 0, 1_000_000, "params.generations")?;
@@ -255,62 +232,41 @@ impl SrParams {
         if let Some(n) = self.local_search_iterations {
             in_range(n, 1, 1_000_000, "params.local_search_iterations")?;
         }
-        check(
-            self.train_fraction > 0.0 && self.train_fraction <= 1.0,
-            "params.train_fraction",
-            || format!("must be in (0, 1], got {}", self.train_fraction),
-        )?;
+        check(self.train_fraction > 0.0 && self.train_fraction <= 1.0, "params.train_fraction", || {
+            format!("must be in (0, 1], got {}", self.train_fraction)
+        })?;
         if let Split::Column(c) = &self.split {
-            check(!c.is_empty(), "params.split.column", || {
-                "must name a column".into()
-            })?;
+            check(!c.is_empty(), "params.split.column", || "must name a column".into())?;
         }
         if let Some(t) = self.time_limit_s {
-            check(t > 0.0 && t.is_finite(), "params.time_limit_s", || {
-                format!("must be positive, got {t}")
-            })?;
+            check(t > 0.0 && t.is_finite(), "params.time_limit_s", || format!("must be positive, got {t}"))?;
         }
         if let Some(t) = self.target_mse {
-            check(t >= 0.0 && t.is_finite(), "params.target_mse", || {
-                format!("must be >= 0, got {t}")
-            })?;
+            check(t >= 0.0 && t.is_finite(), "params.target_mse", || format!("must be >= 0, got {t}"))?;
         }
         for (col, lags) in &self.lags {
             let field = format!("params.lags.{col}");
-            check(self.inputs.contains(col), &field, || {
-                format!("`{col}` is not one of params.inputs")
-            })?;
-            check(!lags.is_empty(), &field, || {
-                "needs at least one delay".into()
-            })?;
+            check(self.inputs.contains(col), &field, || format!("`{col}` is not one of params.inputs"))?;
+            check(!lags.is_empty(), &field, || "needs at least one delay".into())?;
             for (i, &d) in lags.iter().enumerate() {
                 in_range(d, 1, 100_000, &format!("{field}[{i}]"))?;
-                check(!lags[..i].contains(&d), &format!("{field}[{i}]"), || {
-                    format!("delay {d} is listed twice")
-                })?;
+                check(!lags[..i].contains(&d), &format!("{field}[{i}]"), || format!("delay {d} is listed twice"))?;
             }
         }
         let names = self.variable_names();
         for (i, n) in names.iter().enumerate().skip(self.inputs.len()) {
-            check(!names[..i].contains(n), "params.lags", || {
-                format!("lagged input `{n}` collides with an input")
-            })?;
+            check(!names[..i].contains(n), "params.lags", || format!("lagged input `{n}` collides with an input"))?;
         }
         if let Some(f) = &self.formula {
-            format::parse(f, &names, self.max_params)
-                .map_err(|e| SpecError::new("params.formula", format!("{e}")))?;
+            format::parse(f, &names, self.max_params).map_err(|e| SpecError::new("params.formula", format!("{e}")))?;
         }
         if let Some(m) = &self.formula_parameters {
-            check(self.formula.is_some(), "params.formula_parameters", || {
-                "needs params.formula".into()
-            })?;
+            check(self.formula.is_some(), "params.formula_parameters", || "needs params.formula".into())?;
             for (k, v) in m {
                 let field = format!("params.formula_parameters.{k}");
                 let index = k.strip_prefix('k').and_then(|n| n.parse::<usize>().ok());
                 check(
-                    index.is_some_and(|i| {
-                        (1..=self.max_params).contains(&i) && *k == format!("k{}", i)
-                    }),
+                    index.is_some_and(|i| (1..=self.max_params).contains(&i) && *k == format!("k{}", i)),
                     &field,
                     || format!("must be one of k1..k{}", self.max_params),
                 )?;
@@ -318,86 +274,40 @@ impl SrParams {
             }
         }
         if let Some(fs) = &self.train_fractions {
-            check(
-                !fs.is_empty() && fs.len() <= 100,
-                "params.train_fractions",
-                || "1 to 100 fractions".into(),
-            )?;
+            check(!fs.is_empty() && fs.len() <= 100, "params.train_fractions", || "1 to 100 fractions".into())?;
             for (i, &f) in fs.iter().enumerate() {
-                check(
-                    f > 0.0 && f < 1.0,
-                    &format!("params.train_fractions[{i}]"),
-                    || format!("must be in (0, 1), got {f}"),
-                )?;
+                check(f > 0.0 && f < 1.0, &format!("params.train_fractions[{i}]"), || {
+                    format!("must be in (0, 1), got {f}")
+                })?;
             }
         }
-        in_range(
-            self.tournament_size,
-            1,
-            self.population,
-            "params.tournament_size",
-        )?;
+        in_range(self.tournament_size, 1, self.population, "params.tournament_size")?;
         in_range(self.elite, 0, self.population - 1, "params.elite")?;
-        in_range(
-            self.crossover_probability,
-            0.0,
-            1.0,
-            "params.crossover_probability",
-        )?;
-        in_range(
-            self.point_mutation_probability,
-            0.0,
-            1.0,
-            "params.point_mutation_probability",
-        )?;
+        in_range(self.crossover_probability, 0.0, 1.0, "params.crossover_probability")?;
+        in_range(self.point_mutation_probability, 0.0, 1.0, "params.point_mutation_probability")?;
         check(
             self.crossover_probability + self.point_mutation_probability <= 1.0,
             "params.point_mutation_probability",
             || "crossover and point mutation probabilities must sum to at most 1".into(),
         )?;
-        in_range(
-            self.simplify_tolerance,
-            0.0,
-            1.0,
-            "params.simplify_tolerance",
-        )?;
-        in_range(
-            self.selection_tolerance,
-            0.0,
-            1.0,
-            "params.selection_tolerance",
-        )?;
+        in_range(self.simplify_tolerance, 0.0, 1.0, "params.simplify_tolerance")?;
+        in_range(self.selection_tolerance, 0.0, 1.0, "params.selection_tolerance")?;
         Ok(())
     }
 
     /// Checks the datasets have every column the job reads; lags need time series.
     pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
-        check(
-            (1..=MAX_DATASETS).contains(&datasets.len()),
-            "datasets",
-            || {
-                format!(
-                    "an sr job takes 1 to {MAX_DATASETS} datasets, got {}",
-                    datasets.len()
-                )
-            },
-        )?;
+        check((1..=MAX_DATASETS).contains(&datasets.len()), "datasets", || {
+            format!("an sr job takes 1 to {MAX_DATASETS} datasets, got {}", datasets.len())
+        })?;
         for d in datasets {
             let has = |c: &str| d.columns.iter().any(|x| x == c);
             if !has(&self.target) {
-                return Err(SpecError::missing_column(
-                    "params.target",
-                    &d.id,
-                    &self.target,
-                ));
+                return Err(SpecError::missing_column("params.target", &d.id, &self.target));
             }
             for (i, c) in self.inputs.iter().enumerate() {
                 if !has(c) {
-                    return Err(SpecError::missing_column(
-                        format!("params.inputs[{i}]"),
-                        &d.id,
-                        c,
-                    ));
+                    return Err(SpecError::missing_column(format!("params.inputs[{i}]"), &d.id, c));
                 }
             }
             if let Split::Column(c) = &self.split
@@ -408,10 +318,7 @@ impl SrParams {
             if !self.lags.is_empty() && d.kind == DatasetKind::Static {
                 return Err(SpecError::new(
                     "params.lags",
-                    format!(
-                        "dataset {} is static (one operating point per row); delays need time series",
-                        d.id
-                    ),
+                    format!("dataset {} is static (one operating point per row); delays need time series", d.id),
                 ));
             }
         }
@@ -431,19 +338,10 @@ mod tests {
     fn defaults_are_table_4_2() {
         let p = SrParams::new("y", &["x1"]);
         assert_eq!(
-            (
-                p.population,
-                p.generations,
-                p.max_nodes,
-                p.max_params,
-                p.initial_max_depth
-            ),
+            (p.population, p.generations, p.max_nodes, p.max_params, p.initial_max_depth),
             (1000, 100, 25, 8, 6)
         );
-        assert_eq!(
-            p.function_set(),
-            vec![Func::Add, Func::Mul, Func::Div, Func::Exp, Func::Pow]
-        );
+        assert_eq!(p.function_set(), vec![Func::Add, Func::Mul, Func::Div, Func::Exp, Func::Pow]);
         p.validate().unwrap();
     }
 
@@ -459,40 +357,19 @@ mod tests {
         assert_eq!(with(&|p| p.inputs.clear()), "params.inputs");
         assert_eq!(with(&|p| p.inputs.push("x1".into())), "params.inputs[2]");
         assert_eq!(with(&|p| p.inputs.push("y".into())), "params.inputs[2]");
-        assert_eq!(
-            with(&|p| p.functions = vec!["add".into(), "sin".into()]),
-            "params.functions[1]"
-        );
-        assert_eq!(
-            with(&|p| p.functions = vec!["add".into(), "add".into()]),
-            "params.functions[1]"
-        );
+        assert_eq!(with(&|p| p.functions = vec!["add".into(), "sin".into()]), "params.functions[1]");
+        assert_eq!(with(&|p| p.functions = vec!["add".into(), "add".into()]), "params.functions[1]");
         assert_eq!(with(&|p| p.functions.clear()), "params.functions");
         assert_eq!(with(&|p| p.population = 1), "params.population");
         assert_eq!(with(&|p| p.max_nodes = 0), "params.max_nodes");
         assert_eq!(with(&|p| p.max_params = 17), "params.max_params");
-        assert_eq!(
-            with(&|p| p.initial_max_depth = 0),
-            "params.initial_max_depth"
-        );
-        assert_eq!(
-            with(&|p| p.local_search_iterations = Some(0)),
-            "params.local_search_iterations"
-        );
+        assert_eq!(with(&|p| p.initial_max_depth = 0), "params.initial_max_depth");
+        assert_eq!(with(&|p| p.local_search_iterations = Some(0)), "params.local_search_iterations");
         assert_eq!(with(&|p| p.train_fraction = 0.0), "params.train_fraction");
         assert_eq!(with(&|p| p.train_fraction = 1.5), "params.train_fraction");
-        assert_eq!(
-            with(&|p| p.split = Split::Column(String::new())),
-            "params.split.column"
-        );
-        assert_eq!(
-            with(&|p| p.time_limit_s = Some(-1.0)),
-            "params.time_limit_s"
-        );
-        assert_eq!(
-            with(&|p| p.target_mse = Some(f64::NAN)),
-            "params.target_mse"
-        );
+        assert_eq!(with(&|p| p.split = Split::Column(String::new())), "params.split.column");
+        assert_eq!(with(&|p| p.time_limit_s = Some(-1.0)), "params.time_limit_s");
+        assert_eq!(with(&|p| p.target_mse = Some(f64::NAN)), "params.target_mse");
         assert_eq!(
             with(&|p| {
                 p.lags.insert("z".into(), vec![1]);
@@ -517,23 +394,11 @@ mod tests {
             }),
             "params.lags.x1[1]"
         );
-        assert_eq!(
-            with(&|p| p.formula = Some("x1 + q".into())),
-            "params.formula"
-        );
-        assert_eq!(
-            with(&|p| p.formula = Some("k9 * x1".into())),
-            "params.formula"
-        );
-        assert_eq!(
-            with(&|p| p.train_fractions = Some(vec![0.5, 1.0])),
-            "params.train_fractions[1]"
-        );
+        assert_eq!(with(&|p| p.formula = Some("x1 + q".into())), "params.formula");
+        assert_eq!(with(&|p| p.formula = Some("k9 * x1".into())), "params.formula");
+        assert_eq!(with(&|p| p.train_fractions = Some(vec![0.5, 1.0])), "params.train_fractions[1]");
         let start = |k: &str, v: f64| Some([(k.to_string(), v)].into_iter().collect());
-        assert_eq!(
-            with(&|p| p.formula_parameters = start("k1", 1.0)),
-            "params.formula_parameters"
-        );
+        assert_eq!(with(&|p| p.formula_parameters = start("k1", 1.0)), "params.formula_parameters");
         let refit = |p: &mut SrParams| p.formula = Some("k1 * x1".into());
         assert_eq!(
             with(&|p| {
@@ -563,28 +428,13 @@ mod tests {
             }),
             "params.formula_parameters.k1"
         );
-        assert_eq!(
-            with(&|p| p.train_fractions = Some(vec![])),
-            "params.train_fractions"
-        );
+        assert_eq!(with(&|p| p.train_fractions = Some(vec![])), "params.train_fractions");
         assert_eq!(with(&|p| p.tournament_size = 0), "params.tournament_size");
         assert_eq!(with(&|p| p.elite = 1000), "params.elite");
-        assert_eq!(
-            with(&|p| p.crossover_probability = 1.1),
-            "params.crossover_probability"
-        );
-        assert_eq!(
-            with(&|p| p.point_mutation_probability = 0.5),
-            "params.point_mutation_probability"
-        );
-        assert_eq!(
-            with(&|p| p.simplify_tolerance = -1.0),
-            "params.simplify_tolerance"
-        );
-        assert_eq!(
-            with(&|p| p.selection_tolerance = 2.0),
-            "params.selection_tolerance"
-        );
+        assert_eq!(with(&|p| p.crossover_probability = 1.1), "params.crossover_probability");
+        assert_eq!(with(&|p| p.point_mutation_probability = 0.5), "params.point_mutation_probability");
+        assert_eq!(with(&|p| p.simplify_tolerance = -1.0), "params.simplify_tolerance");
+        assert_eq!(with(&|p| p.selection_tolerance = 2.0), "params.selection_tolerance");
         let mut ok = base.clone();
         ok.lags.insert("x1".into(), vec![1, 3]);
         ok.formula = Some("x1_lag3 * k1 + x2".into());
@@ -600,39 +450,22 @@ mod tests {
             meta: None,
         };
         let p = SrParams::new("y", &["x1", "x2"]);
-        let e = p
-            .check_inputs(&[info(&["y", "x1"], DatasetKind::Table)])
-            .unwrap_err();
-        assert_eq!(
-            (e.field.as_str(), e.column.as_deref()),
-            ("params.inputs[1]", Some("x2"))
-        );
-        let e = p
-            .check_inputs(&[info(&["x1", "x2"], DatasetKind::Table)])
-            .unwrap_err();
+        let e = p.check_inputs(&[info(&["y", "x1"], DatasetKind::Table)]).unwrap_err();
+        assert_eq!((e.field.as_str(), e.column.as_deref()), ("params.inputs[1]", Some("x2")));
+        let e = p.check_inputs(&[info(&["x1", "x2"], DatasetKind::Table)]).unwrap_err();
         assert_eq!(e.field, "params.target");
         let mut q = p.clone();
         q.split = Split::Column("val".into());
         assert_eq!(
-            q.check_inputs(&[info(&["y", "x1", "x2"], DatasetKind::Table)])
-                .unwrap_err()
-                .field,
+            q.check_inputs(&[info(&["y", "x1", "x2"], DatasetKind::Table)]).unwrap_err().field,
             "params.split.column"
         );
         let mut q = p.clone();
         q.lags.insert("x1".into(), vec![1]);
+        assert_eq!(q.check_inputs(&[info(&["y", "x1", "x2"], DatasetKind::Static)]).unwrap_err().field, "params.lags");
+        q.check_inputs(&[info(&["y", "x1", "x2"], DatasetKind::Transient)]).unwrap();
         assert_eq!(
-            q.check_inputs(&[info(&["y", "x1", "x2"], DatasetKind::Static)])
-                .unwrap_err()
-                .field,
-            "params.lags"
-        );
-        q.check_inputs(&[info(&["y", "x1", "x2"], DatasetKind::Transient)])
-            .unwrap();
-        assert_eq!(
-            p.check_inputs(&vec![info(&["y", "x1", "x2"], DatasetKind::Table); 9])
-                .unwrap_err()
-                .field,
+            p.check_inputs(&vec![info(&["y", "x1", "x2"], DatasetKind::Table); 9]).unwrap_err().field,
             "datasets"
         );
     }

@@ -128,8 +128,7 @@ struct Prepared {
 fn prepare(p: &SrParams, input: &DatasetInput) -> Result<Prepared, SpecError> {
     let t = &input.table;
     let col = |name: &str, field: &str| -> Result<&[f64], SpecError> {
-        t.column(name)
-            .ok_or_else(|| SpecError::missing_column(field, &input.id, name))
+        t.column(name).ok_or_else(|| SpecError::missing_column(field, &input.id, name))
     };
     let max_lag = p.lags.values().flatten().copied().max().unwrap_or(0);
     let mut sources: Vec<(&[f64], usize)> = Vec::new();
@@ -149,10 +148,7 @@ fn prepare(p: &SrParams, input: &DatasetInput) -> Result<Prepared, SpecError> {
         .filter(|&r| target[r].is_finite() && sources.iter().all(|(c, d)| c[r - d].is_finite()))
         .collect();
     Ok(Prepared {
-        cols: sources
-            .iter()
-            .map(|(c, d)| rows.iter().map(|&r| c[r - d]).collect())
-            .collect(),
+        cols: sources.iter().map(|(c, d)| rows.iter().map(|&r| c[r - d]).collect()).collect(),
         y: rows.iter().map(|&r| target[r]).collect(),
         validation_flag: flag.map(|f| rows.iter().map(|&r| f[r] != 0.0).collect()),
         dropped: t.rows() - rows.len(),
@@ -160,12 +156,7 @@ fn prepare(p: &SrParams, input: &DatasetInput) -> Result<Prepared, SpecError> {
 }
 
 /// Training and validation row indices of one prepared dataset.
-fn split_rows(
-    p: &SrParams,
-    d: &Prepared,
-    fraction: f64,
-    rng: &mut Rng,
-) -> (Vec<usize>, Vec<usize>) {
+fn split_rows(p: &SrParams, d: &Prepared, fraction: f64, rng: &mut Rng) -> (Vec<usize>, Vec<usize>) {
     let n = d.y.len();
     if let Some(flag) = &d.validation_flag {
         return (0..n).partition(|&r| !flag[r]);
@@ -200,10 +191,7 @@ fn stats(y: &[f64], f: &[f64]) -> FitStats {
 }
 
 fn named(e: &Expr, params: &[f64]) -> BTreeMap<String, f64> {
-    e.params_used()
-        .iter()
-        .map(|&k| (format!("k{}", k + 1), params[k as usize]))
-        .collect()
+    e.params_used().iter().map(|&k| (format!("k{}", k + 1), params[k as usize])).collect()
 }
 
 /// Refit mode: the given formula's parameters from `starts` starts (the first at `initial` if
@@ -216,10 +204,7 @@ fn refit(
     starts: u64,
     initial: Option<&[f64]>,
 ) -> (Vec<Vec<f64>>, f64, Effort) {
-    let ls = LocalSearch {
-        method: p.local_search,
-        iterations: p.iterations().max(50),
-    };
+    let ls = LocalSearch { method: p.local_search, iterations: p.iterations().max(50) };
     let mut effort = Effort::default();
     let mut ev = Evaluator::new();
     let mut best: Vec<Vec<f64>> = Vec::new();
@@ -234,27 +219,10 @@ fn refit(
                 start[..init.len().min(width)].copy_from_slice(&init[..init.len().min(width)]);
             }
             let mut ps = vec![start];
-            let mut f = fit_all(
-                &mut ev,
-                e,
-                std::slice::from_ref(d),
-                &mut ps,
-                ls,
-                &mut effort,
-            );
+            let mut f = fit_all(&mut ev, e, std::slice::from_ref(d), &mut ps, ls, &mut effort);
             if ls.method == Method::NelderMead && f.is_finite() {
-                let lm = LocalSearch {
-                    method: Method::LevenbergMarquardt,
-                    iterations: 100,
-                };
-                f = fit_all(
-                    &mut ev,
-                    e,
-                    std::slice::from_ref(d),
-                    &mut ps,
-                    lm,
-                    &mut effort,
-                );
+                let lm = LocalSearch { method: Method::LevenbergMarquardt, iterations: 100 };
+                f = fit_all(&mut ev, e, std::slice::from_ref(d), &mut ps, lm, &mut effort);
             }
             if f < best_d.0 {
                 best_d = (f, ps.remove(0));
@@ -267,37 +235,21 @@ fn refit(
 }
 
 /// Runs an `sr` job on 1..=8 datasets.
-pub fn run(
-    p: &SrParams,
-    inputs: &[DatasetInput],
-    seed: u64,
-    ctx: &Ctx,
-) -> Result<JobOutput, JobError> {
+pub fn run(p: &SrParams, inputs: &[DatasetInput], seed: u64, ctx: &Ctx) -> Result<JobOutput, JobError> {
     let start = Instant::now();
     let names = p.variable_names();
-    let prepared: Vec<Prepared> = inputs
-        .iter()
-        .map(|d| prepare(p, d))
-        .collect::<Result<_, _>>()?;
+    let prepared: Vec<Prepared> = inputs.iter().map(|d| prepare(p, d)).collect::<Result<_, _>>()?;
     let mut train = Vec::new();
     let mut val = Vec::new();
     let mut split_idx = Vec::new();
     for (i, (d, input)) in prepared.iter().zip(inputs).enumerate() {
         let mut rng = Rng::derive(seed, &[0x5917, i as u64]);
         let (tr, va) = split_rows(p, d, p.train_fraction, &mut rng);
-        let field = if matches!(p.split, Split::Column(_)) {
-            "params.split.column"
-        } else {
-            "params.train_fraction"
-        };
+        let field = if matches!(p.split, Split::Column(_)) { "params.split.column" } else { "params.train_fraction" };
         if tr.len() < 2 {
             return Err(SpecError::new(
                 field,
-                format!(
-                    "dataset {} has {} training rows; at least 2 needed",
-                    input.id,
-                    tr.len()
-                ),
+                format!("dataset {} has {} training rows; at least 2 needed", input.id, tr.len()),
             )
             .into());
         }
@@ -311,8 +263,8 @@ pub fn run(
 
     // Search (or the given formula), then the candidates: one per tree size.
     let (candidates, history, stop, mut counts) = if let Some(text) = &p.formula {
-        let e = format::parse(text, &names, p.max_params)
-            .map_err(|e| SpecError::new("params.formula", e.to_string()))?;
+        let e =
+            format::parse(text, &names, p.max_params).map_err(|e| SpecError::new("params.formula", e.to_string()))?;
         ctx.report_now(0.0, "fitting", "fitting the given formula", &[]);
         let initial: Option<Vec<f64>> = p.formula_parameters.as_ref().map(|m| {
             let mut v = vec![0.0; p.max_params];
@@ -326,11 +278,7 @@ pub fn run(
         });
         let (params, f, effort) = refit(p, &e, &train, seed, 8, initial.as_deref());
         ctx.check()?;
-        let ind = gp::Individual {
-            expr: e,
-            params,
-            fitness: f,
-        };
+        let ind = gp::Individual { expr: e, params, fitness: f };
         let counts = Counts {
             generations: 0,
             trees_evaluated: 1,
@@ -349,10 +297,7 @@ pub fn run(
             generations: p.generations,
             max_nodes: p.max_nodes,
             initial_max_depth: p.initial_max_depth,
-            local_search: LocalSearch {
-                method: p.local_search,
-                iterations: p.iterations(),
-            },
+            local_search: LocalSearch { method: p.local_search, iterations: p.iterations() },
             tournament_size: p.tournament_size,
             elite: p.elite,
             p_crossover: p.crossover_probability,
@@ -399,46 +344,24 @@ pub fn run(
         (hof.collect::<Vec<_>>(), out.history, Some(out.stop), counts)
     };
     if candidates.is_empty() {
-        return Err(JobError::Failed(
-            "no tree gave finite values on the training rows".into(),
-        ));
+        return Err(JobError::Failed("no tree gave finite values on the training rows".into()));
     }
 
     // Simplify every candidate (in parallel, deterministic), then the Pareto front.
-    ctx.report_now(
-        0.95,
-        "simplifying",
-        format!("simplifying {} candidates", candidates.len()),
-        &[],
-    );
+    ctx.report_now(0.95, "simplifying", format!("simplifying {} candidates", candidates.len()), &[]);
     let simplified: Vec<Simplified> = if p.formula.is_some() {
         candidates
             .iter()
-            .map(|c| Simplified {
-                expr: c.expr.clone(),
-                params: c.params.clone(),
-                fitness: c.fitness,
-            })
+            .map(|c| Simplified { expr: c.expr.clone(), params: c.params.clone(), fitness: c.fitness })
             .collect()
     } else {
         candidates
             .par_iter()
             .map_init(Evaluator::new, |ev, c| {
                 if ctx.is_cancelled() {
-                    return Simplified {
-                        expr: c.expr.clone(),
-                        params: c.params.clone(),
-                        fitness: c.fitness,
-                    };
+                    return Simplified { expr: c.expr.clone(), params: c.params.clone(), fitness: c.fitness };
                 }
-                simplify(
-                    ev,
-                    &c.expr,
-                    &c.params,
-                    &train,
-                    p.simplify_tolerance,
-                    &|| ctx.is_cancelled(),
-                )
+                simplify(ev, &c.expr, &c.params, &train, p.simplify_tolerance, &|| ctx.is_cancelled())
             })
             .collect()
     };
@@ -451,23 +374,13 @@ pub fn run(
         .collect();
     scored.retain(|(s, v)| s.fitness.is_finite() && v.is_finite());
     if scored.is_empty() {
-        return Err(JobError::Failed(
-            "no formula gave finite values on the validation rows".into(),
-        ));
+        return Err(JobError::Failed("no formula gave finite values on the validation rows".into()));
     }
-    scored.sort_by(|a, b| {
-        a.0.expr
-            .len()
-            .cmp(&b.0.expr.len())
-            .then(a.1.total_cmp(&b.1))
-    });
+    scored.sort_by(|a, b| a.0.expr.len().cmp(&b.0.expr.len()).then(a.1.total_cmp(&b.1)));
     let mut front: Vec<(Simplified, f64)> = Vec::new();
     for (s, v) in scored {
         if front.last().is_none_or(|(_, best)| v < *best) {
-            if front
-                .last()
-                .is_some_and(|(f, _)| f.expr.len() == s.expr.len())
-            {
+            if front.last().is_some_and(|(f, _)| f.expr.len() == s.expr.len()) {
                 front.pop();
             }
             front.push((s, v));
@@ -475,11 +388,7 @@ pub fn run(
     }
     let min_val = front.iter().map(|(_, v)| *v).fold(f64::INFINITY, f64::min);
     let threshold = min_val * (1.0 + p.selection_tolerance) + 1e-300;
-    let (best, best_val) = front
-        .iter()
-        .find(|(_, v)| *v <= threshold)
-        .cloned()
-        .expect("front holds the minimum");
+    let (best, best_val) = front.iter().find(|(_, v)| *v <= threshold).cloned().expect("front holds the minimum");
 
     // Per-dataset fits of the chosen formula.
     let mut fits = Vec::new();
@@ -494,14 +403,8 @@ pub fn run(
             parameters: named(&best.expr, ps),
             train: stats(train[i].y(), &ft),
             validation: (val[i].rows() > 0).then(|| stats(val[i].y(), &fv)),
-            train_points: Points {
-                measured: train[i].y().to_vec(),
-                predicted: ft,
-            },
-            validation_points: Points {
-                measured: val[i].y().to_vec(),
-                predicted: fv,
-            },
+            train_points: Points { measured: train[i].y().to_vec(), predicted: ft },
+            validation_points: Points { measured: val[i].y().to_vec(), predicted: fv },
         });
     }
 
@@ -509,42 +412,19 @@ pub fn run(
     let mut sweep = Vec::new();
     for (j, &frac) in p.train_fractions.iter().flatten().enumerate() {
         ctx.check()?;
-        let mut point = SweepPoint {
-            train_fraction: frac,
-            train_r2: vec![],
-            validation_r2: vec![],
-        };
+        let mut point = SweepPoint { train_fraction: frac, train_r2: vec![], validation_r2: vec![] };
         for (i, d) in prepared.iter().enumerate() {
             let mut rng = Rng::derive(seed, &[0x5EE9, j as u64, i as u64]);
-            let pr = SrParams {
-                split: Split::Random,
-                ..p.clone()
-            };
-            let flagless = Prepared {
-                cols: d.cols.clone(),
-                y: d.y.clone(),
-                validation_flag: None,
-                dropped: 0,
-            };
+            let pr = SrParams { split: Split::Random, ..p.clone() };
+            let flagless = Prepared { cols: d.cols.clone(), y: d.y.clone(), validation_flag: None, dropped: 0 };
             let (tr, va) = split_rows(&pr, &flagless, frac, &mut rng);
             let (dt, dv) = (data(d, &tr), data(d, &va));
-            let (ps, _, _) = refit(
-                p,
-                &best.expr,
-                std::slice::from_ref(&dt),
-                seed ^ j as u64,
-                4,
-                Some(&best.params[i]),
-            );
+            let (ps, _, _) = refit(p, &best.expr, std::slice::from_ref(&dt), seed ^ j as u64, 4, Some(&best.params[i]));
             let (mut ft, mut fv) = (vec![], vec![]);
             ev.predict(&best.expr, &dt, &ps[0], &mut ft);
             ev.predict(&best.expr, &dv, &ps[0], &mut fv);
             point.train_r2.push(stats(dt.y(), &ft).r2);
-            point.validation_r2.push(if dv.rows() > 0 {
-                stats(dv.y(), &fv).r2
-            } else {
-                f64::NAN
-            });
+            point.validation_r2.push(if dv.rows() > 0 { stats(dv.y(), &fv).r2 } else { f64::NAN });
         }
         sweep.push(point);
     }
@@ -554,18 +434,8 @@ pub fn run(
         latex: format::latex(&best.expr, &names),
         sympy: format::sympy(&best.expr, &names),
         nodes: best.expr.len(),
-        variables: best
-            .expr
-            .vars_used()
-            .iter()
-            .map(|&v| names[v as usize].clone())
-            .collect(),
-        parameters: best
-            .expr
-            .params_used()
-            .iter()
-            .map(|k| format!("k{}", k + 1))
-            .collect(),
+        variables: best.expr.vars_used().iter().map(|&v| names[v as usize].clone()).collect(),
+        parameters: best.expr.params_used().iter().map(|k| format!("k{}", k + 1)).collect(),
     };
     let pareto_front = front
         .iter()
@@ -574,9 +444,7 @@ pub fn run(
             text: format::text(&s.expr, &names),
             train_fitness: s.fitness,
             validation_fitness: *v,
-            parameters: (0..datasets)
-                .map(|i| named(&s.expr, &s.params[i]))
-                .collect(),
+            parameters: (0..datasets).map(|i| named(&s.expr, &s.params[i])).collect(),
         })
         .collect();
     counts.elapsed_s = start.elapsed().as_secs_f64();
@@ -600,10 +468,7 @@ pub fn run(
         format!("best formula: {}", result.formula.text),
         &[("train_fitness", result.train_fitness)],
     );
-    Ok(JobOutput {
-        result: JobResult::Sr(Box::new(result)),
-        datasets: vec![],
-    })
+    Ok(JobOutput { result: JobResult::Sr(Box::new(result)), datasets: vec![] })
 }
 
 /// Evaluates a formula (text syntax) with the given parameters (`k1` -> value) on every row of
@@ -616,22 +481,16 @@ pub fn predict(
     table: &crate::table::Table,
 ) -> Result<Vec<f64>, SpecError> {
     let max_k = super::params::MAX_PARAMS + 2;
-    let e = format::parse(formula, inputs, max_k)
-        .map_err(|err| SpecError::new("formula", err.to_string()))?;
+    let e = format::parse(formula, inputs, max_k).map_err(|err| SpecError::new("formula", err.to_string()))?;
     let mut cols = Vec::with_capacity(inputs.len());
     for (i, name) in inputs.iter().enumerate() {
-        cols.push(
-            table
-                .column(name)
-                .ok_or_else(|| SpecError::missing_column(format!("inputs[{i}]"), "table", name))?,
-        );
+        cols.push(table.column(name).ok_or_else(|| SpecError::missing_column(format!("inputs[{i}]"), "table", name))?);
     }
     let mut params = vec![0.0; max_k];
     for k in e.params_used() {
         let name = format!("k{}", k + 1);
-        params[k as usize] = *parameters
-            .get(&name)
-            .ok_or_else(|| SpecError::new("parameters", format!("no value for {name}")))?;
+        params[k as usize] =
+            *parameters.get(&name).ok_or_else(|| SpecError::new("parameters", format!("no value for {name}")))?;
     }
     let data = Data::new(&cols, &vec![0.0; table.rows()]);
     let mut out = Vec::new();

@@ -68,18 +68,10 @@ fn fold_identities(nodes: &[Node], i: usize) -> Vec<Node> {
         Func::Div if is_const(&a, 0.0) => vec![Node::Const(0.0)],
         Func::Pow if is_const(&a, 1.0) || is_const(&b, 0.0) => vec![Node::Const(1.0)],
         // a * (1 / b) = a / b and (1 / b) * a = a / b where b != 0; where b = 0 both give a.
-        Func::Mul
-            if b.len() > 2
-                && b[0] == Node::Const(1.0)
-                && b.last() == Some(&Node::Func(Func::Div)) =>
-        {
+        Func::Mul if b.len() > 2 && b[0] == Node::Const(1.0) && b.last() == Some(&Node::Func(Func::Div)) => {
             join(a, b[1..b.len() - 1].to_vec(), Func::Div)
         }
-        Func::Mul
-            if a.len() > 2
-                && a[0] == Node::Const(1.0)
-                && a.last() == Some(&Node::Func(Func::Div)) =>
-        {
+        Func::Mul if a.len() > 2 && a[0] == Node::Const(1.0) && a.last() == Some(&Node::Func(Func::Div)) => {
             join(b, a[1..a.len() - 1].to_vec(), Func::Div)
         }
         _ => join(a, b, f),
@@ -136,12 +128,7 @@ pub fn merge_parameter_subtrees(e: &Expr, params: &[Vec<f64>]) -> (Expr, Vec<Vec
         // Is there a maximal subtree starting at i?
         let mut end = None;
         for j in i..n {
-            if e.subtree_start(j) == i
-                && var_free[j]
-                && has_param[j]
-                && !parent_var_free[j]
-                && e.nodes[j].arity() > 0
-            {
+            if e.subtree_start(j) == i && var_free[j] && has_param[j] && !parent_var_free[j] && e.nodes[j].arity() > 0 {
                 end = Some(j);
             }
         }
@@ -257,28 +244,17 @@ pub fn simplify(
     tolerance: f64,
     stop: &dyn Fn() -> bool,
 ) -> Simplified {
-    let ls = LocalSearch {
-        method: Method::LevenbergMarquardt,
-        iterations: REFIT_ITERATIONS,
-    };
+    let ls = LocalSearch { method: Method::LevenbergMarquardt, iterations: REFIT_ITERATIONS };
     let scale: f64 = train.iter().map(Data::y_variance).sum::<f64>() * 1e-12;
     let (expr, mut p) = tidy(ev, e, params, train);
     let mut effort = Effort::default();
     let mut fitness = fit_all(ev, &expr, train, &mut p, ls, &mut effort);
     let original = super::local_search::fitness(ev, e, train, params);
-    let mut best = Simplified {
-        expr,
-        params: p,
-        fitness,
-    };
+    let mut best = Simplified { expr, params: p, fitness };
     if best.fitness > original {
         // Tidying is exact; a refit can only land elsewhere. Keep the original values then.
         let (expr, p) = tidy(ev, e, params, train);
-        best = Simplified {
-            fitness: super::local_search::fitness(ev, &expr, train, &p),
-            expr,
-            params: p,
-        };
+        best = Simplified { fitness: super::local_search::fitness(ev, &expr, train, &p), expr, params: p };
     }
     let bound = |f: f64| f * (1.0 + tolerance) + scale;
     let limit = bound(best.fitness.min(original));
@@ -287,38 +263,19 @@ pub fn simplify(
             let values: Vec<f64> = best.params.iter().map(|ps| ps[k as usize]).collect();
             let mut candidates = vec![0.0, 1.0, -1.0];
             let r = values[0].round();
-            if r != 0.0
-                && values
-                    .iter()
-                    .all(|v| (v - r).abs() <= 1e-6 * r.abs().max(1.0))
-                && !candidates.contains(&r)
-            {
+            if r != 0.0 && values.iter().all(|v| (v - r).abs() <= 1e-6 * r.abs().max(1.0)) && !candidates.contains(&r) {
                 candidates.push(r);
             }
             for c in candidates {
                 if stop() {
                     break 'outer;
                 }
-                let nodes: Vec<Node> = best
-                    .expr
-                    .nodes
-                    .iter()
-                    .map(|&n| {
-                        if n == Node::Param(k) {
-                            Node::Const(c)
-                        } else {
-                            n
-                        }
-                    })
-                    .collect();
+                let nodes: Vec<Node> =
+                    best.expr.nodes.iter().map(|&n| if n == Node::Param(k) { Node::Const(c) } else { n }).collect();
                 let (cand, mut cp) = tidy(ev, &Expr::new(nodes), &best.params, train);
                 fitness = fit_all(ev, &cand, train, &mut cp, ls, &mut effort);
                 if fitness <= limit {
-                    best = Simplified {
-                        expr: cand,
-                        params: cp,
-                        fitness,
-                    };
+                    best = Simplified { expr: cand, params: cp, fitness };
                     continue 'outer;
                 }
             }
@@ -339,12 +296,8 @@ mod tests {
 
     fn data(f: impl Fn(f64, f64, f64) -> f64) -> Data {
         let mut r = crate::rng::Rng::new(8);
-        let cols: Vec<Vec<f64>> = (0..3)
-            .map(|_| (0..100).map(|_| r.range(0.5, 2.0)).collect())
-            .collect();
-        let y: Vec<f64> = (0..100)
-            .map(|i| f(cols[0][i], cols[1][i], cols[2][i]))
-            .collect();
+        let cols: Vec<Vec<f64>> = (0..3).map(|_| (0..100).map(|_| r.range(0.5, 2.0)).collect()).collect();
+        let y: Vec<f64> = (0..100).map(|i| f(cols[0][i], cols[1][i], cols[2][i])).collect();
         let refs: Vec<&[f64]> = cols.iter().map(|c| c.as_slice()).collect();
         Data::new(&refs, &y)
     }
@@ -352,12 +305,7 @@ mod tests {
     #[test]
     fn folding_and_identities() {
         let n = names();
-        let e = parse(
-            "(x1 * 1 + 0) * (2 * 3) + x2 ^ 0 - (x3 - x3) + -(-x2) * (1 / x3)",
-            &n,
-            8,
-        )
-        .unwrap();
+        let e = parse("(x1 * 1 + 0) * (2 * 3) + x2 ^ 0 - (x3 - x3) + -(-x2) * (1 / x3)", &n, 8).unwrap();
         assert_eq!(text(&fold(&e), &n), "x1 * 6 + 1 + x2 / x3");
     }
 
@@ -369,14 +317,7 @@ mod tests {
         let e = parse("k1 * k2 * x1 ^ k3 * x2 / x3 + k4 * x1 * 0.000001", &n, 8).unwrap();
         let params = vec![vec![0.5, 5.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0]];
         let mut ev = Evaluator::new();
-        let s = simplify(
-            &mut ev,
-            &e,
-            &params,
-            std::slice::from_ref(&d),
-            1e-6,
-            &|| false,
-        );
+        let s = simplify(&mut ev, &e, &params, std::slice::from_ref(&d), 1e-6, &|| false);
         assert_eq!(text(&s.expr, &n), "k1 * x1 * x2 / x3");
         assert!((s.params[0][0] - 2.5).abs() < 1e-9, "{:?}", s.params);
         assert!(s.fitness < 1e-20);
@@ -387,14 +328,7 @@ mod tests {
         let n = names();
         let d = data(|a, b, _| a.powf(0.7) * b);
         let e = parse("x1 ^ k1 * x2", &n, 8).unwrap();
-        let s = simplify(
-            &mut Evaluator::new(),
-            &e,
-            &[vec![0.7; 8]],
-            std::slice::from_ref(&d),
-            1e-3,
-            &|| false,
-        );
+        let s = simplify(&mut Evaluator::new(), &e, &[vec![0.7; 8]], std::slice::from_ref(&d), 1e-3, &|| false);
         assert_eq!(text(&s.expr, &n), "x1^k1 * x2");
         assert!((s.params[0][0] - 0.7).abs() < 1e-9);
     }

@@ -22,16 +22,8 @@ const P_PARAM: f64 = 0.3;
 impl Grammar {
     pub fn new(functions: &[Func], vars: usize, params: usize) -> Self {
         Grammar {
-            unary: functions
-                .iter()
-                .copied()
-                .filter(|f| f.arity() == 1)
-                .collect(),
-            binary: functions
-                .iter()
-                .copied()
-                .filter(|f| f.arity() == 2)
-                .collect(),
+            unary: functions.iter().copied().filter(|f| f.arity() == 1).collect(),
+            binary: functions.iter().copied().filter(|f| f.arity() == 2).collect(),
             vars,
             params,
         }
@@ -39,11 +31,7 @@ impl Grammar {
 
     pub fn terminal(&self, rng: &mut Rng) -> Node {
         let u = rng.uniform();
-        let p_var = if self.params == 0 {
-            P_VAR + P_PARAM
-        } else {
-            P_VAR
-        };
+        let p_var = if self.params == 0 { P_VAR + P_PARAM } else { P_VAR };
         if u < p_var && self.vars > 0 {
             Node::Var(rng.below(self.vars) as u16)
         } else if u < P_VAR + P_PARAM && self.params > 0 {
@@ -56,11 +44,7 @@ impl Grammar {
     fn function(&self, rng: &mut Rng) -> Func {
         let n = self.unary.len() + self.binary.len();
         let i = rng.below(n);
-        if i < self.unary.len() {
-            self.unary[i]
-        } else {
-            self.binary[i - self.unary.len()]
-        }
+        if i < self.unary.len() { self.unary[i] } else { self.binary[i - self.unary.len()] }
     }
 
     /// Appends a random tree of depth <= `depth` in postfix order: `full` puts functions on
@@ -88,11 +72,7 @@ impl Grammar {
         for attempt in 0..64 {
             out.clear();
             let top = max_depth.max(1);
-            let depth = if top <= 2 {
-                top
-            } else {
-                2 + rng.below(top - 1)
-            };
+            let depth = if top <= 2 { top } else { 2 + rng.below(top - 1) };
             let full = attempt < 32 && rng.uniform() < 0.5;
             self.build(rng, depth, full, &mut out);
             if out.len() <= max_nodes {
@@ -107,12 +87,7 @@ impl Grammar {
         let funcs = e.nodes.iter().filter(|n| n.arity() > 0).count();
         if funcs > 0 && rng.uniform() < 0.9 {
             let k = rng.below(funcs);
-            e.nodes
-                .iter()
-                .enumerate()
-                .filter(|(_, n)| n.arity() > 0)
-                .nth(k)
-                .map_or(0, |(i, _)| i)
+            e.nodes.iter().enumerate().filter(|(_, n)| n.arity() > 0).nth(k).map_or(0, |(i, _)| i)
         } else {
             rng.below(e.len())
         }
@@ -138,11 +113,7 @@ impl Grammar {
             }
             *n = match *n {
                 Node::Func(f) => {
-                    let same = if f.arity() == 1 {
-                        &self.unary
-                    } else {
-                        &self.binary
-                    };
+                    let same = if f.arity() == 1 { &self.unary } else { &self.binary };
                     Node::Func(same[rng.below(same.len())])
                 }
                 Node::Const(c) if rng.uniform() < 0.5 => Node::Const(c + 0.1 * rng.normal()),
@@ -154,13 +125,7 @@ impl Grammar {
 
     /// Tree mutation: a random subtree replaced by a new random tree up to the initial
     /// maximal level (Table 4.2).
-    pub fn tree_mutation(
-        &self,
-        e: &Expr,
-        rng: &mut Rng,
-        max_depth: usize,
-        max_nodes: usize,
-    ) -> Expr {
+    pub fn tree_mutation(&self, e: &Expr, rng: &mut Rng, max_depth: usize, max_nodes: usize) -> Expr {
         let at = rng.below(e.len());
         let new = self.random_tree(rng, max_depth, max_nodes);
         e.replace_subtree(at, &new.nodes)
@@ -174,18 +139,7 @@ mod tests {
 
     #[test]
     fn random_trees_and_operators_keep_trees_well_formed_and_bounded() {
-        let g = Grammar::new(
-            &[
-                Func::Add,
-                Func::Mul,
-                Func::Div,
-                Func::Exp,
-                Func::Pow,
-                Func::Sqrt,
-            ],
-            3,
-            8,
-        );
+        let g = Grammar::new(&[Func::Add, Func::Mul, Func::Div, Func::Exp, Func::Pow, Func::Sqrt], 3, 8);
         let mut rng = Rng::new(5);
         let mut depths = [0usize; 8];
         let mut kinds = [0usize; 3];
@@ -206,18 +160,13 @@ mod tests {
                     _ => 2,
                 }] += 1;
             }
-            for c in [
-                g.crossover(&a, &b, &mut rng),
-                g.point_mutation(&a, &mut rng),
-                g.tree_mutation(&a, &mut rng, 6, 25),
-            ] {
+            for c in
+                [g.crossover(&a, &b, &mut rng), g.point_mutation(&a, &mut rng), g.tree_mutation(&a, &mut rng, 6, 25)]
+            {
                 assert!(is_well_formed(&c.nodes));
             }
         }
-        assert!(
-            depths[2..=6].iter().all(|&d| d > 50),
-            "ramped depths {depths:?}"
-        );
+        assert!(depths[2..=6].iter().all(|&d| d > 50), "ramped depths {depths:?}");
         assert!(kinds.iter().all(|&k| k > 500), "{kinds:?}");
     }
 }
