@@ -74,7 +74,25 @@ fn fold_identities(nodes: &[Node], i: usize) -> Vec<Node> {
         Func::Mul if a.len() > 2 && a[0] == Node::Const(1.0) && a.last() == Some(&Node::Func(Func::Div)) => {
             join(b, a[1..a.len() - 1].to_vec(), Func::Div)
         }
+        // k + (x + c) = (k + c) + x, and likewise for *, so that the merge step folds c into k.
+        Func::Add | Func::Mul if let Some((k, x, c)) = regroup(&a, &b, f).or_else(|| regroup(&b, &a, f)) => {
+            join(join(k, c, f), x, f)
+        }
         _ => join(a, b, f),
+    }
+}
+
+/// For `p` a lone parameter and `q` = `x f c` or `c f x` with `c` a constant: (p, x, c).
+fn regroup(p: &[Node], q: &[Node], f: Func) -> Option<(Vec<Node>, Vec<Node>, Vec<Node>)> {
+    if !matches!(p, [Node::Param(_)]) || q.last() != Some(&Node::Func(f)) {
+        return None;
+    }
+    let ([ia, ib], _) = children(q, q.len() - 1);
+    let (x, y) = (&q[..=ia], &q[ia + 1..=ib]);
+    match (x, y) {
+        (_, [Node::Const(_)]) => Some((p.to_vec(), x.to_vec(), y.to_vec())),
+        ([Node::Const(_)], _) => Some((p.to_vec(), y.to_vec(), x.to_vec())),
+        _ => None,
     }
 }
 
@@ -228,6 +246,7 @@ fn tidy(ev: &mut Evaluator, e: &Expr, params: &[Vec<f64>], data: &[Data]) -> (Ex
     let (e, p) = merge_parameter_subtrees(e, params);
     let e = fold(&e);
     let e = fold(&strength_reduce(ev, &e, &p, data));
+    let (e, p) = merge_parameter_subtrees(&e, &p);
     compact_parameters(&e, &p)
 }
 
@@ -321,6 +340,18 @@ mod tests {
         assert_eq!(text(&s.expr, &n), "k1 * x1 * x2 / x3");
         assert!((s.params[0][0] - 2.5).abs() < 1e-9, "{:?}", s.params);
         assert!(s.fitness < 1e-20);
+    }
+
+    #[test]
+    fn constants_next_to_a_parameter_fold_into_it() {
+        let n = names();
+        let d = data(|a, b, _| (a - 1.5) * 2.0 * b);
+        let e = parse("(k1 + (x1 + 2.5)) * (k2 * (3 * x2))", &n, 8).unwrap();
+        let s =
+            simplify(&mut Evaluator::new(), &e, &[vec![-4.0, 2.0 / 3.0]], std::slice::from_ref(&d), 1e-6, &|| false);
+        // k2 * 3 merged into one parameter, whose value 2 is then a plain integer.
+        assert_eq!(text(&s.expr, &n), "(k1 + x1) * (2 * x2)");
+        assert!((s.params[0][0] + 1.5).abs() < 1e-9, "{:?}", s.params);
     }
 
     #[test]
