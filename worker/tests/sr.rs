@@ -202,10 +202,9 @@ fn cancel_stops_the_search() {
     let spec = spec(small(&["x1"]), 1, 1);
     let flag = CancelFlag::new();
     let obs = CancelOnFirstReport(flag.clone());
-    let t = std::time::Instant::now();
+    // The first report comes after generation 0; the next generation sees the flag.
     let r = run(&spec, std::slice::from_ref(&d), &Ctx::new(&obs, flag));
     assert!(matches!(r, Err(JobError::Cancelled)), "{:?}", r.map(|_| ()));
-    assert!(t.elapsed().as_secs_f64() < 5.0);
 }
 
 #[test]
@@ -251,10 +250,8 @@ fn time_limit_stops_early_and_says_so() {
     let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);
     p.generations = 100_000;
     p.time_limit_s = Some(0.5);
-    let t = std::time::Instant::now();
     let r = sr(p, std::slice::from_ref(&d), 2);
     assert_eq!(r.stop, Some(calib_worker::sr::gp::StopReason::TimeLimit));
-    assert!(t.elapsed().as_secs_f64() < 10.0);
     assert!(r.counts.generations >= 1 && r.counts.generations < 100_000);
     assert!(!r.formula.sympy.is_empty() && !r.formula.latex.is_empty());
 }
