@@ -139,40 +139,38 @@ fn interpreter() {
     );
     let work = |reps: usize| (nodes * 300 * reps) as f64;
 
+    // The machine is shared: rounds alternate the interpreters and the best round of each
+    // counts, so that both are measured under the same (least) load.
     let mut ev = Evaluator::new();
-    let reps = 20;
-    let t = Instant::now();
-    let mut s = 0.0;
-    for _ in 0..reps {
-        for e in &trees {
-            s += ev.sse(e, &data, &[]);
-        }
-    }
-    let ours = work(reps) / t.elapsed().as_secs_f64();
-    black_box(s);
-
-    let used: Vec<u8> = vec![];
-    let (mut jtj, mut jtr) = ([0.0; 64], [0.0; 8]);
-    let t = Instant::now();
-    for e in &trees {
-        s += ev.normal_equations(e, &data, &[], &used, &mut jtj, &mut jtr);
-    }
-    let with_normal_eq = work(1) / t.elapsed().as_secs_f64();
-
     let boxed: Vec<BoxTree> = trees
         .iter()
         .map(|e| BoxTree::from(e, e.len() - 1))
         .collect();
-    let t = Instant::now();
-    let reps_b = 2;
-    for _ in 0..reps_b {
+    let used: Vec<u8> = vec![];
+    let (mut jtj, mut jtr) = ([0.0; 64], [0.0; 8]);
+    let (mut ours, mut naive, mut with_normal_eq) = (0.0f64, 0.0f64, 0.0f64);
+    let mut s = 0.0;
+    for _round in 0..5 {
+        let t = Instant::now();
+        for _ in 0..4 {
+            for e in &trees {
+                s += ev.sse(e, &data, &[]);
+            }
+        }
+        ours = ours.max(work(4) / t.elapsed().as_secs_f64());
+        let t = Instant::now();
+        for e in &trees {
+            s += ev.normal_equations(e, &data, &[], &used, &mut jtj, &mut jtr);
+        }
+        with_normal_eq = with_normal_eq.max(work(1) / t.elapsed().as_secs_f64());
+        let t = Instant::now();
         for b in &boxed {
             for r in 0..300 {
                 s += b.eval(&x, r);
             }
         }
+        naive = naive.max(work(1) / t.elapsed().as_secs_f64());
     }
-    let naive = work(reps_b) / t.elapsed().as_secs_f64();
     black_box(s);
     println!("   this interpreter (forward + SSE):  {ours:.3e} node-evals/s");
     // Per function: chains of 34 nodes of one kind.
@@ -401,14 +399,20 @@ fn thesis_scale() {
         "gamma_nox",
         &["c_m", "p_mf", "gamma_m_e", "gamma_x_air", "gamma_phi_b50"],
     );
-    let t = Instant::now();
+    let (t, cpu0) = (Instant::now(), cpu_seconds());
     let r = sr(p, &inputs, 11);
-    let wall = t.elapsed().as_secs_f64();
+    let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
     report(&r);
+    let threads = rayon::current_num_threads() as f64;
     println!(
-        "   wall time {wall:.1} s; thesis: > 50 h = {:.0} s, ratio thesis / this > {:.0}x",
+        "   wall time {wall:.1} s, CPU time {cpu:.1} s (= {:.2} of {threads} cores busy: the machine is shared)",
+        cpu / wall
+    );
+    println!(
+        "   thesis: > 50 h = {:.0} s per input combination; ratio thesis / this > {:.0}x (wall), > {:.0}x (CPU time / {threads} cores)",
         50.0 * 3600.0,
-        50.0 * 3600.0 / wall
+        50.0 * 3600.0 / wall,
+        50.0 * 3600.0 / (cpu / threads)
     );
     // The noise floor: (3 % of y)^2 on average.
     for d in &r.datasets {
@@ -487,7 +491,9 @@ fn gas_run(inputs: &[&str]) {
     // refitted on all 15,039; linear scaling (k_a + k_b t) as Operon does.
     p.search_rows = Some(2000);
     p.linear_scaling = true;
-    p.time_limit_s = Some(120.0);
+    // A fixed budget (no time limit) keeps the run reproducible.
+    p.population = 500;
+    p.generations = 60;
     let (t, cpu0) = (Instant::now(), cpu_seconds());
     let r = sr(p, std::slice::from_ref(&input), 5);
     let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
@@ -518,6 +524,7 @@ fn gas_run(inputs: &[&str]) {
     let all = dataset("gt-2011-2013", concat(&train, &names));
     let mut q = SrParams::new("NOX", inputs);
     q.formula = Some(r.formula.text.clone());
+    q.formula_parameters = Some(r.datasets[0].parameters.clone());
     q.max_params = 16;
     q.train_fraction = 1.0;
     q.split = Split::Ordered;
