@@ -107,13 +107,13 @@ impl Service {
             }
             (None, None) => None,
         };
-        let (table, bytes) = tokio::task::spawn_blocking(move || (csv::parse(&bytes, kind), bytes))
-            .await
-            .map_err(ApiError::internal)?;
+        // Parse and hash in one trip to the blocking pool (both are CPU work on the whole upload).
+        let (table, sha256) = tokio::task::spawn_blocking(move || {
+            (csv::parse(&bytes, kind), util::sha256_hex(&bytes))
+        })
+        .await
+        .map_err(ApiError::internal)?;
         let table = table.map_err(ApiError::csv)?;
-        let sha256 = tokio::task::spawn_blocking(move || util::sha256_hex(&bytes))
-            .await
-            .map_err(ApiError::internal)?;
         let rec = self
             .store
             .insert_dataset(NewDataset {
