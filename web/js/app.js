@@ -14,6 +14,7 @@ const routes = [
   [/^#\/jobs\/([^/]+)$/, jobPage],
   [/^#\/jobs$/, jobsPage],
   [/^#\/new(?:\/([a-z_]+))?(?:\?.*)?$/, newJobPage],
+  [/^#\/models$/, modelsPage],
 ];
 
 async function route() {
@@ -193,6 +194,12 @@ async function jobsPage() {
 
 /** Reads a form input back into a parameter value; undefined = leave to the server's default. */
 function readParam(p, input) {
+  if (p.type === 'set') {
+    // Always sent: its default may follow another field (optimize's inputs follow the case).
+    const v = [...input.querySelectorAll('input:checked')].map((c) => c.value);
+    if (p.required && !v.length) throw fieldError(p.name, 'choose at least one');
+    return v;
+  }
   const raw = input.type === 'checkbox' ? input.checked : input.value.trim();
   if (p.type === 'bool') return raw === Boolean(p.default) ? undefined : raw;
   if (raw === '') {
@@ -204,6 +211,10 @@ function readParam(p, input) {
     v = Number(raw);
     if (!Number.isFinite(v) || (p.type === 'int' && !Number.isInteger(v))) throw fieldError(p.name, `not ${p.type === 'int' ? 'a whole number' : 'a number'}`);
   } else if (p.type === 'list') v = raw.split(',').map((s) => s.trim()).filter(Boolean);
+  else if (p.type === 'numbers') {
+    v = raw.split(',').map((s) => s.trim()).filter(Boolean).map(Number);
+    if (!v.every(Number.isFinite)) throw fieldError(p.name, 'not a list of numbers');
+  }
   else if (p.type === 'json') {
     try { v = JSON.parse(raw); } catch { throw fieldError(p.name, 'not JSON'); }
   } else v = raw;
@@ -217,12 +228,26 @@ function fieldError(name, message) {
   return e;
 }
 
-function paramInput(p) {
+/**
+ * The options of an enum param: `p.options` is a list of values or of {value, label}, or a
+ * function of the form's context ({models}) returning one (pickers of server resources).
+ */
+function optionsOf(p, context) {
+  const list = typeof p.options === 'function' ? p.options(context) : p.options;
+  return list.map((o) => (typeof o === 'object' ? o : { value: o, label: o }));
+}
+
+function paramInput(p, context) {
   const id = 'param-' + p.name;
   const show = (v) => (v === null || v === undefined ? '' : Array.isArray(v) ? v.join(', ') : typeof v === 'object' ? JSON.stringify(v) : String(v));
   let input;
   if (p.type === 'bool') input = h('input', { type: 'checkbox', id, checked: Boolean(p.default) });
-  else if (p.type === 'enum') input = h('select', { id }, p.options.map((o) => h('option', { value: o, selected: o === p.default }, o)));
+  else if (p.type === 'enum') input = h('select', { id, 'aria-describedby': id + '-help' }, optionsOf(p, context).map((o) => h('option', { value: o.value, selected: o.value === p.default }, o.label)));
+  else if (p.type === 'set') {
+    // A group of checkboxes; the label's `for` points at the group, which takes the focus.
+    input = h('div', { id, class: 'checks', role: 'group', tabindex: '-1', 'aria-describedby': id + '-help' },
+      optionsOf(p, context).map((o) => h('label', {}, h('input', { type: 'checkbox', value: o.value, checked: (p.default || []).includes(o.value) }), ' ', o.label)));
+  }
   else input = h('input', { id, value: show(p.default), inputmode: p.type === 'int' || p.type === 'number' ? 'decimal' : undefined,
     placeholder: p.default === null ? 'default' : undefined, 'aria-describedby': id + '-help' });
   return input;
@@ -232,6 +257,8 @@ async function newJobPage(kindName) {
   const query = new URLSearchParams(location.hash.split('?')[1] || '');
   const preselect = query.get('dataset');
   const { datasets } = await api('/datasets');
+  // Server resources the pickers offer (a model id for vsensor and optimize).
+  const context = { models: (await api('/models').catch(() => null))?.models || [] };
   const kindSel = h('select', { id: 'job-kind' }, KINDS.map((k) => h('option', { value: k.kind, selected: k.kind === (kindName || 'qss') }, `${k.kind} — ${k.title}`)));
   const body = h('div');
   const form = h('form', { class: 'card', id: 'job-form' }, h('div', { class: 'row' }, field('Kind', kindSel)), body);
@@ -250,13 +277,18 @@ async function newJobPage(kindName) {
     const seedErr = h('span', { class: 'err' });
     const params = h('fieldset', { class: 'params' }, h('legend', {}, 'Parameters'),
       kind.params.map((p) => {
-        const input = paramInput(p);
+        const input = paramInput(p, context);
         inputs.set(p.name, input);
         const err = h('span', { class: 'err', id: 'err-' + p.name });
         errs.set('params.' + p.name, err);
         if (p.field) errs.set(p.field, err); // a server field this form field stands for
-        return h('div', { class: 'field' }, h('label', { for: input.id }, p.name + (p.required ? ' *' : '')), input,
-          h('span', { class: 'help', id: input.id + '-help' }, p.help, p.default !== null && p.default !== undefined && !p.required ? ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : p.default}.` : ''), err);
+        const name = (p.label || p.name) + (p.required ? ' *' : '');
+        // A checkbox group is named by aria-labelledby (a label's `for` needs a form control).
+        const label = p.type === 'set' ? h('span', { class: 'label', id: input.id + '-label' }, name) : h('label', { for: input.id }, name);
+        if (p.type === 'set') input.setAttribute('aria-labelledby', input.id + '-label');
+        const shown = p.type === 'set' || p.required || p.default === null || p.default === undefined ? ''
+          : ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : p.default}.`;
+        return h('div', { class: 'field' }, label, input, h('span', { class: 'help', id: input.id + '-help' }, p.help, shown), err);
       }));
     errs.set('datasets', dsErr);
     errs.set('seed', seedErr);
@@ -266,6 +298,11 @@ async function newJobPage(kindName) {
         h('div', { class: 'field' }, h('label', { for: seed.id }, 'Seed'), seed, h('span', { class: 'help' }, 'Same seed and parameters, same result.'), seedErr)),
       params, general, h('button', { type: 'submit', id: 'job-submit' }, 'Submit'));
     current = { kind, inputs, errs, dsSel, seed, general };
+    kind.wire?.(inputs, context); // fields that follow others (e.g. optimize's inputs follow the case)
+    for (const [k, v] of query) { // links may preset a field: #/new/vsensor?model=mdl_...
+      const input = inputs.get(k);
+      if (input && 'value' in input && input.type !== 'checkbox') input.value = v;
+    }
   };
   kindSel.addEventListener('change', build);
   build();
@@ -275,10 +312,12 @@ async function newJobPage(kindName) {
     for (const el of errs.values()) el.textContent = '';
     general.textContent = '';
     const show = (fieldPath, message) => {
-      const key = [...errs.keys()].find((k) => fieldPath === k || fieldPath.startsWith(k + '[') || fieldPath.startsWith(k + '.'));
+      // The most specific field standing for the path (params.cost.w before params.cost).
+      const key = [...errs.keys()].filter((k) => fieldPath === k || fieldPath.startsWith(k + '[') || fieldPath.startsWith(k + '.'))
+        .sort((a, b) => b.length - a.length)[0];
       const target = key ? errs.get(key) : general;
       target.textContent = key ? message : `${fieldPath}: ${message}`;
-      target.parentElement.querySelector('input, select, textarea')?.focus();
+      target.parentElement.querySelector('input, select, textarea, [role=group]')?.focus();
     };
     try {
       const params = {};
@@ -309,7 +348,7 @@ async function jobPage(id) {
   const phase = h('span', { id: 'job-phase' });
   const message = h('span', { id: 'job-message', class: 'muted' });
   const chartBox = h('div', { class: 'plot', 'data-plot': 'live' });
-  const chart = liveChart(chartBox, { names: kind?.metric || null });
+  const chart = liveChart(chartBox, { names: kind?.metric || null, xLabel: kind?.metricX || 'report' });
   const cancel = h('button', { type: 'button', class: 'danger', id: 'job-cancel', onclick: async () => {
     cancel.disabled = true;
     try { await api(`/jobs/${encodeURIComponent(id)}/cancel`, { method: 'POST' }); toast('Cancel requested'); } catch (e) { toast(e.message, true); cancel.disabled = false; }
@@ -367,6 +406,75 @@ async function jobPage(id) {
     },
     onError: (e) => toast(`Event stream: ${e.message}`, true),
   });
+}
+
+// ---------------------------------------------------------------- models
+
+/**
+ * Raw emission models (thesis 5.8): the base maps of a qss job and the NOx / PM correction
+ * formulas of sr jobs, frozen on the server. vsensor and optimize jobs name one by id.
+ */
+async function modelsPage() {
+  const [{ models }, { jobs }] = await Promise.all([api('/models'), api('/jobs?state=succeeded')]);
+  const done = (kind) => [...jobs].reverse().filter((j) => j.kind === kind);
+  const jobOption = (j) => h('option', { value: j.id }, `${j.id} (${when(j.finished_at)})`);
+  const name = h('input', { id: 'model-name', placeholder: 'e.g. light duty NOx' });
+  const qss = h('select', { id: 'model-qss' }, done('qss').map(jobOption));
+  const source = (out) => ({
+    job: h('select', { id: `model-${out}-job` }, h('option', { value: '' }, '(none)'), done('sr').map(jobOption)),
+    dataset: h('input', { id: `model-${out}-dataset`, value: '0', inputmode: 'numeric', size: 4 }),
+  });
+  const nox = source('nox'), pm = source('pm');
+  if (nox.job.options.length > 1) nox.job.selectedIndex = 1;
+  const errs = {};
+  const errFor = (key) => (errs[key] = h('span', { class: 'err', id: `err-model-${key.replace('.', '-')}` }));
+  const general = h('p', { class: 'field-error', id: 'model-error', role: 'alert' });
+  const submit = h('button', { type: 'submit', id: 'model-submit' }, 'Create');
+  const fieldWith = (label, input, help, key) => h('div', { class: 'field' }, h('label', { for: input.id }, label), input,
+    help ? h('span', { class: 'help' }, help) : null, errFor(key));
+  const form = h('form', { class: 'card', id: 'model-form' }, h('h2', {}, 'New model'),
+    h('p', { class: 'small muted' }, 'A raw emission model multiplies the base map of a qss job by the correction formula of an sr job, with the parameters the sr job fitted for one of its datasets (thesis 5.8, 5.13). The sr job must model gamma_nox (or gamma_pm) from inputs the qss job has base maps of.'),
+    h('div', { class: 'row' }, fieldWith('Name', name, null, 'name'), fieldWith('qss job', qss, 'Its base maps over (c_m, p_mf).', 'qss_job')),
+    h('div', { class: 'row' }, fieldWith('NOx: sr job', nox.job, 'The correction formula of NOx.', 'nox.sr_job'),
+      fieldWith('NOx: dataset index', nox.dataset, 'Whose parameters (0: the first dataset of the sr job).', 'nox.dataset')),
+    h('div', { class: 'row' }, fieldWith('PM: sr job', pm.job, 'The correction formula of PM (optional).', 'pm.sr_job'),
+      fieldWith('PM: dataset index', pm.dataset, null, 'pm.dataset'), submit), general);
+  form.addEventListener('submit', async (e) => {
+    e.preventDefault();
+    for (const el of Object.values(errs)) el.textContent = '';
+    general.textContent = '';
+    const body = { name: name.value.trim(), qss_job: qss.value };
+    for (const [out, src] of [['nox', nox], ['pm', pm]]) {
+      if (src.job.value) body[out] = { sr_job: src.job.value, dataset: Number(src.dataset.value || 0) };
+    }
+    submit.disabled = true;
+    try {
+      const m = await api('/models', { method: 'POST', body });
+      toast(`Created model ${m.name}`);
+      await modelsPage();
+    } catch (err) {
+      const key = err instanceof ApiError && Object.keys(errs).filter((k) => err.details?.field === k || err.details?.field?.startsWith(k + '.'))
+        .sort((a, b) => b.length - a.length)[0];
+      if (key) { errs[key].textContent = err.message; errs[key].parentElement.querySelector('input, select')?.focus(); }
+      else general.textContent = err.message;
+    } finally {
+      submit.disabled = false;
+    }
+  });
+  const src = (s) => (s ? `${s.sr_job}${s.dataset ? ` [${s.dataset}]` : ''}` : '–');
+  const list = models.length ? h('div', { class: 'card scroll' }, h('table', { id: 'model-list' },
+    h('thead', {}, h('tr', {}, ['name', 'id', 'qss job', 'NOx formula', 'PM formula', 'needs columns', 'created', ''].map((c) => h('th', {}, c)))),
+    h('tbody', {}, [...models].reverse().map((m) => h('tr', { 'data-model': m.id }, h('td', {}, m.name), h('td', { class: 'small' }, m.id),
+      h('td', { class: 'small' }, m.sources?.qss_job ? h('a', { href: `#/jobs/${m.sources.qss_job}` }, m.sources.qss_job) : '–'),
+      h('td', { class: 'small' }, src(m.sources?.nox)), h('td', { class: 'small' }, src(m.sources?.pm)),
+      h('td', { class: 'small' }, (m.sources?.required_columns || []).join(', ')), h('td', { class: 'small' }, when(m.created_at)),
+      h('td', {}, h('a', { class: 'button secondary', href: `#/new/vsensor?model=${m.id}` }, 'Virtual sensor'), ' ',
+        h('button', { type: 'button', class: 'danger', 'aria-label': `Delete ${m.name}`, onclick: async () => {
+          if (!confirm(`Delete model ${m.name}?`)) return;
+          try { await api(`/models/${encodeURIComponent(m.id)}`, { method: 'DELETE' }); toast(`Deleted ${m.name}`); await modelsPage(); } catch (err) { toast(err.message, true); }
+        } }, 'Delete')))))))
+    : h('div', { class: 'card' }, h('p', { class: 'muted', id: 'model-none' }, 'No models yet: create one from a qss job and an sr job below.'));
+  main.replaceChildren(h('h1', {}, 'Emission models'), list, form);
 }
 
 // ---------------------------------------------------------------- token and start

@@ -50,6 +50,7 @@ export function liveChart(el, { names = null, xLabel = 'report', height = 240 } 
       data[0].push(data[0].length + 1);
       keys.forEach((k, i) => data[i + 1].push(typeof metrics[k] === 'number' ? metrics[k] : null));
       u.setData(data);
+      el.dataset.points = data[0].length; // reports charted so far
     },
     get points() { return data.length ? data[0].length : 0; },
   };

@@ -24,12 +24,13 @@ export const PANELS = [
 /**
  * Draws the panels for runs = [{label, t, series}] (one run: its columns; several: each column
  * once per run, later runs dashed), every chart on the time axis of the first run, cursors synced.
+ * `panels` defaults to PANELS (the simulate result's columns and units).
  */
-export function timePanels(el, runs, { sync = 'time-' + Math.random().toString(36).slice(2) } = {}) {
+export function timePanels(el, runs, { sync = 'time-' + Math.random().toString(36).slice(2), panels = PANELS } = {}) {
   const grid = h('div', { class: 'grid2' });
   el.append(grid);
   const colors = ['#1f6feb', '#d97706', '#16a34a'];
-  for (const panel of PANELS) {
+  for (const panel of panels) {
     const series = [];
     panel.columns.forEach(([column, scale], c) => {
       runs.forEach((run, r) => {

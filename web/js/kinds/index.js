@@ -5,9 +5,11 @@ import qss from './qss.js';
 import ivs from './ivs.js';
 import sr from './sr.js';
 import simulate from './simulate.js';
+import optimize from './optimize.js';
+import vsensor from './vsensor.js';
 import testbench from './testbench.js';
 import spin from './spin.js';
 
-export const KINDS = [qss, ivs, sr, simulate, testbench, spin];
+export const KINDS = [qss, ivs, sr, simulate, optimize, vsensor, testbench, spin];
 
 export const kindOf = (name) => KINDS.find((k) => k.kind === name);
