@@ -409,6 +409,222 @@ test('a real testbench job measures an engine and links the datasets it stored',
   await page.waitForSelector('#column-stats tbody tr');
 });
 
+let optimizeJob = null; // the optimize job's page, revisited on the tablet
+
+test('a real optimize job from its form: the live cost chart, trajectories, totals and solver statistics', T, async () => {
+  await page.goto(`${server.url}/#/new/optimize`);
+  await page.waitForSelector('#param-grid');
+  assert.equal(await page.inputValue('#param-engine'), 'light_duty', 'defaults are filled in');
+  assert.equal(await page.inputValue('#param-case'), 'load_step');
+  assert.equal(await page.inputValue('#param-grid'), '0.1');
+  assert.equal(await page.inputValue('#param-max_iterations'), '100');
+  assert.equal(await page.inputValue('#param-emission_model'), 'ground_truth');
+  const checked = () => page.$$eval('#param-inputs input:checked', (cs) => cs.map((c) => c.value));
+  assert.deepEqual(await checked(), ['u_vtg', 'u_egr'], 'the load step\u2019s inputs');
+  assert.match(await page.textContent('#param-grid-help'), /divide the window/);
+  // The case sets its inputs and window (keyboard: the case select takes arrow keys).
+  await page.focus('#param-case');
+  await page.selectOption('#param-case', 'load_drop');
+  assert.deepEqual(await checked(), ['u_vtg', 'u_egr', 'u_thr']);
+  assert.match(await page.getAttribute('#param-window', 'placeholder'), /0\.3, 1\.5/);
+  await page.selectOption('#param-case', 'load_step');
+  await shot('13a-optimize-form');
+  // A small budget: u_egr on two grids (5 and 10 segments), 12 iterations each.
+  await page.uncheck('#param-inputs input[value=u_vtg]');
+  await page.fill('#param-grid', '0.2');
+  await page.fill('#param-grids', '0.4, 0.2');
+  await page.fill('#param-max_iterations', '12');
+  await page.click('#job-submit');
+  await page.waitForSelector('#job-progress');
+  const seen = [];
+  for (let i = 0; i < 300 && (await page.textContent('#job-state')) !== 'succeeded'; i++) {
+    seen.push(await barWidth());
+    await page.waitForTimeout(50);
+  }
+  await page.waitForSelector('#job-state >> text=succeeded', { timeout: 40_000 });
+  await page.waitForSelector('#job-result .card');
+  const id = decodeURIComponent(page.url().split('#/jobs/')[1]);
+  const result = await (await page.request.get(`${server.url}/api/v1/jobs/${id}/result`)).json();
+  assert.deepEqual(result.inputs, ['u_egr']);
+  assert.deepEqual(result.stages.map((s) => s.grid.segments), [5, 10]);
+  assert.ok(new Set(seen.filter((w) => w > 0 && w < 100)).size >= 2, `the bar moved: ${seen}`);
+  // The cost chart was fed by the progress events.
+  const points = Number(await page.getAttribute('[data-plot=live]', 'data-points'));
+  assert.ok(points >= 3, `cost reports charted: ${points}`);
+  const live = await inked(page.locator('[data-plot=live] canvas').first());
+  assert.ok(live.n > 200, `live cost chart drawn: ${JSON.stringify(live)}`);
+  // Trajectories, reference against optimized, on the shared time axis.
+  const names = await page.locator('[data-plot=trajectory]').evaluateAll((ps) => ps.map((p) => p.dataset.panel));
+  for (const p of ['actuators', 'p_2', 'egr_rate', 'lambda', 't_e', 'nox', 'pm']) assert.ok(names.includes(p), `panel ${p}: ${names}`);
+  for (const canvas of await page.locator('[data-plot=trajectory] canvas').all()) {
+    const ink = await inked(canvas);
+    assert.ok(ink.n > 300, JSON.stringify(ink));
+  }
+  const legend = await page.textContent('[data-panel=actuators]');
+  assert.match(legend, /u_egr reference/);
+  assert.match(legend, /u_egr optimized/);
+  // The totals table: reference and optimized, each with its percentage of the reference.
+  const totals = await page.$$eval('#optimize-totals tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+  assert.equal(totals.length, 2);
+  assert.equal(totals[0][0], 'reference');
+  assert.match(totals[1][0], /optimized \(u_egr\)/);
+  assert.equal(totals[1][2], `${Number(result.totals[1].totals.m_nox.toPrecision(4))} (${result.totals[1].percent.m_nox.toFixed(1)} %)`, 'NOx as the result says');
+  assert.match(totals[0][1], /\(100\.0 %\)/);
+  // Solver statistics.
+  const stats = await page.textContent('#optimize-stats');
+  assert.match(stats, new RegExp(`iterations${result.iterations}`));
+  assert.match(stats, new RegExp(`cost evaluations${result.evaluations}`));
+  assert.equal((await page.$$('#optimize-stages tbody tr')).length, 2, 'one row per grid');
+  const history = await inked(page.locator('[data-plot=optimize-history] canvas').first());
+  assert.ok(history.n > 300, `cost history drawn: ${JSON.stringify(history)}`);
+  assert.ok(result.optimized_cost < result.reference_cost, 'the optimum improves on the reference');
+  optimizeJob = page.url();
+  await page.waitForTimeout(300); // the progress bar's transition
+  await shot('13-optimize');
+});
+
+test('a refused optimize spec is shown at its field', T, async () => {
+  allow('status of 422');
+  await page.goto(`${server.url}/#/new/optimize`);
+  await page.waitForSelector('#param-grid');
+  await page.fill('#param-grid', '0.3');
+  await page.click('#job-submit');
+  await page.waitForSelector('#err-grid:not(:empty)');
+  assert.match(await page.textContent('#err-grid'), /divide the window/);
+  await page.selectOption('#param-cost_type', 'emissions');
+  await page.fill('#param-grid', '0.1');
+  await page.fill('#param-w', '-1');
+  await page.click('#job-submit');
+  await page.waitForSelector('#err-w:not(:empty)');
+  assert.match(await page.textContent('#err-w'), /positive/, 'params.cost.w lands at w, not at cost');
+  assert.equal(await page.textContent('#err-cost_type'), '');
+  // The path constraints sit in a closed group, opened with the keyboard.
+  await page.fill('#param-w', '10');
+  assert.equal(await page.isVisible('#param-lambda_min'), false);
+  await page.focus('details.group > summary');
+  await page.keyboard.press('Enter');
+  await page.fill('#param-lambda_min', '0.5');
+  await page.click('#job-submit');
+  await page.waitForSelector('#err-lambda_min:not(:empty)');
+  assert.match(await page.textContent('#err-lambda_min'), /between/);
+  assert.ok(allowedSeen >= 3);
+  allow(null);
+});
+
+/** POSTs a job over REST and waits for its end; returns [id, result]. */
+async function restJob(spec) {
+  const r = await page.request.post(`${server.url}/api/v1/jobs`, { data: spec });
+  assert.equal(r.status(), 202, await r.text());
+  const { id } = await r.json();
+  for (let i = 0; i < 600; i++) {
+    const job = await (await page.request.get(`${server.url}/api/v1/jobs/${id}`)).json();
+    if (job.state === 'succeeded') return [id, await (await page.request.get(`${server.url}/api/v1/jobs/${id}/result`)).json()];
+    assert.ok(!['failed', 'cancelled'].includes(job.state), JSON.stringify(job));
+    await new Promise((ok) => setTimeout(ok, 100));
+  }
+  throw new Error(`job ${id} did not finish`);
+}
+
+let vsensorSetup = null;
+
+/** A model's prerequisites, over REST: the bench's light-duty sets, a qss job, an sr job. */
+async function modelPrerequisites() {
+  if (vsensorSetup) return vsensorSetup;
+  const [, bench] = await restJob({ kind: 'testbench', params: { engines: ['light_duty'] } });
+  const id = (name) => bench.produced_datasets.find((d) => d.name === name).id;
+  const [qssJob, qss] = await restJob({ kind: 'qss', datasets: [id('light_duty static')] });
+  const [srJob] = await restJob({ kind: 'sr', datasets: [qss.produced_datasets[0].id], seed: 5,
+    params: { target: 'gamma_nox', inputs: ['gamma_x_o2', 'gamma_phi_b50'], population: 60, generations: 4 } });
+  vsensorSetup = { qssJob, srJob, step: id('light_duty load step 20-80 % at 2250 rpm') };
+  return vsensorSetup;
+}
+
+test('the models page creates a model from a qss and an sr job, lists and deletes it', T, async () => {
+  const { qssJob, srJob } = await modelPrerequisites();
+  await page.goto(`${server.url}/#/models`);
+  await page.waitForSelector('#model-form');
+  assert.equal(await page.getAttribute('nav a[data-nav=models]', 'aria-current'), 'page');
+  assert.ok(await page.isVisible('#model-none'), 'no models yet');
+  // A refusal lands at its field: a model needs a formula.
+  allow('status of 422');
+  await page.fill('#model-name', 'no formula');
+  await page.selectOption('#model-qss', qssJob);
+  await page.selectOption('#model-nox-job', '');
+  await page.click('#model-submit');
+  await page.waitForSelector('#err-model-nox-sr_job:not(:empty)');
+  assert.match(await page.textContent('#err-model-nox-sr_job'), /NOx or a PM correction formula/, 'at the NOx formula’s field');
+  assert.equal(await page.evaluate(() => document.activeElement.id), 'model-nox-job', 'the field has the focus');
+  assert.ok(allowedSeen >= 1);
+  allow(null);
+  // Created with the keyboard: fields filled, Enter submits.
+  await page.fill('#model-name', 'light duty NOx');
+  await page.selectOption('#model-nox-job', srJob);
+  await page.press('#model-name', 'Enter');
+  await page.waitForSelector('#model-list >> text=light duty NOx');
+  const row = page.locator('#model-list tbody tr').first();
+  assert.match(await row.textContent(), new RegExp(qssJob));
+  assert.match(await row.textContent(), /phi_b50/, 'the columns the model needs');
+  await shot('14-models');
+  // A second model, deleted again.
+  const r = await page.request.post(`${server.url}/api/v1/models`, { data: { name: 'to delete', qss_job: qssJob, nox: { sr_job: srJob } } });
+  assert.equal(r.status(), 201, await r.text());
+  const doomed = (await r.json()).id;
+  await page.reload();
+  await page.waitForSelector(`#model-list tr[data-model=${doomed}]`);
+  page.once('dialog', (d) => d.accept());
+  await page.click(`#model-list tr[data-model=${doomed}] button.danger`);
+  await page.waitForSelector(`#model-list tr[data-model=${doomed}]`, { state: 'detached' });
+  assert.equal((await page.$$('#model-list tbody tr')).length, 1);
+});
+
+test('a real vsensor job from its form: measured, estimated and quasi-static curves and the error table', T, async () => {
+  const { step } = await modelPrerequisites();
+  const { models } = await (await page.request.get(`${server.url}/api/v1/models`)).json();
+  const model = models.find((m) => m.name === 'light duty NOx');
+  assert.ok(model, 'the model of the models test');
+  // From the models page's link, which presets the model.
+  await page.goto(`${server.url}/#/models`);
+  await page.click(`#model-list tr[data-model=${model.id}] a >> text=Virtual sensor`);
+  await page.waitForSelector('#param-model');
+  assert.equal(await page.inputValue('#param-model'), model.id);
+  assert.equal(await page.inputValue('#param-engine'), 'light_duty');
+  assert.equal(await page.inputValue('#param-filter_window_s'), '0.1', 'defaults are filled in');
+  assert.equal(await page.inputValue('#param-output_rate_hz'), '10');
+  assert.equal(await page.inputValue('#param-combustion_model'), '', 'no combustion model unless chosen');
+  const options = await page.$$eval('#job-datasets option', (os) => os.map((o) => o.text));
+  assert.ok(options.every((o) => /\(transient,/.test(o)), `transient datasets only: ${options}`);
+  await page.selectOption('#job-datasets', step);
+  await page.fill('#param-output_rate_hz', '20');
+  await shot('15a-vsensor-form');
+  await page.click('#job-submit');
+  await page.waitForSelector('#job-state >> text=succeeded', { timeout: 30_000 });
+  await page.waitForSelector('#job-result .card');
+  const id = decodeURIComponent(page.url().split('#/jobs/')[1]);
+  const result = await (await page.request.get(`${server.url}/api/v1/jobs/${id}/result`)).json();
+  assert.equal(result.t.length, 120, '6 s at 20 Hz');
+  // One plot per signal, whatever the signals are.
+  const plotted = await page.locator('[data-plot=vsensor]').evaluateAll((ps) => ps.map((p) => p.dataset.signal));
+  assert.deepEqual(plotted, result.signals.map((s) => s.name));
+  for (const canvas of await page.locator('[data-plot=vsensor] canvas').all()) {
+    const ink = await inked(canvas);
+    assert.ok(ink.n > 300, JSON.stringify(ink));
+  }
+  const nox = await page.textContent('[data-plot=vsensor][data-signal=nox]');
+  for (const label of ['measured', 'estimated', 'quasi-static']) assert.match(nox, new RegExp(label), `nox legend: ${label}`);
+  // The error table: a row per signal; NOx with the estimate's and the quasi-static figures.
+  const rows = await page.$$eval('#vsensor-errors tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+  assert.equal(rows.length, result.signals.length);
+  const n = rows.find((r) => r[0] === 'nox');
+  const s = result.signals.find((x) => x.name === 'nox');
+  assert.equal(n[1], 'mg/s');
+  assert.equal(n[2], String(Number((s.error.rmse * 1e6).toPrecision(4))), 'RMSE in mg/s');
+  assert.equal(n[3], String(Number(s.error.r2.toPrecision(4))));
+  assert.equal(n[4], `${(100 * s.error.integral_relative_error).toFixed(1)} %`);
+  assert.equal(n[7], `${(100 * s.quasi_static_error.integral_relative_error).toFixed(1)} %`);
+  assert.ok(n.slice(2).every((v) => v !== '–'), JSON.stringify(n));
+  await shot('15-vsensor');
+});
+
 test('on an empty database the datasets page points at the job measuring the demo data', T, async () => {
   const demo = await serve([], '127.0.0.1:0', { demo: true });
   try {
@@ -438,6 +654,14 @@ test('readable on a tablet', T, async () => {
     const wide = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
     assert.ok(wide <= 0, `simulate result without horizontal scrolling: ${wide}px`);
     await shot('07b-tablet-simulate');
+  }
+  if (optimizeJob) {
+    await page.goto(optimizeJob);
+    await page.waitForSelector('#optimize-totals');
+    await page.waitForTimeout(200);
+    const wide = await page.evaluate(() => document.documentElement.scrollWidth - window.innerWidth);
+    assert.ok(wide <= 0, `optimize result without horizontal scrolling: ${wide}px`);
+    await shot('07c-tablet-optimize');
   }
 });
 

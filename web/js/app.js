@@ -249,7 +249,7 @@ function paramInput(p, context) {
       optionsOf(p, context).map((o) => h('label', {}, h('input', { type: 'checkbox', value: o.value, checked: (p.default || []).includes(o.value) }), ' ', o.label)));
   }
   else input = h('input', { id, value: show(p.default), inputmode: p.type === 'int' || p.type === 'number' ? 'decimal' : undefined,
-    placeholder: p.default === null ? 'default' : undefined, 'aria-describedby': id + '-help' });
+    placeholder: p.placeholder ?? (p.default === null ? 'default' : undefined), 'aria-describedby': id + '-help' });
   return input;
 }
 
@@ -275,8 +275,7 @@ async function newJobPage(kindName) {
     const dsErr = h('span', { class: 'err', id: 'err-datasets' });
     const seed = h('input', { id: 'job-seed', value: '0', inputmode: 'numeric' });
     const seedErr = h('span', { class: 'err' });
-    const params = h('fieldset', { class: 'params' }, h('legend', {}, 'Parameters'),
-      kind.params.map((p) => {
+    const fieldOf = (p) => {
         const input = paramInput(p, context);
         inputs.set(p.name, input);
         const err = h('span', { class: 'err', id: 'err-' + p.name });
@@ -286,10 +285,16 @@ async function newJobPage(kindName) {
         // A checkbox group is named by aria-labelledby (a label's `for` needs a form control).
         const label = p.type === 'set' ? h('span', { class: 'label', id: input.id + '-label' }, name) : h('label', { for: input.id }, name);
         if (p.type === 'set') input.setAttribute('aria-labelledby', input.id + '-label');
-        const shown = p.type === 'set' || p.required || p.default === null || p.default === undefined ? ''
+        const shown = p.type === 'set' || p.required || p.default === null || p.default === undefined || p.default === '' ? ''
           : ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : p.default}.`;
         return h('div', { class: 'field' }, label, input, h('span', { class: 'help', id: input.id + '-help' }, p.help, shown), err);
-      }));
+    };
+    // Params with `group: 'title'` sit in a closed <details> of that title (e.g. path constraints).
+    const groups = new Map();
+    for (const p of kind.params.filter((q) => q.group)) groups.set(p.group, [...(groups.get(p.group) || []), p]);
+    const params = h('fieldset', { class: 'params' }, h('legend', {}, 'Parameters'),
+      kind.params.filter((p) => !p.group).map(fieldOf),
+      [...groups].map(([title, ps]) => h('details', { class: 'group' }, h('summary', {}, title), ps.map(fieldOf))));
     errs.set('datasets', dsErr);
     errs.set('seed', seedErr);
     const general = h('p', { class: 'field-error', id: 'job-error', role: 'alert' });
@@ -317,6 +322,8 @@ async function newJobPage(kindName) {
         .sort((a, b) => b.length - a.length)[0];
       const target = key ? errs.get(key) : general;
       target.textContent = key ? message : `${fieldPath}: ${message}`;
+      const group = target.closest('details');
+      if (group) group.open = true;
       target.parentElement.querySelector('input, select, textarea, [role=group]')?.focus();
     };
     try {
@@ -453,7 +460,9 @@ async function modelsPage() {
       toast(`Created model ${m.name}`);
       await modelsPage();
     } catch (err) {
-      const key = err instanceof ApiError && Object.keys(errs).filter((k) => err.details?.field === k || err.details?.field?.startsWith(k + '.'))
+      // The server names `nox` for a missing formula: shown at the NOx sr job.
+      const field = { nox: 'nox.sr_job', pm: 'pm.sr_job' }[err.details?.field] || err.details?.field;
+      const key = err instanceof ApiError && Object.keys(errs).filter((k) => field === k || field?.startsWith(k + '.'))
         .sort((a, b) => b.length - a.length)[0];
       if (key) { errs[key].textContent = err.message; errs[key].parentElement.querySelector('input, select')?.focus(); }
       else general.textContent = err.message;
@@ -461,7 +470,7 @@ async function modelsPage() {
       submit.disabled = false;
     }
   });
-  const src = (s) => (s ? `${s.sr_job}${s.dataset ? ` [${s.dataset}]` : ''}` : '–');
+  const src = (s) => (s ? [h('a', { href: `#/jobs/${s.sr_job}` }, s.sr_job), s.dataset ? ` [dataset ${s.dataset}]` : ''] : '–');
   const list = models.length ? h('div', { class: 'card scroll' }, h('table', { id: 'model-list' },
     h('thead', {}, h('tr', {}, ['name', 'id', 'qss job', 'NOx formula', 'PM formula', 'needs columns', 'created', ''].map((c) => h('th', {}, c)))),
     h('tbody', {}, [...models].reverse().map((m) => h('tr', { 'data-model': m.id }, h('td', {}, m.name), h('td', { class: 'small' }, m.id),

@@ -62,7 +62,7 @@ export default {
     ], default: CASE_INPUTS.load_step, help: 'The inputs optimised (bounds of Table 7.3); the others follow the reference run. Each adds one parameter per grid segment.' },
     { name: 'window', type: 'numbers', default: null, help: 'Optimisation window t0, t1 [s] inside the 4 s horizon. Empty: the case\u2019s (0.3, 2.3 for the load step; 0.3, 1.5 for the load drop; 0.3, 1.8 for driveability).' },
     { name: 'grid', type: 'number', default: 0.1, help: 'Final grid step [s]; must divide the window into whole segments (7.3.3: a finer grid than 0.1 s does not improve the cost).' },
-    { name: 'grids', type: 'numbers', default: null, help: 'Coarse-to-fine steps [s], decreasing, ending with the grid, e.g. 0.4, 0.2, 0.1. Empty: the default refinement (the window in 5, 10, 20 segments for a 0.1 s grid on 2 s).' },
+    { name: 'grids', type: 'numbers', default: null, placeholder: 'the default refinement', help: 'Coarse-to-fine steps [s], decreasing, ending with the grid, e.g. 0.4, 0.2, 0.1. Empty: the default refinement (the window in 5, 10, 20 segments for a 0.1 s grid on 2 s).' },
     { name: 'cost_type', label: 'cost', type: 'enum', local: true, field: 'params.cost', options: [
       { value: '', label: 'the case\u2019s (emissions, w = 10; driveability, w1 = 40, w2 = 0.9)' },
       { value: 'emissions', label: 'emissions (7.59): fuel + w · NOx' },
@@ -76,11 +76,11 @@ export default {
       options: ({ models }) => [{ value: 'ground_truth', label: 'ground_truth (the engine model\u2019s own NOx and PM)' },
         ...models.map((m) => ({ value: m.id, label: `${m.name} (${m.id})` }))],
       help: 'Emissions in the cost: the virtual engine\u2019s, or a fitted raw emission model (see Models), if the server supports it.' },
-    { name: 'lambda_min', type: 'number', local: true, default: null, field: 'params.constraints.lambda_min', help: 'Path constraint: minimum air/fuel ratio λ (smoke limit), 1 to 5. Empty: off.' },
-    { name: 'p_exh_max', type: 'number', local: true, default: null, field: 'params.constraints.p_exh_max', help: 'Path constraint: maximum exhaust manifold pressure [bar], 1.1 to 10. Empty: off.' },
-    { name: 'omega_tc_max', type: 'number', local: true, default: null, field: 'params.constraints.omega_tc_max', help: 'Path constraint: maximum turbocharger speed [rad/s]. Empty: off.' },
-    { name: 'surge_margin_min', type: 'number', local: true, default: null, field: 'params.constraints.surge_margin_min', help: 'Path constraint: minimum compressor surge margin [-], -1 to 1. Empty: off.' },
-    { name: 'constraint_weight', label: 'constraint weight', type: 'number', local: true, default: 1e4, field: 'params.constraints.weight', help: 'Penalty weight ρ of the path constraints (per second of violation of relative size 1).' },
+    { name: 'lambda_min', group: 'Path constraints (off by default)', type: 'number', local: true, default: null, placeholder: 'off', field: 'params.constraints.lambda_min', help: 'Path constraint: minimum air/fuel ratio λ (smoke limit), 1 to 5. Empty: off.' },
+    { name: 'p_exh_max', group: 'Path constraints (off by default)', type: 'number', local: true, default: null, placeholder: 'off', field: 'params.constraints.p_exh_max', help: 'Path constraint: maximum exhaust manifold pressure [bar], 1.1 to 10. Empty: off.' },
+    { name: 'omega_tc_max', group: 'Path constraints (off by default)', type: 'number', local: true, default: null, placeholder: 'off', field: 'params.constraints.omega_tc_max', help: 'Path constraint: maximum turbocharger speed [rad/s]. Empty: off.' },
+    { name: 'surge_margin_min', group: 'Path constraints (off by default)', type: 'number', local: true, default: null, placeholder: 'off', field: 'params.constraints.surge_margin_min', help: 'Path constraint: minimum compressor surge margin [-], -1 to 1. Empty: off.' },
+    { name: 'constraint_weight', group: 'Path constraints (off by default)', label: 'constraint weight', type: 'number', local: true, default: 1e4, field: 'params.constraints.weight', help: 'Penalty weight ρ of the path constraints (per second of violation of relative size 1).' },
   ],
   /** Resets the inputs and the window hint to the case's defaults when the case changes. */
   wire(inputs) {
