@@ -291,9 +291,11 @@ async function newJobPage(kindName) {
     };
     // Params with `group: 'title'` sit in a closed <details> of that title (e.g. path constraints).
     const groups = new Map();
-    for (const p of kind.params.filter((q) => q.group)) groups.set(p.group, [...(groups.get(p.group) || []), p]);
+    // `when(context)` false: the field does not apply on this server (e.g. no combustion models) and is left out.
+    const shownParams = kind.params.filter((p) => !p.when || p.when(context));
+    for (const p of shownParams.filter((q) => q.group)) groups.set(p.group, [...(groups.get(p.group) || []), p]);
     const params = h('fieldset', { class: 'params' }, h('legend', {}, 'Parameters'),
-      kind.params.filter((p) => !p.group).map(fieldOf),
+      shownParams.filter((p) => !p.group).map(fieldOf),
       [...groups].map(([title, ps]) => h('details', { class: 'group' }, h('summary', {}, title), ps.map(fieldOf))));
     errs.set('datasets', dsErr);
     errs.set('seed', seedErr);
@@ -329,6 +331,7 @@ async function newJobPage(kindName) {
     try {
       const params = {};
       for (const p of kind.params) {
+        if (!inputs.has(p.name)) continue; // left out by `when`
         const v = readParam(p, inputs.get(p.name));
         if (v !== undefined) params[p.name] = v;
         else if (p.local) params[p.name] = p.default; // form-only fields: kind.toParams turns them into params

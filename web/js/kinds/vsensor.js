@@ -5,7 +5,10 @@
 import { h, fmt } from '../dom.js';
 import { lineChart } from '../plot.js';
 
-/** Models of a type: a model without a `kind` field counts as an emission model. */
+/**
+ * Models of a type (`kind` or `type` of the listed model: `emission` or `combustion`); a model
+ * without one is a raw emission model (GET /models lists those today).
+ */
 const modelsOf = (models, kind) => models.filter((m) => (m.kind || m.type || 'emission') === kind);
 
 /** A readable unit for a signal: mass flows in g/s or mg/s, cylinder charges in mg. */
@@ -28,7 +31,8 @@ export default {
     { name: 'model', type: 'enum', required: true, default: null,
       options: ({ models }) => modelsOf(models, 'emission').map((m) => ({ value: m.id, label: `${m.name} (${m.id})` })),
       help: 'The raw emission model (create one on the Models page from a qss and an sr job).' },
-    { name: 'combustion_model', type: 'enum', default: '',
+    // Shown once the server lists combustion models; left out (and not sent) otherwise.
+    { name: 'combustion_model', type: 'enum', default: '', when: ({ models }) => modelsOf(models, 'combustion').length > 0,
       options: ({ models }) => [{ value: '', label: '(none)' }, ...modelsOf(models, 'combustion').map((m) => ({ value: m.id, label: `${m.name} (${m.id})` }))],
       help: 'Optional, where the server offers combustion models: estimates the combustion signals (phi_b50, …) instead of taking them as measured. (none): measured combustion columns are used.' },
     { name: 'engine', type: 'enum', options: ['light_duty', 'heavy_duty'], default: 'light_duty', required: true, help: 'Gas-path constants (volumes, gas constants, valve delays) of a built-in engine for the charge estimate.' },
