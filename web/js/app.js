@@ -172,7 +172,7 @@ async function datasetPage(id) {
     h('div', { class: 'card' }, h('dl', { class: 'kv' },
       h('dt', {}, 'id'), h('dd', {}, ds.id), h('dt', {}, 'kind'), h('dd', {}, ds.kind), h('dt', {}, 'rows'), h('dd', {}, ds.rows),
       h('dt', {}, 'uploaded'), h('dd', {}, when(ds.created_at)), h('dt', {}, 'sha256'), h('dd', { class: 'small' }, ds.sha256)),
-    h('p', {}, h('a', { class: 'button secondary', href: `#/new/qss?dataset=${ds.id}` }, 'Run a job on it'), ' ', del)),
+    h('p', {}, h('a', { class: 'button secondary', href: `#/new/${ds.kind === 'transient' ? 'vsensor' : 'qss'}?dataset=${ds.id}` }, 'Run a job on it'), ' ', del)),
     h('div', { class: 'grid2' },
       h('div', { class: 'card scroll' }, h('h2', {}, 'Column statistics'), stats),
       h('div', { class: 'card' }, h('h2', {}, 'Scatter plot'), h('div', { class: 'row' }, field('x', xs), field('y', ys)), plot)));

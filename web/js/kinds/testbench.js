@@ -23,7 +23,7 @@ export default {
         h('thead', {}, h('tr', {}, h('th', {}, 'dataset'), h('th', {}, 'kind'), h('th', { class: 'num' }, 'rows'), h('th', { class: 'num' }, 'columns'), h('th', {}, 'next'))),
         h('tbody', {}, result.datasets.map((d) => {
           const id = idOf(d.name);
-          const next = d.kind === 'static' ? 'qss' : null;
+          const next = d.kind === 'static' ? 'qss' : d.kind === 'transient' ? 'vsensor' : null;
           return h('tr', {}, h('td', {}, id ? h('a', { href: `#/datasets/${id}` }, d.name) : d.name), h('td', {}, d.kind),
             h('td', { class: 'num' }, d.rows), h('td', { class: 'num' }, d.columns),
             h('td', {}, id && next ? h('a', { href: `#/new/${next}?dataset=${id}` }, `run ${next}`) : ''));
