@@ -629,6 +629,11 @@ test('a real vsensor job from its form: measured, estimated and quasi-static cur
   assert.equal(n[7], `${(100 * s.quasi_static_error.integral_relative_error).toFixed(1)} %`);
   assert.ok(n.slice(2).every((v) => v !== '–'), JSON.stringify(n));
   await shot('15-vsensor');
+  // The optimize form offers the model beside the ground truth.
+  await page.goto(`${server.url}/#/new/optimize`);
+  await page.waitForSelector('#param-emission_model');
+  const offered = await page.$$eval('#param-emission_model option', (os) => os.map((o) => o.value));
+  assert.deepEqual(offered, ['ground_truth', model.id]);
 });
 
 test('on an empty database the datasets page points at the job measuring the demo data', T, async () => {
