@@ -3,8 +3,11 @@
 //!
 //! Units: time s, mass flows kg/s, NOx emission index g/kg (the combustion module's
 //! [`Emissions::ei_nox`](crate::combustion::Emissions)), FSN [-], torque Nm, speed rad/s. Integrals
-//! are trapezoidal over the samples given (the job passes the whole simulated horizon: inputs in
-//! the window act on the emissions after it, e.g. through the boost pressure).
+//! are trapezoidal over the samples given. The job passes the optimisation window [t0, t1]
+//! ([`Transient::window`]): (7.55) integrates "during the time interval t0 to tf" over which the
+//! inputs are optimised (7.3.1), and the totals of Table 7.5 are those of the window: its
+//! reference burns 8.13 g of fuel, what the virtual engine burns in the 2 s window 0.3-2.3 s
+//! (8.2 g), not over the 4 s load step (16.7 g); its 0.063 g NOx match the window's 0.068 g.
 //!
 //! PM from FSN: C_soot [mg/m^3] = (1/0.405) 4.95 FSN exp(0.38 FSN) (AVL 415 correlation,
 //! [`soot_concentration`](crate::combustion::soot_concentration)) per m^3 of exhaust at standard
@@ -54,6 +57,34 @@ impl Transient {
     /// (module documentation).
     pub fn pm_flow(&self, i: usize) -> f64 {
         pm_mass_flow(self.fsn[i], exhaust_volume_flow_std(self.m_exh[i]))
+    }
+
+    /// The samples with t in [t0, t1] (to within 1 us): the optimisation interval of (7.55),
+    /// over which the costs (7.59), (7.62) and the totals of Tables 7.5-7.7 are integrated.
+    pub fn window(&self, t0: f64, t1: f64) -> Transient {
+        let tol = 1e-6;
+        let a = self.t.partition_point(|&t| t < t0 - tol);
+        let b = self.t.partition_point(|&t| t <= t1 + tol);
+        let cut = |v: &Vec<f64>| {
+            if v.len() == self.t.len() {
+                v[a..b].to_vec()
+            } else {
+                v.clone()
+            }
+        };
+        Transient {
+            t: cut(&self.t),
+            m_f: cut(&self.m_f),
+            mu_nox: cut(&self.mu_nox),
+            fsn: cut(&self.fsn),
+            m_exh: cut(&self.m_exh),
+            torque: cut(&self.torque),
+            omega: cut(&self.omega),
+            lambda: cut(&self.lambda),
+            p_exh: cut(&self.p_exh),
+            omega_tc: cut(&self.omega_tc),
+            surge_margin: cut(&self.surge_margin),
+        }
     }
 
     /// Trapezoidal integral of f(i) over the samples.
@@ -310,6 +341,20 @@ mod tests {
             fsn: 2.0,
         };
         assert_eq!(tr.nox_flow(3), e.nox_mass_flow(2e-3));
+    }
+
+    #[test]
+    fn window_keeps_the_samples_of_the_optimisation_interval() {
+        // 2 s sampled every 10 ms; [0.5, 1.5] holds samples 50..=150: exactly half the totals.
+        let tr = constant(201, 0.01);
+        let w = tr.window(0.5, 1.5);
+        assert_eq!(w.t.len(), 101);
+        assert_eq!((w.t[0], *w.t.last().unwrap()), (tr.t[50], tr.t[150]));
+        let (all, half) = (tr.totals(), w.totals());
+        assert!((half.m_f - all.m_f / 2.0).abs() < 1e-12, "{half:?}");
+        assert!((half.m_pm - all.m_pm / 2.0).abs() < 1e-9);
+        assert!((emission_cost(&w, 10.0) - emission_cost(&tr, 10.0) / 2.0).abs() < 1e-12);
+        assert_eq!(tr.window(-1.0, 9.0), tr);
     }
 
     #[test]

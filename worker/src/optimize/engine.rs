@@ -4,7 +4,10 @@
 //!
 //! Each simulation starts from a clone of the engine as it stands when the window opens (all
 //! runs agree before t0: the inputs there are the reference's) and steps the fixed-step
-//! integrator to the end of the horizon, so the cost is a deterministic, smooth function of q.
+//! integrator to the end of the cost interval (the window by default, (7.55)), so the cost is a
+//! deterministic, smooth function of q. Finite-difference gradients go further
+//! ([`EngineCase::costs_along_axes`]): a perturbed run starts from the unperturbed run's state
+//! where the perturbed segment opens.
 //! The fuel always comes from the feed-forward torque controller (7.52, Table 7.2): the torque
 //! request is the torque the engine delivered in the reference run (the ECU's, whose smoke
 //! limiter shapes it), so the optimised run delivers the reference torque, which removes the
@@ -19,7 +22,9 @@
 use serde::Serialize;
 
 use super::cost::{Totals, Transient, driveability_cost, emission_cost};
-use super::params::{Cost, Input, OptimizeSpec};
+use rayon::prelude::*;
+
+use super::params::{Cost, CostInterval, Input, OptimizeSpec};
 use super::problem::{Parametrisation, TransientProblem};
 use crate::combustion::{self, Charge, EngineGeometry};
 use crate::mvem::ecu::Ecu;
@@ -45,16 +50,25 @@ pub struct EngineCase {
     max_flow: f64,
     cost: Cost,
     constraints: super::cost::PathConstraints,
+    /// The optimisation window [t0, t1] [s]: totals integrate over it, and so does the cost
+    /// unless `cost_interval` is the horizon.
+    window: [f64; 2],
+    cost_interval: CostInterval,
+    /// Cost evaluations simulate up to (not including) this step: the one after the sample at t1
+    /// (the end of the horizon when the cost integrates over it).
+    end_step: usize,
     /// The replay up to the first step inside the window: state, samples so far, step index.
     prefix: Prefix,
 }
 
+/// A replay in progress: the engine state, the step it stands at and the samples so far (the
+/// series only when the run is kept for output).
 #[derive(Clone)]
 struct Prefix {
     engine: Engine,
     step: usize,
     transient: Transient,
-    series: Series,
+    series: Option<Series>,
 }
 
 /// Sampled trajectories of one run (on the shared time axis of the result), in data-format.md
@@ -86,16 +100,30 @@ pub struct Series {
     pub fsn: Vec<f64>,
 }
 
-/// One simulated run: the sampled transient (for the cost), its series and totals.
+/// One simulated run over the whole horizon: the sampled transient (for the cost), its series
+/// and totals.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Run {
     pub transient: Transient,
     pub series: Series,
+    /// The optimisation window [t0, t1] [s].
+    pub window: [f64; 2],
 }
 
 impl Run {
+    /// Totals over the optimisation window (Tables 7.5-7.7, see [`Transient::window`]).
     pub fn totals(&self) -> Totals {
+        self.window_transient().totals()
+    }
+
+    /// Totals over the whole simulated horizon.
+    pub fn totals_horizon(&self) -> Totals {
         self.transient.totals()
+    }
+
+    /// The samples of the optimisation window.
+    pub fn window_transient(&self) -> Transient {
+        self.transient.window(self.window[0], self.window[1])
     }
 }
 
@@ -165,11 +193,18 @@ impl EngineCase {
             load,
             cost: spec.cost,
             constraints: spec.constraints.clone(),
+            window: spec.window,
+            cost_interval: spec.cost_interval,
+            // the sample at t1 is recorded by step round(t1 / STEP)
+            end_step: match spec.cost_interval {
+                CostInterval::Window => (((spec.window[1] / STEP).round() as usize) + 1).min(steps),
+                CostInterval::Horizon => steps,
+            },
             prefix: Prefix {
                 engine,
                 step: 0,
                 transient: Transient::default(),
-                series: Series::default(),
+                series: Some(Series::default()),
             },
         };
         // advance the shared prefix to the first step inside the window
@@ -207,14 +242,21 @@ impl EngineCase {
             };
             let s = run.engine.step(&cmd);
             if k.is_multiple_of(SAMPLE_EVERY) {
-                self.record(&mut run.transient, &mut run.series, &s, &cmd, t_l);
+                self.record(&mut run.transient, run.series.as_mut(), &s, &cmd, t_l);
             }
             run.step += 1;
         }
     }
 
     /// Appends the sample of one step (emissions from the combustion module).
-    fn record(&self, tr: &mut Transient, se: &mut Series, s: &Sample, c: &Command, t_l: f64) {
+    fn record(
+        &self,
+        tr: &mut Transient,
+        se: Option<&mut Series>,
+        s: &Sample,
+        c: &Command,
+        t_l: f64,
+    ) {
         let em = ground_truth_emissions(s, &self.geo);
         tr.t.push(s.t);
         tr.m_f.push(s.m_f);
@@ -227,6 +269,9 @@ impl EngineCase {
         tr.p_exh.push(s.p_3);
         tr.omega_tc.push(s.w_tc);
         tr.surge_margin.push(1.0 - s.surge_ratio);
+        let Some(se) = se else {
+            return;
+        };
         let i = tr.t.len() - 1;
         se.t.push(s.t);
         se.u_vtg.push(c.u_vtg);
@@ -254,32 +299,138 @@ impl EngineCase {
         shooting: Option<(&Parametrisation, &[f64])>,
         cancel: Option<&CancelFlag>,
     ) -> Option<Run> {
-        let mut run = self.prefix.clone();
+        let end = self.commands.len();
+        let run = self.replay(self.prefix.clone(), inputs, shooting, cancel, end, None)?;
+        Some(Run {
+            transient: run.transient,
+            series: run.series.unwrap_or_default(),
+            window: self.window,
+        })
+    }
+
+    /// The cost (7.59) or (7.62) of q: the replay stops after the window's last sample and keeps
+    /// no series. `NaN` once `cancel` is raised.
+    pub fn cost(
+        &self,
+        inputs: &[Input],
+        par: &Parametrisation,
+        q: &[f64],
+        cancel: &CancelFlag,
+    ) -> f64 {
+        let mut start = self.prefix.clone();
+        start.series = None;
+        self.replay(
+            start,
+            inputs,
+            Some((par, q)),
+            Some(cancel),
+            self.end_step,
+            None,
+        )
+        .map_or(f64::NAN, |run| self.cost_of(&run.transient))
+    }
+
+    /// The costs at q with one parameter changed each (`moves[m] = (index, value)`), in
+    /// parallel: q is simulated once, keeping the state at the start of each segment, and each
+    /// changed run starts from the state where its segment begins (the inputs before it are q's,
+    /// so the state there is the same bits as a run from t0). A finite-difference gradient then
+    /// simulates about half as much as restarting every run at t0.
+    pub fn costs_along_axes(
+        &self,
+        inputs: &[Input],
+        par: &Parametrisation,
+        q: &[f64],
+        moves: &[(usize, f64)],
+        cancel: &CancelFlag,
+    ) -> Vec<f64> {
+        let mut start = self.prefix.clone();
+        start.series = None;
+        let mut checkpoints = Vec::with_capacity(par.grid.segments);
+        let shooting = Some((par, q));
+        if self
+            .replay(
+                start,
+                inputs,
+                shooting,
+                Some(cancel),
+                self.end_step,
+                Some(&mut checkpoints),
+            )
+            .is_none()
+        {
+            return vec![f64::NAN; moves.len()];
+        }
+        moves
+            .par_iter()
+            .map(|&(i, v)| {
+                let Some(from) = checkpoints.get(i % par.grid.segments) else {
+                    return f64::NAN;
+                };
+                let mut qi = q.to_vec();
+                qi[i] = v;
+                self.replay(
+                    from.clone(),
+                    inputs,
+                    Some((par, &qi)),
+                    Some(cancel),
+                    self.end_step,
+                    None,
+                )
+                .map_or(f64::NAN, |run| self.cost_of(&run.transient))
+            })
+            .collect()
+    }
+
+    /// Steps `run` up to (not including) step `until` with `inputs` from `shooting` inside the
+    /// window; with `checkpoints`, keeps a copy of the run at the first step of each segment.
+    /// `None` once `cancel` is raised (checked every 100 steps).
+    fn replay(
+        &self,
+        mut run: Prefix,
+        inputs: &[Input],
+        shooting: Option<(&Parametrisation, &[f64])>,
+        cancel: Option<&CancelFlag>,
+        until: usize,
+        mut checkpoints: Option<&mut Vec<Prefix>>,
+    ) -> Option<Prefix> {
         let modify = |t: f64, cmd: &mut Command, t_l: &mut f64| {
-            if let Some((par, q)) = shooting {
+            if let Some((par, q)) = shooting
+                && let Some(k) = par.grid.segment_at(t)
+            {
                 for (c, &input) in inputs.iter().enumerate() {
-                    if let Some(k) = par.grid.segment_at(t) {
-                        set_value(cmd, t_l, input, q[par.index(c, k)]);
-                    }
+                    set_value(cmd, t_l, input, q[par.index(c, k)]);
                 }
             }
         };
         let chunk = 100;
-        while run.step < self.commands.len() {
+        while run.step < until {
             if cancel.is_some_and(|c| c.is_cancelled()) {
                 return None;
             }
-            let until = (run.step + chunk).min(self.commands.len());
-            self.advance(&mut run, until, &modify);
+            let mut stop = (run.step + chunk).min(until);
+            if let (Some(saved), Some((par, _))) = (checkpoints.as_deref_mut(), shooting) {
+                // one step at a time, saving the run where a segment opens
+                if par.grid.segment_at(run.step as f64 * STEP) == Some(saved.len()) {
+                    saved.push(run.clone());
+                }
+                stop = run.step + 1;
+            }
+            self.advance(&mut run, stop, &modify);
         }
-        Some(Run {
-            transient: run.transient,
-            series: run.series,
-        })
+        Some(run)
     }
 
-    /// The cost of a run: (7.59) or (7.62), plus the path-constraint penalty (0 when off).
+    /// The cost of a run: (7.59) or (7.62) over the cost interval, plus the path-constraint
+    /// penalty (0 when off).
     pub fn cost_of(&self, tr: &Transient) -> f64 {
+        let windowed;
+        let tr = match self.cost_interval {
+            CostInterval::Window => {
+                windowed = tr.window(self.window[0], self.window[1]);
+                &windowed
+            }
+            CostInterval::Horizon => tr,
+        };
         let j = match self.cost {
             Cost::Emissions { w } => emission_cost(tr, w),
             Cost::Driveability { w1, w2 } => driveability_cost(tr, w1, w2, self.p.fuel.h_l),
@@ -335,9 +486,13 @@ impl TransientProblem for EngineProblem<'_> {
         self.par.bounds(&per)
     }
     fn cost(&self, q: &[f64]) -> f64 {
-        match self.run(q) {
-            Some(run) => self.case.cost_of(&run.transient),
-            None => f64::NAN,
+        self.case.cost(&self.names(), &self.par, q, &self.cancel)
+    }
+    fn costs_along_axes(&self, q: &[f64], moves: &[(usize, f64)], cancel: &CancelFlag) -> Vec<f64> {
+        if cancel.is_cancelled() {
+            return vec![f64::NAN; moves.len()];
         }
+        self.case
+            .costs_along_axes(&self.names(), &self.par, q, moves, &self.cancel)
     }
 }

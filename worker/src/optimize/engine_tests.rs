@@ -4,7 +4,7 @@
 
 use super::engine::{EngineCase, EngineProblem};
 use super::params::{Input, OptimizeParams, OptimizeSpec};
-use super::problem::Parametrisation;
+use super::problem::{Parametrisation, TransientProblem};
 use super::run::{OptimizeResult, optimize};
 use super::solver::{Differences, SolverOptions, gradient};
 use crate::job::{JobKind, JobParams, JobResult, JobSpec};
@@ -68,12 +68,13 @@ fn the_replay_of_the_ecu_commands_is_the_ecu_run() {
         "the ECU limits the torque rise: {}",
         se.torque[i_step]
     );
-    // Totals of the same order as the thesis's Table 7.5 reference (8.13 g fuel over its horizon).
+    // Window totals close to the thesis's Table 7.5 reference (8.13 g fuel, 0.063 g NOx over its
+    // 2 s window; PM 7.63 mg, ours about twice); the 4 s horizon burns twice the fuel.
     let tot = run.totals();
-    assert!(
-        tot.m_f > 5.0 && tot.m_f < 30.0 && tot.m_pm > 0.0 && tot.m_nox > 0.0,
-        "{tot:?}"
-    );
+    assert!(tot.m_f > 7.5 && tot.m_f < 9.0, "{tot:?}");
+    assert!(tot.m_nox > 0.05 && tot.m_nox < 0.08, "{tot:?}");
+    assert!(tot.m_pm > 5.0 && tot.m_pm < 25.0, "{tot:?}");
+    assert!(run.totals_horizon().m_f > 1.8 * tot.m_f);
 }
 
 #[test]
@@ -129,9 +130,9 @@ fn case_1_vtg_and_egr_cut_soot_never_worsen_stay_in_bounds_and_repeat() {
     // The cost history never rises.
     assert!(stage.history.windows(2).all(|w| w[1].cost <= w[0].cost));
     let [m_f, nox, pm, e_mech] = percent(&r);
-    // Honest floor at this budget (8 parameters, 12 iterations): PM -20 % at most +10 % NOx;
-    // the thesis's -61 % / +21 % needs the 100 ms grid (benchmark). Same torque, same work.
-    assert!(pm < 80.0 && nox < 110.0, "PM {pm:.1} %, NOx {nox:.1} %");
+    // Honest floor at this budget (8 parameters, 12 iterations): PM -20 % at most +30 % NOx;
+    // the issue's floor on the 100 ms grid is the next test. Same torque, same work.
+    assert!(pm < 80.0 && nox < 130.0, "PM {pm:.1} %, NOx {nox:.1} %");
     assert!(
         (e_mech - 100.0).abs() < 0.1 && (m_f - 100.0).abs() < 2.0,
         "E {e_mech} %, fuel {m_f} %"
@@ -144,6 +145,66 @@ fn case_1_vtg_and_egr_cut_soot_never_worsen_stay_in_bounds_and_repeat() {
     let again = one.install(|| solve(&["u_vtg", "u_egr"], 0.5, 12));
     assert_eq!(again.q, r.q);
     assert_eq!(again.optimized_cost.to_bits(), r.optimized_cost.to_bits());
+}
+
+#[test]
+fn case_1_vtg_and_egr_meet_the_issue_floor_on_the_100_ms_grid() {
+    // Grids 0.4 / 0.2 / 0.1 s (40 parameters at the end), the window cost (7.59) with w = 10.
+    let spec = OptimizeParams {
+        inputs: Some(vec!["u_vtg".into(), "u_egr".into()]),
+        max_iterations: 40,
+        ..OptimizeParams::default()
+    }
+    .resolve()
+    .unwrap();
+    let r = optimize(&spec, &SolverOptions::default(), &silent()).unwrap();
+    assert_eq!(r.q.len(), 40);
+    let [m_f, nox, pm, e_mech] = percent(&r);
+    // The issue: PM <= 60 %, NOx <= 130 % of the reference (the thesis: 39 % / 121 %).
+    assert!(pm <= 60.0 && nox <= 130.0, "PM {pm:.1} %, NOx {nox:.1} %");
+    assert!((e_mech - 100.0).abs() < 0.1 && (m_f - 100.0).abs() < 3.0);
+    // The horizon rows exist and start from the same reference run.
+    assert_eq!(r.totals_horizon.len(), 2);
+    assert!(r.totals_horizon[0].totals.m_f > r.totals[0].totals.m_f);
+}
+
+#[test]
+fn restarts_from_segment_checkpoints_give_the_same_bits_as_whole_runs() {
+    for interval in ["window", "horizon"] {
+        let spec: OptimizeSpec = serde_json::from_str::<OptimizeParams>(&format!(
+            r#"{{"inputs": ["u_vtg", "p_f"], "cost_interval": "{interval}"}}"#
+        ))
+        .unwrap()
+        .resolve()
+        .unwrap();
+        let case = EngineCase::new(&spec, EngineParams::light_duty(), &silent()).unwrap();
+        let par = Parametrisation::new(*spec.grids.last().unwrap(), 2);
+        let names = [Input::UVtg, Input::PF];
+        let q = par.sample(&|c, t| case.reference(names[c], t));
+        let problem = EngineProblem {
+            case: &case,
+            inputs: spec.inputs.clone(),
+            par,
+            cancel: CancelFlag::new(),
+        };
+        let moves = [
+            (0, 0.3),
+            (7, 0.9),
+            (19, 0.1),
+            (20, 1.5e8),
+            (33, 9e7),
+            (39, 1.6e8),
+        ];
+        let batch = problem.costs_along_axes(&q, &moves, &CancelFlag::new());
+        for (&(i, v), got) in moves.iter().zip(&batch) {
+            let mut qi = q.clone();
+            qi[i] = v;
+            let whole = problem.cost(&qi);
+            assert_eq!(got.to_bits(), whole.to_bits(), "{interval}: q[{i}] = {v}");
+        }
+        // Each move changes the cost (the restart does use the changed input).
+        assert!(batch.iter().all(|c| *c != problem.cost(&q)), "{batch:?}");
+    }
 }
 
 #[test]

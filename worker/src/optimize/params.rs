@@ -143,6 +143,21 @@ pub enum Cost {
     Driveability { w1: f64, w2: f64 },
 }
 
+/// The interval the cost integrates over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CostInterval {
+    /// The optimisation window [t0, t1], as (7.55) ("minimizes J during the time interval t0 to
+    /// tf") and the totals of Table 7.5. The inputs of the last segments may then buy savings
+    /// inside the window with emissions after it (reported in `totals_horizon`).
+    #[default]
+    Window,
+    /// The whole simulated horizon: what the window's inputs cause after it counts too (our
+    /// option against that end effect; evaluations simulate the whole horizon, about twice as
+    /// long).
+    Horizon,
+}
+
 /// Parameters of an `optimize` job. Fields left out take the case's defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -174,6 +189,9 @@ pub struct OptimizeParams {
     /// Default: the case's.
     #[serde(default)]
     pub cost: Option<CostSpec>,
+    /// Where the cost integrates. Default: the window.
+    #[serde(default)]
+    pub cost_interval: CostInterval,
     /// "ground_truth" (the virtual engine's emissions) or the id of a fitted emission model.
     #[serde(default = "default_emission_model")]
     pub emission_model: String,
@@ -210,6 +228,7 @@ impl Default for OptimizeParams {
             grid: default_grid(),
             grids: None,
             cost: None,
+            cost_interval: CostInterval::Window,
             emission_model: default_emission_model(),
             max_iterations: default_max_iterations(),
             constraints: PathConstraints::default(),
@@ -232,6 +251,7 @@ pub struct OptimizeSpec {
     /// Coarse to fine, the last one the final grid.
     pub grids: Vec<TimeGrid>,
     pub cost: Cost,
+    pub cost_interval: CostInterval,
     pub emission_model: String,
     pub max_iterations: usize,
     pub constraints: PathConstraints,
@@ -552,6 +572,7 @@ impl OptimizeParams {
             window,
             grids,
             cost,
+            cost_interval: self.cost_interval,
             emission_model: self.emission_model.clone(),
             max_iterations: self.max_iterations,
             constraints: self.constraints.clone(),
@@ -617,6 +638,14 @@ mod tests {
         let segments: Vec<usize> = s.grids.iter().map(|g| g.segments).collect();
         assert_eq!(segments, vec![5, 10, 20]);
         assert_eq!(s.emission_model, "ground_truth");
+        assert_eq!(s.cost_interval, CostInterval::Window);
+        assert_eq!(
+            parse(r#"{"cost_interval": "horizon"}"#)
+                .resolve()
+                .unwrap()
+                .cost_interval,
+            CostInterval::Horizon
+        );
         assert_eq!(s.max_iterations, 100);
         assert!(!s.constraints.is_active());
         assert_eq!(OptimizeParams::default(), parse("{}"));

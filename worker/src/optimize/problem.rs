@@ -4,8 +4,10 @@
 
 use serde::Serialize;
 
+use rayon::prelude::*;
+
 use super::solver::{SolverOptions, SolverResult, minimize};
-use crate::progress::{Cancelled, Ctx, Observer, Progress};
+use crate::progress::{CancelFlag, Cancelled, Ctx, Observer, Progress};
 
 /// A bound-constrained NLP (7.58): min J(q) over q in [lb, ub]. For the engine it is "simulate the
 /// transient with the inputs of q and integrate the cost": the solver calls `cost` from several
@@ -19,6 +21,25 @@ pub trait TransientProblem: Sync {
     fn bounds(&self) -> (Vec<f64>, Vec<f64>);
     /// The cost J(q); non-finite values are treated as +infinity (rejected steps).
     fn cost(&self, q: &[f64]) -> f64;
+
+    /// The costs at q with one coordinate changed each: entry m is J(q with q_i = v) for
+    /// `moves[m] = (i, v)` (the perturbed points of a finite-difference gradient). The default
+    /// evaluates them independently on the rayon pool (`NaN` once `cancel` is raised); a problem
+    /// may share work between them, e.g. single shooting restarts each from the state where the
+    /// changed input begins. Must return the same values as [`TransientProblem::cost`].
+    fn costs_along_axes(&self, q: &[f64], moves: &[(usize, f64)], cancel: &CancelFlag) -> Vec<f64> {
+        moves
+            .par_iter()
+            .map(|&(i, v)| {
+                if cancel.is_cancelled() {
+                    return f64::NAN;
+                }
+                let mut qi = q.to_vec();
+                qi[i] = v;
+                self.cost(&qi)
+            })
+            .collect()
+    }
 }
 
 /// A uniform grid of `segments` intervals on the window [t0, t1] [s].

@@ -30,8 +30,13 @@ pub struct OptimizeResult {
     /// grid only up to its piecewise-constant sampling).
     pub reference_cost: f64,
     pub optimized_cost: f64,
-    /// Rows "reference" and the optimised inputs, with percentages of the reference.
+    /// Rows "reference" and the optimised inputs, with percentages of the reference, over the
+    /// optimisation window (what the cost integrates; Table 7.5's reference is that of its 2 s
+    /// window, see [`super::cost`]).
     pub totals: Vec<TotalsRow>,
+    /// The same rows over the whole simulated horizon (the effect of the window's inputs after
+    /// it included).
+    pub totals_horizon: Vec<TotalsRow>,
     /// The grids, coarse to fine, each with its solver statistics and cost history.
     pub stages: Vec<RefinementStage>,
     /// The final grid and the optimal parameters on it (input c, segment k at c * segments + k).
@@ -96,7 +101,11 @@ pub fn optimize(
         .map(|i| i.name())
         .collect::<Vec<_>>()
         .join(", ");
-    let totals = totals_table(reference.totals(), &[(label, optimized.totals())]);
+    let totals = totals_table(reference.totals(), &[(label.clone(), optimized.totals())]);
+    let totals_horizon = totals_table(
+        reference.totals_horizon(),
+        &[(label, optimized.totals_horizon())],
+    );
     let last = refinement.stages.last().expect("at least one grid");
     Ok(OptimizeResult {
         engine: spec.engine.clone(),
@@ -108,6 +117,7 @@ pub fn optimize(
         reference_cost,
         optimized_cost: refinement.cost,
         totals,
+        totals_horizon,
         grid: refinement.parametrisation.grid,
         q: refinement.q.clone(),
         iterations: refinement.iterations(),

@@ -13,7 +13,9 @@
 //! equally conditioned.
 //!
 //! Gradients are forward (default) or central differences; the n (or 2n) perturbed evaluations
-//! are independent and run on the rayon pool (the thesis's 8-computer cluster). Results do not
+//! are independent and run on the rayon pool (the thesis's 8-computer cluster) through
+//! [`TransientProblem::costs_along_axes`], which the engine problem overrides to restart each
+//! perturbed run where its segment begins. Results do not
 //! depend on the thread count: each perturbed cost is computed alone and collected in order.
 //!
 //! Guarantees (tested): the returned point is inside the bounds and its cost is never above the
@@ -21,7 +23,6 @@
 //! and the run stops on `max_iterations`, a small projected gradient, small progress, or cancel.
 
 use nalgebra::{DMatrix, DVector};
-use rayon::prelude::*;
 use serde::Serialize;
 
 use super::problem::TransientProblem;
@@ -213,19 +214,9 @@ impl<'a> Scaled<'a> {
             Differences::Forward => 1e-7,
             Differences::Central => 1e-5,
         });
-        let cancel = ctx.cancel_flag();
-        let problem = self.problem;
-        let scale = &self.scale;
-        let eval = |zp: &[f64]| -> f64 {
-            if cancel.is_cancelled() {
-                return f64::NAN;
-            }
-            let x: Vec<f64> = zp.iter().zip(scale).map(|(z, s)| z * s).collect();
-            finite_or_inf(problem.cost(&x))
-        };
         let n = z.len();
-        let per: Vec<(f64, usize)> = (0..n)
-            .into_par_iter()
+        // Per variable: the step h and which perturbed points it needs (in scaled units).
+        let plan: Vec<(f64, Vec<f64>)> = (0..n)
             .map(|i| {
                 let range = if (self.hi[i] - self.lo[i]).is_finite() {
                     self.hi[i] - self.lo[i]
@@ -233,24 +224,44 @@ impl<'a> Scaled<'a> {
                     z[i].abs().max(1.0)
                 };
                 let h = rel * range;
-                let mut zp = z.to_vec();
-                let at = |zp: &mut Vec<f64>, v: f64| {
-                    zp[i] = v;
-                    eval(zp)
-                };
                 let up_ok = z[i] + h <= self.hi[i];
                 let down_ok = z[i] - h >= self.lo[i];
-                let (d, evals) = match options.differences {
-                    Differences::Central if up_ok && down_ok => {
-                        let fp = at(&mut zp, z[i] + h);
-                        let fm = at(&mut zp, z[i] - h);
-                        ((fp - fm) / (2.0 * h), 2)
-                    }
-                    _ if up_ok => ((at(&mut zp, z[i] + h) - f) / h, 1),
-                    _ if down_ok => ((f - at(&mut zp, z[i] - h)) / h, 1),
-                    _ => (0.0, 0),
+                let points = match options.differences {
+                    Differences::Central if up_ok && down_ok => vec![z[i] + h, z[i] - h],
+                    _ if up_ok => vec![z[i] + h],
+                    _ if down_ok => vec![z[i] - h],
+                    _ => vec![],
                 };
-                (if d.is_finite() { d } else { 0.0 }, evals)
+                (h, points)
+            })
+            .collect();
+        let scale = &self.scale;
+        let moves: Vec<(usize, f64)> = plan
+            .iter()
+            .enumerate()
+            .flat_map(|(i, (_, points))| points.iter().map(move |&v| (i, v * scale[i])))
+            .collect();
+        let x = self.unscale(z);
+        let costs: Vec<f64> = self
+            .problem
+            .costs_along_axes(&x, &moves, ctx.cancel_flag())
+            .into_iter()
+            .map(finite_or_inf)
+            .collect();
+        let mut next = 0;
+        let per: Vec<(f64, usize)> = plan
+            .iter()
+            .enumerate()
+            .map(|(i, (h, points))| {
+                let c = &costs[next..next + points.len()];
+                next += points.len();
+                let d = match points.len() {
+                    2 => (c[0] - c[1]) / (2.0 * h),
+                    1 if points[0] > z[i] => (c[0] - f) / h,
+                    1 => (f - c[0]) / h,
+                    _ => 0.0,
+                };
+                (if d.is_finite() { d } else { 0.0 }, points.len())
             })
             .collect();
         ctx.check()?;
