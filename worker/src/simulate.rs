@@ -324,9 +324,9 @@ pub struct SimulateResult {
 }
 
 /// The output columns and how each is read from a sample.
-type Column = (&'static str, fn(&Sample) -> f64);
+pub(crate) type Column = (&'static str, fn(&Sample) -> f64);
 
-const COLUMNS: &[Column] = &[
+pub(crate) const COLUMNS: &[Column] = &[
     ("n_e", |s| s.n_e),
     ("m_f", |s| s.m_f),
     ("t_e", |s| s.torque),

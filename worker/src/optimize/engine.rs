@@ -24,12 +24,14 @@ use serde::Serialize;
 use super::cost::{Totals, Transient, driveability_cost, emission_cost};
 use rayon::prelude::*;
 
+use super::emissions::FittedEmissions;
 use super::params::{Cost, CostInterval, Input, OptimizeSpec};
 use super::problem::{Parametrisation, TransientProblem};
 use crate::combustion::{self, Charge, EngineGeometry};
+use crate::job::JobError;
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
-use crate::progress::{CancelFlag, Cancelled, Ctx};
+use crate::progress::{CancelFlag, Ctx};
 
 /// Integrator step [s] (the model's default fixed step).
 pub const STEP: f64 = 2e-3;
@@ -57,6 +59,8 @@ pub struct EngineCase {
     /// Cost evaluations simulate up to (not including) this step: the one after the sample at t1
     /// (the end of the horizon when the cost integrates over it).
     end_step: usize,
+    /// The fitted emission model the cost uses (`None`: the ground truth).
+    fitted: Option<FittedEmissions>,
     /// The replay up to the first step inside the window: state, samples so far, step index.
     prefix: Prefix,
 }
@@ -69,6 +73,8 @@ struct Prefix {
     step: usize,
     transient: Transient,
     series: Option<Series>,
+    /// The fitted model's input columns so far (empty without a fitted model).
+    model_columns: Vec<Vec<f64>>,
 }
 
 /// Sampled trajectories of one run (on the shared time axis of the result), in data-format.md
@@ -98,32 +104,49 @@ pub struct Series {
     pub nox: Vec<f64>,
     pub pm: Vec<f64>,
     pub fsn: Vec<f64>,
+    /// NOx [g/s] and PM [mg/s] by the fitted emission model (empty with the ground truth).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub nox_model: Vec<f64>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub pm_model: Vec<f64>,
 }
 
-/// One simulated run over the whole horizon: the sampled transient (for the cost), its series
-/// and totals.
+/// One simulated run over the whole horizon: the sampled transient (emissions by the ground
+/// truth), the same with the fitted model's emissions when the cost uses one, the series and
+/// totals.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Run {
     pub transient: Transient,
+    pub modelled: Option<Transient>,
     pub series: Series,
     /// The optimisation window [t0, t1] [s].
     pub window: [f64; 2],
 }
 
 impl Run {
-    /// Totals over the optimisation window (Tables 7.5-7.7, see [`Transient::window`]).
+    /// The transient by the emission model the cost uses.
+    pub fn costed(&self) -> &Transient {
+        self.modelled.as_ref().unwrap_or(&self.transient)
+    }
+
+    /// Totals over the optimisation window (Tables 7.5-7.7, see [`Transient::window`]), by the
+    /// emission model the cost uses.
     pub fn totals(&self) -> Totals {
-        self.window_transient().totals()
+        self.costed()
+            .window(self.window[0], self.window[1])
+            .totals()
     }
 
-    /// Totals over the whole simulated horizon.
+    /// Totals over the whole simulated horizon, by the emission model the cost uses.
     pub fn totals_horizon(&self) -> Totals {
-        self.transient.totals()
+        self.costed().totals()
     }
 
-    /// The samples of the optimisation window.
-    pub fn window_transient(&self) -> Transient {
-        self.transient.window(self.window[0], self.window[1])
+    /// Totals over the window by the virtual engine's own emissions.
+    pub fn totals_ground_truth(&self) -> Totals {
+        self.transient
+            .window(self.window[0], self.window[1])
+            .totals()
     }
 }
 
@@ -155,7 +178,12 @@ impl EngineCase {
     /// Settles the engine under the ECU at the initial load and records the ECU's commands and
     /// delivered torque over the horizon (load step at `t_step`). Loads are percentages of the rated torque (the
     /// light-duty engine's maximum, 440 N m, is at 2250 rpm; we scale every case by it).
-    pub fn new(spec: &OptimizeSpec, p: EngineParams, ctx: &Ctx) -> Result<Self, Cancelled> {
+    /// Refused: an emission model that does not compile (see [`super::emissions::EmissionModelChoice::compile`]).
+    pub fn new(spec: &OptimizeSpec, p: EngineParams, ctx: &Ctx) -> Result<Self, JobError> {
+        let fitted = spec
+            .emission_model
+            .compile()?
+            .map(|m| FittedEmissions::new(m, p.meta()));
         let tr = spec.transient;
         let n = tr.speed_rpm;
         let t_from = tr.load_from / 100.0 * p.rated_torque;
@@ -205,7 +233,9 @@ impl EngineCase {
                 step: 0,
                 transient: Transient::default(),
                 series: Some(Series::default()),
+                model_columns: vec![Vec::new(); fitted.as_ref().map_or(0, |f| f.columns.len())],
             },
+            fitted,
         };
         // advance the shared prefix to the first step inside the window
         let t0 = spec.window[0];
@@ -242,22 +272,19 @@ impl EngineCase {
             };
             let s = run.engine.step(&cmd);
             if k.is_multiple_of(SAMPLE_EVERY) {
-                self.record(&mut run.transient, run.series.as_mut(), &s, &cmd, t_l);
+                self.record(run, &s, &cmd, t_l);
             }
             run.step += 1;
         }
     }
 
     /// Appends the sample of one step (emissions from the combustion module).
-    fn record(
-        &self,
-        tr: &mut Transient,
-        se: Option<&mut Series>,
-        s: &Sample,
-        c: &Command,
-        t_l: f64,
-    ) {
-        let em = ground_truth_emissions(s, &self.geo);
+    fn record(&self, run: &mut Prefix, s: &Sample, c: &Command, t_l: f64) {
+        let (comb, em) = ground_truth_emissions(s, &self.geo);
+        if let Some(f) = &self.fitted {
+            f.record(&mut run.model_columns, s, &comb);
+        }
+        let tr = &mut run.transient;
         tr.t.push(s.t);
         tr.m_f.push(s.m_f);
         tr.mu_nox.push(em.ei_nox);
@@ -269,7 +296,7 @@ impl EngineCase {
         tr.p_exh.push(s.p_3);
         tr.omega_tc.push(s.w_tc);
         tr.surge_margin.push(1.0 - s.surge_ratio);
-        let Some(se) = se else {
+        let Some(se) = run.series.as_mut() else {
             return;
         };
         let i = tr.t.len() - 1;
@@ -301,11 +328,36 @@ impl EngineCase {
     ) -> Option<Run> {
         let end = self.commands.len();
         let run = self.replay(self.prefix.clone(), inputs, shooting, cancel, end, None)?;
+        let modelled = self.modelled(&run);
+        let mut series = run.series.unwrap_or_default();
+        if let Some(m) = &modelled {
+            series.nox_model = (0..m.t.len()).map(|i| m.nox_flow(i) * 1e3).collect();
+            series.pm_model = (0..m.t.len()).map(|i| m.pm_flow(i) * 1e6).collect();
+        }
         Some(Run {
             transient: run.transient,
-            series: run.series.unwrap_or_default(),
+            modelled,
+            series,
             window: self.window,
         })
+    }
+
+    /// The run's transient with NOx and FSN from the fitted model (`None` without one, or if the
+    /// model refuses the samples).
+    fn modelled(&self, run: &Prefix) -> Option<Transient> {
+        let (ei_nox, fsn) = self.fitted.as_ref()?.evaluate(&run.model_columns)?;
+        let mut tr = run.transient.clone();
+        tr.mu_nox = ei_nox;
+        tr.fsn = fsn;
+        Some(tr)
+    }
+
+    /// The cost of a replay: by the fitted model when there is one, else by the ground truth.
+    fn cost_of_replay(&self, run: &Prefix) -> f64 {
+        match &self.fitted {
+            None => self.cost_of(&run.transient),
+            Some(_) => self.modelled(run).map_or(f64::NAN, |tr| self.cost_of(&tr)),
+        }
     }
 
     /// The cost (7.59) or (7.62) of q: the replay stops after the window's last sample and keeps
@@ -327,7 +379,7 @@ impl EngineCase {
             self.end_step,
             None,
         )
-        .map_or(f64::NAN, |run| self.cost_of(&run.transient))
+        .map_or(f64::NAN, |run| self.cost_of_replay(&run))
     }
 
     /// The costs at q with one parameter changed each (`moves[m] = (index, value)`), in
@@ -376,7 +428,7 @@ impl EngineCase {
                     self.end_step,
                     None,
                 )
-                .map_or(f64::NAN, |run| self.cost_of(&run.transient))
+                .map_or(f64::NAN, |run| self.cost_of_replay(&run))
             })
             .collect()
     }
@@ -440,8 +492,12 @@ impl EngineCase {
 }
 
 /// The virtual engine's own emissions at a sample (the combustion and ground-truth emission
-/// model, as `simulate` uses): NOx emission index [g/kg] and FSN [-].
-fn ground_truth_emissions(s: &Sample, geo: &EngineGeometry) -> combustion::Emissions {
+/// model, as `simulate` uses): the combustion variables, the NOx emission index [g/kg] and FSN
+/// [-].
+fn ground_truth_emissions(
+    s: &Sample,
+    geo: &EngineGeometry,
+) -> (combustion::Combustion, combustion::Emissions) {
     let charge = Charge {
         n_e: s.n_e,
         m_f_cyc: s.m_f_cyc,
@@ -453,7 +509,8 @@ fn ground_truth_emissions(s: &Sample, geo: &EngineGeometry) -> combustion::Emiss
         u_soi: s.u_soi,
     };
     let comb = combustion::combustion(&charge, geo);
-    combustion::emissions(&charge, &comb, s.lambda)
+    let em = combustion::emissions(&charge, &comb, s.lambda);
+    (comb, em)
 }
 
 /// The NLP (7.58) of one grid: the optimised inputs with their bounds on `par`.

@@ -347,3 +347,122 @@ fn a_cancel_during_the_solve_stops_the_job() {
         "{out:?}"
     );
 }
+
+/// A raw emission model on the virtual bench's base maps (a `qss` run on the static set) with
+/// hand-made corrections: NOx rises and PM falls with the air/fuel ratio (gamma_lambda^0.5 and
+/// gamma_lambda^-2).
+fn bench_model() -> crate::emission_model::RawEmissionModelSpec {
+    use crate::combustion::NoiseModel;
+    use crate::emission_model::{CorrectionFormula, RawEmissionModelSpec};
+    use crate::job::DatasetInput;
+    use crate::meta::{DatasetKind, EngineMeta};
+    let p = EngineParams::light_duty();
+    let table = crate::testbench::static_set(&p, &NoiseModel::default(), 7, &silent()).unwrap();
+    let input = DatasetInput {
+        id: "s".into(),
+        name: "s".into(),
+        kind: DatasetKind::Static,
+        meta: Some(EngineMeta::light_duty()),
+        table: std::sync::Arc::new(table),
+    };
+    let out = crate::qss::run(&crate::qss::QssParams::default(), &input, &silent()).unwrap();
+    let JobResult::Qss(qss) = out.result else {
+        panic!("qss result")
+    };
+    let power = |k: f64| CorrectionFormula {
+        formula: "gamma_lambda ^ k1".into(),
+        inputs: vec!["gamma_lambda".into()],
+        parameters: [("k1".to_string(), k)].into(),
+    };
+    RawEmissionModelSpec::from_qss(&qss, Some(power(0.5)), Some(power(-2.0))).unwrap()
+}
+
+#[test]
+fn a_fitted_emission_model_is_optimised_and_reported_beside_the_ground_truth() {
+    use super::emissions::EmissionModelChoice;
+    let model = bench_model();
+    let params = OptimizeParams {
+        inputs: Some(vec!["u_vtg".into(), "u_egr".into()]),
+        grid: 0.5,
+        grids: Some(vec![0.5]),
+        max_iterations: 10,
+        emission_model: EmissionModelChoice::Fitted(Box::new(model.clone())),
+        ..OptimizeParams::default()
+    };
+    // The spec round-trips through JSON as an object (the server's resolved form).
+    let json = serde_json::to_value(&params).unwrap();
+    assert!(json["emission_model"]["points"].is_array());
+    let back: OptimizeParams = serde_json::from_value(json).unwrap();
+    assert_eq!(back, params);
+    let r = optimize(
+        &params.resolve().unwrap(),
+        &SolverOptions::default(),
+        &silent(),
+    )
+    .unwrap();
+    assert!(
+        r.optimized_cost < 0.95 * r.reference_cost,
+        "{} vs {}",
+        r.optimized_cost,
+        r.reference_cost
+    );
+    let truth = r
+        .totals_ground_truth
+        .as_ref()
+        .expect("ground-truth rows with a fitted model");
+    // The model's figures are not the ground truth's (a different emission model) ...
+    assert!((r.totals[0].totals.m_pm - truth[0].totals.m_pm).abs() > 1e-3 * truth[0].totals.m_pm);
+    assert_eq!(r.totals[0].totals.m_f, truth[0].totals.m_f);
+    // ... the optimum cuts the model's PM and, the model pointing the right way, the true PM.
+    let (model_pm, true_pm) = (r.totals[1].percent.m_pm, truth[1].percent.m_pm);
+    assert!(
+        model_pm < 90.0 && true_pm < 95.0,
+        "PM by the model {model_pm:.1} %, true {true_pm:.1} %"
+    );
+    assert_eq!(r.optimized.nox_model.len(), r.optimized.t.len());
+    assert_eq!(r.optimized.pm_model.len(), r.optimized.t.len());
+    // With the ground truth there are no model rows or series.
+    let plain = solve(&["u_vtg"], 1.0, 1);
+    assert!(plain.totals_ground_truth.is_none() && plain.optimized.pm_model.is_empty());
+}
+
+#[test]
+fn emission_models_the_optimizer_cannot_use_are_refused_with_the_field() {
+    use super::emissions::EmissionModelChoice;
+    use crate::emission_model::StoredMap;
+    let refused = |choice: EmissionModelChoice| {
+        OptimizeParams {
+            emission_model: choice,
+            ..OptimizeParams::default()
+        }
+        .validate()
+        .unwrap_err()
+    };
+    let model = bench_model();
+    let mut no_nox = model.clone();
+    no_nox.nox = None;
+    assert_eq!(
+        refused(EmissionModelChoice::Fitted(Box::new(no_nox))).field,
+        "params.emission_model.nox"
+    );
+    // A formula on a column the simulation does not give.
+    let mut foreign = model.clone();
+    let values = foreign.maps[0].values.clone();
+    foreign.maps.push(StoredMap {
+        column: "hc_ppm".into(),
+        values,
+    });
+    let pm = foreign.pm.as_mut().unwrap();
+    pm.correction.formula = "gamma_hc_ppm ^ k1".into();
+    pm.correction.inputs = vec!["gamma_hc_ppm".into()];
+    let e = refused(EmissionModelChoice::Fitted(Box::new(foreign)));
+    assert_eq!(e.field, "params.emission_model", "{e}");
+    assert!(e.message.contains("hc_ppm"), "{e}");
+    // An invalid spec is refused below the field.
+    let mut broken = model;
+    broken.pm.as_mut().unwrap().correction.parameters.clear();
+    let e = refused(EmissionModelChoice::Fitted(Box::new(broken)));
+    assert!(e.field.starts_with("params.emission_model.pm"), "{e}");
+    let e = refused(EmissionModelChoice::Named("m-123".into()));
+    assert_eq!(e.field, "params.emission_model");
+}

@@ -19,6 +19,7 @@
 //!    [`cost::Transient::totals`] and [`cost::totals_table`] give the Table 7.5-7.7 rows.
 
 pub mod cost;
+pub mod emissions;
 pub mod engine;
 pub mod params;
 pub mod problem;

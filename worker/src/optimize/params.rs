@@ -7,11 +7,12 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::cost::{EmissionStandard, PathConstraints, VehicleClass, emission_weight};
+use super::emissions::EmissionModelChoice;
 use super::problem::{TimeGrid, default_refinement};
 use crate::mvem::EngineParams;
 use crate::spec::{SpecError, check, in_range};
 
-/// The only emission model the worker evaluates itself: the virtual engine's own NOx and PM.
+/// The emission model named by a string: the virtual engine's own NOx and PM.
 pub const GROUND_TRUTH: &str = "ground_truth";
 
 /// The actuators (and the load torque) that can be optimised, with data-format.md names.
@@ -192,9 +193,10 @@ pub struct OptimizeParams {
     /// Where the cost integrates. Default: the window.
     #[serde(default)]
     pub cost_interval: CostInterval,
-    /// "ground_truth" (the virtual engine's emissions) or the id of a fitted emission model.
-    #[serde(default = "default_emission_model")]
-    pub emission_model: String,
+    /// "ground_truth" (the virtual engine's emissions) or a fitted raw emission model: its id
+    /// (the server replaces it by the stored spec) or the spec itself.
+    #[serde(default)]
+    pub emission_model: EmissionModelChoice,
     /// Solver iterations per grid, 1..=1000. Default 100.
     #[serde(default = "default_max_iterations")]
     pub max_iterations: usize,
@@ -208,9 +210,6 @@ fn default_engine() -> String {
 }
 fn default_grid() -> f64 {
     0.1
-}
-fn default_emission_model() -> String {
-    "ground_truth".into()
 }
 fn default_max_iterations() -> usize {
     100
@@ -229,7 +228,7 @@ impl Default for OptimizeParams {
             grids: None,
             cost: None,
             cost_interval: CostInterval::Window,
-            emission_model: default_emission_model(),
+            emission_model: EmissionModelChoice::default(),
             max_iterations: default_max_iterations(),
             constraints: PathConstraints::default(),
         }
@@ -252,7 +251,7 @@ pub struct OptimizeSpec {
     pub grids: Vec<TimeGrid>,
     pub cost: Cost,
     pub cost_interval: CostInterval,
-    pub emission_model: String,
+    pub emission_model: EmissionModelChoice,
     pub max_iterations: usize,
     pub constraints: PathConstraints,
 }
@@ -546,21 +545,7 @@ impl OptimizeParams {
             )
         })?;
 
-        check(
-            !self.emission_model.trim().is_empty(),
-            "params.emission_model",
-            || "give `ground_truth` or a model id".into(),
-        )?;
-        check(
-            self.emission_model == GROUND_TRUTH,
-            "params.emission_model",
-            || {
-                format!(
-                    "model `{}`: fitted emission models are not yet available to the optimizer; use `{GROUND_TRUTH}`",
-                    self.emission_model
-                )
-            },
-        )?;
+        self.emission_model.compile()?;
         in_range(self.max_iterations, 1, 1000, "params.max_iterations")?;
         validate_constraints(&self.constraints)?;
 
@@ -637,7 +622,10 @@ mod tests {
         );
         let segments: Vec<usize> = s.grids.iter().map(|g| g.segments).collect();
         assert_eq!(segments, vec![5, 10, 20]);
-        assert_eq!(s.emission_model, "ground_truth");
+        assert_eq!(
+            s.emission_model,
+            EmissionModelChoice::Named("ground_truth".into())
+        );
         assert_eq!(s.cost_interval, CostInterval::Window);
         assert_eq!(
             parse(r#"{"cost_interval": "horizon"}"#)

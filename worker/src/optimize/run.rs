@@ -37,6 +37,10 @@ pub struct OptimizeResult {
     /// The same rows over the whole simulated horizon (the effect of the window's inputs after
     /// it included).
     pub totals_horizon: Vec<TotalsRow>,
+    /// With a fitted emission model (whose figures `totals` gives): the window rows by the
+    /// virtual engine's own emissions, whether the optimum of the model helps the true engine.
+    /// `None` with the ground truth.
+    pub totals_ground_truth: Option<Vec<TotalsRow>>,
     /// The grids, coarse to fine, each with its solver statistics and cost history.
     pub stages: Vec<RefinementStage>,
     /// The final grid and the optimal parameters on it (input c, segment k at c * segments + k).
@@ -71,7 +75,7 @@ pub fn optimize(
     let reference = case
         .simulate(&names, None, Some(ctx.cancel_flag()))
         .ok_or(JobError::Cancelled)?;
-    let reference_cost = case.cost_of(&reference.transient);
+    let reference_cost = case.cost_of(reference.costed());
     let options = SolverOptions {
         max_iterations: spec.max_iterations,
         ..base.clone()
@@ -102,6 +106,12 @@ pub fn optimize(
         .collect::<Vec<_>>()
         .join(", ");
     let totals = totals_table(reference.totals(), &[(label.clone(), optimized.totals())]);
+    let totals_ground_truth = optimized.modelled.is_some().then(|| {
+        totals_table(
+            reference.totals_ground_truth(),
+            &[(label.clone(), optimized.totals_ground_truth())],
+        )
+    });
     let totals_horizon = totals_table(
         reference.totals_horizon(),
         &[(label, optimized.totals_horizon())],
@@ -118,6 +128,7 @@ pub fn optimize(
         optimized_cost: refinement.cost,
         totals,
         totals_horizon,
+        totals_ground_truth,
         grid: refinement.parametrisation.grid,
         q: refinement.q.clone(),
         iterations: refinement.iterations(),
