@@ -222,6 +222,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             }
             put(&mut p, "grid", q.grid);
             put(&mut p, "max_iterations", q.max_iterations);
+            put(&mut p, "emission_model", q.emission_model);
             merge_extra(&mut p, &q.extra_json)?;
             "optimize"
         }
@@ -250,6 +251,18 @@ fn strings(v: Option<&Value>) -> Vec<String> {
         .map(|a| {
             a.iter()
                 .filter_map(|s| s.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The numbers of the object at `ptr` (empty if there is none).
+fn percents(v: &Value, ptr: &str) -> std::collections::HashMap<String, f64> {
+    v.pointer(ptr)
+        .and_then(Value::as_object)
+        .map(|o| {
+            o.iter()
+                .filter_map(|(k, x)| Some((k.clone(), x.as_f64()?)))
                 .collect()
         })
         .unwrap_or_default()
@@ -341,15 +354,8 @@ fn summary(kind: &str, v: &Value, produced: Vec<String>) -> Option<pb::job_resul
         "optimize" => Summary::Optimize(pb::OptimizeSummary {
             reference_cost: f64_at(v, "/reference_cost"),
             optimized_cost: f64_at(v, "/optimized_cost"),
-            percent_of_reference: v
-                .pointer("/totals/1/percent")
-                .and_then(Value::as_object)
-                .map(|o| {
-                    o.iter()
-                        .filter_map(|(k, x)| Some((k.clone(), x.as_f64()?)))
-                        .collect()
-                })
-                .unwrap_or_default(),
+            percent_of_reference: percents(v, "/totals/1/percent"),
+            ground_truth_percent_of_reference: percents(v, "/totals_ground_truth/1/percent"),
             iterations: v
                 .pointer("/iterations")
                 .and_then(Value::as_u64)

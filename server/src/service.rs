@@ -157,23 +157,32 @@ impl Service {
     /// Replaces a model id in `params.model` (the `vsensor` job) by the model's frozen spec,
     /// so the queued job is self-contained and later model deletions cannot change it.
     async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), ApiError> {
-        if value.get("kind").and_then(|k| k.as_str()) != Some("vsensor") {
-            return Ok(());
-        }
+        // The parameter holding a model id per job kind; the optimizer's also takes the name
+        // "ground_truth" (the virtual engine's own emissions), which stays.
+        let field = match value.get("kind").and_then(|k| k.as_str()) {
+            Some("vsensor") => "model",
+            Some("optimize") => "emission_model",
+            _ => return Ok(()),
+        };
         let Some(id) = value
-            .pointer("/params/model")
+            .pointer(&format!("/params/{field}"))
             .and_then(|m| m.as_str())
             .map(String::from)
         else {
             return Ok(());
         };
+        if field == "emission_model" && id == calib_worker::optimize::params::GROUND_TRUTH {
+            return Ok(());
+        }
         let Some(m) = self.store.model(&id).await? else {
-            let mut e = SpecError::new("params.model", format!("no model with id `{id}`"));
+            let mut e = SpecError::new(
+                format!("params.{field}"),
+                format!("no model with id `{id}`"),
+            );
             e.unknown_id = Some(id);
             return Err(ApiError::spec(e));
         };
-        value["params"]["model"] =
-            serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
+        value["params"][field] = serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
         Ok(())
     }
 

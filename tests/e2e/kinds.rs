@@ -265,6 +265,53 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
         "{e}"
     );
 
+    // The optimizer on a fitted model (NOx from the sr job above, PM from a small sr run on
+    // gamma_lambda): the id is resolved at submission, the result reports the ground truth too.
+    let pm_sr = run_id(
+        &p,
+        json!({"kind": "sr", "datasets": [derived], "seed": 5,
+               "params": {"target": "gamma_pm", "inputs": ["gamma_lambda"], "population": 40, "generations": 3}}),
+    )
+    .await
+    .0;
+    let (st, both) = post_json(
+        &p,
+        "/api/v1/models",
+        &json!({"name": "ld nox+pm", "qss_job": qss_job, "nox": {"sr_job": sr_job}, "pm": {"sr_job": pm_sr}}),
+    )
+    .await;
+    assert_eq!(st, 201, "{both}");
+    let tiny_opt = |model: &str| {
+        json!({"kind": "optimize", "params": {"inputs": ["u_vtg"], "grid": 0.5, "grids": [0.5],
+               "max_iterations": 2, "emission_model": model}})
+    };
+    let opt = run(&p, tiny_opt(both["id"].as_str().unwrap())).await;
+    assert!(opt["optimized_cost"].as_f64().unwrap() <= opt["reference_cost"].as_f64().unwrap());
+    let truth = &opt["totals_ground_truth"];
+    assert!(truth[1]["percent"]["m_pm"].is_number(), "{truth}");
+    assert!(
+        opt["optimized"]["pm_model"]
+            .as_array()
+            .is_some_and(|a| !a.is_empty())
+    );
+    for (model, status, field) in [
+        ("mdl_nope", 404, "params.emission_model"),
+        (mid, 422, "params.emission_model.pm"),
+    ] {
+        let (st, e) = post_json(&p, "/api/v1/jobs", &tiny_opt(model)).await;
+        assert_eq!(
+            (st, e["error"]["details"]["field"].as_str()),
+            (status, Some(field)),
+            "{model}: {e}"
+        );
+    }
+    let gt = run(&p, tiny_opt("ground_truth")).await;
+    assert!(
+        gt["totals_ground_truth"].is_null(),
+        "{}",
+        gt["totals_ground_truth"]
+    );
+
     let sim = run(
         &p,
         json!({"kind": "simulate", "params": {"engine": "light_duty", "speed": 2250, "duration": 2, "output_rate": 20,
@@ -299,6 +346,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
                     inputs: vec!["u_vtg".into(), "u_egr".into()],
                     grid: Some(0.5),
                     max_iterations: Some(2),
+                    emission_model: Some("ground_truth".into()),
                     extra_json: r#"{"grids": [0.5]}"#.into(),
                     ..Default::default()
                 })),

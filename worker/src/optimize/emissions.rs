@@ -78,53 +78,20 @@ impl EmissionModelChoice {
     }
 }
 
-/// Combustion variables of Table 5.1 the simulation gives (data-format.md names).
-const COMBUSTION_COLUMNS: [&str; 14] = [
-    "tau_id",
-    "phi_b01",
-    "phi_b05",
-    "phi_b10",
-    "phi_b50",
-    "phi_b90",
-    "phi_b95",
-    "dphi_b10_b50",
-    "dphi_b50_b90",
-    "dphi_co",
-    "p_max",
-    "phi_pmax",
-    "q_max",
-    "phi_qmax",
-];
-
 /// Whether the simulation gives column `name` ([`simulated_value`]).
 pub fn is_simulated(name: &str) -> bool {
-    crate::simulate::COLUMNS.iter().any(|(n, _)| *n == name) || COMBUSTION_COLUMNS.contains(&name)
+    crate::simulate::COLUMNS.iter().any(|(n, _)| *n == name) || Combustion::COLUMNS.contains(&name)
 }
 
 /// The value of data-format.md column `name` at a simulated sample: the `simulate` job's
-/// columns ([`crate::simulate`]) and the combustion variables of Table 5.1 from the combustion
-/// model; `None` for a column the simulation does not give.
+/// columns ([`crate::simulate`]) and the combustion, spray and charge-composition variables of
+/// the combustion model ([`Combustion::COLUMNS`]); `None` for a column the simulation does not give.
 pub fn simulated_value(name: &str, s: &Sample, c: &Combustion) -> Option<f64> {
     if let Some((_, get)) = crate::simulate::COLUMNS.iter().find(|(n, _)| *n == name) {
         return Some(get(s));
     }
-    Some(match name {
-        "tau_id" => c.tau_id,
-        "phi_b01" => c.phi_b01,
-        "phi_b05" => c.phi_b05,
-        "phi_b10" => c.phi_b10,
-        "phi_b50" => c.phi_b50,
-        "phi_b90" => c.phi_b90,
-        "phi_b95" => c.phi_b95,
-        "dphi_b10_b50" => c.dphi_b10_b50,
-        "dphi_b50_b90" => c.dphi_b50_b90,
-        "dphi_co" => c.dphi_co,
-        "p_max" => c.p_max,
-        "phi_pmax" => c.phi_pmax,
-        "q_max" => c.q_max,
-        "phi_qmax" => c.phi_qmax,
-        _ => return None,
-    })
+    let i = Combustion::COLUMNS.iter().position(|n| *n == name)?;
+    Some(c.values()[i])
 }
 
 /// A fitted model with the columns it reads, ready to evaluate on a run's samples.
