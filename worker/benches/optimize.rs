@@ -7,10 +7,12 @@
 //!   solver converges to (80-variable separable problem, and the toy load step at a coarse
 //!   step so the run stays short);
 //! - the engine (light-duty virtual engine, case 1, load step 20 -> 80 % at 2250 rpm): one cost
-//!   evaluation (a 4 s simulation with ground-truth emissions) as the unit, evaluations per
-//!   second on 1 thread vs all threads, and the job with all four inputs (u_vtg, u_egr, p_f,
-//!   u_soi: 80 parameters at 100 ms, grids 0.4/0.2/0.1 s) and with u_vtg, u_egr: wall time, as
-//!   a multiple of one evaluation, and the totals table beside the thesis's Table 7.5.
+//!   evaluation (a simulation to the end of the window 0.3-2.3 s with ground-truth emissions) as
+//!   the unit; cost values per second of a finite-difference gradient restarting every perturbed
+//!   run at t0 on 1 thread (the baseline), restarting it where its segment opens on 1 thread, and
+//!   on all threads; the job (default budget) with all four inputs (u_vtg, u_egr, p_f, u_soi: 80
+//!   parameters at 100 ms, grids 0.4/0.2/0.1 s) on all threads and on one, and with u_vtg, u_egr:
+//!   wall time, cost values per second, and the totals beside the thesis's Table 7.5.
 
 use std::time::Instant;
 
@@ -106,8 +108,25 @@ fn compare(name: &str, p: &dyn TransientProblem, x0: &[f64], baseline_iterations
     }
 }
 
-/// Cost evaluations per second of the engine problem (80 parameters) on a pool of `threads`.
-fn engine_rate(problem: &EngineProblem, q: &[f64], threads: usize) -> f64 {
+/// The engine problem without its checkpointed finite differences: every perturbed run starts
+/// at t0 (the trait's default), the baseline of the restart-from-segment speed-up.
+struct Restarting<'a>(&'a EngineProblem<'a>);
+
+impl TransientProblem for Restarting<'_> {
+    fn n(&self) -> usize {
+        self.0.n()
+    }
+    fn bounds(&self) -> (Vec<f64>, Vec<f64>) {
+        self.0.bounds()
+    }
+    fn cost(&self, q: &[f64]) -> f64 {
+        self.0.cost(q)
+    }
+}
+
+/// Cost values per second of one forward-difference gradient (n + 1 values) on a pool of
+/// `threads`.
+fn gradient_values_per_second(problem: &dyn TransientProblem, q: &[f64], threads: usize) -> f64 {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -120,13 +139,18 @@ fn engine_rate(problem: &EngineProblem, q: &[f64], threads: usize) -> f64 {
     })
 }
 
-fn engine_case_1(inputs: &[&str], iterations: usize, thesis: &str) {
-    let params = OptimizeParams {
+fn params(inputs: &[&str]) -> OptimizeParams {
+    OptimizeParams {
         inputs: Some(inputs.iter().map(|s| s.to_string()).collect()),
-        max_iterations: iterations,
         ..OptimizeParams::default()
-    };
-    let spec = params.resolve().unwrap();
+    }
+}
+
+/// Case 1 with `inputs` (default budget: grids 0.4 / 0.2 / 0.1 s, 100 iterations per grid):
+/// gradient rates, the job's wall time on all threads (and on one when `single` is set) and its
+/// totals beside the thesis's Table 7.5 row.
+fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
+    let spec = params(inputs).resolve().unwrap();
     let ctx = Ctx::new(&Silent, CancelFlag::new());
     let case = EngineCase::new(&spec, EngineParams::light_duty(), &ctx).unwrap();
     let last = *spec.grids.last().unwrap();
@@ -143,68 +167,85 @@ fn engine_case_1(inputs: &[&str], iterations: usize, thesis: &str) {
     std::hint::black_box(problem.cost(&q));
     let one_eval = t.elapsed().as_secs_f64();
     let threads = rayon::current_num_threads();
-    let r1 = engine_rate(&problem, &q, 1);
-    let rn = engine_rate(&problem, &q, threads);
+    let plain = gradient_values_per_second(&Restarting(&problem), &q, 1);
+    let restart1 = gradient_values_per_second(&problem, &q, 1);
+    let restart_n = gradient_values_per_second(&problem, &q, threads);
     println!(
-        "engine case 1, {} ({} parameters at {} s): one evaluation {:.1} ms; {r1:.1} evaluations/s on 1 thread, \
-         {rn:.1} on {threads}: {:.2}x",
+        "engine case 1, {} ({} parameters at {} s): one evaluation (window 0.3-2.3 s) {:.1} ms",
         inputs.join(", "),
         par.n(),
         (last.step() * 1e3).round() / 1e3,
         one_eval * 1e3,
-        rn / r1
+    );
+    println!(
+        "  FD gradient, cost values/s: {plain:.0} restarting at t0 on 1 thread; {restart1:.0} restarting at the \
+         segment ({:.2}x); {restart_n:.0} on {threads} threads ({:.2}x the 1-thread restart, {:.2}x the baseline)",
+        restart1 / plain,
+        restart_n / restart1,
+        restart_n / plain
     );
     let t = Instant::now();
     let r = optimize(&spec, &SolverOptions::default(), &ctx).unwrap();
     let wall = t.elapsed().as_secs_f64();
     println!(
-        "  job: {:.1} s wall on {threads} threads = {:.0} single evaluations; {} iterations, {} evaluations \
-         ({:.1}/s), grids {:?}, {} iterations per grid at most, last stop {:?}",
+        "  job: {:.1} s wall on {threads} threads = {:.0} single evaluations; {} iterations, {} cost values \
+         ({:.0}/s), stages {:?}",
         wall,
         wall / one_eval,
         r.iterations,
         r.evaluations,
         r.evaluations as f64 / wall,
-        spec.grids
+        r.stages
             .iter()
-            .map(|g| format!("{:.2}", g.step()))
+            .map(|s| format!(
+                "{}: {} it {:?}",
+                s.grid.segments, s.result.iterations, s.result.termination
+            ))
             .collect::<Vec<_>>(),
-        iterations,
-        r.termination
     );
+    if single {
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let t = Instant::now();
+        let r1 = one.install(|| optimize(&spec, &SolverOptions::default(), &ctx).unwrap());
+        let wall1 = t.elapsed().as_secs_f64();
+        assert_eq!(r1.q, r.q, "same result on 1 thread");
+        println!(
+            "  the same job on 1 thread: {wall1:.1} s; {threads} threads are {:.2}x faster",
+            wall1 / wall
+        );
+    }
     println!(
         "  cost {:.5} (reference) -> {:.5}: {:.1} %",
         r.reference_cost,
         r.optimized_cost,
         100.0 * r.optimized_cost / r.reference_cost
     );
-    println!(
-        "  {:<28} {:>14} {:>16} {:>16} {:>16}",
-        "", "m_f [g]", "m_NOx [g]", "m_PM [mg]", "E_mech [kJ]"
-    );
-    for row in &r.totals {
-        let (a, p) = (row.totals, row.percent);
-        println!(
-            "  {:<28} {:>7.3} ({:>3.0}%) {:>8.4} ({:>3.0}%) {:>8.3} ({:>3.0}%) {:>8.1} ({:>3.0}%)",
-            row.label, a.m_f, p.m_f, a.m_nox, p.m_nox, a.m_pm, p.m_pm, a.e_mech, p.e_mech
-        );
+    for (name, rows) in [("window", &r.totals), ("horizon", &r.totals_horizon)] {
+        for row in rows.iter().skip(1) {
+            let (a, p) = (row.totals, row.percent);
+            println!(
+                "  {name:<8} m_f {:.3} g ({:.0} %), m_NOx {:.4} g ({:.0} %), m_PM {:.3} mg ({:.0} %)",
+                a.m_f, p.m_f, a.m_nox, p.m_nox, a.m_pm, p.m_pm
+            );
+        }
     }
     println!("  thesis Table 7.5: {thesis}");
 }
 
 fn main() {
     engine_case_1(
-        &["u_vtg", "u_egr", "p_f", "u_soi"],
-        15,
+        &["u_soi", "p_f", "u_vtg", "u_egr"],
+        true,
         "all four inputs: m_f 100 %, NOx 113 %, PM 36 %",
     );
     engine_case_1(
         &["u_vtg", "u_egr"],
-        60,
+        false,
         "u_vtg, u_egr: m_f 96 %, NOx 121 %, PM 39 %",
     );
-    engine_case_1(&["p_f"], 30, "p_f,des: m_f 100 %, NOx 127 %, PM 34 %");
-    engine_case_1(&["u_soi"], 30, "u_soi: m_f 99 %, NOx 101 %, PM 91 %");
     let threads = rayon::current_num_threads();
     let heavy = toy(70e-6);
     let x = start(&heavy);
