@@ -11,12 +11,16 @@
 //!    run (commands and delivered torque); for each grid an [`engine::EngineProblem`] implements
 //!    [`TransientProblem`]: `cost(q)` replays the reference commands from a clone of the engine
 //!    at the opening of the window with the optimised inputs piecewise constant inside it
-//!    (fixed-step integrator, so finite differences are not spoilt by step-size noise), the
-//!    fuel from the torque controller (7.52) for the reference torque, fills a
-//!    [`cost::Transient`] with the ground-truth emissions and returns [`cost::emission_cost`] or
-//!    [`cost::driveability_cost`] plus [`cost::PathConstraints::penalty`].
+//!    (fixed-step integrator, so finite differences are not spoilt by step-size noise) up to
+//!    the end of the window, the fuel from the torque controller (7.52) for the reference
+//!    torque, fills a [`cost::Transient`] with the emissions of the chosen model (the ground
+//!    truth, or a fitted raw emission model, [`emissions`]) and returns
+//!    [`cost::emission_cost`] or [`cost::driveability_cost`] over the window (7.55) plus
+//!    [`cost::PathConstraints::penalty`]. Its finite-difference gradient restarts each perturbed
+//!    run from the state where the perturbed segment opens.
 //! 3. [`refine`] runs the grids from the reference (progress as one overall fraction);
-//!    [`cost::Transient::totals`] and [`cost::totals_table`] give the Table 7.5-7.7 rows.
+//!    [`engine::Run::totals`] and [`cost::totals_table`] give the Table 7.5-7.7 rows over the
+//!    window, beside the whole horizon and, with a fitted model, the ground truth.
 
 pub mod cost;
 pub mod emissions;
