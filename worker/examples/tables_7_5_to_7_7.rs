@@ -3,13 +3,14 @@
 //! m_NOx, m_PM (and E_mech) over the optimisation window with percentages of the reference,
 //! beside the thesis's figures.
 //!
-//! `cargo run --release -p calib-worker --example tables_7_5_to_7_7 -- [load_step|load_drop|driveability]`
-//! (default load_step). In the driveability case the load torque t_l is optimised with every
-//! combination (7.63).
+//! `cargo run --release -p calib-worker --example tables_7_5_to_7_7 -- [load_step|load_drop|driveability] [horizon]`
+//! (default load_step; `horizon`: the cost integrates over the whole simulated horizon instead of
+//! the window, the totals stay the window's). In the driveability case the load torque t_l is
+//! optimised with every combination (7.63).
 
 use std::time::Instant;
 
-use calib_worker::optimize::params::{Case, OptimizeParams};
+use calib_worker::optimize::params::{Case, CostInterval, OptimizeParams};
 use calib_worker::optimize::run::optimize;
 use calib_worker::optimize::solver::SolverOptions;
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
@@ -59,13 +60,18 @@ fn main() {
             std::process::exit(2);
         }
     };
+    let cost_interval = match std::env::args().nth(2).as_deref() {
+        Some("horizon") => CostInterval::Horizon,
+        _ => CostInterval::Window,
+    };
     let (table, first) = match case {
         Case::LoadDrop => ("7.6", "m_f [g]"),
         Case::Driveability => ("7.7", "E_mech [kJ]"),
         _ => ("7.5", "m_f [g]"),
     };
     println!(
-        "Table {table} on the light-duty virtual engine (window totals; thesis percentages in brackets)"
+        "Table {table} on the light-duty virtual engine (window totals, cost over the {cost_interval:?}; \
+         percentages of the reference: ours / the thesis's)"
     );
     println!(
         "{:<28} {:>22} {:>22} {:>22} {:>8}",
@@ -80,6 +86,7 @@ fn main() {
         let params = OptimizeParams {
             case,
             inputs: Some(names),
+            cost_interval,
             ..OptimizeParams::default()
         };
         let spec = params.resolve().expect("valid built-in case");
