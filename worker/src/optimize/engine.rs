@@ -4,7 +4,10 @@
 //!
 //! Each simulation starts from a clone of the engine as it stands when the window opens (all
 //! runs agree before t0: the inputs there are the reference's) and steps the fixed-step
-//! integrator to the end of the horizon, so the cost is a deterministic, smooth function of q.
+//! integrator to the end of the cost interval (the window by default, (7.55)), so the cost is a
+//! deterministic, smooth function of q. Finite-difference gradients go further
+//! ([`EngineCase::costs_along_axes`]): a perturbed run starts from the unperturbed run's state
+//! where the perturbed segment opens.
 //! The fuel always comes from the feed-forward torque controller (7.52, Table 7.2): the torque
 //! request is the torque the engine delivered in the reference run (the ECU's, whose smoke
 //! limiter shapes it), so the optimised run delivers the reference torque, which removes the
@@ -19,12 +22,16 @@
 use serde::Serialize;
 
 use super::cost::{Totals, Transient, driveability_cost, emission_cost};
-use super::params::{Cost, Input, OptimizeSpec};
+use rayon::prelude::*;
+
+use super::emissions::FittedEmissions;
+use super::params::{Cost, CostInterval, Input, OptimizeSpec};
 use super::problem::{Parametrisation, TransientProblem};
 use crate::combustion::{self, Charge, EngineGeometry};
+use crate::job::JobError;
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
-use crate::progress::{CancelFlag, Cancelled, Ctx};
+use crate::progress::{CancelFlag, Ctx};
 
 /// Integrator step [s] (the model's default fixed step).
 pub const STEP: f64 = 2e-3;
@@ -45,16 +52,29 @@ pub struct EngineCase {
     max_flow: f64,
     cost: Cost,
     constraints: super::cost::PathConstraints,
+    /// The optimisation window [t0, t1] [s]: totals integrate over it, and so does the cost
+    /// unless `cost_interval` is the horizon.
+    window: [f64; 2],
+    cost_interval: CostInterval,
+    /// Cost evaluations simulate up to (not including) this step: the one after the sample at t1
+    /// (the end of the horizon when the cost integrates over it).
+    end_step: usize,
+    /// The fitted emission model the cost uses (`None`: the ground truth).
+    fitted: Option<FittedEmissions>,
     /// The replay up to the first step inside the window: state, samples so far, step index.
     prefix: Prefix,
 }
 
+/// A replay in progress: the engine state, the step it stands at and the samples so far (the
+/// series only when the run is kept for output).
 #[derive(Clone)]
 struct Prefix {
     engine: Engine,
     step: usize,
     transient: Transient,
-    series: Series,
+    series: Option<Series>,
+    /// The fitted model's input columns so far (empty without a fitted model).
+    model_columns: Vec<Vec<f64>>,
 }
 
 /// Sampled trajectories of one run (on the shared time axis of the result), in data-format.md
@@ -84,18 +104,49 @@ pub struct Series {
     pub nox: Vec<f64>,
     pub pm: Vec<f64>,
     pub fsn: Vec<f64>,
+    /// NOx [g/s] and PM [mg/s] by the fitted emission model (empty with the ground truth).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub nox_model: Vec<f64>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub pm_model: Vec<f64>,
 }
 
-/// One simulated run: the sampled transient (for the cost), its series and totals.
+/// One simulated run over the whole horizon: the sampled transient (emissions by the ground
+/// truth), the same with the fitted model's emissions when the cost uses one, the series and
+/// totals.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Run {
     pub transient: Transient,
+    pub modelled: Option<Transient>,
     pub series: Series,
+    /// The optimisation window [t0, t1] [s].
+    pub window: [f64; 2],
 }
 
 impl Run {
+    /// The transient by the emission model the cost uses.
+    pub fn costed(&self) -> &Transient {
+        self.modelled.as_ref().unwrap_or(&self.transient)
+    }
+
+    /// Totals over the optimisation window (Tables 7.5-7.7, see [`Transient::window`]), by the
+    /// emission model the cost uses.
     pub fn totals(&self) -> Totals {
-        self.transient.totals()
+        self.costed()
+            .window(self.window[0], self.window[1])
+            .totals()
+    }
+
+    /// Totals over the whole simulated horizon, by the emission model the cost uses.
+    pub fn totals_horizon(&self) -> Totals {
+        self.costed().totals()
+    }
+
+    /// Totals over the window by the virtual engine's own emissions.
+    pub fn totals_ground_truth(&self) -> Totals {
+        self.transient
+            .window(self.window[0], self.window[1])
+            .totals()
     }
 }
 
@@ -127,7 +178,12 @@ impl EngineCase {
     /// Settles the engine under the ECU at the initial load and records the ECU's commands and
     /// delivered torque over the horizon (load step at `t_step`). Loads are percentages of the rated torque (the
     /// light-duty engine's maximum, 440 N m, is at 2250 rpm; we scale every case by it).
-    pub fn new(spec: &OptimizeSpec, p: EngineParams, ctx: &Ctx) -> Result<Self, Cancelled> {
+    /// Refused: an emission model that does not compile (see [`super::emissions::EmissionModelChoice::compile`]).
+    pub fn new(spec: &OptimizeSpec, p: EngineParams, ctx: &Ctx) -> Result<Self, JobError> {
+        let fitted = spec
+            .emission_model
+            .compile()?
+            .map(|m| FittedEmissions::new(m, p.meta()));
         let tr = spec.transient;
         let n = tr.speed_rpm;
         let t_from = tr.load_from / 100.0 * p.rated_torque;
@@ -165,12 +221,21 @@ impl EngineCase {
             load,
             cost: spec.cost,
             constraints: spec.constraints.clone(),
+            window: spec.window,
+            cost_interval: spec.cost_interval,
+            // the sample at t1 is recorded by step round(t1 / STEP)
+            end_step: match spec.cost_interval {
+                CostInterval::Window => (((spec.window[1] / STEP).round() as usize) + 1).min(steps),
+                CostInterval::Horizon => steps,
+            },
             prefix: Prefix {
                 engine,
                 step: 0,
                 transient: Transient::default(),
-                series: Series::default(),
+                series: Some(Series::default()),
+                model_columns: vec![Vec::new(); fitted.as_ref().map_or(0, |f| f.columns.len())],
             },
+            fitted,
         };
         // advance the shared prefix to the first step inside the window
         let t0 = spec.window[0];
@@ -207,15 +272,19 @@ impl EngineCase {
             };
             let s = run.engine.step(&cmd);
             if k.is_multiple_of(SAMPLE_EVERY) {
-                self.record(&mut run.transient, &mut run.series, &s, &cmd, t_l);
+                self.record(run, &s, &cmd, t_l);
             }
             run.step += 1;
         }
     }
 
     /// Appends the sample of one step (emissions from the combustion module).
-    fn record(&self, tr: &mut Transient, se: &mut Series, s: &Sample, c: &Command, t_l: f64) {
-        let em = ground_truth_emissions(s, &self.geo);
+    fn record(&self, run: &mut Prefix, s: &Sample, c: &Command, t_l: f64) {
+        let (comb, em) = ground_truth_emissions(s, &self.geo);
+        if let Some(f) = &self.fitted {
+            f.record(&mut run.model_columns, s, &comb);
+        }
+        let tr = &mut run.transient;
         tr.t.push(s.t);
         tr.m_f.push(s.m_f);
         tr.mu_nox.push(em.ei_nox);
@@ -227,6 +296,9 @@ impl EngineCase {
         tr.p_exh.push(s.p_3);
         tr.omega_tc.push(s.w_tc);
         tr.surge_margin.push(1.0 - s.surge_ratio);
+        let Some(se) = run.series.as_mut() else {
+            return;
+        };
         let i = tr.t.len() - 1;
         se.t.push(s.t);
         se.u_vtg.push(c.u_vtg);
@@ -254,32 +326,163 @@ impl EngineCase {
         shooting: Option<(&Parametrisation, &[f64])>,
         cancel: Option<&CancelFlag>,
     ) -> Option<Run> {
-        let mut run = self.prefix.clone();
+        let end = self.commands.len();
+        let run = self.replay(self.prefix.clone(), inputs, shooting, cancel, end, None)?;
+        let modelled = self.modelled(&run);
+        let mut series = run.series.unwrap_or_default();
+        if let Some(m) = &modelled {
+            series.nox_model = (0..m.t.len()).map(|i| m.nox_flow(i) * 1e3).collect();
+            series.pm_model = (0..m.t.len()).map(|i| m.pm_flow(i) * 1e6).collect();
+        }
+        Some(Run {
+            transient: run.transient,
+            modelled,
+            series,
+            window: self.window,
+        })
+    }
+
+    /// The run's transient with NOx and FSN from the fitted model (`None` without one, or if the
+    /// model refuses the samples).
+    fn modelled(&self, run: &Prefix) -> Option<Transient> {
+        let (ei_nox, fsn) = self.fitted.as_ref()?.evaluate(&run.model_columns)?;
+        let mut tr = run.transient.clone();
+        tr.mu_nox = ei_nox;
+        tr.fsn = fsn;
+        Some(tr)
+    }
+
+    /// The cost of a replay: by the fitted model when there is one, else by the ground truth.
+    fn cost_of_replay(&self, run: &Prefix) -> f64 {
+        match &self.fitted {
+            None => self.cost_of(&run.transient),
+            Some(_) => self.modelled(run).map_or(f64::NAN, |tr| self.cost_of(&tr)),
+        }
+    }
+
+    /// The cost (7.59) or (7.62) of q: the replay stops after the window's last sample and keeps
+    /// no series. `NaN` once `cancel` is raised.
+    pub fn cost(
+        &self,
+        inputs: &[Input],
+        par: &Parametrisation,
+        q: &[f64],
+        cancel: &CancelFlag,
+    ) -> f64 {
+        let mut start = self.prefix.clone();
+        start.series = None;
+        self.replay(
+            start,
+            inputs,
+            Some((par, q)),
+            Some(cancel),
+            self.end_step,
+            None,
+        )
+        .map_or(f64::NAN, |run| self.cost_of_replay(&run))
+    }
+
+    /// The costs at q with one parameter changed each (`moves[m] = (index, value)`), in
+    /// parallel: q is simulated once, keeping the state at the start of each segment, and each
+    /// changed run starts from the state where its segment begins (the inputs before it are q's,
+    /// so the state there is the same bits as a run from t0). A finite-difference gradient then
+    /// simulates about half as much as restarting every run at t0.
+    pub fn costs_along_axes(
+        &self,
+        inputs: &[Input],
+        par: &Parametrisation,
+        q: &[f64],
+        moves: &[(usize, f64)],
+        cancel: &CancelFlag,
+    ) -> Vec<f64> {
+        let mut start = self.prefix.clone();
+        start.series = None;
+        let mut checkpoints = Vec::with_capacity(par.grid.segments);
+        let shooting = Some((par, q));
+        if self
+            .replay(
+                start,
+                inputs,
+                shooting,
+                Some(cancel),
+                self.end_step,
+                Some(&mut checkpoints),
+            )
+            .is_none()
+        {
+            return vec![f64::NAN; moves.len()];
+        }
+        moves
+            .par_iter()
+            .map(|&(i, v)| {
+                let Some(from) = checkpoints.get(i % par.grid.segments) else {
+                    return f64::NAN;
+                };
+                let mut qi = q.to_vec();
+                qi[i] = v;
+                self.replay(
+                    from.clone(),
+                    inputs,
+                    Some((par, &qi)),
+                    Some(cancel),
+                    self.end_step,
+                    None,
+                )
+                .map_or(f64::NAN, |run| self.cost_of_replay(&run))
+            })
+            .collect()
+    }
+
+    /// Steps `run` up to (not including) step `until` with `inputs` from `shooting` inside the
+    /// window; with `checkpoints`, keeps a copy of the run at the first step of each segment.
+    /// `None` once `cancel` is raised (checked every 100 steps).
+    fn replay(
+        &self,
+        mut run: Prefix,
+        inputs: &[Input],
+        shooting: Option<(&Parametrisation, &[f64])>,
+        cancel: Option<&CancelFlag>,
+        until: usize,
+        mut checkpoints: Option<&mut Vec<Prefix>>,
+    ) -> Option<Prefix> {
         let modify = |t: f64, cmd: &mut Command, t_l: &mut f64| {
-            if let Some((par, q)) = shooting {
+            if let Some((par, q)) = shooting
+                && let Some(k) = par.grid.segment_at(t)
+            {
                 for (c, &input) in inputs.iter().enumerate() {
-                    if let Some(k) = par.grid.segment_at(t) {
-                        set_value(cmd, t_l, input, q[par.index(c, k)]);
-                    }
+                    set_value(cmd, t_l, input, q[par.index(c, k)]);
                 }
             }
         };
         let chunk = 100;
-        while run.step < self.commands.len() {
+        while run.step < until {
             if cancel.is_some_and(|c| c.is_cancelled()) {
                 return None;
             }
-            let until = (run.step + chunk).min(self.commands.len());
-            self.advance(&mut run, until, &modify);
+            let mut stop = (run.step + chunk).min(until);
+            if let (Some(saved), Some((par, _))) = (checkpoints.as_deref_mut(), shooting) {
+                // one step at a time, saving the run where a segment opens
+                if par.grid.segment_at(run.step as f64 * STEP) == Some(saved.len()) {
+                    saved.push(run.clone());
+                }
+                stop = run.step + 1;
+            }
+            self.advance(&mut run, stop, &modify);
         }
-        Some(Run {
-            transient: run.transient,
-            series: run.series,
-        })
+        Some(run)
     }
 
-    /// The cost of a run: (7.59) or (7.62), plus the path-constraint penalty (0 when off).
+    /// The cost of a run: (7.59) or (7.62) over the cost interval, plus the path-constraint
+    /// penalty (0 when off).
     pub fn cost_of(&self, tr: &Transient) -> f64 {
+        let windowed;
+        let tr = match self.cost_interval {
+            CostInterval::Window => {
+                windowed = tr.window(self.window[0], self.window[1]);
+                &windowed
+            }
+            CostInterval::Horizon => tr,
+        };
         let j = match self.cost {
             Cost::Emissions { w } => emission_cost(tr, w),
             Cost::Driveability { w1, w2 } => driveability_cost(tr, w1, w2, self.p.fuel.h_l),
@@ -289,8 +492,12 @@ impl EngineCase {
 }
 
 /// The virtual engine's own emissions at a sample (the combustion and ground-truth emission
-/// model, as `simulate` uses): NOx emission index [g/kg] and FSN [-].
-fn ground_truth_emissions(s: &Sample, geo: &EngineGeometry) -> combustion::Emissions {
+/// model, as `simulate` uses): the combustion variables, the NOx emission index [g/kg] and FSN
+/// [-].
+fn ground_truth_emissions(
+    s: &Sample,
+    geo: &EngineGeometry,
+) -> (combustion::Combustion, combustion::Emissions) {
     let charge = Charge {
         n_e: s.n_e,
         m_f_cyc: s.m_f_cyc,
@@ -302,7 +509,8 @@ fn ground_truth_emissions(s: &Sample, geo: &EngineGeometry) -> combustion::Emiss
         u_soi: s.u_soi,
     };
     let comb = combustion::combustion(&charge, geo);
-    combustion::emissions(&charge, &comb, s.lambda)
+    let em = combustion::emissions(&charge, &comb, s.lambda);
+    (comb, em)
 }
 
 /// The NLP (7.58) of one grid: the optimised inputs with their bounds on `par`.
@@ -335,9 +543,13 @@ impl TransientProblem for EngineProblem<'_> {
         self.par.bounds(&per)
     }
     fn cost(&self, q: &[f64]) -> f64 {
-        match self.run(q) {
-            Some(run) => self.case.cost_of(&run.transient),
-            None => f64::NAN,
+        self.case.cost(&self.names(), &self.par, q, &self.cancel)
+    }
+    fn costs_along_axes(&self, q: &[f64], moves: &[(usize, f64)], cancel: &CancelFlag) -> Vec<f64> {
+        if cancel.is_cancelled() {
+            return vec![f64::NAN; moves.len()];
         }
+        self.case
+            .costs_along_axes(&self.names(), &self.par, q, moves, &self.cancel)
     }
 }

@@ -7,11 +7,12 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::cost::{EmissionStandard, PathConstraints, VehicleClass, emission_weight};
+use super::emissions::EmissionModelChoice;
 use super::problem::{TimeGrid, default_refinement};
 use crate::mvem::EngineParams;
 use crate::spec::{SpecError, check, in_range};
 
-/// The only emission model the worker evaluates itself: the virtual engine's own NOx and PM.
+/// The emission model named by a string: the virtual engine's own NOx and PM.
 pub const GROUND_TRUTH: &str = "ground_truth";
 
 /// The actuators (and the load torque) that can be optimised, with data-format.md names.
@@ -143,6 +144,21 @@ pub enum Cost {
     Driveability { w1: f64, w2: f64 },
 }
 
+/// The interval the cost integrates over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CostInterval {
+    /// The optimisation window [t0, t1], as (7.55) ("minimizes J during the time interval t0 to
+    /// tf") and the totals of Table 7.5. The inputs of the last segments may then buy savings
+    /// inside the window with emissions after it (reported in `totals_horizon`).
+    #[default]
+    Window,
+    /// The whole simulated horizon: what the window's inputs cause after it counts too (our
+    /// option against that end effect; evaluations simulate the whole horizon, about twice as
+    /// long).
+    Horizon,
+}
+
 /// Parameters of an `optimize` job. Fields left out take the case's defaults.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -174,9 +190,13 @@ pub struct OptimizeParams {
     /// Default: the case's.
     #[serde(default)]
     pub cost: Option<CostSpec>,
-    /// "ground_truth" (the virtual engine's emissions) or the id of a fitted emission model.
-    #[serde(default = "default_emission_model")]
-    pub emission_model: String,
+    /// Where the cost integrates. Default: the window.
+    #[serde(default)]
+    pub cost_interval: CostInterval,
+    /// "ground_truth" (the virtual engine's emissions) or a fitted raw emission model: its id
+    /// (the server replaces it by the stored spec) or the spec itself.
+    #[serde(default)]
+    pub emission_model: EmissionModelChoice,
     /// Solver iterations per grid, 1..=1000. Default 100.
     #[serde(default = "default_max_iterations")]
     pub max_iterations: usize,
@@ -190,9 +210,6 @@ fn default_engine() -> String {
 }
 fn default_grid() -> f64 {
     0.1
-}
-fn default_emission_model() -> String {
-    "ground_truth".into()
 }
 fn default_max_iterations() -> usize {
     100
@@ -210,7 +227,8 @@ impl Default for OptimizeParams {
             grid: default_grid(),
             grids: None,
             cost: None,
-            emission_model: default_emission_model(),
+            cost_interval: CostInterval::Window,
+            emission_model: EmissionModelChoice::default(),
             max_iterations: default_max_iterations(),
             constraints: PathConstraints::default(),
         }
@@ -232,7 +250,8 @@ pub struct OptimizeSpec {
     /// Coarse to fine, the last one the final grid.
     pub grids: Vec<TimeGrid>,
     pub cost: Cost,
-    pub emission_model: String,
+    pub cost_interval: CostInterval,
+    pub emission_model: EmissionModelChoice,
     pub max_iterations: usize,
     pub constraints: PathConstraints,
 }
@@ -526,21 +545,7 @@ impl OptimizeParams {
             )
         })?;
 
-        check(
-            !self.emission_model.trim().is_empty(),
-            "params.emission_model",
-            || "give `ground_truth` or a model id".into(),
-        )?;
-        check(
-            self.emission_model == GROUND_TRUTH,
-            "params.emission_model",
-            || {
-                format!(
-                    "model `{}`: fitted emission models are not yet available to the optimizer; use `{GROUND_TRUTH}`",
-                    self.emission_model
-                )
-            },
-        )?;
+        self.emission_model.compile()?;
         in_range(self.max_iterations, 1, 1000, "params.max_iterations")?;
         validate_constraints(&self.constraints)?;
 
@@ -552,6 +557,7 @@ impl OptimizeParams {
             window,
             grids,
             cost,
+            cost_interval: self.cost_interval,
             emission_model: self.emission_model.clone(),
             max_iterations: self.max_iterations,
             constraints: self.constraints.clone(),
@@ -616,7 +622,18 @@ mod tests {
         );
         let segments: Vec<usize> = s.grids.iter().map(|g| g.segments).collect();
         assert_eq!(segments, vec![5, 10, 20]);
-        assert_eq!(s.emission_model, "ground_truth");
+        assert_eq!(
+            s.emission_model,
+            EmissionModelChoice::Named("ground_truth".into())
+        );
+        assert_eq!(s.cost_interval, CostInterval::Window);
+        assert_eq!(
+            parse(r#"{"cost_interval": "horizon"}"#)
+                .resolve()
+                .unwrap()
+                .cost_interval,
+            CostInterval::Horizon
+        );
         assert_eq!(s.max_iterations, 100);
         assert!(!s.constraints.is_active());
         assert_eq!(OptimizeParams::default(), parse("{}"));
