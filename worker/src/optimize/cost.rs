@@ -206,20 +206,22 @@ pub const FUEL_FLOOR: f64 = 1e-5;
 /// Brake power below which (7.62)'s power term is evaluated at this floor [W].
 pub const POWER_FLOOR: f64 = 1e3;
 
-/// Driveability cost (7.62): J = int ((m_NOx + w1 m_PM)/m_f + w2 H_l m_f/(T_e omega_e)) dt [s],
-/// lower heating value `h_l` [J/kg].
+/// Driveability cost (7.62): J = int ((m_NOx + w1 m_PM)/m_f + w2 H_l/(T_e omega_e)) dt, lower
+/// heating value `h_l` [J/kg], torque [N m], speed [rad/s].
 ///
-/// Reading: as printed, the second term is H_l/(T_e omega_e) [s/kg], which cannot be added to
-/// the dimensionless first term; we read it as H_l m_f/(T_e omega_e), the inverse brake
-/// efficiency (fuel power over crankshaft power), which is dimensionless, falls as the engine
-/// delivers more torque at a speed (the thesis: "maximizes the power provided by the engine")
-/// and keeps the thesis's w2 = 0.9 commensurate with w1 = 40 on emissions per fuel. Fuel flow
-/// and power are floored at [`FUEL_FLOOR`] and [`POWER_FLOOR`] (motoring, fuel cut-off).
+/// Reading: the power term as printed, H_l/(T_e omega_e), which penalises low crankshaft power
+/// and so "maximizes the power provided by the engine"; it is evaluated with H_l in MJ/kg and
+/// the power in kW, which puts it at about 1 per second at the thesis's operating points, of the
+/// order of the emission term with w1 = 40 (in SI units it would outweigh the emissions 1000
+/// times and w1 would not matter). This reading reproduces Table 7.7's pattern on the virtual
+/// engine (E_mech up, NOx up, PM down); the alternative H_l m_f/(T_e omega_e) (inverse brake
+/// efficiency) made the optimizer shed load (E_mech 44-89 % of the reference). Fuel flow and
+/// power are floored at [`FUEL_FLOOR`] and [`POWER_FLOOR`] (motoring, fuel cut-off).
 pub fn driveability_cost(tr: &Transient, w1: f64, w2: f64, h_l: f64) -> f64 {
     tr.integrate(|i| {
         let m_f = tr.m_f[i].max(FUEL_FLOOR);
         let power = (tr.torque[i] * tr.omega[i]).max(POWER_FLOOR);
-        (tr.nox_flow(i) + w1 * tr.pm_flow(i)) / m_f + w2 * h_l * m_f / power
+        (tr.nox_flow(i) + w1 * tr.pm_flow(i)) / m_f + w2 * (h_l * 1e-6) / (power * 1e-3)
     })
 }
 
@@ -392,9 +394,9 @@ mod tests {
         let tot = tr.totals();
         // (7.59) in g: m_NOx + w m_PM.
         assert!((emission_cost(&tr, 10.0) - (tot.m_nox + 10.0 * tot.m_pm * 1e-3)).abs() < 1e-12);
-        // (7.62): 1 s x ((NOx + 40 PM)/fuel + 0.9 H_l m_f / P).
+        // (7.62): 1 s x ((NOx + 40 PM)/fuel + 0.9 H_l [MJ/kg] / P [kW]).
         let (nox, pm) = (tr.nox_flow(0), tr.pm_flow(0));
-        let want = (nox + 40.0 * pm) / 2e-3 + 0.9 * 42.8e6 * 2e-3 / (200.0 * 235.6);
+        let want = (nox + 40.0 * pm) / 2e-3 + 0.9 * 42.8 / (200.0 * 235.6e-3);
         assert!((driveability_cost(&tr, 40.0, 0.9, 42.8e6) - want).abs() < 1e-12);
         // More torque for the same fuel lowers the driveability cost.
         let mut strong = tr.clone();

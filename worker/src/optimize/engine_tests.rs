@@ -303,18 +303,23 @@ fn load_drop_with_throttle_and_driveability_with_load_torque_run_and_never_worse
     assert!(r.optimized_cost <= r.stages[0].result.start_cost);
     assert!(r.q.iter().all(|&v| (0.0..=1.0).contains(&v)));
     assert!((r.reference.torque[0] - 0.8 * 440.0).abs() < 1.0);
-    // Case 3: (7.62) with the load torque free: the torque (and the work) may now change,
-    // within the engine's maximum torque.
-    let r = solve_case(
-        r#"{"case": "driveability", "inputs": ["t_l"], "grid": 0.5, "grids": [0.5], "max_iterations": 3}"#,
-    );
+    // Case 3: (7.62) with the load torque free: the power term raises the torque, and so the
+    // work, within the engine's maximum torque (Table 7.7: E_mech 101-134 % of the reference).
+    let r =
+        solve_case(r#"{"case": "driveability", "grid": 0.5, "grids": [0.5], "max_iterations": 3}"#);
     assert!(r.optimized_cost < r.stages[0].result.start_cost);
-    assert!(r.q.iter().all(|&v| (0.0..=440.0).contains(&v)), "{:?}", r.q);
+    assert_eq!(r.inputs, ["u_vtg", "u_egr", "t_l"]);
+    let (gas_path, load) = r.q.split_at(6);
+    assert!(
+        gas_path.iter().all(|&v| (0.0..=1.0).contains(&v)),
+        "{gas_path:?}"
+    );
+    assert!(load.iter().all(|&v| (0.0..=440.0).contains(&v)), "{load:?}");
     let e = r.totals[1].percent.e_mech;
-    assert!((e - 100.0).abs() > 0.1, "E_mech {e} %");
+    assert!(e > 100.1, "E_mech {e} %");
     assert_eq!(
         r.optimized.t_l[r.optimized.t.iter().position(|&t| t >= 0.5).unwrap()],
-        r.q[0]
+        load[0]
     );
 }
 
