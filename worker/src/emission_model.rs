@@ -1,13 +1,15 @@
-//! The raw emission model (thesis 5.2, 5.5): base maps over (c_m, p_mf) from a `qss` run plus
-//! correction formulas for NOx and PM from `sr` runs, evaluated on any dataset with the needed
-//! columns.
+//! Extended quasi-static models (thesis 5.2, 5.5, 6.2): base maps over (c_m, p_mf) from a `qss`
+//! run plus correction formulas from `sr` runs, evaluated on any dataset with the needed columns.
+//! One spec type carries any of four named outputs ([`Output`]): the raw emission model's NOx
+//! and PM, and the combustion model's burn positions phi_B50 and phi_B90 (6.5)-(6.10).
 //!
 //! Per row: the operating point c_m (5.1), p_mf (5.2); for every process variable u a formula
 //! uses, its base value u_0 (5.7) and correction factor gamma_u = u / u_0 (5.6), with crank-angle
 //! positions shifted by +20 deg exactly as `qss` does ([`qss::shift_of`]); the formula's
-//! gamma_nox / gamma_pm; then mu_nox = gamma_nox mu_nox0 and the NOx mass flow mu_nox m_f (5.8),
-//! and the FSN mu_pm = (mu_pm0 + 1) gamma_pm - 1 (5.13). The quasi-static estimate (gamma = 1,
-//! the base maps alone) comes with every prediction for comparison.
+//! gamma_y; then mu_nox = gamma_nox mu_nox0 and the NOx mass flow mu_nox m_f (5.8), the FSN
+//! mu_pm = (mu_pm0 + 1) gamma_pm - 1 (5.13), and phi_B50 = u_soi + gamma Delta phi_B50,0 (6.5),
+//! (6.6) (phi_B90 alike, (6.8), (6.9)). The quasi-static estimate (gamma = 1, the base maps
+//! alone) comes with every prediction for comparison.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -78,8 +80,8 @@ pub struct StoredMap {
     pub values: Vec<f64>,
 }
 
-/// One emission output: the base map of its scaled value (mu_nox [kg/kg] or FSN) at the
-/// base-map points and its correction formula.
+/// One output: the base map of its scaled value (mu_nox [kg/kg], FSN, or the burn duration
+/// from the start of injection [deg CA]) at the base-map points and its correction formula.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct OutputSpec {
@@ -87,9 +89,10 @@ pub struct OutputSpec {
     pub correction: CorrectionFormula,
 }
 
-/// Everything a raw emission model needs, as the server stores it (JSON) and as the `vsensor`
-/// and `optimize` jobs take it inline.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// Everything a raw emission model (or a combustion model, or both in one) needs, as the server
+/// stores it (JSON) and as the `vsensor` and `optimize` jobs take it inline. Stored specs from
+/// before the combustion outputs read unchanged (the new fields default to absent).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawEmissionModelSpec {
     /// Base-map operating points (c_m [m/s], p_mf [Pa]) and their triangulation (`QssResult`).
@@ -102,16 +105,35 @@ pub struct RawEmissionModelSpec {
     pub nox: Option<OutputSpec>,
     #[serde(default)]
     pub pm: Option<OutputSpec>,
+    /// Combustion centre (6.5)-(6.7): the map of Delta phi_B50 = phi_B50 - u_soi.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phi_b50: Option<OutputSpec>,
+    /// Location of 90 % burnt (6.8)-(6.10): the map of Delta phi_B90 = phi_B90 - u_soi.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub phi_b90: Option<OutputSpec>,
 }
 
 impl RawEmissionModelSpec {
-    /// A model from a `qss` result and the NOx / PM formulas (each `CorrectionFormula::from_sr`).
-    /// Keeps only the base maps the formulas use. Refused (field `nox` / `pm`): an output or a
-    /// formula input without a base map in the qss result.
+    /// A raw emission model from a `qss` result and the NOx / PM formulas (each
+    /// `CorrectionFormula::from_sr`); see [`Self::from_qss_outputs`].
     pub fn from_qss(
         qss: &QssResult,
         nox: Option<CorrectionFormula>,
         pm: Option<CorrectionFormula>,
+    ) -> Result<Self, SpecError> {
+        let outputs: Vec<(Output, CorrectionFormula)> = [(Output::Nox, nox), (Output::Pm, pm)]
+            .into_iter()
+            .filter_map(|(o, f)| f.map(|f| (o, f)))
+            .collect();
+        Self::from_qss_outputs(qss, outputs)
+    }
+
+    /// A model of any outputs from a `qss` result, one formula per output. Keeps only the base
+    /// maps the formulas use. Refused (field: the output's name): an output listed twice, or an
+    /// output or formula input without a base map in the qss result.
+    pub fn from_qss_outputs(
+        qss: &QssResult,
+        outputs: Vec<(Output, CorrectionFormula)>,
     ) -> Result<Self, SpecError> {
         let map_of = |column: &str, field: &str| {
             qss.maps
@@ -125,37 +147,61 @@ impl RawEmissionModelSpec {
                     )
                 })
         };
-        let mut maps: Vec<StoredMap> = Vec::new();
-        let mut output =
-            |o: Output, f: Option<CorrectionFormula>| -> Result<Option<OutputSpec>, SpecError> {
-                let Some(f) = f else { return Ok(None) };
-                let field = o.column();
-                let expr = parse(&f, field)?;
-                for v in expr.vars_used() {
-                    if let Input::Gamma(u) = Input::of(&f.inputs[v as usize])
-                        && !maps.iter().any(|m| m.column == u)
-                    {
-                        let values = map_of(u, field)?;
-                        maps.push(StoredMap {
-                            column: u.to_string(),
-                            values,
-                        });
-                    }
-                }
-                Ok(Some(OutputSpec {
-                    base_values: map_of(o.column(), field)?,
-                    correction: f,
-                }))
-            };
-        let nox = output(Output::Nox, nox)?;
-        let pm = output(Output::Pm, pm)?;
-        Ok(RawEmissionModelSpec {
+        let mut spec = RawEmissionModelSpec {
             points: qss.points.clone(),
             triangles: qss.triangles.clone(),
-            maps,
-            nox,
-            pm,
-        })
+            ..Default::default()
+        };
+        for (o, f) in outputs {
+            let field = o.column();
+            if spec.output(o).is_some() {
+                return Err(SpecError::new(field, "the output is given twice"));
+            }
+            let expr = parse(&f, field)?;
+            for v in expr.vars_used() {
+                if let Input::Gamma(u) = Input::of(&f.inputs[v as usize])
+                    && !spec.maps.iter().any(|m| m.column == u)
+                {
+                    let values = map_of(u, field)?;
+                    spec.maps.push(StoredMap {
+                        column: u.to_string(),
+                        values,
+                    });
+                }
+            }
+            *spec.output_mut(o) = Some(OutputSpec {
+                base_values: map_of(o.map_name(), field)?,
+                correction: f,
+            });
+        }
+        Ok(spec)
+    }
+
+    /// The spec of one output, if the model has it.
+    pub fn output(&self, o: Output) -> Option<&OutputSpec> {
+        match o {
+            Output::Nox => self.nox.as_ref(),
+            Output::Pm => self.pm.as_ref(),
+            Output::PhiB50 => self.phi_b50.as_ref(),
+            Output::PhiB90 => self.phi_b90.as_ref(),
+        }
+    }
+
+    pub fn output_mut(&mut self, o: Output) -> &mut Option<OutputSpec> {
+        match o {
+            Output::Nox => &mut self.nox,
+            Output::Pm => &mut self.pm,
+            Output::PhiB50 => &mut self.phi_b50,
+            Output::PhiB90 => &mut self.phi_b90,
+        }
+    }
+
+    /// The outputs the model has, in [`Output::ALL`] order.
+    pub fn outputs(&self) -> Vec<Output> {
+        Output::ALL
+            .into_iter()
+            .filter(|&o| self.output(o).is_some())
+            .collect()
     }
 }
 
@@ -210,18 +256,19 @@ pub struct InputSeries {
     pub values: Vec<f64>,
 }
 
-/// The estimate of one emission output on every row.
+/// The estimate of one output on every row.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct OutputPrediction {
     /// The formula's variables (`gamma_<u>`, `c_m`, `p_mf`) that it uses.
     pub inputs: Vec<InputSeries>,
-    /// The formula's correction factor gamma_nox / gamma_pm.
+    /// The formula's correction factor gamma_y.
     pub gamma: Vec<f64>,
-    /// The scaled output's base value mu_nox0 [kg/kg] / mu_pm0 [FSN].
+    /// The scaled output's base value mu_nox0 [kg/kg] / mu_pm0 [FSN] / Delta phi_0 [deg CA].
     pub mu_0: Vec<f64>,
-    /// The estimate: NOx mass flow [kg/s] (5.8) or FSN [-] (5.13).
+    /// The estimate: NOx mass flow [kg/s] (5.8), FSN [-] (5.13), or the burn position
+    /// [deg CA aTDC] (6.5), (6.8).
     pub estimate: Vec<f64>,
-    /// The base maps alone (gamma = 1): mu_nox0 m_f [kg/s] or mu_pm0 [FSN].
+    /// The base maps alone (gamma = 1): mu_nox0 m_f [kg/s], mu_pm0 [FSN], u_soi + Delta phi_0.
     pub quasi_static: Vec<f64>,
 }
 
@@ -233,6 +280,22 @@ pub struct Prediction {
     pub p_mf: Vec<f64>,
     pub nox: Option<OutputPrediction>,
     pub pm: Option<OutputPrediction>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phi_b50: Option<OutputPrediction>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phi_b90: Option<OutputPrediction>,
+}
+
+impl Prediction {
+    /// The prediction of one output, if the model has it.
+    pub fn output(&self, o: Output) -> Option<&OutputPrediction> {
+        match o {
+            Output::Nox => self.nox.as_ref(),
+            Output::Pm => self.pm.as_ref(),
+            Output::PhiB50 => self.phi_b50.as_ref(),
+            Output::PhiB90 => self.phi_b90.as_ref(),
+        }
+    }
 }
 
 impl RawEmissionModel {
@@ -242,8 +305,8 @@ impl RawEmissionModel {
             .map_err(|e| SpecError::new("model.triangles", e.to_string()))?;
         let mesh = Arc::new(mesh);
         let mut outputs = Vec::new();
-        for (o, out) in [(Output::Nox, &spec.nox), (Output::Pm, &spec.pm)] {
-            let Some(out) = out else { continue };
+        for o in Output::ALL {
+            let Some(out) = spec.output(o) else { continue };
             let field = format!("model.{}", o.column());
             let base = BaseMap::new(mesh.clone(), out.base_values.clone())
                 .map_err(|e| SpecError::new(format!("{field}.base_values"), e.to_string()))?;
@@ -296,7 +359,7 @@ impl RawEmissionModel {
         if outputs.is_empty() {
             return Err(SpecError::new(
                 "model",
-                "the model has neither a NOx nor a PM output",
+                "the model has no output (nox, pm, phi_b50 or phi_b90)",
             ));
         }
         Ok(RawEmissionModel {
@@ -310,10 +373,21 @@ impl RawEmissionModel {
         &self.spec
     }
 
-    /// The source columns a table must have: `n_e`, `m_f` and every u of a used gamma_u.
+    /// The outputs the model has, in [`Output::ALL`] order.
+    pub fn outputs(&self) -> Vec<Output> {
+        self.outputs.iter().map(|o| o.output).collect()
+    }
+
+    /// The source columns a table must have: `n_e`, `m_f`, `u_soi` for a burn position, and
+    /// every u of a used gamma_u.
     pub fn required_columns(&self) -> Vec<String> {
         let mut cols = vec!["n_e".to_string(), "m_f".to_string()];
         for o in &self.outputs {
+            if let Some(c) = o.output.reference()
+                && !cols.iter().any(|x| x == c)
+            {
+                cols.push(c.to_string());
+            }
             for v in o.expr.vars_used() {
                 if let Input::Gamma(u) = Input::of(&o.inputs[v as usize])
                     && !cols.iter().any(|c| c == u)
@@ -357,6 +431,8 @@ impl RawEmissionModel {
             p_mf,
             nox: None,
             pm: None,
+            phi_b50: None,
+            phi_b90: None,
         };
         for o in &self.outputs {
             let used = o.expr.vars_used();
@@ -385,10 +461,11 @@ impl RawEmissionModel {
             let mut gamma = Vec::new();
             Evaluator::new().predict(&o.expr, &data, &o.params, &mut gamma);
             let mu_0: Vec<f64> = locations.iter().map(|l| l.apply(o.base.values())).collect();
-            let unscale = |mu: f64, r: usize| match o.output {
-                Output::Nox => mu * m_f[r],
-                Output::Pm => mu,
-            };
+            let reference = o
+                .output
+                .reference()
+                .map(|c| table.column(c).expect("checked"));
+            let unscale = |mu: f64, r: usize| o.output.unscale(mu, reference.map_or(0.0, |c| c[r]));
             let estimate = (0..table.rows())
                 .map(|r| unscale(o.output.from_correction(gamma[r], mu_0[r]), r))
                 .collect();
@@ -403,6 +480,8 @@ impl RawEmissionModel {
             match o.output {
                 Output::Nox => prediction.nox = Some(p),
                 Output::Pm => prediction.pm = Some(p),
+                Output::PhiB50 => prediction.phi_b50 = Some(p),
+                Output::PhiB90 => prediction.phi_b90 = Some(p),
             }
         }
         Ok(prediction)

@@ -273,3 +273,195 @@ fn formulas_fitted_by_sr_predict_held_out_static_rows_better_than_the_base_maps(
         );
     }
 }
+
+/// A hand-made static set with a planted combustion model: on the base-map points (a grid of
+/// speeds and fuel flows) the burn durations, m_e and p_f are linear in (c_m, p_mf), so the
+/// base maps interpolate them exactly; the other rows vary m_e and p_f, and the burn positions
+/// follow phi_B50 = u_soi + Delta phi_B50,0 gamma_m_e^-0.6 gamma_p_f^-0.3 (6.5)-(6.7) and
+/// phi_B90 = u_soi + Delta phi_B90,0 gamma_m_e^-1 (6.8)-(6.10).
+fn planted_combustion_set() -> Table {
+    let meta = EngineMeta::light_duty();
+    let mut cols: Vec<Vec<f64>> = vec![Vec::new(); 7];
+    for n_e in [1000.0, 2000.0, 3000.0, 4000.0] {
+        for m_f in [1e-3, 3e-3, 5e-3] {
+            let [c_m, p_mf] = operating_point(n_e, m_f, &meta);
+            let d50 = 10.0 + 1.5 * c_m + 8e-6 * p_mf;
+            let m_e0 = 5e-4 + 1e-10 * p_mf;
+            let p_f0 = 6e7 + 1e7 * c_m;
+            let soi0 = -5.0 + 0.1 * c_m;
+            let variations = [
+                (1.0, 1.0, 0.0),
+                (0.8, 1.0, 2.0),
+                (1.2, 0.9, -3.0),
+                (0.9, 1.3, 1.0),
+            ];
+            for (k, (s_m, s_p, d_soi)) in variations.into_iter().enumerate() {
+                let soi = soi0 + d_soi;
+                let row = [
+                    (k == 0) as u8 as f64,
+                    n_e,
+                    m_f,
+                    m_e0 * s_m,
+                    p_f0 * s_p,
+                    soi,
+                    soi + d50 * s_m.powf(-0.6) * s_p.powf(-0.3),
+                ];
+                for (c, v) in cols.iter_mut().zip(row) {
+                    c.push(v);
+                }
+            }
+        }
+    }
+    // phi_b90 from the same rows
+    let phi_b90: Vec<f64> = (0..cols[0].len())
+        .map(|r| {
+            let [c_m, p_mf] = operating_point(cols[1][r], cols[2][r], &meta);
+            let d90 = 2.0 * (10.0 + 1.5 * c_m + 8e-6 * p_mf) + 5.0;
+            let m_e0 = 5e-4 + 1e-10 * p_mf;
+            cols[5][r] + d90 * (cols[3][r] / m_e0).powf(-1.0)
+        })
+        .collect();
+    let names = ["base_map", "n_e", "m_f", "m_e", "p_f", "u_soi", "phi_b50"];
+    let mut columns: Vec<(String, Vec<f64>)> =
+        names.iter().map(|n| n.to_string()).zip(cols).collect();
+    columns.push(("phi_b90".into(), phi_b90));
+    Table::from_columns(columns)
+}
+
+#[test]
+fn a_planted_combustion_model_is_recovered_through_qss_and_sr() {
+    let table = planted_combustion_set();
+    let p = QssParams {
+        outputs: vec!["phi_b50".into(), "phi_b90".into()],
+        candidates: Some(vec!["m_e".into(), "p_f".into(), "u_soi".into()]),
+        grid: 10,
+    };
+    let out = crate::qss::run(
+        &p,
+        &input("planted", DatasetKind::Static, table.clone()),
+        &ctx(),
+    )
+    .unwrap();
+    let JobResult::Qss(qss) = out.result else {
+        panic!()
+    };
+    let derived = &out.datasets[0].table;
+    let col = |c: &str| derived.column(c).unwrap();
+    let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol * (1.0 + b.abs());
+    // qss: the burn durations (the +20 deg shift cancels), their base values and gammas
+    let (soi, b50) = (
+        table.column("u_soi").unwrap(),
+        table.column("phi_b50").unwrap(),
+    );
+    for r in 0..table.rows() {
+        assert!(close(col("dphi_soi_b50")[r], b50[r] - soi[r], 1e-12));
+        let planted = col("gamma_m_e")[r].powf(-0.6) * col("gamma_p_f")[r].powf(-0.3);
+        assert!(
+            close(col("gamma_dphi_soi_b50")[r], planted, 1e-9),
+            "row {r}"
+        );
+        assert!(close(
+            col("gamma_dphi_soi_b90")[r],
+            1.0 / col("gamma_m_e")[r],
+            1e-9
+        ));
+    }
+    assert!(
+        qss.maps
+            .iter()
+            .any(|m| m.column == "dphi_soi_b90" && m.base_column == "u0_dphi_soi_b90")
+    );
+    // sr refits the planted structures' exponents
+    let refit = |target: &str, inputs: &[&str], structure: &str| {
+        let mut sp = SrParams::new(target, inputs);
+        sp.formula = Some(structure.into());
+        sp.train_fraction = 1.0;
+        let out = crate::sr::run(
+            &sp,
+            &[input("derived", DatasetKind::Derived, derived.clone())],
+            1,
+            &ctx(),
+        )
+        .unwrap();
+        let JobResult::Sr(r) = out.result else {
+            panic!()
+        };
+        CorrectionFormula::from_sr(&r, 0).unwrap()
+    };
+    let f50 = refit(
+        "gamma_dphi_soi_b50",
+        &["gamma_m_e", "gamma_p_f", "c_m"],
+        "gamma_m_e ^ k1 * gamma_p_f ^ k2",
+    );
+    let f90 = refit("gamma_dphi_soi_b90", &["gamma_m_e"], "gamma_m_e ^ k1");
+    assert!(
+        close(f50.parameters["k1"], -0.6, 1e-6) && close(f50.parameters["k2"], -0.3, 1e-6),
+        "{f50:?}"
+    );
+    assert!(close(f90.parameters["k1"], -1.0, 1e-6), "{f90:?}");
+    let spec = RawEmissionModelSpec::from_qss_outputs(
+        &qss,
+        vec![(Output::PhiB50, f50), (Output::PhiB90, f90)],
+    )
+    .unwrap();
+    assert!(spec.nox.is_none() && spec.pm.is_none());
+    let model = RawEmissionModel::new(spec).unwrap();
+    assert_eq!(model.outputs(), [Output::PhiB50, Output::PhiB90]);
+    let mut need = model.required_columns();
+    need.sort();
+    assert_eq!(need, ["m_e", "m_f", "n_e", "p_f", "u_soi"]);
+    let pred = model.predict(&table, &EngineMeta::light_duty()).unwrap();
+    let (p50, p90) = (pred.phi_b50.unwrap(), pred.phi_b90.unwrap());
+    let b90 = table.column("phi_b90").unwrap();
+    let base = table.column("base_map").unwrap();
+    for r in 0..table.rows() {
+        // (6.5), (6.8): the estimate is the planted position
+        assert!(
+            close(p50.estimate[r], b50[r], 1e-6) && close(p90.estimate[r], b90[r], 1e-6),
+            "row {r}"
+        );
+        // quasi-static: u_soi + Delta phi_0, the planted position only at the base-map rows
+        let [c_m, p_mf] = [pred.c_m[r], pred.p_mf[r]];
+        let d50 = 10.0 + 1.5 * c_m + 8e-6 * p_mf;
+        assert!(close(p50.mu_0[r], d50, 1e-9) && close(p50.quasi_static[r], soi[r] + d50, 1e-9));
+        if base[r] == 1.0 {
+            assert!(close(p50.quasi_static[r], b50[r], 1e-9));
+        }
+    }
+    assert!(rmse(&p50.quasi_static, b50) > 1.0);
+}
+
+#[test]
+fn stored_specs_without_combustion_outputs_still_read_and_omit_them() {
+    let (_, qss, _) = qss_of(&NoiseModel::none());
+    let spec = RawEmissionModelSpec::from_qss(
+        &qss,
+        Some(formula("k1 * gamma_p_2", &["gamma_p_2"], &[2.0])),
+        None,
+    )
+    .unwrap();
+    let json = serde_json::to_value(&spec).unwrap();
+    // the JSON of a model stored before the combustion outputs existed
+    assert_eq!(
+        json.as_object().unwrap().keys().collect::<Vec<_>>(),
+        ["maps", "nox", "pm", "points", "triangles"]
+    );
+    let back: RawEmissionModelSpec = serde_json::from_value(json).unwrap();
+    assert!(back.phi_b50.is_none() && back.phi_b90.is_none());
+    // an output given twice is refused
+    let f = formula("gamma_m_e", &["gamma_m_e"], &[]);
+    let e = RawEmissionModelSpec::from_qss_outputs(
+        &qss,
+        vec![(Output::Nox, f.clone()), (Output::Nox, f)],
+    )
+    .unwrap_err();
+    assert_eq!(e.field, "nox");
+    // a combustion output needs its duration map, which a default qss run does not make
+    let e = RawEmissionModelSpec::from_qss_outputs(
+        &qss,
+        vec![(Output::PhiB50, formula("gamma_m_e", &["gamma_m_e"], &[]))],
+    )
+    .unwrap_err();
+    assert_eq!(e.field, "phi_b50");
+    assert!(e.message.contains("dphi_soi_b50"), "{}", e.message);
+}

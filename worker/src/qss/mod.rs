@@ -50,7 +50,9 @@ const ZERO_BASE: f64 = 1e-9;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct QssParams {
-    /// Emission outputs to scale: any of "nox", "pm". Default both.
+    /// Outputs to scale: any of "nox", "pm" (the raw emission model) and "phi_b50", "phi_b90"
+    /// (the combustion model's burn durations from the start of injection, thesis 6.2).
+    /// Default "nox" and "pm".
     #[serde(default = "default_outputs")]
     pub outputs: Vec<String>,
     /// Candidate process variables u. Default (`None`): every numeric column except
@@ -89,7 +91,9 @@ impl QssParams {
             if Output::parse(o).is_none() {
                 return Err(SpecError::new(
                     field,
-                    format!("unknown output `{o}`; the outputs are `nox` and `pm`"),
+                    format!(
+                        "unknown output `{o}`; the outputs are `nox`, `pm`, `phi_b50` and `phi_b90`"
+                    ),
                 ));
             }
             if self.outputs[..i].contains(o) {
@@ -165,12 +169,15 @@ impl QssParams {
             }
         }
         for (i, o) in self.outputs.iter().enumerate() {
-            if !has(o) {
-                return Err(SpecError::missing_column(
-                    format!("params.outputs[{i}]"),
-                    id,
-                    o,
-                ));
+            let reference = Output::parse(o).and_then(Output::reference);
+            for c in std::iter::once(o.as_str()).chain(reference) {
+                if !has(c) {
+                    return Err(SpecError::missing_column(
+                        format!("params.outputs[{i}]"),
+                        id,
+                        c,
+                    ));
+                }
             }
         }
         for (i, c) in self.candidates.iter().flatten().enumerate() {
@@ -228,16 +235,18 @@ pub struct GridAxes {
 /// One base map and the correction factors formed with it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MapSummary {
-    /// The source column: a candidate, or `nox` / `pm`.
+    /// The source column: a candidate, or an output's [`Output::map_name`] (`nox`, `pm`,
+    /// `dphi_soi_b50`, `dphi_soi_b90`).
     pub column: String,
-    /// The derived column of its base value (`u0_<u>`, `mu_nox0`, `mu_pm0`).
+    /// The derived column of its base value (`u0_<u>`, `mu_nox0`, `mu_pm0`, `u0_dphi_soi_b50`).
     pub base_column: String,
-    /// The derived column of its correction factor (`gamma_<u>`, `gamma_nox`, `gamma_pm`).
+    /// The derived column of its correction factor (`gamma_<u>`, `gamma_nox`, `gamma_pm`,
+    /// `gamma_dphi_soi_b50`).
     pub gamma_column: String,
     /// Added to the source values first (+20 deg for crank-angle positions).
     pub shift: f64,
     /// The map's value at each of [`QssResult::points`]: the shifted candidate, or the scaled
-    /// output (mu_nox in kg/kg, mu_pm in FSN).
+    /// output (mu_nox in kg/kg, mu_pm in FSN, burn durations in deg CA).
     pub values: Vec<f64>,
     pub gamma_min: f64,
     pub gamma_max: f64,
@@ -246,7 +255,7 @@ pub struct MapSummary {
 }
 
 impl QssResult {
-    /// Rebuilds the base map of a source column (a candidate, `nox` or `pm`).
+    /// Rebuilds the base map of a source column (a candidate or an output's [`Output::map_name`]).
     pub fn base_map(&self, column: &str) -> Option<Result<BaseMap, BaseMapError>> {
         let m = self.maps.iter().find(|m| m.column == column)?;
         Some(BaseMap::from_stored(
@@ -453,8 +462,8 @@ impl BaseRows {
     }
 }
 
-/// What to map: every candidate (shifted), then every output (scaled); refuses m_f <= 0 for
-/// the NOx scaling.
+/// What to map: every candidate (shifted), then every output (scaled, [`Output::scale`]);
+/// refuses m_f <= 0 for the NOx scaling.
 fn map_inputs(p: &QssParams, table: &Table) -> Result<Vec<MapInput>, JobError> {
     let column = |c: &str| table.column(c).expect("checked");
     let m_f = column("m_f");
@@ -503,13 +512,14 @@ fn map_inputs(p: &QssParams, table: &Table) -> Result<Vec<MapInput>, JobError> {
             return Err(JobError::Invalid(SpecError::new(field, why)));
         }
         let measured = column(o);
+        let reference = out.reference().map(column);
         inputs.push(MapInput {
-            column: o.clone(),
-            base_column: format!("{}0", out.scaled_name()),
-            gamma_column: format!("gamma_{o}"),
+            column: out.map_name().to_string(),
+            base_column: out.base_name(),
+            gamma_column: out.gamma_name(),
             shift: 0.0,
             values: (0..table.rows())
-                .map(|r| out.scale(measured[r], m_f[r]))
+                .map(|r| out.scale(measured[r], reference.map_or(0.0, |c| c[r])))
                 .collect(),
             field: Some(field),
             output: Some(out),
@@ -603,7 +613,8 @@ fn compute_map(
 
 /// The derived dataset (data-format.md, "Columns of a derived dataset"): `point_id` (when the
 /// source had one), `c_m` [m/s], `p_mf` [Pa], `u0_<u>` and `gamma_<u>` per candidate, then per
-/// output `mu_<y>`, `mu_<y>0`, `gamma_<y>`; then the source's `n_e`, `m_f` and `base_map`, so
+/// output its scaled value, base value and correction factor (`mu_<y>`, `mu_<y>0`, `gamma_<y>`;
+/// `dphi_soi_b50`, `u0_dphi_soi_b50`, `gamma_dphi_soi_b50`); then the source's `n_e`, `m_f` and `base_map`, so
 /// that later jobs can tell base-map rows and recompute the operating point.
 fn derived_table(source: &Table, points: &[[f64; 2]], maps: &[(MapInput, MapOutput)]) -> Table {
     let mut t = Table::with_rows(source.rows());

@@ -27,70 +27,133 @@ pub fn correction_factor(u: f64, u_0: f64) -> f64 {
     u / u_0
 }
 
-/// The emission outputs of the raw emission model.
+/// The outputs of the extended quasi-static models: the emissions of the raw emission model
+/// (thesis 5.2) and the combustion model's burn positions (6.2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Output {
     /// NOx mass flow `nox` [kg/s], scaled by the fuel mass flow.
     Nox,
     /// Filter smoke number `pm` [FSN, -].
     Pm,
+    /// Combustion centre `phi_b50` [deg CA aTDC], modelled as the duration from the start of
+    /// injection (6.5)-(6.7).
+    PhiB50,
+    /// Location of 90 % fuel mass burnt `phi_b90` [deg CA aTDC], as a duration from the start
+    /// of injection (6.8)-(6.10).
+    PhiB90,
 }
 
 impl Output {
-    pub const ALL: [Output; 2] = [Output::Nox, Output::Pm];
+    pub const ALL: [Output; 4] = [Output::Nox, Output::Pm, Output::PhiB50, Output::PhiB90];
 
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|o| o.column() == s)
     }
 
-    /// The measured column.
+    /// The measured column (and the output's name in params and model specs).
     pub fn column(self) -> &'static str {
         match self {
             Output::Nox => "nox",
             Output::Pm => "pm",
+            Output::PhiB50 => "phi_b50",
+            Output::PhiB90 => "phi_b90",
         }
     }
 
-    /// Name of the scaled output mu_y (the derived columns are `mu_<y>`, `mu_<y>0`, `gamma_<y>`).
+    /// The column the scaling refers to: the fuel mass flow `m_f` for NOx, the start of
+    /// injection `u_soi` for the burn positions, none for PM.
+    pub fn reference(self) -> Option<&'static str> {
+        match self {
+            Output::Nox => Some("m_f"),
+            Output::Pm => None,
+            Output::PhiB50 | Output::PhiB90 => Some("u_soi"),
+        }
+    }
+
+    /// Name of the scaled output mu_y and of its base map in a `qss` result: `nox`, `pm` (the
+    /// derived columns are `mu_<y>`, `mu_<y>0`, `gamma_<y>`), and the burn durations
+    /// `dphi_soi_b50`, `dphi_soi_b90` (derived columns `dphi_soi_b50`, `u0_dphi_soi_b50`,
+    /// `gamma_dphi_soi_b50`, named like those of a process variable, since that is what the
+    /// combustion model's outputs are for the emission model).
+    pub fn map_name(self) -> &'static str {
+        match self {
+            Output::Nox => "nox",
+            Output::Pm => "pm",
+            Output::PhiB50 => "dphi_soi_b50",
+            Output::PhiB90 => "dphi_soi_b90",
+        }
+    }
+
+    /// Name of the scaled output's derived column.
     pub fn scaled_name(self) -> &'static str {
         match self {
             Output::Nox => "mu_nox",
             Output::Pm => "mu_pm",
+            Output::PhiB50 => "dphi_soi_b50",
+            Output::PhiB90 => "dphi_soi_b90",
         }
     }
 
-    /// Scaled output mu_y from the measured value: mu_nox = nox / m_f [kg NOx per kg fuel]
-    /// (NOx mass flow [kg/s] over fuel mass flow [kg/s], thesis 5.2 before (5.9)); mu_pm = FSN [-].
-    pub fn scale(self, measured: f64, m_f: f64) -> f64 {
+    /// Name of the derived column of the scaled output's base value.
+    pub fn base_name(self) -> String {
         match self {
-            Output::Nox => measured / m_f,
+            Output::Nox | Output::Pm => format!("{}0", self.scaled_name()),
+            Output::PhiB50 | Output::PhiB90 => format!("u0_{}", self.scaled_name()),
+        }
+    }
+
+    /// Name of the derived column of the output's correction factor.
+    pub fn gamma_name(self) -> String {
+        format!("gamma_{}", self.map_name())
+    }
+
+    /// Scaled output mu_y from the measured value and the [`Self::reference`] value: mu_nox =
+    /// nox / m_f [kg NOx per kg fuel] (NOx mass flow [kg/s] over fuel mass flow [kg/s], thesis
+    /// 5.2 before (5.9)); mu_pm = FSN [-]; Delta phi_B50 = phi_B50 - u_soi [deg CA] (6.5), the
+    /// same for B90 (6.8). The +20 deg shift of crank-angle positions ([`shift_of`]) cancels in
+    /// the difference, so the durations are formed from the positions as measured.
+    pub fn scale(self, measured: f64, reference: f64) -> f64 {
+        match self {
+            Output::Nox => measured / reference,
             Output::Pm => measured,
+            Output::PhiB50 | Output::PhiB90 => measured - reference,
+        }
+    }
+
+    /// The inverse of [`Self::scale`]: nox = mu_nox m_f, FSN = mu_pm, phi_B50 = u_soi + Delta
+    /// phi_B50 (6.5) and phi_B90 = u_soi + Delta phi_B90 (6.8).
+    pub fn unscale(self, mu: f64, reference: f64) -> f64 {
+        match self {
+            Output::Nox => mu * reference,
+            Output::Pm => mu,
+            Output::PhiB50 | Output::PhiB90 => mu + reference,
         }
     }
 
     /// Correction factor of the scaled output: gamma_nox = mu_nox / mu_nox0 (5.8 solved for
-    /// gamma); gamma_pm = (mu_pm + 1) / (mu_pm0 + 1) (5.9).
+    /// gamma); gamma_pm = (mu_pm + 1) / (mu_pm0 + 1) (5.9); gamma_dphi = Delta phi / Delta phi_0
+    /// ((6.6), (6.9) solved for gamma).
     pub fn correction(self, mu: f64, mu_0: f64) -> f64 {
         match self {
-            Output::Nox => mu / mu_0,
             Output::Pm => (mu + 1.0) / (mu_0 + 1.0),
+            Output::Nox | Output::PhiB50 | Output::PhiB90 => mu / mu_0,
         }
     }
 
-    /// The inverse of [`Self::correction`], as the raw emission model uses it: mu_nox =
-    /// gamma_nox mu_nox0 (5.8); mu_pm = (mu_pm0 + 1) gamma_pm - 1 (5.13).
+    /// The inverse of [`Self::correction`], as the models use it: mu_nox = gamma_nox mu_nox0
+    /// (5.8); mu_pm = (mu_pm0 + 1) gamma_pm - 1 (5.13); Delta phi = gamma Delta phi_0 (6.6), (6.9).
     pub fn from_correction(self, gamma: f64, mu_0: f64) -> f64 {
         match self {
-            Output::Nox => gamma * mu_0,
             Output::Pm => (mu_0 + 1.0) * gamma - 1.0,
+            Output::Nox | Output::PhiB50 | Output::PhiB90 => gamma * mu_0,
         }
     }
 
     /// The value whose base-map value must not vanish for the correction factor to exist.
     pub fn denominator(self, mu_0: f64) -> f64 {
         match self {
-            Output::Nox => mu_0,
             Output::Pm => mu_0 + 1.0,
+            Output::Nox | Output::PhiB50 | Output::PhiB90 => mu_0,
         }
     }
 }
@@ -121,5 +184,11 @@ mod tests {
             assert_eq!(Output::parse(o.column()), Some(o));
         }
         assert_eq!(Output::parse("co"), None);
+        // burn durations: phi_b50 = 8 deg aTDC after an injection at -4 deg is 12 deg long
+        assert_eq!(Output::PhiB50.scale(8.0, -4.0), 12.0);
+        assert_eq!(Output::PhiB50.unscale(12.0, -4.0), 8.0);
+        assert_eq!(Output::PhiB90.gamma_name(), "gamma_dphi_soi_b90");
+        assert_eq!(Output::PhiB90.base_name(), "u0_dphi_soi_b90");
+        assert_eq!(Output::Nox.base_name(), "mu_nox0");
     }
 }

@@ -9,6 +9,7 @@ use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
 use crate::meta::{DatasetKind, EngineMeta};
 use crate::mvem::EngineParams;
 use crate::progress::Ctx;
+use crate::qss::Output;
 use crate::spec::{SpecError, in_range};
 use crate::table::Table;
 
@@ -20,6 +21,10 @@ pub const SIGNALS: [&str; 9] = [
 
 /// The charge columns the estimate provides (replacing measured ones).
 pub const ESTIMATED: [&str; 6] = ["m_egr", "m_e", "x_bg", "x_air", "m_air", "m_bg"];
+
+/// The combustion columns a combustion model provides (replacing measured ones):
+/// `phi_b50`, `phi_b90` (6.5), (6.8), and with both `dphi_b50_b90` = phi_b90 - phi_b50.
+pub const COMBUSTION: [&str; 3] = ["phi_b50", "phi_b90", "dphi_b50_b90"];
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -48,6 +53,12 @@ impl Default for FilterParams {
 pub struct VsensorParams {
     /// The raw emission model (the server resolves a model id to its spec).
     pub model: RawEmissionModelSpec,
+    /// The combustion model (thesis 6.2; a model with a `phi_b50` and / or `phi_b90` output;
+    /// the server resolves a model id). When given, phi_B50 / phi_B90 are estimated on every
+    /// sample from the estimated charge and replace the measured columns; when absent, the
+    /// measured combustion columns are used.
+    #[serde(default)]
+    pub combustion_model: Option<RawEmissionModelSpec>,
     /// Gas-path constants of a built-in engine (`light_duty`, `heavy_duty`)...
     #[serde(default)]
     pub engine: Option<String>,
@@ -71,9 +82,33 @@ fn prefixed(mut e: SpecError) -> SpecError {
     e
 }
 
+/// The burn positions a combustion model estimates.
+const BURN_POSITIONS: [Output; 2] = [Output::PhiB50, Output::PhiB90];
+
 impl VsensorParams {
+    /// The compiled combustion model, if any. Refused (field `params.combustion_model...`): a
+    /// spec that does not compile, or one without a `phi_b50` or `phi_b90` output.
+    pub fn combustion(&self) -> Result<Option<RawEmissionModel>, SpecError> {
+        let Some(spec) = &self.combustion_model else {
+            return Ok(None);
+        };
+        let m = RawEmissionModel::new(spec.clone()).map_err(|mut e| {
+            let rest = e.field.strip_prefix("model").unwrap_or(&e.field);
+            e.field = format!("params.combustion_model{rest}");
+            e
+        })?;
+        if !m.outputs().iter().any(|o| BURN_POSITIONS.contains(o)) {
+            return Err(SpecError::new(
+                "params.combustion_model",
+                "a combustion model needs a phi_b50 or phi_b90 output",
+            ));
+        }
+        Ok(Some(m))
+    }
+
     pub fn validate(&self) -> Result<(), SpecError> {
         RawEmissionModel::new(self.model.clone()).map_err(prefixed)?;
+        self.combustion()?;
         self.charge_params()?;
         if let Some(c) = &self.charge {
             let positive = [
@@ -138,11 +173,21 @@ impl VsensorParams {
         }
     }
 
-    /// The columns a transient must have: [`SIGNALS`] and the model's inputs not estimated.
-    fn required(&self, model: &RawEmissionModel) -> Vec<String> {
+    /// The columns a transient must have: [`SIGNALS`] and the models' inputs not estimated
+    /// (the charge always; the combustion columns when the combustion model provides them).
+    fn required(
+        &self,
+        model: &RawEmissionModel,
+        combustion: Option<&RawEmissionModel>,
+    ) -> Vec<String> {
+        let provided = combustion.map_or(vec![], |c| provided_columns(&c.outputs()));
         let mut cols: Vec<String> = SIGNALS.iter().map(|s| s.to_string()).collect();
-        for c in model.required_columns() {
-            if !ESTIMATED.contains(&c.as_str()) && !cols.contains(&c) {
+        let needed = combustion
+            .map_or(vec![], |c| c.required_columns())
+            .into_iter()
+            .chain(model.required_columns());
+        for c in needed {
+            if !ESTIMATED.contains(&c.as_str()) && !provided.contains(&c) && !cols.contains(&c) {
                 cols.push(c);
             }
         }
@@ -154,14 +199,28 @@ impl VsensorParams {
             .first()
             .ok_or_else(|| SpecError::new("datasets", "a vsensor job takes one dataset"))?;
         let model = RawEmissionModel::new(self.model.clone()).map_err(prefixed)?;
+        let combustion = self.combustion()?;
         check_dataset(
             &d.id,
             d.kind,
             d.meta.is_some(),
             |c| d.columns.iter().any(|n| n == c),
-            &self.required(&model),
+            &self.required(&model, combustion.as_ref()),
         )
     }
+}
+
+/// The [`COMBUSTION`] columns a combustion model with these outputs provides.
+fn provided_columns(outputs: &[Output]) -> Vec<String> {
+    let mut cols: Vec<String> = BURN_POSITIONS
+        .iter()
+        .filter(|o| outputs.contains(o))
+        .map(|o| o.column().to_string())
+        .collect();
+    if cols.len() == 2 {
+        cols.push(COMBUSTION[2].to_string());
+    }
+    cols
 }
 
 fn check_dataset(
@@ -257,8 +316,10 @@ pub struct VsensorResult {
     /// Time [s] of the kept samples.
     pub t: Vec<f64>,
     /// Charge (`m_egr` kg/s, `x_bg` -, `m_e` kg/cyl/cycle, `x_2` -; measured series and errors
-    /// where the dataset has the column) and the outputs the model has (`nox` kg/s, `pm` FSN),
-    /// with the quasi-static estimate. Combustion columns (`phi_b50`, ...) are used as measured.
+    /// where the dataset has the column), with a combustion model its burn positions
+    /// (`phi_b50`, `phi_b90` deg CA aTDC, with the quasi-static u_soi + Delta phi_0), and the
+    /// outputs the emission model has (`nox` kg/s, `pm` FSN), with the quasi-static estimate.
+    /// Without a combustion model the measured combustion columns are used.
     pub signals: Vec<Signal>,
 }
 
@@ -281,36 +342,68 @@ fn sample_period(t: &[f64]) -> Result<f64, JobError> {
     Ok(steps[steps.len() / 2])
 }
 
-/// The transient with its charge columns replaced by the estimates.
-fn with_estimates(table: &Table, c: &Charge) -> Table {
+/// The table with these columns replaced (or added).
+fn replaced(table: &Table, columns: Vec<(&str, Vec<f64>)>) -> Table {
     let mut out = Table::with_rows(table.rows());
     for (name, col) in table.columns() {
-        if !ESTIMATED.contains(&name) {
+        if !columns.iter().any(|(n, _)| *n == name) {
             out.push(name, col.to_vec());
         }
     }
+    for (name, col) in columns {
+        out.push(name, col);
+    }
+    out
+}
+
+/// The transient with its charge columns replaced by the estimates.
+fn with_estimates(table: &Table, c: &Charge) -> Table {
     let x_air: Vec<f64> = c.x_bg.iter().map(|x| 1.0 - x).collect();
     let m_air: Vec<f64> = c.m_e.iter().zip(&x_air).map(|(m, x)| m * x).collect();
     let m_bg: Vec<f64> = c.m_e.iter().zip(&c.x_bg).map(|(m, x)| m * x).collect();
-    out.push("m_egr", c.m_egr.clone());
-    out.push("m_e", c.m_e.clone());
-    out.push("x_bg", c.x_bg.clone());
-    out.push("x_air", x_air);
-    out.push("m_air", m_air);
-    out.push("m_bg", m_bg);
-    out
+    replaced(
+        table,
+        vec![
+            ("m_egr", c.m_egr.clone()),
+            ("m_e", c.m_e.clone()),
+            ("x_bg", c.x_bg.clone()),
+            ("x_air", x_air),
+            ("m_air", m_air),
+            ("m_bg", m_bg),
+        ],
+    )
+}
+
+/// The transient with the burn positions the combustion model estimates in place of the
+/// measured ones ([`COMBUSTION`]).
+fn with_combustion(table: &Table, p: &Prediction) -> Table {
+    let mut cols: Vec<(&str, Vec<f64>)> = BURN_POSITIONS
+        .iter()
+        .filter_map(|&o| p.output(o).map(|x| (o.column(), x.estimate.clone())))
+        .collect();
+    if let (Some(b50), Some(b90)) = (&p.phi_b50, &p.phi_b90) {
+        let d = b90
+            .estimate
+            .iter()
+            .zip(&b50.estimate)
+            .map(|(a, b)| a - b)
+            .collect();
+        cols.push((COMBUSTION[2], d));
+    }
+    replaced(table, cols)
 }
 
 /// Estimates charge and emissions on every sample of one transient (see the module doc).
 pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, JobError> {
     let model = RawEmissionModel::new(p.model.clone()).map_err(prefixed)?;
+    let combustion_model = p.combustion()?;
     let table = input.table.as_ref();
     check_dataset(
         &input.id,
         input.kind,
         input.meta.is_some(),
         |c| table.has(c),
-        &p.required(&model),
+        &p.required(&model, combustion_model.as_ref()),
     )?;
     let meta: &EngineMeta = input.meta.as_ref().expect("checked");
     let col = |c: &str| table.column(c).expect("checked");
@@ -329,8 +422,18 @@ pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutp
     };
     let charge = charge::estimate(&signals, &p.charge_params()?, meta, filter, dt);
     ctx.check()?;
+    let mut estimated = with_estimates(table, &charge);
+    let combustion = match &combustion_model {
+        Some(m) => {
+            ctx.report_now(0.3, "combustion", "evaluating the combustion model", &[]);
+            let c = m.predict(&estimated, meta)?;
+            estimated = with_combustion(&estimated, &c);
+            ctx.check()?;
+            Some(c)
+        }
+        None => None,
+    };
     ctx.report_now(0.4, "emissions", "evaluating the raw emission model", &[]);
-    let estimated = with_estimates(table, &charge);
     let prediction: Prediction = model.predict(&estimated, meta)?;
     ctx.check()?;
     let decimation = ((1.0 / (p.output_rate_hz * dt)).round() as usize).max(1);
@@ -353,13 +456,14 @@ pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutp
         signal("m_e", "kg", &charge.m_e, None),
         signal("x_2", "-", &charge.x_2, None),
     ];
-    for (name, unit, o) in [
-        ("nox", "kg/s", &prediction.nox),
-        ("pm", "FSN", &prediction.pm),
-    ] {
-        if let Some(o) = o {
-            out.push(signal(name, unit, &o.estimate, Some(&o.quasi_static)));
-        }
+    let burn = BURN_POSITIONS
+        .iter()
+        .filter_map(|&o| Some((o, combustion.as_ref()?.output(o)?, "deg CA")));
+    let emissions = [(Output::Nox, "kg/s"), (Output::Pm, "FSN")]
+        .into_iter()
+        .filter_map(|(o, unit)| Some((o, prediction.output(o)?, unit)));
+    for (o, x, unit) in burn.chain(emissions) {
+        out.push(signal(o.column(), unit, &x.estimate, Some(&x.quasi_static)));
     }
     ctx.report_now(1.0, "done", format!("{} signals", out.len()), &[]);
     Ok(JobOutput {

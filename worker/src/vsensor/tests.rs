@@ -222,6 +222,7 @@ mod job {
     fn params(model: RawEmissionModelSpec) -> VsensorParams {
         VsensorParams {
             model,
+            combustion_model: None,
             engine: Some("light_duty".into()),
             charge: None,
             filter: FilterParams::default(),
@@ -393,5 +394,131 @@ mod job {
         )
         .unwrap_err();
         assert!(e.to_string().contains("does not increase"), "{e}");
+    }
+
+    #[test]
+    #[ignore]
+    fn explore_pm() {
+        use crate::combustion::EngineGeometry;
+        use crate::combustion::smoke;
+        let (qss, derived) = qss();
+        let ep = EngineParams::light_duty();
+        let (_, tr) = transient_plan(&ep)
+            .into_iter()
+            .find(|(_, t)| matches!(t, Transient::Load { n, from, .. } if *n == 2250.0 && *from == 0.2))
+            .unwrap();
+        let samples = crate::testbench::run_transient(&ep, &tr, &ctx()).unwrap();
+        let geo = EngineGeometry::from_meta(&ep.meta());
+        let names = crate::testbench::columns();
+        let truth: Vec<Vec<f64>> = samples
+            .iter()
+            .map(|s| crate::testbench::row(s, &geo))
+            .collect();
+        let tcol = |n: &str| {
+            let j = names.iter().position(|c| *c == n).unwrap();
+            truth.iter().map(|r| r[j]).collect::<Vec<f64>>()
+        };
+        let true_pm = tcol("pm");
+        let table = load_step(&NoiseModel::default());
+        let t = table.column("t").unwrap().to_vec();
+        let integ = |x: &[f64]| {
+            (1..x.len())
+                .map(|k| 0.5 * (x[k] + x[k - 1]) * (t[k] - t[k - 1]))
+                .sum::<f64>()
+        };
+        // exhaust mass flow ~ m_ia + m_f (true)
+        let m_exh: Vec<f64> = tcol("m_ia")
+            .iter()
+            .zip(tcol("m_f"))
+            .map(|(a, f)| a + f)
+            .collect();
+        let mass = |fsn: &[f64]| {
+            let f: Vec<f64> = fsn
+                .iter()
+                .zip(&m_exh)
+                .map(|(&x, &m)| smoke::pm_mass_flow(x, smoke::exhaust_volume_flow_std(m)))
+                .collect();
+            integ(&f)
+        };
+        let meas = table.column("pm").unwrap().to_vec();
+        eprintln!(
+            "true FSN int {:.4} meas {:.4}; true mass {:.4e} meas {:.4e}",
+            integ(&true_pm),
+            integ(&meas),
+            mass(&true_pm),
+            mass(&meas)
+        );
+        let lam = tcol("lambda");
+        let lam_o2 = tcol("lambda_co");
+        eprintln!(
+            "lambda min {:.3} max {:.3}",
+            lam.iter().cloned().fold(9.0, f64::min),
+            lam.iter().cloned().fold(0.0, f64::max)
+        );
+        let _ = lam_o2;
+        let structures: &[(&[&str], Option<&str>)] = &[
+            (&["gamma_lambda"], Some("exp(k1 * gamma_lambda) * k2")),
+            (
+                &["gamma_lambda", "gamma_phi_b90"],
+                Some("exp(k1 * gamma_lambda) * k2 * gamma_phi_b90 ^ k3"),
+            ),
+            (
+                &["gamma_lambda", "gamma_p_f", "gamma_phi_b90"],
+                Some("exp(k1 * gamma_lambda) * k2 * gamma_p_f ^ k3 * gamma_phi_b90 ^ k4"),
+            ),
+            (
+                &[
+                    "gamma_lambda",
+                    "gamma_p_f",
+                    "gamma_phi_b90",
+                    "gamma_x_o2",
+                    "gamma_m_e",
+                    "gamma_lambda_co",
+                ],
+                None,
+            ),
+        ];
+        for (inputs, s) in structures {
+            let pm = fit(&derived, "gamma_pm", inputs, *s);
+            eprintln!("{s:?}: {} {:?}", pm.formula, pm.parameters);
+            let spec = RawEmissionModelSpec::from_qss(&qss, None, Some(pm)).unwrap();
+            let mut pp = params(spec);
+            pp.output_rate_hz = 100.0;
+            let r = run(&pp, table.clone());
+            let sig = r.signals.iter().find(|s| s.name == "pm").unwrap();
+            let (e, q) = (
+                sig.error.as_ref().unwrap(),
+                sig.quasi_static_error.as_ref().unwrap(),
+            );
+            eprintln!(
+                "  FSN integral err est {:.3} qs {:.3} ratio {:.2}  rmse {:.3} {:.3}",
+                e.integral_relative_error,
+                q.integral_relative_error,
+                e.integral_relative_error.abs() / q.integral_relative_error.abs(),
+                e.rmse,
+                q.rmse
+            );
+            let est: Vec<f64> = sig.estimated.clone();
+            let qs: Vec<f64> = sig.quasi_static.clone().unwrap();
+            let ms: Vec<f64> = sig.measured.clone().unwrap();
+            let tt: Vec<f64> = true_pm.clone();
+            eprintln!(
+                "  formula {}  mass err est {:.3} qs {:.3} (vs meas)",
+                "",
+                mass(&est) / mass(&ms) - 1.0,
+                mass(&qs) / mass(&ms) - 1.0
+            );
+            for k in (50..400).step_by(20) {
+                eprint!(
+                    "{:.1}:{:.2}/{:.2}/{:.2}/{:.2} ",
+                    k as f64 / 100.0,
+                    tt[k],
+                    ms[k],
+                    est[k],
+                    qs[k]
+                );
+            }
+            eprintln!();
+        }
     }
 }
