@@ -144,7 +144,7 @@ mod job {
     use crate::meta::{DatasetKind, EngineMeta};
     use crate::mvem::EngineParams;
     use crate::progress::{CancelFlag, Ctx, Silent};
-    use crate::qss::{QssParams, QssResult};
+    use crate::qss::{Output, QssParams, QssResult};
     use crate::sr::SrParams;
     use crate::table::Table;
     use crate::testbench::{Transient, static_set, transient_plan, transient_set};
@@ -171,12 +171,13 @@ mod job {
             &ctx(),
         )
         .unwrap();
-        let out = crate::qss::run(
-            &QssParams::default(),
-            &input(DatasetKind::Static, table),
-            &ctx(),
-        )
-        .unwrap();
+        let p = QssParams {
+            outputs: ["nox", "pm", "phi_b50", "phi_b90"]
+                .map(String::from)
+                .to_vec(),
+            ..QssParams::default()
+        };
+        let out = crate::qss::run(&p, &input(DatasetKind::Static, table), &ctx()).unwrap();
         let JobResult::Qss(r) = out.result else {
             panic!()
         };
@@ -339,6 +340,32 @@ mod job {
         let mut p = ok.clone();
         p.model.pm.as_mut().unwrap().correction.parameters.clear();
         assert_eq!(field(p), "params.model.pm.correction.parameters");
+        // a combustion model without burn positions, or with a broken formula
+        let mut p = ok.clone();
+        p.combustion_model = Some(simple_model(&qss));
+        assert_eq!(field(p.clone()), "params.combustion_model");
+        let duration = CorrectionFormula {
+            formula: "gamma_m_e ^ k1".into(),
+            inputs: vec!["gamma_m_e".into()],
+            parameters: [("k1".to_string(), -0.5)].into(),
+        };
+        let burn =
+            RawEmissionModelSpec::from_qss_outputs(&qss, vec![(Output::PhiB50, duration)]).unwrap();
+        p.combustion_model = Some(burn.clone());
+        p.validate().unwrap();
+        p.combustion_model
+            .as_mut()
+            .unwrap()
+            .phi_b50
+            .as_mut()
+            .unwrap()
+            .correction
+            .parameters
+            .clear();
+        assert_eq!(
+            field(p),
+            "params.combustion_model.phi_b50.correction.parameters"
+        );
         // inputs: kind, metadata, columns
         let table = load_step(&NoiseModel::none());
         let info = |kind, meta: bool, drop: &str| DatasetInfo {
@@ -381,6 +408,25 @@ mod job {
         params(m)
             .check_inputs(&[info(DatasetKind::Transient, true, "x_bg")])
             .unwrap();
+        // an emission model on gamma_phi_b50 needs the measured phi_b50, unless the combustion
+        // model provides it; the combustion model needs u_soi
+        let on_b50 = CorrectionFormula {
+            formula: "gamma_phi_b50".into(),
+            inputs: vec!["gamma_phi_b50".into()],
+            parameters: Default::default(),
+        };
+        let mut p = params(RawEmissionModelSpec::from_qss(&qss, None, Some(on_b50)).unwrap());
+        let e = p
+            .check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
+            .unwrap_err();
+        assert_eq!(e.column.as_deref(), Some("phi_b50"));
+        p.combustion_model = Some(burn);
+        p.check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
+            .unwrap();
+        let e = p
+            .check_inputs(&[info(DatasetKind::Transient, true, "u_soi")])
+            .unwrap_err();
+        assert_eq!(e.column.as_deref(), Some("u_soi"));
         // a time column that does not increase
         let mut cols: Vec<(String, Vec<f64>)> = table
             .columns()
@@ -394,6 +440,71 @@ mod job {
         )
         .unwrap_err();
         assert!(e.to_string().contains("does not increase"), "{e}");
+    }
+
+    /// The combustion model (6.5)-(6.10) by small sr searches on the static set's burn
+    /// durations over the inputs of (6.7) and (6.10).
+    fn combustion_model(qss: &QssResult, derived: &Table) -> RawEmissionModelSpec {
+        let b50 = fit(
+            derived,
+            "gamma_dphi_soi_b50",
+            &["gamma_m_e", "gamma_x_air", "gamma_p_f", "c_m", "p_mf"],
+            None,
+        );
+        let b90 = fit(
+            derived,
+            "gamma_dphi_soi_b90",
+            &[
+                "gamma_m_e",
+                "gamma_x_air",
+                "gamma_p_f",
+                "gamma_u_soi",
+                "c_m",
+                "p_mf",
+            ],
+            None,
+        );
+        RawEmissionModelSpec::from_qss_outputs(
+            qss,
+            vec![(Output::PhiB50, b50), (Output::PhiB90, b90)],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_combustion_model_follows_the_burn_positions_of_the_load_step() {
+        let (qss, derived) = qss();
+        let mut p = params(simple_model(&qss));
+        p.combustion_model = Some(combustion_model(&qss, &derived));
+        p.validate().unwrap();
+        let table = load_step(&NoiseModel::default());
+        let r = run(&p, table.clone());
+        let sig = |n: &str| r.signals.iter().find(|s| s.name == n).unwrap();
+        for n in ["phi_b50", "phi_b90"] {
+            let s = sig(n);
+            let (e, q) = (
+                s.error.as_ref().unwrap(),
+                s.quasi_static_error.as_ref().unwrap(),
+            );
+            // measured: phi_b50 RMSE 0.61 against 0.81 deg, R^2 0.43 against 0.03; phi_b90 RMSE
+            // 1.50 against 1.90 deg, R^2 0.81 against 0.70
+            assert!(
+                e.rmse < 0.85 * q.rmse && e.r2 > q.r2 + 0.1,
+                "{n}: {e:?} {q:?}"
+            );
+            assert_eq!(s.unit, "deg CA");
+            assert_eq!(s.estimated.len(), r.t.len());
+        }
+        // without the measured burn positions the job still runs on the combustion model
+        let without: Vec<(String, Vec<f64>)> = table
+            .columns()
+            .filter(|(n, _)| !n.starts_with("phi_") && !n.starts_with("dphi_"))
+            .map(|(n, c)| (n.to_string(), c.to_vec()))
+            .collect();
+        let r2 = run(&p, Table::from_columns(without));
+        let s2 = r2.signals.iter().find(|s| s.name == "phi_b50").unwrap();
+        assert!(s2.measured.is_none() && s2.error.is_none());
+        assert_eq!(s2.estimated, sig("phi_b50").estimated);
     }
 
     #[test]
