@@ -206,6 +206,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
         }
         Some(Params::Vsensor(q)) => {
             p["model"] = json!(q.model);
+            put(&mut p, "combustion_model", q.combustion_model);
             put(&mut p, "engine", q.engine);
             put(&mut p, "output_rate_hz", q.output_rate_hz);
             merge_extra(&mut p, &q.extra_json)?;
@@ -554,8 +555,8 @@ impl Calibration for Grpc {
         let src = |s: Option<pb::FormulaSource>| {
             s.map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset}))
         };
-        let body =
-            json!({"name": m.name, "qss_job": m.qss_job, "nox": src(m.nox), "pm": src(m.pm)});
+        let body = json!({"name": m.name, "qss_job": m.qss_job, "nox": src(m.nox), "pm": src(m.pm),
+                          "phi_b50": src(m.phi_b50), "phi_b90": src(m.phi_b90)});
         let rec = self.service.create_model(body).await.map_err(status)?;
         Ok(Response::new(model_to_pb(&rec)))
     }

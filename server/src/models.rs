@@ -1,10 +1,12 @@
-//! Raw emission models as a resource: built from a `qss` job's base maps and the NOx / PM
-//! correction formulas of `sr` jobs (thesis 5.8, 5.13), stored frozen, and used to predict for
-//! any dataset with the needed columns (and by the `vsensor` job).
+//! Models as a resource: built from a `qss` job's base maps and the correction formulas of `sr`
+//! jobs, stored frozen, and used to predict for any dataset with the needed columns (and by the
+//! `vsensor` job). One resource type carries any of the outputs NOx, PM (the raw emission model,
+//! thesis 5.8, 5.13) and phi_b50, phi_b90 (the combustion model, 6.5-6.10).
 
 use calib_worker::emission_model::{
     CorrectionFormula, OutputSpec, RawEmissionModel, RawEmissionModelSpec, StoredMap,
 };
+use calib_worker::qss::Output;
 use calib_worker::spec::SpecError;
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -24,6 +26,23 @@ pub struct NewModel {
     pub nox: Option<FormulaSource>,
     #[serde(default)]
     pub pm: Option<FormulaSource>,
+    /// Combustion model outputs: sr jobs on `gamma_dphi_soi_b50` / `gamma_dphi_soi_b90` of a
+    /// qss job run with these outputs.
+    #[serde(default)]
+    pub phi_b50: Option<FormulaSource>,
+    #[serde(default)]
+    pub phi_b90: Option<FormulaSource>,
+}
+
+impl NewModel {
+    fn source(&self, o: Output) -> Option<&FormulaSource> {
+        match o {
+            Output::Nox => self.nox.as_ref(),
+            Output::Pm => self.pm.as_ref(),
+            Output::PhiB50 => self.phi_b50.as_ref(),
+            Output::PhiB90 => self.phi_b90.as_ref(),
+        }
+    }
 }
 
 /// A correction formula: the best formula of an `sr` job with one dataset's (engine's) parameters.
@@ -108,10 +127,10 @@ impl Service {
         if new.name.trim().is_empty() {
             return Err(invalid("name", "a model needs a non-empty name"));
         }
-        if new.nox.is_none() && new.pm.is_none() {
+        if Output::ALL.iter().all(|&o| new.source(o).is_none()) {
             return Err(invalid(
                 "nox",
-                "give a NOx or a PM correction formula (or both)",
+                "give a correction formula for at least one output: nox, pm (emissions), phi_b50, phi_b90 (combustion)",
             ));
         }
         let qss = self
@@ -127,28 +146,31 @@ impl Service {
                 .map(Value::as_f64)
                 .collect()
         };
-        let mut outputs = Vec::new();
-        for (field, src) in [("nox", &new.nox), ("pm", &new.pm)] {
-            let spec = match src {
-                Some(src) => {
-                    let correction = self.formula(src, field).await?;
-                    let base_values = map(field).ok_or_else(|| {
-                        invalid(field, format!("the qss job has no base map of `{field}`"))
-                    })?;
-                    Some(OutputSpec {
-                        base_values,
-                        correction,
-                    })
-                }
-                None => None,
-            };
-            outputs.push(spec);
+        let points = serde_json::from_value(qss["points"].clone()).map_err(ApiError::internal)?;
+        let triangles =
+            serde_json::from_value(qss["triangles"].clone()).map_err(ApiError::internal)?;
+        let mut spec = RawEmissionModelSpec {
+            points,
+            triangles,
+            ..Default::default()
+        };
+        for o in Output::ALL {
+            let Some(src) = new.source(o) else { continue };
+            let field = o.column();
+            let correction = self.formula(src, field).await?;
+            let column = o.map_name();
+            let base_values = map(column).ok_or_else(|| {
+                invalid(field, format!("the qss job has no base map of `{column}`"))
+            })?;
+            *spec.output_mut(o) = Some(OutputSpec {
+                base_values,
+                correction,
+            });
         }
-        let pm = outputs.pop().flatten();
-        let nox = outputs.pop().flatten();
         // The base maps of the variables the formulas use (gamma_<u> needs u's map).
         let mut maps = Vec::new();
-        for o in nox.iter().chain(pm.iter()) {
+        for o in spec.outputs() {
+            let o = spec.output(o).expect("listed");
             for input in &o.correction.inputs {
                 if let Some(u) = input.strip_prefix("gamma_")
                     && !maps.iter().any(|m: &StoredMap| m.column == u)
@@ -161,23 +183,23 @@ impl Service {
                 }
             }
         }
-        let points = serde_json::from_value(qss["points"].clone()).map_err(ApiError::internal)?;
-        let triangles =
-            serde_json::from_value(qss["triangles"].clone()).map_err(ApiError::internal)?;
-        let spec = RawEmissionModelSpec {
-            points,
-            triangles,
-            maps,
-            nox,
-            pm,
-        };
+        spec.maps = maps;
         let model = RawEmissionModel::new(spec).map_err(ApiError::spec)?;
-        let sources = json!({
+        let source = |s: Option<&FormulaSource>| {
+            s.map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset}))
+        };
+        let mut sources = json!({
             "qss_job": new.qss_job,
-            "nox": new.nox.as_ref().map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset})),
-            "pm": new.pm.as_ref().map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset})),
+            "nox": source(new.nox.as_ref()),
+            "pm": source(new.pm.as_ref()),
+            "outputs": model.outputs().iter().map(|o| o.column()).collect::<Vec<_>>(),
             "required_columns": model.required_columns(),
         });
+        for o in [Output::PhiB50, Output::PhiB90] {
+            if let Some(s) = new.source(o) {
+                sources[o.column()] = source(Some(s)).expect("given");
+            }
+        }
         let spec_json = serde_json::to_string(model.spec()).map_err(ApiError::internal)?;
         Ok(self
             .store
@@ -192,7 +214,8 @@ impl Service {
             .ok_or_else(|| ApiError::not_found("model", id))
     }
 
-    /// Predicts NOx / PM for every row of a dataset, next to the quasi-static (base-map) estimate.
+    /// Predicts the model's outputs (NOx, PM, phi_b50, phi_b90) for every row of a dataset, next to
+    /// the quasi-static (base-map) estimate.
     pub async fn predict(&self, model_id: &str, dataset_id: &str) -> Result<Value, ApiError> {
         let model = self.model(model_id).await?;
         let rec = self.store.dataset(dataset_id).await?.ok_or_else(|| {

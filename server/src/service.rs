@@ -154,26 +154,32 @@ impl Service {
         })
     }
 
-    /// Replaces a model id in `params.model` (the `vsensor` job) by the model's frozen spec,
-    /// so the queued job is self-contained and later model deletions cannot change it.
+    /// Replaces model ids in `params.model` and `params.combustion_model` (the `vsensor` job) by
+    /// the models' frozen specs, so the queued job is self-contained and later model deletions
+    /// cannot change it. An unknown id is refused with the field path.
     async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), ApiError> {
         if value.get("kind").and_then(|k| k.as_str()) != Some("vsensor") {
             return Ok(());
         }
-        let Some(id) = value
-            .pointer("/params/model")
-            .and_then(|m| m.as_str())
-            .map(String::from)
-        else {
-            return Ok(());
-        };
-        let Some(m) = self.store.model(&id).await? else {
-            let mut e = SpecError::new("params.model", format!("no model with id `{id}`"));
-            e.unknown_id = Some(id);
-            return Err(ApiError::spec(e));
-        };
-        value["params"]["model"] =
-            serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
+        for field in ["model", "combustion_model"] {
+            let Some(id) = value
+                .pointer(&format!("/params/{field}"))
+                .and_then(|m| m.as_str())
+                .map(String::from)
+            else {
+                continue;
+            };
+            let Some(m) = self.store.model(&id).await? else {
+                let mut e = SpecError::new(
+                    format!("params.{field}"),
+                    format!("no model with id `{id}`"),
+                );
+                e.unknown_id = Some(id);
+                return Err(ApiError::spec(e));
+            };
+            value["params"][field] =
+                serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
+        }
         Ok(())
     }
 

@@ -154,7 +154,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
                     sr_job: sr_job.clone(),
                     dataset: 0,
                 }),
-                pm: None,
+                ..Default::default()
             })
             .await
             .unwrap()
@@ -264,6 +264,141 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
         (404, Some("params.model")),
         "{e}"
     );
+
+    // The combustion model (thesis 6.2): qss maps the burn durations from SOI, sr fits their
+    // correction factors over the inputs of (6.7), (6.10), and a model with phi_b50 / phi_b90
+    // outputs feeds the virtual sensor's emission model.
+    let (cqss_job, cqss) = run_id(
+        &p,
+        json!({"kind": "qss", "datasets": [light], "params": {"outputs": ["nox", "phi_b50", "phi_b90"]}}),
+    )
+    .await;
+    let cderived = cqss["produced_datasets"][0]["id"]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let mut burn = vec![];
+    for (target, extra) in [
+        ("gamma_dphi_soi_b50", None),
+        ("gamma_dphi_soi_b90", Some("gamma_u_soi")),
+    ] {
+        let mut inputs = vec!["gamma_m_e", "gamma_x_air", "gamma_p_f", "c_m", "p_mf"];
+        inputs.extend(extra);
+        let (id, _) = run_id(
+            &p,
+            json!({"kind": "sr", "datasets": [cderived], "seed": 3,
+                   "params": {"target": target, "inputs": inputs, "population": 200, "generations": 15,
+                              "max_nodes": 15, "train_fraction": 1.0}}),
+        )
+        .await;
+        burn.push(id);
+    }
+    let (st, cm) = post_json(
+        &p,
+        "/api/v1/models",
+        &json!({"name": "ld combustion", "qss_job": cqss_job,
+                "phi_b50": {"sr_job": burn[0]}, "phi_b90": {"sr_job": burn[1]}}),
+    )
+    .await;
+    assert_eq!(st, 201, "{cm}");
+    assert_eq!(cm["sources"]["outputs"], json!(["phi_b50", "phi_b90"]));
+    let cmid = cm["id"].as_str().unwrap();
+    let vs = run(
+        &p,
+        json!({"kind": "vsensor", "datasets": [step],
+               "params": {"model": mid, "combustion_model": cmid, "engine": "light_duty"}}),
+    )
+    .await;
+    let signal = |n: &str| {
+        vs["signals"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["name"] == n)
+            .unwrap_or_else(|| panic!("no {n} signal"))
+            .clone()
+    };
+    for n in ["phi_b50", "phi_b90"] {
+        let s = signal(n);
+        assert!(
+            s["measured"].is_array() && s["quasi_static"].is_array(),
+            "{s}"
+        );
+        let (e, q) = (
+            s["error"]["rmse"].as_f64().unwrap(),
+            s["quasi_static_error"]["rmse"].as_f64().unwrap(),
+        );
+        assert!(e < q, "{n}: combustion model rmse {e} vs quasi-static {q}");
+    }
+    assert!(signal("nox")["error"]["rmse"].is_number());
+    // refused: an unknown combustion model id, and a model without burn positions
+    for (cm, status) in [(json!("mdl_nope"), 404), (json!(mid), 422)] {
+        let (st, e) = post_json(
+            &p,
+            "/api/v1/jobs",
+            &json!({"kind": "vsensor", "datasets": [step],
+                    "params": {"model": mid, "combustion_model": cm, "engine": "light_duty"}}),
+        )
+        .await;
+        assert_eq!(
+            (st, e["error"]["details"]["field"].as_str()),
+            (status, Some("params.combustion_model")),
+            "{e}"
+        );
+    }
+    // the typed gRPC field
+    {
+        use calib_proto as pb;
+        let ch = tonic::transport::Channel::from_shared(p.url(""))
+            .unwrap()
+            .connect()
+            .await
+            .unwrap();
+        let mut c = pb::calibration_client::CalibrationClient::new(ch);
+        let job = c
+            .submit_job(pb::JobSpec {
+                datasets: vec![step.as_str().unwrap().to_string()],
+                seed: None,
+                params: Some(pb::job_spec::Params::Vsensor(pb::VsensorParams {
+                    model: mid.to_string(),
+                    combustion_model: Some(cmid.to_string()),
+                    engine: Some("light_duty".into()),
+                    ..Default::default()
+                })),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        wait_state(&p, &job.id, &["succeeded"], Duration::from_secs(120)).await;
+        let r = c
+            .get_result(pb::JobRef { id: job.id })
+            .await
+            .unwrap()
+            .into_inner();
+        let Some(pb::job_result::Summary::Vsensor(v)) = r.summary else {
+            panic!("no vsensor summary")
+        };
+        assert!(v.integral_relative_error.contains_key("phi_b50"), "{v:?}");
+        let e = c
+            .submit_job(pb::JobSpec {
+                datasets: vec![step.as_str().unwrap().to_string()],
+                seed: None,
+                params: Some(pb::job_spec::Params::Vsensor(pb::VsensorParams {
+                    model: mid.to_string(),
+                    combustion_model: Some("mdl_nope".into()),
+                    engine: Some("light_duty".into()),
+                    ..Default::default()
+                })),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.code(), tonic::Code::NotFound);
+        assert!(
+            e.message().contains("params.combustion_model"),
+            "{}",
+            e.message()
+        );
+    }
 
     let sim = run(
         &p,
