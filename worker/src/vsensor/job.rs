@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::charge::{self, Charge, ChargeParams, Signals};
 use super::filter::SlopeFilter;
+use crate::combustion::smoke;
 use crate::emission_model::{Prediction, RawEmissionModel, RawEmissionModelSpec};
 use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
 use crate::meta::{DatasetKind, EngineMeta};
@@ -318,9 +319,21 @@ pub struct VsensorResult {
     /// Charge (`m_egr` kg/s, `x_bg` -, `m_e` kg/cyl/cycle, `x_2` -; measured series and errors
     /// where the dataset has the column), with a combustion model its burn positions
     /// (`phi_b50`, `phi_b90` deg CA aTDC, with the quasi-static u_soi + Delta phi_0), and the
-    /// outputs the emission model has (`nox` kg/s, `pm` FSN), with the quasi-static estimate.
+    /// outputs the emission model has (`nox` kg/s, `pm` FSN), with the quasi-static estimate;
+    /// with PM also `pm_mass` [kg/s], the FSN converted to a soot mass flow ([`pm_mass_flow`]),
+    /// whose integral is the transient's PM mass.
     /// Without a combustion model the measured combustion columns are used.
     pub signals: Vec<Signal>,
+}
+
+/// PM mass flow [kg/s] from the FSN and the exhaust mass flow [kg/s] (intake air sensor plus
+/// fuel): the AVL 415 soot concentration over the exhaust volume at standard conditions
+/// ([`smoke::pm_mass_flow`]). The PM of a transient is this integrated over time.
+pub(crate) fn pm_mass_flow(fsn: &[f64], exhaust: &[f64]) -> Vec<f64> {
+    fsn.iter()
+        .zip(exhaust)
+        .map(|(&f, &m)| smoke::pm_mass_flow(f, smoke::exhaust_volume_flow_std(m.max(0.0))))
+        .collect()
 }
 
 /// The sample period of a time column: its median step; refuses non-increasing time.
@@ -438,17 +451,20 @@ pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutp
     ctx.check()?;
     let decimation = ((1.0 / (p.output_rate_hz * dt)).round() as usize).max(1);
     let keep = |x: &[f64]| x.iter().step_by(decimation).copied().collect::<Vec<f64>>();
+    let signal_of =
+        |name: &str, unit: &str, est: &[f64], qs: Option<&[f64]>, measured: Option<&[f64]>| {
+            Signal {
+                name: name.into(),
+                unit: unit.into(),
+                estimated: keep(est),
+                measured: measured.map(keep),
+                quasi_static: qs.map(keep),
+                error: measured.map(|m| ErrorFigures::of(est, m, t)),
+                quasi_static_error: measured.zip(qs).map(|(m, q)| ErrorFigures::of(q, m, t)),
+            }
+        };
     let signal = |name: &str, unit: &str, est: &[f64], qs: Option<&[f64]>| {
-        let measured = table.column(name);
-        Signal {
-            name: name.into(),
-            unit: unit.into(),
-            estimated: keep(est),
-            measured: measured.map(keep),
-            quasi_static: qs.map(keep),
-            error: measured.map(|m| ErrorFigures::of(est, m, t)),
-            quasi_static_error: measured.zip(qs).map(|(m, q)| ErrorFigures::of(q, m, t)),
-        }
+        signal_of(name, unit, est, qs, table.column(name))
     };
     let mut out = vec![
         signal("m_egr", "kg/s", &charge.m_egr, None),
@@ -464,6 +480,22 @@ pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutp
         .filter_map(|(o, unit)| Some((o, prediction.output(o)?, unit)));
     for (o, x, unit) in burn.chain(emissions) {
         out.push(signal(o.column(), unit, &x.estimate, Some(&x.quasi_static)));
+    }
+    if let Some(pm) = &prediction.pm {
+        let exhaust: Vec<f64> = col("m_ia")
+            .iter()
+            .zip(col("m_f"))
+            .map(|(a, f)| a + f)
+            .collect();
+        let mass = |fsn: &[f64]| pm_mass_flow(fsn, &exhaust);
+        let measured = table.column("pm").map(mass);
+        out.push(signal_of(
+            "pm_mass",
+            "kg/s",
+            &mass(&pm.estimate),
+            Some(&mass(&pm.quasi_static)),
+            measured.as_deref(),
+        ));
     }
     ctx.report_now(1.0, "done", format!("{} signals", out.len()), &[]);
     Ok(JobOutput {

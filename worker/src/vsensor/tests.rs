@@ -195,8 +195,16 @@ mod job {
         let mut p = SrParams::new(target, inputs);
         p.formula = structure.map(str::to_string);
         p.population = 200;
-        p.generations = 15;
-        p.max_nodes = 15;
+        p.generations = if structure.is_none() && inputs.len() == 5 {
+            40
+        } else {
+            15
+        };
+        p.max_nodes = if structure.is_none() && inputs.len() == 5 {
+            21
+        } else {
+            15
+        };
         p.train_fraction = 1.0;
         let out = crate::sr::run(
             &p,
@@ -278,14 +286,82 @@ mod job {
             pm.error.as_ref().unwrap(),
             pm.quasi_static_error.as_ref().unwrap(),
         );
-        // Measured so far: integrated PM error -12 % against -18 % quasi-static, RMSE 0.86
-        // against 1.12 FSN, R^2 0.45 against 0.07. The target (at most half the
-        // quasi-static integral error) is not reached yet.
+        // Measured: integrated FSN error -12 % against -18 % quasi-static (ratio 0.68), RMSE 0.86
+        // against 1.12 FSN, R^2 0.45 against 0.07. The target (ratio <= 0.5) is not
+        // reached; the checks below pin down why.
         assert!(
             e.integral_relative_error.abs() < 0.8 * q.integral_relative_error.abs(),
             "integrated PM: estimate {e:?}, quasi-static {q:?}"
         );
         assert!(e.rmse < 0.85 * q.rmse && e.r2 > q.r2 + 0.25, "{e:?} {q:?}");
+        // The quasi-static FSN integral error is a net of two errors of opposite sign: the
+        // turbo lag (1-2.5 s), where the base map misses most of the peak (measured 4.43 FSN s,
+        // quasi-static 1.95, estimate 2.67), and the loaded end (2.5-6 s), where the base map
+        // at the 80 % point is too high (measured 4.05, quasi-static 4.98, estimate 4.70). The
+        // estimate recovers 29 % of the turbo-lag deficit and 31 % of the offset.
+        let window = |x: &[f64], from: f64, to: f64| -> f64 {
+            let kept = r.t.iter().zip(x).filter(|(t, _)| (from..to).contains(*t));
+            kept.map(|(_, v)| v).sum::<f64>() * 0.1
+        };
+        let (m, est, qs) = (
+            pm.measured.as_ref().unwrap(),
+            &pm.estimated,
+            pm.quasi_static.as_ref().unwrap(),
+        );
+        let lag = |x: &[f64]| window(x, 1.0, 2.5) - window(m, 1.0, 2.5);
+        assert!(
+            lag(qs) < 0.0 && lag(est) < 0.0 && lag(est) > 0.8 * lag(qs),
+            "{} {}",
+            lag(est),
+            lag(qs)
+        );
+        let end = |x: &[f64]| window(x, 2.5, 6.0) - window(m, 2.5, 6.0);
+        assert!(
+            end(qs) > 0.0 && end(est) > 0.0 && end(est) < 0.8 * end(qs),
+            "{} {}",
+            end(est),
+            end(qs)
+        );
+        // Why the peak is missed: in the turbo lag lambda falls to 0.72 of its base-map value,
+        // below anything the static set holds (gamma_lambda >= 0.82 there), so the formula
+        // fitted on the static set extrapolates with its static slope.
+        let static_min = qss
+            .maps
+            .iter()
+            .find(|m| m.column == "lambda")
+            .unwrap()
+            .gamma_min;
+        let model = crate::emission_model::RawEmissionModel::new(p.model.clone()).unwrap();
+        let step = load_step(&NoiseModel::default());
+        let pred = model.predict(&step, &EngineMeta::light_duty()).unwrap();
+        let pm_pred = pred.pm.unwrap();
+        let g_lambda = &pm_pred
+            .inputs
+            .iter()
+            .find(|i| i.name == "gamma_lambda")
+            .unwrap()
+            .values;
+        let lag_min = g_lambda[100..250]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            lag_min < static_min - 0.05,
+            "turbo lag {lag_min}, static {static_min}"
+        );
+        // PM as mass (the FSN converted with the exhaust flow): the peak weighs more, and the
+        // estimate's integral error is -36 % against -40 % quasi-static.
+        let mass = sig("pm_mass");
+        let (e, q) = (
+            mass.error.as_ref().unwrap(),
+            mass.quasi_static_error.as_ref().unwrap(),
+        );
+        assert_eq!(mass.unit, "kg/s");
+        assert!(
+            e.integral_relative_error < 0.0
+                && e.integral_relative_error.abs() < q.integral_relative_error.abs(),
+            "{e:?} {q:?}"
+        );
         // the charge estimate tracks the bench's (simulated) EGR and charge
         let m_e = sig("m_e").error.clone().unwrap();
         assert!(
@@ -296,6 +372,14 @@ mod job {
         assert!(egr.integral_relative_error.abs() < 0.15, "m_egr {egr:?}");
         let nox = sig("nox").error.clone().unwrap();
         assert!(nox.r2 > 0.5, "nox {nox:?}");
+    }
+
+    #[test]
+    fn pm_mass_by_hand() {
+        // mvem-anchors 6.5 c: FSN 2 in 197 g/s of exhaust is about 7.6-8 mg/s of soot
+        let m = super::super::job::pm_mass_flow(&[2.0, 0.0], &[0.197, 0.197]);
+        assert!((7.5e-6..8.2e-6).contains(&m[0]), "{}", m[0]);
+        assert_eq!(m[1], 0.0);
     }
 
     #[test]
@@ -505,131 +589,5 @@ mod job {
         let s2 = r2.signals.iter().find(|s| s.name == "phi_b50").unwrap();
         assert!(s2.measured.is_none() && s2.error.is_none());
         assert_eq!(s2.estimated, sig("phi_b50").estimated);
-    }
-
-    #[test]
-    #[ignore]
-    fn explore_pm() {
-        use crate::combustion::EngineGeometry;
-        use crate::combustion::smoke;
-        let (qss, derived) = qss();
-        let ep = EngineParams::light_duty();
-        let (_, tr) = transient_plan(&ep)
-            .into_iter()
-            .find(|(_, t)| matches!(t, Transient::Load { n, from, .. } if *n == 2250.0 && *from == 0.2))
-            .unwrap();
-        let samples = crate::testbench::run_transient(&ep, &tr, &ctx()).unwrap();
-        let geo = EngineGeometry::from_meta(&ep.meta());
-        let names = crate::testbench::columns();
-        let truth: Vec<Vec<f64>> = samples
-            .iter()
-            .map(|s| crate::testbench::row(s, &geo))
-            .collect();
-        let tcol = |n: &str| {
-            let j = names.iter().position(|c| *c == n).unwrap();
-            truth.iter().map(|r| r[j]).collect::<Vec<f64>>()
-        };
-        let true_pm = tcol("pm");
-        let table = load_step(&NoiseModel::default());
-        let t = table.column("t").unwrap().to_vec();
-        let integ = |x: &[f64]| {
-            (1..x.len())
-                .map(|k| 0.5 * (x[k] + x[k - 1]) * (t[k] - t[k - 1]))
-                .sum::<f64>()
-        };
-        // exhaust mass flow ~ m_ia + m_f (true)
-        let m_exh: Vec<f64> = tcol("m_ia")
-            .iter()
-            .zip(tcol("m_f"))
-            .map(|(a, f)| a + f)
-            .collect();
-        let mass = |fsn: &[f64]| {
-            let f: Vec<f64> = fsn
-                .iter()
-                .zip(&m_exh)
-                .map(|(&x, &m)| smoke::pm_mass_flow(x, smoke::exhaust_volume_flow_std(m)))
-                .collect();
-            integ(&f)
-        };
-        let meas = table.column("pm").unwrap().to_vec();
-        eprintln!(
-            "true FSN int {:.4} meas {:.4}; true mass {:.4e} meas {:.4e}",
-            integ(&true_pm),
-            integ(&meas),
-            mass(&true_pm),
-            mass(&meas)
-        );
-        let lam = tcol("lambda");
-        let lam_o2 = tcol("lambda_co");
-        eprintln!(
-            "lambda min {:.3} max {:.3}",
-            lam.iter().cloned().fold(9.0, f64::min),
-            lam.iter().cloned().fold(0.0, f64::max)
-        );
-        let _ = lam_o2;
-        let structures: &[(&[&str], Option<&str>)] = &[
-            (&["gamma_lambda"], Some("exp(k1 * gamma_lambda) * k2")),
-            (
-                &["gamma_lambda", "gamma_phi_b90"],
-                Some("exp(k1 * gamma_lambda) * k2 * gamma_phi_b90 ^ k3"),
-            ),
-            (
-                &["gamma_lambda", "gamma_p_f", "gamma_phi_b90"],
-                Some("exp(k1 * gamma_lambda) * k2 * gamma_p_f ^ k3 * gamma_phi_b90 ^ k4"),
-            ),
-            (
-                &[
-                    "gamma_lambda",
-                    "gamma_p_f",
-                    "gamma_phi_b90",
-                    "gamma_x_o2",
-                    "gamma_m_e",
-                    "gamma_lambda_co",
-                ],
-                None,
-            ),
-        ];
-        for (inputs, s) in structures {
-            let pm = fit(&derived, "gamma_pm", inputs, *s);
-            eprintln!("{s:?}: {} {:?}", pm.formula, pm.parameters);
-            let spec = RawEmissionModelSpec::from_qss(&qss, None, Some(pm)).unwrap();
-            let mut pp = params(spec);
-            pp.output_rate_hz = 100.0;
-            let r = run(&pp, table.clone());
-            let sig = r.signals.iter().find(|s| s.name == "pm").unwrap();
-            let (e, q) = (
-                sig.error.as_ref().unwrap(),
-                sig.quasi_static_error.as_ref().unwrap(),
-            );
-            eprintln!(
-                "  FSN integral err est {:.3} qs {:.3} ratio {:.2}  rmse {:.3} {:.3}",
-                e.integral_relative_error,
-                q.integral_relative_error,
-                e.integral_relative_error.abs() / q.integral_relative_error.abs(),
-                e.rmse,
-                q.rmse
-            );
-            let est: Vec<f64> = sig.estimated.clone();
-            let qs: Vec<f64> = sig.quasi_static.clone().unwrap();
-            let ms: Vec<f64> = sig.measured.clone().unwrap();
-            let tt: Vec<f64> = true_pm.clone();
-            eprintln!(
-                "  formula {}  mass err est {:.3} qs {:.3} (vs meas)",
-                "",
-                mass(&est) / mass(&ms) - 1.0,
-                mass(&qs) / mass(&ms) - 1.0
-            );
-            for k in (50..400).step_by(20) {
-                eprint!(
-                    "{:.1}:{:.2}/{:.2}/{:.2}/{:.2} ",
-                    k as f64 / 100.0,
-                    tt[k],
-                    ms[k],
-                    est[k],
-                    qs[k]
-                );
-            }
-            eprintln!();
-        }
     }
 }
