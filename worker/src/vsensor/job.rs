@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::charge::{self, Charge, ChargeParams, Signals};
 use super::filter::SlopeFilter;
+use crate::combustion::charge::Y_O2_AIR;
 use crate::combustion::smoke;
 use crate::emission_model::{Prediction, RawEmissionModel, RawEmissionModelSpec};
 use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
@@ -20,8 +21,11 @@ pub const SIGNALS: [&str; 9] = [
     "t", "n_e", "m_f", "m_ia", "p_2", "p_3", "temp_2", "temp_3", "lambda",
 ];
 
-/// The charge columns the estimate provides (replacing measured ones).
-pub const ESTIMATED: [&str; 6] = ["m_egr", "m_e", "x_bg", "x_air", "m_air", "m_bg"];
+/// The charge columns the estimate provides (replacing measured ones): the EGR flow and the
+/// composition at intake valve closing (x_air = 1 - x_bg, x_o2 = Y_O2,air x_air, masses = m_e x).
+pub const ESTIMATED: [&str; 8] = [
+    "m_egr", "m_e", "x_bg", "x_air", "m_air", "m_bg", "x_o2", "m_o2",
+];
 
 /// The combustion columns a combustion model provides (replacing measured ones):
 /// `phi_b50`, `phi_b90` (6.5), (6.8), and with both `dphi_b50_b90` = phi_b90 - phi_b50.
@@ -370,10 +374,12 @@ fn replaced(table: &Table, columns: Vec<(&str, Vec<f64>)>) -> Table {
 }
 
 /// The transient with its charge columns replaced by the estimates.
-fn with_estimates(table: &Table, c: &Charge) -> Table {
+pub(crate) fn with_estimates(table: &Table, c: &Charge) -> Table {
     let x_air: Vec<f64> = c.x_bg.iter().map(|x| 1.0 - x).collect();
     let m_air: Vec<f64> = c.m_e.iter().zip(&x_air).map(|(m, x)| m * x).collect();
     let m_bg: Vec<f64> = c.m_e.iter().zip(&c.x_bg).map(|(m, x)| m * x).collect();
+    let x_o2: Vec<f64> = x_air.iter().map(|x| Y_O2_AIR * x).collect();
+    let m_o2: Vec<f64> = c.m_e.iter().zip(&x_o2).map(|(m, x)| m * x).collect();
     replaced(
         table,
         vec![
@@ -383,6 +389,8 @@ fn with_estimates(table: &Table, c: &Charge) -> Table {
             ("x_air", x_air),
             ("m_air", m_air),
             ("m_bg", m_bg),
+            ("x_o2", x_o2),
+            ("m_o2", m_o2),
         ],
     )
 }

@@ -375,6 +375,33 @@ mod job {
     }
 
     #[test]
+    fn the_charge_composition_columns_by_hand() {
+        let zeros = || vec![0.0; 2];
+        let charge = super::charge::Charge {
+            m_ei: zeros(),
+            dm2_dt: zeros(),
+            m_egr: vec![0.0, 0.01],
+            x_exh: zeros(),
+            x_2: zeros(),
+            m_rg: zeros(),
+            m_e: vec![1e-3, 2e-3],
+            x_bg: vec![0.0, 0.5],
+        };
+        let measured = Table::from_columns(vec![
+            ("t".into(), vec![0.0, 0.01]),
+            ("x_o2".into(), vec![9.0, 9.0]),
+        ]);
+        let t = super::super::job::with_estimates(&measured, &charge);
+        let col = |c: &str| t.column(c).unwrap().to_vec();
+        assert_eq!(col("t"), [0.0, 0.01]);
+        assert_eq!(col("x_air"), [1.0, 0.5]);
+        assert_eq!(col("x_o2"), [0.2315, 0.2315 * 0.5]);
+        assert_eq!(col("m_o2"), [1e-3 * 0.2315, 2e-3 * (0.2315 * 0.5)]);
+        assert_eq!(col("m_bg"), [0.0, 1e-3]);
+        assert_eq!(col("m_egr"), [0.0, 0.01]);
+    }
+
+    #[test]
     fn pm_mass_by_hand() {
         // mvem-anchors 6.5 c: FSN 2 in 197 g/s of exhaust is about 7.6-8 mg/s of soot
         let m = super::super::job::pm_mass_flow(&[2.0, 0.0], &[0.197, 0.197]);
@@ -482,16 +509,17 @@ mod job {
             assert_eq!(e.column.as_deref(), Some(c));
         }
         // the model's estimated inputs need not be measured
-        let mut m = simple_model(&qss);
-        m.pm.as_mut().unwrap().correction = CorrectionFormula {
-            formula: "gamma_x_bg".into(),
-            inputs: vec!["gamma_x_bg".into()],
-            parameters: Default::default(),
-        };
-        let m = RawEmissionModelSpec::from_qss(&qss, None, Some(m.pm.unwrap().correction)).unwrap();
-        params(m)
-            .check_inputs(&[info(DatasetKind::Transient, true, "x_bg")])
-            .unwrap();
+        for u in ["x_bg", "x_o2"] {
+            let f = CorrectionFormula {
+                formula: format!("gamma_{u}"),
+                inputs: vec![format!("gamma_{u}")],
+                parameters: Default::default(),
+            };
+            let m = RawEmissionModelSpec::from_qss(&qss, None, Some(f)).unwrap();
+            params(m)
+                .check_inputs(&[info(DatasetKind::Transient, true, u)])
+                .unwrap();
+        }
         // an emission model on gamma_phi_b50 needs the measured phi_b50, unless the combustion
         // model provides it; the combustion model needs u_soi
         let on_b50 = CorrectionFormula {
