@@ -586,11 +586,38 @@ mod job {
     #[test]
     fn the_combustion_model_follows_the_burn_positions_of_the_load_step() {
         let (qss, derived) = qss();
-        let mut p = params(simple_model(&qss));
+        // NOx on the combustion centre and the charge composition (thesis Fig. 6.4: coupled
+        // with the combustion model)
+        let nox = fit(
+            &derived,
+            "gamma_nox",
+            &["gamma_x_o2", "gamma_phi_b50", "gamma_p_f"],
+            None,
+        );
+        let spec = RawEmissionModelSpec::from_qss(&qss, Some(nox), None).unwrap();
+        let measured_burn = params(spec);
+        let mut p = measured_burn.clone();
         p.combustion_model = Some(combustion_model(&qss, &derived));
         p.validate().unwrap();
         let table = load_step(&NoiseModel::default());
         let r = run(&p, table.clone());
+        let nox = |r: &VsensorResult| {
+            let s = r.signals.iter().find(|s| s.name == "nox").unwrap();
+            (
+                s.error.clone().unwrap(),
+                s.quasi_static_error.clone().unwrap(),
+            )
+        };
+        let (coupled, qs) = nox(&r);
+        let (alone, _) = nox(&run(&measured_burn, table.clone()));
+        // measured: R^2 0.83 coupled, 0.84 on the measured burn positions, 0.27 quasi-static;
+        // integral +19.5 %, +18.9 %, +28 %
+        assert!(
+            coupled.r2 > qs.r2 + 0.4
+                && (coupled.r2 - alone.r2).abs() < 0.05
+                && coupled.rmse < 0.6 * qs.rmse,
+            "coupled {coupled:?}, measured burn {alone:?}, quasi-static {qs:?}"
+        );
         let sig = |n: &str| r.signals.iter().find(|s| s.name == n).unwrap();
         for n in ["phi_b50", "phi_b90"] {
             let s = sig(n);
