@@ -258,6 +258,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
         model.abs() < qs.abs(),
         "integrated NOx error {model} vs quasi-static {qs}"
     );
+    eprintln!("vsensor load step: integrated NOx error {model} vs quasi-static {qs}");
     let (st, e) = post_json(&p, "/api/v1/jobs", &json!({"kind": "vsensor", "datasets": [step], "params": {"model": "mdl_nope", "engine": "light_duty"}})).await;
     assert_eq!(
         (st, e["error"]["details"]["field"].as_str()),
@@ -330,7 +331,13 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
         );
         assert!(e < q, "{n}: combustion model rmse {e} vs quasi-static {q}");
     }
-    assert!(signal("nox")["error"]["rmse"].is_number());
+    let nox = signal("nox");
+    eprintln!(
+        "vsensor load step with the combustion model: integrated NOx error {} vs quasi-static {}",
+        nox["error"]["integral_relative_error"],
+        nox["quasi_static_error"]["integral_relative_error"]
+    );
+    assert!(nox["error"]["rmse"].is_number());
     // refused: an unknown combustion model id, and a model without burn positions
     for (cm, status) in [(json!("mdl_nope"), 404), (json!(mid), 422)] {
         let (st, e) = post_json(
