@@ -345,6 +345,27 @@ fn a_planted_combustion_model_is_recovered_through_qss_and_sr() {
     let JobResult::Qss(qss) = out.result else {
         panic!()
     };
+    // a burn position needs the start of injection it is measured from
+    let no_soi: Vec<(String, Vec<f64>)> = table
+        .columns()
+        .filter(|(n, _)| *n != "u_soi")
+        .map(|(n, c)| (n.to_string(), c.to_vec()))
+        .collect();
+    let q = QssParams {
+        candidates: Some(vec!["m_e".into()]),
+        ..p.clone()
+    };
+    let Err(crate::job::JobError::Invalid(e)) = crate::qss::run(
+        &q,
+        &input("no soi", DatasetKind::Static, Table::from_columns(no_soi)),
+        &ctx(),
+    ) else {
+        panic!("a phi_b50 output without u_soi must be refused")
+    };
+    assert_eq!(
+        (e.field.as_str(), e.column.as_deref()),
+        ("params.outputs[0]", Some("u_soi"))
+    );
     let derived = &out.datasets[0].table;
     let col = |c: &str| derived.column(c).unwrap();
     let close = |a: f64, b: f64, tol: f64| (a - b).abs() <= tol * (1.0 + b.abs());
