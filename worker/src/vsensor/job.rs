@@ -179,7 +179,8 @@ impl VsensorParams {
     }
 
     /// The columns a transient must have: [`SIGNALS`] and the models' inputs not estimated
-    /// (the charge always; the combustion columns when the combustion model provides them).
+    /// (the charge always; for the emission model also the combustion columns the combustion
+    /// model provides, which itself runs before them and so cannot use them).
     fn required(
         &self,
         model: &RawEmissionModel,
@@ -190,9 +191,11 @@ impl VsensorParams {
         let needed = combustion
             .map_or(vec![], |c| c.required_columns())
             .into_iter()
-            .chain(model.required_columns());
-        for c in needed {
-            if !ESTIMATED.contains(&c.as_str()) && !provided.contains(&c) && !cols.contains(&c) {
+            .map(|c| (c, false))
+            .chain(model.required_columns().into_iter().map(|c| (c, true)));
+        for (c, by_emissions) in needed {
+            let given = ESTIMATED.contains(&c.as_str()) || (by_emissions && provided.contains(&c));
+            if !given && !cols.contains(&c) {
                 cols.push(c);
             }
         }

@@ -531,7 +531,7 @@ mod job {
         let e = p
             .check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
             .unwrap_err();
-        assert_eq!(e.column.as_deref(), Some("phi_b50"));
+        assert_eq!(e.column.as_deref(), Some("phi_b50"), "{e:?}");
         p.combustion_model = Some(burn);
         p.check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
             .unwrap();
@@ -539,6 +539,30 @@ mod job {
             .check_inputs(&[info(DatasetKind::Transient, true, "u_soi")])
             .unwrap_err();
         assert_eq!(e.column.as_deref(), Some("u_soi"));
+        // a combustion model on the combustion centre itself needs it measured
+        let on_b50 = CorrectionFormula {
+            formula: "gamma_phi_b50".into(),
+            inputs: vec!["gamma_phi_b50".into()],
+            parameters: Default::default(),
+        };
+        let b50 = p
+            .combustion_model
+            .as_ref()
+            .unwrap()
+            .phi_b50
+            .clone()
+            .unwrap()
+            .correction;
+        let circular = RawEmissionModelSpec::from_qss_outputs(
+            &qss,
+            vec![(Output::PhiB50, b50), (Output::PhiB90, on_b50)],
+        )
+        .unwrap();
+        p.combustion_model = Some(circular);
+        let e = p
+            .check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
+            .unwrap_err();
+        assert_eq!(e.column.as_deref(), Some("phi_b50"), "{e:?}");
         // a time column that does not increase
         let mut cols: Vec<(String, Vec<f64>)> = table
             .columns()
