@@ -386,6 +386,28 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
             panic!("no vsensor summary")
         };
         assert!(v.integral_relative_error.contains_key("phi_b50"), "{v:?}");
+        let m = c
+            .create_model(pb::NewModel {
+                name: "grpc combustion".into(),
+                qss_job: cqss_job.clone(),
+                phi_b50: Some(pb::FormulaSource {
+                    sr_job: burn[0].clone(),
+                    dataset: 0,
+                }),
+                phi_b90: Some(pb::FormulaSource {
+                    sr_job: burn[1].clone(),
+                    dataset: 0,
+                }),
+                ..Default::default()
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        let spec: Value = serde_json::from_str(&m.spec_json).unwrap();
+        assert!(
+            spec["phi_b50"].is_object() && spec["phi_b90"].is_object() && spec["nox"].is_null(),
+            "{spec}"
+        );
         let e = c
             .submit_job(pb::JobSpec {
                 datasets: vec![step.as_str().unwrap().to_string()],
