@@ -322,9 +322,10 @@ mod job {
             end(est),
             end(qs)
         );
-        // Why the peak is missed: in the turbo lag lambda falls to 0.72 of its base-map value,
+        // Why the peak is missed: in the turbo lag lambda falls to 0.67 of its base-map value,
         // below anything the static set holds (gamma_lambda >= 0.82 there), so the formula
-        // fitted on the static set extrapolates with its static slope.
+        // fitted on the static set extrapolates with its static slope (gamma_pm 1.36-1.42 at
+        // 1.0-1.3 s where the measured FSN 6-7 on a base value of 0.9-1.0 needs about 3.9).
         let static_min = qss
             .maps
             .iter()
