@@ -154,35 +154,40 @@ impl Service {
         })
     }
 
-    /// Replaces a model id in `params.model` (the `vsensor` job) by the model's frozen spec,
-    /// so the queued job is self-contained and later model deletions cannot change it.
+    /// Replaces model ids (`params.model` and `params.combustion_model` of a `vsensor` job,
+    /// `params.emission_model` of an `optimize` job) by the models' frozen specs, so the queued
+    /// job is self-contained and later model deletions cannot change it. An unknown id is
+    /// refused with the field path.
     async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), ApiError> {
-        // The parameter holding a model id per job kind; the optimizer's also takes the name
+        // The parameters holding a model id per job kind; the optimizer's also takes the name
         // "ground_truth" (the virtual engine's own emissions), which stays.
-        let field = match value.get("kind").and_then(|k| k.as_str()) {
-            Some("vsensor") => "model",
-            Some("optimize") => "emission_model",
+        let fields: &[&str] = match value.get("kind").and_then(|k| k.as_str()) {
+            Some("vsensor") => &["model", "combustion_model"],
+            Some("optimize") => &["emission_model"],
             _ => return Ok(()),
         };
-        let Some(id) = value
-            .pointer(&format!("/params/{field}"))
-            .and_then(|m| m.as_str())
-            .map(String::from)
-        else {
-            return Ok(());
-        };
-        if field == "emission_model" && id == calib_worker::optimize::params::GROUND_TRUTH {
-            return Ok(());
+        for &field in fields {
+            let Some(id) = value
+                .pointer(&format!("/params/{field}"))
+                .and_then(|m| m.as_str())
+                .map(String::from)
+            else {
+                continue;
+            };
+            if field == "emission_model" && id == calib_worker::optimize::params::GROUND_TRUTH {
+                continue;
+            }
+            let Some(m) = self.store.model(&id).await? else {
+                let mut e = SpecError::new(
+                    format!("params.{field}"),
+                    format!("no model with id `{id}`"),
+                );
+                e.unknown_id = Some(id);
+                return Err(ApiError::spec(e));
+            };
+            value["params"][field] =
+                serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
         }
-        let Some(m) = self.store.model(&id).await? else {
-            let mut e = SpecError::new(
-                format!("params.{field}"),
-                format!("no model with id `{id}`"),
-            );
-            e.unknown_id = Some(id);
-            return Err(ApiError::spec(e));
-        };
-        value["params"][field] = serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
         Ok(())
     }
 

@@ -144,7 +144,7 @@ mod job {
     use crate::meta::{DatasetKind, EngineMeta};
     use crate::mvem::EngineParams;
     use crate::progress::{CancelFlag, Ctx, Silent};
-    use crate::qss::{QssParams, QssResult};
+    use crate::qss::{Output, QssParams, QssResult};
     use crate::sr::SrParams;
     use crate::table::Table;
     use crate::testbench::{Transient, static_set, transient_plan, transient_set};
@@ -171,12 +171,13 @@ mod job {
             &ctx(),
         )
         .unwrap();
-        let out = crate::qss::run(
-            &QssParams::default(),
-            &input(DatasetKind::Static, table),
-            &ctx(),
-        )
-        .unwrap();
+        let p = QssParams {
+            outputs: ["nox", "pm", "phi_b50", "phi_b90"]
+                .map(String::from)
+                .to_vec(),
+            ..QssParams::default()
+        };
+        let out = crate::qss::run(&p, &input(DatasetKind::Static, table), &ctx()).unwrap();
         let JobResult::Qss(r) = out.result else {
             panic!()
         };
@@ -194,8 +195,16 @@ mod job {
         let mut p = SrParams::new(target, inputs);
         p.formula = structure.map(str::to_string);
         p.population = 200;
-        p.generations = 15;
-        p.max_nodes = 15;
+        p.generations = if structure.is_none() && inputs.len() == 5 {
+            40
+        } else {
+            15
+        };
+        p.max_nodes = if structure.is_none() && inputs.len() == 5 {
+            21
+        } else {
+            15
+        };
         p.train_fraction = 1.0;
         let out = crate::sr::run(
             &p,
@@ -222,6 +231,7 @@ mod job {
     fn params(model: RawEmissionModelSpec) -> VsensorParams {
         VsensorParams {
             model,
+            combustion_model: None,
             engine: Some("light_duty".into()),
             charge: None,
             filter: FilterParams::default(),
@@ -276,14 +286,83 @@ mod job {
             pm.error.as_ref().unwrap(),
             pm.quasi_static_error.as_ref().unwrap(),
         );
-        // Measured so far: integrated PM error -12 % against -18 % quasi-static, RMSE 0.86
-        // against 1.12 FSN, R^2 0.45 against 0.07. The target (at most half the
-        // quasi-static integral error) is not reached yet.
+        // Measured: integrated FSN error -12 % against -18 % quasi-static (ratio 0.68), RMSE 0.86
+        // against 1.12 FSN, R^2 0.45 against 0.07. The target (ratio <= 0.5) is not
+        // reached; the checks below pin down why.
         assert!(
             e.integral_relative_error.abs() < 0.8 * q.integral_relative_error.abs(),
             "integrated PM: estimate {e:?}, quasi-static {q:?}"
         );
         assert!(e.rmse < 0.85 * q.rmse && e.r2 > q.r2 + 0.25, "{e:?} {q:?}");
+        // The quasi-static FSN integral error is a net of two errors of opposite sign: the
+        // turbo lag (1-2.5 s), where the base map misses most of the peak (measured 4.43 FSN s,
+        // quasi-static 1.95, estimate 2.67), and the loaded end (2.5-6 s), where the base map
+        // at the 80 % point is too high (measured 4.05, quasi-static 4.98, estimate 4.70). The
+        // estimate recovers 29 % of the turbo-lag deficit and 31 % of the offset.
+        let window = |x: &[f64], from: f64, to: f64| -> f64 {
+            let kept = r.t.iter().zip(x).filter(|(t, _)| (from..to).contains(*t));
+            kept.map(|(_, v)| v).sum::<f64>() * 0.1
+        };
+        let (m, est, qs) = (
+            pm.measured.as_ref().unwrap(),
+            &pm.estimated,
+            pm.quasi_static.as_ref().unwrap(),
+        );
+        let lag = |x: &[f64]| window(x, 1.0, 2.5) - window(m, 1.0, 2.5);
+        assert!(
+            lag(qs) < 0.0 && lag(est) < 0.0 && lag(est) > 0.8 * lag(qs),
+            "{} {}",
+            lag(est),
+            lag(qs)
+        );
+        let end = |x: &[f64]| window(x, 2.5, 6.0) - window(m, 2.5, 6.0);
+        assert!(
+            end(qs) > 0.0 && end(est) > 0.0 && end(est) < 0.8 * end(qs),
+            "{} {}",
+            end(est),
+            end(qs)
+        );
+        // Why the peak is missed: in the turbo lag lambda falls to 0.67 of its base-map value,
+        // below anything the static set holds (gamma_lambda >= 0.82 there), so the formula
+        // fitted on the static set extrapolates with its static slope (gamma_pm 1.36-1.42 at
+        // 1.0-1.3 s where the measured FSN 6-7 on a base value of 0.9-1.0 needs about 3.9).
+        let static_min = qss
+            .maps
+            .iter()
+            .find(|m| m.column == "lambda")
+            .unwrap()
+            .gamma_min;
+        let model = crate::emission_model::RawEmissionModel::new(p.model.clone()).unwrap();
+        let step = load_step(&NoiseModel::default());
+        let pred = model.predict(&step, &EngineMeta::light_duty()).unwrap();
+        let pm_pred = pred.pm.unwrap();
+        let g_lambda = &pm_pred
+            .inputs
+            .iter()
+            .find(|i| i.name == "gamma_lambda")
+            .unwrap()
+            .values;
+        let lag_min = g_lambda[100..250]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            lag_min < static_min - 0.05,
+            "turbo lag {lag_min}, static {static_min}"
+        );
+        // PM as mass (the FSN converted with the exhaust flow): the peak weighs more, and the
+        // estimate's integral error is -36 % against -40 % quasi-static.
+        let mass = sig("pm_mass");
+        let (e, q) = (
+            mass.error.as_ref().unwrap(),
+            mass.quasi_static_error.as_ref().unwrap(),
+        );
+        assert_eq!(mass.unit, "kg/s");
+        assert!(
+            e.integral_relative_error < 0.0
+                && e.integral_relative_error.abs() < q.integral_relative_error.abs(),
+            "{e:?} {q:?}"
+        );
         // the charge estimate tracks the bench's (simulated) EGR and charge
         let m_e = sig("m_e").error.clone().unwrap();
         assert!(
@@ -294,6 +373,41 @@ mod job {
         assert!(egr.integral_relative_error.abs() < 0.15, "m_egr {egr:?}");
         let nox = sig("nox").error.clone().unwrap();
         assert!(nox.r2 > 0.5, "nox {nox:?}");
+    }
+
+    #[test]
+    fn the_charge_composition_columns_by_hand() {
+        let zeros = || vec![0.0; 2];
+        let charge = super::charge::Charge {
+            m_ei: zeros(),
+            dm2_dt: zeros(),
+            m_egr: vec![0.0, 0.01],
+            x_exh: zeros(),
+            x_2: zeros(),
+            m_rg: zeros(),
+            m_e: vec![1e-3, 2e-3],
+            x_bg: vec![0.0, 0.5],
+        };
+        let measured = Table::from_columns(vec![
+            ("t".into(), vec![0.0, 0.01]),
+            ("x_o2".into(), vec![9.0, 9.0]),
+        ]);
+        let t = super::super::job::with_estimates(&measured, &charge);
+        let col = |c: &str| t.column(c).unwrap().to_vec();
+        assert_eq!(col("t"), [0.0, 0.01]);
+        assert_eq!(col("x_air"), [1.0, 0.5]);
+        assert_eq!(col("x_o2"), [0.2315, 0.2315 * 0.5]);
+        assert_eq!(col("m_o2"), [1e-3 * 0.2315, 2e-3 * (0.2315 * 0.5)]);
+        assert_eq!(col("m_bg"), [0.0, 1e-3]);
+        assert_eq!(col("m_egr"), [0.0, 0.01]);
+    }
+
+    #[test]
+    fn pm_mass_by_hand() {
+        // mvem-anchors 6.5 c: FSN 2 in 197 g/s of exhaust is about 7.6-8 mg/s of soot
+        let m = super::super::job::pm_mass_flow(&[2.0, 0.0], &[0.197, 0.197]);
+        assert!((7.5e-6..8.2e-6).contains(&m[0]), "{}", m[0]);
+        assert_eq!(m[1], 0.0);
     }
 
     #[test]
@@ -338,6 +452,32 @@ mod job {
         let mut p = ok.clone();
         p.model.pm.as_mut().unwrap().correction.parameters.clear();
         assert_eq!(field(p), "params.model.pm.correction.parameters");
+        // a combustion model without burn positions, or with a broken formula
+        let mut p = ok.clone();
+        p.combustion_model = Some(simple_model(&qss));
+        assert_eq!(field(p.clone()), "params.combustion_model");
+        let duration = CorrectionFormula {
+            formula: "gamma_m_e ^ k1".into(),
+            inputs: vec!["gamma_m_e".into()],
+            parameters: [("k1".to_string(), -0.5)].into(),
+        };
+        let burn =
+            RawEmissionModelSpec::from_qss_outputs(&qss, vec![(Output::PhiB50, duration)]).unwrap();
+        p.combustion_model = Some(burn.clone());
+        p.validate().unwrap();
+        p.combustion_model
+            .as_mut()
+            .unwrap()
+            .phi_b50
+            .as_mut()
+            .unwrap()
+            .correction
+            .parameters
+            .clear();
+        assert_eq!(
+            field(p),
+            "params.combustion_model.phi_b50.correction.parameters"
+        );
         // inputs: kind, metadata, columns
         let table = load_step(&NoiseModel::none());
         let info = |kind, meta: bool, drop: &str| DatasetInfo {
@@ -370,16 +510,60 @@ mod job {
             assert_eq!(e.column.as_deref(), Some(c));
         }
         // the model's estimated inputs need not be measured
-        let mut m = simple_model(&qss);
-        m.pm.as_mut().unwrap().correction = CorrectionFormula {
-            formula: "gamma_x_bg".into(),
-            inputs: vec!["gamma_x_bg".into()],
+        for u in ["x_bg", "x_o2"] {
+            let f = CorrectionFormula {
+                formula: format!("gamma_{u}"),
+                inputs: vec![format!("gamma_{u}")],
+                parameters: Default::default(),
+            };
+            let m = RawEmissionModelSpec::from_qss(&qss, None, Some(f)).unwrap();
+            params(m)
+                .check_inputs(&[info(DatasetKind::Transient, true, u)])
+                .unwrap();
+        }
+        // an emission model on gamma_phi_b50 needs the measured phi_b50, unless the combustion
+        // model provides it; the combustion model needs u_soi
+        let on_b50 = CorrectionFormula {
+            formula: "gamma_phi_b50".into(),
+            inputs: vec!["gamma_phi_b50".into()],
             parameters: Default::default(),
         };
-        let m = RawEmissionModelSpec::from_qss(&qss, None, Some(m.pm.unwrap().correction)).unwrap();
-        params(m)
-            .check_inputs(&[info(DatasetKind::Transient, true, "x_bg")])
+        let mut p = params(RawEmissionModelSpec::from_qss(&qss, None, Some(on_b50)).unwrap());
+        let e = p
+            .check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
+            .unwrap_err();
+        assert_eq!(e.column.as_deref(), Some("phi_b50"), "{e:?}");
+        p.combustion_model = Some(burn);
+        p.check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
             .unwrap();
+        let e = p
+            .check_inputs(&[info(DatasetKind::Transient, true, "u_soi")])
+            .unwrap_err();
+        assert_eq!(e.column.as_deref(), Some("u_soi"));
+        // a combustion model on the combustion centre itself needs it measured
+        let on_b50 = CorrectionFormula {
+            formula: "gamma_phi_b50".into(),
+            inputs: vec!["gamma_phi_b50".into()],
+            parameters: Default::default(),
+        };
+        let b50 = p
+            .combustion_model
+            .as_ref()
+            .unwrap()
+            .phi_b50
+            .clone()
+            .unwrap()
+            .correction;
+        let circular = RawEmissionModelSpec::from_qss_outputs(
+            &qss,
+            vec![(Output::PhiB50, b50), (Output::PhiB90, on_b50)],
+        )
+        .unwrap();
+        p.combustion_model = Some(circular);
+        let e = p
+            .check_inputs(&[info(DatasetKind::Transient, true, "phi_b50")])
+            .unwrap_err();
+        assert_eq!(e.column.as_deref(), Some("phi_b50"), "{e:?}");
         // a time column that does not increase
         let mut cols: Vec<(String, Vec<f64>)> = table
             .columns()
@@ -393,5 +577,97 @@ mod job {
         )
         .unwrap_err();
         assert!(e.to_string().contains("does not increase"), "{e}");
+    }
+
+    /// The combustion model (6.5)-(6.10) by small sr searches on the static set's burn
+    /// durations over the inputs of (6.7) and (6.10).
+    fn combustion_model(qss: &QssResult, derived: &Table) -> RawEmissionModelSpec {
+        let b50 = fit(
+            derived,
+            "gamma_dphi_soi_b50",
+            &["gamma_m_e", "gamma_x_air", "gamma_p_f", "c_m", "p_mf"],
+            None,
+        );
+        let b90 = fit(
+            derived,
+            "gamma_dphi_soi_b90",
+            &[
+                "gamma_m_e",
+                "gamma_x_air",
+                "gamma_p_f",
+                "gamma_u_soi",
+                "c_m",
+                "p_mf",
+            ],
+            None,
+        );
+        RawEmissionModelSpec::from_qss_outputs(
+            qss,
+            vec![(Output::PhiB50, b50), (Output::PhiB90, b90)],
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_combustion_model_follows_the_burn_positions_of_the_load_step() {
+        let (qss, derived) = qss();
+        // NOx on the combustion centre and the charge composition (thesis Fig. 6.4: coupled
+        // with the combustion model)
+        let nox = fit(
+            &derived,
+            "gamma_nox",
+            &["gamma_x_o2", "gamma_phi_b50", "gamma_p_f"],
+            None,
+        );
+        let spec = RawEmissionModelSpec::from_qss(&qss, Some(nox), None).unwrap();
+        let measured_burn = params(spec);
+        let mut p = measured_burn.clone();
+        p.combustion_model = Some(combustion_model(&qss, &derived));
+        p.validate().unwrap();
+        let table = load_step(&NoiseModel::default());
+        let r = run(&p, table.clone());
+        let nox = |r: &VsensorResult| {
+            let s = r.signals.iter().find(|s| s.name == "nox").unwrap();
+            (
+                s.error.clone().unwrap(),
+                s.quasi_static_error.clone().unwrap(),
+            )
+        };
+        let (coupled, qs) = nox(&r);
+        let (alone, _) = nox(&run(&measured_burn, table.clone()));
+        // measured: R^2 0.83 coupled, 0.84 on the measured burn positions, 0.27 quasi-static;
+        // integral +19.5 %, +18.9 %, +28 %
+        assert!(
+            coupled.r2 > qs.r2 + 0.4
+                && (coupled.r2 - alone.r2).abs() < 0.05
+                && coupled.rmse < 0.6 * qs.rmse,
+            "coupled {coupled:?}, measured burn {alone:?}, quasi-static {qs:?}"
+        );
+        let sig = |n: &str| r.signals.iter().find(|s| s.name == n).unwrap();
+        for n in ["phi_b50", "phi_b90"] {
+            let s = sig(n);
+            let (e, q) = (
+                s.error.as_ref().unwrap(),
+                s.quasi_static_error.as_ref().unwrap(),
+            );
+            // measured: phi_b50 RMSE 0.61 against 0.81 deg, R^2 0.43 against 0.03; phi_b90 RMSE
+            // 1.50 against 1.90 deg, R^2 0.81 against 0.70
+            assert!(
+                e.rmse < 0.85 * q.rmse && e.r2 > q.r2 + 0.1,
+                "{n}: {e:?} {q:?}"
+            );
+            assert_eq!(s.unit, "deg CA");
+            assert_eq!(s.estimated.len(), r.t.len());
+        }
+        // without the measured burn positions the job still runs on the combustion model
+        let without: Vec<(String, Vec<f64>)> = table
+            .columns()
+            .filter(|(n, _)| !n.starts_with("phi_") && !n.starts_with("dphi_"))
+            .map(|(n, c)| (n.to_string(), c.to_vec()))
+            .collect();
+        let r2 = run(&p, Table::from_columns(without));
+        let s2 = r2.signals.iter().find(|s| s.name == "phi_b50").unwrap();
+        assert!(s2.measured.is_none() && s2.error.is_none());
+        assert_eq!(s2.estimated, sig("phi_b50").estimated);
     }
 }
