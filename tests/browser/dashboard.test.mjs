@@ -535,7 +535,7 @@ async function modelPrerequisites() {
   const [qssJob, qss] = await restJob({ kind: 'qss', datasets: [id('light_duty static')] });
   const [srJob] = await restJob({ kind: 'sr', datasets: [qss.produced_datasets[0].id], seed: 5,
     params: { target: 'gamma_nox', inputs: ['gamma_x_o2', 'gamma_phi_b50'], population: 60, generations: 4 } });
-  vsensorSetup = { qssJob, srJob, step: id('light_duty load step 20-80 % at 2250 rpm') };
+  vsensorSetup = { qssJob, srJob, staticSet: id('light_duty static'), step: id('light_duty load step 20-80 % at 2250 rpm') };
   return vsensorSetup;
 }
 
@@ -552,7 +552,7 @@ test('the models page creates a model from a qss and an sr job, lists and delete
   await page.selectOption('#model-nox-job', '');
   await page.click('#model-submit');
   await page.waitForSelector('#err-model-nox-sr_job:not(:empty)');
-  assert.match(await page.textContent('#err-model-nox-sr_job'), /NOx or a PM correction formula/, 'at the NOx formula’s field');
+  assert.match(await page.textContent('#err-model-nox-sr_job'), /at least one output: nox, pm/, 'at the NOx formula’s field');
   assert.equal(await page.evaluate(() => document.activeElement.id), 'model-nox-job', 'the field has the focus');
   assert.ok(allowedSeen >= 1);
   allow(null);
@@ -578,24 +578,35 @@ test('the models page creates a model from a qss and an sr job, lists and delete
 });
 
 test('a real vsensor job from its form: measured, estimated and quasi-static curves and the error table', T, async () => {
-  const { step, qssJob, srJob } = await modelPrerequisites();
+  const { step, qssJob, srJob, staticSet } = await modelPrerequisites();
   const { models } = await (await page.request.get(`${server.url}/api/v1/models`)).json();
   let model = models.find((m) => m.name === 'light duty NOx'); // the models test's
   if (!model) {
     const r = await page.request.post(`${server.url}/api/v1/models`, { data: { name: 'light duty NOx', qss_job: qssJob, nox: { sr_job: srJob } } });
     model = await r.json();
   }
+  // A combustion model (thesis 6.5-6.10): qss maps the burn duration from SOI, sr corrects it.
+  const [cqssJob, cqss] = await restJob({ kind: 'qss', datasets: [staticSet],
+    params: { outputs: ['nox', 'phi_b50'] } });
+  const [burnJob] = await restJob({ kind: 'sr', datasets: [cqss.produced_datasets[0].id], seed: 3,
+    params: { target: 'gamma_dphi_soi_b50', inputs: ['gamma_m_e', 'gamma_p_f'], population: 60, generations: 4 } });
+  const cr = await page.request.post(`${server.url}/api/v1/models`, { data: { name: 'light duty combustion', qss_job: cqssJob, phi_b50: { sr_job: burnJob } } });
+  assert.equal(cr.status(), 201, await cr.text());
+  const combustion = await cr.json();
   // From the models page's link, which presets the model.
   await page.goto(`${server.url}/#/models`);
+  await page.reload(); // the models test may have left the page here, with the list of then
+  assert.match(await page.textContent(`#model-list tr[data-model=${combustion.id}]`), /φ_B50: /, 'the combustion model lists its formula');
   await page.click(`#model-list tr[data-model=${model.id}] a >> text=Virtual sensor`);
   await page.waitForSelector('#param-model');
   assert.equal(await page.inputValue('#param-model'), model.id);
   assert.equal(await page.inputValue('#param-engine'), 'light_duty');
   assert.equal(await page.inputValue('#param-filter_window_s'), '0.1', 'defaults are filled in');
   assert.equal(await page.inputValue('#param-output_rate_hz'), '10');
-  if (await page.$('#param-combustion_model')) { // on servers that list combustion models
-    assert.equal(await page.inputValue('#param-combustion_model'), '', 'no combustion model unless chosen');
-  }
+  assert.equal(await page.inputValue('#param-combustion_model'), '', 'no combustion model unless chosen');
+  const emission = await page.$$eval('#param-model option', (os) => os.map((o) => o.value));
+  assert.ok(!emission.includes(combustion.id), `the emission model picker offers no combustion model: ${emission}`);
+  await page.selectOption('#param-combustion_model', combustion.id);
   const options = await page.$$eval('#job-datasets option', (os) => os.map((o) => o.text));
   assert.ok(options.every((o) => /\(transient,/.test(o)), `transient datasets only: ${options}`);
   await page.selectOption('#job-datasets', step);
@@ -611,6 +622,8 @@ test('a real vsensor job from its form: measured, estimated and quasi-static cur
   // One plot per signal, whatever the signals are.
   const plotted = await page.locator('[data-plot=vsensor]').evaluateAll((ps) => ps.map((p) => p.dataset.signal));
   assert.deepEqual(plotted, result.signals.map((s) => s.name));
+  const phi = result.signals.find((x) => x.name === 'phi_b50');
+  assert.ok(phi && phi.measured && phi.quasi_static, 'the combustion model estimates phi_b50');
   for (const canvas of await page.locator('[data-plot=vsensor] canvas').all()) {
     const ink = await inked(canvas);
     assert.ok(ink.n > 300, JSON.stringify(ink));
@@ -633,7 +646,7 @@ test('a real vsensor job from its form: measured, estimated and quasi-static cur
   await page.goto(`${server.url}/#/new/optimize`);
   await page.waitForSelector('#param-emission_model');
   const offered = await page.$$eval('#param-emission_model option', (os) => os.map((o) => o.value));
-  assert.deepEqual(offered, ['ground_truth', model.id]);
+  assert.deepEqual(offered, ['ground_truth', model.id], 'emission models only');
 });
 
 test('on an empty database the datasets page points at the job measuring the demo data', T, async () => {

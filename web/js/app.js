@@ -4,6 +4,7 @@ import { api, token, watchJob, isTerminal, ApiError } from './api.js';
 import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.js';
 import { liveChart, scatter } from './plot.js';
 import { KINDS, kindOf } from './kinds/index.js';
+import { OUTPUTS, modelsOf } from './models.js';
 
 const main = document.getElementById('main');
 let leave = null; // stops the current page's streams
@@ -434,8 +435,8 @@ async function modelsPage() {
     job: h('select', { id: `model-${out}-job` }, h('option', { value: '' }, '(none)'), done('sr').map(jobOption)),
     dataset: h('input', { id: `model-${out}-dataset`, value: '0', inputmode: 'numeric', size: 4 }),
   });
-  const nox = source('nox'), pm = source('pm');
-  if (nox.job.options.length > 1) nox.job.selectedIndex = 1;
+  const sources = Object.fromEntries(OUTPUTS.map((o) => [o.name, source(o.name)]));
+  if (sources.nox.job.options.length > 1) sources.nox.job.selectedIndex = 1;
   const errs = {};
   const errFor = (key) => (errs[key] = h('span', { class: 'err', id: `err-model-${key.replace('.', '-')}` }));
   const general = h('p', { class: 'field-error', id: 'model-error', role: 'alert' });
@@ -443,18 +444,18 @@ async function modelsPage() {
   const fieldWith = (label, input, help, key) => h('div', { class: 'field' }, h('label', { for: input.id }, label), input,
     help ? h('span', { class: 'help' }, help) : null, errFor(key));
   const form = h('form', { class: 'card', id: 'model-form' }, h('h2', {}, 'New model'),
-    h('p', { class: 'small muted' }, 'A raw emission model multiplies the base map of a qss job by the correction formula of an sr job, with the parameters the sr job fitted for one of its datasets (thesis 5.8, 5.13). The sr job must model gamma_nox (or gamma_pm) from inputs the qss job has base maps of.'),
+    h('p', { class: 'small muted' }, 'A model multiplies the base maps of a qss job by the correction formulas of sr jobs, with the parameters an sr job fitted for one of its datasets. A raw emission model has NOx and/or PM outputs (thesis 5.8, 5.13; the sr job models gamma_nox or gamma_pm), a combustion model the burn positions φ_B50 and/or φ_B90 as start of injection plus a corrected duration (6.5-6.10; the sr job models gamma_dphi_soi_b50 or _b90 of a qss job run with these outputs). Give at least one output.'),
     h('div', { class: 'row' }, fieldWith('Name', name, null, 'name'), fieldWith('qss job', qss, 'Its base maps over (c_m, p_mf).', 'qss_job')),
-    h('div', { class: 'row' }, fieldWith('NOx: sr job', nox.job, 'The correction formula of NOx.', 'nox.sr_job'),
-      fieldWith('NOx: dataset index', nox.dataset, 'Whose parameters (0: the first dataset of the sr job).', 'nox.dataset')),
-    h('div', { class: 'row' }, fieldWith('PM: sr job', pm.job, 'The correction formula of PM (optional).', 'pm.sr_job'),
-      fieldWith('PM: dataset index', pm.dataset, null, 'pm.dataset'), submit), general);
+    OUTPUTS.map((o, i) => h('div', { class: 'row' },
+      fieldWith(`${o.label}: sr job`, sources[o.name].job, `The correction formula of ${o.label} (an sr job on ${o.target}).`, `${o.name}.sr_job`),
+      fieldWith(`${o.label}: dataset index`, sources[o.name].dataset, i === 0 ? 'Whose parameters (0: the first dataset of the sr job).' : null, `${o.name}.dataset`),
+      i === OUTPUTS.length - 1 ? submit : null)), general);
   form.addEventListener('submit', async (e) => {
     e.preventDefault();
     for (const el of Object.values(errs)) el.textContent = '';
     general.textContent = '';
     const body = { name: name.value.trim(), qss_job: qss.value };
-    for (const [out, src] of [['nox', nox], ['pm', pm]]) {
+    for (const [out, src] of Object.entries(sources)) {
       if (src.job.value) body[out] = { sr_job: src.job.value, dataset: Number(src.dataset.value || 0) };
     }
     submit.disabled = true;
@@ -463,8 +464,8 @@ async function modelsPage() {
       toast(`Created model ${m.name}`);
       await modelsPage();
     } catch (err) {
-      // The server names `nox` for a missing formula: shown at the NOx sr job.
-      const field = { nox: 'nox.sr_job', pm: 'pm.sr_job' }[err.details?.field] || err.details?.field;
+      // The server names the output (`nox`) for a missing formula: shown at its sr job.
+      const field = OUTPUTS.some((o) => o.name === err.details?.field) ? `${err.details.field}.sr_job` : err.details?.field;
       const key = err instanceof ApiError && Object.keys(errs).filter((k) => field === k || field?.startsWith(k + '.'))
         .sort((a, b) => b.length - a.length)[0];
       if (key) { errs[key].textContent = err.message; errs[key].parentElement.querySelector('input, select')?.focus(); }
@@ -475,18 +476,19 @@ async function modelsPage() {
   });
   const src = (s) => (s ? [h('a', { href: `#/jobs/${s.sr_job}` }, s.sr_job), s.dataset ? ` [dataset ${s.dataset}]` : ''] : '–');
   const list = models.length ? h('div', { class: 'card scroll' }, h('table', { id: 'model-list' },
-    h('thead', {}, h('tr', {}, ['name', 'id', 'qss job', 'NOx formula', 'PM formula', 'needs columns', 'created', ''].map((c) => h('th', {}, c)))),
+    h('thead', {}, h('tr', {}, ['name', 'id', 'qss job', 'formulas (sr jobs)', 'needs columns', 'created', ''].map((c) => h('th', {}, c)))),
     h('tbody', {}, [...models].reverse().map((m) => h('tr', { 'data-model': m.id }, h('td', {}, m.name), h('td', { class: 'small' }, m.id),
       h('td', { class: 'small' }, m.sources?.qss_job ? h('a', { href: `#/jobs/${m.sources.qss_job}` }, m.sources.qss_job) : '–'),
-      h('td', { class: 'small' }, src(m.sources?.nox)), h('td', { class: 'small' }, src(m.sources?.pm)),
+      h('td', { class: 'small' }, OUTPUTS.filter((o) => m.sources?.[o.name]).map((o) => h('div', {}, `${o.label}: `, src(m.sources[o.name])))),
       h('td', { class: 'small' }, (m.sources?.required_columns || []).join(', ')), h('td', { class: 'small' }, when(m.created_at)),
-      h('td', {}, h('a', { class: 'button secondary', href: `#/new/vsensor?model=${m.id}` }, 'Virtual sensor'), ' ',
+      h('td', {}, modelsOf([m], 'emission').length ? [h('a', { class: 'button secondary', href: `#/new/vsensor?model=${m.id}` }, 'Virtual sensor'), ' ']
+        : [h('a', { class: 'button secondary', href: `#/new/vsensor?combustion_model=${m.id}` }, 'Virtual sensor'), ' '],
         h('button', { type: 'button', class: 'danger', 'aria-label': `Delete ${m.name}`, onclick: async () => {
           if (!confirm(`Delete model ${m.name}?`)) return;
           try { await api(`/models/${encodeURIComponent(m.id)}`, { method: 'DELETE' }); toast(`Deleted ${m.name}`); await modelsPage(); } catch (err) { toast(err.message, true); }
         } }, 'Delete')))))))
     : h('div', { class: 'card' }, h('p', { class: 'muted', id: 'model-none' }, 'No models yet: create one from a qss job and an sr job below.'));
-  main.replaceChildren(h('h1', {}, 'Emission models'), list, form);
+  main.replaceChildren(h('h1', {}, 'Models'), list, form);
 }
 
 // ---------------------------------------------------------------- token and start

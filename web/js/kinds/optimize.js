@@ -5,6 +5,7 @@
 import { h, fmt } from '../dom.js';
 import { lineChart } from '../plot.js';
 import { timePanels } from '../trajectories.js';
+import { modelsOf } from '../models.js';
 
 /** The optimised inputs each case takes by default (the job's `default_inputs`). */
 const CASE_INPUTS = {
@@ -74,7 +75,7 @@ export default {
     { name: 'max_iterations', type: 'int', default: 100, help: 'Solver iterations per grid, 1 to 1000 (each one a finite-difference gradient: one simulation per parameter).' },
     { name: 'emission_model', type: 'enum', default: 'ground_truth',
       options: ({ models }) => [{ value: 'ground_truth', label: 'ground_truth (the engine model\u2019s own NOx and PM)' },
-        ...models.map((m) => ({ value: m.id, label: `${m.name} (${m.id})` }))],
+        ...modelsOf(models, 'emission').map((m) => ({ value: m.id, label: `${m.name} (${m.id})` }))],
       help: 'Emissions in the cost: the virtual engine\u2019s, or a fitted raw emission model (see Models), if the server supports it.' },
     { name: 'lambda_min', group: 'Path constraints (off by default)', type: 'number', local: true, default: null, placeholder: 'off', field: 'params.constraints.lambda_min', help: 'Path constraint: minimum air/fuel ratio λ (smoke limit), 1 to 5. Empty: off.' },
     { name: 'p_exh_max', group: 'Path constraints (off by default)', type: 'number', local: true, default: null, placeholder: 'off', field: 'params.constraints.p_exh_max', help: 'Path constraint: maximum exhaust manifold pressure [bar], 1.1 to 10. Empty: off.' },

@@ -4,12 +4,7 @@
 
 import { h, fmt } from '../dom.js';
 import { lineChart } from '../plot.js';
-
-/**
- * Models of a type (`kind` or `type` of the listed model: `emission` or `combustion`); a model
- * without one is a raw emission model (GET /models lists those today).
- */
-const modelsOf = (models, kind) => models.filter((m) => (m.kind || m.type || 'emission') === kind);
+import { modelsOf } from '../models.js';
 
 /** A readable unit for a signal: mass flows in g/s or mg/s, cylinder charges in mg. */
 function displayUnit(unit, values) {
