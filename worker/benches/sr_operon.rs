@@ -1,0 +1,688 @@
+//! calib's `sr` against Operon (pyoperon 0.6.2) on the same data and budget, in one run; figures
+//! as ratios calib / Operon. PySR is not compared: it needs a Julia toolchain, which cannot be
+//! installed on these machines.
+//!
+//! This binary writes the data to a temporary folder and runs `benches/operon/compare.py` (our
+//! script around pyoperon) as a child process for Operon's side. Without pyoperon
+//! (`python3 -c "import pyoperon"` fails) it prints a skip line and runs calib's side alone.
+//!
+//! 1. `interp`: interpreter throughput on the same 2,000 random trees (<= 35 nodes, + - * / exp
+//!    pow) and the same 300 rows, 1 thread: calib (f64) vs Operon's `EvaluateTrees` (float32:
+//!    pyoperon evaluates in float32 only).
+//! 2. `power`: y = (x1 (x3 + 0.5))^(0.3 x2), 5 % noise, distractors x4, x5 (issue 5).
+//! 3. `ratio`: y = x1 x2 / x3, noise free, distractors x4, x5.
+//! 4. `gas`: gas-turbine NOx (UCI 551), train 2011-2012, validate 2013, test 2014-2015, with a
+//!    linear regression and the ivs network as baselines on the same split.
+//!
+//! Search problems: population 1000, 100 generations (gas: 500 x 50 on 2,000 search rows), max
+//! size 25 nodes, functions add mul div exp pow (Operon: add mul div exp powabs, its |a|^b is our
+//! (4.6)), 10 LM iterations per tree, 2 threads each. Operon picks its final model by training
+//! error (single objective R^2), calib by validation error on its Pareto front; both models are
+//! scored on the same held-out test rows.
+//!
+//! `cargo bench --bench sr_operon -- [interp] [power] [ratio] [gas]` runs a subset.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Arc;
+use std::time::Instant;
+
+use calib_worker::ivs::network::{LmOptions, Mlp, Samples, train_lm};
+use calib_worker::job::{DatasetInput, JobKind, JobParams, JobResult, JobSpec, run};
+use calib_worker::meta::DatasetKind;
+use calib_worker::progress::{CancelFlag, Ctx, Silent};
+use calib_worker::rng::Rng;
+use calib_worker::sr::eval::{Data, Evaluator};
+use calib_worker::sr::expr::{Expr, Func};
+use calib_worker::sr::format;
+use calib_worker::sr::tree::Grammar;
+use calib_worker::sr::{Split, SrParams, SrResult, predict};
+use calib_worker::table::Table;
+use serde_json::Value;
+
+const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/operon/compare.py");
+
+fn operon_available() -> bool {
+    Command::new("python3")
+        .args(["-c", "import pyoperon"])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// Runs the Operon script and parses its JSON line.
+fn operon(args: &[&str]) -> Option<Value> {
+    let out = Command::new("python3")
+        .arg(SCRIPT)
+        .args(args)
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let tail: Vec<&str> = err.lines().rev().take(5).collect();
+        println!("   Operon failed ({}): {}", out.status, tail.join(" | "));
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+fn write_csv(path: &Path, names: &[String], cols: &[&[f64]]) {
+    let mut s = names.join(",");
+    s.push('\n');
+    for r in 0..cols[0].len() {
+        let row: Vec<String> = cols.iter().map(|c| format!("{:e}", c[r])).collect();
+        s.push_str(&row.join(","));
+        s.push('\n');
+    }
+    std::fs::write(path, s).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+}
+
+fn workdir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("calib-sr-operon-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// Error measures of predictions `f` of `y`.
+#[derive(Debug, Clone, Copy)]
+struct Metrics {
+    mse: f64,
+    mae: f64,
+    r2: f64,
+}
+
+fn metrics(y: &[f64], f: &[f64]) -> Metrics {
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    let sse: f64 = y.iter().zip(f).map(|(a, b)| (a - b).powi(2)).sum();
+    let sst: f64 = y.iter().map(|a| (a - mean).powi(2)).sum();
+    Metrics {
+        mse: sse / n,
+        mae: y.iter().zip(f).map(|(a, b)| (a - b).abs()).sum::<f64>() / n,
+        r2: 1.0 - sse / sst,
+    }
+}
+
+fn json_metrics(v: &Value) -> Metrics {
+    let g = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+    Metrics {
+        mse: g("mse"),
+        mae: g("mae"),
+        r2: g("r2"),
+    }
+}
+
+// ---------------------------------------------------------------- 1. interpreter
+
+fn columns(rows: usize, n: usize, rng: &mut Rng) -> Vec<Vec<f64>> {
+    (0..n)
+        .map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect())
+        .collect()
+}
+
+fn interpreter(dir: &Path, with_operon: bool) {
+    println!(
+        "== 1. interpreter, same trees and rows: node evaluations per second, 300 rows, 1 thread"
+    );
+    let mut rng = Rng::new(1);
+    let x = columns(300, 5, &mut rng);
+    let refs: Vec<&[f64]> = x.iter().map(Vec::as_slice).collect();
+    let data = Data::new(&refs, &x[0]);
+    let g = Grammar::new(
+        &[
+            Func::Add,
+            Func::Sub,
+            Func::Mul,
+            Func::Div,
+            Func::Exp,
+            Func::Pow,
+        ],
+        5,
+        0,
+    );
+    let mut trees: Vec<Expr> = Vec::new();
+    while trees.len() < 2000 {
+        let want = 1 + rng.below(35);
+        let e = g.random_tree(&mut rng, 10, 35);
+        if e.len() + 2 >= want {
+            trees.push(e);
+        }
+    }
+    let nodes: usize = trees.iter().map(Expr::len).sum();
+    let names: Vec<String> = (1..=5).map(|i| format!("X{i}")).collect();
+    let text: String = trees
+        .iter()
+        .map(|e| format::text(e, &names) + "\n")
+        .collect();
+    std::fs::write(dir.join("trees.txt"), text).expect("write trees");
+    write_csv(
+        &dir.join("rows.csv"),
+        &[names.clone(), vec!["y".into()]].concat(),
+        &[&refs[..], &[&x[0][..]]].concat(),
+    );
+    let mut ev = Evaluator::new();
+    let mut ours = 0.0f64;
+    let mut s = 0.0;
+    for _ in 0..5 {
+        let t = Instant::now();
+        for _ in 0..4 {
+            for e in &trees {
+                s += ev.sse(e, &data, &[]);
+            }
+        }
+        ours = ours.max((nodes * 300 * 4) as f64 / t.elapsed().as_secs_f64());
+    }
+    std::hint::black_box(s);
+    println!(
+        "   {} trees, mean {:.1} nodes; calib (f64, forward + SSE): {ours:.3e} node-evals/s",
+        trees.len(),
+        nodes as f64 / trees.len() as f64
+    );
+    if !with_operon {
+        return;
+    }
+    let Some(o) = operon(&["interp", dir.to_str().unwrap()]) else {
+        return;
+    };
+    let theirs = o["node_evals_per_s"].as_f64().unwrap_or(f64::NAN);
+    let their_nodes = o["nodes"].as_u64().unwrap_or(0);
+    let mut first = Vec::new();
+    ev.predict(&trees[0], &data, &[], &mut first);
+    println!(
+        "   Operon EvaluateTrees ({}): {theirs:.3e} node-evals/s (its parse has {their_nodes} nodes, ours {nodes}); \
+         first tree, first rows: Operon {:?}, calib {:?}",
+        o["dtype"].as_str().unwrap_or("?"),
+        o["first_values"],
+        &first[..3]
+    );
+    // Same trees, same rows: the time ratio is the ratio of rates on our node count.
+    let theirs_same = theirs * nodes as f64 / their_nodes.max(1) as f64;
+    println!(
+        "   ratio calib / Operon (same trees x rows per second): {:.2}x",
+        ours / theirs_same
+    );
+}
+
+// ---------------------------------------------------------------- 2.-4. search problems
+
+fn dataset(id: &str, cols: Vec<(String, Vec<f64>)>) -> DatasetInput {
+    DatasetInput {
+        id: id.into(),
+        name: id.into(),
+        kind: DatasetKind::Table,
+        meta: None,
+        table: Arc::new(Table::from_columns(cols)),
+    }
+}
+
+fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
+    let spec = JobSpec {
+        kind: JobKind::Sr,
+        datasets: inputs.iter().map(|d| d.id.clone()).collect(),
+        params: JobParams::Sr(Box::new(p)),
+        seed,
+    };
+    spec.validate().expect("valid spec");
+    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+        .expect("sr runs")
+        .result
+    {
+        JobResult::Sr(r) => *r,
+        #[allow(unreachable_patterns)]
+        _ => unreachable!(),
+    }
+}
+
+/// One problem: named input columns and target per split (train, validation, test).
+struct Problem {
+    name: &'static str,
+    inputs: Vec<String>,
+    /// (columns, target) per split.
+    train: (Vec<Vec<f64>>, Vec<f64>),
+    val: (Vec<Vec<f64>>, Vec<f64>),
+    test: (Vec<Vec<f64>>, Vec<f64>),
+    /// Training rows the search scores trees on (None = all).
+    search_rows: Option<Vec<usize>>,
+    population: usize,
+    generations: usize,
+}
+
+/// One side's figures.
+struct Outcome {
+    label: String,
+    wall_s: f64,
+    trees: f64,
+    residual_evals: f64,
+    val: Metrics,
+    test: Metrics,
+    nodes: usize,
+    model: String,
+}
+
+fn calib_side(pb: &Problem, linear_scaling: bool) -> Outcome {
+    let mut cols: Vec<(String, Vec<f64>)> = pb
+        .inputs
+        .iter()
+        .enumerate()
+        .map(|(i, n)| (n.clone(), [&pb.train.0[i][..], &pb.val.0[i][..]].concat()))
+        .collect();
+    cols.push(("y".into(), [&pb.train.1[..], &pb.val.1[..]].concat()));
+    let flag: Vec<f64> = (0..pb.train.1.len() + pb.val.1.len())
+        .map(|r| (r >= pb.train.1.len()) as u8 as f64)
+        .collect();
+    cols.push(("is_validation".into(), flag));
+    let input = dataset(pb.name, cols);
+    let names: Vec<&str> = pb.inputs.iter().map(String::as_str).collect();
+    let mut p = SrParams::new("y", &names);
+    p.split = Split::Column("is_validation".into());
+    p.population = pb.population;
+    p.generations = pb.generations;
+    p.linear_scaling = linear_scaling;
+    p.search_rows = pb.search_rows.as_ref().map(Vec::len);
+    let t = Instant::now();
+    let r = sr(p, std::slice::from_ref(&input), 7);
+    let wall_s = t.elapsed().as_secs_f64();
+    let test_table = Table::from_columns(
+        pb.inputs
+            .iter()
+            .cloned()
+            .zip(pb.test.0.iter().cloned())
+            .collect(),
+    );
+    let f = predict(
+        &r.formula.text,
+        &pb.inputs,
+        &r.datasets[0].parameters,
+        &test_table,
+    )
+    .expect("formula evaluates");
+    let v = r.datasets[0].validation.as_ref().expect("validation rows");
+    Outcome {
+        label: format!("calib{}", if linear_scaling { " +LS" } else { "" }),
+        wall_s,
+        trees: r.counts.trees_evaluated as f64,
+        residual_evals: r.counts.local_search_evaluations as f64,
+        val: Metrics {
+            mse: v.mse,
+            mae: v.mae,
+            r2: v.r2,
+        },
+        test: metrics(&pb.test.1, &f),
+        nodes: r.formula.nodes,
+        model: r.formula.text.clone(),
+    }
+}
+
+fn operon_side(pb: &Problem, dir: &Path) -> Option<Outcome> {
+    let header: Vec<String> = [pb.inputs.clone(), vec!["y".into()]].concat();
+    let write = |split: &str, (x, y): &(Vec<Vec<f64>>, Vec<f64>), rows: Option<&Vec<usize>>| {
+        let pick = |c: &[f64]| -> Vec<f64> {
+            match rows {
+                Some(r) => r.iter().map(|&i| c[i]).collect(),
+                None => c.to_vec(),
+            }
+        };
+        let cols: Vec<Vec<f64>> = x.iter().map(|c| pick(c)).chain([pick(y)]).collect();
+        let refs: Vec<&[f64]> = cols.iter().map(Vec::as_slice).collect();
+        write_csv(
+            &dir.join(format!("{}_{split}.csv", pb.name)),
+            &header,
+            &refs,
+        );
+    };
+    write("train", &pb.train, pb.search_rows.as_ref());
+    write("val", &pb.val, None);
+    write("test", &pb.test, None);
+    let settings = [
+        "symbols=add,mul,div,exp,powabs".to_string(),
+        format!("population={}", pb.population),
+        format!("generations={}", pb.generations),
+        "max_length=25".into(),
+        "iterations=10".into(),
+        format!("threads={}", rayon::current_num_threads()),
+        "seed=7".into(),
+    ];
+    let mut args = vec!["sr", dir.to_str().unwrap(), pb.name];
+    args.extend(settings.iter().map(String::as_str));
+    let o = operon(&args)?;
+    Some(Outcome {
+        label: "Operon".into(),
+        wall_s: o["wall_s"].as_f64().unwrap_or(f64::NAN),
+        trees: o["evaluations"].as_f64().unwrap_or(f64::NAN),
+        residual_evals: o["residual_evaluations"].as_f64().unwrap_or(f64::NAN),
+        val: json_metrics(&o["val"]),
+        test: json_metrics(&o["test"]),
+        nodes: o["length"].as_u64().unwrap_or(0) as usize,
+        model: o["model"].as_str().unwrap_or("").into(),
+    })
+}
+
+fn print_outcomes(outcomes: &[Outcome], floor: Option<f64>) {
+    println!(
+        "   {:<10} {:>8} {:>10} {:>12} {:>11} {:>8} {:>11} {:>8} {:>8} {:>5}",
+        "",
+        "wall s",
+        "trees/s",
+        "resid.ev/s",
+        "val MSE",
+        "val R2",
+        "test MSE",
+        "test R2",
+        "test MAE",
+        "nodes"
+    );
+    for o in outcomes {
+        println!(
+            "   {:<10} {:>8.1} {:>10.0} {:>12.0} {:>11.4e} {:>8.4} {:>11.4e} {:>8.4} {:>8.3} {:>5}",
+            o.label,
+            o.wall_s,
+            o.trees / o.wall_s,
+            o.residual_evals / o.wall_s,
+            o.val.mse,
+            o.val.r2,
+            o.test.mse,
+            o.test.r2,
+            o.test.mae,
+            o.nodes
+        );
+    }
+    for o in outcomes {
+        println!("   {}: {}", o.label, o.model);
+    }
+    if let Some(f) = floor {
+        for o in outcomes {
+            println!(
+                "   {}: test MSE / noise floor = {:.3}",
+                o.label,
+                o.test.mse / f
+            );
+        }
+    }
+    let Some(op) = outcomes.iter().find(|o| o.label == "Operon") else {
+        return;
+    };
+    for o in outcomes.iter().filter(|o| o.label != "Operon") {
+        println!(
+            "   ratio {} / Operon: wall time {:.2}, trees/s {:.2}, val MSE {:.3}, test MSE {:.3}, test R2 {:+.4} (difference)",
+            o.label,
+            o.wall_s / op.wall_s,
+            (o.trees / o.wall_s) / (op.trees / op.wall_s),
+            o.val.mse / op.val.mse,
+            o.test.mse / op.test.mse,
+            o.test.r2 - op.test.r2
+        );
+    }
+}
+
+/// x1..x5 uniform in [0.5, 2], y = f(x) (1 + noise N(0, 1)).
+fn planted(
+    rows: usize,
+    rng: &mut Rng,
+    noise: f64,
+    f: &dyn Fn(&[f64]) -> f64,
+) -> (Vec<Vec<f64>>, Vec<f64>) {
+    let xs = columns(rows, 5, rng);
+    let y = (0..rows)
+        .map(|r| {
+            let x: Vec<f64> = xs.iter().map(|c| c[r]).collect();
+            f(&x) * (1.0 + noise * rng.normal())
+        })
+        .collect();
+    (xs, y)
+}
+
+fn planted_problem(
+    dir: &Path,
+    with_operon: bool,
+    name: &'static str,
+    noise: f64,
+    f: &dyn Fn(&[f64]) -> f64,
+) {
+    let mut rng = Rng::new(5);
+    let pb = Problem {
+        name,
+        inputs: (1..=5).map(|i| format!("x{i}")).collect(),
+        train: planted(210, &mut rng, noise, f),
+        val: planted(90, &mut rng, noise, f),
+        test: planted(1000, &mut rng, noise, f),
+        search_rows: None,
+        population: 1000,
+        generations: 100,
+    };
+    let floor = (noise > 0.0).then(|| {
+        let (x, y) = &pb.test;
+        (0..y.len())
+            .map(|r| {
+                let row: Vec<f64> = x.iter().map(|c| c[r]).collect();
+                (y[r] - f(&row)).powi(2)
+            })
+            .sum::<f64>()
+            / y.len() as f64
+    });
+    let mut out = vec![calib_side(&pb, false), calib_side(&pb, true)];
+    if with_operon {
+        out.extend(operon_side(&pb, dir));
+    }
+    print_outcomes(&out, floor);
+}
+
+// ---------------------------------------------------------------- 4. gas turbine
+
+const GT_INPUTS: [&str; 9] = ["AT", "AP", "AH", "AFDP", "GTEP", "TIT", "TAT", "TEY", "CDP"];
+
+fn read_years(years: &[u32]) -> (Vec<Vec<f64>>, Vec<f64>) {
+    let mut x = vec![Vec::new(); GT_INPUTS.len()];
+    let mut y = Vec::new();
+    for year in years {
+        let path = format!(
+            "{}/../../shared/data/real/gas_turbine_uci551/gt_{year}.csv",
+            env!("CARGO_MANIFEST_DIR")
+        );
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+        let t = calib_worker::csv::parse(&bytes, DatasetKind::Table).expect("valid CSV");
+        for (c, n) in x.iter_mut().zip(GT_INPUTS) {
+            c.extend_from_slice(t.column(n).unwrap());
+        }
+        y.extend_from_slice(t.column("NOX").unwrap());
+    }
+    (x, y)
+}
+
+/// Ordinary least squares with intercept; predictions on `test`.
+fn linear_regression(train: &(Vec<Vec<f64>>, Vec<f64>), tests: &[&[Vec<f64>]]) -> Vec<Vec<f64>> {
+    let (x, y) = train;
+    let (n, k) = (y.len(), x.len() + 1);
+    let a = nalgebra::DMatrix::from_fn(n, k, |r, c| if c == 0 { 1.0 } else { x[c - 1][r] });
+    let b = nalgebra::DVector::from_column_slice(y);
+    let w = a
+        .clone()
+        .svd(true, true)
+        .solve(&b, 1e-12)
+        .expect("least squares");
+    tests
+        .iter()
+        .map(|x| {
+            (0..x[0].len())
+                .map(|r| w[0] + (1..k).map(|c| w[c] * x[c - 1][r]).sum::<f64>())
+                .collect()
+        })
+        .collect()
+}
+
+/// The ivs network (5 tanh neurons, trainlm with validation stop on 2013): best of 5 starts by
+/// validation MSE; predictions on `tests`. Inputs scaled to [-1, 1] by the training range.
+fn network(
+    train: &(Vec<Vec<f64>>, Vec<f64>),
+    val: &(Vec<Vec<f64>>, Vec<f64>),
+    tests: &[&[Vec<f64>]],
+) -> Vec<Vec<f64>> {
+    let k = train.0.len();
+    let range: Vec<(f64, f64)> = train
+        .0
+        .iter()
+        .map(|c| {
+            c.iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                })
+        })
+        .collect();
+    let rowmajor = |x: &[Vec<f64>]| -> Vec<f64> {
+        (0..x[0].len())
+            .flat_map(|r| (0..k).map(move |c| (r, c)))
+            .map(|(r, c)| 2.0 * (x[c][r] - range[c].0) / (range[c].1 - range[c].0) - 1.0)
+            .collect()
+    };
+    let (xt, xv) = (rowmajor(&train.0), rowmajor(&val.0));
+    let st = Samples {
+        x: &xt,
+        y: &train.1,
+        inputs: k,
+    };
+    let sv = Samples {
+        x: &xv,
+        y: &val.1,
+        inputs: k,
+    };
+    let mut best: Option<(f64, Mlp)> = None;
+    for s in 0..5 {
+        let mut rng = Rng::derive(11, &[s]);
+        let t = train_lm(
+            Mlp::random(k, 5, &mut rng),
+            st,
+            sv,
+            &LmOptions::default(),
+            &CancelFlag::new(),
+        );
+        if best.as_ref().is_none_or(|b| t.validation_mse < b.0) {
+            best = Some((t.validation_mse, t.net));
+        }
+    }
+    let net = best.expect("five starts").1;
+    tests
+        .iter()
+        .map(|x| rowmajor(x).chunks(k).map(|row| net.predict(row)).collect())
+        .collect()
+}
+
+fn gas_turbine(dir: &Path, with_operon: bool) {
+    println!("== 4. gas-turbine NOx (UCI 551): train 2011-2012, validate 2013, test 2014-2015");
+    let train = read_years(&[2011, 2012]);
+    let val = read_years(&[2013]);
+    let test = read_years(&[2014, 2015]);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    println!(
+        "   mean NOx: train {:.2}, validation {:.2}, test {:.2} mg/m3",
+        mean(&train.1),
+        mean(&val.1),
+        mean(&test.1)
+    );
+    for (i, n) in GT_INPUTS.iter().enumerate() {
+        let (a, b, c) = (mean(&train.0[i]), mean(&val.0[i]), mean(&test.0[i]));
+        let sd = (train.0[i].iter().map(|v| (v - a).powi(2)).sum::<f64>()
+            / train.0[i].len() as f64)
+            .sqrt();
+        print!(
+            "   {n}: shift test - train {:+.2} sd{}",
+            (c - a) / sd,
+            if i % 3 == 2 { "\n" } else { ";" }
+        );
+        let _ = b;
+    }
+    // Baselines on the same split.
+    let lr = linear_regression(&train, &[&val.0, &test.0]);
+    let nn = network(&train, &val, &[&val.0, &test.0]);
+    let both = (
+        train
+            .0
+            .iter()
+            .zip(&val.0)
+            .map(|(a, b)| [&a[..], &b[..]].concat())
+            .collect::<Vec<_>>(),
+        [&train.1[..], &val.1[..]].concat(),
+    );
+    let lr13 = linear_regression(&both, &[&test.0]);
+    for (label, pv, pt) in [
+        ("linear regression", &lr[0], &lr[1]),
+        ("ivs network 5 tanh", &nn[0], &nn[1]),
+    ] {
+        let (v, t) = (metrics(&val.1, pv), metrics(&test.1, pt));
+        println!(
+            "   {label:<22} validation MAE {:.2} R2 {:.3}; test MAE {:.2} R2 {:.3}; mean test error {:+.2}",
+            v.mae,
+            v.r2,
+            t.mae,
+            t.r2,
+            mean(pt) - mean(&test.1)
+        );
+    }
+    let t = metrics(&test.1, &lr13[0]);
+    println!(
+        "   linear regression fitted on 2011-2013: test MAE {:.2} R2 {:.3}",
+        t.mae, t.r2
+    );
+    let mut rows: Vec<usize> = (0..train.1.len()).collect();
+    Rng::new(9).shuffle(&mut rows);
+    rows.truncate(2000);
+    rows.sort_unstable();
+    let pb = Problem {
+        name: "gas",
+        inputs: GT_INPUTS.iter().map(|s| s.to_string()).collect(),
+        train,
+        val,
+        test,
+        search_rows: Some(rows),
+        population: 500,
+        generations: 50,
+    };
+    let mut out = vec![calib_side(&pb, true)];
+    if with_operon {
+        out.extend(operon_side(&pb, dir));
+    }
+    print_outcomes(&out, None);
+    println!("   paper's best (ELM ensemble): test MAE 7.91, R2 0.638");
+    for o in &out {
+        println!(
+            "   {}: test MAE / paper {:.3}, R2 - paper {:+.3}",
+            o.label,
+            o.test.mae / 7.91,
+            o.test.r2 - 0.638
+        );
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with('-'))
+        .collect();
+    let want = |name: &str| args.is_empty() || args.iter().any(|a| a == name);
+    let with_operon = operon_available();
+    if !with_operon {
+        println!(
+            "SKIP Operon: `python3 -c \"import pyoperon\"` fails (pip install pyoperon==0.6.2); calib's side only"
+        );
+    }
+    println!("PySR: not compared (needs Julia, which cannot be installed on this machine)");
+    let dir = workdir();
+    if want("interp") {
+        interpreter(&dir, with_operon);
+    }
+    if want("power") {
+        println!(
+            "== 2. y = (x1 (x3 + 0.5))^(0.3 x2), 5 % noise, x4 x5 distractors; 210 train, 90 validation, 1000 test rows"
+        );
+        planted_problem(&dir, with_operon, "power", 0.05, &|x| {
+            (x[0] * (x[2] + 0.5)).powf(0.3 * x[1])
+        });
+    }
+    if want("ratio") {
+        println!(
+            "== 3. y = x1 x2 / x3, noise free, x4 x5 distractors; 210 train, 90 validation, 1000 test rows"
+        );
+        planted_problem(&dir, with_operon, "ratio", 0.0, &|x| x[0] * x[1] / x[2]);
+    }
+    if want("gas") {
+        gas_turbine(&dir, with_operon);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
