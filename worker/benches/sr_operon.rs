@@ -22,6 +22,7 @@
 //!
 //! `cargo bench --bench sr_operon -- [interp] [power] [ratio] [gas]` runs a subset.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
@@ -88,6 +89,10 @@ struct Metrics {
     mse: f64,
     mae: f64,
     r2: f64,
+    /// Mean prediction - mean measurement.
+    bias: f64,
+    /// Squared Pearson correlation of prediction and measurement (blind to bias and scale).
+    corr2: f64,
 }
 
 fn metrics(y: &[f64], f: &[f64]) -> Metrics {
@@ -95,10 +100,15 @@ fn metrics(y: &[f64], f: &[f64]) -> Metrics {
     let mean = y.iter().sum::<f64>() / n;
     let sse: f64 = y.iter().zip(f).map(|(a, b)| (a - b).powi(2)).sum();
     let sst: f64 = y.iter().map(|a| (a - mean).powi(2)).sum();
+    let fmean = f.iter().sum::<f64>() / n;
+    let sff: f64 = f.iter().map(|b| (b - fmean).powi(2)).sum();
+    let syf: f64 = y.iter().zip(f).map(|(a, b)| (a - mean) * (b - fmean)).sum();
     Metrics {
         mse: sse / n,
         mae: y.iter().zip(f).map(|(a, b)| (a - b).abs()).sum::<f64>() / n,
         r2: 1.0 - sse / sst,
+        bias: fmean - mean,
+        corr2: syf * syf / (sst * sff),
     }
 }
 
@@ -108,6 +118,8 @@ fn json_metrics(v: &Value) -> Metrics {
         mse: g("mse"),
         mae: g("mae"),
         r2: g("r2"),
+        bias: g("bias"),
+        corr2: g("corr2"),
     }
 }
 
@@ -244,6 +256,8 @@ struct Problem {
     search_rows: Option<Vec<usize>>,
     population: usize,
     generations: usize,
+    /// Print calib's Pareto front on the test rows.
+    show_front: bool,
 }
 
 /// One side's figures.
@@ -256,18 +270,32 @@ struct Outcome {
     test: Metrics,
     nodes: usize,
     model: String,
+    /// calib's parameters (k-name -> value); empty for Operon.
+    parameters: BTreeMap<String, f64>,
 }
 
-fn calib_side(pb: &Problem, linear_scaling: bool) -> Outcome {
+/// calib on the problem; `all_rows`: the search scores trees on `search_rows` random training
+/// rows but the final fits use all of them (otherwise calib trains on exactly Operon's rows).
+fn calib_side(pb: &Problem, linear_scaling: bool, all_rows: bool, seed: u64) -> Outcome {
+    let subset = |c: &[f64]| -> Vec<f64> {
+        match (&pb.search_rows, all_rows) {
+            (Some(rows), false) => rows.iter().map(|&r| c[r]).collect(),
+            _ => c.to_vec(),
+        }
+    };
+    let train = (
+        pb.train.0.iter().map(|c| subset(c)).collect::<Vec<_>>(),
+        subset(&pb.train.1),
+    );
     let mut cols: Vec<(String, Vec<f64>)> = pb
         .inputs
         .iter()
         .enumerate()
-        .map(|(i, n)| (n.clone(), [&pb.train.0[i][..], &pb.val.0[i][..]].concat()))
+        .map(|(i, n)| (n.clone(), [&train.0[i][..], &pb.val.0[i][..]].concat()))
         .collect();
-    cols.push(("y".into(), [&pb.train.1[..], &pb.val.1[..]].concat()));
-    let flag: Vec<f64> = (0..pb.train.1.len() + pb.val.1.len())
-        .map(|r| (r >= pb.train.1.len()) as u8 as f64)
+    cols.push(("y".into(), [&train.1[..], &pb.val.1[..]].concat()));
+    let flag: Vec<f64> = (0..train.1.len() + pb.val.1.len())
+        .map(|r| (r >= train.1.len()) as u8 as f64)
         .collect();
     cols.push(("is_validation".into(), flag));
     let input = dataset(pb.name, cols);
@@ -277,9 +305,16 @@ fn calib_side(pb: &Problem, linear_scaling: bool) -> Outcome {
     p.population = pb.population;
     p.generations = pb.generations;
     p.linear_scaling = linear_scaling;
-    p.search_rows = pb.search_rows.as_ref().map(Vec::len);
+    if all_rows {
+        p.search_rows = pb.search_rows.as_ref().map(Vec::len);
+    }
+    let label = format!(
+        "calib{}{}",
+        if linear_scaling { " +LS" } else { "" },
+        if all_rows { " all" } else { "" }
+    );
     let t = Instant::now();
-    let r = sr(p, std::slice::from_ref(&input), 7);
+    let r = sr(p, std::slice::from_ref(&input), seed);
     let wall_s = t.elapsed().as_secs_f64();
     let test_table = Table::from_columns(
         pb.inputs
@@ -295,24 +330,37 @@ fn calib_side(pb: &Problem, linear_scaling: bool) -> Outcome {
         &test_table,
     )
     .expect("formula evaluates");
-    let v = r.datasets[0].validation.as_ref().expect("validation rows");
+    if pb.show_front {
+        println!(
+            "   {label}: Pareto front on the test rows (nodes: validation MSE -> test MAE, R2, bias):"
+        );
+        for pt in &r.pareto_front {
+            let f =
+                predict(&pt.text, &pb.inputs, &pt.parameters[0], &test_table).expect("evaluates");
+            let m = metrics(&pb.test.1, &f);
+            println!(
+                "     {:>2}: {:>8.2} -> {:>6.2}, {:>6.3}, {:>+6.2}   {}",
+                pt.nodes, pt.validation_fitness, m.mae, m.r2, m.bias, pt.text
+            );
+        }
+    }
     Outcome {
-        label: format!("calib{}", if linear_scaling { " +LS" } else { "" }),
+        label,
         wall_s,
         trees: r.counts.trees_evaluated as f64,
         residual_evals: r.counts.local_search_evaluations as f64,
-        val: Metrics {
-            mse: v.mse,
-            mae: v.mae,
-            r2: v.r2,
+        val: {
+            let vp = &r.datasets[0].validation_points;
+            metrics(&vp.measured, &vp.predicted)
         },
         test: metrics(&pb.test.1, &f),
         nodes: r.formula.nodes,
         model: r.formula.text.clone(),
+        parameters: r.datasets[0].parameters.clone(),
     }
 }
 
-fn operon_side(pb: &Problem, dir: &Path) -> Option<Outcome> {
+fn operon_side(pb: &Problem, dir: &Path, seed: u64) -> Option<Outcome> {
     let header: Vec<String> = [pb.inputs.clone(), vec!["y".into()]].concat();
     let write = |split: &str, (x, y): &(Vec<Vec<f64>>, Vec<f64>), rows: Option<&Vec<usize>>| {
         let pick = |c: &[f64]| -> Vec<f64> {
@@ -339,7 +387,7 @@ fn operon_side(pb: &Problem, dir: &Path) -> Option<Outcome> {
         "max_length=25".into(),
         "iterations=10".into(),
         format!("threads={}", rayon::current_num_threads()),
-        "seed=7".into(),
+        format!("seed={seed}"),
     ];
     let mut args = vec!["sr", dir.to_str().unwrap(), pb.name];
     args.extend(settings.iter().map(String::as_str));
@@ -353,12 +401,13 @@ fn operon_side(pb: &Problem, dir: &Path) -> Option<Outcome> {
         test: json_metrics(&o["test"]),
         nodes: o["length"].as_u64().unwrap_or(0) as usize,
         model: o["model"].as_str().unwrap_or("").into(),
+        parameters: BTreeMap::new(),
     })
 }
 
 fn print_outcomes(outcomes: &[Outcome], floor: Option<f64>) {
     println!(
-        "   {:<10} {:>8} {:>10} {:>12} {:>11} {:>8} {:>11} {:>8} {:>8} {:>5}",
+        "   {:<14} {:>6} {:>8} {:>10} {:>10} {:>7} {:>10} {:>7} {:>7} {:>7} {:>7} {:>5}",
         "",
         "wall s",
         "trees/s",
@@ -368,11 +417,13 @@ fn print_outcomes(outcomes: &[Outcome], floor: Option<f64>) {
         "test MSE",
         "test R2",
         "test MAE",
+        "bias",
+        "corr2",
         "nodes"
     );
     for o in outcomes {
         println!(
-            "   {:<10} {:>8.1} {:>10.0} {:>12.0} {:>11.4e} {:>8.4} {:>11.4e} {:>8.4} {:>8.3} {:>5}",
+            "   {:<14} {:>6.1} {:>8.0} {:>10.0} {:>10.3e} {:>7.4} {:>10.3e} {:>7.4} {:>7.3} {:>+7.3} {:>7.4} {:>5}",
             o.label,
             o.wall_s,
             o.trees / o.wall_s,
@@ -382,11 +433,16 @@ fn print_outcomes(outcomes: &[Outcome], floor: Option<f64>) {
             o.test.mse,
             o.test.r2,
             o.test.mae,
+            o.test.bias,
+            o.test.corr2,
             o.nodes
         );
     }
     for o in outcomes {
-        println!("   {}: {}", o.label, o.model);
+        println!(
+            "   {} (validation bias {:+.3e}): {}",
+            o.label, o.val.bias, o.model
+        );
     }
     if let Some(f) = floor {
         for o in outcomes {
@@ -447,6 +503,7 @@ fn planted_problem(
         search_rows: None,
         population: 1000,
         generations: 100,
+        show_front: false,
     };
     let floor = (noise > 0.0).then(|| {
         let (x, y) = &pb.test;
@@ -458,9 +515,12 @@ fn planted_problem(
             .sum::<f64>()
             / y.len() as f64
     });
-    let mut out = vec![calib_side(&pb, false), calib_side(&pb, true)];
+    let mut out = vec![
+        calib_side(&pb, false, false, 7),
+        calib_side(&pb, true, false, 7),
+    ];
     if with_operon {
-        out.extend(operon_side(&pb, dir));
+        out.extend(operon_side(&pb, dir, 7));
     }
     print_outcomes(&out, floor);
 }
@@ -600,26 +660,23 @@ fn gas_turbine(dir: &Path, with_operon: bool) {
             .collect::<Vec<_>>(),
         [&train.1[..], &val.1[..]].concat(),
     );
-    let lr13 = linear_regression(&both, &[&test.0]);
-    for (label, pv, pt) in [
-        ("linear regression", &lr[0], &lr[1]),
-        ("ivs network 5 tanh", &nn[0], &nn[1]),
-    ] {
+    let lr13 = linear_regression(&both, &[&val.0, &test.0]);
+    let constant = |x: &[Vec<f64>]| vec![mean(&train.1); x[0].len()];
+    let baseline = |label: &str, pv: &[f64], pt: &[f64]| {
         let (v, t) = (metrics(&val.1, pv), metrics(&test.1, pt));
         println!(
-            "   {label:<22} validation MAE {:.2} R2 {:.3}; test MAE {:.2} R2 {:.3}; mean test error {:+.2}",
-            v.mae,
-            v.r2,
-            t.mae,
-            t.r2,
-            mean(pt) - mean(&test.1)
+            "   {label:<30} validation MAE {:>5.2} R2 {:>6.3} bias {:>+6.2}; test MAE {:>5.2} R2 {:>6.3} bias {:>+6.2} corr2 {:.3}",
+            v.mae, v.r2, v.bias, t.mae, t.r2, t.bias, t.corr2
         );
-    }
-    let t = metrics(&test.1, &lr13[0]);
-    println!(
-        "   linear regression fitted on 2011-2013: test MAE {:.2} R2 {:.3}",
-        t.mae, t.r2
+    };
+    baseline(
+        "training mean (constant)",
+        &constant(&val.0),
+        &constant(&test.0),
     );
+    baseline("linear regression", &lr[0], &lr[1]);
+    baseline("ivs network (5 tanh, trainlm)", &nn[0], &nn[1]);
+    baseline("linear regression on 2011-2013", &lr13[0], &lr13[1]);
     let mut rows: Vec<usize> = (0..train.1.len()).collect();
     Rng::new(9).shuffle(&mut rows);
     rows.truncate(2000);
@@ -633,13 +690,35 @@ fn gas_turbine(dir: &Path, with_operon: bool) {
         search_rows: Some(rows),
         population: 500,
         generations: 50,
+        show_front: true,
     };
-    let mut out = vec![calib_side(&pb, true)];
+    let mut out = vec![
+        calib_side(&pb, true, false, 7),
+        calib_side(&pb, true, true, 7),
+    ];
     if with_operon {
-        out.extend(operon_side(&pb, dir));
+        out.extend(operon_side(&pb, dir, 7));
     }
     print_outcomes(&out, None);
     println!("   paper's best (ELM ensemble): test MAE 7.91, R2 0.638");
+    recalibrated(&pb, &out[1]);
+    // Seed spread: two more seeds of calib (Operon's rows) and Operon.
+    let show = |o: &Outcome, seed: u64| {
+        println!(
+            "   seed {seed} {:<10} val MSE {:.2} test MAE {:.2} R2 {:.3} bias {:+.2} corr2 {:.3}, {} nodes, {:.1} s",
+            o.label, o.val.mse, o.test.mae, o.test.r2, o.test.bias, o.test.corr2, o.nodes, o.wall_s
+        );
+    };
+    let quiet = Problem {
+        show_front: false,
+        ..pb
+    };
+    for seed in [8, 9] {
+        show(&calib_side(&quiet, true, false, seed), seed);
+        if with_operon && let Some(o) = operon_side(&quiet, dir, seed) {
+            show(&o, seed);
+        }
+    }
     for o in &out {
         println!(
             "   {}: test MAE / paper {:.3}, R2 - paper {:+.3}",
@@ -648,6 +727,59 @@ fn gas_turbine(dir: &Path, with_operon: bool) {
             o.test.r2 - 0.638
         );
     }
+}
+
+/// Not the paper's protocol: the level of NOx at given inputs moved in 2014-2015. A deployed
+/// model would be recalibrated on a few reference measurements: here the formula's parameters
+/// (calib's refit mode) and the linear regression's offset on the first two weeks of 2014
+/// (336 hourly rows), scored on the remaining test rows.
+fn recalibrated(pb: &Problem, calib: &Outcome) {
+    const N: usize = 336;
+    let (x, y) = &pb.test;
+    let head: Vec<(String, Vec<f64>)> = pb
+        .inputs
+        .iter()
+        .cloned()
+        .zip(x.iter().map(|c| c[..N].to_vec()))
+        .chain([("y".to_string(), y[..N].to_vec())])
+        .collect();
+    let names: Vec<&str> = pb.inputs.iter().map(String::as_str).collect();
+    let mut q = SrParams::new("y", &names);
+    q.formula = Some(calib.model.clone());
+    q.formula_parameters = Some(calib.parameters.clone());
+    q.max_params = 16;
+    q.train_fraction = 1.0;
+    q.split = Split::Ordered;
+    let rf = sr(q, &[dataset("first-2-weeks-2014", head)], 5);
+    let rest = Table::from_columns(
+        pb.inputs
+            .iter()
+            .cloned()
+            .zip(x.iter().map(|c| c[N..].to_vec()))
+            .collect(),
+    );
+    let f = predict(
+        &rf.formula.text,
+        &pb.inputs,
+        &rf.datasets[0].parameters,
+        &rest,
+    )
+    .expect("evaluates");
+    let m = metrics(&y[N..], &f);
+    let lr = linear_regression(&pb.train, &[&x[..]]).remove(0);
+    let shift = y[..N].iter().zip(&lr).map(|(a, b)| a - b).sum::<f64>() / N as f64;
+    let ml = metrics(
+        &y[N..],
+        &lr[N..].iter().map(|v| v + shift).collect::<Vec<_>>(),
+    );
+    println!(
+        "   recalibrated on the first {N} rows of 2014 (not the paper's protocol), scored on the other {} test rows:",
+        y.len() - N
+    );
+    println!(
+        "     {} refitted: test MAE {:.2} R2 {:.3} bias {:+.2}; linear regression offset-shifted: MAE {:.2} R2 {:.3}",
+        calib.label, m.mae, m.r2, m.bias, ml.mae, ml.r2
+    );
 }
 
 fn main() {

@@ -37,6 +37,8 @@ def metrics(y, f):
         "mse": mse,
         "mae": float(np.mean(np.abs(r))),
         "r2": float(1.0 - np.sum(r * r) / sst) if sst > 0 else float("nan"),
+        "bias": float(np.mean(f) - np.mean(y)),
+        "corr2": float(np.corrcoef(y, f)[0, 1] ** 2),
     }
 
 
