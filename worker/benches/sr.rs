@@ -4,10 +4,11 @@
 //!    nodes over + - * / exp pow) against a naive recursive Box-tree interpreter;
 //! 2. LM against Nelder-Mead per tree (time and final MSE; decides the default);
 //! 3. the thesis-scale job (population 1000, 100 generations, two datasets of 300 points,
-//!    8 parameters) on this machine's cores (the thesis needed > 50 h);
-//! 4. real data: gas-turbine NOx (UCI 551): train 2011-2012, validate 2013, test 2014-2015.
+//!    8 parameters) on this machine's cores (the thesis needed > 50 h).
 //!
-//! `cargo bench --bench sr -- [interp] [ls] [thesis] [gas]` runs a subset.
+//! The comparison with Operon and the gas-turbine NOx data are in `sr_operon.rs`.
+//!
+//! `cargo bench --bench sr -- [interp] [ls] [thesis]` runs a subset.
 
 use std::hint::black_box;
 use std::sync::Arc;
@@ -19,10 +20,9 @@ use calib_worker::progress::{CancelFlag, Ctx, Silent};
 use calib_worker::rng::Rng;
 use calib_worker::sr::eval::{Data, Evaluator};
 use calib_worker::sr::expr::{Expr, Func, Node, children};
-use calib_worker::sr::format;
 use calib_worker::sr::local_search::{Effort, LocalSearch, Method, fit};
 use calib_worker::sr::tree::Grammar;
-use calib_worker::sr::{Split, SrParams, SrResult};
+use calib_worker::sr::{SrParams, SrResult};
 use calib_worker::table::Table;
 
 /// The baseline: a boxed tree evaluated row by row by recursion, with std's exp and ln.
@@ -431,151 +431,6 @@ fn thesis_scale() {
     }
 }
 
-fn read_gt(year: u32) -> Table {
-    let path = format!(
-        "{}/../../shared/data/real/gas_turbine_uci551/gt_{year}.csv",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    calib_worker::csv::parse(&bytes, DatasetKind::Table).expect("valid CSV")
-}
-
-const GT_INPUTS: [&str; 9] = ["AT", "AP", "AH", "AFDP", "GTEP", "TIT", "TAT", "TEY", "CDP"];
-
-fn concat(tables: &[(Table, f64)], names: &[&str]) -> Vec<(String, Vec<f64>)> {
-    let mut cols: Vec<(String, Vec<f64>)> = names
-        .iter()
-        .map(|n| {
-            (
-                n.to_string(),
-                tables
-                    .iter()
-                    .flat_map(|(t, _)| t.column(n).unwrap().to_vec())
-                    .collect(),
-            )
-        })
-        .collect();
-    cols.push((
-        "is_validation".into(),
-        tables
-            .iter()
-            .flat_map(|(t, flag)| vec![*flag; t.rows()])
-            .collect(),
-    ));
-    cols
-}
-
-fn gas_turbine() {
-    println!("== 4. gas-turbine NOx (UCI 551): train 2011-2012, validate 2013, test 2014-2015");
-    println!("-- 4a. all 9 inputs");
-    gas_run(&GT_INPUTS);
-    // The paper's feature selection (its best NOx MAE 7.27): all inputs except AH and GTEP. The
-    // thesis likewise selects inputs first (IVS) and runs SR on them.
-    println!("-- 4b. the paper's selected inputs (all but AH, GTEP)");
-    gas_run(&["AT", "AP", "AFDP", "TIT", "TAT", "TEY", "CDP"]);
-}
-
-fn gas_run(inputs: &[&str]) {
-    let mut names: Vec<&str> = GT_INPUTS.to_vec();
-    names.push("NOX");
-    let train = [
-        (read_gt(2011), 0.0),
-        (read_gt(2012), 0.0),
-        (read_gt(2013), 1.0),
-    ];
-    let test = [(read_gt(2014), 0.0), (read_gt(2015), 0.0)];
-    let input = dataset("gt", concat(&train, &names));
-    let mut p = SrParams::new("NOX", inputs);
-    p.split = Split::Column("is_validation".into());
-    // Large data: the search scores trees on 2,000 random training rows, the final formulas are
-    // refitted on all 15,039; linear scaling (k_a + k_b t) as Operon does.
-    p.search_rows = Some(2000);
-    p.linear_scaling = true;
-    // A fixed budget (no time limit) keeps the run reproducible.
-    p.population = 500;
-    p.generations = 60;
-    let (t, cpu0) = (Instant::now(), cpu_seconds());
-    let r = sr(p, std::slice::from_ref(&input), 5);
-    let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
-    report(&r);
-    println!("   wall time {wall:.1} s, CPU time {cpu:.1} s");
-    let test_cols = concat(&test, &names);
-    let refs: Vec<&[f64]> = test_cols[..9].iter().map(|(_, c)| c.as_slice()).collect();
-    let test_data = Data::new(&refs, &test_cols[9].1);
-    let (mae, r2) = test_metrics(&r.formula.text, &r.datasets[0].parameters, &test_data);
-    println!(
-        "   test 2014-2015 ({} rows): MAE {mae:.2} mg/m3, R2 {r2:.3}; paper's best (ELM ensemble): MAE 7.91, R2 0.638",
-        test_data.rows()
-    );
-    println!(
-        "   ratio MAE this / paper = {:.3}; R2 this - paper = {:+.3}",
-        mae / 7.91,
-        r2 - 0.638
-    );
-    println!("   every Pareto formula on the test years (nodes: validation MSE -> test MAE, R2):");
-    for pt in &r.pareto_front {
-        let (mae, r2) = test_metrics(&pt.text, &pt.parameters[0], &test_data);
-        println!(
-            "     {:>2}: {:>8.2} -> {mae:>6.2}, {r2:>6.3}   {}",
-            pt.nodes, pt.validation_fitness, pt.text
-        );
-    }
-    // The chosen structure with its parameters refitted on 2011-2013 (refit mode, no validation).
-    let all = dataset("gt-2011-2013", concat(&train, &names));
-    let mut q = SrParams::new("NOX", inputs);
-    q.formula = Some(r.formula.text.clone());
-    q.formula_parameters = Some(r.datasets[0].parameters.clone());
-    q.max_params = 16;
-    q.train_fraction = 1.0;
-    q.split = Split::Ordered;
-    let rf = sr(q, std::slice::from_ref(&all), 5);
-    let (mae, r2) = test_metrics(&rf.formula.text, &rf.datasets[0].parameters, &test_data);
-    println!(
-        "   same structure refitted on 2011-2013: test MAE {mae:.2} (ratio to paper {:.3}), R2 {r2:.3}",
-        mae / 7.91
-    );
-    let bias = {
-        let e = format::parse(&rf.formula.text, &GT_INPUTS.map(String::from), 18).unwrap();
-        let mut f = Vec::new();
-        Evaluator::new().predict(
-            &e,
-            &test_data,
-            &params_of(&rf.datasets[0].parameters),
-            &mut f,
-        );
-        f.iter().zip(test_data.y()).map(|(p, y)| p - y).sum::<f64>() / f.len() as f64
-    };
-    println!(
-        "   mean test error (prediction - measured) {bias:+.2} mg/m3: NOx fell by ~10 mg/m3 in 2014-2015 at similar inputs"
-    );
-}
-
-fn params_of(named: &std::collections::BTreeMap<String, f64>) -> Vec<f64> {
-    let mut params = vec![0.0; 18];
-    for (k, v) in named {
-        params[k[1..].parse::<usize>().unwrap() - 1] = *v;
-    }
-    params
-}
-
-/// MAE and R^2 of a formula (text syntax) with the given parameters on test data.
-fn test_metrics(
-    text: &str,
-    named: &std::collections::BTreeMap<String, f64>,
-    data: &Data,
-) -> (f64, f64) {
-    let e = format::parse(text, &GT_INPUTS.map(String::from), 18).expect("formula parses");
-    let mut f = Vec::new();
-    Evaluator::new().predict(&e, data, &params_of(named), &mut f);
-    let y = data.y();
-    let n = y.len() as f64;
-    let mean = y.iter().sum::<f64>() / n;
-    let mae = y.iter().zip(&f).map(|(a, b)| (a - b).abs()).sum::<f64>() / n;
-    let sse: f64 = y.iter().zip(&f).map(|(a, b)| (a - b).powi(2)).sum();
-    let sst: f64 = y.iter().map(|a| (a - mean).powi(2)).sum();
-    (mae, 1.0 - sse / sst)
-}
-
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -590,8 +445,5 @@ fn main() {
     }
     if want("thesis") {
         thesis_scale();
-    }
-    if want("gas") {
-        gas_turbine();
     }
 }

@@ -14,7 +14,7 @@
 //! 4. `gas`: gas-turbine NOx (UCI 551), train 2011-2012, validate 2013, test 2014-2015, with a
 //!    linear regression and the ivs network as baselines on the same split.
 //!
-//! Search problems: population 1000, 100 generations (gas: 500 x 50 on 2,000 search rows), max
+//! Search problems: population 1000, 100 generations (gas: on 2,000 random training rows), max
 //! size 25 nodes, functions add mul div exp pow (Operon: add mul div exp powabs, its |a|^b is our
 //! (4.6)), 10 LM iterations per tree, 2 threads each. Operon picks its final model by training
 //! error (single objective R^2), calib by validation error on its Pareto front; both models are
@@ -688,8 +688,8 @@ fn gas_turbine(dir: &Path, with_operon: bool) {
         val,
         test,
         search_rows: Some(rows),
-        population: 500,
-        generations: 50,
+        population: 1000,
+        generations: 100,
         show_front: true,
     };
     let mut out = vec![
@@ -719,6 +719,28 @@ fn gas_turbine(dir: &Path, with_operon: bool) {
             show(&o, seed);
         }
     }
+    // The inputs: the paper's feature selection (its best NOx MAE 7.27) drops AH and GTEP.
+    let keep = ["AT", "AP", "AFDP", "TIT", "TAT", "TEY", "CDP"];
+    let idx: Vec<usize> = keep
+        .iter()
+        .map(|k| GT_INPUTS.iter().position(|g| g == k).expect("known input"))
+        .collect();
+    let sel = |x: &[Vec<f64>]| idx.iter().map(|&i| x[i].clone()).collect::<Vec<_>>();
+    let (train, val, test) = (
+        (sel(&quiet.train.0), quiet.train.1.clone()),
+        (sel(&quiet.val.0), quiet.val.1.clone()),
+        (sel(&quiet.test.0), quiet.test.1.clone()),
+    );
+    let paper = Problem {
+        name: "gas_paper_inputs",
+        inputs: keep.map(String::from).to_vec(),
+        train,
+        val,
+        test,
+        ..quiet
+    };
+    println!("   the paper's selected inputs (all but AH, GTEP):");
+    show(&calib_side(&paper, true, false, 7), 7);
     for o in &out {
         println!(
             "   {}: test MAE / paper {:.3}, R2 - paper {:+.3}",
