@@ -63,7 +63,11 @@ fn operon(args: &[&str]) -> Option<Value> {
         println!("   Operon failed ({}): {}", out.status, tail.join(" | "));
         return None;
     }
-    serde_json::from_slice(&out.stdout).ok()
+    let parsed = serde_json::from_slice(&out.stdout);
+    if let Err(e) = &parsed {
+        println!("   Operon's output is not JSON: {e}");
+    }
+    parsed.ok()
 }
 
 fn write_csv(path: &Path, names: &[String], cols: &[&[f64]]) {
