@@ -70,6 +70,21 @@ fn operon(args: &[&str]) -> Option<Value> {
     parsed.ok()
 }
 
+/// Process CPU time [s] (user + system, all threads) from /proc/self/stat at 100 ticks/s.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let f: Vec<f64> = after
+        .split_whitespace()
+        .map(|x| x.parse().unwrap_or(0.0))
+        .collect();
+    if f.len() > 12 {
+        (f[11] + f[12]) / 100.0
+    } else {
+        f64::NAN
+    }
+}
+
 fn write_csv(path: &Path, names: &[String], cols: &[&[f64]]) {
     let mut s = names.join(",");
     s.push('\n');
@@ -268,6 +283,8 @@ struct Problem {
 struct Outcome {
     label: String,
     wall_s: f64,
+    /// CPU time of all threads during the fit [s] (the machine is shared: wall time varies).
+    cpu_s: f64,
     trees: f64,
     residual_evals: f64,
     val: Metrics,
@@ -317,9 +334,9 @@ fn calib_side(pb: &Problem, linear_scaling: bool, all_rows: bool, seed: u64) -> 
         if linear_scaling { " +LS" } else { "" },
         if all_rows { " all" } else { "" }
     );
-    let t = Instant::now();
+    let (t, cpu0) = (Instant::now(), cpu_seconds());
     let r = sr(p, std::slice::from_ref(&input), seed);
-    let wall_s = t.elapsed().as_secs_f64();
+    let (wall_s, cpu_s) = (t.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
     let test_table = Table::from_columns(
         pb.inputs
             .iter()
@@ -351,6 +368,7 @@ fn calib_side(pb: &Problem, linear_scaling: bool, all_rows: bool, seed: u64) -> 
     Outcome {
         label,
         wall_s,
+        cpu_s,
         trees: r.counts.trees_evaluated as f64,
         residual_evals: r.counts.local_search_evaluations as f64,
         val: {
@@ -399,6 +417,7 @@ fn operon_side(pb: &Problem, dir: &Path, seed: u64) -> Option<Outcome> {
     Some(Outcome {
         label: "Operon".into(),
         wall_s: o["wall_s"].as_f64().unwrap_or(f64::NAN),
+        cpu_s: o["cpu_s"].as_f64().unwrap_or(f64::NAN),
         trees: o["evaluations"].as_f64().unwrap_or(f64::NAN),
         residual_evals: o["residual_evaluations"].as_f64().unwrap_or(f64::NAN),
         val: json_metrics(&o["val"]),
@@ -411,9 +430,10 @@ fn operon_side(pb: &Problem, dir: &Path, seed: u64) -> Option<Outcome> {
 
 fn print_outcomes(outcomes: &[Outcome], floor: Option<f64>) {
     println!(
-        "   {:<14} {:>6} {:>8} {:>10} {:>10} {:>7} {:>10} {:>7} {:>7} {:>7} {:>7} {:>5}",
+        "   {:<14} {:>6} {:>6} {:>8} {:>10} {:>10} {:>7} {:>10} {:>7} {:>7} {:>7} {:>7} {:>5}",
         "",
         "wall s",
+        "CPU s",
         "trees/s",
         "resid.ev/s",
         "val MSE",
@@ -427,9 +447,10 @@ fn print_outcomes(outcomes: &[Outcome], floor: Option<f64>) {
     );
     for o in outcomes {
         println!(
-            "   {:<14} {:>6.1} {:>8.0} {:>10.0} {:>10.3e} {:>7.4} {:>10.3e} {:>7.4} {:>7.3} {:>+7.3} {:>7.4} {:>5}",
+            "   {:<14} {:>6.1} {:>6.1} {:>8.0} {:>10.0} {:>10.3e} {:>7.4} {:>10.3e} {:>7.4} {:>7.3} {:>+7.3} {:>7.4} {:>5}",
             o.label,
             o.wall_s,
+            o.cpu_s,
             o.trees / o.wall_s,
             o.residual_evals / o.wall_s,
             o.val.mse,
@@ -462,10 +483,11 @@ fn print_outcomes(outcomes: &[Outcome], floor: Option<f64>) {
     };
     for o in outcomes.iter().filter(|o| o.label != "Operon") {
         println!(
-            "   ratio {} / Operon: wall time {:.2}, trees/s {:.2}, val MSE {:.3}, test MSE {:.3}, test R2 {:+.4} (difference)",
+            "   ratio {} / Operon: wall time {:.2}, CPU time {:.2}, trees per CPU s {:.2}, val MSE {:.3}, test MSE {:.3}, test R2 {:+.4} (difference)",
             o.label,
             o.wall_s / op.wall_s,
-            (o.trees / o.wall_s) / (op.trees / op.wall_s),
+            o.cpu_s / op.cpu_s,
+            (o.trees / o.cpu_s) / (op.trees / op.cpu_s),
             o.val.mse / op.val.mse,
             o.test.mse / op.test.mse,
             o.test.r2 - op.test.r2

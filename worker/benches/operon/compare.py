@@ -69,11 +69,13 @@ def sr(directory, problem, settings):
         n_threads=int(settings["threads"]),
         random_state=int(settings["seed"]),
     )
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     reg.fit(x_train, y_train)
-    wall = time.perf_counter() - t
+    wall, cpu = time.perf_counter() - t, time.process_time() - cpu
     out = {
         "wall_s": wall,
+        # CPU time of all of the process's threads during the fit.
+        "cpu_s": cpu,
         "model": reg.get_model_string(reg.model_, 6, names=header[:-1]),
         "length": int(reg.stats_["model_length"]),
         "generations": int(reg.stats_["generations"]),
