@@ -11,10 +11,12 @@
 //!    pyoperon evaluates in float32 only).
 //! 2. `power`: y = (x1 (x3 + 0.5))^(0.3 x2), 5 % noise, distractors x4, x5 (issue 5).
 //! 3. `ratio`: y = x1 x2 / x3, noise free, distractors x4, x5.
-//! 4. `gas`: gas-turbine NOx (UCI 551), train 2011-2012, validate 2013, test 2014-2015, with a
-//!    linear regression and the ivs network as baselines on the same split.
+//! 4. `gas`: gas-turbine NOx (UCI 551), train 2011-2012, validate 2013, test 2014-2015, with the
+//!    training mean, a linear regression and the ivs network as baselines on the same split; both
+//!    searches train on the same 2,000 random training rows ("calib +LS all": the search scores
+//!    trees on 2,000 rows, the final fits use all 15,039); three seeds; the paper's inputs.
 //!
-//! Search problems: population 1000, 100 generations (gas: on 2,000 random training rows), max
+//! Search problems: population 1000, 100 generations, max
 //! size 25 nodes, functions add mul div exp pow (Operon: add mul div exp powabs, its |a|^b is our
 //! (4.6)), 10 LM iterations per tree, 2 threads each. Operon picks its final model by training
 //! error (single objective R^2), calib by validation error on its Pareto front; both models are
@@ -719,6 +721,7 @@ fn gas_turbine(dir: &Path, with_operon: bool) {
         show_front: true,
     };
     let mut out = vec![
+        calib_side(&pb, false, false, 7),
         calib_side(&pb, true, false, 7),
         calib_side(&pb, true, true, 7),
     ];
@@ -727,7 +730,7 @@ fn gas_turbine(dir: &Path, with_operon: bool) {
     }
     print_outcomes(&out, None);
     println!("   paper's best (ELM ensemble): test MAE 7.91, R2 0.638");
-    recalibrated(&pb, &out[1]);
+    recalibrated(&pb, &out[2]);
     // Seed spread: two more seeds of calib (Operon's rows) and Operon.
     let show = |o: &Outcome, seed: u64| {
         println!(
