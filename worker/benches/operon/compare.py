@@ -1,5 +1,8 @@
 """Operon side of `cargo bench --bench sr_operon` (our script; Operon itself is pyoperon 0.6.2).
 
+`pip install pyoperon==0.6.2` brings a prebuilt wheel plus numpy, scipy, pandas, scikit-learn,
+joblib, threadpoolctl, narwhals and cloudpickle; nothing in CI needs it.
+
 The Rust bench writes the data and runs this script as a child process; it prints one JSON
 object on stdout.
 
