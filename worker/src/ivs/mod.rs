@@ -44,6 +44,13 @@ const OUTPUTS: &[&str] = &[
     "gamma_pm",
 ];
 
+/// Whether a column is the unscaled quantity of a correction-factor target: for `gamma_<u>`
+/// (5.6: gamma_u = u / u_0) the column `<u>` carries the target over the base map, e.g.
+/// `dphi_soi_b50` for `gamma_dphi_soi_b50` (the combustion model's durations, 6.6).
+fn leaks_target(target: &str, column: &str) -> bool {
+    target.strip_prefix("gamma_") == Some(column)
+}
+
 /// Parameters of an `ivs` job. Defaults follow Table 4.1 and thesis 5.4.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -53,7 +60,8 @@ pub struct IvsParams {
     /// Columns the search chooses from. Default: every numeric column present in all datasets
     /// except the target, the always-in columns, the split column, bookkeeping columns
     /// (`point_id`, `base_map`, `t`), the outputs and their scaled forms (`nox`, `mu_nox`,
-    /// `gamma_pm`, ...) and base-map values `u0_*` (functions of the operating point).
+    /// `gamma_pm`, ...), base-map values `u0_*` (functions of the operating point) and, for a
+    /// target `gamma_<u>`, the column `<u>` itself.
     #[serde(default)]
     pub candidates: Option<Vec<String>>,
     /// Columns in every model, never mutated. Default: those of `c_m`, `p_mf` present in every dataset.
@@ -313,6 +321,7 @@ impl IvsParams {
                         || BOOKKEEPING.contains(&n)
                         || OUTPUTS.contains(&n)
                         || n.starts_with("u0_")
+                        || leaks_target(&self.target, n)
                 };
                 first
                     .iter()

@@ -309,6 +309,29 @@ fn default_candidates_leave_out_bookkeeping_outputs_and_base_map_values() {
     .unwrap();
     assert_eq!(r.always_in, ["c_m", "p_mf"]);
     assert_eq!(r.candidates, ["gamma_p_2", "gamma_x_o2"]);
+    // A combustion-model target leaves out its own unscaled duration, not the other one.
+    let d = [info(
+        "e",
+        &[
+            "c_m",
+            "p_mf",
+            "dphi_soi_b50",
+            "dphi_soi_b90",
+            "gamma_dphi_soi_b50",
+            "gamma_m_e",
+        ],
+    )];
+    let cols: Vec<(&str, &[String])> = d
+        .iter()
+        .map(|d| (d.id.as_str(), d.columns.as_slice()))
+        .collect();
+    let r = IvsParams {
+        n_desired: 1,
+        ..IvsParams::new("gamma_dphi_soi_b50")
+    }
+    .resolve(&cols)
+    .unwrap();
+    assert_eq!(r.candidates, ["dphi_soi_b90", "gamma_m_e"]);
 }
 
 #[test]
