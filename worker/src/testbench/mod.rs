@@ -5,7 +5,12 @@
 //! - a static set of about 280 points: a base map over speed x fuel (`base_map = 1`) and, in six
 //!   operating points, single variations of boost, EGR rate, rail pressure, SOI and intake
 //!   temperature plus double variations boost x EGR and rail x SOI, all at the operating point's
-//!   speed and fuel (the thesis's operating point is (c_m, p_mf));
+//!   speed and fuel (the thesis's operating point is (c_m, p_mf)). The ranges follow Table 3.2
+//!   (light duty: boost 1.0-2.5 bar, EGR 0-35 %, rail 300-1800 bar, SOI -3..10 deg aTDC, intake
+//!   25-75 C; heavy duty: boost 1.0-3.0 bar, EGR 0-25 %, rail 500-1600 bar, SOI -20..10 deg,
+//!   25-70 C); the boost variations reach down toward ambient at the loaded points too (the
+//!   boost of a turbo lag at that fuel, lambda down to about 0.6 of the map's), where the bench
+//!   closes the intake throttle once the VTG is fully open;
 //! - transient sets at 100 Hz: load steps 20 -> 80 % at 2250 and 2750 rpm, the load drop
 //!   80 -> 20 % at 2750 rpm (series ECU, bench in speed control), and open-loop steps of SOI, rail
 //!   pressure, VTG and EGR valve at 2000 rpm / 60 % load. The heavy-duty engine runs the same
@@ -223,7 +228,17 @@ pub fn static_plan(p: &EngineParams) -> Vec<StaticPoint> {
     for (k, &(n_ld, load)) in points.iter().enumerate() {
         let n = speed(p, n_ld);
         let op = |tag: &str, i: usize| base(format!("P{}{}{}", k + 1, tag, i), n, load);
-        for (i, d) in [-0.3e5, -0.15e5, 0.15e5, 0.3e5].into_iter().enumerate() {
+        // boost from near ambient (the turbo lag's boost at this fuel) to above the map: set
+        // points at 10, 40 and 70 % of the map's boost above ambient, and +0.15, +0.3 bar
+        let above_ambient = p.ecu.boost.eval(n, load) - p.gas.p_amb;
+        let boost_offsets = [
+            -0.9 * above_ambient,
+            -0.6 * above_ambient,
+            -0.3 * above_ambient,
+            0.15e5,
+            0.3e5,
+        ];
+        for (i, d) in boost_offsets.into_iter().enumerate() {
             plan.push(StaticPoint {
                 boost_offset: d,
                 ..op("boost", i)
@@ -287,6 +302,10 @@ pub fn static_plan(p: &EngineParams) -> Vec<StaticPoint> {
     plan
 }
 
+/// Integral gain of the bench's throttle boost control [1/(Pa s)] and its travel [-].
+const THROTTLE_GAIN: f64 = 1.5e-5;
+const MAX_THROTTLE_CLOSING: f64 = 0.8;
+
 /// The steady state of one static point under the series ECU with the point's overrides.
 pub fn measure_static(p: &EngineParams, pt: &StaticPoint) -> Sample {
     let mut p = p.clone();
@@ -302,8 +321,18 @@ pub fn measure_static(p: &EngineParams, pt: &StaticPoint) -> Sample {
         egr_rate_set: pt.egr_rate,
         ..Ecu::default()
     };
-    let command = |ecu: &mut Ecu, s: &Sample| {
+    let boost_target = p.ecu.boost.eval(pt.n, pt.load) + pt.boost_offset;
+    let mut throttle_closing = 0.0;
+    let mut command = |ecu: &mut Ecu, s: &Sample| {
         let mut c = ecu.command(&p, s, pt.n, 0.0, 0.0, h);
+        // Below the boost the open VTG gives, the bench reaches the boost set point with the
+        // intake throttle (Sec. 7.4.2 of the thesis: the throttle "can be used ... to reduce the
+        // boost pressure"): integral control [1/(Pa s)], only while the VTG is fully open.
+        if c.u_vtg >= 0.999 || throttle_closing > 0.0 {
+            throttle_closing = (throttle_closing + THROTTLE_GAIN * (s.p_2 - boost_target) * h)
+                .clamp(0.0, MAX_THROTTLE_CLOSING);
+        }
+        c.u_thr = 1.0 - throttle_closing;
         c.fuel = Fuel::Flow(m_f);
         if let Some(r) = pt.p_f {
             c.p_f_des = r;

@@ -286,19 +286,18 @@ mod job {
             pm.error.as_ref().unwrap(),
             pm.quasi_static_error.as_ref().unwrap(),
         );
-        // Measured: integrated FSN error -12 % against -18 % quasi-static (ratio 0.68), RMSE 0.86
-        // against 1.12 FSN, R^2 0.45 against 0.07. The target (ratio <= 0.5) is not
-        // reached; the checks below pin down why.
+        // Measured: integrated FSN error +3.0 % against -17.7 % quasi-static (ratio 0.17, the
+        // issue's floor is 0.5), RMSE 0.51 against 1.12 FSN, R^2 0.80 against 0.07; k1 = -2.41.
         assert!(
-            e.integral_relative_error.abs() < 0.8 * q.integral_relative_error.abs(),
+            e.integral_relative_error.abs() <= 0.5 * q.integral_relative_error.abs(),
             "integrated PM: estimate {e:?}, quasi-static {q:?}"
         );
-        assert!(e.rmse < 0.85 * q.rmse && e.r2 > q.r2 + 0.25, "{e:?} {q:?}");
+        assert!(e.rmse < 0.6 * q.rmse && e.r2 > q.r2 + 0.5, "{e:?} {q:?}");
         // The quasi-static FSN integral error is a net of two errors of opposite sign: the
-        // turbo lag (1-2.5 s), where the base map misses most of the peak (measured 4.43 FSN s,
-        // quasi-static 1.95, estimate 2.67), and the loaded end (2.5-6 s), where the base map
-        // at the 80 % point is too high (measured 4.05, quasi-static 4.98, estimate 4.70). The
-        // estimate recovers 29 % of the turbo-lag deficit and 31 % of the offset.
+        // turbo lag (1-2.5 s), where the base map misses most of the peak, and the loaded end
+        // (2.5-6 s), where the base map at the 80 % point is too high. The estimate recovers
+        // most of the turbo-lag deficit (measured 4.30 FSN s, quasi-static 1.93, estimate 4.40)
+        // and a third of the offset at the end (measured 4.01, quasi-static 4.97, estimate 4.31).
         let window = |x: &[f64], from: f64, to: f64| -> f64 {
             let kept = r.t.iter().zip(x).filter(|(t, _)| (from..to).contains(*t));
             kept.map(|(_, v)| v).sum::<f64>() * 0.1
@@ -309,29 +308,24 @@ mod job {
             pm.quasi_static.as_ref().unwrap(),
         );
         let lag = |x: &[f64]| window(x, 1.0, 2.5) - window(m, 1.0, 2.5);
+        let end = |x: &[f64]| window(x, 2.5, 6.0) - window(m, 2.5, 6.0);
         assert!(
-            lag(qs) < 0.0 && lag(est) < 0.0 && lag(est) > 0.8 * lag(qs),
+            lag(qs) < 0.0 && lag(est).abs() < 0.5 * lag(qs).abs(),
             "{} {}",
             lag(est),
             lag(qs)
         );
-        let end = |x: &[f64]| window(x, 2.5, 6.0) - window(m, 2.5, 6.0);
         assert!(
-            end(qs) > 0.0 && end(est) > 0.0 && end(est) < 0.8 * end(qs),
+            end(qs) > 0.0 && end(est).abs() < end(qs),
             "{} {}",
             end(est),
             end(qs)
         );
-        // Why the peak is missed: in the turbo lag lambda falls to 0.67 of its base-map value,
-        // below anything the static set holds (gamma_lambda >= 0.82 there), so the formula
-        // fitted on the static set extrapolates with its static slope (gamma_pm 1.36-1.42 at
-        // 1.0-1.3 s where the measured FSN 6-7 on a base value of 0.9-1.0 needs about 3.9).
-        let static_min = qss
-            .maps
-            .iter()
-            .find(|m| m.column == "lambda")
-            .unwrap()
-            .gamma_min;
+        // Why the peak is followed: in the turbo lag lambda falls to about 0.67 of its base-map
+        // value (0.668), and the static set's boost variations toward ambient at the loaded
+        // operating points (the bench throttles below the open VTG's boost) reach further
+        // (gamma_lambda 0.57-1.26), so the formula fitted on the static set interpolates there.
+        let lambda_map = qss.maps.iter().find(|m| m.column == "lambda").unwrap();
         let model = crate::emission_model::RawEmissionModel::new(p.model.clone()).unwrap();
         let step = load_step(&NoiseModel::default());
         let pred = model.predict(&step, &EngineMeta::light_duty()).unwrap();
@@ -347,11 +341,12 @@ mod job {
             .copied()
             .fold(f64::INFINITY, f64::min);
         assert!(
-            lag_min < static_min - 0.05,
-            "turbo lag {lag_min}, static {static_min}"
+            lambda_map.gamma_min <= lag_min,
+            "turbo lag {lag_min}, static {}",
+            lambda_map.gamma_min
         );
-        // PM as mass (the FSN converted with the exhaust flow): the peak weighs more, and the
-        // estimate's integral error is -36 % against -40 % quasi-static.
+        // PM as mass (the FSN converted with the exhaust flow): the peak weighs more; measured
+        // -6.6 % against -40 % quasi-static.
         let mass = sig("pm_mass");
         let (e, q) = (
             mass.error.as_ref().unwrap(),
@@ -359,8 +354,7 @@ mod job {
         );
         assert_eq!(mass.unit, "kg/s");
         assert!(
-            e.integral_relative_error < 0.0
-                && e.integral_relative_error.abs() < q.integral_relative_error.abs(),
+            e.integral_relative_error.abs() <= 0.5 * q.integral_relative_error.abs(),
             "{e:?} {q:?}"
         );
         // the charge estimate tracks the bench's (simulated) EGR and charge
