@@ -267,12 +267,14 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
         "{e}"
     );
 
-    // The optimizer on a fitted model (NOx from the sr job above, PM from a small sr run on
-    // gamma_lambda): the id is resolved at submission, the result reports the ground truth too.
+    // The optimizer on a fitted model (NOx from the sr job above, PM from a small sr run of the
+    // thesis's power-law shape in gamma_lambda, which stays finite where lambda leaves the static
+    // range, unlike what a tiny unrestricted search may find): the id is resolved at submission, the result reports the ground truth too.
     let pm_sr = run_id(
         &p,
         json!({"kind": "sr", "datasets": [derived], "seed": 5,
-               "params": {"target": "gamma_pm", "inputs": ["gamma_lambda"], "population": 40, "generations": 3}}),
+               "params": {"target": "gamma_pm", "inputs": ["gamma_lambda"], "functions": ["mul", "pow"],
+                          "max_nodes": 5, "population": 40, "generations": 3}}),
     )
     .await
     .0;
