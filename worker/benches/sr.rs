@@ -10,20 +10,20 @@
 //!
 //! `cargo bench --bench sr -- [interp] [ls] [thesis]` runs a subset.
 
+#[path = "common/sr.rs"]
+mod common;
+use common::{columns, cpu_seconds, dataset, interpreter_set, sr};
+
 use std::hint::black_box;
-use std::sync::Arc;
 use std::time::Instant;
 
-use calib_worker::job::{DatasetInput, JobKind, JobParams, JobResult, JobSpec, run};
-use calib_worker::meta::DatasetKind;
-use calib_worker::progress::{CancelFlag, Ctx, Silent};
+use calib_worker::job::DatasetInput;
 use calib_worker::rng::Rng;
 use calib_worker::sr::eval::{Data, Evaluator};
 use calib_worker::sr::expr::{Expr, Func, Node, children};
 use calib_worker::sr::local_search::{Effort, LocalSearch, Method, fit};
 use calib_worker::sr::tree::Grammar;
 use calib_worker::sr::{SrParams, SrResult};
-use calib_worker::table::Table;
 
 /// The baseline: a boxed tree evaluated row by row by recursion, with std's exp and ln.
 enum BoxTree {
@@ -81,56 +81,13 @@ impl BoxTree {
     }
 }
 
-/// Process CPU time [s] (user + system) from /proc/self/stat, at the usual 100 ticks/s.
-fn cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    let f: Vec<f64> = after
-        .split_whitespace()
-        .map(|x| x.parse().unwrap_or(0.0))
-        .collect();
-    if f.len() > 12 {
-        (f[11] + f[12]) / 100.0
-    } else {
-        f64::NAN
-    }
-}
-
-fn columns(rows: usize, n: usize, rng: &mut Rng) -> Vec<Vec<f64>> {
-    (0..n)
-        .map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect())
-        .collect()
-}
-
 fn interpreter() {
     println!(
         "== 1. interpreter: node evaluations per second, 300 rows, random trees <= 35 nodes (+ - * / exp pow), 1 thread"
     );
-    let mut rng = Rng::new(1);
-    let x = columns(300, 5, &mut rng);
+    let (x, trees) = interpreter_set();
     let refs: Vec<&[f64]> = x.iter().map(Vec::as_slice).collect();
     let data = Data::new(&refs, &x[0]);
-    let g = Grammar::new(
-        &[
-            Func::Add,
-            Func::Sub,
-            Func::Mul,
-            Func::Div,
-            Func::Exp,
-            Func::Pow,
-        ],
-        5,
-        0,
-    );
-    // Sizes spread over 1..=35 (mean about 18) rather than grow's many tiny trees.
-    let mut trees: Vec<Expr> = Vec::new();
-    while trees.len() < 2000 {
-        let want = 1 + rng.below(35);
-        let e = g.random_tree(&mut rng, 10, 35);
-        if e.len() + 2 >= want {
-            trees.push(e);
-        }
-    }
     let nodes: usize = trees.iter().map(Expr::len).sum();
     println!(
         "   {} trees, mean {:.1} nodes",
@@ -286,34 +243,6 @@ fn local_search() {
             m.len(),
             finite
         );
-    }
-}
-
-fn dataset(id: &str, cols: Vec<(String, Vec<f64>)>) -> DatasetInput {
-    DatasetInput {
-        id: id.into(),
-        name: id.into(),
-        kind: DatasetKind::Table,
-        meta: None,
-        table: Arc::new(Table::from_columns(cols)),
-    }
-}
-
-fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
-    let spec = JobSpec {
-        kind: JobKind::Sr,
-        datasets: inputs.iter().map(|d| d.id.clone()).collect(),
-        params: JobParams::Sr(Box::new(p)),
-        seed,
-    };
-    spec.validate().expect("valid spec");
-    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
-        .expect("sr runs")
-        .result
-    {
-        JobResult::Sr(r) => *r,
-        #[allow(unreachable_patterns)]
-        _ => unreachable!(),
     }
 }
 

@@ -24,22 +24,23 @@
 //!
 //! `cargo bench --bench sr_operon -- [interp] [power] [ratio] [gas]` runs a subset.
 
+#[path = "common/sr.rs"]
+mod common;
+use common::{columns, cpu_seconds, dataset, interpreter_set, sr};
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Arc;
 use std::time::Instant;
 
 use calib_worker::ivs::network::{LmOptions, Mlp, Samples, train_lm};
-use calib_worker::job::{DatasetInput, JobKind, JobParams, JobResult, JobSpec, run};
 use calib_worker::meta::DatasetKind;
-use calib_worker::progress::{CancelFlag, Ctx, Silent};
+use calib_worker::progress::CancelFlag;
 use calib_worker::rng::Rng;
 use calib_worker::sr::eval::{Data, Evaluator};
-use calib_worker::sr::expr::{Expr, Func};
+use calib_worker::sr::expr::Expr;
 use calib_worker::sr::format;
-use calib_worker::sr::tree::Grammar;
-use calib_worker::sr::{Split, SrParams, SrResult, predict};
+use calib_worker::sr::{Split, SrParams, predict};
 use calib_worker::table::Table;
 use serde_json::Value;
 
@@ -70,21 +71,6 @@ fn operon(args: &[&str]) -> Option<Value> {
         println!("   Operon's output is not JSON: {e}");
     }
     parsed.ok()
-}
-
-/// Process CPU time [s] (user + system, all threads) from /proc/self/stat at 100 ticks/s.
-fn cpu_seconds() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let after = stat.rsplit_once(')').map_or("", |(_, r)| r);
-    let f: Vec<f64> = after
-        .split_whitespace()
-        .map(|x| x.parse().unwrap_or(0.0))
-        .collect();
-    if f.len() > 12 {
-        (f[11] + f[12]) / 100.0
-    } else {
-        f64::NAN
-    }
 }
 
 fn write_csv(path: &Path, names: &[String], cols: &[&[f64]]) {
@@ -146,40 +132,13 @@ fn json_metrics(v: &Value) -> Metrics {
 
 // ---------------------------------------------------------------- 1. interpreter
 
-fn columns(rows: usize, n: usize, rng: &mut Rng) -> Vec<Vec<f64>> {
-    (0..n)
-        .map(|_| (0..rows).map(|_| rng.range(0.5, 2.0)).collect())
-        .collect()
-}
-
 fn interpreter(dir: &Path, with_operon: bool) {
     println!(
         "== 1. interpreter, same trees and rows: node evaluations per second, 300 rows, 1 thread"
     );
-    let mut rng = Rng::new(1);
-    let x = columns(300, 5, &mut rng);
+    let (x, trees) = interpreter_set();
     let refs: Vec<&[f64]> = x.iter().map(Vec::as_slice).collect();
     let data = Data::new(&refs, &x[0]);
-    let g = Grammar::new(
-        &[
-            Func::Add,
-            Func::Sub,
-            Func::Mul,
-            Func::Div,
-            Func::Exp,
-            Func::Pow,
-        ],
-        5,
-        0,
-    );
-    let mut trees: Vec<Expr> = Vec::new();
-    while trees.len() < 2000 {
-        let want = 1 + rng.below(35);
-        let e = g.random_tree(&mut rng, 10, 35);
-        if e.len() + 2 >= want {
-            trees.push(e);
-        }
-    }
     let nodes: usize = trees.iter().map(Expr::len).sum();
     let names: Vec<String> = (1..=5).map(|i| format!("X{i}")).collect();
     let text: String = trees
@@ -236,34 +195,6 @@ fn interpreter(dir: &Path, with_operon: bool) {
 }
 
 // ---------------------------------------------------------------- 2.-4. search problems
-
-fn dataset(id: &str, cols: Vec<(String, Vec<f64>)>) -> DatasetInput {
-    DatasetInput {
-        id: id.into(),
-        name: id.into(),
-        kind: DatasetKind::Table,
-        meta: None,
-        table: Arc::new(Table::from_columns(cols)),
-    }
-}
-
-fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
-    let spec = JobSpec {
-        kind: JobKind::Sr,
-        datasets: inputs.iter().map(|d| d.id.clone()).collect(),
-        params: JobParams::Sr(Box::new(p)),
-        seed,
-    };
-    spec.validate().expect("valid spec");
-    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
-        .expect("sr runs")
-        .result
-    {
-        JobResult::Sr(r) => *r,
-        #[allow(unreachable_patterns)]
-        _ => unreachable!(),
-    }
-}
 
 /// One problem: named input columns and target per split (train, validation, test).
 struct Problem {
