@@ -141,12 +141,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     // The same over gRPC.
     {
         use calib_proto as pb;
-        let ch = tonic::transport::Channel::from_shared(p.url(""))
-            .unwrap()
-            .connect()
-            .await
-            .unwrap();
-        let mut c = pb::calibration_client::CalibrationClient::new(ch);
+        let mut c = grpc_client(&p).await;
         let m = c
             .create_model(pb::NewModel {
                 name: "grpc".into(),
@@ -412,14 +407,11 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     // the typed gRPC field
     {
         use calib_proto as pb;
-        let ch = tonic::transport::Channel::from_shared(p.url(""))
-            .unwrap()
-            .connect()
-            .await
-            .unwrap();
-        let mut c = pb::calibration_client::CalibrationClient::new(ch);
-        let job = c
-            .submit_job(pb::JobSpec {
+        let mut c = grpc_client(&p).await;
+        let r = grpc_run(
+            &p,
+            &mut c,
+            pb::JobSpec {
                 datasets: vec![step.as_str().unwrap().to_string()],
                 seed: None,
                 params: Some(pb::job_spec::Params::Vsensor(pb::VsensorParams {
@@ -428,16 +420,9 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
                     engine: Some("light_duty".into()),
                     ..Default::default()
                 })),
-            })
-            .await
-            .unwrap()
-            .into_inner();
-        wait_state(&p, &job.id, &["succeeded"], Duration::from_secs(120)).await;
-        let r = c
-            .get_result(pb::JobRef { id: job.id })
-            .await
-            .unwrap()
-            .into_inner();
+            },
+        )
+        .await;
         let Some(pb::job_result::Summary::Vsensor(v)) = r.summary else {
             panic!("no vsensor summary")
         };
@@ -504,14 +489,11 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     // Optimal control over gRPC with typed params (a coarse grid and few iterations).
     {
         use calib_proto as pb;
-        let ch = tonic::transport::Channel::from_shared(p.url(""))
-            .unwrap()
-            .connect()
-            .await
-            .unwrap();
-        let mut c = pb::calibration_client::CalibrationClient::new(ch);
-        let job = c
-            .submit_job(pb::JobSpec {
+        let mut c = grpc_client(&p).await;
+        let r = grpc_run(
+            &p,
+            &mut c,
+            pb::JobSpec {
                 datasets: vec![],
                 seed: Some(1),
                 params: Some(pb::job_spec::Params::Optimize(pb::OptimizeParams {
@@ -523,16 +505,9 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
                     extra_json: r#"{"grids": [0.5]}"#.into(),
                     ..Default::default()
                 })),
-            })
-            .await
-            .unwrap()
-            .into_inner();
-        wait_state(&p, &job.id, &["succeeded"], Duration::from_secs(120)).await;
-        let r = c
-            .get_result(pb::JobRef { id: job.id })
-            .await
-            .unwrap()
-            .into_inner();
+            },
+        )
+        .await;
         let Some(pb::job_result::Summary::Optimize(o)) = r.summary else {
             panic!("no optimize summary")
         };

@@ -212,6 +212,32 @@ pub async fn wait_state(p: &Proc, id: &str, states: &[&str], within: Duration) -
     }
 }
 
+/// A gRPC client of the service.
+pub async fn grpc_client(
+    p: &Proc,
+) -> calib_proto::calibration_client::CalibrationClient<tonic::transport::Channel> {
+    let ch = tonic::transport::Channel::from_shared(p.url(""))
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    calib_proto::calibration_client::CalibrationClient::new(ch)
+}
+
+/// Submits a job over gRPC, waits for it to succeed and returns its result.
+pub async fn grpc_run(
+    p: &Proc,
+    c: &mut calib_proto::calibration_client::CalibrationClient<tonic::transport::Channel>,
+    spec: calib_proto::JobSpec,
+) -> calib_proto::JobResult {
+    let job = c.submit_job(spec).await.unwrap().into_inner();
+    wait_state(p, &job.id, &["succeeded"], Duration::from_secs(120)).await;
+    c.get_result(calib_proto::JobRef { id: job.id })
+        .await
+        .unwrap()
+        .into_inner()
+}
+
 /// A small static table in the data format (n_e, m_f, one output).
 pub fn small_static_csv() -> Vec<u8> {
     b"point_id,n_e,m_f,nox,pm\nP1,1000,0.0010,1.0e-5,0.5\nP2,2000,0.0020,3.0e-5,0.7\nP3,3000,0.0030,6.0e-5,1.1\n".to_vec()
