@@ -102,16 +102,33 @@ impl Runner {
                 _ = shutdown.cancelled() => break,
             };
             while tasks.try_join_next().is_some() {}
+            // Every running job holds a slot until it has ended, so all other slots free means
+            // nothing else runs in this process.
+            let max_jobs = self.cfg.max_jobs.max(1);
+            let idle = slots.available_permits() == max_jobs - 1;
             match self
                 .store
-                .claim(&self.owner, self.cfg.lease.as_millis() as i64, &kinds)
+                .claim(&self.owner, self.cfg.lease.as_millis() as i64, &kinds, idle)
                 .await
             {
                 Ok(Some(job)) => {
+                    // A job that must run alone takes every slot (they are all free: idle).
+                    let others = if job.exclusive && max_jobs > 1 {
+                        tracing::warn!(job = %job.id, "an earlier attempt died with its process: running it alone");
+                        Some(
+                            slots
+                                .clone()
+                                .acquire_many_owned((max_jobs - 1) as u32)
+                                .await
+                                .expect("semaphore never closes"),
+                        )
+                    } else {
+                        None
+                    };
                     let me = self.clone();
                     let sd = shutdown.clone();
                     tasks.spawn(async move {
-                        let _permit = permit;
+                        let _permits = (permit, others);
                         me.execute(job, sd).await;
                     });
                 }
@@ -169,7 +186,7 @@ impl Runner {
             Err(e) => {
                 return self
                     .end(
-                        &job.id,
+                        &job,
                         Finish::Failed {
                             error: format!("stored spec is invalid: {e}"),
                         },
@@ -182,7 +199,7 @@ impl Runner {
             Err(e) => {
                 return self
                     .end(
-                        &job.id,
+                        &job,
                         Finish::Failed {
                             error: e.to_string(),
                         },
@@ -217,8 +234,8 @@ impl Runner {
             tokio::select! {
                 biased;
                 out = &mut rrx => break out.unwrap_or_else(|_| Ok(Err(JobError::Failed("the job's thread ended without a result".into())))),
-                Some(p) = prx.recv() => self.progress(&job.id, &p).await,
-                _ = heartbeat.tick() => match self.store.heartbeat(&job.id, &self.owner, lease_ms).await {
+                Some(p) = prx.recv() => self.progress(&job, &p).await,
+                _ = heartbeat.tick() => match self.store.heartbeat(&job.id, &job.token, lease_ms).await {
                     Ok(Lease::Held { cancel_requested }) => if cancel_requested { cancel.cancel() },
                     Ok(Lease::Lost) => { tracing::warn!("lease lost; stopping"); lost = true; cancel.cancel() }
                     Err(e) => tracing::warn!(error = %e, "heartbeat failed"),
@@ -228,7 +245,7 @@ impl Runner {
             }
         };
         while let Ok(p) = prx.try_recv() {
-            self.progress(&job.id, &p).await;
+            self.progress(&job, &p).await;
         }
         self.running
             .lock()
@@ -265,13 +282,13 @@ impl Runner {
                 }
             }
         };
-        self.end(&job.id, finish).await;
+        self.end(&job, finish).await;
     }
 
-    async fn progress(&self, id: &str, p: &Progress) {
+    async fn progress(&self, job: &Claimed, p: &Progress) {
         let json = serde_json::to_string(p).unwrap_or_default();
-        match self.store.record_progress(id, &self.owner, &json).await {
-            Ok(Some(_)) => self.poke(id),
+        match self.store.record_progress(&job.id, &job.token, &json).await {
+            Ok(Some(_)) => self.poke(&job.id),
             Ok(None) => {}
             Err(e) => tracing::warn!(error = %e, "recording progress failed"),
         }
@@ -283,14 +300,15 @@ impl Runner {
         }
     }
 
-    async fn end(&self, id: &str, finish: Finish) {
+    async fn end(&self, job: &Claimed, finish: Finish) {
+        let id = job.id.as_str();
         let what = match &finish {
             Finish::Succeeded { .. } => "succeeded".to_string(),
             Finish::Failed { error } => format!("failed: {error}"),
             Finish::Cancelled => "cancelled".into(),
             Finish::Requeue => "requeued".into(),
         };
-        match self.store.finish(id, &self.owner, finish).await {
+        match self.store.finish(id, &job.token, finish).await {
             Ok(true) => tracing::info!(job = %id, "job {what}"),
             Ok(false) => tracing::warn!(job = %id, "lease lost before the job could end ({what})"),
             Err(e) => tracing::error!(job = %id, error = %e, "ending the job failed"),

@@ -355,3 +355,76 @@ async fn qss_job_produces_a_derived_dataset_and_base_maps() {
     // (5.9): gamma_pm = (0.9 + 1) / (pm_0 + 1), pm_0 = 0.5 + 100 * 1.5e-3.
     assert!((num(v2, "gamma_pm") - 1.9 / 1.65).abs() < 1e-12);
 }
+
+/// A formula nested 6,000 deep (once a stack overflow in validation) or 12,001 nodes long
+/// (once an abort of the compute thread, crash-looping the queue) is refused at
+/// `params.formula` with the limit it breaks, and the service keeps serving.
+#[tokio::test]
+async fn deep_or_long_formulas_are_refused_and_the_service_lives() {
+    let dir = TempDir::new("formula-bounds");
+    let p = Proc::serve(&dir.db(), &[]);
+    let ds = dataset(&p).await;
+    let deep = format!("{}n_e{}", "(".repeat(6000), ")".repeat(6000));
+    let long = format!("{}n_e", "k1*".repeat(6000));
+    for (formula, says) in [
+        (deep, "nests deeper than 256 levels"),
+        (long, "more than 255 nodes"),
+        (
+            "n_e + n_e + n_e + n_e".to_string(),
+            "more than params.max_nodes = 3",
+        ),
+    ] {
+        let spec = json!({"kind": "sr", "datasets": [ds], "seed": 1, "params": {
+            "target": "nox", "inputs": ["n_e"], "formula": formula, "max_nodes": if says.contains("max_nodes") { 3 } else { 25 }}});
+        let (st, e) = post_json(&p, "/api/v1/jobs", &spec).await;
+        assert_eq!(st, 422, "{e}");
+        assert_eq!(e["error"]["details"]["field"], "params.formula", "{e}");
+        let msg = e["error"]["message"].as_str().unwrap();
+        assert!(msg.contains(says), "{msg}");
+        assert!(msg.len() < 400, "the refusal quotes no formula: {msg}");
+    }
+    let (st, _) = get_json(&p, "/healthz").await;
+    assert_eq!(st, 200);
+    let (_, jobs) = get_json(&p, "/api/v1/jobs").await;
+    assert_eq!(jobs["jobs"], json!([]), "refused specs queue nothing");
+}
+
+/// A job that panics fails alone with the panic's message; the job beside it succeeds.
+#[tokio::test]
+async fn a_panicking_job_fails_alone_with_its_message() {
+    let dir = TempDir::new("panic");
+    let p = Proc::serve(&dir.db(), &["--max-jobs", "2"]);
+    let (_, good) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 1.0}}),
+    )
+    .await;
+    let (_, bad) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 0.2, "panic": "index out of bounds in a method"}}),
+    )
+    .await;
+    let bad = wait_state(
+        &p,
+        bad["id"].as_str().unwrap(),
+        &["failed", "succeeded"],
+        Duration::from_secs(20),
+    )
+    .await;
+    assert_eq!(bad["state"], "failed");
+    let err = bad["error"].as_str().unwrap();
+    assert!(
+        err.contains("the job panicked: index out of bounds in a method"),
+        "{err}"
+    );
+    let good = wait_state(
+        &p,
+        good["id"].as_str().unwrap(),
+        &["failed", "succeeded"],
+        Duration::from_secs(20),
+    )
+    .await;
+    assert_eq!(good["state"], "succeeded", "{good}");
+}

@@ -112,3 +112,83 @@ async fn sigint_with_open_streams_exits_promptly_and_requeues_running_jobs() {
         "{j}"
     );
 }
+
+/// A job that aborts its process (no unwinding can catch that) is failed once it took the
+/// process down `--max-attempts` times while running alone; a job that was running beside it
+/// when it first crashed is not blamed: it runs alone next and succeeds.
+#[tokio::test]
+async fn a_job_that_crashes_the_worker_fails_alone() {
+    let dir = TempDir::new("crashloop");
+    let args = [
+        "--lease-secs",
+        "0.6",
+        "--max-jobs",
+        "2",
+        "--max-attempts",
+        "2",
+    ];
+    let mut p = Proc::serve(&dir.db(), &args);
+    let (_, good) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 1.5}}),
+    )
+    .await;
+    let good = good["id"].as_str().unwrap().to_string();
+    wait_state(&p, &good, &["running"], Duration::from_secs(10)).await;
+    let (_, bad) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 0.3, "abort": true}}),
+    )
+    .await;
+    let bad = bad["id"].as_str().unwrap().to_string();
+    // Each start runs until the process aborts or both jobs ended; a supervisor restarts it.
+    let mut starts = 1;
+    loop {
+        let ended = tokio::time::timeout(Duration::from_secs(30), async {
+            loop {
+                if p.child.try_wait().unwrap().is_some() {
+                    return false;
+                }
+                // The process may die between two requests: a refused request is no answer.
+                let state = |id: String| {
+                    let url = p.url(&format!("/api/v1/jobs/{id}"));
+                    async move {
+                        let r = client().get(url).send().await.ok()?;
+                        let j: serde_json::Value = r.json().await.ok()?;
+                        Some(j["state"].as_str()?.to_string())
+                    }
+                };
+                let terminal = |s: Option<String>| {
+                    s.is_some_and(|s| ["succeeded", "failed", "cancelled"].contains(&s.as_str()))
+                };
+                if terminal(state(bad.clone()).await) && terminal(state(good.clone()).await) {
+                    return true;
+                }
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        })
+        .await
+        .expect("the jobs end or the process aborts");
+        if ended {
+            break;
+        }
+        assert!(starts < 6, "still crash-looping after {starts} starts");
+        p = Proc::serve(&dir.db(), &args);
+        starts += 1;
+    }
+    let (_, b) = get_json(&p, &format!("/api/v1/jobs/{bad}")).await;
+    let (_, g) = get_json(&p, &format!("/api/v1/jobs/{good}")).await;
+    assert_eq!(g["state"], "succeeded", "{g}");
+    assert_eq!(b["state"], "failed", "{b}");
+    assert!(
+        b["error"]
+            .as_str()
+            .unwrap()
+            .contains("crashed the worker 2 times"),
+        "{b}"
+    );
+    // First crash with both jobs, then two crashes alone.
+    assert_eq!(starts, 4, "{b}");
+}

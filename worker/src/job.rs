@@ -295,6 +295,13 @@ pub struct SpinParams {
     /// Fail with this message at the end instead of succeeding.
     #[serde(default)]
     pub fail: Option<String>,
+    /// Panic with this message at the end (a bug in a method).
+    #[serde(default)]
+    pub panic: Option<String>,
+    /// Abort the whole process at the end (a crash no unwinding can catch, such as a stack
+    /// overflow).
+    #[serde(default)]
+    pub abort: bool,
 }
 
 #[cfg(feature = "test-jobs")]
@@ -329,6 +336,12 @@ fn spin(p: &SpinParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
     }
     if let Some(msg) = &p.fail {
         return Err(JobError::Failed(msg.clone()));
+    }
+    if let Some(msg) = &p.panic {
+        panic!("{msg}");
+    }
+    if p.abort {
+        std::process::abort();
     }
     Ok(JobOutput {
         result: JobResult::Spin(SpinResult {

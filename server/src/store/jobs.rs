@@ -80,6 +80,11 @@ pub struct Claimed {
     pub spec_json: String,
     pub datasets: Vec<String>,
     pub attempts: u32,
+    /// This attempt's fencing token: every later write of the attempt names it.
+    pub token: String,
+    /// The job must run alone in its process: an earlier attempt died with a process that also
+    /// ran other jobs, so which one took it down is not known.
+    pub exclusive: bool,
 }
 
 /// What the heartbeat learned.
@@ -297,35 +302,50 @@ impl Store {
     }
 
     /// Claims the oldest runnable job: queued, or running with an expired lease (its worker
-    /// died). A job whose attempts reached the cap fails instead of running again.
+    /// died). `idle` says that the claiming worker runs nothing else now; only an idle worker
+    /// may claim a job that must run alone, and a claim by a busy worker marks its other
+    /// running attempts as shared. A job whose attempts lost alone with their process reached
+    /// the cap fails instead of running again; attempts lost with a process that ran other
+    /// jobs too do not count (the job then runs alone, so the next loss is its own).
     pub async fn claim(
         &self,
         owner: &str,
         lease_ms: i64,
         kinds: &[&str],
+        idle: bool,
     ) -> anyhow::Result<Option<Claimed>> {
         let kinds_json = serde_json::to_string(kinds)?;
         loop {
             let now = util::now_ms();
             let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
             let row = sqlx::query(
-                "SELECT id, kind, spec_json, attempts, max_attempts FROM jobs
+                "SELECT id, kind, spec_json, state, attempts, max_attempts, lease_solo, shared_crashes, isolate
+                 FROM jobs
                  WHERE (state = 'queued' OR (state = 'running' AND lease_until < ?1))
                    AND kind IN (SELECT value FROM json_each(?2))
+                   AND (?3 OR NOT (isolate = 1 OR (state = 'running' AND lease_solo = 0)))
                  ORDER BY num LIMIT 1",
             )
             .bind(now)
             .bind(&kinds_json)
+            .bind(idle)
             .fetch_optional(&mut *tx)
             .await?;
             let Some(row) = row else { return Ok(None) };
             let id: String = row.get("id");
             let attempts = row.get::<i64, _>("attempts");
-            if attempts >= row.get::<i64, _>("max_attempts") {
+            let abandoned = row.get::<String, _>("state") == "running";
+            let lost_shared = abandoned && row.get::<i64, _>("lease_solo") == 0;
+            let shared_crashes = row.get::<i64, _>("shared_crashes") + i64::from(lost_shared);
+            let exclusive = lost_shared || row.get::<i64, _>("isolate") != 0;
+            // Every attempt that ended without finishing went with its process (a graceful
+            // requeue gives its attempt back); those that ran alone are the job's own.
+            let lost_alone = attempts - shared_crashes;
+            if lost_alone >= row.get::<i64, _>("max_attempts") {
                 let error = format!(
-                    "gave up after {attempts} attempts: the worker running it stopped each time"
+                    "gave up after {lost_alone} attempts: it crashed the worker {lost_alone} times in a row (each time the process running it alone stopped)"
                 );
-                sqlx::query("UPDATE jobs SET state = 'failed', error = ?, finished_at = ?, lease_owner = NULL WHERE id = ?")
+                sqlx::query("UPDATE jobs SET state = 'failed', error = ?, finished_at = ?, lease_owner = NULL, lease_token = NULL WHERE id = ?")
                     .bind(&error)
                     .bind(util::now_rfc3339())
                     .bind(&id)
@@ -341,12 +361,26 @@ impl Store {
                 tx.commit().await?;
                 continue;
             }
+            if !idle {
+                sqlx::query(
+                    "UPDATE jobs SET lease_solo = 0 WHERE lease_owner = ? AND state = 'running'",
+                )
+                .bind(owner)
+                .execute(&mut *tx)
+                .await?;
+            }
+            let token = util::new_id("lease");
             sqlx::query(
-                "UPDATE jobs SET state = 'running', lease_owner = ?, lease_until = ?, attempts = attempts + 1,
+                "UPDATE jobs SET state = 'running', lease_owner = ?, lease_token = ?, lease_until = ?,
+                 attempts = attempts + 1, lease_solo = ?, shared_crashes = ?, isolate = ?,
                  started_at = COALESCE(started_at, ?) WHERE id = ?",
             )
             .bind(owner)
+            .bind(&token)
             .bind(now + lease_ms)
+            .bind(idle)
+            .bind(shared_crashes)
+            .bind(exclusive)
             .bind(util::now_rfc3339())
             .bind(&id)
             .execute(&mut *tx)
@@ -359,18 +393,20 @@ impl Store {
                 attempts: attempts as u32 + 1,
                 id,
                 datasets,
+                token,
+                exclusive,
             }));
         }
     }
 
     /// Extends the lease; tells whether it is still held and whether cancel was requested.
-    pub async fn heartbeat(&self, id: &str, owner: &str, lease_ms: i64) -> anyhow::Result<Lease> {
+    pub async fn heartbeat(&self, id: &str, token: &str, lease_ms: i64) -> anyhow::Result<Lease> {
         let row: Option<i64> = sqlx::query_scalar(
-            "UPDATE jobs SET lease_until = ? WHERE id = ? AND lease_owner = ? AND state = 'running' RETURNING cancel_requested",
+            "UPDATE jobs SET lease_until = ? WHERE id = ? AND lease_token = ? AND state = 'running' RETURNING cancel_requested",
         )
         .bind(util::now_ms() + lease_ms)
         .bind(id)
-        .bind(owner)
+        .bind(token)
         .fetch_optional(&self.pool)
         .await?;
         Ok(match row {
@@ -390,19 +426,19 @@ impl Store {
         Ok(c.unwrap_or(0) != 0)
     }
 
-    /// Records progress of a job this worker holds. Returns the event's sequence number, or
-    /// `None` when the lease was lost (the event is dropped).
+    /// Records progress of the attempt holding `token`. Returns the event's sequence number,
+    /// or `None` when the lease was lost (the event is dropped).
     pub async fn record_progress(
         &self,
         id: &str,
-        owner: &str,
+        token: &str,
         progress_json: &str,
     ) -> anyhow::Result<Option<u64>> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let held = sqlx::query("UPDATE jobs SET progress_json = ? WHERE id = ? AND lease_owner = ? AND state = 'running'")
+        let held = sqlx::query("UPDATE jobs SET progress_json = ? WHERE id = ? AND lease_token = ? AND state = 'running'")
             .bind(progress_json)
             .bind(id)
-            .bind(owner)
+            .bind(token)
             .execute(&mut *tx)
             .await?
             .rows_affected();
@@ -414,15 +450,15 @@ impl Store {
         Ok(Some(seq))
     }
 
-    /// Ends a job this worker holds (fenced by the lease owner). Produced datasets must have
-    /// been stored before; their ids are in the result JSON. Returns false if the lease was lost.
-    pub async fn finish(&self, id: &str, owner: &str, finish: Finish) -> anyhow::Result<bool> {
+    /// Ends the attempt holding `token` (fenced by it). Produced datasets must have been
+    /// stored before; their ids are in the result JSON. Returns false if the lease was lost.
+    pub async fn finish(&self, id: &str, token: &str, finish: Finish) -> anyhow::Result<bool> {
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         let held: Option<i64> = sqlx::query_scalar(
-            "SELECT 1 FROM jobs WHERE id = ? AND lease_owner = ? AND state = 'running'",
+            "SELECT 1 FROM jobs WHERE id = ? AND lease_token = ? AND state = 'running'",
         )
         .bind(id)
-        .bind(owner)
+        .bind(token)
         .fetch_optional(&mut *tx)
         .await?;
         if held.is_none() {
@@ -444,8 +480,8 @@ impl Store {
             Finish::Cancelled => (JobState::Cancelled, None),
             Finish::Requeue => {
                 sqlx::query(
-                    "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_until = NULL,
-                     attempts = MAX(attempts - 1, 0) WHERE id = ?",
+                    "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL,
+                     lease_until = NULL, lease_solo = 0, attempts = MAX(attempts - 1, 0) WHERE id = ?",
                 )
                 .bind(id)
                 .execute(&mut *tx)
@@ -463,7 +499,7 @@ impl Store {
                 .execute(&mut *tx)
                 .await?;
         }
-        sqlx::query("UPDATE jobs SET state = ?, error = ?, finished_at = ?, lease_owner = NULL, lease_until = NULL WHERE id = ?")
+        sqlx::query("UPDATE jobs SET state = ?, error = ?, finished_at = ?, lease_owner = NULL, lease_token = NULL, lease_until = NULL WHERE id = ?")
             .bind(state.as_str())
             .bind(error)
             .bind(&now)
@@ -500,5 +536,186 @@ impl Store {
                 .fetch_optional(&self.pool)
                 .await?,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn store(tag: &str) -> (Store, std::path::PathBuf) {
+        let dir = std::env::temp_dir().join(format!(
+            "calib-jobs-{tag}-{}-{}",
+            std::process::id(),
+            util::now_ms()
+        ));
+        (Store::open(&dir.join("t.db")).await.unwrap(), dir)
+    }
+
+    async fn queue(store: &Store, max_attempts: u32) -> String {
+        store
+            .insert_job("spin", "{}", &[], max_attempts)
+            .await
+            .unwrap()
+            .unwrap()
+            .id
+    }
+
+    /// Lets every lease lapse, as time does once a process died (set, not slept, so the test
+    /// does not depend on the machine's speed).
+    async fn lapse(s: &Store) {
+        sqlx::query("UPDATE jobs SET lease_until = 0 WHERE state = 'running'")
+            .execute(&s.pool)
+            .await
+            .unwrap();
+    }
+
+    /// Item 9 of the hardening issue: a worker that re-claims its own job after its lease
+    /// lapsed holds a new attempt; the old attempt's writes are refused.
+    #[tokio::test]
+    async fn fencing_tells_attempts_of_the_same_worker_apart() {
+        let (s, dir) = store("fence").await;
+        let id = queue(&s, 5).await;
+        let first = s
+            .claim("w1", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        lapse(&s).await;
+        let second = s
+            .claim("w1", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (first.id.as_str(), second.id.as_str()),
+            (id.as_str(), id.as_str())
+        );
+        assert_eq!((first.attempts, second.attempts), (1, 2));
+        assert_ne!(first.token, second.token);
+        assert_eq!(
+            s.heartbeat(&id, &first.token, 60_000).await.unwrap(),
+            Lease::Lost
+        );
+        assert_eq!(
+            s.record_progress(&id, &first.token, "{}").await.unwrap(),
+            None
+        );
+        assert!(
+            !s.finish(&id, &first.token, Finish::Cancelled)
+                .await
+                .unwrap()
+        );
+        assert_eq!(
+            s.heartbeat(&id, &second.token, 60_000).await.unwrap(),
+            Lease::Held {
+                cancel_requested: false
+            }
+        );
+        assert!(
+            s.record_progress(&id, &second.token, "{}")
+                .await
+                .unwrap()
+                .is_some()
+        );
+        let done = Finish::Succeeded {
+            result_json: "{}".into(),
+        };
+        assert!(s.finish(&id, &second.token, done).await.unwrap());
+        assert_eq!(
+            s.job(&id).await.unwrap().unwrap().state,
+            JobState::Succeeded
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// Item 2: two jobs lost with one process are both suspects: neither counts the lost
+    /// attempt, each then runs alone (only an idle worker may claim it), and only a job that
+    /// takes its process down while alone reaches the cap, with the reason in its error.
+    #[tokio::test]
+    async fn a_crash_counts_only_against_the_job_that_ran_alone() {
+        let (s, dir) = store("isolate").await;
+        let good = queue(&s, 1).await;
+        let bad = queue(&s, 1).await;
+        let a = s
+            .claim("w1", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        let b = s
+            .claim("w1", 60_000, &["spin"], false)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (a.id.as_str(), b.id.as_str()),
+            (good.as_str(), bad.as_str())
+        );
+        assert!(!a.exclusive && !b.exclusive);
+        lapse(&s).await; // the process died with both
+        assert!(
+            s.claim("w2", 60_000, &["spin"], false)
+                .await
+                .unwrap()
+                .is_none(),
+            "a busy worker may not take a suspect"
+        );
+        let g = s
+            .claim("w2", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            (g.id.as_str(), g.exclusive, g.attempts),
+            (good.as_str(), true, 2)
+        );
+        let done = Finish::Succeeded {
+            result_json: "{}".into(),
+        };
+        assert!(s.finish(&good, &g.token, done).await.unwrap());
+        let b2 = s
+            .claim("w2", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!((b2.id.as_str(), b2.exclusive), (bad.as_str(), true));
+        lapse(&s).await; // it took the process down while alone
+        assert!(
+            s.claim("w3", 60_000, &["spin"], true)
+                .await
+                .unwrap()
+                .is_none()
+        );
+        let failed = s.job(&bad).await.unwrap().unwrap();
+        assert_eq!(failed.state, JobState::Failed);
+        let error = failed.error.unwrap();
+        assert!(error.contains("crashed the worker 1 times"), "{error}");
+        assert_eq!(
+            s.job(&good).await.unwrap().unwrap().state,
+            JobState::Succeeded
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// A busy worker's claim marks its running attempts as shared; an idle one's is alone.
+    #[tokio::test]
+    async fn a_lone_crash_counts_at_once() {
+        let (s, dir) = store("alone").await;
+        let id = queue(&s, 1).await;
+        s.claim("w1", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        lapse(&s).await;
+        assert!(
+            s.claim("w2", 60_000, &["spin"], true)
+                .await
+                .unwrap()
+                .is_none()
+        );
+        let j = s.job(&id).await.unwrap().unwrap();
+        assert_eq!(j.state, JobState::Failed);
+        assert!(j.error.unwrap().contains("gave up after 1 attempts"));
+        let _ = std::fs::remove_dir_all(dir);
     }
 }

@@ -269,6 +269,14 @@ fn tokenize(s: &str) -> Result<Vec<(usize, Tok)>, ParseError> {
     Ok(out)
 }
 
+/// The most nodes a parsed formula may have: the largest tree the search builds
+/// (`params.max_nodes` is at most this), so every formula the service writes parses back.
+pub const MAX_FORMULA_NODES: usize = 255;
+/// The deepest nesting a formula may have (parentheses, function calls, signs and powers,
+/// each counts one level): deeper than any tree of [`MAX_FORMULA_NODES`] nodes can print,
+/// and shallow enough that the recursive parser stays far inside a thread's stack.
+pub const MAX_FORMULA_DEPTH: usize = 256;
+
 struct Parser<'a> {
     toks: Vec<(usize, Tok)>,
     pos: usize,
@@ -276,6 +284,7 @@ struct Parser<'a> {
     max_params: usize,
     out: Vec<Node>,
     end: usize,
+    depth: usize,
 }
 
 impl Parser<'_> {
@@ -291,6 +300,15 @@ impl Parser<'_> {
             message: m.into(),
         })
     }
+    fn push(&mut self, node: Node) -> Result<(), ParseError> {
+        if self.out.len() >= MAX_FORMULA_NODES {
+            return self.err(format!(
+                "the formula has more than {MAX_FORMULA_NODES} nodes"
+            ));
+        }
+        self.out.push(node);
+        Ok(())
+    }
     fn eat(&mut self, c: char) -> bool {
         if self.peek() == Some(&Tok::Sym(c)) {
             self.pos += 1;
@@ -304,10 +322,10 @@ impl Parser<'_> {
         loop {
             if self.eat('+') {
                 self.term()?;
-                self.out.push(Node::Func(Func::Add));
+                self.push(Node::Func(Func::Add))?;
             } else if self.eat('-') {
                 self.term()?;
-                self.out.push(Node::Func(Func::Sub));
+                self.push(Node::Func(Func::Sub))?;
             } else {
                 return Ok(());
             }
@@ -318,16 +336,28 @@ impl Parser<'_> {
         loop {
             if self.eat('*') {
                 self.unary()?;
-                self.out.push(Node::Func(Func::Mul));
+                self.push(Node::Func(Func::Mul))?;
             } else if self.eat('/') {
                 self.unary()?;
-                self.out.push(Node::Func(Func::Div));
+                self.push(Node::Func(Func::Div))?;
             } else {
                 return Ok(());
             }
         }
     }
+    /// Every recursion of the grammar passes through here, so the depth is counted here.
     fn unary(&mut self) -> Result<(), ParseError> {
+        if self.depth >= MAX_FORMULA_DEPTH {
+            return self.err(format!(
+                "the formula nests deeper than {MAX_FORMULA_DEPTH} levels"
+            ));
+        }
+        self.depth += 1;
+        let r = self.signed();
+        self.depth -= 1;
+        r
+    }
+    fn signed(&mut self) -> Result<(), ParseError> {
         if self.eat('-') {
             // `-` directly before a number (not raised to a power) is a negative constant.
             let next = self.toks.get(self.pos + 1).map(|t| &t.1);
@@ -335,11 +365,11 @@ impl Parser<'_> {
                 && next != Some(&Tok::Sym('^'))
             {
                 self.pos += 1;
-                self.out.push(Node::Const(-v));
+                self.push(Node::Const(-v))?;
                 return Ok(());
             }
             self.unary()?;
-            self.out.push(Node::Func(Func::Neg));
+            self.push(Node::Func(Func::Neg))?;
             return Ok(());
         }
         self.power()
@@ -348,7 +378,7 @@ impl Parser<'_> {
         self.atom()?;
         if self.eat('^') {
             self.unary()?;
-            self.out.push(Node::Func(Func::Pow));
+            self.push(Node::Func(Func::Pow))?;
         }
         Ok(())
     }
@@ -356,7 +386,7 @@ impl Parser<'_> {
         match self.peek().cloned() {
             Some(Tok::Num(v)) => {
                 self.pos += 1;
-                self.out.push(Node::Const(v));
+                self.push(Node::Const(v))?;
             }
             Some(Tok::Sym('(')) => {
                 self.pos += 1;
@@ -380,7 +410,7 @@ impl Parser<'_> {
                     if !self.eat(')') {
                         return self.err("expected `)`");
                     }
-                    self.out.push(Node::Func(f));
+                    self.push(Node::Func(f))?;
                 } else if let Some(k) = param_index(&name).filter(|_| !quoted) {
                     if k > self.max_params {
                         self.pos -= 1;
@@ -389,9 +419,9 @@ impl Parser<'_> {
                             self.max_params
                         ));
                     }
-                    self.out.push(Node::Param((k - 1) as u8));
+                    self.push(Node::Param((k - 1) as u8))?;
                 } else if let Some(v) = self.names.iter().position(|n| *n == name) {
-                    self.out.push(Node::Var(v as u16));
+                    self.push(Node::Var(v as u16))?;
                 } else {
                     self.pos -= 1;
                     return self.err(format!("`{name}` is not one of the inputs"));
@@ -413,6 +443,7 @@ pub fn parse(s: &str, names: &[String], max_params: usize) -> Result<Expr, Parse
         max_params,
         out: Vec::new(),
         end: s.chars().count(),
+        depth: 0,
     };
     p.expr()?;
     if p.pos < p.toks.len() {
@@ -471,6 +502,43 @@ mod tests {
         assert!(parse("exp x1", &n, 8).is_err());
         assert!(parse("", &n, 8).is_err());
         assert!(parse("x1 $ 2", &n, 8).is_err());
+    }
+
+    /// Deep nesting and long formulas are refused with a message, never by exhausting the
+    /// stack (the parser recurses once per level).
+    #[test]
+    fn formulas_are_bounded_in_depth_and_size() {
+        let n = names();
+        let nested = |k: usize| format!("{}x1{}", "(".repeat(k), ")".repeat(k));
+        assert_eq!(
+            parse(&nested(MAX_FORMULA_DEPTH - 1), &n, 8)
+                .unwrap()
+                .nodes
+                .len(),
+            1
+        );
+        let e = parse(&nested(MAX_FORMULA_DEPTH), &n, 8).unwrap_err();
+        assert!(e.message.contains("nests deeper than 256"), "{e}");
+        assert_eq!(
+            e.at, MAX_FORMULA_DEPTH,
+            "refused at the first paren too deep"
+        );
+        let e = parse(&nested(6000), &n, 8).unwrap_err();
+        assert!(e.message.contains("nests deeper"), "{e}");
+        let e = parse(&format!("{}x1", "-".repeat(6000)), &n, 8).unwrap_err();
+        assert!(e.message.contains("nests deeper"), "{e}");
+        // Powers nest to the right, but their bases are pushed first: the size bound bites.
+        let e = parse(&format!("{}x1", "x1^".repeat(6000)), &n, 8).unwrap_err();
+        assert!(e.message.contains("more than 255 nodes"), "{e}");
+        let e = parse(&format!("{}x1", "k1*".repeat(6000)), &n, 8).unwrap_err();
+        assert!(e.message.contains("more than 255 nodes"), "{e}");
+        // 128 leaves and 127 operators: exactly the largest tree.
+        let widest = format!("x1{}", " + x1".repeat(127));
+        assert_eq!(
+            parse(&widest, &n, 8).unwrap().nodes.len(),
+            MAX_FORMULA_NODES
+        );
+        assert!(parse(&format!("{widest} + x1"), &n, 8).is_err());
     }
 
     /// Random trees survive text -> parse with identical values on data.

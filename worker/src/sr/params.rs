@@ -297,8 +297,15 @@ impl SrParams {
             })?;
         }
         if let Some(f) = &self.formula {
-            format::parse(f, &names, self.max_params)
+            let e = format::parse(f, &names, self.max_params)
                 .map_err(|e| SpecError::new("params.formula", format!("{e}")))?;
+            check(e.nodes.len() <= self.max_nodes, "params.formula", || {
+                format!(
+                    "has {} nodes, more than params.max_nodes = {}",
+                    e.nodes.len(),
+                    self.max_nodes
+                )
+            })?;
         }
         if let Some(m) = &self.formula_parameters {
             check(self.formula.is_some(), "params.formula_parameters", || {
@@ -523,6 +530,13 @@ mod tests {
         );
         assert_eq!(
             with(&|p| p.formula = Some("k9 * x1".into())),
+            "params.formula"
+        );
+        assert_eq!(
+            with(&|p| {
+                p.max_nodes = 5;
+                p.formula = Some("x1 + x1 + x1 + x1".into());
+            }),
             "params.formula"
         );
         assert_eq!(
