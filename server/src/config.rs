@@ -52,11 +52,26 @@ pub struct WorkerConfig {
     /// Lease of a claimed job [s]; a heartbeat renews it every third of that.
     #[arg(long, env = "CALIB_LEASE_SECS", default_value_t = 15.0)]
     pub lease_secs: f64,
+    /// Wall-clock limit of one job [s]: past it the job fails with "exceeded N s", keeping
+    /// its best result so far where the method has one (sr, ivs, optimize); a job whose
+    /// estimate exceeds it is refused at submission. 0 = no limit.
+    #[arg(long, env = "CALIB_MAX_JOB_SECONDS", default_value_t = 3600.0)]
+    pub max_job_seconds: f64,
+    /// Largest estimated peak memory of one job, e.g. `4GiB`; larger jobs are refused at
+    /// submission with the parameter that drives the size.
+    #[arg(long, env = "CALIB_MAX_JOB_MEMORY", default_value = "4GiB", value_parser = parse_size)]
+    pub max_job_memory: usize,
 }
 
 impl WorkerConfig {
     pub fn lease(&self) -> Duration {
         Duration::from_secs_f64(self.lease_secs.clamp(0.3, 3600.0))
+    }
+
+    /// The wall-clock limit of one job, if any.
+    pub fn job_time_limit(&self) -> Option<Duration> {
+        (self.max_job_seconds > 0.0 && self.max_job_seconds.is_finite())
+            .then(|| Duration::from_secs_f64(self.max_job_seconds))
     }
 }
 

@@ -8,6 +8,7 @@ pub mod events;
 pub mod export;
 pub mod grpc;
 pub mod http;
+pub mod memory;
 pub mod models;
 pub mod runner;
 pub mod service;
@@ -40,6 +41,7 @@ fn runner_config(w: &WorkerConfig) -> RunnerConfig {
         max_jobs: w.max_jobs,
         lease: w.lease(),
         poll: std::time::Duration::from_millis(250),
+        time_limit: w.job_time_limit(),
     }
 }
 
@@ -72,6 +74,14 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
         runner: runner.clone(),
         upload_limit: cfg.upload_limit,
         max_attempts: cfg.worker.max_attempts,
+        limits: service::JobLimits {
+            seconds: cfg.worker.job_time_limit().map(|d| d.as_secs_f64()),
+            memory: cfg.worker.max_job_memory,
+            threads: match cfg.worker.threads {
+                0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+                n => n,
+            },
+        },
     };
     if !cfg.no_demo {
         seed_demo_data(&service).await?;

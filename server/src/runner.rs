@@ -31,6 +31,13 @@ pub struct RunnerConfig {
     pub lease: Duration,
     /// How often to look for new jobs when idle (in-process submissions wake it at once).
     pub poll: Duration,
+    /// Wall-clock limit of one job (`--max-job-seconds`).
+    pub time_limit: Option<Duration>,
+}
+
+/// How long after its time limit a job that did not stop by itself is cancelled.
+fn grace(limit: Duration) -> Duration {
+    (limit / 10).clamp(Duration::from_secs(2), Duration::from_secs(30))
 }
 
 pub struct Runner {
@@ -189,6 +196,7 @@ impl Runner {
                         &job,
                         Finish::Failed {
                             error: format!("stored spec is invalid: {e}"),
+                            result_json: None,
                         },
                     )
                     .await;
@@ -202,6 +210,7 @@ impl Runner {
                         &job,
                         Finish::Failed {
                             error: e.to_string(),
+                            result_json: None,
                         },
                     )
                     .await;
@@ -215,11 +224,16 @@ impl Runner {
             .insert(job.id.clone(), cancel.clone());
         let (ptx, mut prx) = mpsc::unbounded_channel();
         let (rtx, mut rrx) = oneshot::channel::<RunOutcome>();
+        let started = std::time::Instant::now();
+        let deadline = self.cfg.time_limit.map(|l| started + l);
         {
             let cancel = cancel.clone();
             self.pool.spawn(move || {
                 let observer = ChannelObserver(ptx);
-                let ctx = Ctx::new(&observer, cancel);
+                let mut ctx = Ctx::new(&observer, cancel);
+                if let Some(d) = deadline {
+                    ctx = ctx.with_deadline(d);
+                }
                 let out =
                     std::panic::catch_unwind(AssertUnwindSafe(|| job::run(&spec, &inputs, &ctx)));
                 let _ = rtx.send(out);
@@ -230,6 +244,10 @@ impl Runner {
         let mut heartbeat = tokio::time::interval(self.cfg.lease / 3);
         let mut cancel_poll = tokio::time::interval(Duration::from_millis(250));
         let mut lost = false;
+        let hard_stop = match (deadline, self.cfg.time_limit) {
+            (Some(d), Some(l)) => tokio::time::Instant::from_std(d + grace(l)),
+            _ => tokio::time::Instant::now() + Duration::from_secs(365 * 24 * 3600),
+        };
         let outcome = loop {
             tokio::select! {
                 biased;
@@ -242,6 +260,10 @@ impl Runner {
                 },
                 _ = cancel_poll.tick() => if let Ok(true) = self.store.cancel_requested(&job.id).await { cancel.cancel() },
                 _ = shutdown.cancelled(), if !cancel.is_cancelled() => cancel.cancel(),
+                _ = tokio::time::sleep_until(hard_stop), if !cancel.is_cancelled() => {
+                    tracing::warn!("time limit passed and the job did not stop: cancelling it");
+                    cancel.cancel()
+                }
             }
         };
         while let Ok(p) = prx.try_recv() {
@@ -254,22 +276,40 @@ impl Runner {
         if lost {
             return;
         }
+        let timed_out = deadline.is_some_and(|d| std::time::Instant::now() >= d);
+        let exceeded = || {
+            format!(
+                "exceeded {} s (--max-job-seconds)",
+                self.cfg.time_limit.map_or(0.0, |l| l.as_secs_f64())
+            )
+        };
         let finish = match outcome {
             Ok(Ok(output)) => match self.store_output(&job.id, output).await {
+                Ok(result_json) if timed_out => Finish::Failed {
+                    error: format!("{}: the result is the best found in time", exceeded()),
+                    result_json: Some(result_json),
+                },
                 Ok(result_json) => Finish::Succeeded { result_json },
                 Err(e) => Finish::Failed {
                     error: format!("storing the result failed: {e}"),
+                    result_json: None,
                 },
             },
             Ok(Err(JobError::Cancelled)) => {
                 if self.store.cancel_requested(&job.id).await.unwrap_or(false) {
                     Finish::Cancelled
+                } else if timed_out && !shutdown.is_cancelled() {
+                    Finish::Failed {
+                        error: exceeded(),
+                        result_json: None,
+                    }
                 } else {
                     Finish::Requeue
                 }
             }
             Ok(Err(e)) => Finish::Failed {
                 error: e.to_string(),
+                result_json: None,
             },
             Err(panic) => {
                 let msg = panic
@@ -279,10 +319,13 @@ impl Runner {
                     .unwrap_or_else(|| "unknown panic".into());
                 Finish::Failed {
                     error: format!("internal error: the job panicked: {msg}"),
+                    result_json: None,
                 }
             }
         };
         self.end(&job, finish).await;
+        // The job's memory is free now; give it back rather than keep its peak resident.
+        let _ = tokio::task::spawn_blocking(crate::memory::release_free_memory).await;
     }
 
     async fn progress(&self, job: &Claimed, p: &Progress) {
@@ -304,7 +347,7 @@ impl Runner {
         let id = job.id.as_str();
         let what = match &finish {
             Finish::Succeeded { .. } => "succeeded".to_string(),
-            Finish::Failed { error } => format!("failed: {error}"),
+            Finish::Failed { error, .. } => format!("failed: {error}"),
             Finish::Cancelled => "cancelled".into(),
             Finish::Requeue => "requeued".into(),
         };

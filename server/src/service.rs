@@ -42,6 +42,48 @@ pub struct Service {
     pub runner: Option<Arc<Runner>>,
     pub upload_limit: usize,
     pub max_attempts: u32,
+    pub limits: JobLimits,
+}
+
+/// What one job may cost; submissions whose estimate exceeds a limit are refused.
+#[derive(Debug, Clone, Copy)]
+pub struct JobLimits {
+    /// Wall-clock limit [s] (`--max-job-seconds`), if any.
+    pub seconds: Option<f64>,
+    /// Estimated peak memory [bytes] (`--max-job-memory`).
+    pub memory: usize,
+    /// Compute threads a job gets.
+    pub threads: usize,
+}
+
+impl JobLimits {
+    /// Refuses a job whose estimate exceeds a limit, naming the parameter that drives it.
+    fn admit(&self, spec: &calib_worker::job::JobSpec, rows: &[usize]) -> Result<(), ApiError> {
+        let e = calib_worker::budget::estimate(spec, rows);
+        if e.peak_bytes > self.memory as f64 {
+            return Err(invalid(
+                e.memory_driver,
+                format!(
+                    "the job would need about {:.1} GiB of memory, more than this server's limit of {:.1} GiB (--max-job-memory)",
+                    e.peak_bytes / f64::from(1u32 << 30),
+                    self.memory as f64 / f64::from(1u32 << 30)
+                ),
+            ));
+        }
+        let wall = e.core_seconds / self.threads.max(1) as f64;
+        if let Some(limit) = self.seconds
+            && wall > limit
+        {
+            return Err(invalid(
+                e.time_driver,
+                format!(
+                    "the job would run for at least {wall:.0} s on {} threads, more than this server's limit of {limit:.0} s (--max-job-seconds)",
+                    self.threads
+                ),
+            ));
+        }
+        Ok(())
+    }
 }
 
 fn invalid(field: &str, message: impl Into<String>) -> ApiError {
@@ -199,6 +241,7 @@ impl Service {
             SpecRefusal::Invalid(e) => ApiError::spec(e),
         })?;
         let mut infos = Vec::with_capacity(spec.datasets.len());
+        let mut rows = Vec::with_capacity(spec.datasets.len());
         for (i, id) in spec.datasets.iter().enumerate() {
             let Some(rec) = self.store.dataset(id).await? else {
                 let mut e = SpecError::new(
@@ -208,6 +251,7 @@ impl Service {
                 e.unknown_id = Some(id.clone());
                 return Err(ApiError::spec(e));
             };
+            rows.push(rec.rows as usize);
             infos.push(DatasetInfo {
                 id: rec.id,
                 kind: rec.kind,
@@ -216,6 +260,7 @@ impl Service {
             });
         }
         spec.check_inputs(&infos).map_err(ApiError::spec)?;
+        self.limits.admit(&spec, &rows)?;
         let json = spec::to_json(&spec);
         let rec = self
             .store

@@ -428,3 +428,108 @@ async fn a_panicking_job_fails_alone_with_its_message() {
     .await;
     assert_eq!(good["state"], "succeeded", "{good}");
 }
+
+/// Jobs whose estimated memory or time exceed the server's limits are refused at submission
+/// with the parameter that drives the size (the hostile sizes of the hardening issue).
+#[tokio::test]
+async fn oversized_jobs_are_refused_with_the_parameter_and_the_limit() {
+    let dir = TempDir::new("limits");
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let ds = dataset(&p).await;
+    let sr = |extra: Value| {
+        let mut params = json!({"target": "nox", "inputs": ["n_e"]});
+        params
+            .as_object_mut()
+            .unwrap()
+            .extend(extra.as_object().unwrap().clone());
+        json!({"kind": "sr", "datasets": [ds], "seed": 1, "params": params})
+    };
+    for (spec, field, says) in [
+        (
+            sr(json!({"population": 1_000_000, "max_nodes": 255, "initial_max_depth": 16})),
+            "params.population",
+            "--max-job-memory",
+        ),
+        (
+            sr(json!({"generations": 1_000_000, "population": 5000})),
+            "params.generations",
+            "--max-job-seconds",
+        ),
+        (
+            json!({"kind": "simulate", "params": {"engine": "light_duty", "speed": 2250,
+                   "duration": 3600, "output_rate": 500,
+                   "ecu": {"load_torque": {"t": [0], "v": [100]}}}}),
+            "params.output_rate",
+            "--max-job-memory",
+        ),
+    ] {
+        let (st, e) = post_json(&p, "/api/v1/jobs", &spec).await;
+        assert_eq!(st, 422, "{e}");
+        assert_eq!(e["error"]["details"]["field"], field, "{e}");
+        let msg = e["error"]["message"].as_str().unwrap();
+        assert!(msg.contains(says), "{msg}");
+    }
+    // The thesis-scale search is admitted.
+    let (st, e) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &sr(json!({"population": 1000, "generations": 100})),
+    )
+    .await;
+    assert_eq!(st, 202, "{e}");
+}
+
+/// Past `--max-job-seconds` a job fails with "exceeded N s": a method without a result so far
+/// is cancelled (spin), sr stops at its next generation and keeps its best formula.
+#[tokio::test]
+async fn the_wall_clock_limit_fails_a_job_and_keeps_its_best_result() {
+    let dir = TempDir::new("time-limit");
+    let p = Proc::serve(&dir.db(), &["--max-job-seconds", "1"]);
+    let (_, spin) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "spin", "params": {"seconds": 60}}),
+    )
+    .await;
+    let start = Instant::now();
+    let j = wait_state(
+        &p,
+        spin["id"].as_str().unwrap(),
+        &["failed", "succeeded"],
+        Duration::from_secs(20),
+    )
+    .await;
+    assert_eq!(j["state"], "failed", "{j}");
+    assert!(j["error"].as_str().unwrap().contains("exceeded 1 s"), "{j}");
+    assert!(
+        start.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        start.elapsed()
+    );
+
+    let ds = dataset(&p).await;
+    // Estimated well under a second on the server's threads; runs for several.
+    let (st, job) = post_json(
+        &p,
+        "/api/v1/jobs",
+        &json!({"kind": "sr", "datasets": [ds], "seed": 1, "params": {
+            "target": "nox", "inputs": ["n_e", "p_2"], "population": 1500, "generations": 40}}),
+    )
+    .await;
+    assert_eq!(st, 202, "{job}");
+    let id = job["id"].as_str().unwrap();
+    let j = wait_state(&p, id, &["failed", "succeeded"], Duration::from_secs(60)).await;
+    assert_eq!(j["state"], "failed", "{j}");
+    let err = j["error"].as_str().unwrap();
+    assert!(
+        err.contains("exceeded 1 s") && err.contains("best found in time"),
+        "{err}"
+    );
+    let (st, r) = get_json(&p, &format!("/api/v1/jobs/{id}/result")).await;
+    assert_eq!(st, 200, "{r}");
+    assert_eq!(r["stop"], "time_limit", "{r}");
+    assert!(
+        r["formula"]["text"].as_str().is_some_and(|t| !t.is_empty()),
+        "{r}"
+    );
+}

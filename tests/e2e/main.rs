@@ -5,6 +5,7 @@ mod auth;
 mod cli;
 mod datasets;
 mod grpc;
+mod hostile_specs;
 mod jobs;
 mod kinds;
 mod load;

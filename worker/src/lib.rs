@@ -8,6 +8,9 @@
 //! JSON. It takes bytes or tables in, returns tables and typed results out, reports progress
 //! through [`progress::Observer`] and stops when its [`progress::CancelFlag`] is raised.
 
+#![forbid(unsafe_code)]
+
+pub mod budget;
 pub mod combustion;
 pub mod csv;
 pub mod emission_model;

@@ -57,6 +57,7 @@ pub struct Ctx<'a> {
     observer: &'a dyn Observer,
     cancel: CancelFlag,
     last: Mutex<Option<(Instant, String)>>,
+    deadline: Option<Instant>,
 }
 
 impl<'a> Ctx<'a> {
@@ -68,7 +69,32 @@ impl<'a> Ctx<'a> {
             observer,
             cancel,
             last: Mutex::new(None),
+            deadline: None,
         }
+    }
+
+    /// The wall-clock limit of the job: past it [`Ctx::time_up`] is true. A method that
+    /// keeps a best result so far (sr, ivs, optimize) stops at its next unit of work and
+    /// returns it; the caller raises the cancel flag if a method does not stop soon after.
+    pub fn with_deadline(mut self, deadline: Instant) -> Self {
+        self.deadline = Some(deadline);
+        self
+    }
+
+    /// A context reporting to another observer, with the same cancel flag and deadline (a
+    /// stage of a method that reports its own progress).
+    pub fn with_observer<'b>(&self, observer: &'b dyn Observer) -> Ctx<'b> {
+        Ctx {
+            observer,
+            cancel: self.cancel.clone(),
+            last: Mutex::new(None),
+            deadline: self.deadline,
+        }
+    }
+
+    /// Whether the job's wall-clock limit has passed.
+    pub fn time_up(&self) -> bool {
+        self.deadline.is_some_and(|d| Instant::now() >= d)
     }
 
     /// `Err(Cancelled)` once the flag is raised; call between units of work.

@@ -14,11 +14,24 @@ pub struct SpecError {
     pub column: Option<String>,
 }
 
+/// The most characters a refusal's field path or message carries: a refusal quotes at most a
+/// bounded prefix of what it refuses (a 100 kB string where a number belongs gives a short
+/// answer, not the string back).
+pub const MAX_REFUSAL_CHARS: usize = 300;
+
+/// `s` cut to [`MAX_REFUSAL_CHARS`] characters, marked with `…` where it was cut.
+fn bounded(s: String) -> String {
+    match s.char_indices().nth(MAX_REFUSAL_CHARS) {
+        Some((at, _)) => format!("{}…", &s[..at]),
+        None => s,
+    }
+}
+
 impl SpecError {
     pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
         SpecError {
-            field: field.into(),
-            message: message.into(),
+            field: bounded(field.into()),
+            message: bounded(message.into()),
             unknown_id: None,
             column: None,
         }
@@ -42,6 +55,23 @@ impl fmt::Display for SpecError {
 }
 
 impl std::error::Error for SpecError {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refusals_are_bounded() {
+        let e = SpecError::new(
+            "params.grid",
+            format!("invalid type: string \"{}\"", "ü".repeat(100_000)),
+        );
+        assert_eq!(e.message.chars().count(), MAX_REFUSAL_CHARS + 1);
+        assert!(e.message.ends_with('…'));
+        let short = SpecError::new("params.grid", "must be positive");
+        assert_eq!(short.message, "must be positive");
+    }
+}
 
 /// Shorthand for range checks in `validate` methods.
 pub fn check(ok: bool, field: &str, message: impl FnOnce() -> String) -> Result<(), SpecError> {

@@ -273,6 +273,32 @@ fn cancel_stops_the_search() {
     assert!(matches!(r, Err(JobError::Cancelled)), "{:?}", r.map(|_| ()));
 }
 
+/// The service's wall-clock limit (a deadline on the `Ctx`) stops the search at the next
+/// generation with the best formula so far, as the search's own `time_limit_s` does.
+#[test]
+fn a_deadline_keeps_the_best_formula_so_far() {
+    let d = planted(150, 9, 0.0, |x| x[0] * 2.0);
+    let mut p = small(&["x1"]);
+    p.generations = 1_000_000;
+    let spec = spec(p, 1, 1);
+    let start = std::time::Instant::now();
+    let ctx = Ctx::new(&Silent, CancelFlag::new())
+        .with_deadline(start + std::time::Duration::from_millis(300));
+    let r = match run(&spec, std::slice::from_ref(&d), &ctx).unwrap().result {
+        JobResult::Sr(r) => r,
+        _ => panic!("not an sr result"),
+    };
+    assert_eq!(
+        r.stop,
+        Some(calib_worker::sr::gp::StopReason::TimeLimit),
+        "{:?}",
+        r.stop
+    );
+    assert!(r.history.len() < 1_000_000 && !r.history.is_empty());
+    assert!(!r.formula.text.is_empty());
+    assert!(start.elapsed().as_secs_f64() < 30.0);
+}
+
 #[test]
 fn time_delayed_inputs_on_transient_data() {
     // y(t) = 2 u(t - 3) + u(t): only the lagged input explains it (4.7, 4.8).

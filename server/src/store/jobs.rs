@@ -101,6 +101,8 @@ pub enum Finish {
     },
     Failed {
         error: String,
+        /// The best result found before the job stopped (a time limit), kept beside the error.
+        result_json: Option<String>,
     },
     Cancelled,
     /// Put back in the queue (graceful shutdown); the attempt does not count.
@@ -476,7 +478,18 @@ impl Store {
                 .await?;
                 (JobState::Succeeded, None)
             }
-            Finish::Failed { error } => (JobState::Failed, Some(error.as_str())),
+            Finish::Failed { error, result_json } => {
+                if let Some(r) = result_json {
+                    sqlx::query(
+                        "INSERT OR REPLACE INTO job_results (job_id, result_json) VALUES (?, ?)",
+                    )
+                    .bind(id)
+                    .bind(r)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                (JobState::Failed, Some(error.as_str()))
+            }
             Finish::Cancelled => (JobState::Cancelled, None),
             Finish::Requeue => {
                 sqlx::query(

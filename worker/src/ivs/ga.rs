@@ -200,6 +200,10 @@ pub fn search(
     let mut population = initial(settings, n);
     for generation in 0..settings.generations {
         ctx.check()?;
+        // The service's time limit: keep the generations evaluated so far (their front).
+        if generation > 0 && ctx.time_up() {
+            break;
+        }
         let mut seen = BTreeSet::new();
         let mut new = Vec::new();
         for s in &population {

@@ -241,7 +241,7 @@ pub fn refine<P: TransientProblem>(
             stage: i,
             stages: grids.len(),
         };
-        let inner = Ctx::new(&stage, ctx.cancel_flag().clone());
+        let inner = ctx.with_observer(&stage);
         let result = minimize(&problem, &start, options, &inner)?;
         ctx.report_now(
             (i + 1) as f64 / grids.len() as f64,
@@ -258,6 +258,10 @@ pub fn refine<P: TransientProblem>(
             grid: *grid,
             result,
         });
+        // The job's time limit: the finest grid reached so far is the result.
+        if ctx.time_up() {
+            break;
+        }
     }
     let (parametrisation, q) = previous.expect("at least one grid");
     let cost = stages.last().map(|s| s.result.cost).unwrap_or(f64::NAN);

@@ -79,6 +79,8 @@ pub enum Termination {
     LineSearchFailed,
     /// The cost at the start is not finite; nothing was done.
     NonFiniteStart,
+    /// The job's wall-clock limit passed: the best point so far is the result.
+    TimeLimit,
 }
 
 /// One iteration of the cost history.
@@ -553,6 +555,10 @@ fn run(
     let mut termination = Termination::MaxIterations;
     for iteration in 1..=options.max_iterations {
         ctx.check()?;
+        if ctx.time_up() {
+            termination = Termination::TimeLimit;
+            break;
+        }
         if pg <= options.gradient_tolerance {
             termination = Termination::ProjectedGradient;
             break;

@@ -229,9 +229,11 @@ pub fn evolve(
     ctx: &Ctx,
 ) -> Result<GpOutcome, Cancelled> {
     let start = Instant::now();
+    // The search's own limit, or the service's wall-clock limit of the job.
     let out_of_time = || {
-        s.time_limit_s
-            .is_some_and(|t| start.elapsed().as_secs_f64() >= t)
+        ctx.time_up()
+            || s.time_limit_s
+                .is_some_and(|t| start.elapsed().as_secs_f64() >= t)
     };
     let stop = || ctx.is_cancelled() || out_of_time();
     let datasets = train.len();
@@ -249,6 +251,10 @@ pub fn evolve(
     let results: Vec<Option<Evaluated>> = (0..s.population)
         .into_par_iter()
         .map_init(Evaluator::new, |ev, i| {
+            // Stop before building the tree: a huge population is cancelled within a second.
+            if stop() {
+                return None;
+            }
             let mut rng = Rng::derive(seed, &[0, i as u64]);
             let expr = s
                 .grammar
@@ -287,6 +293,9 @@ pub fn evolve(
         let results: Vec<Option<Evaluated>> = (elite..s.population)
             .into_par_iter()
             .map_init(Evaluator::new, |ev, i| {
+                if stop() {
+                    return None;
+                }
                 let mut rng = Rng::derive(seed, &[generation as u64, i as u64]);
                 let (expr, params) = offspring(s, parents, &mut rng, datasets);
                 if let Some(&j) = known.get(&key(&expr)) {
