@@ -2,9 +2,11 @@
 //! [`Table`], refusing bad input with the 1-based line and column and the rule broken, and
 //! write a table back so that every value round-trips exactly.
 
+use std::collections::HashSet;
 use std::fmt;
 
 use crate::meta::DatasetKind;
+use crate::names;
 use crate::table::{POINT_ID, Table};
 
 /// Which rule of data-format.md an upload broke (a stable code for clients).
@@ -15,6 +17,8 @@ pub enum Rule {
     EmptyColumnName,
     DuplicateColumnName,
     UnprintableColumnName,
+    ColumnNameTooLong,
+    TooManyColumns,
     WrongFieldCount,
     NotANumber,
     NotFinite,
@@ -34,6 +38,8 @@ impl Rule {
             Rule::EmptyColumnName => "empty_column_name",
             Rule::DuplicateColumnName => "duplicate_column_name",
             Rule::UnprintableColumnName => "unprintable_column_name",
+            Rule::ColumnNameTooLong => "column_name_too_long",
+            Rule::TooManyColumns => "too_many_columns",
             Rule::WrongFieldCount => "wrong_field_count",
             Rule::NotANumber => "not_a_number",
             Rule::NotFinite => "not_finite",
@@ -194,36 +200,165 @@ fn parse_number(cell: &str) -> Result<f64, Rule> {
     }
 }
 
-/// Parses and validates a CSV upload of the given kind.
+/// Limits an upload is checked against; the server makes them configurable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Most columns a header may have.
+    pub max_columns: usize,
+    /// Longest column name, in characters.
+    pub max_name_chars: usize,
+}
+
+/// A generous default for the number of columns (a thesis static set has about 45).
+pub const DEFAULT_MAX_COLUMNS: usize = 10_000;
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_columns: DEFAULT_MAX_COLUMNS,
+            max_name_chars: names::DEFAULT_MAX_NAME_CHARS,
+        }
+    }
+}
+
+/// Parses and validates a CSV upload of the given kind with the default [`Limits`].
 pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
-    let text = match std::str::from_utf8(bytes) {
-        Ok(t) => t,
-        Err(e) => {
-            let line = bytes[..e.valid_up_to()]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-                + 1;
+    let mut p = Parser::new(kind, Limits::default());
+    p.feed(bytes)?;
+    p.finish()
+}
+
+/// Values are kept row by row in blocks of this many, so building the table never holds a
+/// doubled `Vec` (at most one block is slack) and each block is freed once distributed.
+const BLOCK_VALUES: usize = 1 << 17;
+
+/// The header, once read.
+struct Header {
+    names: Vec<String>,
+    label_col: Option<usize>,
+    time_col: Option<usize>,
+}
+
+/// An incremental parser: bytes go in as they arrive ([`Parser::feed`]), complete lines are
+/// parsed at once, and only the values (never the text) are kept. Every line costs time
+/// linear in its length, a header of 100k columns included.
+pub struct Parser {
+    kind: DatasetKind,
+    limits: Limits,
+    /// The bytes of the line that has not ended yet.
+    pending: Vec<u8>,
+    /// Lines completed so far (the next one is `lines + 1`).
+    lines: usize,
+    header: Option<Header>,
+    /// The first of the whitespace-only lines seen since the last row: trailing blank lines
+    /// are allowed, blank lines between rows are not (they are parsed, and refused, when a
+    /// row follows).
+    held_blank: Option<(usize, String)>,
+    fields: Vec<String>,
+    rows: Rows,
+}
+
+/// The values of the rows parsed so far.
+#[derive(Default)]
+struct Rows {
+    blocks: Vec<Vec<f64>>,
+    label_text: Vec<String>,
+    labels_are_text: bool,
+    count: usize,
+    last_time: Option<f64>,
+}
+
+impl Parser {
+    pub fn new(kind: DatasetKind, limits: Limits) -> Parser {
+        Parser {
+            kind,
+            limits,
+            pending: Vec::new(),
+            lines: 0,
+            header: None,
+            held_blank: None,
+            fields: Vec::new(),
+            rows: Rows::default(),
+        }
+    }
+
+    /// Parses every line that `chunk` completes; the rest waits for the next chunk.
+    pub fn feed(&mut self, mut chunk: &[u8]) -> Result<(), CsvError> {
+        while let Some(nl) = chunk.iter().position(|&b| b == b'\n') {
+            let (line, rest) = (&chunk[..nl], &chunk[nl + 1..]);
+            chunk = rest;
+            if self.pending.is_empty() {
+                self.line(line)?;
+            } else {
+                let mut whole = std::mem::take(&mut self.pending);
+                whole.extend_from_slice(line);
+                self.line(&whole)?;
+            }
+        }
+        self.pending.extend_from_slice(chunk);
+        Ok(())
+    }
+
+    /// Parses the last line (when the file does not end with a newline) and builds the table.
+    pub fn finish(mut self) -> Result<Table, CsvError> {
+        if !self.pending.is_empty() || self.lines == 0 {
+            let last = std::mem::take(&mut self.pending);
+            self.line(&last)?;
+        }
+        let Some(header) = self.header.take() else {
             return Err(err(
+                Rule::MissingHeader,
+                1,
+                None,
+                None,
+                "missing header row".into(),
+            ));
+        };
+        if self.rows.count == 0 {
+            return Err(err(
+                Rule::NoRows,
+                2,
+                None,
+                None,
+                "the file has a header but no data rows".into(),
+            ));
+        }
+        Ok(self.rows.into_table(header))
+    }
+
+    fn line(&mut self, raw: &[u8]) -> Result<(), CsvError> {
+        self.lines += 1;
+        let lineno = self.lines;
+        let raw = raw.strip_suffix(b"\r").unwrap_or(raw);
+        let text = std::str::from_utf8(raw).map_err(|_| {
+            err(
                 Rule::NotUtf8,
-                line,
+                lineno,
                 None,
                 None,
                 "the file is not valid UTF-8".into(),
-            ));
+            )
+        })?;
+        if self.header.is_none() {
+            let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+            let header = self.header_line(text)?;
+            self.header = Some(header);
+            return Ok(());
         }
-    };
-    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let mut lines = text
-        .split('\n')
-        .map(|l| l.strip_suffix('\r').unwrap_or(l))
-        .enumerate();
-    let mut fields = Vec::new();
+        if text.trim().is_empty() {
+            if self.held_blank.is_none() {
+                self.held_blank = Some((lineno, text.to_string()));
+            }
+            return Ok(());
+        }
+        if let Some((n, blank)) = self.held_blank.take() {
+            self.row(n, &blank)?;
+        }
+        self.row(lineno, text)
+    }
 
-    // Header.
-    let header = match lines.next() {
-        Some((_, h)) if !h.trim().is_empty() => h,
-        _ => {
+    fn header_line(&mut self, line: &str) -> Result<Header, CsvError> {
+        if line.trim().is_empty() {
             return Err(err(
                 Rule::MissingHeader,
                 1,
@@ -232,100 +367,153 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
                 "missing header row".into(),
             ));
         }
-    };
-    if split_record(header, &mut fields).is_none() {
-        return Err(err(
-            Rule::MissingHeader,
-            1,
-            None,
-            None,
-            "unterminated quote in the header".into(),
-        ));
-    }
-    let mut names: Vec<String> = Vec::with_capacity(fields.len());
-    for (c, cell) in fields.iter().enumerate() {
-        let col = Some(c + 1);
-        let (name, unit) = split_unit(cell);
-        if name.is_empty() {
+        let mut fields = Vec::new();
+        if split_record(line, &mut fields).is_none() {
             return Err(err(
-                Rule::EmptyColumnName,
+                Rule::MissingHeader,
                 1,
-                col,
                 None,
-                format!("column {} has an empty name", c + 1),
-            ));
-        }
-        if name.chars().any(|ch| ch.is_control()) {
-            return Err(err(
-                Rule::UnprintableColumnName,
-                1,
-                col,
                 None,
-                "column name has unprintable characters".into(),
+                "unterminated quote in the header".into(),
             ));
         }
-        if names.iter().any(|n| n == name) {
+        if fields.len() > self.limits.max_columns {
             return Err(err(
-                Rule::DuplicateColumnName,
+                Rule::TooManyColumns,
                 1,
-                col,
-                Some(name),
-                format!("duplicate column name `{name}`"),
+                Some(self.limits.max_columns + 1),
+                None,
+                format!(
+                    "the header has {} columns, more than the limit of {} (max_columns)",
+                    fields.len(),
+                    self.limits.max_columns
+                ),
             ));
         }
-        if let (Some(unit), Some(allowed)) = (unit, expected_units(name)) {
-            let norm: String = unit.chars().filter(|ch| !ch.is_whitespace()).collect();
-            if !allowed.contains(&norm.as_str()) {
+        let mut names: Vec<String> = Vec::with_capacity(fields.len());
+        let mut seen: HashSet<&str> = HashSet::with_capacity(fields.len());
+        for (c, cell) in fields.iter().enumerate() {
+            let col = Some(c + 1);
+            let (name, unit) = split_unit(cell);
+            match names::check(name, self.limits.max_name_chars) {
+                Ok(()) => {}
+                Err(names::NameProblem::Empty) => {
+                    return Err(err(
+                        Rule::EmptyColumnName,
+                        1,
+                        col,
+                        None,
+                        format!("column {} has an empty name", c + 1),
+                    ));
+                }
+                Err(p @ names::NameProblem::TooLong { .. }) => {
+                    return Err(err(
+                        Rule::ColumnNameTooLong,
+                        1,
+                        col,
+                        None,
+                        format!(
+                            "column {} `{}`: {p} (max_name_length)",
+                            c + 1,
+                            names::excerpt(name)
+                        ),
+                    ));
+                }
+                Err(p @ names::NameProblem::Unprintable { .. }) => {
+                    return Err(err(
+                        Rule::UnprintableColumnName,
+                        1,
+                        col,
+                        None,
+                        format!("column name `{}`: {p}", names::excerpt(name)),
+                    ));
+                }
+            }
+            if !seen.insert(name) {
                 return Err(err(
-                    Rule::UnitMismatch,
+                    Rule::DuplicateColumnName,
                     1,
                     col,
                     Some(name),
-                    format!(
-                        "column `{name}` is in [{unit}], the format requires [{}]",
-                        allowed[0]
-                    ),
+                    format!("duplicate column name `{name}`"),
+                ));
+            }
+            if let (Some(unit), Some(allowed)) = (unit, expected_units(name)) {
+                let norm: String = unit.chars().filter(|ch| !ch.is_whitespace()).collect();
+                if !allowed.contains(&norm.as_str()) {
+                    return Err(err(
+                        Rule::UnitMismatch,
+                        1,
+                        col,
+                        Some(name),
+                        format!(
+                            "column `{name}` is in [{}], the format requires [{}]",
+                            names::excerpt(unit),
+                            allowed[0]
+                        ),
+                    ));
+                }
+            }
+            names.push(name.to_string());
+        }
+        if names.iter().all(|n| parse_number(n).is_ok()) {
+            return Err(err(
+                Rule::MissingHeader,
+                1,
+                None,
+                None,
+                "missing header row: the first row holds numbers, not column names".into(),
+            ));
+        }
+        for req in self.kind.required_columns() {
+            if !seen.contains(req) {
+                return Err(err(
+                    Rule::MissingColumn,
+                    1,
+                    None,
+                    Some(req),
+                    format!("a {} dataset needs the column `{req}`", self.kind.as_str()),
                 ));
             }
         }
-        names.push(name.to_string());
+        let label_col = names.iter().position(|n| n == POINT_ID);
+        let time_col = (self.kind == DatasetKind::Transient)
+            .then(|| names.iter().position(|n| n == "t"))
+            .flatten();
+        Ok(Header {
+            names,
+            label_col,
+            time_col,
+        })
     }
-    if names.iter().all(|n| parse_number(n).is_ok()) {
-        return Err(err(
-            Rule::MissingHeader,
-            1,
-            None,
-            None,
-            "missing header row: the first row holds numbers, not column names".into(),
-        ));
+
+    fn row(&mut self, lineno: usize, line: &str) -> Result<(), CsvError> {
+        let header = self.header.as_ref().expect("rows follow the header");
+        self.rows.parse(header, lineno, line, &mut self.fields)
     }
-    for req in kind.required_columns() {
-        if !names.iter().any(|n| n == req) {
-            return Err(err(
-                Rule::MissingColumn,
-                1,
-                None,
-                Some(req),
-                format!("a {} dataset needs the column `{req}`", kind.as_str()),
-            ));
+}
+
+impl Rows {
+    fn push_value(&mut self, v: f64) {
+        match self.blocks.last_mut() {
+            Some(b) if b.len() < BLOCK_VALUES => b.push(v),
+            _ => {
+                let mut b = Vec::with_capacity(BLOCK_VALUES);
+                b.push(v);
+                self.blocks.push(b);
+            }
         }
     }
 
-    // Rows.
-    let ncol = names.len();
-    let label_col = names.iter().position(|n| n == POINT_ID);
-    let mut columns: Vec<Vec<f64>> = vec![Vec::new(); ncol];
-    let mut label_text: Vec<String> = Vec::new();
-    let mut label_numeric = true;
-    let mut rows = 0usize;
-    let all: Vec<(usize, &str)> = lines.collect();
-    let last_data = all
-        .iter()
-        .rposition(|(_, l)| !l.trim().is_empty())
-        .map_or(0, |p| p + 1);
-    for &(i, line) in &all[..last_data] {
-        let lineno = i + 1;
-        if split_record(line, &mut fields).is_none() {
+    fn parse(
+        &mut self,
+        header: &Header,
+        lineno: usize,
+        line: &str,
+        fields: &mut Vec<String>,
+    ) -> Result<(), CsvError> {
+        let ncol = header.names.len();
+        if split_record(line, fields).is_none() {
             return Err(err(
                 Rule::WrongFieldCount,
                 lineno,
@@ -344,8 +532,8 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
             ));
         }
         for (c, cell) in fields.iter().enumerate() {
-            let name = &names[c];
-            if Some(c) == label_col {
+            let name = &header.names[c];
+            if Some(c) == header.label_col {
                 let t = cell.trim();
                 if t.is_empty() {
                     return Err(err(
@@ -357,20 +545,22 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
                     ));
                 }
                 match parse_number(t) {
-                    Ok(v) => columns[c].push(v),
+                    Ok(v) => self.push_value(v),
                     Err(_) => {
-                        label_numeric = false;
-                        columns[c].push(f64::NAN);
+                        self.labels_are_text = true;
+                        self.push_value(f64::NAN);
                     }
                 }
-                label_text.push(t.to_string());
+                self.label_text.push(t.to_string());
                 continue;
             }
             let v = parse_number(cell).map_err(|rule| {
                 let what = match rule {
                     Rule::EmptyCell => "empty cell (missing value)".to_string(),
-                    Rule::NotFinite => format!("`{}` is not a finite number", cell.trim()),
-                    _ => format!("`{}` is not a number", cell.trim()),
+                    Rule::NotFinite => {
+                        format!("`{}` is not a finite number", names::excerpt(cell.trim()))
+                    }
+                    _ => format!("`{}` is not a number", names::excerpt(cell.trim())),
                 };
                 err(
                     rule,
@@ -392,51 +582,54 @@ pub fn parse(bytes: &[u8], kind: DatasetKind) -> Result<Table, CsvError> {
                     ));
                 }
             }
-            columns[c].push(v);
+            if Some(c) == header.time_col {
+                if let Some(prev) = self.last_time.filter(|&prev| v <= prev) {
+                    return Err(err(
+                        Rule::TimeNotIncreasing,
+                        lineno,
+                        Some(c + 1),
+                        Some("t"),
+                        format!("`t` must increase strictly: {v} follows {prev}"),
+                    ));
+                }
+                self.last_time = Some(v);
+            }
+            self.push_value(v);
         }
-        rows += 1;
-    }
-    if rows == 0 {
-        return Err(err(
-            Rule::NoRows,
-            2,
-            None,
-            None,
-            "the file has a header but no data rows".into(),
-        ));
-    }
-    if kind == DatasetKind::Transient {
-        let tc = names.iter().position(|n| n == "t").expect("checked above");
-        if let Some(k) = columns[tc].windows(2).position(|w| w[1] <= w[0]) {
-            // Data line numbers: header is line 1, first row line 2, but blank lines are not
-            // allowed in between (they fail the field count), so row k+1 is on line k+3.
-            return Err(err(
-                Rule::TimeNotIncreasing,
-                k + 3,
-                Some(tc + 1),
-                Some("t"),
-                format!(
-                    "`t` must increase strictly: {} follows {}",
-                    columns[tc][k + 1],
-                    columns[tc][k]
-                ),
-            ));
-        }
+        self.count += 1;
+        Ok(())
     }
 
-    let mut table = Table::with_rows(rows);
-    let mut labels = None;
-    for (c, (name, col)) in names.into_iter().zip(columns).enumerate() {
-        if Some(c) == label_col && !label_numeric {
-            labels = Some(std::mem::take(&mut label_text));
-        } else {
-            table.push(name, col);
+    /// Distributes the row-major blocks into exact-size columns, freeing each block after.
+    fn into_table(self, header: Header) -> Table {
+        let ncol = header.names.len();
+        let mut columns: Vec<Vec<f64>> =
+            (0..ncol).map(|_| Vec::with_capacity(self.count)).collect();
+        let mut c = 0;
+        for block in self.blocks {
+            for v in block {
+                columns[c].push(v);
+                c += 1;
+                if c == ncol {
+                    c = 0;
+                }
+            }
         }
+        let mut table = Table::with_rows(self.count);
+        let mut label_text = Some(self.label_text);
+        let mut labels = None;
+        for (c, (name, col)) in header.names.into_iter().zip(columns).enumerate() {
+            if Some(c) == header.label_col && self.labels_are_text {
+                labels = label_text.take();
+            } else {
+                table.push(name, col);
+            }
+        }
+        if let Some(l) = labels {
+            table.set_labels(l);
+        }
+        table
     }
-    if let Some(l) = labels {
-        table.set_labels(l);
-    }
-    Ok(table)
 }
 
 fn quote(s: &str) -> String {
@@ -573,5 +766,57 @@ mod tests {
             assert_eq!(a.0, b.0);
             assert!(a.1.iter().zip(b.1).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
+    }
+    #[test]
+    fn chunked_feeding_parses_like_one_slice() {
+        let csv =
+            "\u{feff}point_id,n_e[rpm],m_f,nox\r\nA1,2000,0.001,1e-5\r\nB2,2250,0.002,2e-5\n\n\n";
+        let whole = parse(csv.as_bytes(), DatasetKind::Static).unwrap();
+        for size in 1..9 {
+            let mut p = Parser::new(DatasetKind::Static, Limits::default());
+            for chunk in csv.as_bytes().chunks(size) {
+                p.feed(chunk).unwrap();
+            }
+            assert_eq!(p.finish().unwrap(), whole, "chunks of {size}");
+        }
+        // A blank line between rows is refused when the next row arrives, on its own line.
+        let e = refuse("a,b\n1,2\n\n3,4\n", DatasetKind::Table);
+        assert_eq!((e.rule, e.line), (Rule::WrongFieldCount, 3));
+    }
+
+    #[test]
+    fn wide_headers_are_linear_and_capped() {
+        let header: Vec<String> = (0..100_000).map(|i| format!("c{i}")).collect();
+        let row = vec!["1"; header.len()].join(",");
+        let csv = format!("{}\n{row}\n", header.join(","));
+        let limits = Limits {
+            max_columns: 100_000,
+            ..Limits::default()
+        };
+        let t0 = std::time::Instant::now();
+        let mut p = Parser::new(DatasetKind::Table, limits);
+        p.feed(csv.as_bytes()).unwrap();
+        let t = p.finish().unwrap();
+        assert_eq!((t.names().len(), t.rows()), (100_000, 1));
+        assert!(t0.elapsed().as_secs_f64() < 5.0, "{:?}", t0.elapsed());
+        let e = refuse(&csv, DatasetKind::Table);
+        assert_eq!((e.rule, e.line), (Rule::TooManyColumns, 1));
+        assert!(e.message.contains("10000"), "{}", e.message);
+    }
+
+    #[test]
+    fn messages_quote_a_bounded_prefix_and_names_are_printable() {
+        let big = "9".repeat(1 << 20) + "x";
+        let e = refuse(&format!("a,b\n1,{big}\n"), DatasetKind::Table);
+        assert_eq!(e.rule, Rule::NotANumber);
+        assert!(e.message.len() < 200, "{}", e.message.len());
+        for bad in ["a\u{202e}b", "\u{200b}x", "x\u{2028}y"] {
+            let e = refuse(&format!("{bad},c\n1,2\n"), DatasetKind::Table);
+            assert_eq!(e.rule, Rule::UnprintableColumnName, "{bad:?}");
+        }
+        let long = "n".repeat(300);
+        let e = refuse(&format!("{long},c\n1,2\n"), DatasetKind::Table);
+        assert_eq!((e.rule, e.column), (Rule::ColumnNameTooLong, Some(1)));
+        assert!(e.message.len() < 200, "{}", e.message);
     }
 }

@@ -15,6 +15,7 @@ pub mod ivs;
 pub mod job;
 pub mod meta;
 pub mod mvem;
+pub mod names;
 pub mod optimize;
 pub mod pool;
 pub mod progress;

@@ -1,5 +1,7 @@
 //! The in-memory form of a dataset: named columns of `f64`, plus an optional text label column.
 
+use std::collections::HashMap;
+
 use serde::Serialize;
 
 /// Name of the one column that may hold text labels (data-format.md, "Optional in `static`").
@@ -9,6 +11,9 @@ pub const POINT_ID: &str = "point_id";
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Table {
     names: Vec<String>,
+    /// Position of each name in `names`, so lookups and the duplicate check are O(1)
+    /// (a 100k-column upload must not cost a quadratic scan).
+    positions: HashMap<String, usize>,
     columns: Vec<Vec<f64>>,
     /// `point_id` labels when the column held text; numeric `point_id`s stay numeric.
     labels: Option<Vec<String>>,
@@ -52,6 +57,7 @@ impl Table {
             "column {name} has the wrong length"
         );
         assert!(self.index(&name).is_none(), "duplicate column {name}");
+        self.positions.insert(name.clone(), self.names.len());
         self.names.push(name);
         self.columns.push(values);
     }
@@ -86,7 +92,7 @@ impl Table {
     }
 
     pub fn index(&self, name: &str) -> Option<usize> {
-        self.names.iter().position(|n| n == name)
+        self.positions.get(name).copied()
     }
 
     pub fn has(&self, name: &str) -> bool {
@@ -129,6 +135,7 @@ impl Table {
         let rows = keep.iter().filter(|k| **k).count();
         Table {
             names: self.names.clone(),
+            positions: self.positions.clone(),
             columns: self.columns.iter().map(|c| pick(c)).collect(),
             labels: self.labels.as_ref().map(|l| {
                 l.iter()
