@@ -9,28 +9,43 @@ use calib_worker::table::Table;
 
 const MAGIC: &[u8; 8] = b"CALIBC1\0";
 
+/// The size of [`encode`]'s output, without encoding.
+pub fn encoded_len(t: &Table) -> usize {
+    let names: usize = t.names().iter().map(|n| 4 + n.len()).sum();
+    let labels: usize = t
+        .labels()
+        .map_or(0, |l| l.iter().map(|s| 4 + s.len()).sum());
+    8 + 8 + 4 + names + 1 + t.rows() * t.names().len() * 8 + labels
+}
+
 pub fn encode(t: &Table) -> Vec<u8> {
-    let mut out = Vec::with_capacity(32 + t.rows() * t.names().len() * 8);
-    out.extend_from_slice(MAGIC);
-    out.extend_from_slice(&(t.rows() as u64).to_le_bytes());
-    out.extend_from_slice(&(t.names().len() as u32).to_le_bytes());
+    let mut out = Vec::with_capacity(encoded_len(t));
+    write_to(t, &mut out).expect("writing to a Vec cannot fail");
+    out
+}
+
+/// Writes the encoding to `out` as it goes (a large payload is never built in memory).
+pub fn write_to(t: &Table, out: &mut impl std::io::Write) -> std::io::Result<()> {
+    out.write_all(MAGIC)?;
+    out.write_all(&(t.rows() as u64).to_le_bytes())?;
+    out.write_all(&(t.names().len() as u32).to_le_bytes())?;
     for n in t.names() {
-        out.extend_from_slice(&(n.len() as u32).to_le_bytes());
-        out.extend_from_slice(n.as_bytes());
+        out.write_all(&(n.len() as u32).to_le_bytes())?;
+        out.write_all(n.as_bytes())?;
     }
-    out.push(u8::from(t.labels().is_some()));
+    out.write_all(&[u8::from(t.labels().is_some())])?;
     for (_, c) in t.columns() {
         for v in c {
-            out.extend_from_slice(&v.to_le_bytes());
+            out.write_all(&v.to_le_bytes())?;
         }
     }
     if let Some(labels) = t.labels() {
         for l in labels {
-            out.extend_from_slice(&(l.len() as u32).to_le_bytes());
-            out.extend_from_slice(l.as_bytes());
+            out.write_all(&(l.len() as u32).to_le_bytes())?;
+            out.write_all(l.as_bytes())?;
         }
     }
-    out
+    Ok(())
 }
 
 struct Reader<'a> {
@@ -95,7 +110,9 @@ mod tests {
             ("b".into(), vec![f64::MAX, 2.5, 3.0]),
         ]);
         t.set_labels(vec!["x".into(), "y,z".into(), "".into()]);
-        let back = super::decode(&super::encode(&t)).unwrap();
+        let bytes = super::encode(&t);
+        assert_eq!(bytes.len(), super::encoded_len(&t));
+        let back = super::decode(&bytes).unwrap();
         assert_eq!(back.labels(), t.labels());
         for ((_, a), (_, b)) in t.columns().zip(back.columns()) {
             assert!(a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()));

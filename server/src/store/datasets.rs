@@ -1,4 +1,5 @@
-//! Datasets: stored atomically, deduplicated by the SHA-256 of the uploaded bytes.
+//! Datasets: stored atomically, deduplicated by their bytes, name, kind and metadata; the same
+//! bytes under other metadata share one payload file.
 
 use std::io::Write as _;
 
@@ -89,18 +90,38 @@ fn record(row: &sqlx::sqlite::SqliteRow) -> anyhow::Result<DatasetRecord> {
 /// Stats as stored: (min, max, mean).
 type StatsRow = (f64, f64, f64);
 
+/// The key a dataset is deduplicated by: the hash of its bytes with its name, kind and
+/// engine metadata. The same bytes with other metadata are another dataset.
+fn identity(new: &NewDataset<'_>, meta_json: Option<&str>) -> String {
+    let mut key = String::new();
+    for part in [
+        new.sha256.as_str(),
+        new.kind.as_str(),
+        new.name,
+        meta_json.unwrap_or(""),
+        new.source_job.unwrap_or(""),
+    ] {
+        key.push_str(&part.len().to_string());
+        key.push(':');
+        key.push_str(part);
+    }
+    util::sha256_hex(key.as_bytes())
+}
+
 impl Store {
-    /// Stores a dataset, or returns the existing one with the same SHA-256 (`true` = existed).
+    /// Stores a dataset, or returns the existing one with the same bytes, name, kind and
+    /// metadata (`true` = existed). Datasets with the same bytes share one payload file.
     /// The payload file (if any) is written and synced before the metadata row commits, so a
     /// crash leaves at worst an orphan file, never a row without data.
     pub async fn insert_dataset(
         &self,
         new: NewDataset<'_>,
     ) -> anyhow::Result<(DatasetRecord, bool)> {
-        if let Some(existing) = self.dataset_by_sha(&new.sha256).await? {
+        let meta_json = new.meta.map(serde_json::to_string).transpose()?;
+        let identity = identity(&new, meta_json.as_deref());
+        if let Some(existing) = self.dataset_where("identity", &identity).await? {
             return Ok((existing, true));
         }
-        let payload = columnar::encode(new.table);
         let id = util::new_id("ds");
         let created_at = util::now_rfc3339();
         let stats: Vec<(String, Option<StatsRow>)> = new
@@ -109,66 +130,78 @@ impl Store {
             .into_iter()
             .map(|(n, s)| (n, s.map(|s| (s.min, s.max, s.mean))))
             .collect();
-        let storage = if payload.len() > FILE_THRESHOLD {
-            "file"
-        } else {
-            "blob"
-        };
-        if storage == "file" {
-            let path = self.blob_path(&new.sha256);
-            let payload = payload.clone();
-            tokio::task::spawn_blocking(move || write_file_atomically(&path, &payload)).await??;
-        }
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        let existing = sqlx::query("SELECT id FROM datasets WHERE sha256 = ?")
-            .bind(&new.sha256)
-            .fetch_optional(&mut *tx)
-            .await?;
-        if existing.is_some() {
-            drop(tx);
-            let rec = self
-                .dataset_by_sha(&new.sha256)
-                .await?
-                .ok_or_else(|| anyhow::anyhow!("vanished"))?;
-            return Ok((rec, true));
-        }
-        sqlx::query(
-            "INSERT INTO datasets (id, name, kind, sha256, rows, columns_json, stats_json, meta_json, bytes, storage, source_job, created_at)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(&id)
-        .bind(new.name)
-        .bind(new.kind.as_str())
-        .bind(&new.sha256)
-        .bind(new.table.rows() as i64)
-        .bind(serde_json::to_string(&new.table.all_names())?)
-        .bind(serde_json::to_string(&stats)?)
-        .bind(new.meta.map(serde_json::to_string).transpose()?)
-        .bind(payload.len() as i64)
-        .bind(storage)
-        .bind(new.source_job)
-        .bind(&created_at)
-        .execute(&mut *tx)
-        .await?;
-        if storage == "blob" {
-            sqlx::query("INSERT INTO dataset_blobs (dataset_id, data) VALUES (?, ?)")
-                .bind(&id)
-                .bind(&payload)
-                .execute(&mut *tx)
+        let bytes = columnar::encoded_len(new.table);
+        let in_file = bytes > FILE_THRESHOLD;
+        let path = self.blob_path(&new.sha256);
+        // A file that vanishes between writing it and committing (a concurrent delete of the
+        // last dataset sharing it) is written again.
+        for _ in 0..3 {
+            if in_file && !tokio::fs::try_exists(&path).await? {
+                // Encoded straight into the file: a large payload is never copied in memory.
+                tokio::task::block_in_place(|| write_file_atomically(&path, new.table))?;
+            }
+            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+            let existing = sqlx::query("SELECT id FROM datasets WHERE identity = ?")
+                .bind(&identity)
+                .fetch_optional(&mut *tx)
                 .await?;
+            if existing.is_some() {
+                drop(tx);
+                let rec = self
+                    .dataset_where("identity", &identity)
+                    .await?
+                    .ok_or_else(|| anyhow::anyhow!("vanished"))?;
+                return Ok((rec, true));
+            }
+            if in_file && !tokio::fs::try_exists(&path).await? {
+                continue;
+            }
+            sqlx::query(
+                "INSERT INTO datasets (id, name, kind, identity, sha256, rows, columns_json, stats_json, meta_json, bytes, storage, source_job, created_at)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(&id)
+            .bind(new.name)
+            .bind(new.kind.as_str())
+            .bind(&identity)
+            .bind(&new.sha256)
+            .bind(new.table.rows() as i64)
+            .bind(serde_json::to_string(&new.table.all_names())?)
+            .bind(serde_json::to_string(&stats)?)
+            .bind(meta_json.as_deref())
+            .bind(bytes as i64)
+            .bind(if in_file { "file" } else { "blob" })
+            .bind(new.source_job)
+            .bind(&created_at)
+            .execute(&mut *tx)
+            .await?;
+            if !in_file {
+                sqlx::query("INSERT INTO dataset_blobs (dataset_id, data) VALUES (?, ?)")
+                    .bind(&id)
+                    .bind(columnar::encode(new.table))
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            tx.commit().await?;
+            let rec = self
+                .dataset(&id)
+                .await?
+                .ok_or_else(|| anyhow::anyhow!("dataset {id} vanished"))?;
+            return Ok((rec, false));
         }
-        tx.commit().await?;
-        let rec = self
-            .dataset(&id)
-            .await?
-            .ok_or_else(|| anyhow::anyhow!("dataset {id} vanished"))?;
-        Ok((rec, false))
+        anyhow::bail!("the payload file {} keeps vanishing", path.display())
     }
 
-    async fn dataset_by_sha(&self, sha: &str) -> anyhow::Result<Option<DatasetRecord>> {
-        let q = format!("SELECT {COLUMNS} FROM datasets WHERE sha256 = ?");
+    async fn dataset_where(
+        &self,
+        column: &'static str,
+        value: &str,
+    ) -> anyhow::Result<Option<DatasetRecord>> {
+        let q = format!(
+            "SELECT {COLUMNS} FROM datasets WHERE {column} = ? ORDER BY created_at, id LIMIT 1"
+        );
         let row = sqlx::query(sqlx::AssertSqlSafe(q))
-            .bind(sha)
+            .bind(value)
             .fetch_optional(&self.pool)
             .await?;
         row.as_ref().map(record).transpose()
@@ -235,7 +268,7 @@ impl Store {
             tx.commit().await?;
             let (storage, sha): (String, String) = (rec.get("storage"), rec.get("sha256"));
             if storage == "file" {
-                let _ = tokio::fs::remove_file(self.blob_path(&sha)).await;
+                self.remove_unshared_file(&sha).await?;
             }
             anyhow::Ok(Ok(()))
         };
@@ -243,15 +276,41 @@ impl Store {
     }
 }
 
-fn write_file_atomically(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+impl Store {
+    /// Removes the payload file of `sha` unless another dataset still uses it. The check and
+    /// the removal hold the write lock, so an insert that found the file commits before (and
+    /// is seen here) or after (and writes the file again).
+    async fn remove_unshared_file(&self, sha: &str) -> anyhow::Result<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let users: i64 = sqlx::query_scalar(
+            "SELECT COUNT(*) FROM datasets WHERE sha256 = ? AND storage = 'file'",
+        )
+        .bind(sha)
+        .fetch_one(&mut *tx)
+        .await?;
+        if users == 0 {
+            let _ = tokio::fs::remove_file(self.blob_path(sha)).await;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+}
+
+fn write_file_atomically(path: &std::path::Path, table: &Table) -> anyhow::Result<()> {
     let dir = path
         .parent()
         .ok_or_else(|| anyhow::anyhow!("bad blob path"))?;
     std::fs::create_dir_all(dir)?;
     let tmp = dir.join(format!(".{}.tmp", util::new_id("w")));
-    let mut f = std::fs::File::create(&tmp)?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    std::fs::rename(&tmp, path)?;
-    Ok(())
+    let written = (|| {
+        let mut f = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(&tmp)?);
+        columnar::write_to(table, &mut f)?;
+        f.flush()?;
+        f.get_ref().sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    Ok(written?)
 }

@@ -41,11 +41,15 @@ impl Store {
             .synchronous(SqliteSynchronous::Normal)
             .busy_timeout(Duration::from_secs(10))
             .foreign_keys(true);
+        // Two processes starting at once on a fresh file would race to create the tables
+        // (and to switch the journal mode): one migrates while the other waits for the lock.
+        let lock = migration_lock(path).await?;
         let pool = SqlitePoolOptions::new()
             .max_connections(8)
             .connect_with(opts)
             .await?;
         MIGRATOR.run(&pool).await?;
+        drop(lock);
         let blob_dir = path.parent().unwrap_or(Path::new(".")).join("blobs");
         Ok(Store { pool, blob_dir })
     }
@@ -56,9 +60,41 @@ impl Store {
             .await?)
     }
 
+    /// Commits a one-row write, so health reflects whether the store can take writes (a
+    /// read-only file, a full disk or a stuck lock fail here like every real write would).
+    pub async fn check_writable(&self) -> anyhow::Result<()> {
+        sqlx::query(
+            "INSERT INTO service_health (id, checked_at) VALUES (1, ?)
+             ON CONFLICT (id) DO UPDATE SET checked_at = excluded.checked_at",
+        )
+        .bind(crate::util::now_rfc3339())
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
     fn blob_path(&self, sha: &str) -> PathBuf {
         self.blob_dir.join(&sha[..2]).join(format!("{sha}.cols"))
     }
+}
+
+/// An exclusive lock on `<db>.lock`, held while the database is opened and migrated.
+async fn migration_lock(db: &Path) -> anyhow::Result<std::fs::File> {
+    let mut name = db.as_os_str().to_owned();
+    name.push(".lock");
+    let path = PathBuf::from(name);
+    tokio::task::spawn_blocking(move || {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(|e| anyhow::anyhow!("opening the lock file {}: {e}", path.display()))?;
+        file.lock()
+            .map_err(|e| anyhow::anyhow!("locking {}: {e}", path.display()))?;
+        Ok(file)
+    })
+    .await?
 }
 
 #[cfg(test)]
