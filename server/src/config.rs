@@ -70,6 +70,34 @@ pub struct ServeConfig {
     /// Largest dataset upload, e.g. `64MiB` or a number of bytes.
     #[arg(long, env = "CALIB_UPLOAD_LIMIT", default_value = "64MiB", value_parser = parse_size)]
     pub upload_limit: usize,
+    /// Most columns an uploaded CSV may have.
+    #[arg(long, env = "CALIB_MAX_COLUMNS", default_value_t = calib_worker::csv::DEFAULT_MAX_COLUMNS)]
+    pub max_columns: usize,
+    /// Longest dataset or column name, in characters.
+    #[arg(long, env = "CALIB_MAX_NAME_LENGTH", default_value_t = calib_worker::names::DEFAULT_MAX_NAME_CHARS)]
+    pub max_name_length: usize,
+    /// Uploads parsed at once; more wait for a slot (see --upload-queue-wait).
+    #[arg(long, env = "CALIB_MAX_PARALLEL_UPLOADS", default_value_t = 4)]
+    pub max_parallel_uploads: usize,
+    /// Seconds an upload waits for a parse slot before it gets 503.
+    #[arg(long, env = "CALIB_UPLOAD_QUEUE_WAIT", default_value_t = 30.0)]
+    pub upload_queue_wait: f64,
+    /// Seconds a client has to send a request's headers (and a new connection its first bytes).
+    #[arg(long, env = "CALIB_HEADER_TIMEOUT", default_value_t = 20.0)]
+    pub header_timeout: f64,
+    /// Seconds a request body may take, plus 1 s per 64 KiB received.
+    #[arg(long, env = "CALIB_BODY_TIMEOUT", default_value_t = 30.0)]
+    pub body_timeout: f64,
+    /// Seconds without traffic after which a connection is closed (open streams send keep-alives).
+    #[arg(long, env = "CALIB_IDLE_TIMEOUT", default_value_t = 120.0)]
+    pub idle_timeout: f64,
+    /// Open connections at once; more are answered 503 and closed.
+    #[arg(long, env = "CALIB_MAX_CONNECTIONS", default_value_t = 1000)]
+    pub max_connections: usize,
+    /// Host names (besides localhost and the bound address) that requests may name in
+    /// `Host`, comma-separated; `*` accepts any. Guards a loopback service against DNS rebinding.
+    #[arg(long, env = "CALIB_ALLOWED_HOSTS", value_delimiter = ',')]
+    pub allowed_hosts: Vec<String>,
     /// File with one bearer token per line.
     #[arg(long, env = "CALIB_TOKENS_FILE")]
     pub tokens_file: Option<PathBuf>,
@@ -87,7 +115,39 @@ pub struct ServeConfig {
     pub web_dir: PathBuf,
 }
 
+/// Seconds from a flag as a duration (negative and NaN as zero, at most a day).
+fn seconds(s: f64) -> Duration {
+    Duration::from_secs_f64(if s.is_finite() {
+        s.clamp(0.0, 86_400.0)
+    } else {
+        0.0
+    })
+}
+
 impl ServeConfig {
+    /// The connection limits of the accept loop.
+    pub fn net(&self) -> crate::net::NetConfig {
+        crate::net::NetConfig {
+            header_timeout: seconds(self.header_timeout).max(Duration::from_millis(100)),
+            body_timeout: seconds(self.body_timeout).max(Duration::from_millis(100)),
+            idle_timeout: seconds(self.idle_timeout).max(Duration::from_millis(300)),
+            max_connections: self.max_connections.max(1),
+        }
+    }
+
+    /// The upload limits.
+    pub fn uploads(&self) -> crate::upload::UploadLimits {
+        crate::upload::UploadLimits::new(
+            self.upload_limit,
+            calib_worker::csv::Limits {
+                max_columns: self.max_columns.max(1),
+                max_name_chars: self.max_name_length.max(1),
+            },
+            self.max_parallel_uploads.max(1),
+            seconds(self.upload_queue_wait),
+        )
+    }
+
     /// All configured tokens (file and list), without blanks.
     pub fn tokens(&self) -> anyhow::Result<Vec<String>> {
         let mut out = Vec::new();

@@ -36,6 +36,12 @@ impl Feed {
     pub fn subscribe(&self) -> watch::Receiver<usize> {
         self.len.subscribe()
     }
+
+    /// The terminal-state event, once the feed has read it.
+    fn terminal(&self) -> Option<Arc<EventRow>> {
+        let ev = self.events.lock().unwrap_or_else(|e| e.into_inner());
+        ev.last().filter(|e| e.event == "state").cloned()
+    }
 }
 
 #[derive(Clone)]
@@ -122,8 +128,9 @@ async fn read_feed(store: Store, job_id: String, feed: Weak<Feed>, shutdown: Can
     }
 }
 
-/// The events of a job after `after`, live: ends after the terminal-state event, or when the
-/// server shuts down (an open stream must never keep the process alive).
+/// The events of a job after `after`, live: ends after the terminal-state event (sent again
+/// when `after` is at or past it), or when the server shuts down (an open stream must never
+/// keep the process alive).
 pub fn watch(
     hub: &EventHub,
     job_id: &str,
@@ -162,6 +169,12 @@ pub fn watch(
             st.rx.borrow_and_update();
             let fresh = st.feed.after(st.last);
             if fresh.is_empty() {
+                // A watcher that resumes at or past the last event of an ended job (an
+                // EventSource reconnecting with the id it saw last) gets the final state again.
+                if let Some(end) = st.feed.terminal() {
+                    st.buf.push_back(end);
+                    continue;
+                }
                 if st.rx.changed().await.is_err() {
                     return None;
                 }

@@ -31,8 +31,44 @@ pub fn status(e: ApiError) -> Status {
         StatusCode::UNAUTHORIZED => Status::unauthenticated(msg),
         StatusCode::NOT_FOUND => Status::not_found(msg),
         StatusCode::CONFLICT => Status::failed_precondition(msg),
-        StatusCode::PAYLOAD_TOO_LARGE => Status::resource_exhausted(msg),
+        StatusCode::PAYLOAD_TOO_LARGE | StatusCode::INSUFFICIENT_STORAGE => {
+            Status::resource_exhausted(msg)
+        }
+        StatusCode::SERVICE_UNAVAILABLE => Status::unavailable(msg),
+        StatusCode::REQUEST_TIMEOUT => Status::deadline_exceeded(msg),
+        StatusCode::FORBIDDEN => Status::permission_denied(msg),
+        StatusCode::UNSUPPORTED_MEDIA_TYPE => Status::invalid_argument(msg),
         _ => Status::internal(msg),
+    }
+}
+
+/// A refused message of a client stream as the error the upload answers with.
+fn stream_error(s: Status) -> ApiError {
+    let status = match s.code() {
+        tonic::Code::ResourceExhausted => StatusCode::PAYLOAD_TOO_LARGE,
+        tonic::Code::DeadlineExceeded => StatusCode::REQUEST_TIMEOUT,
+        _ => StatusCode::BAD_REQUEST,
+    };
+    let code = match status {
+        StatusCode::PAYLOAD_TOO_LARGE => "too_large",
+        StatusCode::REQUEST_TIMEOUT => "timeout",
+        _ => "malformed",
+    };
+    ApiError::new(status, code, s.message().to_string())
+}
+
+/// tonic's own refusals with the codes of api.md: a message that does not decode is
+/// INVALID_ARGUMENT (tonic says INTERNAL), one over the size limit RESOURCE_EXHAUSTED
+/// (tonic says OUT_OF_RANGE). Every other status is kept.
+pub fn normalize(s: Status) -> Status {
+    match (s.code(), s.message()) {
+        (tonic::Code::Internal, m) if m.starts_with("failed to decode Protobuf message") => {
+            Status::invalid_argument(format!("malformed protobuf: {m}"))
+        }
+        (tonic::Code::OutOfRange, m) if m.contains("message length too large") => {
+            Status::resource_exhausted(m.to_string())
+        }
+        _ => s,
     }
 }
 
@@ -394,34 +430,17 @@ impl Calibration for Grpc {
         request: Request<Streaming<pb::UploadChunk>>,
     ) -> Result<Response<pb::Dataset>, Status> {
         use pb::upload_chunk::Part;
-        let limit = self.service.upload_limit;
         let mut stream = request.into_inner();
         let first = stream
             .message()
-            .await?
+            .await
+            .map_err(normalize)?
             .ok_or_else(|| Status::invalid_argument("empty upload stream"))?;
         let Some(Part::Meta(meta)) = first.part else {
             return Err(Status::invalid_argument(
                 "the first chunk must carry the metadata",
             ));
         };
-        let mut bytes = Vec::new();
-        while let Some(chunk) = stream.message().await? {
-            match chunk.part {
-                Some(Part::Data(d)) => {
-                    if bytes.len() + d.len() > limit {
-                        return Err(status(ApiError::too_large(limit)));
-                    }
-                    bytes.extend_from_slice(&d);
-                }
-                Some(Part::Meta(_)) => {
-                    return Err(Status::invalid_argument(
-                        "metadata may only come in the first chunk",
-                    ));
-                }
-                None => {}
-            }
-        }
         let (engine, meta_json) = match meta.engine_ref {
             Some(pb::upload_meta::EngineRef::Engine(e)) => (Some(e), None),
             Some(pb::upload_meta::EngineRef::Meta(m)) => {
@@ -443,7 +462,28 @@ impl Calibration for Grpc {
             engine,
             meta: meta_json,
         };
-        let (rec, existed) = self.service.upload(up, bytes).await.map_err(status)?;
+        let chunks: crate::upload::Chunks<'_> = Box::pin(futures_util::stream::unfold(
+            stream,
+            |mut stream| async move {
+                loop {
+                    let item = match stream.message().await {
+                        Ok(Some(pb::UploadChunk {
+                            part: Some(Part::Data(d)),
+                        })) => Ok(axum::body::Bytes::from(d)),
+                        Ok(Some(pb::UploadChunk {
+                            part: Some(Part::Meta(_)),
+                        })) => Err(ApiError::bad_request(
+                            "metadata may only come in the first chunk",
+                        )),
+                        Ok(Some(pb::UploadChunk { part: None })) => continue,
+                        Ok(None) => return None,
+                        Err(e) => Err(stream_error(normalize(e))),
+                    };
+                    return Some((item, stream));
+                }
+            },
+        ));
+        let (rec, existed) = self.service.upload(up, chunks).await.map_err(status)?;
         Ok(Response::new(dataset_to_pb(&rec, true, existed)))
     }
 

@@ -7,12 +7,16 @@ pub mod config;
 pub mod events;
 pub mod export;
 pub mod grpc;
+pub mod health;
 pub mod http;
+pub mod logging;
 pub mod models;
+pub mod net;
 pub mod runner;
 pub mod service;
 pub mod spec;
 pub mod store;
+pub mod upload;
 pub mod util;
 
 use std::net::SocketAddr;
@@ -70,8 +74,10 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
         store,
         hub,
         runner: runner.clone(),
-        upload_limit: cfg.upload_limit,
+        uploads: cfg.uploads(),
         max_attempts: cfg.worker.max_attempts,
+        keep_alive: cfg.net().keep_alive(),
+        health: Default::default(),
     };
     if !cfg.no_demo {
         seed_demo_data(&service).await?;
@@ -86,13 +92,13 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
         },
     )
     .await?;
+    let app = http::guard::wrap(app, http::guard::Guard::new(addr, &cfg.allowed_hosts));
+    let net = cfg.net();
     tracing::info!(%addr, db = %cfg.worker.db.display(), "calib listening (REST and gRPC)");
     let sd = shutdown.clone();
     let done = tokio::spawn(async move {
         let worker = runner.map(|r| tokio::spawn(r.run(sd.clone())));
-        axum::serve(listener, app)
-            .with_graceful_shutdown(sd.clone().cancelled_owned())
-            .await?;
+        net::serve(listener, app, net, sd.clone()).await;
         if let Some(w) = worker {
             w.await?;
         }
@@ -136,9 +142,7 @@ async fn app(
         .fallback_service(tower_http::services::ServeDir::new(&cfg.web_dir))
         .layer(tower_http::trace::TraceLayer::new_for_http());
     let (health_reporter, health) = tonic_health::server::health_reporter();
-    health_reporter
-        .set_serving::<CalibrationServer<grpc::Grpc>>()
-        .await;
+    health::report_store_health(health_reporter, &service).await;
     let reflection = || {
         tonic_reflection::server::Builder::configure()
             .register_encoded_file_descriptor_set(calib_proto::FILE_DESCRIPTOR_SET)

@@ -1,5 +1,6 @@
 //! The `calib` binary: a thin shell over the `calib-server` library.
 
+use std::io::Write as _;
 use std::process::ExitCode;
 
 use calib_server::config::{Cli, Command};
@@ -8,18 +9,21 @@ use tokio_util::sync::CancellationToken;
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // Logging never panics or blocks, whatever happens to stderr (see `logging`).
+    let (log_writer, _flush_log) = calib_server::logging::lossy_stderr();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
                 .unwrap_or_else(|_| "info,tower_http=info".into()),
         )
-        .with_writer(std::io::stderr)
+        .with_writer(log_writer)
+        .log_internal_errors(false)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let rt = match tokio::runtime::Runtime::new() {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("error: starting the runtime: {e}");
+            let _ = writeln!(std::io::stderr(), "error: starting the runtime: {e}");
             return ExitCode::FAILURE;
         }
     };
@@ -42,7 +46,8 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            drop(_flush_log);
+            let _ = writeln!(std::io::stderr(), "error: {e:#}");
             ExitCode::FAILURE
         }
     }

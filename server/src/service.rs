@@ -6,6 +6,7 @@ use std::sync::Arc;
 use calib_worker::csv;
 use calib_worker::job::DatasetInfo;
 use calib_worker::meta::{DatasetKind, EngineMeta};
+use calib_worker::names;
 use calib_worker::spec::SpecError;
 use serde::Deserialize;
 use serde_json::json;
@@ -17,7 +18,7 @@ use crate::spec::{self, SpecRefusal};
 use crate::store::Store;
 use crate::store::datasets::{DatasetRecord, DeleteError, NewDataset};
 use crate::store::jobs::{CancelError, JobRecord};
-use crate::util;
+use crate::upload::{self, Chunks, UploadLimits};
 
 /// Metadata of an upload (query string of a raw CSV upload, the `meta` part of a multipart one).
 #[derive(Debug, Clone, Deserialize, Default)]
@@ -40,8 +41,19 @@ pub struct Service {
     pub store: Store,
     pub hub: EventHub,
     pub runner: Option<Arc<Runner>>,
-    pub upload_limit: usize,
+    pub uploads: UploadLimits,
     pub max_attempts: u32,
+    /// How often open event streams send a keep-alive (inside the idle timeout).
+    pub keep_alive: std::time::Duration,
+    /// Whether the store can write (`/healthz`, gRPC health).
+    pub health: crate::health::StoreHealth,
+}
+
+/// An upload's metadata after [`Service::check_upload_meta`].
+struct CheckedMeta {
+    name: String,
+    kind: DatasetKind,
+    engine: Option<EngineMeta>,
 }
 
 fn invalid(field: &str, message: impl Into<String>) -> ApiError {
@@ -49,19 +61,45 @@ fn invalid(field: &str, message: impl Into<String>) -> ApiError {
 }
 
 impl Service {
-    /// Validates the upload's metadata and CSV and stores it; `true` when the same bytes existed.
+    /// Validates the upload's metadata, then parses the CSV while it arrives and stores it;
+    /// `true` when a dataset with the same bytes, name, kind and metadata existed.
     pub async fn upload(
         &self,
         meta: UploadMeta,
-        bytes: Vec<u8>,
+        chunks: Chunks<'_>,
     ) -> Result<(DatasetRecord, bool), ApiError> {
-        if bytes.len() > self.upload_limit {
-            return Err(ApiError::too_large(self.upload_limit));
-        }
+        let meta = self.check_upload_meta(meta)?;
+        let _slot = self.uploads.slot().await?;
+        let (table, sha256) = upload::parse(meta.kind, &self.uploads, chunks).await?;
+        let rec = self
+            .store
+            .insert_dataset(NewDataset {
+                name: &meta.name,
+                kind: meta.kind,
+                meta: meta.engine.as_ref(),
+                sha256,
+                table: &table,
+                source_job: None,
+            })
+            .await?;
+        Ok(rec)
+    }
+
+    /// The name, kind and engine metadata of an upload, checked before any byte is read.
+    fn check_upload_meta(&self, meta: UploadMeta) -> Result<CheckedMeta, ApiError> {
         let name = meta.name.trim().to_string();
         if name.is_empty() {
             return Err(invalid("name", "a dataset needs a non-empty name"));
         }
+        names::check(&name, self.uploads.csv.max_name_chars).map_err(|p| {
+            invalid(
+                "name",
+                format!(
+                    "dataset name `{}`: {p} (max_name_length)",
+                    names::excerpt(&name)
+                ),
+            )
+        })?;
         let kind = match DatasetKind::parse(&meta.kind) {
             Some(k @ (DatasetKind::Static | DatasetKind::Transient | DatasetKind::Table)) => k,
             _ => {
@@ -69,7 +107,7 @@ impl Service {
                     "kind",
                     format!(
                         "kind must be static, transient or table, got `{}`",
-                        meta.kind
+                        names::excerpt(&meta.kind)
                     ),
                 ));
             }
@@ -85,7 +123,8 @@ impl Service {
                 invalid(
                     "engine",
                     format!(
-                        "unknown engine `{e}`; built in: {}",
+                        "unknown engine `{}`; built in: {}",
+                        names::excerpt(e),
                         EngineMeta::BUILTIN.join(", ")
                     ),
                 )
@@ -107,25 +146,7 @@ impl Service {
             }
             (None, None) => None,
         };
-        // Parse and hash in one trip to the blocking pool (both are CPU work on the whole upload).
-        let (table, sha256) = tokio::task::spawn_blocking(move || {
-            (csv::parse(&bytes, kind), util::sha256_hex(&bytes))
-        })
-        .await
-        .map_err(ApiError::internal)?;
-        let table = table.map_err(ApiError::csv)?;
-        let rec = self
-            .store
-            .insert_dataset(NewDataset {
-                name: &name,
-                kind,
-                meta: engine.as_ref(),
-                sha256,
-                table: &table,
-                source_job: None,
-            })
-            .await?;
-        Ok(rec)
+        Ok(CheckedMeta { name, kind, engine })
     }
 
     pub async fn dataset(&self, id: &str) -> Result<DatasetRecord, ApiError> {

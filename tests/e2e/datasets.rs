@@ -17,9 +17,11 @@ async fn upload_raw_and_multipart_dedupe_list_get_csv_delete() {
     assert_eq!(ds["meta"]["displacement"], 2.987e-3);
     let id = ds["id"].as_str().unwrap().to_string();
 
-    // Same bytes again: the existing dataset, 200.
-    let (st, again) = upload(&p, "name=other&kind=static", &csv).await;
+    assert_eq!(ds["existing"], false);
+    // Same bytes and metadata again: the existing dataset, 200.
+    let (st, again) = upload(&p, "name=bench1&kind=static&engine=light_duty", &csv).await;
     assert_eq!((st, again["id"].as_str()), (200, Some(id.as_str())));
+    assert_eq!(again["existing"], true);
 
     // Multipart with explicit metadata.
     let meta = json!({"name": "mp", "kind": "table", "meta": {"name": "e", "displacement": 0.002, "stroke": 0.09,

@@ -54,7 +54,7 @@ async fn upload_submit_watch_result_health_reflection() {
     assert_eq!((again.id.as_str(), again.existing), (ds.id.as_str(), true));
 
     // Too large: RESOURCE_EXHAUSTED. Bad CSV: INVALID_ARGUMENT with the line.
-    let big = format!("a\n{}", "1\n".repeat(40_000)).into_bytes();
+    let big = format!("n_e,m_f\n{}", "1000,0.001\n".repeat(8_000)).into_bytes();
     let e = c
         .upload_dataset(upload_stream(meta.clone(), big, 16 * 1024))
         .await

@@ -65,11 +65,20 @@ async fn spec_refusals_carry_the_field_path() {
     assert_eq!(e["error"]["details"]["id"], "ds_nope");
     let r = client()
         .post(p.url("/api/v1/jobs"))
+        .header("content-type", "application/json")
         .body("{not json")
         .send()
         .await
         .unwrap();
     assert_eq!(r.status().as_u16(), 400);
+    // A spec must say it is JSON (a cross-site form cannot).
+    let r = client()
+        .post(p.url("/api/v1/jobs"))
+        .body(r#"{"kind":"spin","params":{"seconds":0.1}}"#)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status().as_u16(), 415);
     let (_, jobs) = get_json(&p, "/api/v1/jobs").await;
     assert_eq!(
         jobs["jobs"].as_array().unwrap().len(),

@@ -2,11 +2,17 @@
 //! SQLite file. One test binary with a module per area (as ripgrep does).
 
 mod auth;
+mod browser;
 mod cli;
 mod datasets;
+mod fuzz;
 mod grpc;
 mod jobs;
 mod kinds;
 mod load;
+mod network;
 mod process;
+mod refusals;
+mod robustness;
+mod uploads;
 mod util;

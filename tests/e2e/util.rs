@@ -184,6 +184,24 @@ pub async fn upload(p: &Proc, query: &str, csv: &[u8]) -> (u16, Value) {
     (status, r.json().await.unwrap_or(Value::Null))
 }
 
+/// Sends a request; returns (status, body JSON or null).
+pub async fn send(req: reqwest::RequestBuilder) -> (u16, Value) {
+    let r = req.send().await.unwrap();
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+/// A multipart upload with parts `meta` (JSON) and `csv`; returns (status, body JSON).
+pub async fn upload_multipart(p: &Proc, meta: &Value, csv: Vec<u8>) -> (u16, Value) {
+    let form = reqwest::multipart::Form::new()
+        .text("meta", meta.to_string())
+        .part(
+            "csv",
+            reqwest::multipart::Part::bytes(csv).file_name("d.csv"),
+        );
+    send(client().post(p.url("/api/v1/datasets")).multipart(form)).await
+}
+
 pub async fn post_json(p: &Proc, path: &str, body: &Value) -> (u16, Value) {
     let r = client().post(p.url(path)).json(body).send().await.unwrap();
     let status = r.status().as_u16();

@@ -5,13 +5,14 @@ use axum::body::Body;
 use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use http_body_util::BodyExt;
+use futures_util::StreamExt;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::error::ApiError;
 use crate::service::{Service, UploadMeta};
 use crate::store::datasets::DatasetRecord;
+use crate::upload::Chunks;
 
 /// The list/summary view of a dataset.
 pub fn view(rec: &DatasetRecord) -> Value {
@@ -43,122 +44,180 @@ pub struct UploadQuery {
     meta: Option<String>,
 }
 
-async fn read_limited(body: Body, limit: usize) -> Result<Vec<u8>, ApiError> {
-    match http_body_util::Limited::new(body, limit).collect().await {
-        Ok(b) => Ok(b.to_bytes().to_vec()),
-        Err(e)
-            if e.downcast_ref::<http_body_util::LengthLimitError>()
-                .is_some() =>
-        {
-            Err(ApiError::too_large(limit))
-        }
-        Err(e) => Err(ApiError::bad_request(format!(
-            "reading the body failed: {e}"
-        ))),
-    }
+/// A multipart body carries some framing around the file: this much is allowed for it.
+const MULTIPART_FRAMING: usize = 64 * 1024;
+
+/// The request body as a stream of chunks, with a read failure (a timeout, a broken
+/// connection) as the error it is.
+fn body_chunks(body: Body) -> Chunks<'static> {
+    Box::pin(body.into_data_stream().map(|r| r.map_err(body_error)))
 }
 
-fn multipart_error(e: axum::extract::multipart::MultipartError, limit: usize) -> ApiError {
+/// A body that failed while being read: 408 when it was too slow, 400 otherwise.
+pub fn body_error(e: axum::Error) -> ApiError {
+    let inner = e.into_inner();
+    if let Some(t) = crate::net::BodyTimedOut::find(inner.as_ref()) {
+        return t.api_error();
+    }
+    ApiError::bad_request(format!("reading the body failed: {inner}"))
+}
+
+fn multipart_error(e: axum::extract::multipart::MultipartError, body_limit: usize) -> ApiError {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
-        ApiError::too_large(limit)
+        multipart_too_large(body_limit)
     } else {
+        let source = std::error::Error::source(&e);
+        if let Some(t) = source.and_then(crate::net::BodyTimedOut::find) {
+            return t.api_error();
+        }
         ApiError::bad_request(format!("bad multipart body: {}", e.body_text()))
     }
 }
 
+/// The content types a raw upload takes (not ones a cross-site form can send).
+const CSV_TYPES: [&str; 3] = ["text/csv", "application/csv", "application/octet-stream"];
+
 /// Upload a dataset: `text/csv` with `?name=&kind=&engine=|meta=`, or multipart with parts
-/// `meta` (JSON) and `csv`. 201 with the new dataset, 200 with the existing one for the same bytes.
+/// `meta` (JSON, first) and `csv`. 201 with the new dataset, 200 with the existing one when
+/// the same bytes were uploaded with the same name, kind and metadata (`existing: true`).
 #[utoipa::path(post, path = "/api/v1/datasets", tag = "datasets",
     params(("name" = Option<String>, Query), ("kind" = Option<String>, Query, description = "static | transient | table"),
            ("engine" = Option<String>, Query, description = "a built-in engine"), ("meta" = Option<String>, Query, description = "URL-encoded engine metadata JSON")),
-    responses((status = 201, description = "stored"), (status = 200, description = "the same bytes were uploaded before"),
-              (status = 413, description = "larger than the upload limit"), (status = 422, description = "refused, with line and column")))]
+    responses((status = 201, description = "stored"), (status = 200, description = "the same bytes and metadata were uploaded before"),
+              (status = 413, description = "larger than the upload limit"), (status = 415, description = "not CSV or multipart"),
+              (status = 422, description = "refused, with line and column"), (status = 503, description = "too many uploads at once; retry")))]
 pub async fn upload(State(svc): State<Service>, req: Request) -> Result<Response, ApiError> {
-    let limit = svc.upload_limit;
+    let limit = svc.uploads.max_bytes;
     let content_type = req
         .headers()
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
-        .to_string();
-    if let Some(len) = req
+        .to_ascii_lowercase();
+    let multipart = content_type.starts_with("multipart/form-data");
+    let declared = req
         .headers()
         .get(header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok()?.parse::<usize>().ok())
-    {
-        // A multipart body carries some framing around the file: allow a little for it.
-        if len > limit + 64 * 1024 {
-            return Err(ApiError::too_large(limit));
+        .and_then(|v| v.to_str().ok()?.parse::<usize>().ok());
+    if multipart {
+        let body_limit = limit + MULTIPART_FRAMING;
+        if declared.is_some_and(|len| len > body_limit) {
+            return Err(multipart_too_large(body_limit));
         }
+        return upload_multipart(svc, req, body_limit).await;
     }
-    let (meta, bytes) = if content_type.starts_with("multipart/form-data") {
-        let req = req.map(|b| Body::new(http_body_util::Limited::new(b, limit + 64 * 1024)));
-        let mut mp = Multipart::from_request(req, &())
-            .await
-            .map_err(|e| ApiError::bad_request(e.body_text()))?;
-        let (mut meta, mut csv) = (None, None);
-        while let Some(field) = mp
-            .next_field()
-            .await
-            .map_err(|e| multipart_error(e, limit))?
-        {
-            match field.name().unwrap_or("") {
-                "meta" => {
-                    let b = field.bytes().await.map_err(|e| multipart_error(e, limit))?;
-                    let m: UploadMeta = serde_json::from_slice(&b).map_err(|e| {
-                        ApiError::bad_request(format!(
-                            "the `meta` part is not valid metadata JSON: {e}"
-                        ))
-                    })?;
-                    meta = Some(m);
-                }
-                "csv" | "file" => {
-                    csv = Some(
-                        field
-                            .bytes()
-                            .await
-                            .map_err(|e| multipart_error(e, limit))?
-                            .to_vec(),
-                    )
-                }
-                other => {
-                    return Err(ApiError::bad_request(format!(
-                        "unknown multipart part `{other}` (expected `meta` and `csv`)"
-                    )));
-                }
-            }
-        }
-        let csv =
-            csv.ok_or_else(|| ApiError::bad_request("the multipart body has no `csv` part"))?;
-        (meta.unwrap_or_default(), csv)
-    } else {
-        let query = req.uri().query().unwrap_or("");
-        let q: UploadQuery = serde_urlencoded_query(query)?;
-        let meta = match q.meta {
-            Some(m) => Some(
-                serde_json::from_str::<Value>(&m)
-                    .map_err(|e| ApiError::bad_request(format!("`meta` is not JSON: {e}")))?,
+    let essence = content_type.split(';').next().unwrap_or("").trim();
+    if !CSV_TYPES.contains(&essence) {
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            format!(
+                "an upload is `Content-Type: text/csv` (or application/octet-stream) with the metadata in the query, or multipart/form-data; got `{}`",
+                calib_worker::names::excerpt(essence)
             ),
-            None => None,
-        };
-        let bytes = read_limited(req.into_body(), limit).await?;
-        (
-            UploadMeta {
-                name: q.name.unwrap_or_default(),
-                kind: q.kind.unwrap_or_default(),
-                engine: q.engine,
-                meta,
-            },
-            bytes,
-        )
+        ));
+    }
+    if declared.is_some_and(|len| len > limit) {
+        return Err(ApiError::too_large(limit));
+    }
+    let query = req.uri().query().unwrap_or("");
+    let q: UploadQuery = serde_urlencoded_query(query)?;
+    let meta = match q.meta {
+        Some(m) => Some(
+            serde_json::from_str::<Value>(&m)
+                .map_err(|e| ApiError::bad_request(format!("`meta` is not JSON: {e}")))?,
+        ),
+        None => None,
     };
-    let (rec, existed) = svc.upload(meta, bytes).await?;
+    let meta = UploadMeta {
+        name: q.name.unwrap_or_default(),
+        kind: q.kind.unwrap_or_default(),
+        engine: q.engine,
+        meta,
+    };
+    let stored = svc.upload(meta, body_chunks(req.into_body())).await?;
+    Ok(stored_response(stored))
+}
+
+fn multipart_too_large(body_limit: usize) -> ApiError {
+    ApiError::too_large_for(
+        "the multipart body",
+        body_limit,
+        "upload_limit plus 64 KiB of form framing",
+    )
+}
+
+fn stored_response((rec, existed): (DatasetRecord, bool)) -> Response {
     let status = if existed {
         StatusCode::OK
     } else {
         StatusCode::CREATED
     };
-    Ok((status, Json(view_with_stats(&rec))).into_response())
+    let mut v = view_with_stats(&rec);
+    v["existing"] = json!(existed);
+    (status, Json(v)).into_response()
+}
+
+/// A multipart upload: the `meta` part first (so it is checked before any data is read),
+/// then the `csv` part, streamed into the parse like a raw body.
+async fn upload_multipart(
+    svc: Service,
+    req: Request,
+    body_limit: usize,
+) -> Result<Response, ApiError> {
+    let req = req.map(|b| Body::new(http_body_util::Limited::new(b, body_limit)));
+    let mut mp = Multipart::from_request(req, &())
+        .await
+        .map_err(|e| ApiError::bad_request(e.body_text()))?;
+    let mut meta: Option<UploadMeta> = None;
+    while let Some(field) = mp
+        .next_field()
+        .await
+        .map_err(|e| multipart_error(e, body_limit))?
+    {
+        match field.name().unwrap_or("") {
+            "meta" => {
+                let b = field
+                    .bytes()
+                    .await
+                    .map_err(|e| multipart_error(e, body_limit))?;
+                let m: UploadMeta = serde_json::from_slice(&b).map_err(|e| {
+                    ApiError::bad_request(format!(
+                        "the `meta` part is not valid metadata JSON: {e}"
+                    ))
+                })?;
+                meta = Some(m);
+            }
+            "csv" | "file" => {
+                let Some(meta) = meta.take() else {
+                    return Err(ApiError::bad_request(
+                        "the `meta` part must come before the `csv` part",
+                    ));
+                };
+                let chunks: Chunks<'_> = Box::pin(futures_util::stream::unfold(
+                    field,
+                    move |mut field| async move {
+                        match field.chunk().await {
+                            Ok(Some(c)) => Some((Ok(c), field)),
+                            Ok(None) => None,
+                            Err(e) => Some((Err(multipart_error(e, body_limit)), field)),
+                        }
+                    },
+                ));
+                let stored = svc.upload(meta, chunks).await?;
+                return Ok(stored_response(stored));
+            }
+            other => {
+                return Err(ApiError::bad_request(format!(
+                    "unknown multipart part `{}` (expected `meta` and `csv`)",
+                    calib_worker::names::excerpt(other)
+                )));
+            }
+        }
+    }
+    Err(ApiError::bad_request(
+        "the multipart body has no `csv` part",
+    ))
 }
 
 fn serde_urlencoded_query(q: &str) -> Result<UploadQuery, ApiError> {

@@ -13,6 +13,8 @@ pub struct ApiError {
     pub code: &'static str,
     pub message: String,
     pub details: Value,
+    /// Seconds for a `Retry-After` header (503 when the service is busy).
+    pub retry_after: Option<u64>,
 }
 
 impl ApiError {
@@ -22,6 +24,7 @@ impl ApiError {
             code,
             message: message.into(),
             details: json!({}),
+            retry_after: None,
         }
     }
     pub fn with_details(mut self, details: Value) -> Self {
@@ -42,13 +45,24 @@ impl ApiError {
     pub fn conflict(message: impl Into<String>) -> Self {
         Self::new(StatusCode::CONFLICT, "conflict", message)
     }
-    pub fn too_large(limit: usize) -> Self {
+    /// 413 naming the limit applied: `what` exceeds `limit` bytes (`setting` is the flag).
+    pub fn too_large_for(what: &str, limit: usize, setting: &str) -> Self {
         Self::new(
             StatusCode::PAYLOAD_TOO_LARGE,
             "too_large",
-            format!("the upload exceeds the limit of {limit} bytes"),
+            format!("{what} exceeds the limit of {limit} bytes ({setting})"),
         )
-        .with_details(json!({"limit": limit}))
+        .with_details(json!({"limit": limit, "setting": setting}))
+    }
+    /// 413 for a dataset upload over `--upload-limit`.
+    pub fn too_large(limit: usize) -> Self {
+        Self::too_large_for("the upload", limit, "upload_limit")
+    }
+    /// 503 with `Retry-After: 1`: a bounded resource is in use; the request may be retried.
+    pub fn busy(message: impl Into<String>) -> Self {
+        let mut e = Self::new(StatusCode::SERVICE_UNAVAILABLE, "busy", message);
+        e.retry_after = Some(1);
+        e
     }
     pub fn internal(e: impl std::fmt::Display) -> Self {
         tracing::error!(error = %e, "internal error");
@@ -56,6 +70,15 @@ impl ApiError {
             StatusCode::INTERNAL_SERVER_ERROR,
             "internal",
             "internal error; see the server log",
+        )
+    }
+    /// 507: the disk (or the database) is full; nothing was stored.
+    pub fn storage_full(e: impl std::fmt::Display) -> Self {
+        tracing::error!(error = %e, "the disk is full");
+        Self::new(
+            StatusCode::INSUFFICIENT_STORAGE,
+            "storage_full",
+            "the server's disk is full: nothing was stored; free space and retry",
         )
     }
     /// A spec refusal: 404 for an unknown dataset id, 422 otherwise; `details.field` is the path.
@@ -93,12 +116,39 @@ impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let body =
             json!({"error": {"code": self.code, "message": self.message, "details": self.details}});
-        (self.status, Json(body)).into_response()
+        let mut response = (self.status, Json(body)).into_response();
+        if let Some(s) = self.retry_after {
+            response
+                .headers_mut()
+                .insert(axum::http::header::RETRY_AFTER, s.into());
+        }
+        response
     }
+}
+
+/// Whether an error (anywhere in its chain) says the disk or the database is full:
+/// `ENOSPC` from a payload file, or SQLite's `SQLITE_FULL` (13).
+pub fn is_storage_full(e: &anyhow::Error) -> bool {
+    e.chain().any(|cause| {
+        if let Some(io) = cause.downcast_ref::<std::io::Error>() {
+            return io.kind() == std::io::ErrorKind::StorageFull;
+        }
+        if let Some(sqlx::Error::Database(db)) = cause.downcast_ref::<sqlx::Error>() {
+            return db.code().as_deref() == Some("13");
+        }
+        if let Some(sqlx::Error::Io(io)) = cause.downcast_ref::<sqlx::Error>() {
+            return io.kind() == std::io::ErrorKind::StorageFull;
+        }
+        false
+    })
 }
 
 impl From<anyhow::Error> for ApiError {
     fn from(e: anyhow::Error) -> Self {
-        ApiError::internal(e)
+        if is_storage_full(&e) {
+            ApiError::storage_full(format!("{e:#}"))
+        } else {
+            ApiError::internal(format!("{e:#}"))
+        }
     }
 }

@@ -9,7 +9,6 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use futures_util::{Stream, StreamExt};
-use http_body_util::BodyExt;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
@@ -32,18 +31,14 @@ pub fn view(j: &JobRecord) -> Value {
 
 /// Submit a job `{"kind", "datasets", "params", "seed"}`; 202 with the queued job.
 #[utoipa::path(post, path = "/api/v1/jobs", tag = "jobs",
-    responses((status = 202, description = "queued"), (status = 400, description = "not JSON"),
+    responses((status = 202, description = "queued"), (status = 400, description = "not JSON"), (status = 415, description = "not `Content-Type: application/json`"),
               (status = 404, description = "unknown dataset id"), (status = 422, description = "invalid, with the field path")))]
-pub async fn submit(State(svc): State<Service>, body: Body) -> Result<Response, ApiError> {
-    let bytes = match http_body_util::Limited::new(body, SPEC_LIMIT)
-        .collect()
-        .await
-    {
-        Ok(b) => b.to_bytes(),
-        Err(_) => return Err(ApiError::too_large(SPEC_LIMIT)),
-    };
-    let value: Value = serde_json::from_slice(&bytes)
-        .map_err(|e| ApiError::bad_request(format!("the body is not JSON: {e}")))?;
+pub async fn submit(
+    State(svc): State<Service>,
+    headers: HeaderMap,
+    body: Body,
+) -> Result<Response, ApiError> {
+    let value = super::json_body(&headers, body, SPEC_LIMIT, "a job spec").await?;
     let job = svc.submit(value).await?;
     Ok((StatusCode::ACCEPTED, Json(view(&job))).into_response())
 }
@@ -101,7 +96,7 @@ pub async fn events(
             .event(ev.event.clone())
             .data(ev.data.clone()))
     });
-    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(svc.keep_alive)))
 }
 
 /// The result JSON of a succeeded job; 409 until then.

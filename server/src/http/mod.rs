@@ -1,7 +1,9 @@
 //! The REST door (api.md, "REST"): axum handlers over [`Service`], OpenAPI from the handlers.
 
 pub mod datasets;
+pub mod envelope;
 pub mod error;
+pub mod guard;
 pub mod jobs;
 pub mod models;
 
@@ -12,6 +14,53 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::service::Service;
+use error::ApiError;
+
+/// Reads a JSON request body of at most `limit` bytes (`what` names it in refusals): 415
+/// unless `Content-Type` is JSON (a cross-site form cannot send that), 413 past the limit,
+/// 408 when it arrives too slowly, 400 when it is not JSON.
+pub async fn json_body(
+    headers: &axum::http::HeaderMap,
+    body: axum::body::Body,
+    limit: usize,
+    what: &str,
+) -> Result<serde_json::Value, ApiError> {
+    let content_type = headers
+        .get(axum::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("");
+    let essence = content_type.split(';').next().unwrap_or("").trim();
+    let json = essence.eq_ignore_ascii_case("application/json")
+        || (essence.len() > 5 && essence[essence.len() - 5..].eq_ignore_ascii_case("+json"));
+    if !json {
+        return Err(ApiError::new(
+            axum::http::StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            format!(
+                "{what} is sent as `Content-Type: application/json`; got `{}`",
+                calib_worker::names::excerpt(if essence.is_empty() { "none" } else { essence })
+            ),
+        ));
+    }
+    use http_body_util::BodyExt;
+    let bytes = match http_body_util::Limited::new(body, limit).collect().await {
+        Ok(b) => b.to_bytes(),
+        Err(e)
+            if e.downcast_ref::<http_body_util::LengthLimitError>()
+                .is_some() =>
+        {
+            return Err(ApiError::too_large_for(what, limit, "a fixed limit"));
+        }
+        Err(e) => {
+            return Err(match crate::net::BodyTimedOut::find(e.as_ref()) {
+                Some(t) => t.api_error(),
+                None => ApiError::bad_request(format!("reading the body failed: {e}")),
+            });
+        }
+    };
+    serde_json::from_slice(&bytes)
+        .map_err(|e| ApiError::bad_request(format!("the body is not JSON: {e}")))
+}
 
 #[derive(OpenApi)]
 #[openapi(
@@ -20,10 +69,20 @@ use crate::service::Service;
 )]
 struct ApiDoc;
 
-/// Liveness: `{"status": "ok"}`.
-#[utoipa::path(get, path = "/healthz", tag = "service", responses((status = 200, description = "the service is up")))]
-async fn healthz() -> Json<serde_json::Value> {
-    Json(serde_json::json!({"status": "ok"}))
+/// Health: `{"status": "ok"}` when the store can write, 503 with the reason otherwise.
+#[utoipa::path(get, path = "/healthz", tag = "service", responses((status = 200, description = "the service is up and its store writes"),
+    (status = 503, description = "the store cannot write (read-only, full or locked database)")))]
+async fn healthz(
+    axum::extract::State(svc): axum::extract::State<Service>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    svc.health.check(&svc.store).await.map_err(|reason| {
+        ApiError::new(
+            axum::http::StatusCode::SERVICE_UNAVAILABLE,
+            "unhealthy",
+            reason,
+        )
+    })?;
+    Ok(Json(serde_json::json!({"status": "ok"})))
 }
 
 static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
@@ -55,6 +114,8 @@ pub fn router(service: Service) -> Router {
         .routes(routes!(models::get, models::delete))
         .routes(routes!(models::predict))
         .with_state(service)
+        // Every handler reads its body with its own limit (uploads: --upload-limit).
+        .layer(axum::extract::DefaultBodyLimit::disable())
         .split_for_parts();
     let _ = DOC.set(
         api.to_pretty_json()

@@ -3,7 +3,7 @@
 use axum::Json;
 use axum::body::Body;
 use axum::extract::{Path, State};
-use axum::http::StatusCode;
+use axum::http::{HeaderMap, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -12,20 +12,20 @@ use super::error::ApiError;
 use crate::models::view;
 use crate::service::Service;
 
-async fn json_body(body: Body) -> Result<Value, ApiError> {
-    let b = axum::body::to_bytes(body, 1 << 20)
-        .await
-        .map_err(|_| ApiError::too_large(1 << 20))?;
-    serde_json::from_slice(&b)
-        .map_err(|e| ApiError::bad_request(format!("the body is not JSON: {e}")))
-}
+/// Model definitions and prediction requests are small.
+const BODY_LIMIT: usize = 1 << 20;
 
 /// Create a model `{"name", "qss_job", "nox": {"sr_job", "dataset"}, "pm": {...}}`; 201.
 #[utoipa::path(post, path = "/api/v1/models", tag = "models",
     responses((status = 201, description = "created"), (status = 404, description = "unknown job id"),
               (status = 422, description = "invalid, with the field path")))]
-pub async fn create(State(svc): State<Service>, body: Body) -> Result<Response, ApiError> {
-    let m = svc.create_model(json_body(body).await?).await?;
+pub async fn create(
+    State(svc): State<Service>,
+    headers: HeaderMap,
+    body: Body,
+) -> Result<Response, ApiError> {
+    let value = super::json_body(&headers, body, BODY_LIMIT, "a model definition").await?;
+    let m = svc.create_model(value).await?;
     Ok((StatusCode::CREATED, Json(view(&m, true))).into_response())
 }
 
@@ -75,9 +75,11 @@ pub struct PredictBody {
 pub async fn predict(
     State(svc): State<Service>,
     Path(id): Path<String>,
+    headers: HeaderMap,
     body: Body,
 ) -> Result<Json<Value>, ApiError> {
-    let body: PredictBody = serde_json::from_value(json_body(body).await?).map_err(|e| {
+    let value = super::json_body(&headers, body, BODY_LIMIT, "a prediction request").await?;
+    let body: PredictBody = serde_json::from_value(value).map_err(|e| {
         ApiError::spec(calib_worker::spec::SpecError::new("dataset", e.to_string()))
     })?;
     Ok(Json(svc.predict(&id, &body.dataset).await?))
