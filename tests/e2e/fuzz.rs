@@ -86,7 +86,13 @@ fn random_csv(rng: &mut Rng) -> Vec<u8> {
         s.push('\n');
     }
     let mut bytes = s.into_bytes();
-    for _ in 0..rng.below(5) {
+    // Half the files stay valid (so accepted uploads are exercised too), half get edits.
+    let edits = if rng.below(2) == 0 {
+        0
+    } else {
+        1 + rng.below(3)
+    };
+    for _ in 0..edits {
         let at = rng.below(bytes.len() + 1);
         match rng.below(4) {
             0 => {
@@ -124,7 +130,16 @@ async fn random_uploads_and_grpc_frames_get_clean_answers() {
         .unwrap_or(0x5eed_1234_u64);
     let mut rng = Rng(seed);
     let budget = Instant::now() + Duration::from_secs(20);
-    let kinds = ["static", "transient", "table", "derived", "", "STATIC"];
+    let kinds = [
+        "table",
+        "table",
+        "table",
+        "static",
+        "transient",
+        "derived",
+        "",
+        "STATIC",
+    ];
     let engines = ["", "&engine=light_duty", "&engine=nope", "&meta=%7B%7D"];
     let mut accepted: Vec<String> = Vec::new();
     let mut tried = 0;

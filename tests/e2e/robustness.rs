@@ -18,6 +18,16 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// A child process killed when dropped (a failed assertion must not leave it running).
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// Polls `/healthz` until it answers.
 async fn wait_healthy(base: &str, child: &mut std::process::Child) {
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -42,19 +52,43 @@ async fn serve_with_broken_stderr(keep_reader: bool) {
     });
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
-    let mut child = Command::new(BIN)
-        .args(["serve", "--no-demo", "--addr", &addr, "--db"])
-        .arg(dir.db())
-        // Trace level fills a stalled 64 KiB pipe within the first requests.
-        .env("RUST_LOG", "trace")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = KillOnDrop(
+        Command::new(BIN)
+            .args(["serve", "--no-demo", "--addr", &addr, "--db"])
+            .arg(dir.db())
+            // Trace level fills a stalled 64 KiB pipe within the first requests.
+            .env("RUST_LOG", "trace")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    let child = &mut child.0;
+    // Closed now, or held open and never read.
     let reader = child.stderr.take();
-    let _held = if keep_reader { reader } else { None };
+    let _held = if keep_reader {
+        reader
+    } else {
+        drop(reader);
+        None
+    };
     let base = format!("http://{addr}");
-    wait_healthy(&base, &mut child).await;
+    wait_healthy(&base, child).await;
+    // Enough requests to log far more than a pipe holds (each logs at debug level).
+    let quick = reqwest::Client::builder()
+        .timeout(Duration::from_secs(5))
+        .build()
+        .unwrap();
+    for i in 0..1500 {
+        let r = quick
+            .get(format!("{base}/api/v1/jobs?state=queued"))
+            .send()
+            .await;
+        assert!(
+            r.is_ok_and(|r| r.status().as_u16() == 200),
+            "request {i} failed or hung while logging"
+        );
+    }
     let mut ids = Vec::new();
     for _ in 0..3 {
         let r = client()
