@@ -145,10 +145,3 @@ fn parse_chunks(
     let table = parser.finish().map_err(Stop::Refused)?;
     Ok((table, hex::encode(sha.finalize())))
 }
-
-/// One buffer as a stream of chunks (tests, benches and the gRPC door's small messages).
-pub fn once(bytes: Vec<u8>) -> Chunks<'static> {
-    Box::pin(futures_util::stream::once(
-        async move { Ok(Bytes::from(bytes)) },
-    ))
-}

@@ -213,3 +213,38 @@ async fn sse_and_watch_streams_outlive_the_idle_timeout_on_keep_alives() {
     );
     let _: Value = get_json(&p, &format!("/api/v1/jobs/{id}")).await.1;
 }
+
+#[tokio::test]
+async fn idle_sockets_beyond_the_descriptor_limit_do_not_starve_health() {
+    let dir = TempDir::new("fds");
+    let p = Proc::serve(&dir.db(), &["--header-timeout", "2"]);
+    let limited = std::process::Command::new("prlimit")
+        .args(["--pid", &p.child.id().to_string(), "--nofile=256:256"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        limited,
+        "prlimit failed: this test needs util-linux prlimit"
+    );
+    let mut idle = Vec::new();
+    for _ in 0..300 {
+        idle.push(connect(&p).await);
+    }
+    // The server runs out of descriptors, backs off, and cuts the silent sockets after the
+    // header timeout; then it answers again.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let t = Instant::now();
+    let r = reqwest::Client::builder()
+        .timeout(Duration::from_secs(8))
+        .build()
+        .unwrap()
+        .get(p.url("/healthz"))
+        .send()
+        .await;
+    assert!(
+        r.as_ref().is_ok_and(|r| r.status().as_u16() == 200),
+        "healthz after {:?}: {r:?}",
+        t.elapsed()
+    );
+    drop(idle);
+}

@@ -71,19 +71,33 @@ pub fn transient_csv(bytes: usize) -> Vec<u8> {
     s.into_bytes()
 }
 
+/// A table of one-digit values (`d,d,…`): 2 bytes of text per 8-byte value, the densest
+/// the format allows, so the values alone are 4 bytes per uploaded byte.
+fn one_digit_csv(bytes: usize) -> Vec<u8> {
+    let cols = 32;
+    let names: Vec<String> = (0..cols).map(|i| format!("c{i}")).collect();
+    let row: Vec<String> = (0..cols).map(|c| (c % 10).to_string()).collect();
+    let row = row.join(",") + "\n";
+    let mut s = names.join(",") + "\n";
+    while s.len() < bytes {
+        s.push_str(&row);
+    }
+    s.into_bytes()
+}
+
 #[tokio::test]
-async fn a_large_upload_peaks_at_a_small_multiple_of_its_size() {
+async fn a_large_upload_peaks_at_a_small_multiple_of_its_values() {
     let dir = TempDir::new("rss");
     let p = Proc::serve(&dir.db(), &[]);
-    let csv = transient_csv(48 << 20);
+    let csv = one_digit_csv(48 << 20);
     let before = peak_rss(&p);
-    let (st, ds) = upload(&p, "name=big&kind=transient&engine=light_duty", &csv).await;
+    let (st, ds) = upload(&p, "name=big&kind=table", &csv).await;
     assert_eq!(st, 201, "{ds}");
     let grown = peak_rss(&p).saturating_sub(before);
     let per_byte = grown as f64 / csv.len() as f64;
-    // The values alone are ~0.75 bytes per CSV byte here; 19x before.
+    // The values are 4 bytes per uploaded byte; 12 before (text, copies, doubled vectors).
     assert!(
-        per_byte < 2.5,
+        per_byte < 6.0,
         "peak RSS grew {per_byte:.2} bytes per uploaded byte"
     );
     let (st, _) = get_json(
