@@ -6,6 +6,9 @@
 //! Run: `CALIB_BASELINE_BIN=/path/to/old/calib cargo bench -p calib-server --bench upload_limits`
 //! (`--profile dev` compares with a debug build of the baseline).
 
+#[path = "../../tests/e2e/big.rs"]
+mod big;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -72,16 +75,6 @@ fn start(bin: &str, tag: &str) -> Server {
     }
 }
 
-fn peak_rss(s: &Server) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{}/status", s.child.id())).unwrap();
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-        .unwrap()
-        * 1024
-}
-
 async fn upload(s: &Server, query: &str, body: Vec<u8>) -> u16 {
     reqwest::Client::builder()
         .timeout(Duration::from_secs(600))
@@ -97,50 +90,6 @@ async fn upload(s: &Server, query: &str, body: Vec<u8>) -> u16 {
         .as_u16()
 }
 
-fn wide_header_csv(columns: usize) -> Vec<u8> {
-    let names: Vec<String> = (0..columns).map(|i| format!("c{i}")).collect();
-    format!("{}\n{}\n", names.join(","), vec!["1"; columns].join(",")).into_bytes()
-}
-
-/// A transient of about `bytes` bytes with 100 Hz values as a bench writes them.
-fn transient_csv(bytes: usize) -> Vec<u8> {
-    let mut s = String::with_capacity(bytes + 128);
-    s.push_str("t,n_e,m_f,p_2,u_vtg,u_egr\n");
-    let mut i = 0u64;
-    while s.len() < bytes {
-        let t = i as f64 * 0.01;
-        s.push_str(&format!(
-            "{t:.2},{:.3},{:.7},{:.1},{:.4},{:.4}\n",
-            2000.0 + (t * 3.1).sin() * 300.0,
-            0.001 + 1e-4 * (t * 7.3).cos(),
-            1.1e5 + t / 3.0,
-            0.5 + 0.3 * (t * 0.7).sin(),
-            0.2 + 0.1 * (t * 1.3).cos(),
-        ));
-        i += 1;
-    }
-    s.into_bytes()
-}
-
-/// A table of one-digit values: the densest text per value the format allows.
-fn short_values_csv(bytes: usize) -> Vec<u8> {
-    let cols = 32;
-    let mut s = String::with_capacity(bytes + 128);
-    let names: Vec<String> = (0..cols).map(|i| format!("c{i}")).collect();
-    s.push_str(&names.join(","));
-    s.push('\n');
-    let row: String = (0..cols)
-        .map(|c| ((c % 10) as u8 + b'0') as char)
-        .map(String::from)
-        .collect::<Vec<_>>()
-        .join(",")
-        + "\n";
-    while s.len() < bytes {
-        s.push_str(&row);
-    }
-    s.into_bytes()
-}
-
 struct Figures {
     header_seconds: f64,
     rss_per_byte_transient: f64,
@@ -148,7 +97,7 @@ struct Figures {
 }
 
 async fn measure(bin: &str, tag: &str) -> Figures {
-    let header = wide_header_csv(100_000);
+    let header = big::wide_csv(100_000);
     let s = start(bin, &format!("{tag}-h"));
     let t = Instant::now();
     let st = upload(&s, "name=wide&kind=table", header).await;
@@ -158,11 +107,11 @@ async fn measure(bin: &str, tag: &str) -> Figures {
 
     let mut per_byte = Vec::new();
     for (name, csv) in [
-        ("transient", transient_csv(64 << 20)),
-        ("short", short_values_csv(64 << 20)),
+        ("transient", big::transient_csv(64 << 20)),
+        ("short", big::one_digit_csv(64 << 20)),
     ] {
         let s = start(bin, &format!("{tag}-{name}"));
-        let before = peak_rss(&s);
+        let before = big::peak_rss(s.child.id());
         let n = csv.len();
         let kind = if name == "transient" {
             "transient"
@@ -171,7 +120,7 @@ async fn measure(bin: &str, tag: &str) -> Figures {
         };
         let st = upload(&s, &format!("name=big&kind={kind}"), csv).await;
         assert_eq!(st, 201, "{bin}: 64 MiB {name}");
-        per_byte.push(peak_rss(&s).saturating_sub(before) as f64 / n as f64);
+        per_byte.push(big::peak_rss(s.child.id()).saturating_sub(before) as f64 / n as f64);
     }
     Figures {
         header_seconds,

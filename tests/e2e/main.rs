@@ -2,6 +2,7 @@
 //! SQLite file. One test binary with a module per area (as ripgrep does).
 
 mod auth;
+mod big;
 mod browser;
 mod cli;
 mod datasets;

@@ -226,7 +226,7 @@ async fn a_full_disk_says_so_and_keeps_what_was_stored() {
     let mut refused = None;
     for i in 0..20 {
         // Distinct bytes each time (the same bytes would share one payload file).
-        let mut csv = crate::uploads::transient_csv(2 << 20);
+        let mut csv = crate::big::transient_csv(2 << 20);
         csv.extend(format!("{},2000,0.001,110000,0.5,0.2\n", 1e6 + i as f64).bytes());
         let (st, e) = upload(&p, &format!("name=t{i}&kind=transient"), &csv).await;
         assert!(st == 201 || st == 507, "upload {i}: {st} {e}");

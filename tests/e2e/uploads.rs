@@ -5,13 +5,8 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
+use crate::big::{one_digit_csv, peak_rss, transient_csv, wide_csv};
 use crate::util::*;
-
-/// A one-row table CSV with `n` columns.
-fn wide_csv(n: usize) -> Vec<u8> {
-    let header: Vec<String> = (0..n).map(|i| format!("c{i}")).collect();
-    format!("{}\n{}\n", header.join(","), vec!["1"; n].join(",")).into_bytes()
-}
 
 #[tokio::test]
 async fn a_100k_column_header_parses_in_linear_time_and_the_column_cap_names_itself() {
@@ -41,59 +36,15 @@ async fn a_100k_column_header_parses_in_linear_time_and_the_column_cap_names_its
     assert_eq!(st, 201);
 }
 
-/// The server's peak resident set (VmHWM) in bytes.
-fn peak_rss(p: &Proc) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{}/status", p.child.id())).unwrap();
-    let kb: u64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmHWM:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .unwrap();
-    kb * 1024
-}
-
-/// A transient CSV of about `bytes` bytes with realistic 100 Hz values.
-pub fn transient_csv(bytes: usize) -> Vec<u8> {
-    let mut s = String::from("t,n_e,m_f,p_2,u_vtg,u_egr\n");
-    let mut i = 0u64;
-    while s.len() < bytes {
-        let t = i as f64 * 0.01;
-        s.push_str(&format!(
-            "{t:.2},{:.3},{:.7},{:.1},{:.4},{:.4}\n",
-            2000.0 + (t * 3.1).sin() * 300.0,
-            0.001 + 1e-4 * (t * 7.3).cos(),
-            1.1e5 + t / 3.0,
-            0.5 + 0.3 * (t * 0.7).sin(),
-            0.2 + 0.1 * (t * 1.3).cos(),
-        ));
-        i += 1;
-    }
-    s.into_bytes()
-}
-
-/// A table of one-digit values (`d,d,…`): 2 bytes of text per 8-byte value, the densest
-/// the format allows, so the values alone are 4 bytes per uploaded byte.
-fn one_digit_csv(bytes: usize) -> Vec<u8> {
-    let cols = 32;
-    let names: Vec<String> = (0..cols).map(|i| format!("c{i}")).collect();
-    let row: Vec<String> = (0..cols).map(|c| (c % 10).to_string()).collect();
-    let row = row.join(",") + "\n";
-    let mut s = names.join(",") + "\n";
-    while s.len() < bytes {
-        s.push_str(&row);
-    }
-    s.into_bytes()
-}
-
 #[tokio::test]
 async fn a_large_upload_peaks_at_a_small_multiple_of_its_values() {
     let dir = TempDir::new("rss");
     let p = Proc::serve(&dir.db(), &[]);
     let csv = one_digit_csv(48 << 20);
-    let before = peak_rss(&p);
+    let before = peak_rss(p.child.id());
     let (st, ds) = upload(&p, "name=big&kind=table", &csv).await;
     assert_eq!(st, 201, "{ds}");
-    let grown = peak_rss(&p).saturating_sub(before);
+    let grown = peak_rss(p.child.id()).saturating_sub(before);
     let per_byte = grown as f64 / csv.len() as f64;
     // The values are 4 bytes per uploaded byte; 12 before (text, copies, doubled vectors).
     assert!(
