@@ -2,12 +2,19 @@
 //! SQLite file. One test binary with a module per area (as ripgrep does).
 
 mod auth;
+mod big;
+mod browser;
 mod cli;
 mod datasets;
+mod fuzz;
 mod grpc;
 mod hostile_specs;
 mod jobs;
 mod kinds;
 mod load;
+mod network;
 mod process;
+mod refusals;
+mod robustness;
+mod uploads;
 mod util;
