@@ -56,23 +56,6 @@ impl fmt::Display for SpecError {
 
 impl std::error::Error for SpecError {}
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn refusals_are_bounded() {
-        let e = SpecError::new(
-            "params.grid",
-            format!("invalid type: string \"{}\"", "ü".repeat(100_000)),
-        );
-        assert_eq!(e.message.chars().count(), MAX_REFUSAL_CHARS + 1);
-        assert!(e.message.ends_with('…'));
-        let short = SpecError::new("params.grid", "must be positive");
-        assert_eq!(short.message, "must be positive");
-    }
-}
-
 /// Shorthand for range checks in `validate` methods.
 pub fn check(ok: bool, field: &str, message: impl FnOnce() -> String) -> Result<(), SpecError> {
     if ok {
@@ -92,4 +75,21 @@ pub fn in_range<T: PartialOrd + fmt::Display + Copy>(
     check(v >= lo && v <= hi, field, || {
         format!("must be between {lo} and {hi}, got {v}")
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refusals_are_bounded() {
+        let e = SpecError::new(
+            "params.grid",
+            format!("invalid type: string \"{}\"", "ü".repeat(100_000)),
+        );
+        assert_eq!(e.message.chars().count(), MAX_REFUSAL_CHARS + 1);
+        assert!(e.message.ends_with('…'));
+        let short = SpecError::new("params.grid", "must be positive");
+        assert_eq!(short.message, "must be positive");
+    }
 }
