@@ -125,9 +125,10 @@ pub struct ServeConfig {
     /// Do not run jobs in this process (leave them to `calib worker`).
     #[arg(long)]
     pub no_worker: bool,
-    /// The dashboard's static files.
-    #[arg(long, env = "CALIB_WEB_DIR", default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/../web"))]
-    pub web_dir: PathBuf,
+    /// Serve the dashboard from this folder instead of the copy built into the binary
+    /// (for working on `web/` without rebuilding).
+    #[arg(long, env = "CALIB_WEB_DIR")]
+    pub web_dir: Option<PathBuf>,
 }
 
 /// Seconds from a flag as a duration (negative and NaN as zero, at most a day).

@@ -4,6 +4,7 @@
 pub mod auth;
 pub mod client;
 pub mod config;
+pub mod dashboard;
 pub mod events;
 pub mod export;
 pub mod grpc;
@@ -148,9 +149,12 @@ async fn app(
     tokens: Option<Vec<String>>,
 ) -> anyhow::Result<axum::Router> {
     use calib_proto::calibration_server::CalibrationServer;
-    let rest = http::router(service.clone())
-        .fallback_service(tower_http::services::ServeDir::new(&cfg.web_dir))
-        .layer(tower_http::trace::TraceLayer::new_for_http());
+    let rest = http::router(service.clone());
+    let rest = match &cfg.web_dir {
+        Some(dir) => rest.fallback_service(tower_http::services::ServeDir::new(dir)),
+        None => rest.fallback(dashboard::serve),
+    }
+    .layer(tower_http::trace::TraceLayer::new_for_http());
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health::report_store_health(health_reporter, &service).await;
     let reflection = || {

@@ -13,14 +13,13 @@ import { chromium } from 'playwright-core';
 const here = dirname(fileURLToPath(import.meta.url));
 const BIN = process.env.CALIB_BIN;
 const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
-const WEB = resolve(here, '../../web');
 const ARTIFACTS = join(here, 'artifacts');
 const T = { timeout: 60_000 };
 
 /** A `calib serve` on a free port with a fresh database; resolves once it listens. */
 function serve(extra = [], addr = '127.0.0.1:0', { demo = false } = {}) {
   const dir = mkdtempSync(join(tmpdir(), 'calib-browser-'));
-  const child = spawn(BIN, ['serve', '--addr', addr, '--db', join(dir, 'calib.db'), ...(demo ? [] : ['--no-demo']), '--web-dir', WEB, ...extra],
+  const child = spawn(BIN, ['serve', '--addr', addr, '--db', join(dir, 'calib.db'), ...(demo ? [] : ['--no-demo']), ...extra],
     { stdio: ['ignore', 'ignore', 'pipe'], env: { ...process.env, RUST_LOG: 'info' } });
   let log = '';
   return new Promise((ok, fail) => {

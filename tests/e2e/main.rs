@@ -5,6 +5,7 @@ mod auth;
 mod big;
 mod browser;
 mod cli;
+mod dashboard;
 mod datasets;
 mod fuzz;
 mod grpc;

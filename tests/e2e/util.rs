@@ -77,8 +77,25 @@ impl Proc {
         ])
     }
 
+    /// Starts `calib serve --no-demo` on a free port with `cwd` as its working directory.
+    pub fn serve_in(cwd: &Path, db: &Path) -> Proc {
+        let args = [
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--db",
+            db.to_str().unwrap(),
+            "--no-demo",
+        ];
+        Self::serve_with_in(args.to_vec(), Some(cwd))
+    }
+
     fn serve_with(all: Vec<&str>) -> Proc {
-        let mut p = Self::spawn(&all, &[]);
+        Self::serve_with_in(all, None)
+    }
+
+    fn serve_with_in(all: Vec<&str>, cwd: Option<&Path>) -> Proc {
+        let mut p = Self::spawn_in(&all, &[], cwd);
         let deadline = Instant::now() + Duration::from_secs(30);
         loop {
             if let Some(a) = p.log.lock().unwrap().split("addr=").nth(1) {
@@ -104,7 +121,15 @@ impl Proc {
 
     /// Starts `calib <args>` with extra environment, collecting its stderr log.
     pub fn spawn(args: &[&str], env: &[(&str, &str)]) -> Proc {
+        Self::spawn_in(args, env, None)
+    }
+
+    /// As [`Proc::spawn`], in the working directory `cwd`.
+    pub fn spawn_in(args: &[&str], env: &[(&str, &str)], cwd: Option<&Path>) -> Proc {
         let mut cmd = Command::new(BIN);
+        if let Some(dir) = cwd {
+            cmd.current_dir(dir);
+        }
         cmd.args(args)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())

@@ -260,7 +260,10 @@ async function newJobPage(kindName) {
   const { datasets } = await api('/datasets');
   // Server resources the pickers offer (a model id for vsensor and optimize).
   const context = { models: (await api('/models').catch(() => null))?.models || [] };
-  const kindSel = h('select', { id: 'job-kind' }, KINDS.map((k) => h('option', { value: k.kind, selected: k.kind === (kindName || 'qss') }, `${k.kind} — ${k.title}`)));
+  // Only the kinds this server runs (a release build has no test-only kinds).
+  const served = new Set(((await api('/kinds').catch(() => null))?.kinds || []).map((k) => k.kind));
+  const offered = KINDS.filter((k) => served.has(k.kind));
+  const kindSel = h('select', { id: 'job-kind' }, offered.map((k) => h('option', { value: k.kind, selected: k.kind === (kindName || 'qss') }, `${k.kind} — ${k.title}`)));
   const body = h('div');
   const form = h('form', { class: 'card', id: 'job-form' }, h('div', { class: 'row' }, field('Kind', kindSel)), body);
   main.replaceChildren(h('h1', {}, 'New job'), form);

@@ -85,6 +85,20 @@ async fn healthz(
     Ok(Json(serde_json::json!({"status": "ok"})))
 }
 
+/// The job kinds this build runs, with how many datasets each takes (the dashboard offers
+/// only these; a release build has no test-only kinds).
+#[utoipa::path(get, path = "/api/v1/kinds", tag = "jobs", responses((status = 200, description = "the job kinds of this build")))]
+async fn kinds() -> Json<serde_json::Value> {
+    let kinds: Vec<serde_json::Value> = calib_worker::job::JobKind::ALL
+        .iter()
+        .map(|k| {
+            let (min, max) = k.dataset_count();
+            serde_json::json!({"kind": k.as_str(), "datasets": {"min": min, "max": max}})
+        })
+        .collect();
+    Json(serde_json::json!({ "kinds": kinds }))
+}
+
 static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
 /// This OpenAPI document.
@@ -101,6 +115,7 @@ pub fn router(service: Service) -> Router {
     let (router, api) = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .routes(routes!(healthz))
         .routes(routes!(openapi_doc))
+        .routes(routes!(kinds))
         .routes(routes!(datasets::upload, datasets::list))
         .routes(routes!(datasets::get, datasets::delete))
         .routes(routes!(datasets::csv))
