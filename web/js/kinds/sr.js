@@ -27,7 +27,8 @@ export default {
   render(result, el) {
     const f = result.formula;
     el.append(h('p', {}, 'Formula (', f.nodes, ' nodes): '), h('pre', { class: 'json', 'data-formula': '' }, f.text),
-      h('details', {}, h('summary', {}, 'LaTeX and SymPy'), h('pre', { class: 'json' }, f.latex + '\n\n' + f.sympy)));
+      h('details', {}, h('summary', {}, 'LaTeX, SymPy and C'), h('pre', { class: 'json' },
+        f.latex + (f.latex_definitions ? '\nwhere ' + f.latex_definitions : '') + '\n\n' + f.sympy + '\n\n' + (f.c || ''))));
     el.append(h('h3', {}, 'Parameters per dataset'), h('div', { class: 'scroll' }, h('table', { id: 'sr-parameters' },
       h('thead', {}, h('tr', {}, h('th', {}, 'dataset'), f.parameters.map((p) => h('th', { class: 'num' }, p)),
         h('th', { class: 'num' }, 'R² train'), h('th', { class: 'num' }, 'R² validation'), h('th', { class: 'num' }, 'RMSE validation'))),

@@ -4,8 +4,13 @@
 //! sweep over the same chunk, so the Jacobian costs about two forward passes whatever the
 //! number of parameters.
 
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+
 use super::expr::{Expr, Func, Node};
 use super::fastmath;
+use crate::spec::SpecError;
 
 /// Rows per chunk: small enough that the node values of a 60-node tree stay in L1.
 pub const CHUNK: usize = 64;
@@ -55,6 +60,15 @@ impl Data {
 
     pub fn inputs(&self) -> usize {
         self.cols.len()
+    }
+
+    /// The smallest mean squared error that means anything for this target in f64: (64 eps
+    /// rms(y))^2, with rms(y) the root mean square of the target (its scale, offset included).
+    /// A formula of a few dozen nodes rounds to about that; errors below it are equal (#18).
+    pub fn mse_floor(&self) -> f64 {
+        let n = self.y.len().max(1) as f64;
+        let ms = self.y.iter().map(|v| v * v).sum::<f64>() / n;
+        (64.0 * f64::EPSILON).powi(2) * ms
     }
 
     /// Variance of the target (population), for scale-free tolerances.
@@ -394,6 +408,82 @@ fn adjoint_binary(f: Func, a: &Lane, b: &Lane, v: &Lane, g: &Lane, ga: &mut Lane
     }
 }
 
+/// A formula's predictions on a table, with the rows outside its validity box flagged.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TablePrediction {
+    /// The variables the formula reads, in column order of the formula's inputs.
+    pub variables: Vec<String>,
+    /// One value per table row (NaN where an input is not finite).
+    pub predicted: Vec<f64>,
+    /// Per row: some variable lies outside its `[min, max]` in the box (or is not finite).
+    pub outside_validity_box: Vec<bool>,
+    /// Per variable: the rows outside its range.
+    pub outside_by_variable: BTreeMap<String, usize>,
+}
+
+/// Evaluates `formula` (text syntax over `names`, parameters `k1`.. from `parameters`) on every
+/// row of `table`, reading only the columns the formula uses, and flags the rows where a
+/// variable leaves `validity_box` (variable -> [min, max]; a variable without a box is never
+/// flagged). Refusals name the field: `formula`, `parameters`, or `dataset` for a missing column.
+pub fn predict_table(
+    formula: &str,
+    names: &[String],
+    parameters: &BTreeMap<String, f64>,
+    validity_box: &BTreeMap<String, [f64; 2]>,
+    table: &crate::table::Table,
+    dataset_id: &str,
+) -> Result<TablePrediction, SpecError> {
+    let max_k = super::params::MAX_PARAMS + 2;
+    let e = super::format::parse(formula, names, max_k)
+        .map_err(|err| SpecError::new("formula", err.to_string()))?;
+    let used = e.vars_used();
+    let zeros = vec![0.0; table.rows()];
+    let mut cols: Vec<&[f64]> = vec![&zeros; names.len()];
+    for &v in &used {
+        let name = &names[v as usize];
+        cols[v as usize] = table
+            .column(name)
+            .ok_or_else(|| SpecError::missing_column("dataset", dataset_id, name))?;
+    }
+    let mut params = vec![0.0; max_k];
+    for k in e.params_used() {
+        let name = format!("k{}", k + 1);
+        params[k as usize] = *parameters
+            .get(&name)
+            .ok_or_else(|| SpecError::new("parameters", format!("no value for {name}")))?;
+    }
+    let data = Data::new(&cols, &zeros);
+    let mut predicted = Vec::new();
+    Evaluator::new().predict(&e, &data, &params, &mut predicted);
+    let mut outside = vec![false; table.rows()];
+    let mut by = BTreeMap::new();
+    for &v in &used {
+        let name = &names[v as usize];
+        let col = cols[v as usize];
+        let mut n = 0;
+        if let Some(&[lo, hi]) = validity_box.get(name) {
+            for (r, x) in col.iter().enumerate() {
+                if !(lo..=hi).contains(x) {
+                    outside[r] = true;
+                    n += 1;
+                }
+            }
+        }
+        for (r, x) in col.iter().enumerate() {
+            if !x.is_finite() {
+                predicted[r] = f64::NAN;
+            }
+        }
+        by.insert(name.clone(), n);
+    }
+    Ok(TablePrediction {
+        variables: used.iter().map(|&v| names[v as usize].clone()).collect(),
+        predicted,
+        outside_validity_box: outside,
+        outside_by_variable: by,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -470,6 +560,39 @@ mod tests {
             [2f64.sqrt(), 3f64.sqrt(), 0.0],
         );
         close(eval1(vec![v, f(Func::Square)], &x, &[]), [4.0, 9.0, 0.0]);
+    }
+
+    #[test]
+    fn table_predictions_read_only_used_columns_and_flag_rows_outside_the_box() {
+        let t = crate::table::Table::from_columns(vec![
+            ("a".into(), vec![1.0, 2.0, 3.0, f64::NAN]),
+            ("b b".into(), vec![0.0, 1.0, 5.0, 1.0]),
+        ]);
+        let names: Vec<String> = ["a", "b b", "unused"].map(String::from).to_vec();
+        let k = BTreeMap::from([("k1".to_string(), 2.0)]);
+        let bx = BTreeMap::from([
+            ("a".to_string(), [1.0, 2.5]),
+            ("b b".to_string(), [0.0, 4.0]),
+        ]);
+        let p = predict_table("k1 * a / `b b`", &names, &k, &bx, &t, "ds").unwrap();
+        assert_eq!(p.variables, ["a", "b b"]);
+        assert_eq!(&p.predicted[..3], &[2.0, 4.0, 1.2]); // protected: 2 * 1 / 0 = 2
+        assert!(p.predicted[3].is_nan());
+        assert_eq!(p.outside_validity_box, [false, false, true, true]);
+        assert_eq!(p.outside_by_variable["a"], 2);
+        assert_eq!(p.outside_by_variable["b b"], 1);
+        let no_box = predict_table("a", &names, &k, &BTreeMap::new(), &t, "ds").unwrap();
+        assert!(no_box.outside_validity_box.iter().all(|o| !o));
+        let e = predict_table("unused + a", &names, &k, &bx, &t, "ds").unwrap_err();
+        assert_eq!(
+            (e.field.as_str(), e.column.as_deref()),
+            ("dataset", Some("unused"))
+        );
+        let e = predict_table("k2 * a", &names, &k, &bx, &t, "ds").unwrap_err();
+        assert_eq!(e.field, "parameters");
+        assert!(e.message.contains("k2"), "{e}");
+        let e = predict_table("a +", &names, &k, &bx, &t, "ds").unwrap_err();
+        assert_eq!(e.field, "formula");
     }
 
     #[test]

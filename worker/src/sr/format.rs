@@ -1,11 +1,23 @@
-//! A tree as text (the service's own syntax, which [`parse`] reads back), LaTeX, and a string
-//! sympy's `parse_expr` reads.
+//! A tree as text (the service's own syntax, which [`parse`] reads back), LaTeX, a string
+//! sympy's `parse_expr` reads, and a standalone C function, all with calib's exact semantics.
 //!
 //! Text syntax: `+ - * / ^`, unary `-`, `exp( )`, `log( )`, `sqrt( )`, `square( )`, numbers,
 //! parameters `k1`..`k8`, column names (identifiers, or any name in backticks). `a / b` is the
 //! protected division (4.5) and `a ^ b` the power (4.6) `exp(b log|a|) = |a|^b`; `log` and
-//! `sqrt` act on `|a|` (log 0 = 0). The sympy form spells these out with `Abs`, except the
-//! division's protection (b = 0 gives a), which sympy's `a/b` drops.
+//! `sqrt` act on `|a|` (log 0 = 0).
+//!
+//! The other notations spell these semantics out, so that each evaluates to what calib
+//! computes: sympy writes a division by anything but a non-zero number as
+//! `a/Piecewise((1, Eq(b, 0)), (b, True))` and the logarithm as
+//! `log(Piecewise((1, Eq(a, 0)), (Abs(a), True)))`; LaTeX writes the same with
+//! `\operatorname{nz}(u)` (u, or 1 where u = 0; defined in [`Exports::latex_definitions`]); C
+//! calls `calib_pdiv`, `calib_plog` and `calib_ppow`, defined in the generated source. Columns
+//! are written in sympy and C as identifiers that cannot be read as anything else: `v_` and the
+//! name with every character other than an ASCII letter or digit replaced by `_`, made unique
+//! with `_2`, `_3`, ... ([`symbols`] is the map, part of every `sr` result): `pi`, `lambda`,
+//! `E`, `k1` or `p [bar]` become `v_pi`, `v_lambda`, `v_E`, `v_k1`, `v_p__bar_`.
+
+use serde::Serialize;
 
 use super::expr::{Expr, Func, Node, children};
 
@@ -21,6 +33,60 @@ enum Style {
     Text,
     Sympy,
     Latex,
+    C,
+}
+
+/// How one column is written in each notation.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Symbol {
+    /// The column's name in the dataset.
+    pub column: String,
+    /// In the text syntax (in backticks where it is not a plain identifier or is reserved).
+    pub text: String,
+    /// The identifier in the sympy string and the C function.
+    pub identifier: String,
+    pub latex: String,
+}
+
+/// A formula in every notation, with the symbol map.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Formula {
+    pub text: String,
+    pub latex: String,
+    /// Definitions of the functions the LaTeX uses beyond standard notation (empty if none).
+    pub latex_definitions: String,
+    pub sympy: String,
+    /// A standalone C99 function `double calib_formula(<inputs>, <parameters>)` with its
+    /// helpers (`#include <math.h>`, link with `-lm`); arguments in the order of `variables`
+    /// (by their identifiers) then `parameters`.
+    pub c: String,
+    pub nodes: usize,
+    pub variables: Vec<String>,
+    pub parameters: Vec<String>,
+    /// How each variable the formula uses is written in text, sympy, C and LaTeX.
+    pub symbols: Vec<Symbol>,
+}
+
+/// The formula in every notation; `names` are all input names (the identifiers depend on them
+/// all, so that a formula's symbols are the same whichever inputs it uses).
+pub fn formula(e: &Expr, names: &[String]) -> Formula {
+    let all = symbols(names);
+    let vars = e.vars_used();
+    Formula {
+        text: text(e, names),
+        latex: latex(e, names),
+        latex_definitions: latex_definitions(e),
+        sympy: sympy(e, names),
+        c: c_function(e, names, "calib_formula"),
+        nodes: e.len(),
+        variables: vars.iter().map(|&v| names[v as usize].clone()).collect(),
+        parameters: e
+            .params_used()
+            .iter()
+            .map(|k| format!("k{}", k + 1))
+            .collect(),
+        symbols: vars.iter().map(|&v| all[v as usize].clone()).collect(),
+    }
 }
 
 fn is_identifier(s: &str) -> bool {
@@ -30,7 +96,81 @@ fn is_identifier(s: &str) -> bool {
         && c.all(|x| x.is_ascii_alphanumeric() || x == '_')
 }
 
+/// Every column's names in the notations, in the order of `names`.
+pub fn symbols(names: &[String]) -> Vec<Symbol> {
+    let mut used = std::collections::BTreeSet::new();
+    names
+        .iter()
+        .map(|name| {
+            let base: String = "v_"
+                .chars()
+                .chain(
+                    name.chars()
+                        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }),
+                )
+                .collect();
+            let mut id = base.clone();
+            let mut n = 1;
+            while used.contains(&id) {
+                n += 1;
+                id = format!("{base}_{n}");
+            }
+            used.insert(id.clone());
+            Symbol {
+                column: name.clone(),
+                text: text_name(name),
+                identifier: id,
+                latex: latex_name(name),
+            }
+        })
+        .collect()
+}
+
+fn text_name(name: &str) -> String {
+    if is_identifier(name) && !is_reserved(name) {
+        name.to_string()
+    } else {
+        format!("`{name}`")
+    }
+}
+
+fn latex_name(name: &str) -> String {
+    let mut s = String::new();
+    for c in name.chars() {
+        match c {
+            '\\' => s.push_str("\\backslash{}"),
+            '_' | '#' | '$' | '%' | '&' | '{' | '}' => {
+                s.push('\\');
+                s.push(c);
+            }
+            '^' => s.push_str("\\hat{}"),
+            '~' => s.push_str("\\sim{}"),
+            ' ' => s.push_str("\\ "),
+            c if c.is_control() => s.push_str("\\ "),
+            c => s.push(c),
+        }
+    }
+    format!("\\mathrm{{{s}}}")
+}
+
 fn number(c: f64, style: Style) -> String {
+    if !c.is_finite() {
+        let s = match (style, c.is_nan()) {
+            (Style::C, true) => "NAN",
+            (Style::C, false) => "INFINITY",
+            (Style::Sympy, true) => "nan",
+            (Style::Sympy, false) => "oo",
+            (Style::Latex, true) => "\\mathrm{NaN}",
+            (Style::Latex, false) => "\\infty",
+            (Style::Text, true) => "NaN",
+            (Style::Text, false) => "inf",
+        };
+        return if c.is_sign_negative() && !c.is_nan() {
+            format!("-{s}")
+        } else {
+            s.to_string()
+        };
+    }
     let a = c.abs();
     let s = if a != 0.0 && !(1e-4..1e15).contains(&a) {
         format!("{c:e}")
@@ -42,30 +182,9 @@ fn number(c: f64, style: Style) -> String {
             Some((m, e)) => format!("{m} \\cdot 10^{{{e}}}"),
             None => s,
         },
+        // A C double literal (so that no integer arithmetic ever happens).
+        Style::C if !s.contains(['.', 'e']) => format!("{s}.0"),
         _ => s,
-    }
-}
-
-fn var_name(name: &str, style: Style) -> String {
-    match style {
-        Style::Text if is_identifier(name) && !is_reserved(name) => name.to_string(),
-        Style::Text => format!("`{name}`"),
-        Style::Sympy => {
-            let mut s: String = name
-                .chars()
-                .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-                .collect();
-            if !s.starts_with(|c: char| c.is_ascii_alphabetic())
-                || matches!(s.as_str(), "E" | "I" | "N" | "O" | "Q" | "S")
-            {
-                s = format!("v_{s}");
-            }
-            s
-        }
-        Style::Latex => format!(
-            "\\mathrm{{{}}}",
-            name.replace('\\', "\\backslash ").replace('_', "\\_")
-        ),
     }
 }
 
@@ -79,7 +198,12 @@ fn param_index(name: &str) -> Option<usize> {
     (n >= 1 && name[1..] == n.to_string()).then_some(n)
 }
 
-fn render(nodes: &[Node], i: usize, names: &[String], style: Style) -> (String, u8) {
+/// A number that is certainly not zero: the only divisor written as a plain division.
+fn nonzero_literal(n: Node) -> bool {
+    matches!(n, Node::Const(c) if c != 0.0 && !c.is_nan())
+}
+
+fn render(nodes: &[Node], i: usize, leaves: &[String], style: Style) -> (String, u8) {
     let wrap = |(s, p): (String, u8), min: u8| -> String {
         if p < min {
             match style {
@@ -92,7 +216,7 @@ fn render(nodes: &[Node], i: usize, names: &[String], style: Style) -> (String, 
     };
     let ([ia, ib], _) = children(nodes, i);
     match nodes[i] {
-        Node::Var(v) => (var_name(&names[v as usize], style), P_ATOM),
+        Node::Var(v) => (leaves[v as usize].clone(), P_ATOM),
         Node::Param(p) => (
             if style == Style::Latex {
                 format!("k_{{{}}}", p + 1)
@@ -106,15 +230,21 @@ fn render(nodes: &[Node], i: usize, names: &[String], style: Style) -> (String, 
         }
         Node::Const(c) => (number(c, style), P_ATOM),
         Node::Func(f) => {
-            let a = render(nodes, ia, names, style);
-            let b = || render(nodes, ib, names, style);
-            let call = |name: &str, arg: (String, u8)| match style {
-                Style::Latex => format!("\\{name}\\left({}\\right)", arg.0),
-                _ => format!("{name}({})", arg.0),
+            let a = render(nodes, ia, leaves, style);
+            let b = || render(nodes, ib, leaves, style);
+            let call = |name: &str, arg: &str| match style {
+                Style::Latex => format!("\\{name}\\left({arg}\\right)"),
+                _ => format!("{name}({arg})"),
             };
-            let abs = |arg: (String, u8)| match style {
-                Style::Latex => format!("\\left|{}\\right|", arg.0),
-                _ => format!("Abs({})", arg.0),
+            let abs = |arg: &str| match style {
+                Style::Latex => format!("\\left|{arg}\\right|"),
+                Style::C => format!("fabs({arg})"),
+                _ => format!("Abs({arg})"),
+            };
+            // u, or 1 where u = 0.
+            let nonzero = |u: &str| match style {
+                Style::Latex => format!("\\operatorname{{nz}}\\left({u}\\right)"),
+                _ => format!("Piecewise((1, Eq({u}, 0)), ({u}, True))"),
             };
             match f {
                 Func::Add => (
@@ -137,57 +267,164 @@ fn render(nodes: &[Node], i: usize, names: &[String], style: Style) -> (String, 
                     )
                 }
                 Func::Div if style == Style::Latex => {
-                    (format!("\\frac{{{}}}{{{}}}", a.0, b().0), P_ATOM)
+                    let d = b().0;
+                    let d = if nonzero_literal(nodes[ib]) {
+                        d
+                    } else {
+                        nonzero(&d)
+                    };
+                    (format!("\\frac{{{}}}{{{d}}}", a.0), P_ATOM)
                 }
-                Func::Div => (
+                Func::Div if style == Style::Text || nonzero_literal(nodes[ib]) => (
                     format!("{} / {}", wrap(a, P_MUL), wrap(b(), P_MUL + 1)),
                     P_MUL,
                 ),
+                Func::Div if style == Style::C => {
+                    (format!("calib_pdiv({}, {})", a.0, b().0), P_ATOM)
+                }
+                Func::Div => (format!("{} / {}", wrap(a, P_MUL), nonzero(&b().0)), P_MUL),
                 // A negated number keeps its parentheses so that it reads back as a negation.
                 Func::Neg if matches!(nodes[ia], Node::Const(_)) => (format!("-({})", a.0), P_NEG),
                 Func::Neg => (format!("-{}", wrap(a, P_POW)), P_NEG),
+                Func::Pow if style == Style::C => {
+                    (format!("calib_ppow({}, {})", a.0, b().0), P_ATOM)
+                }
                 Func::Pow => {
                     let positive_base = matches!(nodes[ia], Node::Const(c) if c > 0.0);
                     let base = match style {
                         Style::Text => wrap(a, P_ATOM),
                         _ if positive_base => a.0,
-                        _ => abs(a),
+                        _ => abs(&a.0),
                     };
                     match style {
-                        Style::Text => (format!("{base}^{}", wrap(b(), P_POW)), P_POW),
                         Style::Sympy => (format!("{base}**{}", wrap(b(), P_ATOM)), P_POW),
                         Style::Latex => (format!("{base}^{{{}}}", b().0), P_POW),
+                        _ => (format!("{base}^{}", wrap(b(), P_POW)), P_POW),
                     }
                 }
-                Func::Exp => (call("exp", a), P_ATOM),
-                Func::Log if style == Style::Text => (call("log", a), P_ATOM),
-                Func::Log => (call("log", (abs(a), P_ATOM)), P_ATOM),
-                Func::Sqrt if style == Style::Text => (call("sqrt", a), P_ATOM),
-                Func::Sqrt if style == Style::Latex => (format!("\\sqrt{{{}}}", abs(a)), P_ATOM),
-                Func::Sqrt => (call("sqrt", (abs(a), P_ATOM)), P_ATOM),
-                Func::Square if style == Style::Text => (call("square", a), P_ATOM),
-                Func::Square if style == Style::Latex => {
-                    (format!("{}^{{2}}", wrap(a, P_ATOM)), P_POW)
-                }
-                Func::Square => (format!("{}**2", wrap(a, P_ATOM)), P_POW),
+                Func::Exp => (call("exp", &a.0), P_ATOM),
+                Func::Log => match style {
+                    Style::Text => (call("log", &a.0), P_ATOM),
+                    Style::C => (format!("calib_plog({})", a.0), P_ATOM),
+                    Style::Latex => (format!("\\log {}", nonzero(&abs(&a.0))), P_ATOM),
+                    Style::Sympy => (
+                        format!(
+                            "log(Piecewise((1, Eq({0}, 0)), ({1}, True)))",
+                            a.0,
+                            abs(&a.0)
+                        ),
+                        P_ATOM,
+                    ),
+                },
+                Func::Sqrt => match style {
+                    Style::Text => (call("sqrt", &a.0), P_ATOM),
+                    Style::Latex => (format!("\\sqrt{{{}}}", abs(&a.0)), P_ATOM),
+                    _ => (call("sqrt", &abs(&a.0)), P_ATOM),
+                },
+                Func::Square => match style {
+                    Style::Text => (call("square", &a.0), P_ATOM),
+                    Style::Latex => (format!("{}^{{2}}", wrap(a, P_ATOM)), P_POW),
+                    Style::C => (format!("calib_square({})", a.0), P_ATOM),
+                    Style::Sympy => (format!("{}**2", wrap(a, P_ATOM)), P_POW),
+                },
             }
         }
     }
 }
 
+fn leaves(names: &[String], style: Style) -> Vec<String> {
+    match style {
+        Style::Text => names.iter().map(|n| text_name(n)).collect(),
+        Style::Latex => names.iter().map(|n| latex_name(n)).collect(),
+        Style::Sympy | Style::C => symbols(names).into_iter().map(|s| s.identifier).collect(),
+    }
+}
+
+fn write(e: &Expr, names: &[String], style: Style) -> String {
+    render(&e.nodes, e.len() - 1, &leaves(names, style), style).0
+}
+
 /// The formula in the service's text syntax (parsed back by [`parse`]).
 pub fn text(e: &Expr, names: &[String]) -> String {
-    render(&e.nodes, e.len() - 1, names, Style::Text).0
+    write(e, names, Style::Text)
 }
 
-/// The formula for `sympy.parse_expr` (parameters as symbols k1..k8).
+/// The formula for `sympy.parse_expr` (parameters as symbols k1, k2, ...; columns by their
+/// [`symbols`] identifiers).
 pub fn sympy(e: &Expr, names: &[String]) -> String {
-    render(&e.nodes, e.len() - 1, names, Style::Sympy).0
+    write(e, names, Style::Sympy)
 }
 
-/// The formula in LaTeX (math mode, parameters k_{1}..k_{8}).
+/// The formula in LaTeX (math mode, parameters k_{1}, k_{2}, ...); see [`latex_definitions`].
 pub fn latex(e: &Expr, names: &[String]) -> String {
-    render(&e.nodes, e.len() - 1, names, Style::Latex).0
+    write(e, names, Style::Latex)
+}
+
+/// The definition of `\operatorname{nz}` if the LaTeX of `e` uses it, else empty.
+pub fn latex_definitions(e: &Expr) -> String {
+    let uses = e.nodes.iter().enumerate().any(|(i, n)| match n {
+        Node::Func(Func::Log) => true,
+        Node::Func(Func::Div) => !nonzero_literal(e.nodes[i - 1]),
+        _ => false,
+    });
+    if uses {
+        "\\operatorname{nz}(u) = \\begin{cases} u & u \\neq 0 \\\\ 1 & u = 0 \\end{cases}".into()
+    } else {
+        String::new()
+    }
+}
+
+/// The helpers the C functions call, guarded so that several formulas fit in one file.
+const C_HELPERS: &str = "#include <math.h>
+
+#ifndef CALIB_SR_HELPERS
+#define CALIB_SR_HELPERS
+/* calib's semantics: protected division (a where b = 0), protected log (log|a|, 0 at a = 0),
+ * power |a|^b = exp(b log|a|). */
+static inline double calib_pdiv(double a, double b) { return b == 0.0 ? a : a / b; }
+static inline double calib_plog(double a) { return a == 0.0 ? 0.0 : log(fabs(a)); }
+static inline double calib_ppow(double a, double b) { return exp(b * log(fabs(a))); }
+static inline double calib_square(double a) { return a * a; }
+#endif
+";
+
+/// A C comment's text with nothing that could end the comment or the line.
+fn c_comment(s: &str) -> String {
+    s.replace("*/", "* /")
+        .chars()
+        .map(|c| if c.is_control() { ' ' } else { c })
+        .collect()
+}
+
+/// A standalone C99 function `double <name>(inputs..., parameters...)` computing the formula
+/// exactly as calib does, with the helpers it needs. Arguments: the variables the formula uses
+/// (by their [`symbols`] identifiers, in column order), then its parameters k1, k2, ...
+pub fn c_function(e: &Expr, names: &[String], name: &str) -> String {
+    let syms = symbols(names);
+    let mut args: Vec<String> = Vec::new();
+    let mut doc = String::new();
+    for v in e.vars_used() {
+        let s = &syms[v as usize];
+        args.push(format!("double {}", s.identifier));
+        doc.push_str(&format!(
+            " *   {}: column `{}`\n",
+            s.identifier,
+            c_comment(&s.column)
+        ));
+    }
+    for k in e.params_used() {
+        args.push(format!("double k{}", k + 1));
+    }
+    let args = if args.is_empty() {
+        "void".to_string()
+    } else {
+        args.join(", ")
+    };
+    format!(
+        "{C_HELPERS}\n/* {}\n{doc} */\ndouble {name}({args}) {{\n    return {};\n}}\n",
+        c_comment(&text(e, names)),
+        write(e, names, Style::C)
+    )
 }
 
 /// A formula the text parser refused: where (character offset) and why.
@@ -447,13 +684,62 @@ mod tests {
         );
         assert_eq!(
             sympy(&e, &n),
-            "Abs(x1 * p_2_Pa_ * (x1 + k3))**(k5 * (v_E / x1 + k4)) - (-0.5)"
+            "Abs(v_x1 * v_p_2_Pa_ * (v_x1 + k3))**(k5 * (v_E / Piecewise((1, Eq(v_x1, 0)), (v_x1, True)) + k4)) - (-0.5)"
         );
         assert_eq!(
             latex(&e, &n),
-            "\\left|\\mathrm{x1} \\cdot \\mathrm{p\\_2[Pa]} \\cdot \\left(\\mathrm{x1} + k_{3}\\right)\\right|^{k_{5} \\cdot \\left(\\frac{\\mathrm{E}}{\\mathrm{x1}} + k_{4}\\right)} - \\left(-0.5\\right)"
+            "\\left|\\mathrm{x1} \\cdot \\mathrm{p\\_2[Pa]} \\cdot \\left(\\mathrm{x1} + k_{3}\\right)\\right|^{k_{5} \\cdot \\left(\\frac{\\mathrm{E}}{\\operatorname{nz}\\left(\\mathrm{x1}\\right)} + k_{4}\\right)} - \\left(-0.5\\right)"
         );
+        assert!(latex_definitions(&e).contains("\\operatorname{nz}(u)"));
+        assert_eq!(
+            c_function(&e, &n, "f").lines().rev().nth(1).unwrap(),
+            "    return calib_ppow(v_x1 * v_p_2_Pa_ * (v_x1 + k3), k5 * (calib_pdiv(v_E, v_x1) + k4)) - (-0.5);"
+        );
+        // Dividing by a non-zero number is a plain division everywhere; log is protected.
+        let e = parse("log(E) / 2 + x1 / -0.5", &n, 8).unwrap();
+        assert_eq!(
+            sympy(&e, &n),
+            "log(Piecewise((1, Eq(v_E, 0)), (Abs(v_E), True))) / 2 + v_x1 / (-0.5)"
+        );
+        assert!(c_function(&e, &n, "f").contains("return calib_plog(v_E) / 2.0 + v_x1 / (-0.5);"));
+        assert_eq!(latex_definitions(&parse("x1 / 2", &n, 8).unwrap()), "");
         assert_eq!(parse("exp(-x1) ^ 2", &n, 8).unwrap().nodes.len(), 5);
+    }
+
+    #[test]
+    fn symbols_escape_reserved_and_colliding_names() {
+        let n: Vec<String> = ["pi", "k1", "E", "v_E", "p [bar]", "p_[bar]", "a*/b", "x1"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        let s = symbols(&n);
+        let ids: Vec<&str> = s.iter().map(|s| s.identifier.as_str()).collect();
+        assert_eq!(
+            ids,
+            [
+                "v_pi",
+                "v_k1",
+                "v_E",
+                "v_v_E",
+                "v_p__bar_",
+                "v_p__bar__2",
+                "v_a__b",
+                "v_x1"
+            ]
+        );
+        assert_eq!(s[1].text, "`k1`");
+        assert_eq!(s[4].latex, "\\mathrm{p\\ [bar]}");
+        // A column named k1 next to the parameter k1: both survive, distinct, in every notation.
+        let e = parse("`k1` * k1 + `a*/b`", &n, 8).unwrap();
+        let f = formula(&e, &n);
+        assert_eq!(f.text, "`k1` * k1 + `a*/b`");
+        assert_eq!(f.sympy, "v_k1 * k1 + v_a__b");
+        assert_eq!(f.variables, ["k1", "a*/b"]);
+        assert_eq!(f.parameters, ["k1"]);
+        assert_eq!(f.symbols, [s[1].clone(), s[6].clone()]);
+        assert!(f.c.contains("double calib_formula(double v_k1, double v_a__b, double k1)"));
+        // The column name in the C comment cannot end the comment.
+        assert!(f.c.contains("column `a* /b`"), "{}", f.c);
     }
 
     #[test]

@@ -51,16 +51,8 @@ pub struct DatasetFit {
     pub validation_points: Points,
 }
 
-/// A formula in the three notations.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Formula {
-    pub text: String,
-    pub latex: String,
-    pub sympy: String,
-    pub nodes: usize,
-    pub variables: Vec<String>,
-    pub parameters: Vec<String>,
-}
+/// The reported formula in every notation (text, LaTeX, sympy, C) with its symbol map.
+pub use super::format::Formula;
 
 /// One point of the Pareto front of error against size (Fig. 5.5).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -266,6 +258,38 @@ fn refit(
     (best, f, effort)
 }
 
+/// The Pareto front of validation error against size of `scored` (sorted by size, then error)
+/// and the index in it of the reported formula: the smallest within `tolerance` (relative) of
+/// the best. Errors below `floor` (the targets' scale at f64 precision, [`Data::mse_floor`])
+/// are equal: rounding does not decide between an exact formula and a larger one (#18).
+fn pareto_choice<T>(
+    scored: Vec<(T, f64)>,
+    size: impl Fn(&T) -> usize,
+    floor: f64,
+    tolerance: f64,
+) -> (Vec<(T, f64)>, usize) {
+    let eff = |v: f64| v.max(floor);
+    let mut front: Vec<(T, f64)> = Vec::new();
+    for (s, v) in scored {
+        if front.last().is_none_or(|(_, best)| eff(v) < eff(*best)) {
+            if front.last().is_some_and(|(f, _)| size(f) == size(&s)) {
+                front.pop();
+            }
+            front.push((s, v));
+        }
+    }
+    let min_val = front
+        .iter()
+        .map(|(_, v)| eff(*v))
+        .fold(f64::INFINITY, f64::min);
+    let threshold = min_val * (1.0 + tolerance) + 1e-300;
+    let chosen = front
+        .iter()
+        .position(|(_, v)| eff(*v) <= threshold)
+        .expect("front holds the minimum");
+    (front, chosen)
+}
+
 /// Runs an `sr` job on 1..=8 datasets.
 pub fn run(
     p: &SrParams,
@@ -461,25 +485,9 @@ pub fn run(
             .cmp(&b.0.expr.len())
             .then(a.1.total_cmp(&b.1))
     });
-    let mut front: Vec<(Simplified, f64)> = Vec::new();
-    for (s, v) in scored {
-        if front.last().is_none_or(|(_, best)| v < *best) {
-            if front
-                .last()
-                .is_some_and(|(f, _)| f.expr.len() == s.expr.len())
-            {
-                front.pop();
-            }
-            front.push((s, v));
-        }
-    }
-    let min_val = front.iter().map(|(_, v)| *v).fold(f64::INFINITY, f64::min);
-    let threshold = min_val * (1.0 + p.selection_tolerance) + 1e-300;
-    let (best, best_val) = front
-        .iter()
-        .find(|(_, v)| *v <= threshold)
-        .cloned()
-        .expect("front holds the minimum");
+    let floor: f64 = val_or_train.iter().map(Data::mse_floor).sum();
+    let (front, chosen) = pareto_choice(scored, |s| s.expr.len(), floor, p.selection_tolerance);
+    let (best, best_val) = front[chosen].clone();
 
     // Per-dataset fits of the chosen formula.
     let mut fits = Vec::new();
@@ -549,24 +557,7 @@ pub fn run(
         sweep.push(point);
     }
 
-    let formula = Formula {
-        text: format::text(&best.expr, &names),
-        latex: format::latex(&best.expr, &names),
-        sympy: format::sympy(&best.expr, &names),
-        nodes: best.expr.len(),
-        variables: best
-            .expr
-            .vars_used()
-            .iter()
-            .map(|&v| names[v as usize].clone())
-            .collect(),
-        parameters: best
-            .expr
-            .params_used()
-            .iter()
-            .map(|k| format!("k{}", k + 1))
-            .collect(),
-    };
+    let formula = format::formula(&best.expr, &names);
     let pareto_front = front
         .iter()
         .map(|(s, v)| ParetoPoint {
@@ -615,26 +606,44 @@ pub fn predict(
     parameters: &BTreeMap<String, f64>,
     table: &crate::table::Table,
 ) -> Result<Vec<f64>, SpecError> {
-    let max_k = super::params::MAX_PARAMS + 2;
-    let e = format::parse(formula, inputs, max_k)
-        .map_err(|err| SpecError::new("formula", err.to_string()))?;
-    let mut cols = Vec::with_capacity(inputs.len());
-    for (i, name) in inputs.iter().enumerate() {
-        cols.push(
-            table
-                .column(name)
-                .ok_or_else(|| SpecError::missing_column(format!("inputs[{i}]"), "table", name))?,
-        );
+    let none = BTreeMap::new();
+    super::eval::predict_table(formula, inputs, parameters, &none, table, "table")
+        .map(|p| p.predicted)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Issue #18: an exact 15-node formula at 2.2e-32 against a 21-node one at 1.6e-32, both
+    /// rounding on a target of scale 1: the smaller is reported. Above the floor the relative
+    /// tolerance decides as before.
+    #[test]
+    fn errors_below_the_precision_floor_are_equal_in_selection() {
+        let y: Vec<f64> = (0..90).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
+        let x = vec![0.0; 90];
+        let d = Data::new(&[&x], &y);
+        let floor = d.mse_floor();
+        assert!(floor > 2.2e-32 && floor < 1e-26, "{floor}");
+        let scored = vec![("a", 0.3), ("b", 2.2e-32), ("c", 1.6e-32), ("d", 1e-33)];
+        let size = |s: &&str| s.as_bytes()[0] as usize;
+        let (front, i) = pareto_choice(scored.clone(), size, floor, 0.01);
+        assert_eq!(front.iter().map(|f| f.0).collect::<Vec<_>>(), ["a", "b"]);
+        assert_eq!(front[i].0, "b");
+        // Without the floor (as before) the rounding decided for the larger formula.
+        let (front, i) = pareto_choice(scored, size, 0.0, 0.01);
+        assert_eq!(front[i].0, "d");
+        // Errors well above the floor: unchanged, the smallest within 1 %.
+        let scored = vec![("a", 0.3), ("b", 0.1005), ("c", 0.1), ("d", 0.05)];
+        let (front, i) = pareto_choice(scored, size, floor, 0.01);
+        assert_eq!(front.len(), 4);
+        assert_eq!(front[i].0, "d");
+        let scored = vec![("a", 0.3), ("b", 0.1005), ("c", 0.1)];
+        let (front, i) = pareto_choice(scored, size, floor, 0.01);
+        assert_eq!(front[i].0, "b");
+        // The floor scales with the target: y * 1e6 lifts it by 1e12.
+        let big: Vec<f64> = y.iter().map(|v| v * 1e6).collect();
+        let db = Data::new(&[&x], &big);
+        assert!((db.mse_floor() / floor - 1e12).abs() < 1e-3);
     }
-    let mut params = vec![0.0; max_k];
-    for k in e.params_used() {
-        let name = format!("k{}", k + 1);
-        params[k as usize] = *parameters
-            .get(&name)
-            .ok_or_else(|| SpecError::new("parameters", format!("no value for {name}")))?;
-    }
-    let data = Data::new(&cols, &vec![0.0; table.rows()]);
-    let mut out = Vec::new();
-    Evaluator::new().predict(&e, &data, &params, &mut out);
-    Ok(out)
 }

@@ -65,6 +65,9 @@ fn fold_identities(nodes: &[Node], i: usize) -> Vec<Node> {
         Func::Sub if a == b => vec![Node::Const(0.0)],
         Func::Mul if is_const(&a, 1.0) => b,
         Func::Mul | Func::Div if is_const(&b, 1.0) => a,
+        // a / 0 is a (4.5): never a literal division by zero, which sympy, LaTeX and C read
+        // as infinite.
+        Func::Div if is_const(&b, 0.0) => a,
         Func::Mul if is_const(&a, 0.0) || is_const(&b, 0.0) => vec![Node::Const(0.0)],
         // 0 / b is 0 also where b = 0 (4.5).
         Func::Div if is_const(&a, 0.0) => vec![Node::Const(0.0)],
@@ -437,6 +440,36 @@ mod tests {
         )
         .unwrap();
         assert_eq!(text(&fold(&e), &n), "x1 * 6 + 1 + x2 / x3");
+    }
+
+    /// A division by what folds to zero is its numerator (4.5), never a literal `/ 0`.
+    #[test]
+    fn a_division_by_zero_folds_to_the_numerator() {
+        let n = names();
+        for (f, want) in [
+            ("x1 * x2 / (x3 - x3)", "x1 * x2"),
+            ("(x1 + k1) / (k2 * 0) * x3", "(x1 + k1) * x3"),
+            ("x1 / -0 + 2 / 0", "x1 + 2"),
+            ("x2 / (x1 * (x3 - x3) + 0 * k1)", "x2"),
+        ] {
+            let e = fold(&parse(f, &n, 8).unwrap());
+            assert_eq!(text(&e, &n), want, "{f}");
+            assert!(!crate::sr::format::sympy(&e, &n).contains("Piecewise"));
+        }
+        // Through simplify: a parameter snapped to 0 in a denominator leaves no `/ 0`.
+        let d = data(|a, b, _| 2.0 * a * b);
+        let e = parse("k1 * x1 * x2 / (k2 * x3)", &n, 8).unwrap();
+        let s = simplify(
+            &mut Evaluator::new(),
+            &e,
+            &[vec![2.0, 0.0]],
+            std::slice::from_ref(&d),
+            1e-6,
+            &|| false,
+        );
+        let t = text(&s.expr, &n);
+        assert!(!t.contains('/'), "{t}");
+        assert!(s.fitness < 1e-20, "{t} {}", s.fitness);
     }
 
     #[test]
