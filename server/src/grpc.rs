@@ -627,6 +627,58 @@ impl Calibration for Grpc {
         }))
     }
 
+    async fn predict_formula(
+        &self,
+        request: Request<pb::PredictFormulaRequest>,
+    ) -> Result<Response<pb::FormulaPrediction>, Status> {
+        let r = request.into_inner();
+        let req = crate::predict::FormulaPredictRequest {
+            dataset: r.dataset,
+            parameters_from: r.parameters_from as usize,
+            format: Some(r.format).filter(|f| !f.is_empty()),
+        };
+        let p = self
+            .service
+            .predict_formula(&r.job, req)
+            .await
+            .map_err(status)?;
+        let v = &p.json;
+        let strings = |key: &str| -> Vec<String> {
+            v[key]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|s| Some(s.as_str()?.to_string()))
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        Ok(Response::new(pb::FormulaPrediction {
+            formula: v["formula"].as_str().unwrap_or_default().into(),
+            variables: strings("variables"),
+            parameters: v["parameters"]
+                .as_object()
+                .map(|m| {
+                    m.iter()
+                        .filter_map(|(k, x)| Some((k.clone(), x.as_f64()?)))
+                        .collect()
+                })
+                .unwrap_or_default(),
+            predicted: v["predicted"]
+                .as_array()
+                .map(|a| a.iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect())
+                .unwrap_or_default(),
+            outside_validity_box: v["outside_validity_box"]
+                .as_array()
+                .map(|a| a.iter().map(|x| x.as_bool().unwrap_or(false)).collect())
+                .unwrap_or_default(),
+            rows_outside: v["rows_outside"].as_u64().unwrap_or(0) as u32,
+            validity_box_source: v["validity_box_source"].as_str().unwrap_or_default().into(),
+            prediction_json: v.to_string(),
+            csv: p.csv.unwrap_or_default(),
+        }))
+    }
+
     async fn get_result(
         &self,
         request: Request<pb::JobRef>,

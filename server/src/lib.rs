@@ -9,6 +9,7 @@ pub mod export;
 pub mod grpc;
 pub mod http;
 pub mod models;
+pub mod predict;
 pub mod runner;
 pub mod service;
 pub mod spec;

@@ -268,6 +268,7 @@ async fn openapi_lists_every_route() {
         ("/api/v1/jobs/{id}/events", "get"),
         ("/api/v1/jobs/{id}/result", "get"),
         ("/api/v1/jobs/{id}/cancel", "post"),
+        ("/api/v1/jobs/{id}/predict", "post"),
     ];
     for (path, method) in expect {
         assert!(

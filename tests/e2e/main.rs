@@ -8,5 +8,6 @@ mod grpc;
 mod jobs;
 mod kinds;
 mod load;
+mod predict;
 mod process;
 mod util;

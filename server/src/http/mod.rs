@@ -4,6 +4,7 @@ pub mod datasets;
 pub mod error;
 pub mod jobs;
 pub mod models;
+pub mod predict;
 
 use axum::Json;
 use axum::Router;
@@ -51,6 +52,7 @@ pub fn router(service: Service) -> Router {
         .routes(routes!(jobs::events))
         .routes(routes!(jobs::result))
         .routes(routes!(jobs::cancel))
+        .routes(routes!(predict::predict))
         .routes(routes!(models::create, models::list))
         .routes(routes!(models::get, models::delete))
         .routes(routes!(models::predict))

@@ -12,7 +12,7 @@ use super::error::ApiError;
 use crate::models::view;
 use crate::service::Service;
 
-async fn json_body(body: Body) -> Result<Value, ApiError> {
+pub(super) async fn json_body(body: Body) -> Result<Value, ApiError> {
     let b = axum::body::to_bytes(body, 1 << 20)
         .await
         .map_err(|_| ApiError::too_large(1 << 20))?;
