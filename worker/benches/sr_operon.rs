@@ -151,24 +151,44 @@ fn interpreter(dir: &Path, with_operon: bool) {
         &[names.clone(), vec!["y".into()]].concat(),
         &[&refs[..], &[&x[0][..]]].concat(),
     );
-    let mut ev = Evaluator::new();
-    let mut ours = 0.0f64;
+    // Best of 7 rounds of 4 passes over the trees, at the detected SIMD level and at the
+    // build's baseline (SSE2), rounds interleaved so that both see the same machine load.
+    let (mut fast, mut slow) = (Evaluator::new(), Evaluator::new());
+    slow.baseline_only = true;
+    let (mut ours, mut base) = (0.0f64, 0.0f64);
     let mut s = 0.0;
-    for _ in 0..5 {
-        let t = Instant::now();
-        for _ in 0..4 {
-            for e in &trees {
-                s += ev.sse(e, &data, &[]);
+    for _ in 0..7 {
+        for (ev, best) in [(&mut fast, &mut ours), (&mut slow, &mut base)] {
+            let t = Instant::now();
+            for _ in 0..4 {
+                for e in &trees {
+                    s += ev.sse(e, &data, &[]);
+                }
             }
+            *best = best.max((nodes * 300 * 4) as f64 / t.elapsed().as_secs_f64());
         }
-        ours = ours.max((nodes * 300 * 4) as f64 / t.elapsed().as_secs_f64());
     }
     std::hint::black_box(s);
+    #[cfg(target_arch = "x86_64")]
+    let level = if std::arch::is_x86_feature_detected!("avx512f") {
+        "AVX-512"
+    } else if std::arch::is_x86_feature_detected!("avx2")
+        && std::arch::is_x86_feature_detected!("fma")
+    {
+        "AVX2"
+    } else {
+        "baseline"
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let level = "baseline";
     println!(
-        "   {} trees, mean {:.1} nodes; calib (f64, forward + SSE): {ours:.3e} node-evals/s",
+        "   {} trees, mean {:.1} nodes; calib (f64, forward + SSE): {ours:.3e} node-evals/s at the \
+         detected level ({level}), {base:.3e} at the SSE2 baseline ({:.2}x)",
         trees.len(),
-        nodes as f64 / trees.len() as f64
+        nodes as f64 / trees.len() as f64,
+        ours / base
     );
+    let mut ev = Evaluator::new();
     if !with_operon {
         return;
     }

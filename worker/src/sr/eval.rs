@@ -2,10 +2,12 @@
 //! [`CHUNK`] rows at a time, node by node, into a reusable workspace (no allocation per node
 //! or per chunk). Reverse-mode derivatives with respect to the parameters come from a second
 //! sweep over the same chunk, so the Jacobian costs about two forward passes whatever the
-//! number of parameters.
+//! number of parameters. Every entry point runs at the SIMD level the CPU has (AVX2 + FMA on
+//! x86-64 where present), chosen at run time ([`dispatch`]), with the same bits at every level.
 
 use std::collections::BTreeMap;
 
+use pulp::{Simd, WithSimd};
 use serde::Serialize;
 
 use super::expr::{Expr, Func, Node};
@@ -91,7 +93,52 @@ pub struct Evaluator {
     slot: Vec<usize>,
     /// Node evaluations done (nodes x rows), for throughput figures.
     pub node_evals: u64,
+    /// Run the build's baseline code (SSE2 on x86-64) instead of the best level the CPU has:
+    /// for tests and benches only; the results are the same bits either way.
+    pub baseline_only: bool,
 }
+
+/// Runs `op` compiled for the best SIMD level the CPU has, detected at run time (pulp: AVX2 +
+/// FMA "x86-64-v3" or AVX-512 "v4" on x86-64, NEON on aarch64, else the baseline), so one
+/// binary serves every machine and the workspace keeps `forbid(unsafe_code)` (the feature
+/// check and the call into `#[target_feature]` code are pulp's). The chunk loops are plain
+/// loops the compiler vectorises at whatever width the level gives; they use no `mul_add`,
+/// and Rust never contracts `a * b + c` into a fused multiply-add, so every level computes
+/// the same bits (tested).
+#[inline(always)]
+fn dispatch<Op: WithSimd>(baseline_only: bool, op: Op) -> Op::Output {
+    if baseline_only {
+        op.with_simd(pulp::Scalar::new())
+    } else {
+        pulp::Arch::new().dispatch(op)
+    }
+}
+
+/// One interpreter entry point as a [`WithSimd`] operation: its body (an `#[inline(always)]`
+/// method) is instantiated inside each level's `#[target_feature]` function.
+macro_rules! kernel {
+    ($name:ident { $($f:ident : $t:ty),* } -> $out:ty => $body:ident) => {
+        struct $name<'a> {
+            ev: &'a mut Evaluator,
+            $($f: $t),*
+        }
+        impl WithSimd for $name<'_> {
+            type Output = $out;
+            #[inline(always)]
+            fn with_simd<S: Simd>(self, _: S) -> $out {
+                let $name { ev, $($f),* } = self;
+                ev.$body($($f),*)
+            }
+        }
+    };
+}
+
+kernel!(PredictK { e: &'a Expr, data: &'a Data, params: &'a [f64], out: &'a mut Vec<f64> } -> () => predict_body);
+kernel!(SseK { e: &'a Expr, data: &'a Data, params: &'a [f64] } -> f64 => sse_body);
+kernel!(NormalK {
+    e: &'a Expr, data: &'a Data, params: &'a [f64], used: &'a [u8], jtj: &'a mut [f64], jtr: &'a mut [f64]
+} -> f64 => normal_body);
+kernel!(JacobianK { e: &'a Expr, data: &'a Data, params: &'a [f64], used: &'a [u8] } -> Vec<Vec<f64>> => jacobian_body);
 
 impl Evaluator {
     pub fn new() -> Self {
@@ -127,6 +174,7 @@ impl Evaluator {
     }
 
     /// Forward sweep over the chunk starting at row `base`; the root's values end in `vals[n-1]`.
+    #[inline(always)]
     fn forward(&mut self, e: &Expr, data: &Data, base: usize, params: &[f64]) {
         for (i, node) in e.nodes.iter().enumerate() {
             let (done, rest) = self.vals.split_at_mut(i);
@@ -145,6 +193,7 @@ impl Evaluator {
     }
 
     /// Reverse sweep: d root / d parameter into `jac[slot]` for the chunk just evaluated.
+    #[inline(always)]
     fn backward(&mut self, e: &Expr) {
         let n = e.len();
         for j in self.jac.iter_mut() {
@@ -186,6 +235,81 @@ impl Evaluator {
 
     /// Predictions for every row of `data`.
     pub fn predict(&mut self, e: &Expr, data: &Data, params: &[f64], out: &mut Vec<f64>) {
+        let baseline = self.baseline_only;
+        dispatch(
+            baseline,
+            PredictK {
+                ev: self,
+                e,
+                data,
+                params,
+                out,
+            },
+        )
+    }
+
+    /// Sum of squared residuals; +inf if any prediction is not finite.
+    pub fn sse(&mut self, e: &Expr, data: &Data, params: &[f64]) -> f64 {
+        let baseline = self.baseline_only;
+        dispatch(
+            baseline,
+            SseK {
+                ev: self,
+                e,
+                data,
+                params,
+            },
+        )
+    }
+
+    /// Sum of squared residuals r = y - f and the Gauss-Newton normal equations J^T J (dense,
+    /// `k x k` row-major into `jtj`) and J^T r (into `jtr`), J = d f / d params[used[..]].
+    /// Returns +inf (and unspecified sums) if any prediction or derivative is not finite.
+    pub fn normal_equations(
+        &mut self,
+        e: &Expr,
+        data: &Data,
+        params: &[f64],
+        used: &[u8],
+        jtj: &mut [f64],
+        jtr: &mut [f64],
+    ) -> f64 {
+        let baseline = self.baseline_only;
+        let op = NormalK {
+            ev: self,
+            e,
+            data,
+            params,
+            used,
+            jtj,
+            jtr,
+        };
+        dispatch(baseline, op)
+    }
+
+    /// The full Jacobian d f / d params[used[j]] for every row: `out[j][row]` (tests, tools).
+    pub fn jacobian(
+        &mut self,
+        e: &Expr,
+        data: &Data,
+        params: &[f64],
+        used: &[u8],
+    ) -> Vec<Vec<f64>> {
+        let baseline = self.baseline_only;
+        dispatch(
+            baseline,
+            JacobianK {
+                ev: self,
+                e,
+                data,
+                params,
+                used,
+            },
+        )
+    }
+
+    #[inline(always)]
+    fn predict_body(&mut self, e: &Expr, data: &Data, params: &[f64], out: &mut Vec<f64>) {
         self.prepare(e);
         out.clear();
         let n = e.len();
@@ -196,8 +320,8 @@ impl Evaluator {
         }
     }
 
-    /// Sum of squared residuals; +inf if any prediction is not finite.
-    pub fn sse(&mut self, e: &Expr, data: &Data, params: &[f64]) -> f64 {
+    #[inline(always)]
+    fn sse_body(&mut self, e: &Expr, data: &Data, params: &[f64]) -> f64 {
         self.prepare(e);
         let n = e.len();
         let mut sse = 0.0;
@@ -216,10 +340,8 @@ impl Evaluator {
         if sse.is_finite() { sse } else { f64::INFINITY }
     }
 
-    /// Sum of squared residuals r = y - f and the Gauss-Newton normal equations J^T J (dense,
-    /// `k x k` row-major into `jtj`) and J^T r (into `jtr`), J = d f / d params[used[..]].
-    /// Returns +inf (and unspecified sums) if any prediction or derivative is not finite.
-    pub fn normal_equations(
+    #[inline(always)]
+    fn normal_body(
         &mut self,
         e: &Expr,
         data: &Data,
@@ -245,13 +367,25 @@ impl Evaluator {
             for r in 0..valid {
                 res[r] = y[r] - f[r];
             }
-            sse += res.iter().map(|d| d * d).sum::<f64>();
+            let mut s = -0.0;
+            for d in res {
+                s += d * d;
+            }
+            sse += s;
             for a in 0..k {
                 let ja = &self.jac[a];
-                jtr[a] += (0..valid).map(|r| ja[r] * res[r]).sum::<f64>();
+                let mut s = -0.0;
+                for r in 0..valid {
+                    s += ja[r] * res[r];
+                }
+                jtr[a] += s;
                 for b in 0..=a {
                     let jb = &self.jac[b];
-                    jtj[a * k + b] += (0..valid).map(|r| ja[r] * jb[r]).sum::<f64>();
+                    let mut s = -0.0;
+                    for r in 0..valid {
+                        s += ja[r] * jb[r];
+                    }
+                    jtj[a * k + b] += s;
                 }
             }
         }
@@ -264,8 +398,8 @@ impl Evaluator {
         if finite { sse } else { f64::INFINITY }
     }
 
-    /// The full Jacobian d f / d params[used[j]] for every row: `out[j][row]` (tests, tools).
-    pub fn jacobian(
+    #[inline(always)]
+    fn jacobian_body(
         &mut self,
         e: &Expr,
         data: &Data,
@@ -336,74 +470,141 @@ pub fn eval_scalar(nodes: &[Node], params: &[f64]) -> f64 {
 }
 
 /// One function over a chunk. For unary functions `b` is ignored.
-#[inline]
+#[allow(clippy::needless_range_loop)] // index loops: one shape the vectoriser reads at any width
+#[inline(always)]
 fn apply(f: Func, a: &Lane, b: &Lane, out: &mut Lane) {
     match f {
-        Func::Add => (0..CHUNK).for_each(|r| out[r] = a[r] + b[r]),
-        Func::Sub => (0..CHUNK).for_each(|r| out[r] = a[r] - b[r]),
-        Func::Mul => (0..CHUNK).for_each(|r| out[r] = a[r] * b[r]),
+        Func::Add => {
+            for r in 0..CHUNK {
+                out[r] = a[r] + b[r]
+            }
+        }
+        Func::Sub => {
+            for r in 0..CHUNK {
+                out[r] = a[r] - b[r]
+            }
+        }
+        Func::Mul => {
+            for r in 0..CHUNK {
+                out[r] = a[r] * b[r]
+            }
+        }
         // (4.5): a / b, and a where b = 0.
-        Func::Div => (0..CHUNK).for_each(|r| out[r] = if b[r] == 0.0 { a[r] } else { a[r] / b[r] }),
+        Func::Div => {
+            for r in 0..CHUNK {
+                out[r] = if b[r] == 0.0 { a[r] } else { a[r] / b[r] }
+            }
+        }
         // (4.6): exp(b log|a|).
         Func::Pow => {
-            (0..CHUNK).for_each(|r| out[r] = fastmath::exp(b[r] * fastmath::ln(a[r].abs())))
-        }
-        Func::Exp => (0..CHUNK).for_each(|r| out[r] = fastmath::exp(a[r])),
-        Func::Neg => (0..CHUNK).for_each(|r| out[r] = -a[r]),
-        Func::Log => (0..CHUNK).for_each(|r| {
-            out[r] = if a[r] == 0.0 {
-                0.0
-            } else {
-                fastmath::ln(a[r].abs())
+            for r in 0..CHUNK {
+                out[r] = fastmath::exp(b[r] * fastmath::ln(a[r].abs()))
             }
-        }),
-        Func::Sqrt => (0..CHUNK).for_each(|r| out[r] = a[r].abs().sqrt()),
-        Func::Square => (0..CHUNK).for_each(|r| out[r] = a[r] * a[r]),
+        }
+        Func::Exp => {
+            for r in 0..CHUNK {
+                out[r] = fastmath::exp(a[r])
+            }
+        }
+        Func::Neg => {
+            for r in 0..CHUNK {
+                out[r] = -a[r]
+            }
+        }
+        Func::Log => {
+            for r in 0..CHUNK {
+                out[r] = if a[r] == 0.0 {
+                    0.0
+                } else {
+                    fastmath::ln(a[r].abs())
+                }
+            }
+        }
+        Func::Sqrt => {
+            for r in 0..CHUNK {
+                out[r] = a[r].abs().sqrt()
+            }
+        }
+        Func::Square => {
+            for r in 0..CHUNK {
+                out[r] = a[r] * a[r]
+            }
+        }
     }
 }
 
 /// ga = g * d f(a) / da.
-#[inline]
+#[allow(clippy::needless_range_loop)] // index loops: one shape the vectoriser reads at any width
+#[inline(always)]
 fn adjoint_unary(f: Func, a: &Lane, v: &Lane, g: &Lane, ga: &mut Lane) {
     match f {
-        Func::Exp => (0..CHUNK).for_each(|r| ga[r] = g[r] * v[r]),
-        Func::Neg => (0..CHUNK).for_each(|r| ga[r] = -g[r]),
-        Func::Log => (0..CHUNK).for_each(|r| ga[r] = if a[r] == 0.0 { 0.0 } else { g[r] / a[r] }),
+        Func::Exp => {
+            for r in 0..CHUNK {
+                ga[r] = g[r] * v[r]
+            }
+        }
+        Func::Neg => {
+            for r in 0..CHUNK {
+                ga[r] = -g[r]
+            }
+        }
+        Func::Log => {
+            for r in 0..CHUNK {
+                ga[r] = if a[r] == 0.0 { 0.0 } else { g[r] / a[r] }
+            }
+        }
         // d sqrt|a| / da = sign(a) / (2 sqrt|a|).
-        Func::Sqrt => (0..CHUNK).for_each(|r| ga[r] = g[r] * a[r].signum() * 0.5 / v[r]),
-        Func::Square => (0..CHUNK).for_each(|r| ga[r] = g[r] * 2.0 * a[r]),
+        Func::Sqrt => {
+            for r in 0..CHUNK {
+                ga[r] = g[r] * a[r].signum() * 0.5 / v[r]
+            }
+        }
+        Func::Square => {
+            for r in 0..CHUNK {
+                ga[r] = g[r] * 2.0 * a[r]
+            }
+        }
         _ => unreachable!("binary function in a unary slot"),
     }
 }
 
 /// ga = g * d f / da, gb = g * d f / db.
-#[inline]
+#[allow(clippy::needless_range_loop)] // index loops: one shape the vectoriser reads at any width
+#[inline(always)]
 fn adjoint_binary(f: Func, a: &Lane, b: &Lane, v: &Lane, g: &Lane, ga: &mut Lane, gb: &mut Lane) {
     match f {
-        Func::Add => (0..CHUNK).for_each(|r| {
-            ga[r] = g[r];
-            gb[r] = g[r];
-        }),
-        Func::Sub => (0..CHUNK).for_each(|r| {
-            ga[r] = g[r];
-            gb[r] = -g[r];
-        }),
-        Func::Mul => (0..CHUNK).for_each(|r| {
-            ga[r] = g[r] * b[r];
-            gb[r] = g[r] * a[r];
-        }),
+        Func::Add => {
+            *ga = *g;
+            *gb = *g;
+        }
+        Func::Sub => {
+            for r in 0..CHUNK {
+                ga[r] = g[r];
+                gb[r] = -g[r];
+            }
+        }
+        Func::Mul => {
+            for r in 0..CHUNK {
+                ga[r] = g[r] * b[r];
+                gb[r] = g[r] * a[r];
+            }
+        }
         // (4.5): where b = 0 the node is the identity in a and constant in b.
-        Func::Div => (0..CHUNK).for_each(|r| {
-            let zero = b[r] == 0.0;
-            let inv = if zero { 1.0 } else { 1.0 / b[r] };
-            ga[r] = g[r] * inv;
-            gb[r] = if zero { 0.0 } else { -g[r] * v[r] * inv };
-        }),
+        Func::Div => {
+            for r in 0..CHUNK {
+                let zero = b[r] == 0.0;
+                let inv = if zero { 1.0 } else { 1.0 / b[r] };
+                ga[r] = g[r] * inv;
+                gb[r] = if zero { 0.0 } else { -g[r] * v[r] * inv };
+            }
+        }
         // (4.6): v = exp(b log|a|); dv/da = v b / a, dv/db = v log|a|.
-        Func::Pow => (0..CHUNK).for_each(|r| {
-            ga[r] = g[r] * v[r] * b[r] / a[r];
-            gb[r] = g[r] * v[r] * fastmath::ln(a[r].abs());
-        }),
+        Func::Pow => {
+            for r in 0..CHUNK {
+                ga[r] = g[r] * v[r] * b[r] / a[r];
+                gb[r] = g[r] * v[r] * fastmath::ln(a[r].abs());
+            }
+        }
         _ => unreachable!("unary function in a binary slot"),
     }
 }
@@ -560,6 +761,50 @@ mod tests {
             [2f64.sqrt(), 3f64.sqrt(), 0.0],
         );
         close(eval1(vec![v, f(Func::Square)], &x, &[]), [4.0, 9.0, 0.0]);
+    }
+
+    /// The SIMD level detected at run time computes the same bits as the baseline build.
+    #[test]
+    fn every_simd_level_gives_the_same_bits() {
+        use crate::sr::tree::Grammar;
+        let mut rng = Rng::new(7);
+        let cols: Vec<Vec<f64>> = (0..3)
+            .map(|_| (0..150).map(|_| rng.range(-2.0, 2.0)).collect())
+            .collect();
+        let refs: Vec<&[f64]> = cols.iter().map(Vec::as_slice).collect();
+        let d = Data::new(&refs, &cols[1]);
+        let g = Grammar::new(&Func::ALL, 3, 4);
+        let p = [0.7, -1.2, 0.3, 2.0];
+        let (mut fast, mut base) = (Evaluator::new(), Evaluator::new());
+        base.baseline_only = true;
+        let same = |a: f64, b: f64| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+        for _ in 0..400 {
+            let e = g.random_tree(&mut rng, 7, 40);
+            let (mut a, mut b) = (vec![], vec![]);
+            fast.predict(&e, &d, &p, &mut a);
+            base.predict(&e, &d, &p, &mut b);
+            assert!(a.iter().zip(&b).all(|(x, y)| same(*x, *y)), "{e:?}");
+            assert!(same(fast.sse(&e, &d, &p), base.sse(&e, &d, &p)));
+            let used = e.params_used();
+            let k = used.len();
+            let (mut ja, mut ra, mut jb, mut rb) = (
+                vec![0.0; k * k],
+                vec![0.0; k],
+                vec![0.0; k * k],
+                vec![0.0; k],
+            );
+            let sa = fast.normal_equations(&e, &d, &p, &used, &mut ja, &mut ra);
+            let sb = base.normal_equations(&e, &d, &p, &used, &mut jb, &mut rb);
+            assert!(same(sa, sb));
+            if sa.is_finite() {
+                assert!(
+                    ja.iter()
+                        .zip(&jb)
+                        .chain(ra.iter().zip(&rb))
+                        .all(|(x, y)| same(*x, *y))
+                );
+            }
+        }
     }
 
     #[test]
