@@ -100,7 +100,7 @@ pub struct Evaluator {
 
 /// Runs `op` compiled for the best SIMD level the CPU has, detected at run time (pulp: AVX2 +
 /// FMA "x86-64-v3" or AVX-512 "v4" on x86-64, NEON on aarch64, else the baseline), so one
-/// binary serves every machine and the workspace keeps `forbid(unsafe_code)` (the feature
+/// binary serves every machine and `calib-worker` keeps `forbid(unsafe_code)` (the feature
 /// check and the call into `#[target_feature]` code are pulp's). The chunk loops are plain
 /// loops the compiler vectorises at whatever width the level gives; they use no `mul_add`,
 /// and Rust never contracts `a * b + c` into a fused multiply-add, so every level computes
