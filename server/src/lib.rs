@@ -14,6 +14,7 @@ pub mod logging;
 pub mod memory;
 pub mod models;
 pub mod net;
+pub mod predict;
 pub mod runner;
 pub mod service;
 pub mod spec;

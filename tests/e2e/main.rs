@@ -14,6 +14,7 @@ mod jobs;
 mod kinds;
 mod load;
 mod network;
+mod predict;
 mod process;
 mod refusals;
 mod robustness;

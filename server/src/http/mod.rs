@@ -6,6 +6,7 @@ pub mod error;
 pub mod guard;
 pub mod jobs;
 pub mod models;
+pub mod predict;
 
 use axum::Json;
 use axum::Router;
@@ -125,6 +126,7 @@ pub fn router(service: Service) -> Router {
         .routes(routes!(jobs::events))
         .routes(routes!(jobs::result))
         .routes(routes!(jobs::cancel))
+        .routes(routes!(predict::predict))
         .routes(routes!(models::create, models::list))
         .routes(routes!(models::get, models::delete))
         .routes(routes!(models::predict))
