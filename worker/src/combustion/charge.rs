@@ -69,6 +69,21 @@ pub fn y_co2_burnt_gas(stoich_afr: f64) -> f64 {
 }
 
 impl Charge {
+    /// The charge at speed `n_e` [rpm] from (m_f_cyc, p_ivc, temp_ivc, m_e, x_bg, p_f, u_soi),
+    /// in the units of the fields.
+    pub fn from_values(n_e: f64, v: &[f64]) -> Charge {
+        Charge {
+            n_e,
+            m_f_cyc: v[0],
+            p_ivc: v[1],
+            temp_ivc: v[2],
+            m_e: v[3],
+            x_bg: v[4],
+            p_f: v[5],
+            u_soi: v[6],
+        }
+    }
+
     /// The charge limited to where the correlations are defined: n_e >= 100 rpm, m_f >= 0,
     /// p_ivc >= 0.2 bar, 200 K <= T_ivc <= 600 K, m_e >= 1 mg, 0 <= x_bg <= 1, p_f >= 10 bar,
     /// -60 <= u_soi <= 40 deg CA aTDC. [`super::combustion`] applies it first, so a transient

@@ -87,21 +87,42 @@ pub const FSN_MAX: f64 = 8.0;
 /// value f, so FSN stays in [0.002, 8] without a kink. `lambda` is clamped to [0.1, 100]
 /// (a fuel cut reports an infinite lambda).
 pub fn emissions(charge: &Charge, comb: &Combustion, lambda: f64) -> Emissions {
+    emissions_of(
+        charge,
+        comb.x_o2_mole_pct,
+        comb.phi_b50,
+        comb.lambda_o2,
+        comb.dphi_c,
+        comb.lambda_co,
+        lambda,
+    )
+}
+
+/// [`emissions`] from the combustion variables it reads.
+pub(crate) fn emissions_of(
+    charge: &Charge,
+    x_o2_mole_pct: f64,
+    phi_b50: f64,
+    lambda_o2: f64,
+    dphi_c: f64,
+    lambda_co: f64,
+    lambda: f64,
+) -> Emissions {
     let charge = &charge.bounded();
     let lambda = lambda.clamp(0.1, 100.0);
     let post_flame_o2 = (excess_oxygen(lambda) / excess_oxygen(LAMBDA_NOX_REF)).sqrt();
     let ei_nox = EI_NOX_REF
-        * (K_O2 * (comb.x_o2_mole_pct - X_O2_REF_PCT)).exp()
-        * (K_PHI * (PHI_B50_REF - comb.phi_b50)).exp()
+        * (K_O2 * (x_o2_mole_pct - X_O2_REF_PCT)).exp()
+        * (K_PHI * (PHI_B50_REF - phi_b50)).exp()
         * (charge.temp_ivc / TEMP_REF).powf(K_TEMP)
         * (charge.p_f.max(1e7) / P_RAIL_REF).powf(K_RAIL_NOX)
         * post_flame_o2;
 
-    let phi_h = 1.0 / comb.lambda_co.max(1e-3);
+    let phi_h = 1.0 / lambda_co.max(1e-3);
     let raw = FSN_REF
-        * (-C_LAMBDA * (comb.lambda_o2 - LAMBDA_O2_REF)).exp()
+        * (-C_LAMBDA * (lambda_o2 - LAMBDA_O2_REF)).exp()
         * (P_RAIL_REF / charge.p_f.max(1e7)).powf(C_RAIL_FSN)
-        * (comb.dphi_c / DPHI_C_REF).powf(C_DURATION)
+        * (dphi_c / DPHI_C_REF).powf(C_DURATION)
         * (phi_h / PHI_H_REF).powf(C_LIFT_OFF);
     Emissions {
         ei_nox,

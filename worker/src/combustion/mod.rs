@@ -166,6 +166,80 @@ impl Combustion {
     }
 }
 
+/// What [`combustion`] and the ground-truth emissions share, for a bounded charge.
+struct Core {
+    comp: charge::Composition,
+    temp_soi: f64,
+    p_soi: f64,
+    rho_soi: f64,
+    tau_deg: f64,
+    phi_soc: f64,
+    dphi_c: f64,
+    beta: f64,
+    burn: wiebe::DoubleWiebe,
+    phi_b50: f64,
+}
+
+fn core(charge: &Charge, geo: &EngineGeometry) -> Core {
+    let comp = charge.composition(geo);
+    let soi = charge.u_soi;
+    let (temp_soi, p_soi) = cylinder::compressed_state(geo, charge.temp_ivc, charge.p_ivc, soi);
+    let rho_soi = charge.m_e / geo.volume(soi);
+
+    let tau_deg = ignition::hardenberg_hase_deg(
+        geo.mean_piston_speed(charge.n_e),
+        temp_soi,
+        p_soi,
+        geo.cetane_number,
+    );
+    let phi_soc = soi + tau_deg;
+
+    let dphi_c = wiebe::burn_duration(geo, charge, comp.x_o2_mole_pct, comp.lambda_o2);
+    let beta = wiebe::premixed_fraction(tau_deg);
+    let burn = wiebe::DoubleWiebe::new(phi_soc, dphi_c, beta);
+    Core {
+        comp,
+        temp_soi,
+        p_soi,
+        rho_soi,
+        tau_deg,
+        phi_soc,
+        dphi_c,
+        beta,
+        burn,
+        phi_b50: burn.angle_at(0.5),
+    }
+}
+
+/// The combustion centre phi_B50 [deg CA aTDC] of [`combustion`] alone (the same bits, without
+/// the pressure trace, the other burn points and the sprays: a tenth of the cost).
+pub fn phi_b50(charge: &Charge, geo: &EngineGeometry) -> f64 {
+    core(&charge.bounded(), geo).phi_b50
+}
+
+/// [`emissions()`] of [`combustion`] for the charge and lambda, computing only what the
+/// emissions read (the same bits, a fraction of the cost).
+pub fn ground_truth(charge: &Charge, geo: &EngineGeometry, lambda: f64) -> Emissions {
+    let bounded = charge.bounded();
+    let c = core(&bounded, geo);
+    let spray = spray::Spray::lift_off_at(
+        geo,
+        c.temp_soi,
+        c.rho_soi,
+        bounded.p_f - c.p_soi,
+        c.comp.y_o2(),
+    );
+    emissions::emissions_of(
+        charge,
+        c.comp.x_o2_mole_pct,
+        c.phi_b50,
+        c.comp.lambda_o2,
+        c.dphi_c,
+        spray.1,
+        lambda,
+    )
+}
+
 /// The combustion of one cycle for the charge at intake valve closing (inputs first limited by
 /// [`Charge::bounded`]):
 /// - ignition delay by Hardenberg-Hase (mvem-anchors 6.1), evaluated at the polytropically
@@ -185,25 +259,12 @@ impl Combustion {
 /// correction-factor models of the thesis have a non-trivial truth to learn.
 pub fn combustion(charge: &Charge, geo: &EngineGeometry) -> Combustion {
     let charge = &charge.bounded();
-    let comp = charge.composition(geo);
-    let soi = charge.u_soi;
-    let (temp_soi, p_soi) = cylinder::compressed_state(geo, charge.temp_ivc, charge.p_ivc, soi);
-    let rho_soi = charge.m_e / geo.volume(soi);
-
-    let tau_deg = ignition::hardenberg_hase_deg(
-        geo.mean_piston_speed(charge.n_e),
-        temp_soi,
-        p_soi,
-        geo.cetane_number,
-    );
+    let c = core(charge, geo);
+    let (comp, temp_soi, p_soi, rho_soi) = (c.comp, c.temp_soi, c.p_soi, c.rho_soi);
+    let (tau_deg, phi_soc, dphi_c, beta, burn, b50) =
+        (c.tau_deg, c.phi_soc, c.dphi_c, c.beta, c.burn, c.phi_b50);
     let tau_s = tau_deg / (6.0 * charge.n_e);
-    let phi_soc = soi + tau_deg;
-
-    let dphi_c = wiebe::burn_duration(geo, charge, comp.x_o2_mole_pct, comp.lambda_o2);
-    let beta = wiebe::premixed_fraction(tau_deg);
-    let burn = wiebe::DoubleWiebe::new(phi_soc, dphi_c, beta);
-    let [b01, b05, b10, b50, b90, b95] =
-        [0.01, 0.05, 0.10, 0.50, 0.90, 0.95].map(|x| burn.angle_at(x));
+    let [b01, b05, b10, b90, b95] = [0.01, 0.05, 0.10, 0.90, 0.95].map(|x| burn.angle_at(x));
 
     let q_total = charge.m_f_cyc * geo.lower_heating_value;
     let trace =

@@ -1,6 +1,8 @@
 //! Filter smoke number to soot mass (mvem-anchors 6.5 c).
 
 /// Standard reference conditions of the exhaust volume: 273.15 K, 101 325 Pa.
+use crate::mvem::ad::Real;
+
 pub const T_STD: f64 = 273.15;
 pub const P_STD: f64 = 101_325.0;
 /// Molar mass of diesel exhaust [kg/mol] (lean exhaust is close to air).
@@ -10,20 +12,20 @@ const M_EXHAUST: f64 = 28.9e-3;
 /// (Christian et al., MTZ 54, 1993): C = (1/0.405) 4.95 FSN exp(0.38 FSN), valid for FSN <= ~8.
 /// The volume is exhaust at standard conditions ([`T_STD`], [`P_STD`]) [assumed: the
 /// correlation's convention, mvem-anchors 6.5 c asks to confirm 0 vs 25 deg C].
-pub fn soot_concentration(fsn: f64) -> f64 {
+pub fn soot_concentration<T: Real>(fsn: T) -> T {
     let f = fsn.max(0.0);
-    4.95 / 0.405 * f * (0.38 * f).exp()
+    f * (4.95 / 0.405) * (f * 0.38).exp()
 }
 
 /// Exhaust volume flow at standard conditions [m^3/s] for an exhaust mass flow [kg/s]
 /// (ideal gas, rho_std = p_std M / (R T_std) = 1.29 kg/m^3).
-pub fn exhaust_volume_flow_std(exhaust_mass_flow: f64) -> f64 {
+pub fn exhaust_volume_flow_std<T: Real>(exhaust_mass_flow: T) -> T {
     exhaust_mass_flow / (P_STD * M_EXHAUST / (8.3145 * T_STD))
 }
 
 /// PM (soot) mass flow [kg/s] from the filter smoke number and the exhaust volume flow at
 /// standard conditions [m^3/s]: m_PM = C_soot(FSN) V_std, with C in mg/m^3 converted to kg/m^3.
-pub fn pm_mass_flow(fsn: f64, exhaust_volume_flow_std: f64) -> f64 {
+pub fn pm_mass_flow<T: Real>(fsn: T, exhaust_volume_flow_std: T) -> T {
     soot_concentration(fsn) * 1e-6 * exhaust_volume_flow_std
 }
 

@@ -46,12 +46,25 @@ impl Spray {
     pub fn at(geo: &EngineGeometry, temp_a: f64, rho_a: f64, dp: f64, y_o2: f64) -> Self {
         let d = geo.nozzle_diameter;
         let p_a = rho_a * (8.3145 / M_AIR) * temp_a;
-        let lift_off = lift_off_length(temp_a, rho_a, d, jet_velocity(dp), y_o2);
+        let (lift_off, lambda_lift_off) = Self::lift_off_at(geo, temp_a, rho_a, dp, y_o2);
         Spray {
             liquid_length: liquid_length(temp_a, p_a, rho_a, d),
             lift_off_length: lift_off,
-            lambda_lift_off: lambda_at_lift_off(lift_off, rho_a, d, y_o2),
+            lambda_lift_off,
         }
+    }
+
+    /// The lift-off length [m] and lambda there [-] of [`Self::at`] alone.
+    pub fn lift_off_at(
+        geo: &EngineGeometry,
+        temp_a: f64,
+        rho_a: f64,
+        dp: f64,
+        y_o2: f64,
+    ) -> (f64, f64) {
+        let d = geo.nozzle_diameter;
+        let lift_off = lift_off_length(temp_a, rho_a, d, jet_velocity(dp), y_o2);
+        (lift_off, lambda_at_lift_off(lift_off, rho_a, d, y_o2))
     }
 }
 

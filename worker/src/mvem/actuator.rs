@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
 use super::delay::DelayLine;
 
 /// Time constant tau_act and dead time dt_act [s] of one actuator (Table 7.1).
@@ -16,15 +17,15 @@ pub struct ActuatorParams {
 /// since Table 7.1 lists tau as a time constant). The lag is integrated exactly for an input held
 /// over the step, so the actuator is stable and accurate for any step size.
 #[derive(Debug, Clone)]
-pub struct Actuator {
+pub struct Actuator<T = f64> {
     p: ActuatorParams,
     decay: f64,
-    desired: DelayLine<1>,
-    pub position: f64,
+    desired: DelayLine<1, T>,
+    pub position: T,
 }
 
-impl Actuator {
-    pub fn new(p: ActuatorParams, h: f64, u0: f64) -> Self {
+impl<T: Real> Actuator<T> {
+    pub fn new(p: ActuatorParams, h: f64, u0: T) -> Self {
         Actuator {
             p,
             decay: (-h / p.tau.max(1e-9)).exp(),
@@ -34,17 +35,27 @@ impl Actuator {
     }
 
     /// Steady at `u`.
-    pub fn hold(&mut self, u: f64) {
+    pub fn hold(&mut self, u: T) {
         self.desired.fill([u]);
         self.position = u;
     }
 
     /// Takes the desired position at the current step and returns the position to use over it.
-    pub fn step(&mut self, u_des: f64) -> f64 {
+    pub fn step(&mut self, u_des: T) -> T {
         self.desired.push([u_des]);
         let u = self.desired.at(self.p.delay)[0];
         self.position = u + (self.position - u) * self.decay;
         self.position
+    }
+
+    /// The same actuator over another scalar (values as constants).
+    pub fn lift<U: Real>(&self) -> Actuator<U> {
+        Actuator {
+            p: self.p,
+            decay: self.decay,
+            desired: self.desired.lift(),
+            position: U::cst(self.position.val()),
+        }
     }
 }
 

@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
 use super::restriction::Psi;
 use super::smooth::{ramp, smax, smin, smoothstep};
 
@@ -36,18 +37,19 @@ pub struct CompressorParams {
 }
 
 /// What the compressor does at one operating point.
+/// What the compressor does at one operating point.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CompressorState {
+pub struct CompressorState<T = f64> {
     /// Mass flow [kg/s].
-    pub mass_flow: f64,
+    pub mass_flow: T,
     /// Outlet temperature [K] (B.26).
-    pub t_out: f64,
+    pub t_out: T,
     /// Power taken from the shaft [W] (B.25 times omega).
-    pub power: f64,
+    pub power: T,
     /// Head parameter over its zero-flow (surge) value Psi_c / (k_c1/k_c3) [-]; >= 1 is surge.
-    pub surge_ratio: f64,
+    pub surge_ratio: T,
     /// Isentropic efficiency [-].
-    pub eta: f64,
+    pub eta: T,
 }
 
 pub struct Compressor<'a> {
@@ -81,29 +83,29 @@ impl<'a> Compressor<'a> {
     }
 
     /// Map coefficients at Mach number `ma` (B.19).
-    fn coeffs(&self, ma: f64) -> (f64, f64, f64) {
+    fn coeffs<T: Real>(&self, ma: T) -> (T, T, T) {
         let k = &self.p.k;
         (
-            k[0][0] + k[0][1] * ma,
-            k[1][0] + k[1][1] * ma,
-            k[2][0] + k[2][1] * ma,
+            ma * k[0][1] + k[0][0],
+            ma * k[1][1] + k[1][0],
+            ma * k[2][1] + k[2][0],
         )
     }
 
     /// Corrected mass flow of the map (B.16)-(B.21) [kg/s] for corrected speed `w` [rad/s] and Pi_c.
     /// Surge (Psi above k1/k3, where B.20 turns negative) gives exactly zero flow through a C1 ramp;
     /// choke bounds the flow by mu_max.
-    fn map_flow(&self, w: f64, pi: f64) -> (f64, f64) {
+    fn map_flow<T: Real>(&self, w: T, pi: T) -> (T, T) {
         let p = self.p;
         let u = smax(w * p.r_head, 1.0, 0.5);
         let ma = u / (self.kappa * self.r * p.t_ref).sqrt();
         let (k1, k2, k3) = self.coeffs(ma);
         let head =
-            self.cp * p.t_ref * (pi.powf((self.kappa - 1.0) / self.kappa) - 1.0) / (0.5 * u * u);
+            (pi.powf((self.kappa - 1.0) / self.kappa) - 1.0) * (self.cp * p.t_ref) / (u * 0.5 * u);
         let psi0 = k1 / k3;
         // keep clear of the pole of (B.20) at Psi = -k2, deep inside the surge region
-        let cap = psi0 + 0.5 * (-k2 - psi0);
-        let head_c = smin(head, cap, 0.05 * (cap - psi0));
+        let cap = psi0 + (-k2 - psi0) * 0.5;
+        let head_c = smin(head, cap, (cap - psi0) * 0.05);
         let phi = ramp((k3 * head_c - k1) / (k2 + head_c), 0.004);
         let rho_ref = p.p_ref / (self.r * p.t_ref);
         let mu = phi * rho_ref * std::f64::consts::PI * p.r_flow * p.r_flow * u;
@@ -111,33 +113,37 @@ impl<'a> Compressor<'a> {
     }
 
     /// The compressor at shaft speed `w_tc` [rad/s] between inlet (p_us, t_us) and outlet p_ds.
-    pub fn eval(&self, w_tc: f64, p_us: f64, t_us: f64, p_ds: f64) -> CompressorState {
+    pub fn eval<T: Real>(&self, w_tc: T, p_us: f64, t_us: f64, p_ds: T) -> CompressorState<T> {
         let p = self.p;
         let pi = p_ds / p_us;
-        let w_corr = (p.t_ref / t_us).sqrt() * w_tc; // (B.13)
+        let w_corr = w_tc * (p.t_ref / t_us).sqrt(); // (B.13)
         let (mu_map, surge_ratio) = self.map_flow(w_corr, pi);
         // Low-speed regime: a fixed orifice (flow only for Pi_c < 1) sized to choke at mu_max under
         // reference conditions. (B.23) written as the weight of the map; a smoothstep makes it C1.
         let area = p.mu_max * (self.r * p.t_ref).sqrt() / (p.p_ref * self.orifice.psi_max);
-        let mu_ls = self
-            .orifice
-            .mass_flow(area, p.p_ref, p.t_ref, pi * p.p_ref, self.r);
+        let mu_ls = self.orifice.mass_flow(
+            T::cst(area),
+            T::cst(p.p_ref),
+            T::cst(p.t_ref),
+            pi * p.p_ref,
+            self.r,
+        );
         let w_map = smoothstep((w_tc - (p.w_min - p.w_tol)) / (2.0 * p.w_tol));
-        let mu = w_map * mu_map + (1.0 - w_map) * mu_ls; // (B.24)
+        let mu = w_map * mu_map + w_map.rsub(1.0) * mu_ls; // (B.24)
         let mass_flow = mu * (p_us / p.p_ref) * (p.t_ref / t_us).sqrt(); // (B.14) inverted
         // Efficiency (B.27)-(B.29) with the rescaled pressure ratio 1 + sqrt(Pi_c - 1).
-        let pi_res = 1.0 + (ramp(pi - 1.0, 1e-3) + 1e-6).sqrt() - 1e-3;
+        let pi_res = ((ramp(pi - 1.0, 1e-3) + 1e-6).sqrt() + 1.0) - 1e-3;
         let pi_res_opt = 1.0 + (p.pi_opt - 1.0).max(0.0).sqrt();
         let (c1, c2) = (mu - p.mu_opt, pi_res - pi_res_opt);
         let k = &p.k_eta;
-        let eta_raw = p.eta_opt - (c1 * (k[0] * c1 + k[1] * c2) + c2 * (k[2] * c1 + k[3] * c2));
+        let eta_raw = (c1 * (c1 * k[0] + c2 * k[1]) + c2 * (c1 * k[2] + c2 * k[3])).rsub(p.eta_opt);
         let eta = smax(eta_raw, p.eta_min, 0.1);
         // (B.25), (B.26) [B.26 as printed lacks the factor theta_us]. A windmilling compressor
         // (Pi_c < 1) delivers no work to the shaft.
         let dh = ramp(pi.powf((self.kappa - 1.0) / self.kappa) - 1.0, 1e-4);
         CompressorState {
             mass_flow,
-            t_out: t_us * (1.0 + dh / eta),
+            t_out: ((dh / eta) + 1.0) * t_us,
             power: mass_flow * self.cp * t_us * dh / eta,
             surge_ratio,
             eta,

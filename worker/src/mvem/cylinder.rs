@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
 use super::smooth::{ramp, smin};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -39,16 +40,16 @@ impl CylinderParams {
 
     /// Volumetric efficiency lambda_l (7.19), floored smoothly at 0 (for p_3/p_2 beyond
     /// r_c^kappa the printed formula turns negative, which would pump gas backwards).
-    pub fn volumetric_efficiency(&self, n: f64, p_2: f64, p_3: f64) -> f64 {
+    pub fn volumetric_efficiency<T: Real>(&self, n: f64, p_2: T, p_3: T) -> T {
         let c = self.mean_piston_speed(n);
         let k = &self.k_lambda;
         let r_c = self.compression_ratio;
-        let geo = (r_c - (p_3 / p_2).powf(1.0 / self.kappa_vol)) / (r_c - 1.0);
-        (k[0] + k[1] * c + k[2] * c * c) * ramp(geo, 0.02)
+        let geo = (p_3 / p_2).powf(1.0 / self.kappa_vol).rsub(r_c) / (r_c - 1.0);
+        ramp(geo, 0.02) * (k[0] + k[1] * c + k[2] * c * c)
     }
 
     /// Mass flow into the cylinders (7.18) [kg/s] at intake density `rho_2` [kg/m^3].
-    pub fn intake_flow(&self, lambda_l: f64, n: f64, rho_2: f64) -> f64 {
+    pub fn intake_flow<T: Real>(&self, lambda_l: T, n: f64, rho_2: T) -> T {
         let w = n * std::f64::consts::PI / 30.0;
         lambda_l * self.displacement * w * rho_2 / (4.0 * std::f64::consts::PI)
     }
@@ -60,16 +61,16 @@ impl CylinderParams {
 }
 
 /// Residual gas mass per cylinder (7.21) [kg].
-pub fn residual_mass(p_3: f64, v_c: f64, r_exh: f64, t_eo: f64) -> f64 {
-    p_3 * v_c / (r_exh * t_eo)
+pub fn residual_mass<T: Real>(p_3: T, v_c: f64, r_exh: f64, t_eo: T) -> T {
+    p_3 * v_c / (t_eo * r_exh)
 }
 
 /// Air and burnt gas per cylinder at the induction event (7.22)-(7.23) [kg]: the inducted
 /// charge `m_in` [kg/cyl] of burnt-gas fraction `x_in`, plus the residual gas `m_rg` of
 /// fraction `x_rg` (both taken `dt_ex-in` earlier by the caller).
-pub fn induction(m_in: f64, x_in: f64, m_rg: f64, x_rg: f64) -> (f64, f64) {
+pub fn induction<T: Real>(m_in: T, x_in: T, m_rg: T, x_rg: T) -> (T, T) {
     (
-        (1.0 - x_in) * m_in + (1.0 - x_rg) * m_rg,
+        x_in.rsub(1.0) * m_in + x_rg.rsub(1.0) * m_rg,
         x_in * m_in + x_rg * m_rg,
     )
 }
@@ -77,11 +78,11 @@ pub fn induction(m_in: f64, x_in: f64, m_rg: f64, x_rg: f64) -> (f64, f64) {
 /// Composition at the combustion event (7.25)-(7.27) for fuel `m_f` [kg/cyl]: returns
 /// (x_bg,co, lambda). Rich charges (lambda < 1) burn only the fuel the air allows (a C1 min);
 /// the unburnt fuel is counted with the burnt gas so that mass is conserved and x_bg,co <= 1.
-pub fn combustion(m_air: f64, m_bg: f64, m_f: f64, sigma0: f64) -> (f64, f64) {
-    let lambda = m_air / (sigma0 * m_f.max(1e-12));
-    let burnt = smin(m_f, m_air / sigma0, 0.02 * m_f.max(1e-9));
-    let air_co = m_air - sigma0 * burnt;
-    let bg_co = m_bg + (1.0 + sigma0) * burnt + (m_f - burnt);
+pub fn combustion<T: Real>(m_air: T, m_bg: T, m_f: T, sigma0: f64) -> (T, T) {
+    let lambda = m_air / (m_f.max(1e-12) * sigma0);
+    let burnt = smin(m_f, m_air / sigma0, m_f.max(1e-9) * 0.02);
+    let air_co = m_air - burnt * sigma0;
+    let bg_co = m_bg + burnt * (1.0 + sigma0) + (m_f - burnt);
     (bg_co / (air_co + bg_co), lambda)
 }
 

@@ -5,17 +5,19 @@
 
 use std::collections::VecDeque;
 
+use super::ad::Real;
+
 /// Records of `K` values, one per time step `h`, newest first; lookups interpolate linearly.
 #[derive(Debug, Clone)]
-pub struct DelayLine<const K: usize> {
+pub struct DelayLine<const K: usize, T = f64> {
     h: f64,
     cap: usize,
-    buf: VecDeque<[f64; K]>,
+    buf: VecDeque<[T; K]>,
 }
 
-impl<const K: usize> DelayLine<K> {
+impl<const K: usize, T: Real> DelayLine<K, T> {
     /// A line that remembers at least `horizon` seconds at step `h`, pre-filled with `init`.
-    pub fn new(h: f64, horizon: f64, init: [f64; K]) -> Self {
+    pub fn new(h: f64, horizon: f64, init: [T; K]) -> Self {
         let cap = (horizon / h).ceil() as usize + 2;
         let mut buf = VecDeque::with_capacity(cap);
         buf.push_front(init);
@@ -23,12 +25,12 @@ impl<const K: usize> DelayLine<K> {
     }
 
     /// Replaces the whole history by `v` (a steady state).
-    pub fn fill(&mut self, v: [f64; K]) {
+    pub fn fill(&mut self, v: [T; K]) {
         self.buf.clear();
         self.buf.push_front(v);
     }
 
-    pub fn push(&mut self, v: [f64; K]) {
+    pub fn push(&mut self, v: [T; K]) {
         if self.buf.len() == self.cap {
             self.buf.pop_back();
         }
@@ -37,7 +39,7 @@ impl<const K: usize> DelayLine<K> {
 
     /// The record `age` seconds older than the newest one (linear interpolation; clamped to the
     /// oldest record when the history is shorter, as before the start everything was steady).
-    pub fn at(&self, age: f64) -> [f64; K] {
+    pub fn at(&self, age: f64) -> [T; K] {
         let k = (age.max(0.0) / self.h).max(0.0);
         let i = k.floor() as usize;
         let last = self.buf.len() - 1;
@@ -46,15 +48,28 @@ impl<const K: usize> DelayLine<K> {
         }
         let f = k - i as f64;
         let (a, b) = (&self.buf[i], &self.buf[i + 1]);
-        let mut out = [0.0; K];
+        let mut out = [T::cst(0.0); K];
         for j in 0..K {
-            out[j] = a[j] + f * (b[j] - a[j]);
+            out[j] = a[j] + (b[j] - a[j]) * f;
         }
         out
     }
 
-    pub fn newest(&self) -> [f64; K] {
+    pub fn newest(&self) -> [T; K] {
         self.buf[0]
+    }
+
+    /// The same history over another scalar (values as constants).
+    pub fn lift<U: Real>(&self) -> DelayLine<K, U> {
+        DelayLine {
+            h: self.h,
+            cap: self.cap,
+            buf: self
+                .buf
+                .iter()
+                .map(|r| r.map(|v| U::cst(v.val())))
+                .collect(),
+        }
     }
 }
 
@@ -62,29 +77,46 @@ impl<const K: usize> DelayLine<K> {
 /// cumulative volume that entered and the burnt-gas fraction it carried; the fraction leaving the
 /// pipe is the one that entered `V_p` of volume ago.
 #[derive(Debug, Clone)]
-pub struct TransportDelay {
-    cum: f64,
+pub struct TransportDelay<T = f64> {
+    cum: T,
     /// (cumulative volume [m^3], burnt-gas fraction [-]), newest first.
-    buf: VecDeque<(f64, f64)>,
+    buf: VecDeque<(T, T)>,
     cap: usize,
 }
 
-impl TransportDelay {
-    pub fn new(h: f64, horizon: f64, x0: f64) -> Self {
+impl<T: Real> TransportDelay<T> {
+    pub fn new(h: f64, horizon: f64, x0: T) -> Self {
         let cap = (horizon / h).ceil() as usize + 2;
         let mut buf = VecDeque::with_capacity(cap);
-        buf.push_front((0.0, x0));
-        TransportDelay { cum: 0.0, buf, cap }
+        buf.push_front((T::cst(0.0), x0));
+        TransportDelay {
+            cum: T::cst(0.0),
+            buf,
+            cap,
+        }
     }
 
-    pub fn fill(&mut self, x: f64) {
+    pub fn fill(&mut self, x: T) {
         self.buf.clear();
-        self.cum = 0.0;
-        self.buf.push_front((0.0, x));
+        self.cum = T::cst(0.0);
+        self.buf.push_front((T::cst(0.0), x));
     }
 
     /// Records one step: `volume` [m^3] entered the pipe carrying burnt-gas fraction `x`.
-    pub fn push(&mut self, volume: f64, x: f64) {
+    /// The same history over another scalar (values as constants).
+    pub fn lift<U: Real>(&self) -> TransportDelay<U> {
+        TransportDelay {
+            cum: U::cst(self.cum.val()),
+            buf: self
+                .buf
+                .iter()
+                .map(|(c, x)| (U::cst(c.val()), U::cst(x.val())))
+                .collect(),
+            cap: self.cap,
+        }
+    }
+
+    pub fn push(&mut self, volume: T, x: T) {
         self.cum += volume.max(0.0);
         if self.buf.len() == self.cap {
             self.buf.pop_back();
@@ -93,17 +125,17 @@ impl TransportDelay {
     }
 
     /// Burnt-gas fraction at the pipe/receiver intersection, x_bg,dt (7.15), for pipe volume `v_p`.
-    pub fn delayed(&self, v_p: f64) -> f64 {
+    pub fn delayed(&self, v_p: f64) -> T {
         let target = self.cum - v_p;
         let last = self.buf.len() - 1;
-        if self.buf[last].0 >= target {
+        if self.buf[last].0.val() >= target.val() {
             return self.buf[last].1;
         }
         // binary search for the first (newest-first) entry with cum <= target
         let (mut lo, mut hi) = (0usize, last);
         while hi - lo > 1 {
             let mid = (lo + hi) / 2;
-            if self.buf[mid].0 > target {
+            if self.buf[mid].0.val() > target.val() {
                 lo = mid
             } else {
                 hi = mid
@@ -111,7 +143,7 @@ impl TransportDelay {
         }
         let (c_new, x_new) = self.buf[lo];
         let (c_old, x_old) = self.buf[hi];
-        if c_new - c_old <= 0.0 {
+        if (c_new - c_old).val() <= 0.0 {
             return x_old;
         }
         x_old + (target - c_old) / (c_new - c_old) * (x_new - x_old)

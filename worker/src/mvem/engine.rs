@@ -21,10 +21,16 @@
 //! step is chosen for the slow dynamics and the delays (1-2 ms). The grid and the Jacobian refresh
 //! points are fixed, so results are deterministic and smooth in the inputs (no adaptive step-size
 //! noise in finite-difference gradients). Fixed-step RK4 (h <= 0.5 ms) is kept as the reference.
+//!
+//! The engine is generic over its scalar ([`super::ad::Real`]): `f64` for every simulation, and
+//! the recorded [`super::ad::Var`] for the exact gradient of the optimisation cost (issue 17),
+//! which differentiates this scheme as computed, the forward-difference Jacobian refreshes
+//! included.
 
-use nalgebra::{SMatrix, SVector};
+use nalgebra::SVector;
 
 use super::actuator::Actuator;
+use super::ad::{self, Real, Var, VarLu};
 use super::compressor::Compressor;
 use super::cylinder::{self, CylinderParams};
 use super::delay::{DelayLine, TransportDelay};
@@ -41,8 +47,7 @@ use crate::combustion::{self, Charge, EngineGeometry};
 
 /// Number of ODE states.
 pub const N: usize = 12;
-pub type State = SVector<f64, N>;
-type Matrix = SMatrix<f64, N, N>;
+pub type State<T = f64> = SVector<T, N>;
 
 /// State indices.
 mod ix {
@@ -93,128 +98,150 @@ impl Default for Settings {
 
 /// How the fuel is commanded.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Fuel {
+pub enum Fuel<T = f64> {
     /// Fuel mass flow [kg/s].
-    Flow(f64),
+    Flow(T),
     /// Requested engine torque [N m] through the feed-forward controller (7.2), fuel capped at
     /// `max_flow` [kg/s].
-    Torque { torque: f64, max_flow: f64 },
+    Torque { torque: T, max_flow: f64 },
 }
 
 /// Desired inputs at one step. Speed is imposed (test bench in speed control).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Command {
+pub struct Command<T = f64> {
     /// Engine speed [rpm] and its rate [rpm/s] (for the inertia term of 7.52).
     pub n: f64,
     pub dn_dt: f64,
     /// Desired actuator positions [0..1] (EGR, VTG: 0 closed, 1 open; throttle 1 open).
-    pub u_vtg: f64,
-    pub u_egr: f64,
-    pub u_thr: f64,
+    pub u_vtg: T,
+    pub u_egr: T,
+    pub u_thr: T,
     /// Rail pressure set point [Pa] and start of injection [deg CA aTDC].
-    pub p_f_des: f64,
-    pub u_soi: f64,
-    pub fuel: Fuel,
+    pub p_f_des: T,
+    pub u_soi: T,
+    pub fuel: Fuel<T>,
+}
+
+impl Command {
+    /// The command over another scalar (values as constants).
+    pub fn lift<U: Real>(&self) -> Command<U> {
+        Command {
+            n: self.n,
+            dn_dt: self.dn_dt,
+            u_vtg: U::cst(self.u_vtg),
+            u_egr: U::cst(self.u_egr),
+            u_thr: U::cst(self.u_thr),
+            p_f_des: U::cst(self.p_f_des),
+            u_soi: U::cst(self.u_soi),
+            fuel: match self.fuel {
+                Fuel::Flow(m) => Fuel::Flow(U::cst(m)),
+                Fuel::Torque { torque, max_flow } => Fuel::Torque {
+                    torque: U::cst(torque),
+                    max_flow,
+                },
+            },
+        }
+    }
 }
 
 /// Algebraic quantities of the gas path at one state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Flows {
-    pub p_21: f64,
-    pub p_2: f64,
-    pub p_3: f64,
-    pub p_4: f64,
+pub struct Flows<T = f64> {
+    pub p_21: T,
+    pub p_2: T,
+    pub p_3: T,
+    pub p_4: T,
     /// Compressor flow, outlet temperature, power, surge ratio Psi/Psi_0.
-    pub m_c: f64,
-    pub t_c: f64,
-    pub power_c: f64,
-    pub surge_ratio: f64,
-    pub t_ic: f64,
-    pub m_thr: f64,
-    pub m_egr: f64,
-    pub t_egr: f64,
+    pub m_c: T,
+    pub t_c: T,
+    pub power_c: T,
+    pub surge_ratio: T,
+    pub t_ic: T,
+    pub m_thr: T,
+    pub m_egr: T,
+    pub t_egr: T,
     /// Cylinder intake flow (7.18) and volumetric efficiency.
-    pub m_ei: f64,
-    pub lambda_l: f64,
-    pub m_t: f64,
-    pub t_t: f64,
-    pub power_t: f64,
-    pub m_tail: f64,
-    pub q_manifold: f64,
+    pub m_ei: T,
+    pub lambda_l: T,
+    pub m_t: T,
+    pub t_t: T,
+    pub power_t: T,
+    pub m_tail: T,
+    pub q_manifold: T,
 }
 
 /// Everything held constant over one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Held {
+struct Held<T> {
     n: f64,
-    u_vtg: f64,
-    u_egr: f64,
-    u_thr: f64,
-    u_dcv: f64,
-    u_pcv: f64,
-    m_f: f64,
+    u_vtg: T,
+    u_egr: T,
+    u_thr: T,
+    u_dcv: T,
+    u_pcv: T,
+    m_f: T,
     /// Cylinder outflow (7.20), engine-out temperature and burnt-gas fraction (7.28).
-    m_out: f64,
-    t_eo: f64,
-    x_out: f64,
+    m_out: T,
+    t_eo: T,
+    x_out: T,
     /// Delayed burnt-gas fractions at the pipe/receiver intersections (7.15).
-    x_pipe2: f64,
-    x_pipe3: f64,
+    x_pipe2: T,
+    x_pipe3: T,
 }
 
 /// One output sample (at the start of a step).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Sample {
+pub struct Sample<T = f64> {
     pub t: f64,
     pub n_e: f64,
     /// Actuator positions [-].
-    pub u_vtg: f64,
-    pub u_egr: f64,
-    pub u_thr: f64,
-    pub u_soi: f64,
+    pub u_vtg: T,
+    pub u_egr: T,
+    pub u_thr: T,
+    pub u_soi: T,
     /// Rail pressure and its set point [Pa].
-    pub p_f: f64,
-    pub p_f_des: f64,
+    pub p_f: T,
+    pub p_f_des: T,
     /// Fuel mass flow [kg/s] and per cylinder and cycle [kg].
-    pub m_f: f64,
+    pub m_f: T,
     /// Fuel the torque request alone would need (before the ECU's limits) [kg/s].
-    pub m_f_demand: f64,
-    pub m_f_cyc: f64,
+    pub m_f_demand: T,
+    pub m_f_cyc: T,
     /// Brake torque [N m].
-    pub torque: f64,
-    pub p_21: f64,
-    pub p_2: f64,
-    pub p_3: f64,
-    pub p_4: f64,
-    pub temp_21: f64,
-    pub temp_2: f64,
-    pub temp_3: f64,
-    pub temp_4: f64,
-    pub temp_eo: f64,
+    pub torque: T,
+    pub p_21: T,
+    pub p_2: T,
+    pub p_3: T,
+    pub p_4: T,
+    pub temp_21: T,
+    pub temp_2: T,
+    pub temp_3: T,
+    pub temp_4: T,
+    pub temp_eo: T,
     /// Burnt-gas fractions of the intake and exhaust receivers [-].
-    pub x_2: f64,
-    pub x_3: f64,
+    pub x_2: T,
+    pub x_3: T,
     /// EGR rate m_egr / (m_egr + m_thr) [-].
-    pub egr_rate: f64,
-    pub lambda: f64,
-    pub w_tc: f64,
+    pub egr_rate: T,
+    pub lambda: T,
+    pub w_tc: T,
     /// Fresh air (compressor), throttle, EGR, cylinder and turbine flows [kg/s].
-    pub m_air: f64,
-    pub m_thr: f64,
-    pub m_egr: f64,
-    pub m_ei: f64,
-    pub m_t: f64,
-    pub surge_ratio: f64,
-    pub phi_b50: f64,
+    pub m_air: T,
+    pub m_thr: T,
+    pub m_egr: T,
+    pub m_ei: T,
+    pub m_t: T,
+    pub surge_ratio: T,
+    pub phi_b50: T,
     /// Cylinder charge at intake valve closing (per cylinder and cycle): total mass and air [kg],
     /// burnt-gas fraction [-], pressure [Pa], temperature [K].
-    pub m_e: f64,
-    pub m_air_ivc: f64,
-    pub x_bg_ivc: f64,
-    pub p_ivc: f64,
-    pub temp_ivc: f64,
-    pub power_c: f64,
-    pub power_t: f64,
+    pub m_e: T,
+    pub m_air_ivc: T,
+    pub x_bg_ivc: T,
+    pub p_ivc: T,
+    pub temp_ivc: T,
+    pub power_c: T,
+    pub power_t: T,
 }
 
 /// Cylinder history record layout.
@@ -238,46 +265,46 @@ mod rec {
 
 /// The engine: parameters, state and the histories of its delays.
 #[derive(Debug, Clone)]
-pub struct Engine {
+pub struct Engine<T: Real = f64> {
     pub p: EngineParams,
     pub settings: Settings,
     pub t: f64,
-    pub y: State,
+    pub y: State<T>,
     air: GasProps,
     exh: GasProps,
     psi_thr: Psi,
     psi_egr: Psi,
     psi_orifice: Psi,
-    cyl: DelayLine<{ rec::K }>,
-    pipe2: TransportDelay,
-    pipe3: TransportDelay,
-    act_vtg: Actuator,
-    act_egr: Actuator,
-    act_thr: Actuator,
-    act_dcv: Actuator,
-    act_pcv: Actuator,
-    rail_ctrl: RailController,
-    wall_lag: LagCompensator,
+    cyl: DelayLine<{ rec::K }, T>,
+    pipe2: TransportDelay<T>,
+    pipe3: TransportDelay<T>,
+    act_vtg: Actuator<T>,
+    act_egr: Actuator<T>,
+    act_thr: Actuator<T>,
+    act_dcv: Actuator<T>,
+    act_pcv: Actuator<T>,
+    rail_ctrl: RailController<T>,
+    wall_lag: LagCompensator<T>,
     geometry: EngineGeometry,
     /// phi_b50 of the combustion model minus the estimate, at the last update [deg CA].
-    burn_offset: f64,
-    last_m_f_cyc: f64,
+    burn_offset: T,
+    last_m_f_cyc: T,
     /// Bypass the wall lag (steady-state search).
     pub quasi_static_walls: bool,
     steps: u64,
-    lu: Option<nalgebra::LU<f64, nalgebra::Const<N>, nalgebra::Const<N>>>,
+    lu: Option<T::Lu>,
 }
 
 /// Throttle area law A_eff(u) (B.4): a butterfly valve, A = A_max (leak + (1 - leak)(1 - cos(pi u / 2))).
-fn throttle_area(v: &ValveParams, u: f64) -> f64 {
+fn throttle_area<T: Real>(v: &ValveParams, u: T) -> T {
     let u = u.clamp(0.0, 1.0);
-    v.cd_area * (v.leak + (1.0 - v.leak) * (1.0 - (std::f64::consts::FRAC_PI_2 * u).cos()))
+    ((u * std::f64::consts::FRAC_PI_2).cos().rsub(1.0) * (1.0 - v.leak) + v.leak) * v.cd_area
 }
 
 /// EGR valve area law A_eff(u) (B.4): linear in the position.
-fn egr_area(v: &ValveParams, u: f64) -> f64 {
+fn egr_area<T: Real>(v: &ValveParams, u: T) -> T {
     let u = u.clamp(0.0, 1.0);
-    v.cd_area * (v.leak + (1.0 - v.leak) * u)
+    (u * (1.0 - v.leak) + v.leak) * v.cd_area
 }
 
 /// Longest history any delay needs [s].
@@ -397,8 +424,46 @@ impl Engine {
         self.t = 0.0;
     }
 
+    /// The engine over another scalar: the same state, as constants (the start of a recorded
+    /// run).
+    pub fn lift(&self) -> Engine<Var> {
+        Engine {
+            p: self.p.clone(),
+            settings: self.settings,
+            t: self.t,
+            y: self.y.map(Var::cst),
+            air: self.air,
+            exh: self.exh,
+            psi_thr: self.psi_thr,
+            psi_egr: self.psi_egr,
+            psi_orifice: self.psi_orifice,
+            cyl: self.cyl.lift(),
+            pipe2: self.pipe2.lift(),
+            pipe3: self.pipe3.lift(),
+            act_vtg: self.act_vtg.lift(),
+            act_egr: self.act_egr.lift(),
+            act_thr: self.act_thr.lift(),
+            act_dcv: self.act_dcv.lift(),
+            act_pcv: self.act_pcv.lift(),
+            rail_ctrl: RailController {
+                integral: Var::cst(self.rail_ctrl.integral),
+            },
+            wall_lag: LagCompensator {
+                z: Var::cst(self.wall_lag.z),
+            },
+            geometry: self.geometry.clone(),
+            burn_offset: Var::cst(self.burn_offset),
+            last_m_f_cyc: Var::cst(self.last_m_f_cyc),
+            quasi_static_walls: self.quasi_static_walls,
+            steps: self.steps,
+            lu: self.lu.as_ref().map(VarLu::lift),
+        }
+    }
+}
+
+impl<T: Real> Engine<T> {
     /// Gas-path flows at state `y` for the given actuator positions.
-    fn flows(&self, y: &State, n: f64, u_vtg: f64, u_egr: f64, u_thr: f64) -> Flows {
+    fn flows(&self, y: &State<T>, n: f64, u_vtg: T, u_egr: T, u_thr: T) -> Flows<T> {
         let p = &self.p;
         let g = &p.gas;
         let r = &p.receivers;
@@ -424,7 +489,7 @@ impl Engine {
             .mass_flow(egr_area(&p.egr_valve, u_egr), p_3, t3, p_2, g.r_exh);
         let t_egr = p.egr_cooler.outlet(m_egr, t3);
         let lambda_l = p.cylinder.volumetric_efficiency(n, p_2, p_3);
-        let m_ei = p.cylinder.intake_flow(lambda_l, n, p_2 / (g.r_air * t2));
+        let m_ei = p.cylinder.intake_flow(lambda_l, n, p_2 / (t2 * g.r_air));
         let turb = Turbine {
             p: &p.turbine,
             kappa: g.kappa_exh,
@@ -452,29 +517,30 @@ impl Engine {
             t_t: tu.t_out,
             power_t: tu.power,
             m_tail,
-            q_manifold: p.exhaust.manifold_ha * (p.exhaust.manifold_t_wall - t3),
+            q_manifold: t3.rsub(p.exhaust.manifold_t_wall) * p.exhaust.manifold_ha,
         }
     }
 
     /// The right-hand side dy/dt for the inputs held over a step.
-    fn rhs(&self, y: &State, h: &Held) -> (State, Flows) {
+    fn rhs(&self, y: &State<T>, h: &Held<T>) -> (State<T>, Flows<T>) {
         let p = &self.p;
         let r = &p.receivers;
         let f = self.flows(y, h.n, h.u_vtg, h.u_egr, h.u_thr);
-        let mut d = State::zeros();
+        let zero = T::cst(0.0);
+        let mut d = State::<T>::from_element(zero);
         let r21 = r.boost.rates(
             self.air,
             y[ix::M21],
             y[ix::T21],
-            0.0,
+            zero,
             &[Inflow {
                 m: f.m_c,
                 t: f.t_ic,
-                x: 0.0,
+                x: zero,
             }],
             f.m_thr,
-            0.0,
-            0.0,
+            zero,
+            zero,
         );
         d[ix::M21] = r21.dm;
         d[ix::T21] = r21.dt;
@@ -487,7 +553,7 @@ impl Engine {
                 Inflow {
                     m: f.m_thr,
                     t: y[ix::T21],
-                    x: 0.0,
+                    x: zero,
                 },
                 Inflow {
                     m: f.m_egr,
@@ -496,7 +562,7 @@ impl Engine {
                 },
             ],
             f.m_ei,
-            0.0,
+            zero,
             h.x_pipe2,
         );
         d[ix::M2] = r2.dm;
@@ -523,45 +589,47 @@ impl Engine {
             self.exh,
             y[ix::M4],
             y[ix::T4],
-            0.0,
+            zero,
             &[Inflow {
                 m: f.m_t,
                 t: f.t_t,
-                x: 0.0,
+                x: zero,
             }],
             f.m_tail,
-            0.0,
-            0.0,
+            zero,
+            zero,
         );
         d[ix::M4] = r4.dm;
         d[ix::T4] = r4.dt;
         // Turbocharger inertia (B.42) as a power balance: Theta w dw/dt = P_t - P_c - k w^2.
         let tc = &p.turbo;
         let w = y[ix::WTC];
-        d[ix::WTC] = (f.power_t - f.power_c) / (tc.inertia * smax(w, tc.w_floor, 0.5 * tc.w_floor))
-            - tc.damping * w / tc.inertia;
+        d[ix::WTC] = (f.power_t - f.power_c) / (smax(w, tc.w_floor, 0.5 * tc.w_floor) * tc.inertia)
+            - w * tc.damping / tc.inertia;
         let w_e = h.n * std::f64::consts::PI / 30.0;
         d[ix::PF] = p.rail.dp_dt(y[ix::PF], w_e, h.m_f, h.u_dcv, h.u_pcv);
         (d, f)
     }
 
-    /// Torque model at the current combustion event for fuel `m_f` [kg/s].
-    fn torque_at(
-        &self,
+    /// Torque model at the current combustion event for fuel `m_f` [kg/s], with the burn
+    /// offset `burn_offset` [deg CA] (over any scalar: the fuel controller's derivative).
+    #[allow(clippy::too_many_arguments)]
+    fn torque_at<U: Real>(
+        p: &EngineParams,
         n: f64,
-        m_f: f64,
-        ivc: &[f64; rec::K],
-        f: &Flows,
-        p_f: f64,
-        u_soi: f64,
-    ) -> (TorqueOut, f64, f64) {
-        let p = &self.p;
+        m_f: U,
+        ivc: &[U; rec::K],
+        f: &Flows<U>,
+        p_f: U,
+        u_soi: U,
+        burn_offset: U,
+    ) -> (TorqueOut<U>, U, U) {
         let w_e = n * std::f64::consts::PI / 30.0;
         let m_f_cyc = m_f * p.cylinder.h_cyl(n);
-        let lambda = ivc[rec::AIR_IN] / (p.fuel.sigma0 * m_f_cyc.max(1e-12));
+        let lambda = ivc[rec::AIR_IN] / (m_f_cyc.max(1e-12) * p.fuel.sigma0);
         let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
         let x_bg = ivc[rec::BG_IN] / m_e.max(1e-12);
-        let phi_b50 = p.burn.phi_b50(u_soi, n, m_f_cyc, p_f) + self.burn_offset;
+        let phi_b50 = p.burn.phi_b50(u_soi, n, m_f_cyc, p_f) + burn_offset;
         let ti = TorqueInputs {
             w_e,
             m_f,
@@ -580,49 +648,60 @@ impl Engine {
         )
     }
 
-    /// Feed-forward fuel controller (7.2) for the current state.
+    /// Feed-forward fuel controller (7.2) for the current state: the root in `f64`
+    /// ([`fuel_value`]); recorded, its derivative by the implicit function theorem (the exact
+    /// derivative of the root the solver converges to, 1e-12 relative).
     #[allow(clippy::too_many_arguments)]
     fn fuel_for(
         &self,
         n: f64,
-        t_req: f64,
+        t_req: T,
         max_flow: f64,
-        ivc: &[f64; rec::K],
-        f: &Flows,
-        p_f: f64,
-        u_soi: f64,
-    ) -> f64 {
-        let p = &self.p;
-        let w_e = n * std::f64::consts::PI / 30.0;
-        let v_d = p.cylinder.displacement;
-        // Table 7.2 lines 1-3: losses at p_mf = 0 and injection factors set to 1 give a lower bound.
-        let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
-        let e_b = p.torque.e_base(w_e, ivc[rec::BG_IN] / m_e.max(1e-12));
-        let c = torque::p_mf(p.fuel.h_l, 1.0, v_d, w_e);
-        let loss0 = p
-            .torque
-            .p_m0(w_e, 0.0, f.p_2, f.p_3, 0.0, p_f, p.rail.rho_f, v_d);
-        let per_kg = p
-            .torque
-            .p_m0(w_e, c, f.p_2, f.p_3, 1.0, p_f, p.rail.rho_f, v_d)
-            - loss0;
-        let slope = e_b * c - per_kg;
-        let p_req = t_req * 4.0 * std::f64::consts::PI / v_d;
-        let m_lo = if slope > 0.0 {
-            ((p_req + loss0) / slope).max(0.0)
-        } else {
-            0.0
-        };
-        fuel::fuel_for_torque(
-            |m| self.torque_at(n, m, ivc, f, p_f, u_soi).0.torque,
-            t_req,
-            m_lo,
+        ivc: &[T; rec::K],
+        f: &Flows<T>,
+        p_f: T,
+        u_soi: T,
+    ) -> T {
+        let (ivc_v, f_v) = (ivc.map(|v| v.val()), f.vals());
+        let (p_fv, u_soiv, offset) = (p_f.val(), u_soi.val(), self.burn_offset.val());
+        let m = fuel_value(
+            &self.p,
+            n,
+            t_req.val(),
             max_flow,
-        )
+            &ivc_v,
+            &f_v,
+            p_fv,
+            u_soiv,
+            offset,
+        );
+        if !(T::TAPED && m > 0.0 && m < max_flow) {
+            return T::cst(m);
+        }
+        let residual = Self::torque_at(&self.p, n, T::cst(m), ivc, f, p_f, u_soi, self.burn_offset)
+            .0
+            .torque
+            - t_req;
+        let (ivc_c, f_c) = (ivc_v.map(Var::cst), f_v.lift::<Var>());
+        let slope = ad::local_derivative(m, |mv| {
+            Engine::<Var>::torque_at(
+                &self.p,
+                n,
+                mv,
+                &ivc_c,
+                &f_c,
+                Var::cst(p_fv),
+                Var::cst(u_soiv),
+                Var::cst(offset),
+            )
+            .0
+            .torque
+        });
+        ad::implicit(m, residual, slope)
     }
 
     /// Advances one step with the desired inputs `cmd`; returns the outputs at the step's start.
-    pub fn step(&mut self, cmd: &Command) -> Sample {
+    pub fn step(&mut self, cmd: &Command<T>) -> Sample<T> {
         let hstep = self.settings.step;
         let n = cmd.n.max(1.0);
         let w_e = n * std::f64::consts::PI / 30.0;
@@ -667,7 +746,16 @@ impl Engine {
         let cp = &self.p.cylinder;
         let h_cyl = cp.h_cyl(n);
         let m_f_cyc = m_f * h_cyl;
-        let (tq, lambda, phi_b50) = self.torque_at(n, m_f, &rec_ivc, &f0, p_f, cmd.u_soi);
+        let (tq, lambda, phi_b50) = Self::torque_at(
+            &self.p,
+            n,
+            m_f,
+            &rec_ivc,
+            &f0,
+            p_f,
+            cmd.u_soi,
+            self.burn_offset,
+        );
         let (x_co, _) = cylinder::combustion(
             rec_ivc[rec::AIR_IN],
             rec_ivc[rec::BG_IN],
@@ -770,7 +858,7 @@ impl Engine {
         // integrate the gas path over [t, t + h]
         self.integrate(&held);
         // record this step's events in the histories
-        let mut r = [0.0; rec::K];
+        let mut r = [T::cst(0.0); rec::K];
         r[rec::M_EI] = f0.m_ei;
         r[rec::T2] = sample.temp_2;
         r[rec::X2] = sample.x_2;
@@ -787,81 +875,87 @@ impl Engine {
         r[rec::T_IVC] = t_ivc;
         self.cyl.push(r);
         self.last_m_f_cyc = m_f_cyc;
-        let rho2 = f0.p_2 / (self.p.gas.r_air * sample.temp_2);
+        let rho2 = f0.p_2 / (sample.temp_2 * self.p.gas.r_air);
         let m2_in = f0.m_thr + f0.m_egr;
         self.pipe2.push(
             m2_in * hstep / rho2,
             f0.m_egr * sample.x_3 / m2_in.max(1e-12),
         );
-        let rho3 = f0.p_3 / (self.p.gas.r_exh * sample.temp_3);
+        let rho3 = f0.p_3 / (sample.temp_3 * self.p.gas.r_exh);
         self.pipe3.push(m_out * hstep / rho3, x_out);
         self.t += hstep;
         self.steps += 1;
         sample
     }
 
-    /// Re-levels phi_b50 on the combustion model for the charge at IVC and the last fuel.
-    fn update_burn_offset(&mut self, n: f64, ivc: &[f64; rec::K], p_f: f64, u_soi: f64) {
+    /// Re-levels phi_b50 on the combustion model for the charge at IVC and the last fuel
+    /// (recorded: the combustion model as a leaf, [`ad::leaf`]).
+    fn update_burn_offset(&mut self, n: f64, ivc: &[T; rec::K], p_f: T, u_soi: T) {
         let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
-        let m_f_cyc = if self.last_m_f_cyc > 0.0 {
+        let m_f_cyc = if self.last_m_f_cyc.val() > 0.0 {
             self.last_m_f_cyc
         } else {
-            0.3 * self.p.ecu.full_load.eval(n)
+            T::cst(0.3 * self.p.ecu.full_load.eval(n))
         };
-        let charge = Charge {
-            n_e: n,
+        let x_bg = ivc[rec::BG_IN] / m_e.max(1e-12);
+        let geo = &self.geometry;
+        let inputs = [
             m_f_cyc,
-            p_ivc: ivc[rec::P2],
-            temp_ivc: ivc[rec::T_IVC],
+            ivc[rec::P2],
+            ivc[rec::T_IVC],
             m_e,
-            x_bg: ivc[rec::BG_IN] / m_e.max(1e-12),
+            x_bg,
             p_f,
             u_soi,
-        };
-        let phi = combustion::combustion(&charge, &self.geometry).phi_b50;
+        ];
+        let phi = ad::leaf(&inputs, |v| {
+            combustion::phi_b50(&Charge::from_values(n, v), geo)
+        });
         self.burn_offset = phi - self.p.burn.phi_b50(u_soi, n, m_f_cyc, p_f);
     }
 
-    fn integrate(&mut self, held: &Held) {
+    fn integrate(&mut self, held: &Held<T>) {
         let h = self.settings.step;
         match self.settings.method {
             Method::LinearlyImplicitEuler { jacobian_every } => {
                 let (f, _) = self.rhs(&self.y, held);
-                if self.lu.is_none() || self.steps.is_multiple_of(jacobian_every.max(1) as u64) {
-                    let j = self.jacobian(&self.y, held, &f);
-                    self.lu = Some((Matrix::identity() - j * h).lu());
+                let refresh =
+                    self.lu.is_none() || self.steps.is_multiple_of(jacobian_every.max(1) as u64);
+                let j = refresh.then(|| self.jacobian(&self.y, held, &f));
+                let dy = T::w_solve(&mut self.lu, j.as_ref(), h, &f.into());
+                for (y, d) in self.y.iter_mut().zip(dy) {
+                    *y += d;
                 }
-                let dy = self
-                    .lu
-                    .as_ref()
-                    .and_then(|lu| lu.solve(&(f * h)))
-                    .unwrap_or(f * h);
-                self.y += dy;
             }
             Method::Rk4 => {
                 let y = self.y;
+                let shifted = |k: &State<T>, c: f64| State::<T>::from_fn(|i, _| y[i] + k[i] * c);
                 let k1 = self.rhs(&y, held).0;
-                let k2 = self.rhs(&(y + k1 * (0.5 * h)), held).0;
-                let k3 = self.rhs(&(y + k2 * (0.5 * h)), held).0;
-                let k4 = self.rhs(&(y + k3 * h), held).0;
-                self.y = y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+                let k2 = self.rhs(&shifted(&k1, 0.5 * h), held).0;
+                let k3 = self.rhs(&shifted(&k2, 0.5 * h), held).0;
+                let k4 = self.rhs(&shifted(&k3, h), held).0;
+                self.y = State::<T>::from_fn(|i, _| {
+                    y[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * (h / 6.0)
+                });
             }
         }
         self.sanitize();
     }
 
-    /// Forward-difference Jacobian of the held right-hand side.
-    fn jacobian(&self, y: &State, held: &Held, f: &State) -> Matrix {
+    /// Forward-difference Jacobian of the held right-hand side, by columns (`j[i]` = df/dy_i).
+    fn jacobian(&self, y: &State<T>, held: &Held<T>, f: &State<T>) -> [[T; N]; N] {
         const SCALE: [f64; N] = [
             1e-4, 300.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1e4, 1e8,
         ];
-        let mut j = Matrix::zeros();
-        for i in 0..N {
-            let d = 1e-7 * (y[i].abs() + SCALE[i]);
+        let mut j = [[T::cst(0.0); N]; N];
+        for (i, col) in j.iter_mut().enumerate() {
+            let d = (y[i].abs() + SCALE[i]) * 1e-7;
             let mut yp = *y;
             yp[i] += d;
             let (fp, _) = self.rhs(&yp, held);
-            j.set_column(i, &((fp - f) / d));
+            for (r, c) in col.iter_mut().enumerate() {
+                *c = (fp[r] - f[r]) / d;
+            }
         }
         j
     }
@@ -882,7 +976,7 @@ impl Engine {
     }
 
     /// Gas-path flows at the current state (for balances and tests).
-    pub fn current_flows(&self, n: f64) -> Flows {
+    pub fn current_flows(&self, n: f64) -> Flows<T> {
         self.flows(
             &self.y,
             n,
@@ -890,5 +984,87 @@ impl Engine {
             self.act_egr.position,
             self.act_thr.position,
         )
+    }
+}
+
+/// The fuel flow [kg/s] of the feed-forward controller (7.2, Table 7.2) for the values of the
+/// state (see [`Engine::fuel_for`]).
+#[allow(clippy::too_many_arguments)]
+fn fuel_value(
+    p: &EngineParams,
+    n: f64,
+    t_req: f64,
+    max_flow: f64,
+    ivc: &[f64; rec::K],
+    f: &Flows,
+    p_f: f64,
+    u_soi: f64,
+    burn_offset: f64,
+) -> f64 {
+    let w_e = n * std::f64::consts::PI / 30.0;
+    let v_d = p.cylinder.displacement;
+    // Table 7.2 lines 1-3: losses at p_mf = 0 and injection factors set to 1 give a lower bound.
+    let m_e = ivc[rec::AIR_IN] + ivc[rec::BG_IN];
+    let e_b = p.torque.e_base(w_e, ivc[rec::BG_IN] / m_e.max(1e-12));
+    let c = torque::p_mf(p.fuel.h_l, 1.0, v_d, w_e);
+    let loss0 = p
+        .torque
+        .p_m0(w_e, 0.0, f.p_2, f.p_3, 0.0, p_f, p.rail.rho_f, v_d);
+    let per_kg = p
+        .torque
+        .p_m0(w_e, c, f.p_2, f.p_3, 1.0, p_f, p.rail.rho_f, v_d)
+        - loss0;
+    let slope = e_b * c - per_kg;
+    let p_req = t_req * 4.0 * std::f64::consts::PI / v_d;
+    let m_lo = if slope > 0.0 {
+        ((p_req + loss0) / slope).max(0.0)
+    } else {
+        0.0
+    };
+    fuel::fuel_for_torque(
+        |m| {
+            Engine::<f64>::torque_at(p, n, m, ivc, f, p_f, u_soi, burn_offset)
+                .0
+                .torque
+        },
+        t_req,
+        m_lo,
+        max_flow,
+    )
+}
+
+impl<T: Real> Flows<T> {
+    /// The values.
+    pub fn vals(&self) -> Flows {
+        self.map(|v| v.val())
+    }
+
+    /// The flows over another scalar (values as constants).
+    pub fn lift<U: Real>(&self) -> Flows<U> {
+        self.map(|v| U::cst(v.val()))
+    }
+
+    fn map<U: Real>(&self, g: impl Fn(T) -> U) -> Flows<U> {
+        Flows {
+            p_21: g(self.p_21),
+            p_2: g(self.p_2),
+            p_3: g(self.p_3),
+            p_4: g(self.p_4),
+            m_c: g(self.m_c),
+            t_c: g(self.t_c),
+            power_c: g(self.power_c),
+            surge_ratio: g(self.surge_ratio),
+            t_ic: g(self.t_ic),
+            m_thr: g(self.m_thr),
+            m_egr: g(self.m_egr),
+            t_egr: g(self.t_egr),
+            m_ei: g(self.m_ei),
+            lambda_l: g(self.lambda_l),
+            m_t: g(self.m_t),
+            t_t: g(self.t_t),
+            power_t: g(self.power_t),
+            m_tail: g(self.m_tail),
+            q_manifold: g(self.q_manifold),
+        }
     }
 }

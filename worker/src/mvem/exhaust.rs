@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExhaustParams {
@@ -18,13 +20,16 @@ pub struct ExhaustParams {
 
 /// c_p of a mixture with burnt-gas fraction `x` at temperature `t` [J/kg/K] (7.40 = B.54):
 /// c_p = alpha + beta T.
-pub fn cp_mix(x: f64, t: f64) -> f64 {
+pub fn cp_mix<T: Real>(x: T, t: T) -> T {
     let (a, b) = cp_coeffs(x);
     a + b * t
 }
 
-fn cp_coeffs(x: f64) -> (f64, f64) {
-    (x * 999.2 + (1.0 - x) * 965.5, x * 0.240 + (1.0 - x) * 0.152)
+fn cp_coeffs<T: Real>(x: T) -> (T, T) {
+    (
+        x * 999.2 + x.rsub(1.0) * 965.5,
+        x * 0.240 + x.rsub(1.0) * 0.152,
+    )
 }
 
 impl ExhaustParams {
@@ -32,19 +37,19 @@ impl ExhaustParams {
     /// c_p,out(T) m_out T = c_p,in m_out T_2 + k_theta (e_comb - e) H_l m_f, solved in closed form (a
     /// quadratic in T, the positive root; no iteration, smooth). Flows [kg/s] are the delayed ones.
     #[allow(clippy::too_many_arguments)]
-    pub fn engine_out_static(
+    pub fn engine_out_static<T: Real>(
         &self,
-        m_in: f64,
-        t_2: f64,
-        x_in: f64,
-        m_f: f64,
-        e: f64,
-        e_comb: f64,
-        lambda: f64,
+        m_in: T,
+        t_2: T,
+        x_in: T,
+        m_f: T,
+        e: T,
+        e_comb: T,
+        lambda: T,
         h_l: f64,
-        x_out: f64,
-    ) -> f64 {
-        let k = self.k_theta[0] + self.k_theta[1] / lambda.max(0.5);
+        x_out: T,
+    ) -> T {
+        let k = lambda.max(0.5).rdiv(self.k_theta[1]) + self.k_theta[0];
         // (1 - e) of (7.41) counts the whole fuel energy; the share a poor charge leaves unburnt
         // (1 - e_comb, lambda near or below 1) is chemical energy, not heat: the loss heat is
         // (e_comb - e) H_l m_f, equal to (1 - e) H_l m_f whenever the charge burns completely.
@@ -54,7 +59,7 @@ impl ExhaustParams {
         let m_out = (m_in + m_f).max(1e-9);
         let (a, b) = cp_coeffs(x_out);
         let q = h / m_out;
-        2.0 * q / (a + (a * a + 4.0 * b * q).sqrt())
+        q * 2.0 / (a + (a * a + b * 4.0 * q).sqrt())
     }
 }
 
@@ -65,14 +70,14 @@ impl ExhaustParams {
 /// flow with unit static gain, in the finite reading b = k_theta,1 (wall time constant) and
 /// a = b m/(m + k_theta,2): at high flow the gas temperature follows more directly.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LagCompensator {
+pub struct LagCompensator<T = f64> {
     /// Filter state [K].
-    pub z: f64,
+    pub z: T,
 }
 
-impl LagCompensator {
+impl<T: Real> LagCompensator<T> {
     /// Advances one step `h` [s] with input `u` [K] and flow `m` [kg/s]; returns the output [K].
-    pub fn step(&mut self, lag: [f64; 2], u: f64, m: f64, h: f64) -> f64 {
+    pub fn step(&mut self, lag: [f64; 2], u: T, m: T, h: f64) -> T {
         let b = lag[0];
         if b <= 0.0 {
             self.z = u;
@@ -85,7 +90,7 @@ impl LagCompensator {
     }
 
     /// Output for input `u` without advancing.
-    pub fn output(&self, lag: [f64; 2], u: f64, m: f64) -> f64 {
+    pub fn output(&self, lag: [f64; 2], u: T, m: T) -> T {
         if lag[0] <= 0.0 {
             return u;
         }

@@ -1,8 +1,10 @@
 //! Feed-forward fuel (torque) controller (thesis 7.2, eq. 7.52, Table 7.2): the fuel mass flow
 //! that makes the torque model deliver a requested torque.
 
+use super::ad::Real;
+
 /// Required engine torque (7.52): T_e,req = T_l + Theta dw_e/dt [N m].
-pub fn required_torque(load_torque: f64, inertia: f64, dw_dt: f64) -> f64 {
+pub fn required_torque<T: Real>(load_torque: T, inertia: f64, dw_dt: f64) -> T {
     load_torque + inertia * dw_dt
 }
 

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
+
 /// `T_ds = (T_us - T_w) exp(k_1 m^k_2) + T_w` (B.12) with a constant wall temperature.
 /// With `k_2 = -1` and `k_1 = -hA/c_p` it is the classic effectiveness law `exp(-hA/(m c_p))`;
 /// `k_2 > -1` lets the effectiveness fall off more slowly with flow (hA growing with flow).
@@ -19,9 +21,9 @@ pub struct HeatExchanger {
 impl HeatExchanger {
     /// Outlet temperature [K] for flow `m` [kg/s] entering at `t_us` [K]. At (near) zero flow the
     /// gas leaves at wall temperature.
-    pub fn outlet(&self, m: f64, t_us: f64) -> f64 {
+    pub fn outlet<T: Real>(&self, m: T, t_us: T) -> T {
         let m = m.abs().max(1e-6);
-        (t_us - self.t_wall) * (self.k1 * m.powf(self.k2)).exp() + self.t_wall
+        (t_us - self.t_wall) * (m.powf(self.k2) * self.k1).exp() + self.t_wall
     }
 }
 

@@ -28,6 +28,7 @@
 //! Table 7.1), [`rail`] (7.48-7.51), [`fuel`] (7.52, Table 7.2), [`smooth`] (the C1 clamps).
 
 pub mod actuator;
+pub mod ad;
 pub mod compressor;
 pub mod cylinder;
 pub mod delay;

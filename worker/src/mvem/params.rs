@@ -5,6 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::actuator::ActuatorParams;
+use super::ad::Real;
 use super::compressor::CompressorParams;
 use super::cylinder::CylinderParams;
 use super::exhaust::ExhaustParams;
@@ -123,12 +124,12 @@ pub struct BurnEstimate {
 
 impl BurnEstimate {
     /// phi_b50 [deg CA aTDC].
-    pub fn phi_b50(&self, u_soi: f64, n: f64, m_f_cyc: f64, p_f: f64) -> f64 {
-        let d = self.dphi_ref
-            * (m_f_cyc.max(1e-7) / self.m_ref).sqrt()
-            * (self.p_ref / p_f.max(1e7)).powf(0.25)
+    pub fn phi_b50<T: Real>(&self, u_soi: T, n: f64, m_f_cyc: T, p_f: T) -> T {
+        let d = (m_f_cyc.max(1e-7) / self.m_ref).sqrt()
+            * self.dphi_ref
+            * p_f.max(1e7).rdiv(self.p_ref).powf(0.25)
             * (n.max(100.0) / self.n_ref).powf(0.3);
-        u_soi + 6.0 * n * self.tau_id + self.share_50 * d
+        u_soi + 6.0 * n * self.tau_id + d * self.share_50
     }
 }
 

@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
 use super::smooth::sclamp;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -25,24 +26,24 @@ pub struct RailParams {
 }
 
 /// Bulk modulus K_f = 1.2e9 (1 + p_f / 1e9 Pa) [Pa] (7.49, the garbled "1 Pa +" read as 1).
-pub fn bulk_modulus(p_f: f64) -> f64 {
-    1.2e9 * (1.0 + p_f / 1e9)
+pub fn bulk_modulus<T: Real>(p_f: T) -> T {
+    ((p_f / 1e9) + 1.0) * 1.2e9
 }
 
 impl RailParams {
     /// Pump delivery (7.50) [kg/s] at speed `w_e` [rad/s] and valve position u_dcv.
-    pub fn pump_flow(&self, w_e: f64, u_dcv: f64) -> f64 {
-        w_e / (4.0 * std::f64::consts::PI) * self.v_hpp * self.rho_f * self.eta_hpp * u_dcv
+    pub fn pump_flow<T: Real>(&self, w_e: f64, u_dcv: T) -> T {
+        u_dcv * (w_e / (4.0 * std::f64::consts::PI) * self.v_hpp * self.rho_f * self.eta_hpp)
     }
 
     /// Pressure-control-valve flow (7.51) [kg/s]: A_eff(u) = pcv_area u.
-    pub fn pcv_flow(&self, p_f: f64, u_pcv: f64) -> f64 {
-        self.pcv_area * u_pcv * (2.0 * p_f.max(0.0) * self.rho_f).sqrt()
+    pub fn pcv_flow<T: Real>(&self, p_f: T, u_pcv: T) -> T {
+        u_pcv * self.pcv_area * (p_f.max(0.0) * 2.0 * self.rho_f).sqrt()
     }
 
     /// dp_f/dt (7.48) [Pa/s] with injection `m_f` [kg/s]; leakage added to the valve flow.
-    pub fn dp_dt(&self, p_f: f64, w_e: f64, m_f: f64, u_dcv: f64, u_pcv: f64) -> f64 {
-        let leak = self.c_leak * p_f.max(0.0) * self.rho_f;
+    pub fn dp_dt<T: Real>(&self, p_f: T, w_e: f64, m_f: T, u_dcv: T, u_pcv: T) -> T {
+        let leak = p_f.max(0.0) * self.c_leak * self.rho_f;
         bulk_modulus(p_f) / (self.volume * self.rho_f)
             * (self.pump_flow(w_e, u_dcv) - m_f - self.pcv_flow(p_f, u_pcv) - leak)
     }
@@ -50,37 +51,30 @@ impl RailParams {
 
 /// Rail pressure controller: valve set points from the pressure error (before their actuators).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct RailController {
-    pub integral: f64,
+pub struct RailController<T = f64> {
+    pub integral: T,
 }
 
-impl RailController {
+impl<T: Real> RailController<T> {
     /// Desired (u_dcv, u_pcv) for set point `p_des` and measured `p_f` [Pa]; advances the integrator.
-    pub fn step(
-        &mut self,
-        p: &RailParams,
-        p_des: f64,
-        p_f: f64,
-        w_e: f64,
-        m_f: f64,
-        h: f64,
-    ) -> (f64, f64) {
+    pub fn step(&mut self, p: &RailParams, p_des: T, p_f: T, w_e: f64, m_f: T, h: f64) -> (T, T) {
         let err = p_des - p_f;
         let full = p.pump_flow(w_e, 1.0).max(1e-9);
-        let ff = (m_f + p.c_leak * p_des * p.rho_f) / full;
-        let raw = ff + p.kp * err + self.integral;
+        let ff = (m_f + p_des * p.c_leak * p.rho_f) / full;
+        let raw = ff + err * p.kp + self.integral;
         // anti-windup: integrate only while the valve is not saturated against the error
-        if (raw < 1.0 || err < 0.0) && (raw > 0.0 || err > 0.0) {
-            self.integral += p.ki * err * h;
+        let (r, e) = (raw.val(), err.val());
+        if (r < 1.0 || e < 0.0) && (r > 0.0 || e > 0.0) {
+            self.integral += err * p.ki * h;
         }
         let u_dcv = sclamp(raw, 0.0, 1.0, 0.02);
-        let u_pcv = sclamp(-p.kp_pcv * err, 0.0, 1.0, 0.02);
+        let u_pcv = sclamp(err * (-p.kp_pcv), 0.0, 1.0, 0.02);
         (u_dcv, u_pcv)
     }
 
     /// The steady valve positions for set point `p_des` (integrator at rest).
     pub fn hold(&mut self, p: &RailParams, p_des: f64, w_e: f64, m_f: f64) -> (f64, f64) {
-        self.integral = 0.0;
+        self.integral = T::cst(0.0);
         let full = p.pump_flow(w_e, 1.0).max(1e-9);
         (
             sclamp((m_f + p.c_leak * p_des * p.rho_f) / full, 0.0, 1.0, 0.02),

@@ -4,6 +4,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReceiverParams {
@@ -32,24 +34,24 @@ impl GasProps {
 
 /// One stream entering a receiver: mass flow [kg/s], temperature [K], burnt-gas fraction [-].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Inflow {
-    pub m: f64,
-    pub t: f64,
-    pub x: f64,
+pub struct Inflow<T = f64> {
+    pub m: T,
+    pub t: T,
+    pub x: T,
 }
 
 /// Time derivatives of the receiver states (total mass [kg/s], temperature [K/s], burnt-gas
 /// fraction of the receiver part [1/s]).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ReceiverRates {
-    pub dm: f64,
-    pub dt: f64,
-    pub dx: f64,
+pub struct ReceiverRates<T = f64> {
+    pub dm: T,
+    pub dt: T,
+    pub dx: T,
 }
 
 impl ReceiverParams {
     /// Pressure from the ideal gas law (B.53, 7.5 with m_r / V_r = m / V_tot by 7.3) [Pa].
-    pub fn pressure(&self, gas: GasProps, m: f64, t: f64) -> f64 {
+    pub fn pressure<T: Real>(&self, gas: GasProps, m: T, t: T) -> T {
         m * gas.r * t / self.volume
     }
 
@@ -73,30 +75,30 @@ impl ReceiverParams {
     ///
     /// `m_out` [kg/s] leaves at the receiver state; `q_in` [W] is heat into the gas.
     #[allow(clippy::too_many_arguments)]
-    pub fn rates(
+    pub fn rates<T: Real>(
         &self,
         gas: GasProps,
-        m: f64,
-        t: f64,
-        x: f64,
-        inflows: &[Inflow],
-        m_out: f64,
-        q_in: f64,
-        x_pipe: f64,
-    ) -> ReceiverRates {
+        m: T,
+        t: T,
+        x: T,
+        inflows: &[Inflow<T>],
+        m_out: T,
+        q_in: T,
+        x_pipe: T,
+    ) -> ReceiverRates<T> {
         let cp = gas.cp();
         let cv = gas.cv();
-        let (mut m_in, mut h_in, mut bg_in) = (0.0, 0.0, 0.0);
+        let (mut m_in, mut h_in, mut bg_in) = (T::cst(0.0), T::cst(0.0), T::cst(0.0));
         for f in inflows {
             m_in += f.m;
             h_in += f.m * cp * f.t;
             bg_in += f.m * (f.x - x);
         }
         let dm = m_in - m_out;
-        let dt = (h_in - m_out * cp * t + q_in - cv * t * dm) / (m * cv);
+        let dt = (h_in - m_out * cp * t + q_in - t * cv * dm) / (m * cv);
         let dx = if self.pipe_fraction > 0.0 {
-            let feed = (1.0 - self.pipe_fraction) * m_in + self.pipe_fraction * m_out;
-            feed * (x_pipe - x) / ((1.0 - self.pipe_fraction) * m)
+            let feed = m_in * (1.0 - self.pipe_fraction) + m_out * self.pipe_fraction;
+            feed * (x_pipe - x) / (m * (1.0 - self.pipe_fraction))
         } else {
             bg_in / m
         };

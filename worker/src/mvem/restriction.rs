@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
 use super::smooth::sqrt_lin;
 
 /// Incompressible restriction (B.1)-(B.2): `m = sqrt(p_us / (k_1 T_us)) sqrt(p_us - p_ds)`, with
@@ -20,9 +21,9 @@ pub struct Incompressible {
 
 impl Incompressible {
     /// Mass flow [kg/s] from upstream (p_us [Pa], t_us [K]) to downstream p_ds [Pa]; r [J/kg/K].
-    pub fn mass_flow(&self, p_us: f64, t_us: f64, p_ds: f64, r: f64) -> f64 {
+    pub fn mass_flow<T: Real>(&self, p_us: T, t_us: T, p_ds: f64, r: f64) -> T {
         let k1 = r / (2.0 * self.cd_area * self.cd_area);
-        (p_us / (k1 * t_us)).sqrt() * sqrt_lin(p_us - p_ds, self.dp_lin)
+        (p_us / (t_us * k1)).sqrt() * sqrt_lin(p_us - p_ds, self.dp_lin)
     }
 }
 
@@ -76,22 +77,27 @@ impl Psi {
     }
 
     /// Psi(Pi) (B.7) [-].
-    pub fn value(&self, pi: f64) -> f64 {
-        if pi >= 1.0 {
-            0.0
-        } else if pi >= self.pi_tr {
+    pub fn value<T: Real>(&self, pi: T) -> T {
+        if pi.val() >= 1.0 {
+            T::cst(0.0)
+        } else if pi.val() >= self.pi_tr {
             let z = pi - 1.0;
-            self.a * z * z * z + self.b * z
-        } else if pi >= self.pi_cr {
-            self.subsonic(pi).0
+            z * self.a * z * z + z * self.b
+        } else if pi.val() >= self.pi_cr {
+            // the value of `subsonic`, in the same operations
+            let k = self.kappa;
+            let c = 2.0 * k / (k - 1.0);
+            let g = pi.powf((k - 1.0) / k).rsub(1.0);
+            let root = (g * c).max(0.0).sqrt();
+            pi.powf(1.0 / k) * root
         } else {
-            self.psi_max
+            T::cst(self.psi_max)
         }
     }
 
     /// Mass flow (B.5) [kg/s] through effective area `a_eff` [m^2].
-    pub fn mass_flow(&self, a_eff: f64, p_us: f64, t_us: f64, p_ds: f64, r: f64) -> f64 {
-        a_eff * p_us / (r * t_us).sqrt() * self.value(p_ds / p_us)
+    pub fn mass_flow<T: Real>(&self, a_eff: T, p_us: T, t_us: T, p_ds: T, r: f64) -> T {
+        a_eff * p_us / (t_us * r).sqrt() * self.value(p_ds / p_us)
     }
 }
 

@@ -1,53 +1,58 @@
 //! Smooth replacements for hard clamps (mvem-anchors 9.5): the optimizer takes finite-difference
 //! gradients, so every saturation that gradients pass through is C1 (quadratic blend of width `w`).
+//! Generic over the scalar ([`Real`]) so that exact gradients pass through them too.
+
+use super::ad::Real;
 
 /// C1 ramp `max(x, 0)`: exactly 0 for `x <= -w`, exactly `x` for `x >= w`, `(x + w)^2 / (4 w)` between.
 #[inline]
-pub fn ramp(x: f64, w: f64) -> f64 {
-    if x <= -w {
-        0.0
-    } else if x >= w {
+pub fn ramp<T: Real>(x: T, w: impl Into<T>) -> T {
+    let w = w.into();
+    if x.val() <= -w.val() {
+        T::cst(0.0)
+    } else if x.val() >= w.val() {
         x
     } else {
-        (x + w) * (x + w) / (4.0 * w)
+        (x + w) * (x + w) / (w * 4.0)
     }
 }
 
 /// C1 `max(a, b)`.
 #[inline]
-pub fn smax(a: f64, b: f64, w: f64) -> f64 {
+pub fn smax<T: Real>(a: T, b: impl Into<T>, w: impl Into<T>) -> T {
+    let b = b.into();
     b + ramp(a - b, w)
 }
 
 /// C1 `min(a, b)`.
 #[inline]
-pub fn smin(a: f64, b: f64, w: f64) -> f64 {
-    a - ramp(a - b, w)
+pub fn smin<T: Real>(a: T, b: impl Into<T>, w: impl Into<T>) -> T {
+    a - ramp(a - b.into(), w)
 }
 
 /// C1 clamp into `[lo, hi]`.
 #[inline]
-pub fn sclamp(x: f64, lo: f64, hi: f64, w: f64) -> f64 {
+pub fn sclamp<T: Real>(x: T, lo: f64, hi: f64, w: f64) -> T {
     smin(smax(x, lo, w), hi, w)
 }
 
 /// C1 step from 0 (x <= 0) to 1 (x >= 1): the cubic smoothstep `3x^2 - 2x^3`.
 #[inline]
-pub fn smoothstep(x: f64) -> f64 {
+pub fn smoothstep<T: Real>(x: T) -> T {
     let x = x.clamp(0.0, 1.0);
-    x * x * (3.0 - 2.0 * x)
+    x * x * (x * 2.0).rsub(3.0)
 }
 
 /// `sqrt(x)` for `x >= x0`, below it the C1 quadratic `x (3 x0 - x) / (2 x0^1.5)` that has a finite
 /// slope at 0 (the linearisation of (B.2), made C1), and 0 for `x <= 0`.
 #[inline]
-pub fn sqrt_lin(x: f64, x0: f64) -> f64 {
-    if x <= 0.0 {
-        0.0
-    } else if x >= x0 {
+pub fn sqrt_lin<T: Real>(x: T, x0: f64) -> T {
+    if x.val() <= 0.0 {
+        T::cst(0.0)
+    } else if x.val() >= x0 {
         x.sqrt()
     } else {
-        x * (3.0 * x0 - x) / (2.0 * x0 * x0.sqrt())
+        x * x.rsub(3.0 * x0) / (2.0 * x0 * x0.sqrt())
     }
 }
 

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
 use super::smooth::ramp;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,50 +32,50 @@ pub struct TorqueParams {
 
 /// What the torque model needs at the combustion event.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TorqueInputs {
+pub struct TorqueInputs<T = f64> {
     /// Engine speed [rad/s].
     pub w_e: f64,
     /// Fuel mass flow [kg/s].
-    pub m_f: f64,
+    pub m_f: T,
     /// Exhaust and intake manifold pressures [Pa] (pumping, 7.32).
-    pub p_3: f64,
-    pub p_2: f64,
+    pub p_3: T,
+    pub p_2: T,
     /// Air/fuel ratio of the charge [-].
-    pub lambda: f64,
+    pub lambda: T,
     /// Burnt-gas fraction at intake valve closing [-].
-    pub x_bg: f64,
+    pub x_bg: T,
     /// Rail pressure [Pa] and fuel density [kg/m^3].
-    pub p_f: f64,
+    pub p_f: T,
     pub rho_f: f64,
     /// 50 % burn point [deg CA aTDC] (an input: from the combustion model or its estimate).
-    pub phi_b50: f64,
+    pub phi_b50: T,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TorqueOut {
+pub struct TorqueOut<T = f64> {
     /// Brake torque [N m].
-    pub torque: f64,
+    pub torque: T,
     /// Brake and fuel mean effective pressures [Pa].
-    pub p_me: f64,
-    pub p_mf: f64,
+    pub p_me: T,
+    pub p_mf: T,
     /// Total thermodynamic efficiency e (7.34) [-].
-    pub e: f64,
+    pub e: T,
     /// Combustion completeness: the air/fuel-ratio factor e_p2 (<= 1), the share of the fuel's
     /// heat that is released at all (used by the exhaust enthalpy balance).
-    pub e_comb: f64,
+    pub e_comb: T,
 }
 
 /// Fuel mean effective pressure p_mf = H_l m_f 4 pi / (V_d w_e) (5.2) [Pa].
-pub fn p_mf(h_l: f64, m_f: f64, v_d: f64, w_e: f64) -> f64 {
-    h_l * m_f * 4.0 * std::f64::consts::PI / (v_d * w_e)
+pub fn p_mf<T: Real>(h_l: f64, m_f: T, v_d: f64, w_e: f64) -> T {
+    m_f * h_l * 4.0 * std::f64::consts::PI / (v_d * w_e)
 }
 
 impl TorqueParams {
     /// The fuel-independent factors e_omega e_bg (Table 7.2, line 2).
-    pub fn e_base(&self, w_e: f64, x_bg: f64) -> f64 {
+    pub fn e_base<T: Real>(&self, w_e: f64, x_bg: T) -> T {
         let e_w = self.e_opt - self.k_omega * (w_e - self.w_opt).powi(2); // (7.35)
-        let e_bg = 1.0 - self.k_bg[0] * (1.0 + self.k_bg[1] * w_e) * x_bg * x_bg; // (7.39)
-        e_w * e_bg
+        let e_bg = (x_bg * (self.k_bg[0] * (1.0 + self.k_bg[1] * w_e)) * x_bg).rsub(1.0); // (7.39)
+        e_bg * e_w
     }
 
     /// The injection-dependent factors e_p2 e_xi e_fp, each <= 1.
@@ -84,18 +85,21 @@ impl TorqueParams {
     /// ratio the boost produces (mvem-anchors 2.9), which needs no map of the virtual engine.
     /// (7.37) is written with the burn point phi_b50 instead of u_soi, so the factor sees the
     /// combustion the injection produces (SOI, ignition delay, rail pressure together).
-    pub fn e_injection(&self, lambda: f64, phi_b50: f64, p_f: f64, p_mf: f64) -> f64 {
+    pub fn e_injection<T: Real>(&self, lambda: T, phi_b50: T, p_f: T, p_mf: T) -> T {
         let e_p2 = self.e_combustion(lambda);
-        let e_xi = ramp(1.0 - self.k_xi * (phi_b50 - self.phi_b50_opt).powi(2), 0.02);
-        let p_opt = self.p_fp[0] + self.p_fp[1] * p_mf;
-        let e_fp = 1.0 - self.k_fp * ((p_f - p_opt) / 1e8).powi(2);
+        let e_xi = ramp(
+            ((phi_b50 - self.phi_b50_opt).powi(2) * self.k_xi).rsub(1.0),
+            0.02,
+        );
+        let p_opt = p_mf * self.p_fp[1] + self.p_fp[0];
+        let e_fp = (((p_f - p_opt) / 1e8).powi(2) * self.k_fp).rsub(1.0);
         e_p2 * e_xi * ramp(e_fp, 0.02)
     }
 
     /// The air/fuel-ratio factor e_p2 = 1 - k_l0 exp(-k_l1 (lambda - 1)), floored smoothly at 0.
-    pub fn e_combustion(&self, lambda: f64) -> f64 {
+    pub fn e_combustion<T: Real>(&self, lambda: T) -> T {
         ramp(
-            1.0 - self.k_lambda[0] * (-self.k_lambda[1] * (lambda - 1.0)).exp(),
+            (((lambda - 1.0) * (-self.k_lambda[1])).exp() * self.k_lambda[0]).rsub(1.0),
             0.02,
         )
     }
@@ -103,26 +107,26 @@ impl TorqueParams {
     /// Loss pressures p_m0 = p_m0,fr + p_m0,g + p_m0,r (7.30)-(7.33) [Pa]. (7.33) as printed is a
     /// work per cycle; dividing by V_d makes it the pressure it is added to.
     #[allow(clippy::too_many_arguments)]
-    pub fn p_m0(
+    pub fn p_m0<T: Real>(
         &self,
         w_e: f64,
-        p_mf: f64,
-        p_2: f64,
-        p_3: f64,
-        m_f: f64,
-        p_f: f64,
+        p_mf: T,
+        p_2: T,
+        p_3: T,
+        m_f: T,
+        p_f: T,
         rho_f: f64,
         v_d: f64,
-    ) -> f64 {
+    ) -> T {
         let k = &self.k_fr;
-        let fr = k[0] * w_e * w_e + k[1] * w_e + k[2] + k[3] * p_mf;
+        let fr = p_mf * k[3] + (k[0] * w_e * w_e + k[1] * w_e + k[2]);
         let g = p_3 - p_2 - self.k_g;
         let r = m_f * p_f * 4.0 * std::f64::consts::PI / (self.eta_hpp * rho_f * w_e * v_d);
         fr + g + r
     }
 
     /// Brake torque (7.29) M_e = (e p_mf - p_m0) V_d / (4 pi).
-    pub fn eval(&self, i: &TorqueInputs, h_l: f64, v_d: f64) -> TorqueOut {
+    pub fn eval<T: Real>(&self, i: &TorqueInputs<T>, h_l: f64, v_d: f64) -> TorqueOut<T> {
         let p_mf = p_mf(h_l, i.m_f, v_d, i.w_e);
         let e = self.e_base(i.w_e, i.x_bg) * self.e_injection(i.lambda, i.phi_b50, i.p_f, p_mf);
         let p_me = e * p_mf - self.p_m0(i.w_e, p_mf, i.p_2, i.p_3, i.m_f, i.p_f, i.rho_f, v_d);

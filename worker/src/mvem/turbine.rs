@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ad::Real;
 use super::smooth::{ramp, smax, sqrt_lin};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -24,14 +25,14 @@ pub struct TurbineParams {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TurbineState {
-    pub mass_flow: f64,
+pub struct TurbineState<T = f64> {
+    pub mass_flow: T,
     /// Outlet temperature [K] (B.32).
-    pub t_out: f64,
+    pub t_out: T,
     /// Power to the shaft [W] (B.33 times omega).
-    pub power: f64,
-    pub eta: f64,
-    pub bsr: f64,
+    pub power: T,
+    pub eta: T,
+    pub bsr: T,
 }
 
 pub struct Turbine<'a> {
@@ -45,22 +46,26 @@ impl Turbine<'_> {
     /// The turbine at VTG position `u` [0 closed .. 1 open], shaft speed `w_tc` [rad/s], inlet
     /// (p_us, t_us), outlet p_ds. (B.30) defines Pi_t = p_us/p_ds >= 1; the root of (B.31) is
     /// only real for the downstream/upstream ratio, which is what we use there (mvem-anchors 2.6).
-    pub fn eval(&self, u: f64, w_tc: f64, p_us: f64, t_us: f64, p_ds: f64) -> TurbineState {
+    pub fn eval<T: Real>(&self, u: T, w_tc: T, p_us: T, t_us: T, p_ds: T) -> TurbineState<T> {
         let p = self.p;
         let pi = p_ds / p_us;
-        let ct = p.ct[0] + p.ct[1] * u;
-        let kt = p.kt[0] + p.kt[1] * u;
-        let x = if pi < 1.0 { 1.0 - pi.powf(kt) } else { 0.0 };
-        let mass_flow = ct * p_us / (self.r * t_us).sqrt() * sqrt_lin(x, p.x_lin); // (B.31)
-        let expansion = ramp(1.0 - pi.powf((self.kappa - 1.0) / self.kappa), 1e-5);
-        let c0 = (2.0 * self.cp * t_us * expansion.max(1e-9)).sqrt();
-        let bsr = p.r_t * w_tc.max(0.0) / c0; // (B.35)
+        let ct = u * p.ct[1] + p.ct[0];
+        let kt = u * p.kt[1] + p.kt[0];
+        let x = if pi.val() < 1.0 {
+            pi.powr(kt).rsub(1.0)
+        } else {
+            T::cst(0.0)
+        };
+        let mass_flow = ct * p_us / (t_us * self.r).sqrt() * sqrt_lin(x, p.x_lin); // (B.31)
+        let expansion = ramp(pi.powf((self.kappa - 1.0) / self.kappa).rsub(1.0), 1e-5);
+        let c0 = (t_us * (2.0 * self.cp) * expansion.max(1e-9)).sqrt();
+        let bsr = w_tc.max(0.0) * p.r_t / c0; // (B.35)
         let q = bsr / p.bsr_opt;
-        let eta_max = p.eta_max[0] - p.eta_max[1] * (u - p.eta_max[2]).powi(2);
-        let eta = smax(eta_max * (2.0 * q - q * q), p.eta_min, 0.05); // (B.34)
+        let eta_max = ((u - p.eta_max[2]).powi(2) * p.eta_max[1]).rsub(p.eta_max[0]);
+        let eta = smax(eta_max * (q * 2.0 - q * q), p.eta_min, 0.05); // (B.34)
         TurbineState {
             mass_flow,
-            t_out: t_us * (1.0 - expansion * eta), // (B.32)
+            t_out: t_us * (expansion * eta).rsub(1.0), // (B.32)
             power: mass_flow * self.cp * t_us * expansion * eta, // (B.33)
             eta,
             bsr,

@@ -17,55 +17,57 @@
 use serde::{Deserialize, Serialize};
 
 use crate::combustion::{exhaust_volume_flow_std, pm_mass_flow};
+use crate::mvem::ad::Real;
 
 /// A simulated (or measured) transient, one entry per sample. `lambda`, `p_exh`, `omega_tc` and
-/// `surge_margin` are needed only by the path constraints that use them.
+/// `surge_margin` are needed only by the path constraints that use them. Generic over the
+/// scalar so that a recorded run ([`crate::mvem::ad`]) gives the cost's exact gradient.
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
-pub struct Transient {
+pub struct Transient<T = f64> {
     /// Time [s], strictly increasing.
     pub t: Vec<f64>,
     /// Fuel mass flow m_f [kg/s].
-    pub m_f: Vec<f64>,
+    pub m_f: Vec<T>,
     /// NOx emission index mu_NOx [g/kg fuel] (the thesis's scaled NOx times 1000).
-    pub mu_nox: Vec<f64>,
+    pub mu_nox: Vec<T>,
     /// Filter smoke number [-].
-    pub fsn: Vec<f64>,
+    pub fsn: Vec<T>,
     /// Exhaust mass flow to the tailpipe (intake air plus fuel; the recirculated part excluded) [kg/s].
-    pub m_exh: Vec<f64>,
+    pub m_exh: Vec<T>,
     /// Engine torque T_e [Nm].
-    pub torque: Vec<f64>,
+    pub torque: Vec<T>,
     /// Engine speed omega_e [rad/s].
-    pub omega: Vec<f64>,
+    pub omega: Vec<T>,
     /// Air/fuel ratio lambda [-].
-    pub lambda: Vec<f64>,
+    pub lambda: Vec<T>,
     /// Exhaust manifold pressure p_3 [Pa].
-    pub p_exh: Vec<f64>,
+    pub p_exh: Vec<T>,
     /// Turbocharger speed [rad/s].
-    pub omega_tc: Vec<f64>,
+    pub omega_tc: Vec<T>,
     /// Surge margin of the compressor [-] (positive = away from the surge line).
-    pub surge_margin: Vec<f64>,
+    pub surge_margin: Vec<T>,
 }
 
-impl Transient {
+impl<T: Real> Transient<T> {
     /// NOx mass flow [kg/s]: mu_NOx [g/kg] 1e-3 m_f (thesis 5.2: the scaled NOx is the NOx mass
     /// flow divided by the fuel flow).
-    pub fn nox_flow(&self, i: usize) -> f64 {
+    pub fn nox_flow(&self, i: usize) -> T {
         self.mu_nox[i] * 1e-3 * self.m_f[i]
     }
 
     /// PM mass flow [kg/s] from the FSN and the exhaust volume flow at standard conditions
     /// (module documentation).
-    pub fn pm_flow(&self, i: usize) -> f64 {
+    pub fn pm_flow(&self, i: usize) -> T {
         pm_mass_flow(self.fsn[i], exhaust_volume_flow_std(self.m_exh[i]))
     }
 
     /// The samples with t in [t0, t1] (to within 1 us): the optimisation interval of (7.55),
     /// over which the costs (7.59), (7.62) and the totals of Tables 7.5-7.7 are integrated.
-    pub fn window(&self, t0: f64, t1: f64) -> Transient {
+    pub fn window(&self, t0: f64, t1: f64) -> Transient<T> {
         let tol = 1e-6;
         let a = self.t.partition_point(|&t| t < t0 - tol);
         let b = self.t.partition_point(|&t| t <= t1 + tol);
-        let cut = |v: &Vec<f64>| {
+        let cut = |v: &Vec<T>| {
             if v.len() == self.t.len() {
                 v[a..b].to_vec()
             } else {
@@ -73,7 +75,7 @@ impl Transient {
             }
         };
         Transient {
-            t: cut(&self.t),
+            t: self.t[a..b].to_vec(),
             m_f: cut(&self.m_f),
             mu_nox: cut(&self.mu_nox),
             fsn: cut(&self.fsn),
@@ -88,12 +90,33 @@ impl Transient {
     }
 
     /// Trapezoidal integral of f(i) over the samples.
-    pub fn integrate(&self, f: impl Fn(usize) -> f64) -> f64 {
+    pub fn integrate(&self, f: impl Fn(usize) -> T) -> T {
+        // from -0.0, as f64's `sum`
         (1..self.t.len())
-            .map(|i| 0.5 * (f(i - 1) + f(i)) * (self.t[i] - self.t[i - 1]))
-            .sum()
+            .map(|i| (f(i - 1) + f(i)) * 0.5 * (self.t[i] - self.t[i - 1]))
+            .fold(T::cst(-0.0), |a, b| a + b)
     }
 
+    /// The transient over another scalar (values as constants).
+    pub fn lift<U: Real>(&self) -> Transient<U> {
+        let c = |v: &Vec<T>| v.iter().map(|x| U::cst(x.val())).collect();
+        Transient {
+            t: self.t.clone(),
+            m_f: c(&self.m_f),
+            mu_nox: c(&self.mu_nox),
+            fsn: c(&self.fsn),
+            m_exh: c(&self.m_exh),
+            torque: c(&self.torque),
+            omega: c(&self.omega),
+            lambda: c(&self.lambda),
+            p_exh: c(&self.p_exh),
+            omega_tc: c(&self.omega_tc),
+            surge_margin: c(&self.surge_margin),
+        }
+    }
+}
+
+impl Transient {
     /// The totals of Tables 7.5-7.7.
     pub fn totals(&self) -> Totals {
         Totals {
@@ -196,8 +219,8 @@ pub fn emission_weight(standard: EmissionStandard, vehicle: VehicleClass) -> Opt
 
 /// Emission cost (7.59): J = int (m_NOx + w m_PM) dt [g], both flows in the same mass unit so
 /// that w is the ratio of the legal limits.
-pub fn emission_cost(tr: &Transient, w: f64) -> f64 {
-    tr.integrate(|i| tr.nox_flow(i) + w * tr.pm_flow(i)) * 1e3
+pub fn emission_cost<T: Real>(tr: &Transient<T>, w: f64) -> T {
+    tr.integrate(|i| tr.nox_flow(i) + tr.pm_flow(i) * w) * 1e3
 }
 
 /// Fuel flow below which (7.62)'s emissions per fuel are evaluated at this floor [kg/s]
@@ -217,11 +240,11 @@ pub const POWER_FLOOR: f64 = 1e3;
 /// engine (E_mech up, NOx up, PM down); the alternative H_l m_f/(T_e omega_e) (inverse brake
 /// efficiency) made the optimizer shed load (E_mech 44-89 % of the reference). Fuel flow and
 /// power are floored at [`FUEL_FLOOR`] and [`POWER_FLOOR`] (motoring, fuel cut-off).
-pub fn driveability_cost(tr: &Transient, w1: f64, w2: f64, h_l: f64) -> f64 {
+pub fn driveability_cost<T: Real>(tr: &Transient<T>, w1: f64, w2: f64, h_l: f64) -> T {
     tr.integrate(|i| {
         let m_f = tr.m_f[i].max(FUEL_FLOOR);
         let power = (tr.torque[i] * tr.omega[i]).max(POWER_FLOOR);
-        (tr.nox_flow(i) + w1 * tr.pm_flow(i)) / m_f + w2 * (h_l * 1e-6) / (power * 1e-3)
+        (tr.nox_flow(i) + tr.pm_flow(i) * w1) / m_f + (power * 1e-3).rdiv(w2 * (h_l * 1e-6))
     })
 }
 
@@ -265,11 +288,11 @@ impl PathConstraints {
     }
 
     /// Relative violation at sample i, summed in squares (0 where all constraints hold).
-    fn violation_squared(&self, tr: &Transient, i: usize) -> f64 {
-        let sq = |v: f64| v.max(0.0).powi(2);
-        let mut total = 0.0;
+    fn violation_squared<T: Real>(&self, tr: &Transient<T>, i: usize) -> T {
+        let sq = |v: T| v.max(0.0).powi(2);
+        let mut total = T::cst(0.0);
         if let Some(l) = self.lambda_min {
-            total += sq((l - tr.lambda[i]) / l);
+            total += sq(tr.lambda[i].rsub(l) / l);
         }
         if let Some(p) = self.p_exh_max {
             total += sq((tr.p_exh[i] - p) / p);
@@ -279,17 +302,17 @@ impl PathConstraints {
         }
         if let Some(m) = self.surge_margin_min {
             // Margins are of order 0.1: relative to 0.1 rather than to a possibly zero minimum.
-            total += sq((m - tr.surge_margin[i]) / 0.1);
+            total += sq(tr.surge_margin[i].rsub(m) / 0.1);
         }
         total
     }
 
     /// The penalty rho int sum max(0, v)^2 dt (0 when no constraint is set).
-    pub fn penalty(&self, tr: &Transient) -> f64 {
+    pub fn penalty<T: Real>(&self, tr: &Transient<T>) -> T {
         if !self.is_active() {
-            return 0.0;
+            return T::cst(0.0);
         }
-        self.weight * tr.integrate(|i| self.violation_squared(tr, i))
+        tr.integrate(|i| self.violation_squared(tr, i)) * self.weight
     }
 }
 

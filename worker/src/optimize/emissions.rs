@@ -10,6 +10,7 @@ use crate::combustion::Combustion;
 use crate::emission_model::{RawEmissionModel, RawEmissionModelSpec};
 use crate::meta::EngineMeta;
 use crate::mvem::Sample;
+use crate::mvem::ad::{Real, Var};
 use crate::spec::SpecError;
 use crate::table::Table;
 
@@ -94,6 +95,39 @@ pub fn simulated_value(name: &str, s: &Sample, c: &Combustion) -> Option<f64> {
     Some(c.values()[i])
 }
 
+/// The value of `simulate` column `name` at a sample of any scalar (the columns of
+/// `crate::simulate::COLUMNS`, which a test checks this against); `None` for other columns.
+pub fn sample_value<T: Real>(name: &str, s: &Sample<T>) -> Option<T> {
+    Some(match name {
+        "n_e" => T::cst(s.n_e),
+        "m_f" => s.m_f,
+        "t_e" => s.torque,
+        "u_vtg" => s.u_vtg,
+        "u_egr" => s.u_egr,
+        "u_thr" => s.u_thr,
+        "u_soi" => s.u_soi,
+        "p_f" => s.p_f,
+        "p_f_des" => s.p_f_des,
+        "p_21" => s.p_21,
+        "p_2" => s.p_2,
+        "p_3" => s.p_3,
+        "p_4" => s.p_4,
+        "temp_2" => s.temp_2,
+        "temp_3" => s.temp_3,
+        "temp_eo" => s.temp_eo,
+        "x_2" => s.x_2,
+        "x_bg" => s.x_bg_ivc,
+        "egr_rate" => s.egr_rate,
+        "m_egr" => s.m_egr,
+        "m_ia" => s.m_air,
+        "lambda" => s.lambda,
+        "w_tc" => s.w_tc,
+        "m_e" => s.m_e,
+        "surge_ratio" => s.surge_ratio,
+        _ => return None,
+    })
+}
+
 /// A fitted model with the columns it reads, ready to evaluate on a run's samples.
 pub struct FittedEmissions {
     model: RawEmissionModel,
@@ -118,6 +152,67 @@ impl FittedEmissions {
         }
     }
 
+    /// Whether every column the model reads is a sample column ([`sample_value`]): then a
+    /// recorded run can differentiate the model ([`Self::evaluate_var`]).
+    pub fn differentiable(&self) -> bool {
+        self.columns
+            .iter()
+            .all(|c| sample_value(c, &Sample::<f64>::default()).is_some())
+    }
+
+    /// [`Self::record`] of a recorded sample (the sample columns only, see
+    /// [`Self::differentiable`]; others as constant zeros).
+    pub fn record_var(&self, values: &mut [Vec<Var>], s: &Sample<Var>) {
+        for (v, name) in values.iter_mut().zip(&self.columns) {
+            v.push(sample_value(name, s).unwrap_or(Var::cst(0.0)));
+        }
+    }
+
+    /// [`Self::evaluate`] of recorded columns: each sample's EI_NOx and FSN a leaf over that
+    /// sample's model inputs, their partial derivatives by central differences (relative step
+    /// 1e-5 per column, all samples at once: each row's prediction depends on its row only).
+    pub fn evaluate_var(&self, values: &[Vec<Var>]) -> Option<(Vec<Var>, Vec<Var>)> {
+        let v: Vec<Vec<f64>> = values
+            .iter()
+            .map(|c| c.iter().map(|x| x.val()).collect())
+            .collect();
+        let (ei, fsn) = self.evaluate(&v)?;
+        let rows = ei.len();
+        let mut edges_ei: Vec<Vec<(Var, f64)>> = vec![Vec::new(); rows];
+        let mut edges_fsn: Vec<Vec<(Var, f64)>> = vec![Vec::new(); rows];
+        for (j, column) in values.iter().enumerate() {
+            if column.iter().all(|x| x.is_const()) {
+                continue;
+            }
+            let step: Vec<f64> = v[j]
+                .iter()
+                .map(|&x| if x == 0.0 { 1e-8 } else { 1e-5 * x.abs() })
+                .collect();
+            let shifted = |sign: f64| {
+                let mut w = v.clone();
+                for (x, h) in w[j].iter_mut().zip(&step) {
+                    *x += sign * h;
+                }
+                w
+            };
+            let (up, down) = (shifted(1.0), shifted(-1.0));
+            let (eu, fu) = self.evaluate(&up)?;
+            let (ed, fd) = self.evaluate(&down)?;
+            for i in 0..rows {
+                let dx = up[j][i] - down[j][i];
+                edges_ei[i].push((column[i], (eu[i] - ed[i]) / dx));
+                edges_fsn[i].push((column[i], (fu[i] - fd[i]) / dx));
+            }
+        }
+        let ei = (0..rows)
+            .map(|i| Var::custom(ei[i], &edges_ei[i]))
+            .collect();
+        let fsn = (0..rows)
+            .map(|i| Var::custom(fsn[i], &edges_fsn[i]))
+            .collect();
+        Some((ei, fsn))
+    }
+
     /// The NOx emission index [g/kg] (the model's NOx mass flow, kg/s, over the fuel flow) and
     /// the FSN [-] per sample from the recorded columns; `None` if the model refuses the rows.
     pub fn evaluate(&self, values: &[Vec<f64>]) -> Option<(Vec<f64>, Vec<f64>)> {
@@ -137,5 +232,52 @@ impl FittedEmissions {
             .map(|(n, f)| 1e3 * n / f.max(1e-9))
             .collect();
         Some((ei, p.pm?.estimate))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sample_values_are_the_simulate_columns() {
+        let mut s = Sample {
+            n_e: 1.0,
+            ..Sample::default()
+        };
+        // distinct values in every field the columns read
+        let fields: [&mut f64; 22] = [
+            &mut s.m_f,
+            &mut s.torque,
+            &mut s.u_vtg,
+            &mut s.u_egr,
+            &mut s.u_thr,
+            &mut s.u_soi,
+            &mut s.p_f,
+            &mut s.p_f_des,
+            &mut s.p_21,
+            &mut s.p_2,
+            &mut s.p_3,
+            &mut s.p_4,
+            &mut s.temp_2,
+            &mut s.temp_3,
+            &mut s.temp_eo,
+            &mut s.x_2,
+            &mut s.x_bg_ivc,
+            &mut s.egr_rate,
+            &mut s.m_egr,
+            &mut s.m_air,
+            &mut s.lambda,
+            &mut s.w_tc,
+        ];
+        for (k, f) in fields.into_iter().enumerate() {
+            *f = 2.0 + k as f64;
+        }
+        s.m_e = 30.0;
+        s.surge_ratio = 31.0;
+        for (name, get) in crate::simulate::COLUMNS {
+            assert_eq!(sample_value(name, &s), Some(get(&s)), "{name}");
+        }
+        assert_eq!(sample_value::<f64>("phi_b50", &s), None);
     }
 }

@@ -29,6 +29,7 @@ use super::params::{Cost, CostInterval, Input, OptimizeSpec};
 use super::problem::{Parametrisation, TransientProblem};
 use crate::combustion::{self, Charge, EngineGeometry};
 use crate::job::JobError;
+use crate::mvem::ad::{self, Real, Tape, Var};
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
 use crate::progress::{CancelFlag, Ctx};
@@ -163,7 +164,7 @@ fn command_value(c: &Command, load: f64, input: Input) -> f64 {
 }
 
 /// Sets `input` in a command (or the load torque) to `v`.
-fn set_value(c: &mut Command, load: &mut f64, input: Input, v: f64) {
+fn set_value<T: Real>(c: &mut Command<T>, load: &mut T, input: Input, v: T) {
     match input {
         Input::UVtg => c.u_vtg = v,
         Input::UEgr => c.u_egr = v,
@@ -246,6 +247,12 @@ impl EngineCase {
         Ok(case)
     }
 
+    /// Whether [`EngineCase::cost_gradient`] applies: always with the ground truth, with a
+    /// fitted model when it reads sample columns only.
+    pub fn differentiable(&self) -> bool {
+        self.fitted.as_ref().is_none_or(|f| f.differentiable())
+    }
+
     /// The reference (ECU) value of `input` at time t [s] (the command of the step holding t).
     pub fn reference(&self, input: Input, t: f64) -> f64 {
         let k = ((t / STEP).floor().max(0.0) as usize).min(self.commands.len() - 1);
@@ -280,10 +287,15 @@ impl EngineCase {
 
     /// Appends the sample of one step (emissions from the combustion module).
     fn record(&self, run: &mut Prefix, s: &Sample, c: &Command, t_l: f64) {
-        let (comb, em) = ground_truth_emissions(s, &self.geo);
-        if let Some(f) = &self.fitted {
-            f.record(&mut run.model_columns, s, &comb);
-        }
+        let em = match &self.fitted {
+            Some(f) => {
+                let (comb, em) = ground_truth_emissions(s, &self.geo);
+                f.record(&mut run.model_columns, s, &comb);
+                em
+            }
+            // the same emissions without the variables only a fitted model reads
+            None => combustion::ground_truth(&charge_of(s), &self.geo, s.lambda),
+        };
         let tr = &mut run.transient;
         tr.t.push(s.t);
         tr.m_f.push(s.m_f);
@@ -472,9 +484,78 @@ impl EngineCase {
         Some(run)
     }
 
+    /// The cost J(q) and its exact gradient dJ/dq: the replay of [`EngineCase::cost`] recorded
+    /// with the parameters as inputs of a reverse-mode tape ([`crate::mvem::ad`]), then one
+    /// reverse sweep. The recorded run performs the same operations on the same values as the
+    /// `f64` run (same cost bits), so this is the derivative of the discrete scheme actually
+    /// computed, FD Jacobian refreshes of the integrator included (they are recorded too).
+    /// Exceptions, each a derivative of what the scheme converges to rather than of its
+    /// iterations: the torque controller's root (implicit function theorem), and the leaves
+    /// evaluated in `f64` with central-difference partials ([`ad::leaf`]: the combustion
+    /// model's burn point and emissions, a fitted emission model; about 1e-10 relative).
+    /// Why reverse mode: one cost, 20-80 parameters, so one sweep gives all of them for a few
+    /// cost evaluations' work, where forward sensitivities or dual numbers carry one derivative
+    /// per parameter through every step (as finite differences do). `None` once `cancel` is
+    /// raised; the cost `NaN` (gradient zero) when the fitted model refuses the samples.
+    pub fn cost_gradient(
+        &self,
+        inputs: &[Input],
+        par: &Parametrisation,
+        q: &[f64],
+        cancel: &CancelFlag,
+    ) -> Option<(f64, Vec<f64>)> {
+        Tape::clear();
+        let qv: Vec<Var> = q.iter().map(|&v| Var::input(v)).collect();
+        let mut engine = self.prefix.engine.lift();
+        let mut tr: Transient<Var> = self.prefix.transient.lift();
+        let mut columns: Vec<Vec<Var>> = self
+            .prefix
+            .model_columns
+            .iter()
+            .map(|c| c.iter().map(|&v| Var::cst(v)).collect())
+            .collect();
+        for k in self.prefix.step..self.end_step {
+            if k.is_multiple_of(100) && cancel.is_cancelled() {
+                return None;
+            }
+            let t = k as f64 * STEP;
+            let mut cmd: Command<Var> = self.commands[k].lift();
+            let mut t_l = Var::cst(self.load[k]);
+            if let Some(seg) = par.grid.segment_at(t) {
+                for (c, &input) in inputs.iter().enumerate() {
+                    set_value(&mut cmd, &mut t_l, input, qv[par.index(c, seg)]);
+                }
+            }
+            cmd.fuel = Fuel::Torque {
+                torque: t_l,
+                max_flow: self.max_flow,
+            };
+            let s = engine.step(&cmd);
+            if k.is_multiple_of(SAMPLE_EVERY) {
+                push_sample(&mut tr, &s, &self.geo, self.fitted.is_none());
+                if let Some(f) = &self.fitted {
+                    f.record_var(&mut columns, &s);
+                }
+            }
+        }
+        let cost = match &self.fitted {
+            None => self.cost_of(&tr),
+            Some(f) => match f.evaluate_var(&columns) {
+                Some((ei, fsn)) => {
+                    tr.mu_nox = ei;
+                    tr.fsn = fsn;
+                    self.cost_of(&tr)
+                }
+                None => return Some((f64::NAN, vec![0.0; q.len()])),
+            },
+        };
+        let g = ad::gradient(cost, &qv);
+        Some((cost.val(), g))
+    }
+
     /// The cost of a run: (7.59) or (7.62) over the cost interval, plus the path-constraint
     /// penalty (0 when off).
-    pub fn cost_of(&self, tr: &Transient) -> f64 {
+    pub fn cost_of<T: Real>(&self, tr: &Transient<T>) -> T {
         let windowed;
         let tr = match self.cost_interval {
             CostInterval::Window => {
@@ -491,14 +572,9 @@ impl EngineCase {
     }
 }
 
-/// The virtual engine's own emissions at a sample (the combustion and ground-truth emission
-/// model, as `simulate` uses): the combustion variables, the NOx emission index [g/kg] and FSN
-/// [-].
-fn ground_truth_emissions(
-    s: &Sample,
-    geo: &EngineGeometry,
-) -> (combustion::Combustion, combustion::Emissions) {
-    let charge = Charge {
+/// The cylinder charge of a sample.
+fn charge_of(s: &Sample) -> Charge {
+    Charge {
         n_e: s.n_e,
         m_f_cyc: s.m_f_cyc,
         p_ivc: s.p_ivc,
@@ -507,7 +583,54 @@ fn ground_truth_emissions(
         x_bg: s.x_bg_ivc,
         p_f: s.p_f,
         u_soi: s.u_soi,
+    }
+}
+
+/// Appends a recorded sample to `tr` (as [`EngineCase::record`] does), the ground-truth NOx
+/// emission index and FSN as one leaf of the combustion model when `emissions` (else left to
+/// the fitted model: zeros).
+fn push_sample(tr: &mut Transient<Var>, s: &Sample<Var>, geo: &EngineGeometry, emissions: bool) {
+    let (ei, fsn) = if emissions {
+        ground_truth_emissions_var(s, geo)
+    } else {
+        (Var::cst(0.0), Var::cst(0.0))
     };
+    tr.t.push(s.t);
+    tr.m_f.push(s.m_f);
+    tr.mu_nox.push(ei);
+    tr.fsn.push(fsn);
+    tr.m_exh.push(s.m_t);
+    tr.torque.push(s.torque);
+    tr.omega.push(Var::cst(s.n_e * std::f64::consts::PI / 30.0));
+    tr.lambda.push(s.lambda);
+    tr.p_exh.push(s.p_3);
+    tr.omega_tc.push(s.w_tc);
+    tr.surge_margin.push(s.surge_ratio.rsub(1.0));
+}
+
+/// [`ground_truth_emissions`] of a recorded sample: EI_NOx [g/kg] and FSN [-] as leaves over
+/// the charge and lambda.
+fn ground_truth_emissions_var(s: &Sample<Var>, geo: &EngineGeometry) -> (Var, Var) {
+    let x = [
+        s.m_f_cyc, s.p_ivc, s.temp_ivc, s.m_e, s.x_bg_ivc, s.p_f, s.u_soi, s.lambda,
+    ];
+    let n_e = s.n_e;
+    let f = |v: &[f64; 8]| {
+        let em = combustion::ground_truth(&Charge::from_values(n_e, &v[..7]), geo, v[7]);
+        [em.ei_nox, em.fsn]
+    };
+    let [ei, fsn] = ad::leaf_n(&x, f);
+    (ei, fsn)
+}
+
+/// The virtual engine's own emissions at a sample (the combustion and ground-truth emission
+/// model, as `simulate` uses): the combustion variables, the NOx emission index [g/kg] and FSN
+/// [-].
+fn ground_truth_emissions(
+    s: &Sample,
+    geo: &EngineGeometry,
+) -> (combustion::Combustion, combustion::Emissions) {
+    let charge = charge_of(s);
     let comb = combustion::combustion(&charge, geo);
     let em = combustion::emissions(&charge, &comb, s.lambda);
     (comb, em)
@@ -544,6 +667,13 @@ impl TransientProblem for EngineProblem<'_> {
     }
     fn cost(&self, q: &[f64]) -> f64 {
         self.case.cost(&self.names(), &self.par, q, &self.cancel)
+    }
+    fn cost_gradient(&self, q: &[f64], cancel: &CancelFlag) -> Option<(f64, Vec<f64>)> {
+        if cancel.is_cancelled() || !self.case.differentiable() {
+            return None;
+        }
+        self.case
+            .cost_gradient(&self.names(), &self.par, q, &self.cancel)
     }
     fn costs_along_axes(&self, q: &[f64], moves: &[(usize, f64)], cancel: &CancelFlag) -> Vec<f64> {
         if cancel.is_cancelled() {

@@ -471,3 +471,162 @@ fn emission_models_the_optimizer_cannot_use_are_refused_with_the_field() {
     let e = refused(EmissionModelChoice::Named("m-123".into()));
     assert_eq!(e.field, "params.emission_model");
 }
+
+/// The FD oracle of issue 17 for component i at q: fourth-order central differences
+/// (Richardson) inside the bounds, third-order one-sided differences at a bound (so an active
+/// bound is checked to the same accuracy), each perturbed cost a whole run from the window's
+/// opening, at the relative step `h` of the range.
+fn difference(problem: &EngineProblem, q: &[f64], f0: f64, i: usize, h: f64) -> f64 {
+    let (lb, ub) = problem.bounds();
+    let h = h * (ub[i] - lb[i]);
+    let at = |k: f64| {
+        let mut x = q.to_vec();
+        x[i] += k * h;
+        problem.cost(&x)
+    };
+    if q[i] - 2.0 * h >= lb[i] && q[i] + 2.0 * h <= ub[i] {
+        (8.0 * (at(1.0) - at(-1.0)) - (at(2.0) - at(-2.0))) / (12.0 * h)
+    } else {
+        let s = if q[i] + 3.0 * h <= ub[i] { 1.0 } else { -1.0 };
+        s * (-11.0 * f0 + 18.0 * at(s) - 9.0 * at(2.0 * s) + 2.0 * at(3.0 * s)) / (6.0 * h)
+    }
+}
+
+/// The oracle's gradient: per component the differences at relative steps 4e-4 .. 2.5e-5, and
+/// the first pair of neighbouring steps that agree to `tol / 4` of the gradient's norm gives
+/// the value (`None`: no two agree). Why not one step: the cost carries noise of about 1e-12
+/// relative (the torque controller's root is converged to that), which spoils differences at
+/// steps below 1e-5 (3e-6 relative at 1e-5 with central differences), and the discrete scheme
+/// is not smooth everywhere at larger scales: its C1 clamps and the rail controller's
+/// anti-windup switch make kinks, and jumps of 1e-4 relative occur (seen at a fully open VTG
+/// 1.5e-4 off the bound), which differences straddle.
+fn oracle(problem: &EngineProblem, q: &[f64], tol: f64) -> Vec<Option<f64>> {
+    use rayon::prelude::*;
+    let f0 = problem.cost(q);
+    let steps = [4e-4, 2e-4, 1e-4, 5e-5, 2.5e-5];
+    let table: Vec<Vec<f64>> = (0..q.len())
+        .into_par_iter()
+        .map(|i| {
+            steps
+                .iter()
+                .map(|&h| difference(problem, q, f0, i, h))
+                .collect()
+        })
+        .collect();
+    let norm = table.iter().map(|d| d[2] * d[2]).sum::<f64>().sqrt();
+    table
+        .iter()
+        .map(|d| {
+            d.windows(2)
+                .find(|w| (w[0] - w[1]).abs() <= 0.25 * tol * norm)
+                .map(|w| w[1])
+        })
+        .collect()
+}
+
+/// The exact gradient of `spec` at the reference with some parameters moved onto their bounds
+/// against the oracle: the same cost bits, every component the oracle resolves within `tol` of
+/// the oracle's norm.
+fn check_exact_gradient(spec: &OptimizeSpec, tol: f64) {
+    let case = EngineCase::new(spec, EngineParams::light_duty(), &silent()).unwrap();
+    let par = Parametrisation::new(spec.grids[0], spec.inputs.len());
+    let names: Vec<Input> = spec.inputs.iter().map(|i| i.0).collect();
+    let problem = EngineProblem {
+        case: &case,
+        inputs: spec.inputs.clone(),
+        par,
+        cancel: CancelFlag::new(),
+    };
+    let (lb, ub) = problem.bounds();
+    let mut q = par.sample(&|c, t| case.reference(names[c], t));
+    for (i, qi) in q.iter_mut().enumerate() {
+        *qi = qi.clamp(lb[i], ub[i]);
+    }
+    // Active bounds: one segment of each input on the bound an optimum goes to (VTG, throttle
+    // open, EGR closed, rail pressure up, injection early; the load torque is left free).
+    let segments = par.grid.segments;
+    for (c, input) in names.iter().enumerate() {
+        let i = par.index(c, (c + 1) % segments);
+        match input {
+            Input::UEgr | Input::USoi => q[i] = lb[i],
+            Input::TL => {}
+            _ => q[i] = ub[i],
+        }
+    }
+    let (cost, exact) = problem
+        .cost_gradient(&q, &CancelFlag::new())
+        .expect("an exact gradient");
+    assert_eq!(cost, problem.cost(&q), "the recorded run is the f64 run");
+    let reference = oracle(&problem, &q, tol);
+    let resolved: Vec<(usize, f64)> = reference
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.map(|r| (i, r)))
+        .collect();
+    // Every component but a few where the cost is not smooth at any step the oracle tries.
+    assert!(
+        4 * resolved.len() >= 3 * q.len(),
+        "{:?} {names:?}: only {} of {} components resolved: {reference:?}",
+        spec.case,
+        resolved.len(),
+        q.len()
+    );
+    let norm = resolved.iter().map(|(_, g)| g * g).sum::<f64>().sqrt();
+    assert!(norm > 0.0 && norm.is_finite(), "{reference:?}");
+    for &(i, c) in &resolved {
+        let e = exact[i];
+        assert!(
+            (e - c).abs() <= tol * norm,
+            "{:?} {names:?} component {i}: exact {e} vs oracle {c} (norm {norm:.3e}, error {:.2e})",
+            spec.case,
+            (e - c).abs() / norm
+        );
+    }
+}
+
+fn case_spec(json: &str) -> OptimizeSpec {
+    serde_json::from_str::<OptimizeParams>(json)
+        .unwrap()
+        .resolve()
+        .unwrap()
+}
+
+#[test]
+fn exact_gradients_match_the_difference_oracle_on_table_7_5() {
+    // Case 1, the load step: each row of Table 7.5 (the inputs optimised alone and together).
+    for inputs in [
+        r#"["u_vtg", "u_egr"]"#,
+        r#"["p_f"]"#,
+        r#"["u_soi"]"#,
+        r#"["u_vtg", "u_egr", "p_f", "u_soi"]"#,
+    ] {
+        let json = format!(r#"{{"inputs": {inputs}, "grid": 0.5, "grids": [0.5]}}"#);
+        check_exact_gradient(&case_spec(&json), 1e-6);
+    }
+}
+
+#[test]
+fn exact_gradients_match_the_difference_oracle_on_tables_7_6_and_7_7() {
+    // Case 2, the load drop with u_vtg, u_egr, u_thr; case 3, driveability with the load torque.
+    check_exact_gradient(
+        &case_spec(r#"{"case": "load_drop", "grid": 0.4, "grids": [0.4]}"#),
+        1e-6,
+    );
+    check_exact_gradient(
+        &case_spec(r#"{"case": "driveability", "grid": 0.5, "grids": [0.5]}"#),
+        1e-6,
+    );
+}
+
+#[test]
+fn exact_gradients_match_the_difference_oracle_with_a_fitted_model() {
+    use super::emissions::EmissionModelChoice;
+    let params = OptimizeParams {
+        inputs: Some(vec!["u_vtg".into(), "u_egr".into()]),
+        grid: 0.5,
+        grids: Some(vec![0.5]),
+        emission_model: EmissionModelChoice::Fitted(Box::new(bench_model())),
+        ..OptimizeParams::default()
+    };
+    check_exact_gradient(&params.resolve().unwrap(), 1e-6);
+}

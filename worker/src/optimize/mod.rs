@@ -16,8 +16,10 @@
 //!    torque, fills a [`cost::Transient`] with the emissions of the chosen model (the ground
 //!    truth, or a fitted raw emission model, [`emissions`]) and returns
 //!    [`cost::emission_cost`] or [`cost::driveability_cost`] over the window (7.55) plus
-//!    [`cost::PathConstraints::penalty`]. Its finite-difference gradient restarts each perturbed
-//!    run from the state where the perturbed segment opens.
+//!    [`cost::PathConstraints::penalty`]. Its gradient is exact by default
+//!    ([`engine::EngineCase::cost_gradient`]: the same replay recorded on a reverse-mode tape,
+//!    [`crate::mvem::ad`]); its finite-difference gradient (param `gradient`) restarts each
+//!    perturbed run from the state where the perturbed segment opens.
 //! 3. [`refine`] runs the grids from the reference (progress as one overall fraction);
 //!    [`engine::Run::totals`] and [`cost::totals_table`] give the Table 7.5-7.7 rows over the
 //!    window, beside the whole horizon and, with a fitted model, the ground truth.

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use super::cost::{EmissionStandard, PathConstraints, VehicleClass, emission_weight};
 use super::emissions::EmissionModelChoice;
 use super::problem::{TimeGrid, default_refinement};
+use super::solver::Differences;
 use crate::mvem::EngineParams;
 use crate::spec::{SpecError, check, in_range};
 
@@ -203,6 +204,11 @@ pub struct OptimizeParams {
     /// Optional path constraints, off by default.
     #[serde(default)]
     pub constraints: PathConstraints,
+    /// How the solver forms gradients: "exact" (default: reverse-mode differentiation of the
+    /// simulation, [`super::engine::EngineCase::cost_gradient`]), or the thesis's finite
+    /// differences, "forward" or "central".
+    #[serde(default)]
+    pub gradient: Differences,
 }
 
 fn default_engine() -> String {
@@ -231,6 +237,7 @@ impl Default for OptimizeParams {
             emission_model: EmissionModelChoice::default(),
             max_iterations: default_max_iterations(),
             constraints: PathConstraints::default(),
+            gradient: Differences::Exact,
         }
     }
 }
@@ -254,6 +261,7 @@ pub struct OptimizeSpec {
     pub emission_model: EmissionModelChoice,
     pub max_iterations: usize,
     pub constraints: PathConstraints,
+    pub gradient: Differences,
 }
 
 /// The built-in transients. The load step "takes four seconds" (7.3.4); the step time 0.5 s
@@ -561,6 +569,7 @@ impl OptimizeParams {
             emission_model: self.emission_model.clone(),
             max_iterations: self.max_iterations,
             constraints: self.constraints.clone(),
+            gradient: self.gradient,
         })
     }
 }

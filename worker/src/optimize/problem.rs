@@ -27,6 +27,13 @@ pub trait TransientProblem: Sync {
     /// evaluates them independently on the rayon pool (`NaN` once `cancel` is raised); a problem
     /// may share work between them, e.g. single shooting restarts each from the state where the
     /// changed input begins. Must return the same values as [`TransientProblem::cost`].
+    /// The cost and its gradient dJ/dq at q computed by the problem itself (exactly), or
+    /// `None` (the default) when it has none: the solver then uses finite differences. `None`
+    /// also once `cancel` is raised.
+    fn cost_gradient(&self, _q: &[f64], _cancel: &CancelFlag) -> Option<(f64, Vec<f64>)> {
+        None
+    }
+
     fn costs_along_axes(&self, q: &[f64], moves: &[(usize, f64)], cancel: &CancelFlag) -> Vec<f64> {
         moves
             .par_iter()

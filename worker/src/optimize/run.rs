@@ -61,7 +61,7 @@ pub fn run(params: &OptimizeParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
 }
 
 /// The optimisation of a resolved spec; `base` gives the solver settings other than
-/// `max_iterations` (the spec's).
+/// `max_iterations` and `differences` (the spec's).
 pub fn optimize(
     spec: &OptimizeSpec,
     base: &SolverOptions,
@@ -78,6 +78,7 @@ pub fn optimize(
     let reference_cost = case.cost_of(reference.costed());
     let options = SolverOptions {
         max_iterations: spec.max_iterations,
+        differences: spec.gradient,
         ..base.clone()
     };
     let refinement = refine(

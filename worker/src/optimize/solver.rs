@@ -12,26 +12,34 @@
 //! range (ub - lb where finite), so a rail pressure in Pa and a valve position in [0, 1] are
 //! equally conditioned.
 //!
-//! Gradients are forward (default) or central differences; the n (or 2n) perturbed evaluations
-//! are independent and run on the rayon pool (the thesis's 8-computer cluster) through
+//! Gradients are the problem's own ([`Differences::Exact`], the default: the engine problem's
+//! is exact, by reverse-mode differentiation of the simulation, issue 17), or the thesis's
+//! forward or central differences; the n (or 2n) perturbed evaluations are independent and
+//! run on the rayon pool (the thesis's 8-computer cluster) through
 //! [`TransientProblem::costs_along_axes`], which the engine problem overrides to restart each
-//! perturbed run where its segment begins. Results do not
-//! depend on the thread count: each perturbed cost is computed alone and collected in order.
+//! perturbed run where its segment begins. Results do not depend on the thread count: each
+//! perturbed cost is computed alone and collected in order, and an exact gradient is one
+//! sequential recording.
 //!
 //! Guarantees (tested): the returned point is inside the bounds and its cost is never above the
 //! start (only Armijo-decreasing steps are accepted), the same bits come out for any thread count,
 //! and the run stops on `max_iterations`, a small projected gradient, small progress, or cancel.
 
 use nalgebra::{DMatrix, DVector};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::problem::TransientProblem;
 use crate::progress::{Cancelled, Ctx};
 
-/// How finite-difference gradients are formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// How gradients are formed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Differences {
+    /// The problem's own gradient ([`TransientProblem::cost_gradient`]: the engine's is exact,
+    /// by reverse-mode differentiation of the simulation); forward differences for a problem
+    /// without one.
+    #[default]
+    Exact,
     /// (J(q + h e_i) - J(q)) / h: n evaluations per gradient.
     Forward,
     /// (J(q + h e_i) - J(q - h e_i)) / 2h: 2n evaluations, O(h^2) error.
@@ -59,7 +67,7 @@ impl Default for SolverOptions {
             max_iterations: 200,
             gradient_tolerance: 1e-5,
             progress_tolerance: 1e-10,
-            differences: Differences::Forward,
+            differences: Differences::Exact,
             fd_step: None,
         }
     }
@@ -201,8 +209,10 @@ impl<'a> Scaled<'a> {
         }
     }
 
-    /// Finite-difference gradient at z (cost f there), perturbed evaluations in parallel. A step
-    /// that would leave the bounds is taken the other way (forward) or made one-sided (central).
+    /// Gradient at z (cost f there): the problem's exact one when asked for and available
+    /// (counted as one evaluation), else by finite differences, perturbed evaluations in
+    /// parallel. A step that would leave the bounds is taken the other way (forward) or made
+    /// one-sided (central).
     fn gradient(
         &mut self,
         z: &[f64],
@@ -210,8 +220,21 @@ impl<'a> Scaled<'a> {
         options: &SolverOptions,
         ctx: &Ctx,
     ) -> Result<Vec<f64>, Cancelled> {
+        if options.differences == Differences::Exact
+            && let Some((_, g)) = self
+                .problem
+                .cost_gradient(&self.unscale(z), ctx.cancel_flag())
+        {
+            ctx.check()?;
+            self.evaluations += 1;
+            return Ok(g
+                .iter()
+                .zip(&self.scale)
+                .map(|(g, sc)| if g.is_finite() { g * sc } else { 0.0 })
+                .collect());
+        }
         let rel = options.fd_step.unwrap_or(match options.differences {
-            Differences::Forward => 1e-7,
+            Differences::Forward | Differences::Exact => 1e-7,
             Differences::Central => 1e-5,
         });
         let n = z.len();

@@ -1,0 +1,727 @@
+//! The scalar the engine model is generic over, and reverse-mode algorithmic differentiation
+//! of it (issue 17: exact gradients of the optimisation cost through the integrator).
+//!
+//! [`Real`] is implemented by `f64` (every ordinary simulation: the generic code performs the
+//! same floating-point operations in the same order as the plain `f64` code it replaced, so
+//! results are the same bits) and by [`Var`], a value recorded on a thread-local [`Tape`]. A run
+//! with `Var` inputs records every operation; one reverse sweep ([`gradient`]) then gives the
+//! derivative of one output with respect to all inputs, at a cost of a few runs whatever the
+//! number of inputs (reverse mode: the right mode for one cost and 20-80 parameters; forward
+//! duals would carry one derivative lane per parameter through every operation).
+//!
+//! Branches and comparisons use values ([`Real::val`]), so the tape is the derivative of the
+//! branch actually taken, which is the exact derivative of the discrete computation wherever it
+//! is differentiable. Iterative solves are not differentiated through their iterations but by
+//! the implicit function theorem at the converged value ([`Var::custom`]), and the linear solve
+//! of the integrator by its own adjoint ([`Real::w_solve`]).
+
+use std::cell::RefCell;
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
+
+use nalgebra::{Const, LU, SMatrix, SVector};
+
+use super::engine::N;
+type Matrix = SMatrix<f64, N, N>;
+type Lu = LU<f64, Const<N>, Const<N>>;
+
+/// A real scalar the engine model is written over: `f64`, or [`Var`] for differentiation.
+/// Mixed arithmetic takes the `f64` on the right (`x * 2.0`; `T::cst(1.0) - x` for the other
+/// order).
+pub trait Real:
+    Copy
+    + Debug
+    + Default
+    + PartialEq
+    + 'static
+    + From<f64>
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+    + AddAssign
+    + SubAssign
+{
+    /// The cached factorisation of the integrator's matrix I - h J.
+    type Lu: Debug + Clone;
+    /// Whether operations are recorded (`Var`): code may skip derivative-only work otherwise.
+    const TAPED: bool;
+    /// A value of `v` whose derivative is sum_k d_k d(x_k) (`f64`: `v`).
+    fn custom(v: f64, edges: &[(Self, f64)]) -> Self;
+    /// Whether the value depends on no recorded input (always for `f64`).
+    fn is_const(&self) -> bool;
+    fn cst(v: f64) -> Self;
+    fn val(self) -> f64;
+    fn exp(self) -> Self;
+    fn ln(self) -> Self;
+    fn ln_1p(self) -> Self;
+    fn sqrt(self) -> Self;
+    fn sin(self) -> Self;
+    fn cos(self) -> Self;
+    fn powf(self, e: f64) -> Self;
+    fn powi(self, e: i32) -> Self;
+    /// `self` to a variable power.
+    fn powr(self, e: Self) -> Self;
+    fn abs(self) -> Self;
+    /// `max`/`min` with a constant, `clamp`: the selected operand (as `f64::max` etc.).
+    fn max(self, b: f64) -> Self;
+    fn min(self, b: f64) -> Self;
+    fn clamp(self, lo: f64, hi: f64) -> Self;
+    fn max_r(self, b: Self) -> Self;
+    fn min_r(self, b: Self) -> Self;
+    /// `a / self` and `a - self`.
+    fn rdiv(self, a: f64) -> Self {
+        Self::cst(a) / self
+    }
+    fn rsub(self, a: f64) -> Self {
+        Self::cst(a) - self
+    }
+    /// One step of the linearly implicit Euler scheme: with `jacobian` given, refactors
+    /// A = I - h J into `lu`; returns A^-1 h f (h f when A is singular). The `Var` version
+    /// records the adjoint of the solve, d(dy) = A^-1 (h df + h dJ dy).
+    fn w_solve(
+        lu: &mut Option<Self::Lu>,
+        jacobian: Option<&[[Self; N]; N]>,
+        h: f64,
+        f: &[Self; N],
+    ) -> [Self; N];
+}
+
+impl Real for f64 {
+    type Lu = Lu;
+    const TAPED: bool = false;
+    #[inline]
+    fn custom(v: f64, _edges: &[(f64, f64)]) -> Self {
+        v
+    }
+    #[inline]
+    fn is_const(&self) -> bool {
+        true
+    }
+    #[inline]
+    fn cst(v: f64) -> Self {
+        v
+    }
+    #[inline]
+    fn val(self) -> f64 {
+        self
+    }
+    #[inline]
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+    #[inline]
+    fn ln(self) -> Self {
+        f64::ln(self)
+    }
+    #[inline]
+    fn ln_1p(self) -> Self {
+        f64::ln_1p(self)
+    }
+    #[inline]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline]
+    fn sin(self) -> Self {
+        f64::sin(self)
+    }
+    #[inline]
+    fn cos(self) -> Self {
+        f64::cos(self)
+    }
+    #[inline]
+    fn powf(self, e: f64) -> Self {
+        f64::powf(self, e)
+    }
+    #[inline]
+    fn powi(self, e: i32) -> Self {
+        f64::powi(self, e)
+    }
+    #[inline]
+    fn powr(self, e: Self) -> Self {
+        f64::powf(self, e)
+    }
+    #[inline]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline]
+    fn max(self, b: f64) -> Self {
+        f64::max(self, b)
+    }
+    #[inline]
+    fn min(self, b: f64) -> Self {
+        f64::min(self, b)
+    }
+    #[inline]
+    fn clamp(self, lo: f64, hi: f64) -> Self {
+        f64::clamp(self, lo, hi)
+    }
+    #[inline]
+    fn max_r(self, b: Self) -> Self {
+        f64::max(self, b)
+    }
+    #[inline]
+    fn min_r(self, b: Self) -> Self {
+        f64::min(self, b)
+    }
+    #[inline]
+    fn rdiv(self, a: f64) -> Self {
+        a / self
+    }
+    #[inline]
+    fn rsub(self, a: f64) -> Self {
+        a - self
+    }
+    fn w_solve(
+        lu: &mut Option<Lu>,
+        jacobian: Option<&[[f64; N]; N]>,
+        h: f64,
+        f: &[f64; N],
+    ) -> [f64; N] {
+        if let Some(j) = jacobian {
+            let j = Matrix::from_fn(|r, c| j[c][r]);
+            *lu = Some((Matrix::identity() - j * h).lu());
+        }
+        let f = SVector::<f64, N>::from_column_slice(f);
+        let dy = lu
+            .as_ref()
+            .and_then(|lu| lu.solve(&(f * h)))
+            .unwrap_or(f * h);
+        dy.into()
+    }
+}
+
+/// The root `value` of residual(x, p) = 0 as a function of the parameters p, by the implicit
+/// function theorem: dx = -(dr/dp) dp / (dr/dx), with `residual` the residual at x = `value`
+/// (recorded with x constant) and `slope` = dr/dx there. `f64`: `value`.
+pub fn implicit<T: Real>(value: f64, residual: T, slope: f64) -> T {
+    T::custom(value, &[(residual, -1.0 / slope)])
+}
+
+/// The derivative df/dx at x of a scalar function recorded on its own stretch of the thread's
+/// tape (removed afterwards; f must use no other recorded value).
+pub fn local_derivative(x: f64, f: impl FnOnce(Var) -> Var) -> f64 {
+    let mark = Tape::len();
+    let xv = Var::input(x);
+    let y = f(xv);
+    let d = if y.i == CONST || y.i < xv.i {
+        0.0
+    } else {
+        TAPE.with(|t| {
+            let t = t.borrow();
+            let lo = xv.i as usize;
+            let mut adj = vec![0.0; y.i as usize + 1 - lo];
+            adj[y.i as usize - lo] = 1.0;
+            for k in (lo..=y.i as usize).rev() {
+                let a = adj[k - lo];
+                if a == 0.0 {
+                    continue;
+                }
+                for e in t.start[k] as usize..t.start[k + 1] as usize {
+                    let p = t.parent[e] as usize;
+                    if p >= lo {
+                        adj[p - lo] += a * t.partial[e];
+                    }
+                }
+            }
+            adj[0]
+        })
+    };
+    TAPE.with(|t| {
+        let mut t = t.borrow_mut();
+        let end = t.start[mark] as usize;
+        t.start.truncate(mark + 1);
+        t.parent.truncate(end);
+        t.partial.truncate(end);
+    });
+    d
+}
+
+/// f(x) of a function given on `f64` values only, as a leaf of the recording: its partial
+/// derivatives by central differences (relative step 1e-5, about 1e-10 relative error for a
+/// smooth f), for functions too expensive or too iterative to record (the combustion model).
+/// `f64`: f(x) alone.
+pub fn leaf<T: Real, const M: usize>(x: &[T; M], f: impl Fn(&[f64; M]) -> f64) -> T {
+    let [y] = leaf_n(x, |v| [f(v)]);
+    y
+}
+
+/// [`leaf`] of a function with `P` outputs (one set of differences for all).
+pub fn leaf_n<T: Real, const M: usize, const P: usize>(
+    x: &[T; M],
+    f: impl Fn(&[f64; M]) -> [f64; P],
+) -> [T; P] {
+    let v = x.map(|x| x.val());
+    let y = f(&v);
+    if !T::TAPED {
+        return y.map(T::cst);
+    }
+    let mut edges: [Vec<(T, f64)>; P] = std::array::from_fn(|_| Vec::with_capacity(M));
+    for k in 0..M {
+        if x[k].is_const() {
+            continue;
+        }
+        let h = if v[k] == 0.0 { 1e-8 } else { 1e-5 * v[k].abs() };
+        let (mut up, mut down) = (v, v);
+        up[k] += h;
+        down[k] -= h;
+        let (fu, fd) = (f(&up), f(&down));
+        for o in 0..P {
+            edges[o].push((x[k], (fu[o] - fd[o]) / (up[k] - down[k])));
+        }
+    }
+    std::array::from_fn(|o| T::custom(y[o], &edges[o]))
+}
+
+/// Index of a constant (a value on no tape).
+const CONST: u32 = u32::MAX;
+
+/// A value recorded on the thread's [`Tape`] (or a constant).
+#[derive(Debug, Clone, Copy)]
+pub struct Var {
+    v: f64,
+    i: u32,
+}
+
+impl Default for Var {
+    fn default() -> Var {
+        Var::cst(0.0)
+    }
+}
+
+impl PartialEq for Var {
+    fn eq(&self, other: &Self) -> bool {
+        self.v == other.v
+    }
+}
+
+/// The operations of one recording: node k has the parents `parent[start[k]..start[k + 1]]`
+/// with the partial derivatives `partial[..]` of the same range.
+#[derive(Debug, Default)]
+pub struct Tape {
+    start: Vec<u32>,
+    parent: Vec<u32>,
+    partial: Vec<f64>,
+}
+
+thread_local! {
+    static TAPE: RefCell<Tape> = RefCell::new(Tape { start: vec![0], ..Tape::default() });
+}
+
+impl Tape {
+    fn push(&mut self, edges: &[(u32, f64)]) -> u32 {
+        for &(p, d) in edges {
+            if p != CONST {
+                self.parent.push(p);
+                self.partial.push(d);
+            }
+        }
+        self.start.push(self.parent.len() as u32);
+        (self.start.len() - 2) as u32
+    }
+
+    /// Clears the thread's tape (its memory is kept for the next recording).
+    pub fn clear() {
+        TAPE.with(|t| {
+            let mut t = t.borrow_mut();
+            t.start.clear();
+            t.start.push(0);
+            t.parent.clear();
+            t.partial.clear();
+        });
+    }
+
+    /// Number of nodes on the thread's tape.
+    pub fn len() -> usize {
+        TAPE.with(|t| t.borrow().start.len() - 1)
+    }
+}
+
+/// d output / d input for each of `inputs` by one reverse sweep over the thread's tape.
+pub fn gradient(output: Var, inputs: &[Var]) -> Vec<f64> {
+    TAPE.with(|t| {
+        let t = t.borrow();
+        let n = t.start.len() - 1;
+        let mut adj = vec![0.0; n];
+        if output.i != CONST {
+            adj[output.i as usize] = 1.0;
+            for k in (0..=output.i as usize).rev() {
+                let a = adj[k];
+                if a == 0.0 {
+                    continue;
+                }
+                for e in t.start[k] as usize..t.start[k + 1] as usize {
+                    adj[t.parent[e] as usize] += a * t.partial[e];
+                }
+            }
+        }
+        inputs
+            .iter()
+            .map(|x| if x.i == CONST { 0.0 } else { adj[x.i as usize] })
+            .collect()
+    })
+}
+
+impl Var {
+    /// An independent variable: a new node without parents.
+    pub fn input(v: f64) -> Var {
+        let i = TAPE.with(|t| t.borrow_mut().push(&[]));
+        Var { v, i }
+    }
+
+    /// A node of value `v` with the given parents and partial derivatives: for results of
+    /// iterative solves (the implicit function theorem) and other hand-derived operations.
+    pub fn custom(v: f64, edges: &[(Var, f64)]) -> Var {
+        if edges.iter().all(|(x, _)| x.i == CONST) {
+            return Var { v, i: CONST };
+        }
+        let i = TAPE.with(|t| {
+            let mut t = t.borrow_mut();
+            for &(x, d) in edges {
+                if x.i != CONST {
+                    t.parent.push(x.i);
+                    t.partial.push(d);
+                }
+            }
+            let len = t.parent.len() as u32;
+            t.start.push(len);
+            (t.start.len() - 2) as u32
+        });
+        Var { v, i }
+    }
+
+    #[inline]
+    fn unary(self, v: f64, d: f64) -> Var {
+        if self.i == CONST {
+            return Var { v, i: CONST };
+        }
+        let i = TAPE.with(|t| t.borrow_mut().push(&[(self.i, d)]));
+        Var { v, i }
+    }
+
+    #[inline]
+    fn binary(a: Var, b: Var, v: f64, da: f64, db: f64) -> Var {
+        if a.i == CONST && b.i == CONST {
+            return Var { v, i: CONST };
+        }
+        let i = TAPE.with(|t| t.borrow_mut().push(&[(a.i, da), (b.i, db)]));
+        Var { v, i }
+    }
+}
+
+impl From<f64> for Var {
+    fn from(v: f64) -> Var {
+        Var::cst(v)
+    }
+}
+
+impl Add for Var {
+    type Output = Var;
+    #[inline]
+    fn add(self, b: Var) -> Var {
+        Var::binary(self, b, self.v + b.v, 1.0, 1.0)
+    }
+}
+impl Sub for Var {
+    type Output = Var;
+    #[inline]
+    fn sub(self, b: Var) -> Var {
+        Var::binary(self, b, self.v - b.v, 1.0, -1.0)
+    }
+}
+impl Mul for Var {
+    type Output = Var;
+    #[inline]
+    fn mul(self, b: Var) -> Var {
+        Var::binary(self, b, self.v * b.v, b.v, self.v)
+    }
+}
+impl Div for Var {
+    type Output = Var;
+    #[inline]
+    fn div(self, b: Var) -> Var {
+        let v = self.v / b.v;
+        Var::binary(self, b, v, 1.0 / b.v, -v / b.v)
+    }
+}
+impl Neg for Var {
+    type Output = Var;
+    #[inline]
+    fn neg(self) -> Var {
+        self.unary(-self.v, -1.0)
+    }
+}
+impl Add<f64> for Var {
+    type Output = Var;
+    #[inline]
+    fn add(self, b: f64) -> Var {
+        self.unary(self.v + b, 1.0)
+    }
+}
+impl Sub<f64> for Var {
+    type Output = Var;
+    #[inline]
+    fn sub(self, b: f64) -> Var {
+        self.unary(self.v - b, 1.0)
+    }
+}
+impl Mul<f64> for Var {
+    type Output = Var;
+    #[inline]
+    fn mul(self, b: f64) -> Var {
+        self.unary(self.v * b, b)
+    }
+}
+impl Div<f64> for Var {
+    type Output = Var;
+    #[inline]
+    fn div(self, b: f64) -> Var {
+        self.unary(self.v / b, 1.0 / b)
+    }
+}
+impl AddAssign for Var {
+    #[inline]
+    fn add_assign(&mut self, b: Var) {
+        *self = *self + b;
+    }
+}
+impl SubAssign for Var {
+    #[inline]
+    fn sub_assign(&mut self, b: Var) {
+        *self = *self - b;
+    }
+}
+
+/// The integrator's factorisation with the inverse and the Jacobian it was made of (for the
+/// adjoint of the solve).
+#[derive(Debug, Clone)]
+pub struct VarLu {
+    lu: Lu,
+    inverse: Option<Matrix>,
+    jacobian: [[Var; N]; N],
+}
+
+impl VarLu {
+    /// The factorisation of an `f64` run carried into a recording (its Jacobian a constant).
+    pub fn lift(lu: &Lu) -> Self {
+        VarLu {
+            lu: *lu,
+            inverse: lu.try_inverse(),
+            jacobian: [[Var::cst(0.0); N]; N],
+        }
+    }
+}
+
+impl Real for Var {
+    type Lu = VarLu;
+    const TAPED: bool = true;
+    fn custom(v: f64, edges: &[(Var, f64)]) -> Self {
+        Var::custom(v, edges)
+    }
+    fn is_const(&self) -> bool {
+        self.i == CONST
+    }
+    #[inline]
+    fn cst(v: f64) -> Self {
+        Var { v, i: CONST }
+    }
+    #[inline]
+    fn val(self) -> f64 {
+        self.v
+    }
+    fn exp(self) -> Self {
+        let v = self.v.exp();
+        self.unary(v, v)
+    }
+    fn ln(self) -> Self {
+        self.unary(self.v.ln(), 1.0 / self.v)
+    }
+    fn ln_1p(self) -> Self {
+        self.unary(self.v.ln_1p(), 1.0 / (1.0 + self.v))
+    }
+    fn sqrt(self) -> Self {
+        let v = self.v.sqrt();
+        self.unary(v, 0.5 / v)
+    }
+    fn sin(self) -> Self {
+        self.unary(self.v.sin(), self.v.cos())
+    }
+    fn cos(self) -> Self {
+        self.unary(self.v.cos(), -self.v.sin())
+    }
+    fn powf(self, e: f64) -> Self {
+        self.unary(self.v.powf(e), e * self.v.powf(e - 1.0))
+    }
+    fn powi(self, e: i32) -> Self {
+        self.unary(self.v.powi(e), e as f64 * self.v.powi(e - 1))
+    }
+    fn powr(self, e: Self) -> Self {
+        let v = self.v.powf(e.v);
+        let dln = if self.v > 0.0 { v * self.v.ln() } else { 0.0 };
+        Var::binary(self, e, v, e.v * self.v.powf(e.v - 1.0), dln)
+    }
+    fn abs(self) -> Self {
+        if self.v < 0.0 { -self } else { self }
+    }
+    fn max(self, b: f64) -> Self {
+        if self.v.max(b) == self.v && !self.v.is_nan() {
+            self
+        } else {
+            Var::cst(b)
+        }
+    }
+    fn min(self, b: f64) -> Self {
+        if self.v.min(b) == self.v && !self.v.is_nan() {
+            self
+        } else {
+            Var::cst(b)
+        }
+    }
+    fn clamp(self, lo: f64, hi: f64) -> Self {
+        if self.v < lo {
+            Var::cst(lo)
+        } else if self.v > hi {
+            Var::cst(hi)
+        } else {
+            self
+        }
+    }
+    fn max_r(self, b: Self) -> Self {
+        if self.v.max(b.v) == self.v && !self.v.is_nan() {
+            self
+        } else {
+            b
+        }
+    }
+    fn min_r(self, b: Self) -> Self {
+        if self.v.min(b.v) == self.v && !self.v.is_nan() {
+            self
+        } else {
+            b
+        }
+    }
+    fn rdiv(self, a: f64) -> Self {
+        let v = a / self.v;
+        self.unary(v, -v / self.v)
+    }
+    fn rsub(self, a: f64) -> Self {
+        self.unary(a - self.v, -1.0)
+    }
+    fn w_solve(
+        lu: &mut Option<VarLu>,
+        jacobian: Option<&[[Var; N]; N]>,
+        h: f64,
+        f: &[Var; N],
+    ) -> [Var; N] {
+        if let Some(j) = jacobian {
+            let jv = Matrix::from_fn(|r, c| j[c][r].v);
+            let fac = (Matrix::identity() - jv * h).lu();
+            *lu = Some(VarLu {
+                inverse: fac.try_inverse(),
+                lu: fac,
+                jacobian: *j,
+            });
+        }
+        let fv = SVector::<f64, N>::from_fn(|r, _| f[r].v);
+        let solved = lu
+            .as_ref()
+            .and_then(|c| c.lu.solve(&(fv * h)).map(|dy| (c, dy)));
+        let Some((c, dy)) = solved else {
+            return f.map(|x| x * h);
+        };
+        let Some(m) = c.inverse.as_ref() else {
+            return f.map(|x| x * h);
+        };
+        // dy = A^-1 h f with A = I - h J: d dy_i = h sum_b M_ib df_b + h sum_ab M_ia dJ_ab dy_b.
+        let mut out = [Var::cst(0.0); N];
+        let mut edges: Vec<(Var, f64)> = Vec::with_capacity(N + N * N);
+        for (i, o) in out.iter_mut().enumerate() {
+            edges.clear();
+            for (b, fb) in f.iter().enumerate() {
+                edges.push((*fb, h * m[(i, b)]));
+            }
+            for (b, col) in c.jacobian.iter().enumerate() {
+                for (a, jab) in col.iter().enumerate() {
+                    // column b, row a: J_ab
+                    edges.push((*jab, h * m[(i, a)] * dy[b]));
+                }
+            }
+            *o = Var::custom(dy[i], &edges);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f<T: Real>(x: T, y: T) -> T {
+        (x * y).exp() / (y.sqrt() + 1.0) + x.powf(2.5).max(0.1) - x.powr(y).rsub(3.0)
+    }
+
+    #[test]
+    fn reverse_sweep_matches_hand_derivatives() {
+        Tape::clear();
+        let (x0, y0) = (0.7, 1.3);
+        let (x, y) = (Var::input(x0), Var::input(y0));
+        let z = f(x, y);
+        assert_eq!(z.val(), f(x0, y0), "same bits as f64");
+        let g = gradient(z, &[x, y]);
+        let e = (x0 * y0).exp();
+        let s = y0.sqrt() + 1.0;
+        let dx = y0 * e / s + 2.5 * x0.powf(1.5) + y0 * x0.powf(y0 - 1.0);
+        let dy = x0 * e / s - e / (s * s) * 0.5 / y0.sqrt() + x0.powf(y0) * x0.ln();
+        assert!(
+            (g[0] - dx).abs() < 1e-12 && (g[1] - dy).abs() < 1e-12,
+            "{g:?}"
+        );
+    }
+
+    #[test]
+    #[allow(clippy::needless_range_loop)]
+    fn the_adjoint_of_the_linear_solve_matches_differences() {
+        // dy = (I - h J)^-1 h f with J and f depending on one input s.
+        let h = 0.01;
+        let run = |s: f64| -> f64 {
+            let mut j = [[0.0; N]; N];
+            let mut fv = [0.0; N];
+            for c in 0..N {
+                for r in 0..N {
+                    j[c][r] =
+                        ((r * 7 + c * 3) % 11) as f64 - 5.0 + if r == c { -50.0 * s } else { 0.0 };
+                }
+                fv[c] = (c as f64 + 1.0) * s.sin();
+            }
+            let mut lu = None;
+            f64::w_solve(&mut lu, Some(&j), h, &fv).iter().sum()
+        };
+        Tape::clear();
+        let s0 = 0.8;
+        let s = Var::input(s0);
+        let mut j = [[Var::cst(0.0); N]; N];
+        let mut fv = [Var::cst(0.0); N];
+        for c in 0..N {
+            for r in 0..N {
+                let base = Var::cst(((r * 7 + c * 3) % 11) as f64 - 5.0);
+                j[c][r] = if r == c { base - s * 50.0 } else { base };
+            }
+            fv[c] = s.sin() * (c as f64 + 1.0);
+        }
+        let mut lu = None;
+        let dy = Var::w_solve(&mut lu, Some(&j), h, &fv);
+        let total = dy.iter().fold(Var::cst(0.0), |a, b| a + *b);
+        assert_eq!(total.val(), run(s0));
+        let g = gradient(total, &[s])[0];
+        let d = 1e-5;
+        let fd = (run(s0 + d) - run(s0 - d)) / (2.0 * d);
+        assert!((g - fd).abs() < 1e-7 * fd.abs(), "{g} vs {fd}");
+    }
+}
