@@ -8,21 +8,23 @@
 //!   step so the run stays short);
 //! - the engine (light-duty virtual engine, case 1, load step 20 -> 80 % at 2250 rpm): one cost
 //!   evaluation (a simulation to the end of the window 0.3-2.3 s with ground-truth emissions) as
-//!   the unit; cost values per second of a finite-difference gradient restarting every perturbed
-//!   run at t0 on 1 thread (the baseline), restarting it where its segment opens on 1 thread, and
-//!   on all threads; the job (default budget) with all four inputs (u_vtg, u_egr, p_f, u_soi: 80
-//!   parameters at 100 ms, grids 0.4/0.2/0.1 s) on all threads and on one, and with u_vtg, u_egr:
-//!   wall time, cost values per second, and the totals beside the thesis's Table 7.5.
+//!   the unit; the exact gradient (issue 17) in equivalent evaluations beside a finite-difference
+//!   gradient restarting every perturbed run at t0 on 1 thread (the baseline), restarting it
+//!   where its segment opens on 1 thread, and on all threads; the job (default budget) with all
+//!   four inputs (u_vtg, u_egr, p_f, u_soi: 80 parameters at 100 ms, grids 0.4/0.2/0.1 s) and
+//!   with u_vtg, u_egr, each with the exact gradient and with forward differences (the previous
+//!   default) in the same run: wall times, final costs, the totals beside each other and beside
+//!   the thesis's Table 7.5; the exact job also on one thread (the same bits).
 
 use std::time::Instant;
 
 use calib_worker::mvem::EngineParams;
 use calib_worker::optimize::engine::{EngineCase, EngineProblem};
-use calib_worker::optimize::params::OptimizeParams;
+use calib_worker::optimize::params::{OptimizeParams, OptimizeSpec};
 use calib_worker::optimize::problem::{Parametrisation, TimeGrid, TransientProblem};
-use calib_worker::optimize::run::optimize;
+use calib_worker::optimize::run::{OptimizeResult, optimize};
 use calib_worker::optimize::solver::{
-    SolverOptions, SolverResult, gradient, minimize, minimize_projected_gradient,
+    Differences, SolverOptions, SolverResult, gradient, minimize, minimize_projected_gradient,
 };
 use calib_worker::optimize::testproblems::{Separable, ToyLoadStep};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
@@ -38,6 +40,14 @@ fn start(p: &ToyLoadStep) -> Vec<f64> {
     p.par.sample(&ToyLoadStep::reference)
 }
 
+/// Forward differences (the problems' exact gradients off).
+fn forward() -> SolverOptions {
+    SolverOptions {
+        differences: Differences::Forward,
+        ..SolverOptions::default()
+    }
+}
+
 /// Gradient evaluations per second on a pool of `threads`.
 fn gradient_rate(p: &ToyLoadStep, threads: usize, reps: usize) -> f64 {
     let pool = rayon::ThreadPoolBuilder::new()
@@ -49,7 +59,7 @@ fn gradient_rate(p: &ToyLoadStep, threads: usize, reps: usize) -> f64 {
     pool.install(|| {
         let t = Instant::now();
         for _ in 0..reps {
-            std::hint::black_box(gradient(p, &x, &SolverOptions::default(), &ctx).unwrap());
+            std::hint::black_box(gradient(p, &x, &forward(), &ctx).unwrap());
         }
         reps as f64 * (p.n() + 1) as f64 / t.elapsed().as_secs_f64()
     })
@@ -134,23 +144,73 @@ fn gradient_values_per_second(problem: &dyn TransientProblem, q: &[f64], threads
     let ctx = Ctx::new(&Silent, CancelFlag::new());
     pool.install(|| {
         let t = Instant::now();
-        std::hint::black_box(gradient(problem, q, &SolverOptions::default(), &ctx).unwrap());
+        std::hint::black_box(gradient(problem, q, &forward(), &ctx).unwrap());
         (q.len() + 1) as f64 / t.elapsed().as_secs_f64()
     })
 }
 
-fn params(inputs: &[&str]) -> OptimizeParams {
+fn params(inputs: &[&str], gradient: Differences) -> OptimizeParams {
     OptimizeParams {
         inputs: Some(inputs.iter().map(|s| s.to_string()).collect()),
+        gradient,
         ..OptimizeParams::default()
     }
 }
 
+/// Mean seconds of `f` over `reps` calls.
+fn mean_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
+    let t = Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    t.elapsed().as_secs_f64() / reps as f64
+}
+
+/// The job on the current pool: wall time and result.
+fn job(spec: &OptimizeSpec, ctx: &Ctx) -> (f64, OptimizeResult) {
+    let t = Instant::now();
+    let r = optimize(spec, &SolverOptions::default(), ctx).unwrap();
+    (t.elapsed().as_secs_f64(), r)
+}
+
+fn print_job(label: &str, wall: f64, one_eval: f64, threads: usize, r: &OptimizeResult) {
+    println!(
+        "  job, {label}: {:.2} s wall on {threads} threads = {:.0} single evaluations; {} iterations, {} cost \
+         values, cost {:.5} -> {:.5} ({:.1} %), stages {:?}",
+        wall,
+        wall / one_eval,
+        r.iterations,
+        r.evaluations,
+        r.reference_cost,
+        r.optimized_cost,
+        100.0 * r.optimized_cost / r.reference_cost,
+        r.stages
+            .iter()
+            .map(|s| format!(
+                "{}: {} it {:?}",
+                s.grid.segments, s.result.iterations, s.result.termination
+            ))
+            .collect::<Vec<_>>(),
+    );
+    for (name, rows) in [("window", &r.totals), ("horizon", &r.totals_horizon)] {
+        for row in rows.iter().skip(1) {
+            let (a, p) = (row.totals, row.percent);
+            println!(
+                "    {name:<8} m_f {:.3} g ({:.1} %), m_NOx {:.4} g ({:.1} %), m_PM {:.3} mg ({:.1} %), E {:.2} kJ",
+                a.m_f, p.m_f, a.m_nox, p.m_nox, a.m_pm, p.m_pm, a.e_mech
+            );
+        }
+    }
+}
+
 /// Case 1 with `inputs` (default budget: grids 0.4 / 0.2 / 0.1 s, 100 iterations per grid):
-/// gradient rates, the job's wall time on all threads (and on one when `single` is set) and its
-/// totals beside the thesis's Table 7.5 row.
+/// one evaluation as the unit; the exact gradient's cost in evaluations beside the finite
+/// differences' (restarting at t0 on 1 thread, the baseline; restarting at the segment on 1
+/// thread and on all); the job with the exact gradient (the default) and with forward
+/// differences (the previous default) in the same run, wall times, final costs and totals side
+/// by side; with `single`, the exact job on 1 thread too (the same bits).
 fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
-    let spec = params(inputs).resolve().unwrap();
+    let spec = params(inputs, Differences::Exact).resolve().unwrap();
     let ctx = Ctx::new(&Silent, CancelFlag::new());
     let case = EngineCase::new(&spec, EngineParams::light_duty(), &ctx).unwrap();
     let last = *spec.grids.last().unwrap();
@@ -163,19 +223,36 @@ fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
         par,
         cancel: CancelFlag::new(),
     };
-    let t = Instant::now();
-    std::hint::black_box(problem.cost(&q));
-    let one_eval = t.elapsed().as_secs_f64();
+    let one_eval = mean_seconds(10, || {
+        std::hint::black_box(problem.cost(&q));
+    });
+    let exact = mean_seconds(5, || {
+        std::hint::black_box(problem.cost_gradient(&q, &CancelFlag::new()));
+    });
     let threads = rayon::current_num_threads();
     let plain = gradient_values_per_second(&Restarting(&problem), &q, 1);
     let restart1 = gradient_values_per_second(&problem, &q, 1);
     let restart_n = gradient_values_per_second(&problem, &q, threads);
+    let n = par.n() as f64;
     println!(
-        "engine case 1, {} ({} parameters at {} s): one evaluation (window 0.3-2.3 s) {:.1} ms",
+        "engine case 1, {} ({} parameters at {} s): one evaluation (window 0.3-2.3 s) {:.2} ms",
         inputs.join(", "),
         par.n(),
         (last.step() * 1e3).round() / 1e3,
         one_eval * 1e3,
+    );
+    println!(
+        "  gradient cost in equivalent evaluations (wall, same run): exact (reverse mode, 1 thread) {:.1} ms = {:.1} \
+         evaluations; forward differences {:.1} restarting at t0 on 1 thread, {:.1} restarting at the segment \
+         on 1 thread, {:.1} on {threads} threads: exact is {:.1}x faster than the baseline, {:.1}x than FD on \
+         {threads} threads",
+        exact * 1e3,
+        exact / one_eval,
+        (n + 1.0) / plain / one_eval,
+        (n + 1.0) / restart1 / one_eval,
+        (n + 1.0) / restart_n / one_eval,
+        (n + 1.0) / plain / exact,
+        (n + 1.0) / restart_n / exact,
     );
     println!(
         "  FD gradient, cost values/s: {plain:.0} restarting at t0 on 1 thread; {restart1:.0} restarting at the \
@@ -184,53 +261,40 @@ fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
         restart_n / restart1,
         restart_n / plain
     );
-    let t = Instant::now();
-    let r = optimize(&spec, &SolverOptions::default(), &ctx).unwrap();
-    let wall = t.elapsed().as_secs_f64();
+    let (wall, r) = job(&spec, &ctx);
+    print_job("exact gradient", wall, one_eval, threads, &r);
+    let fd_spec = params(inputs, Differences::Forward).resolve().unwrap();
+    let (wall_fd, r_fd) = job(&fd_spec, &ctx);
+    print_job(
+        "forward differences (baseline)",
+        wall_fd,
+        one_eval,
+        threads,
+        &r_fd,
+    );
+    let pct = |a: f64, b: f64| 100.0 * (a / b - 1.0);
+    let (e, f) = (r.totals[1].totals, r_fd.totals[1].totals);
     println!(
-        "  job: {:.1} s wall on {threads} threads = {:.0} single evaluations; {} iterations, {} cost values \
-         ({:.0}/s), stages {:?}",
-        wall,
-        wall / one_eval,
-        r.iterations,
-        r.evaluations,
-        r.evaluations as f64 / wall,
-        r.stages
-            .iter()
-            .map(|s| format!(
-                "{}: {} it {:?}",
-                s.grid.segments, s.result.iterations, s.result.termination
-            ))
-            .collect::<Vec<_>>(),
+        "  exact vs FD: {:.2}x faster; final cost {:+.3} %; window totals m_f {:+.2} %, NOx {:+.2} %, PM {:+.2} %, \
+         E_mech {:+.2} %",
+        wall_fd / wall,
+        pct(r.optimized_cost, r_fd.optimized_cost),
+        pct(e.m_f, f.m_f),
+        pct(e.m_nox, f.m_nox),
+        pct(e.m_pm, f.m_pm),
+        pct(e.e_mech, f.e_mech),
     );
     if single {
         let one = rayon::ThreadPoolBuilder::new()
             .num_threads(1)
             .build()
             .unwrap();
-        let t = Instant::now();
-        let r1 = one.install(|| optimize(&spec, &SolverOptions::default(), &ctx).unwrap());
-        let wall1 = t.elapsed().as_secs_f64();
+        let (wall1, r1) = one.install(|| job(&spec, &ctx));
         assert_eq!(r1.q, r.q, "same result on 1 thread");
         println!(
-            "  the same job on 1 thread: {wall1:.1} s; {threads} threads are {:.2}x faster",
+            "  the exact job on 1 thread: {wall1:.2} s, the same bits; {threads} threads are {:.2}x faster",
             wall1 / wall
         );
-    }
-    println!(
-        "  cost {:.5} (reference) -> {:.5}: {:.1} %",
-        r.reference_cost,
-        r.optimized_cost,
-        100.0 * r.optimized_cost / r.reference_cost
-    );
-    for (name, rows) in [("window", &r.totals), ("horizon", &r.totals_horizon)] {
-        for row in rows.iter().skip(1) {
-            let (a, p) = (row.totals, row.percent);
-            println!(
-                "  {name:<8} m_f {:.3} g ({:.0} %), m_NOx {:.4} g ({:.0} %), m_PM {:.3} mg ({:.0} %)",
-                a.m_f, p.m_f, a.m_nox, p.m_nox, a.m_pm, p.m_pm
-            );
-        }
     }
     println!("  thesis Table 7.5: {thesis}");
 }
@@ -269,7 +333,7 @@ fn main() {
     // evaluation cost that is the wall time of case 1 with all four inputs at 100 ms.
     let light = toy(2e-3);
     let ctx = Ctx::new(&Silent, CancelFlag::new());
-    let r = minimize(&light, &start(&light), &SolverOptions::default(), &ctx).unwrap();
+    let r = minimize(&light, &start(&light), &forward(), &ctx).unwrap();
     println!(
         "  => converging (80 parameters, {} evaluations) at {:.1} ms each: about {:.0} s on {threads} threads",
         r.evaluations,
