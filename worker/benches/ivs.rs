@@ -1,5 +1,7 @@
 //! Benchmarks of the `ivs` job. Run: `cargo bench -p calib-worker --bench ivs [-- network recovery thesis real]`
-//! (no section names = all). Prints figures; never asserts on time.
+//! (no section names = all). Prints figures; never asserts on time. `thesis` also compares the
+//! network fit with the previous one (kept here as `baseline`) on the same networks in the same
+//! run.
 
 #[path = "../tests/support/planted.rs"]
 mod planted;
@@ -189,6 +191,271 @@ fn recovery() {
     }
 }
 
+/// The network fit before issue 17, kept as the baseline of the speed comparison: the same
+/// `trainlm` loop, with a full forward pass for the Jacobian each epoch (the accepted trial's
+/// is recomputed) and the normal equations accumulated one row at a time.
+mod baseline {
+    use calib_worker::ivs::network::{LmOptions, Mlp, Samples, Trained, tansig};
+    use calib_worker::progress::CancelFlag;
+    use nalgebra::{DMatrix, DVector};
+
+    fn row<'a>(d: &Samples<'a>, k: usize) -> &'a [f64] {
+        &d.x[k * d.inputs..(k + 1) * d.inputs]
+    }
+
+    fn mse(net: &Mlp, data: Samples) -> f64 {
+        let sse: f64 = (0..data.rows())
+            .map(|k| (data.y[k] - net.predict(row(&data, k))).powi(2))
+            .sum();
+        sse / data.rows().max(1) as f64
+    }
+
+    fn residuals_and_jacobian(
+        net: &Mlp,
+        data: Samples,
+        e: &mut DVector<f64>,
+        jt: &mut DMatrix<f64>,
+    ) {
+        let n = net.inputs;
+        let h = net.hidden;
+        let out = &net.weights[h * (n + 1)..];
+        let mut act = vec![0.0; h];
+        for k in 0..data.rows() {
+            let x = row(&data, k);
+            let mut y = out[h];
+            for ((a, w), v) in act.iter_mut().zip(net.weights.chunks_exact(n + 1)).zip(out) {
+                *a = tansig(w[n] + w[..n].iter().zip(x).map(|(p, q)| p * q).sum::<f64>());
+                y += v * *a;
+            }
+            e[k] = data.y[k] - y;
+            let mut col = jt.column_mut(k);
+            for (j, &a) in act.iter().enumerate() {
+                let d = out[j] * (1.0 - a * a);
+                let base = j * (n + 1);
+                for (i, &xi) in x.iter().enumerate() {
+                    col[base + i] = d * xi;
+                }
+                col[base + n] = d;
+                col[h * (n + 1) + j] = a;
+            }
+            col[h * (n + 2)] = 1.0;
+        }
+    }
+
+    fn normal_equations(jt: &DMatrix<f64>, e: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
+        let p = jt.nrows();
+        let mut upper = vec![0.0; p * p];
+        let mut jte = DVector::zeros(p);
+        for (k, r) in jt.column_iter().enumerate() {
+            let r = r.as_slice();
+            for (a, &ra) in r.iter().enumerate() {
+                for (acc, &rb) in upper[a * p + a..(a + 1) * p].iter_mut().zip(&r[a..]) {
+                    *acc += ra * rb;
+                }
+                jte[a] += ra * e[k];
+            }
+        }
+        let jtj = DMatrix::from_fn(p, p, |i, j| {
+            if i <= j {
+                upper[i * p + j]
+            } else {
+                upper[j * p + i]
+            }
+        });
+        (jtj, jte)
+    }
+
+    pub fn train_lm(
+        mut net: Mlp,
+        train: Samples,
+        validation: Samples,
+        opts: &LmOptions,
+        cancel: &CancelFlag,
+    ) -> Trained {
+        let p = net.weights.len();
+        let m = train.rows();
+        let mut e = DVector::zeros(m);
+        let mut jt = DMatrix::zeros(p, m);
+        let mut mu = opts.mu;
+        let mut sse = mse(&net, train) * m as f64;
+        let mut best = Trained {
+            validation_mse: mse(&net, validation),
+            training_mse: sse / m.max(1) as f64,
+            net: net.clone(),
+            epochs: 0,
+        };
+        let mut fails = 0;
+        let mut trial = net.clone();
+        for epoch in 1..=opts.max_epochs {
+            if cancel.is_cancelled() {
+                break;
+            }
+            residuals_and_jacobian(&net, train, &mut e, &mut jt);
+            let (jtj, jte) = normal_equations(&jt, &e);
+            if 2.0 * jte.norm() / (m.max(1) as f64) < opts.min_grad {
+                break;
+            }
+            let mut stepped = false;
+            while mu <= opts.mu_max {
+                let mut a = jtj.clone();
+                for i in 0..p {
+                    a[(i, i)] += mu;
+                }
+                if let Some(step) = a.cholesky().map(|c| c.solve(&jte)) {
+                    for ((t, w), s) in trial.weights.iter_mut().zip(&net.weights).zip(step.iter()) {
+                        *t = w + s;
+                    }
+                    let new_sse = mse(&trial, train) * m as f64;
+                    if new_sse.is_finite() && new_sse < sse {
+                        std::mem::swap(&mut net, &mut trial);
+                        sse = new_sse;
+                        mu *= opts.mu_dec;
+                        stepped = true;
+                        break;
+                    }
+                }
+                mu *= opts.mu_inc;
+            }
+            best.epochs = epoch;
+            if !stepped {
+                break;
+            }
+            let val = mse(&net, validation);
+            if val < best.validation_mse {
+                best.validation_mse = val;
+                best.training_mse = sse / m as f64;
+                best.net.weights.copy_from_slice(&net.weights);
+                fails = 0;
+            } else if val > best.validation_mse {
+                fails += 1;
+                if fails >= opts.max_fail {
+                    break;
+                }
+            }
+        }
+        best
+    }
+}
+
+/// Networks/s of the fit against the baseline in the same run, on the same networks: the
+/// thesis-scale data (two planted engines of 300 rows, 40 candidates), random subsets of 1-8
+/// candidates plus the operating point, 3 starts each, all threads, the fastest of three
+/// alternating rounds each; whether both rank the planted subset first among those of its
+/// size, and how far their fitness values differ.
+fn fit_vs_baseline() {
+    let threads = rayon::current_num_threads();
+    let tables = [
+        planted::planted_table(300, 21),
+        planted::planted_table(300, 22),
+    ];
+    let candidates: Vec<String> = tables[0]
+        .names()
+        .iter()
+        .filter(|n| !["c_m", "p_mf", "y"].contains(&n.as_str()))
+        .cloned()
+        .collect();
+    let is_val: Vec<bool> = (0..300).map(|k| k % 10 >= 7).collect();
+    let mut rng = Rng::new(17);
+    let mut subsets: Vec<Vec<&str>> = vec![planted::DRIVERS.to_vec()];
+    while subsets.len() < 120 {
+        let size = 1 + (rng.uniform() * 8.0) as usize;
+        let mut s: Vec<&str> = Vec::new();
+        while s.len() < size {
+            let c = candidates[(rng.uniform() * candidates.len() as f64) as usize].as_str();
+            if !s.contains(&c) {
+                s.push(c);
+            }
+        }
+        subsets.push(s);
+    }
+    // (subset, dataset, start) -> the training and validation samples
+    let jobs: Vec<(usize, usize, u64)> = (0..subsets.len())
+        .flat_map(|s| (0..2).flat_map(move |d| (0..3).map(move |k| (s, d, k))))
+        .collect();
+    type Split = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+    let data: Vec<Vec<Split>> = subsets
+        .iter()
+        .map(|s| {
+            let names: Vec<&str> = ["c_m", "p_mf"]
+                .into_iter()
+                .chain(s.iter().copied())
+                .collect();
+            tables.iter().map(|t| samples(t, &names, &is_val)).collect()
+        })
+        .collect();
+    let cancel = CancelFlag::new();
+    let opts = LmOptions::default();
+    let run = |fit: &(dyn Fn(Mlp, Samples, Samples, &LmOptions, &CancelFlag) -> f64 + Sync)| {
+        let start = Instant::now();
+        let mse: Vec<f64> = jobs
+            .par_iter()
+            .map(|&(s, d, k)| {
+                let (xt, yt, xv, yv) = &data[s][d];
+                let inputs = subsets[s].len() + 2;
+                let train = Samples {
+                    x: xt,
+                    y: yt,
+                    inputs,
+                };
+                let val = Samples {
+                    x: xv,
+                    y: yv,
+                    inputs,
+                };
+                let net = Mlp::random(inputs, 5, &mut Rng::derive(1, &[s as u64, d as u64, k]));
+                fit(net, train, val, &opts, &cancel)
+            })
+            .collect();
+        (start.elapsed().as_secs_f64(), mse)
+    };
+    // alternating rounds, the fastest of each: the machine may be shared
+    let (mut t_new, mut t_old) = (f64::INFINITY, f64::INFINITY);
+    let (mut new, mut old) = (vec![], vec![]);
+    for _ in 0..3 {
+        let (t, m) = run(&|n, t, v, o, c| train_lm(n, t, v, o, c).validation_mse);
+        (t_new, new) = (t_new.min(t), m);
+        let (t, m) = run(&|n, t, v, o, c| baseline::train_lm(n, t, v, o, c).validation_mse);
+        (t_old, old) = (t_old.min(t), m);
+    }
+    let fitness = |mse: &[f64]| -> Vec<f64> {
+        (0..subsets.len())
+            .map(|s| {
+                (0..2)
+                    .map(|d| {
+                        (0..3)
+                            .map(|k| mse[(s * 2 + d) * 3 + k])
+                            .fold(f64::INFINITY, f64::min)
+                    })
+                    .sum()
+            })
+            .collect()
+    };
+    let (f_new, f_old) = (fitness(&new), fitness(&old));
+    // the planted subset (entry 0) against the other subsets of its size
+    let rank_first = |f: &[f64]| {
+        (1..f.len())
+            .filter(|&s| subsets[s].len() == 3)
+            .all(|s| f[s] > f[0])
+    };
+    let worst = f_new
+        .iter()
+        .zip(&f_old)
+        .map(|(a, b)| (a / b - 1.0).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "  fit vs baseline, same run, {} networks on {threads} threads: {:.0} networks/s vs {:.0} (baseline): {:.2}x; \
+         planted subset best of the {} subsets of size 3: {} (baseline {}); largest fitness difference {:.1e} relative",
+        jobs.len(),
+        jobs.len() as f64 / t_new,
+        jobs.len() as f64 / t_old,
+        t_old / t_new,
+        subsets.iter().filter(|s| s.len() == 3).count(),
+        rank_first(&f_new),
+        rank_first(&f_old),
+        worst
+    );
+}
+
 /// The thesis-scale run: population 500, 100 generations, 40 candidates, two engines of 300 points.
 fn thesis() {
     let threads = rayon::current_num_threads();
@@ -217,6 +484,7 @@ fn thesis() {
         "  best of size 3: {best:?} (planted: {})",
         best == planted::DRIVERS
     );
+    fit_vs_baseline();
     for size in 1..r.front.len().min(7) {
         if let Some(e) = r.front[size].entries.first() {
             println!("    size {size}: {:?} mse_sum {:.5}", e.inputs, e.mse_sum);

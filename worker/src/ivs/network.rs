@@ -130,17 +130,18 @@ impl Mlp {
         sse / data.rows().max(1) as f64
     }
 
-    /// Residuals e = y - yhat and the transposed Jacobian (d yhat / d weights)' (weights x
-    /// rows, so that each row's derivatives are one contiguous column).
-    fn residuals_and_jacobian(&self, data: Samples, e: &mut DVector<f64>, jt: &mut DMatrix<f64>) {
+    /// The forward pass over `data`: residuals e = y - yhat into `e`, the hidden activations
+    /// into `act` (row k's at `act[k*hidden..]`), and the sum of squared residuals. The same
+    /// operations as [`Mlp::predict`] and [`Mlp::mse`], so the same bits.
+    fn forward(&self, data: Samples, e: &mut [f64], act: &mut [f64]) -> f64 {
         let n = self.inputs;
         let h = self.hidden;
         let out = &self.weights[h * (n + 1)..];
-        let mut act = vec![0.0; h];
+        let mut sse = -0.0;
         for k in 0..data.rows() {
             let x = data.row(k);
             let mut y = out[h];
-            for ((a, w), v) in act
+            for ((a, w), v) in act[k * h..(k + 1) * h]
                 .iter_mut()
                 .zip(self.weights.chunks_exact(n + 1))
                 .zip(out)
@@ -149,8 +150,21 @@ impl Mlp {
                 y += v * *a;
             }
             e[k] = data.y[k] - y;
+            sse += e[k].powi(2);
+        }
+        sse
+    }
+
+    /// The transposed Jacobian (d yhat / d weights)' (weights x rows, so that each row's
+    /// derivatives are one contiguous column) from the activations of [`Mlp::forward`].
+    fn jacobian(&self, data: Samples, act: &[f64], jt: &mut DMatrix<f64>) {
+        let n = self.inputs;
+        let h = self.hidden;
+        let out = &self.weights[h * (n + 1)..];
+        for k in 0..data.rows() {
+            let x = data.row(k);
             let mut col = jt.column_mut(k);
-            for (j, &a) in act.iter().enumerate() {
+            for (j, &a) in act[k * h..(k + 1) * h].iter().enumerate() {
                 let d = out[j] * (1.0 - a * a);
                 let base = j * (n + 1);
                 for (i, &xi) in x.iter().enumerate() {
@@ -164,15 +178,40 @@ impl Mlp {
     }
 }
 
-/// J'J and J'e from the transposed Jacobian, accumulated row by row into the upper triangle
-/// (contiguous, vectorisable updates; no dependence on a BLAS's blocking, so the same bits on
-/// every build profile).
+/// J'J and J'e from the transposed Jacobian, accumulated into the upper triangle four rows at
+/// a time (each pass over the triangle does four multiply-adds per load and store of an
+/// accumulator instead of one: the row-by-row pass was memory-bound, issue 17), the remainder
+/// row by row. No dependence on a BLAS's blocking: the same bits on every build profile.
 fn normal_equations(jt: &DMatrix<f64>, e: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
     let p = jt.nrows();
+    let m = jt.ncols();
     let mut upper = vec![0.0; p * p];
     let mut jte = DVector::zeros(p);
-    for (k, r) in jt.column_iter().enumerate() {
-        let r = r.as_slice();
+    // column-major storage: row k of J (column k of J') is contiguous
+    let all = jt.as_slice();
+    let col = |k: usize| &all[k * p..(k + 1) * p];
+    let mut k = 0;
+    while k + 4 <= m {
+        let (r0, r1, r2, r3) = (col(k), col(k + 1), col(k + 2), col(k + 3));
+        let (e0, e1, e2, e3) = (e[k], e[k + 1], e[k + 2], e[k + 3]);
+        for a in 0..p {
+            let (a0, a1, a2, a3) = (r0[a], r1[a], r2[a], r3[a]);
+            let row = &mut upper[a * p + a..(a + 1) * p];
+            for ((((acc, &b0), &b1), &b2), &b3) in row
+                .iter_mut()
+                .zip(&r0[a..])
+                .zip(&r1[a..])
+                .zip(&r2[a..])
+                .zip(&r3[a..])
+            {
+                *acc += a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3;
+            }
+            jte[a] += a0 * e0 + a1 * e1 + a2 * e2 + a3 * e3;
+        }
+        k += 4;
+    }
+    for k in k..m {
+        let r = col(k);
         for (a, &ra) in r.iter().enumerate() {
             for (acc, &rb) in upper[a * p + a..(a + 1) * p].iter_mut().zip(&r[a..]) {
                 *acc += ra * rb;
@@ -217,10 +256,16 @@ pub fn train_lm(
 ) -> Trained {
     let p = net.weights.len();
     let m = train.rows();
+    let h = net.hidden;
     let mut e = DVector::zeros(m);
+    let mut act = vec![0.0; m * h];
+    // the trial's forward pass, kept when the trial is accepted: the next epoch's Jacobian
+    // needs exactly these activations and residuals (one forward pass per epoch saved)
+    let mut e_trial = DVector::zeros(m);
+    let mut act_trial = vec![0.0; m * h];
     let mut jt = DMatrix::zeros(p, m);
     let mut mu = opts.mu;
-    let mut sse = net.mse(train) * m as f64;
+    let mut sse = net.forward(train, e.as_mut_slice(), &mut act) / m.max(1) as f64 * m as f64;
     let mut best = Trained {
         validation_mse: net.mse(validation),
         training_mse: sse / m.max(1) as f64,
@@ -233,7 +278,7 @@ pub fn train_lm(
         if cancel.is_cancelled() {
             break;
         }
-        net.residuals_and_jacobian(train, &mut e, &mut jt);
+        net.jacobian(train, &act, &mut jt);
         let (jtj, jte) = normal_equations(&jt, &e);
         if 2.0 * jte.norm() / (m.max(1) as f64) < opts.min_grad {
             break;
@@ -248,9 +293,13 @@ pub fn train_lm(
                 for ((t, w), s) in trial.weights.iter_mut().zip(&net.weights).zip(step.iter()) {
                     *t = w + s;
                 }
-                let new_sse = trial.mse(train) * m as f64;
+                let new_sse = trial.forward(train, e_trial.as_mut_slice(), &mut act_trial)
+                    / m.max(1) as f64
+                    * m as f64;
                 if new_sse.is_finite() && new_sse < sse {
                     std::mem::swap(&mut net, &mut trial);
+                    std::mem::swap(&mut e, &mut e_trial);
+                    std::mem::swap(&mut act, &mut act_trial);
                     sse = new_sse;
                     mu *= opts.mu_dec;
                     stepped = true;
