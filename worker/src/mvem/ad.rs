@@ -639,19 +639,24 @@ impl Real for Var {
         let Some(m) = c.inverse.as_ref() else {
             return f.map(|x| x * h);
         };
-        // dy = A^-1 h f with A = I - h J: d dy_i = h sum_b M_ib df_b + h sum_ab M_ia dJ_ab dy_b.
+        // dy = A^-1 h f with A = I - h J: d dy = h M (df + dJ dy). Recorded through the
+        // intermediates w_a = f_a + sum_b J_ab dy_b (dy constant; only their derivatives matter,
+        // the value is f_a), so a step costs N (N + 1) + N^2 edges instead of N (N + N^2).
+        let mut edges: Vec<(Var, f64)> = Vec::with_capacity(N + 1);
+        let w: [Var; N] = std::array::from_fn(|a| {
+            edges.clear();
+            edges.push((f[a], 1.0));
+            for (b, col) in c.jacobian.iter().enumerate() {
+                // column b, row a: J_ab
+                edges.push((col[a], dy[b]));
+            }
+            Var::custom(f[a].v, &edges)
+        });
         let mut out = [Var::cst(0.0); N];
-        let mut edges: Vec<(Var, f64)> = Vec::with_capacity(N + N * N);
         for (i, o) in out.iter_mut().enumerate() {
             edges.clear();
-            for (b, fb) in f.iter().enumerate() {
-                edges.push((*fb, h * m[(i, b)]));
-            }
-            for (b, col) in c.jacobian.iter().enumerate() {
-                for (a, jab) in col.iter().enumerate() {
-                    // column b, row a: J_ab
-                    edges.push((*jab, h * m[(i, a)] * dy[b]));
-                }
+            for (a, wa) in w.iter().enumerate() {
+                edges.push((*wa, h * m[(i, a)]));
             }
             *o = Var::custom(dy[i], &edges);
         }
