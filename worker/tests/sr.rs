@@ -341,3 +341,34 @@ fn time_limit_stops_early_and_says_so() {
     assert!(r.counts.generations >= 1 && r.counts.generations < 100_000);
     assert!(!r.formula.sympy.is_empty() && !r.formula.latex.is_empty());
 }
+
+#[test]
+fn formulas_are_valid_over_the_box_and_test_rows_are_held_out() {
+    // x1 crosses zero: a pole-free answer may not divide by it or raise it to a power < 1.
+    let mut rng = Rng::new(21);
+    let x1: Vec<f64> = (0..300).map(|_| rng.range(-2.0, 2.0)).collect();
+    let x2: Vec<f64> = (0..300).map(|_| rng.range(0.5, 2.0)).collect();
+    let y: Vec<f64> = x1
+        .iter()
+        .zip(&x2)
+        .map(|(a, b)| 1.0 + a * b + 0.01 * rng.normal())
+        .collect();
+    let d = dataset(
+        "ds0",
+        DatasetKind::Table,
+        vec![("y", y), ("x1", x1.clone()), ("x2", x2)],
+    );
+    let mut p = small(&["x1", "x2"]);
+    p.test_fraction = Some(0.2);
+    let r = sr(p, std::slice::from_ref(&d), 4);
+    let fit = &r.datasets[0];
+    assert!(fit.valid_on_box, "{}", r.formula.text);
+    assert_eq!(fit.test.as_ref().unwrap().rows, 60);
+    assert_eq!(fit.train.rows + fit.validation.as_ref().unwrap().rows, 240);
+    assert!(fit.test.as_ref().unwrap().r2 > 0.99, "{}", r.formula.text);
+    let [lo, hi] = fit.validity_box["x1"];
+    assert!(
+        lo < -1.8 && hi > 1.8 && lo >= -2.0 && hi <= 2.0,
+        "{lo} {hi}"
+    );
+}

@@ -19,6 +19,24 @@ fn params(json: &str) -> Result<SrParams, serde_json::Error> {
 }
 
 #[test]
+fn held_out_rows_and_validity_fields_are_accepted() {
+    let p = params(
+        r#"{"target": "y", "inputs": ["u"], "test_fraction": 0.2, "refuse_invalid": false,
+            "max_params": 16}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        (p.test_fraction, p.refuse_invalid, p.max_params),
+        (Some(0.2), false, 16)
+    );
+    p.validate().unwrap();
+    let d = params(r#"{"target": "y", "inputs": ["u"]}"#).unwrap();
+    assert!(d.refuse_invalid && d.test_fraction.is_none());
+    let bad = params(r#"{"target": "y", "inputs": ["u"], "test_fraction": 1.5}"#).unwrap();
+    assert_eq!(bad.validate().unwrap_err().field, "params.test_fraction");
+}
+
+#[test]
 fn params_from_json_with_defaults_and_refusals() {
     let p = params(r#"{"target": "gamma_nox", "inputs": ["c_m", "gamma_x_air"]}"#).unwrap();
     assert_eq!(p, SrParams::new("gamma_nox", &["c_m", "gamma_x_air"]));

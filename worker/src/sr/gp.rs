@@ -17,6 +17,7 @@ use super::eval::{Data, Evaluator};
 use std::collections::HashMap;
 
 use super::expr::{Expr, Func, Node};
+use super::interval::Validity;
 use super::local_search::{Effort, LocalSearch, fit_all};
 use super::tree::Grammar;
 use crate::progress::{Cancelled, Ctx};
@@ -40,6 +41,11 @@ pub struct GpSettings {
     pub target_mse: Option<f64>,
     /// Evaluate every tree t as k_a + k_b t with two extra parameters (see [`scaled`]).
     pub linear_scaling: bool,
+    /// Trees with a pole, a sign change of a log/pow/sqrt base, an overflow or values beyond
+    /// the magnitude limit anywhere in a dataset's box are penalised (fitness times
+    /// [`INVALID_PENALTY`]: they may still breed, as stepping stones) and kept out of the hall
+    /// of fame, so no reported formula has one.
+    pub validity: Option<Validity>,
 }
 
 /// The tree as fitted with linear scaling: `t * k[n] + k[n + 1]`, n = the grammar's number of
@@ -62,6 +68,9 @@ pub struct Individual {
     pub expr: Expr,
     pub params: Vec<Vec<f64>>,
     pub fitness: f64,
+    /// Valid over the datasets' boxes (`GpSettings::validity`); only valid trees enter the
+    /// hall of fame.
+    pub valid: bool,
 }
 
 /// One generation's summary.
@@ -99,6 +108,9 @@ pub struct GpOutcome {
     pub duplicates_reused: u64,
     pub stop: StopReason,
 }
+
+/// Factor on the fitness of a tree that is not valid over the boxes (see `GpSettings::validity`).
+pub const INVALID_PENALTY: f64 = 2.0;
 
 /// Better: lower fitness, ties broken by fewer nodes (lexicographic parsimony).
 fn better(a: &Individual, b: &Individual) -> bool {
@@ -145,23 +157,22 @@ fn evaluate(
     }
     let mut effort = Effort::default();
     let before = ev.node_evals;
-    let fitness = if s.linear_scaling {
-        fit_all(
-            ev,
-            &scaled(&expr, s.grammar.params),
-            train,
-            &mut params,
-            s.local_search,
-            &mut effort,
-        )
-    } else {
-        fit_all(ev, &expr, train, &mut params, s.local_search, &mut effort)
-    };
+    let scaled_expr = s.linear_scaling.then(|| scaled(&expr, s.grammar.params));
+    let fitted = scaled_expr.as_ref().unwrap_or(&expr);
+    let mut fitness = fit_all(ev, fitted, train, &mut params, s.local_search, &mut effort);
+    let valid = !(fitness.is_finite()
+        && s.validity
+            .as_ref()
+            .is_some_and(|v| v.check(fitted, &params).is_err()));
+    if !valid {
+        fitness *= INVALID_PENALTY;
+    }
     Some(Evaluated {
         ind: Individual {
             expr,
             params,
             fitness,
+            valid,
         },
         effort,
         node_evals: ev.node_evals - before,
@@ -335,7 +346,7 @@ fn absorb(out: &mut GpOutcome, results: Vec<Option<Evaluated>>) -> Option<Vec<In
         out.effort.evaluations += r.effort.evaluations;
         out.node_evaluations += r.node_evals;
         let size = r.ind.expr.len();
-        if r.ind.fitness.is_finite() {
+        if r.ind.fitness.is_finite() && r.ind.valid {
             let slot = &mut out.hall_of_fame[size];
             if slot.as_ref().is_none_or(|h| r.ind.fitness < h.fitness) {
                 *slot = Some(r.ind.clone());

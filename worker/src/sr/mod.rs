@@ -31,6 +31,7 @@ pub mod expr;
 pub mod fastmath;
 pub mod format;
 pub mod gp;
+pub mod interval;
 pub mod local_search;
 pub mod params;
 pub mod run;

@@ -56,8 +56,20 @@ pub struct SrParams {
     /// Budget per tree and dataset: LM iterations (default 10) or NM evaluations (default 100).
     #[serde(default)]
     pub local_search_iterations: Option<usize>,
+    /// Share of the rows (after `test_fraction`) that trains; the rest validates (selection).
     #[serde(default = "default_train_fraction")]
     pub train_fraction: f64,
+    /// Share of each dataset's rows held out before anything else (seeded random rows; the
+    /// last rows for an `ordered` split): never seen by the search, the selection or the
+    /// fits, reported separately as `test`.
+    #[serde(default)]
+    pub test_fraction: Option<f64>,
+    /// Refuse trees that have a pole (a denominator that can be 0), a log/pow/sqrt base that
+    /// changes sign or reaches a pole, an overflow, or values beyond 1e9 times the data's
+    /// largest magnitude anywhere in the box of the inputs' observed ranges (interval
+    /// arithmetic, not only on the rows; `sr::interval`).
+    #[serde(default = "default_true")]
+    pub refuse_invalid: bool,
     #[serde(default)]
     pub split: Split,
     /// Stop after this wall time [s] (results then depend on the machine's speed).
@@ -132,6 +144,9 @@ fn default_initial_max_depth() -> usize {
 fn default_local_search() -> Method {
     Method::LevenbergMarquardt
 }
+fn default_true() -> bool {
+    true
+}
 fn default_train_fraction() -> f64 {
     0.7
 }
@@ -174,6 +189,8 @@ impl SrParams {
             local_search: default_local_search(),
             local_search_iterations: None,
             train_fraction: default_train_fraction(),
+            test_fraction: None,
+            refuse_invalid: true,
             split: Split::Random,
             time_limit_s: None,
             target_mse: None,
@@ -260,6 +277,11 @@ impl SrParams {
             "params.train_fraction",
             || format!("must be in (0, 1], got {}", self.train_fraction),
         )?;
+        if let Some(f) = self.test_fraction {
+            check(f > 0.0 && f < 1.0, "params.test_fraction", || {
+                format!("must be in (0, 1), got {f}")
+            })?;
+        }
         if let Split::Column(c) = &self.split {
             check(!c.is_empty(), "params.split.column", || {
                 "must name a column".into()
@@ -481,6 +503,10 @@ mod tests {
         );
         assert_eq!(with(&|p| p.train_fraction = 0.0), "params.train_fraction");
         assert_eq!(with(&|p| p.train_fraction = 1.5), "params.train_fraction");
+        assert_eq!(
+            with(&|p| p.test_fraction = Some(1.0)),
+            "params.test_fraction"
+        );
         assert_eq!(
             with(&|p| p.split = Split::Column(String::new())),
             "params.split.column"

@@ -8,9 +8,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use super::eval::{Data, Evaluator};
-use super::expr::Expr;
+use super::expr::{Expr, Func, Node};
 use super::format;
 use super::gp::{self, GenerationStats, GpSettings, StopReason};
+use super::interval::{self, Validity};
 use super::local_search::{Effort, LocalSearch, Method, fit_all, fitness};
 use super::params::{Split, SrParams};
 use super::simplify::{Simplified, simplify};
@@ -47,8 +48,18 @@ pub struct DatasetFit {
     pub parameters: BTreeMap<String, f64>,
     pub train: FitStats,
     pub validation: Option<FitStats>,
+    /// Rows held out by `test_fraction`: seen by neither the search nor any fit.
+    pub test: Option<FitStats>,
     pub train_points: Points,
     pub validation_points: Points,
+    pub test_points: Points,
+    /// Each input's range [min, max] over the rows the job used (training and validation):
+    /// the box over which the formula was checked (`sr::interval`).
+    pub validity_box: BTreeMap<String, [f64; 2]>,
+    /// The formula with these parameters has no pole, sign change of a log/pow/sqrt base or
+    /// overflow anywhere in `validity_box` (always true for a searched formula unless
+    /// `refuse_invalid` is off; a given formula in refit mode is reported, not refused).
+    pub valid_on_box: bool,
 }
 
 /// A formula in the three notations.
@@ -159,24 +170,98 @@ fn prepare(p: &SrParams, input: &DatasetInput) -> Result<Prepared, SpecError> {
     })
 }
 
-/// Training and validation row indices of one prepared dataset.
+/// Training and validation row indices among `pool` (ascending row indices) of one prepared
+/// dataset.
 fn split_rows(
     p: &SrParams,
     d: &Prepared,
+    pool: &[usize],
     fraction: f64,
     rng: &mut Rng,
 ) -> (Vec<usize>, Vec<usize>) {
-    let n = d.y.len();
     if let Some(flag) = &d.validation_flag {
-        return (0..n).partition(|&r| !flag[r]);
+        return pool.iter().partition(|&&r| !flag[r]);
     }
+    let n = pool.len();
     let n_train = ((n as f64 * fraction).round() as usize).clamp(1.min(n), n);
-    let mut idx: Vec<usize> = (0..n).collect();
+    let mut idx = pool.to_vec();
     if p.split == Split::Random {
         rng.shuffle(&mut idx);
     }
     let val = idx.split_off(n_train);
     (idx, val)
+}
+
+/// The rows `test_fraction` holds out (ascending) and the others: the last rows for an
+/// `ordered` split, seeded random rows otherwise.
+fn test_rows(p: &SrParams, n: usize, rng: &mut Rng) -> (Vec<usize>, Vec<usize>) {
+    let Some(f) = p.test_fraction else {
+        return ((0..n).collect(), vec![]);
+    };
+    let n_test = ((n as f64 * f).round() as usize).min(n);
+    let mut idx: Vec<usize> = (0..n).collect();
+    if p.split != Split::Ordered {
+        rng.shuffle(&mut idx);
+        let mut test = idx.split_off(n - n_test);
+        idx.sort_unstable();
+        test.sort_unstable();
+        return (idx, test);
+    }
+    let test = idx.split_off(n - n_test);
+    (idx, test)
+}
+
+/// The power of ten the search divides a column by so that its largest magnitude is in
+/// [1, 10): the thesis's random constants and parameter starts in [-1, 1] (4.2) are then on the
+/// data's scale whatever its units. 1 where the largest magnitude already is in [0.1, 10].
+fn decade(max_abs: f64) -> f64 {
+    if !max_abs.is_finite() || max_abs == 0.0 || (0.1..=10.0).contains(&max_abs) {
+        1.0
+    } else {
+        10f64.powi(max_abs.log10().floor() as i32)
+    }
+}
+
+/// A searched tree over inputs `x_i / sx[i]` and target `y / sy` written in the data's own
+/// units: every scaled variable becomes `x_i * (1 / sx[i])` and the root is multiplied by `sy`
+/// (exact; simplification then folds the factors into neighbouring parameters where it can).
+fn unscale(e: &Expr, sx: &[f64], sy: f64) -> Expr {
+    let mut nodes = Vec::with_capacity(e.len() + 4);
+    for n in &e.nodes {
+        nodes.push(*n);
+        if let Node::Var(i) = n
+            && sx[*i as usize] != 1.0
+        {
+            nodes.extend([Node::Const(1.0 / sx[*i as usize]), Node::Func(Func::Mul)]);
+        }
+    }
+    if sy != 1.0 {
+        nodes.extend([Node::Const(sy), Node::Func(Func::Mul)]);
+    }
+    Expr::new(nodes)
+}
+
+/// Boxes and magnitude limit of each dataset's `pool` rows.
+fn validity_of(prepared: &[Prepared], pools: &[Vec<usize>]) -> Validity {
+    let boxed: Vec<(Vec<Vec<f64>>, Vec<f64>)> = prepared
+        .iter()
+        .zip(pools)
+        .map(|(d, pool)| {
+            (
+                d.cols
+                    .iter()
+                    .map(|c| pool.iter().map(|&r| c[r]).collect())
+                    .collect(),
+                pool.iter().map(|&r| d.y[r]).collect(),
+            )
+        })
+        .collect();
+    Validity::new(
+        &boxed
+            .iter()
+            .map(|(c, y)| (c.iter().map(Vec::as_slice).collect(), y.as_slice()))
+            .collect::<Vec<_>>(),
+    )
 }
 
 fn data(d: &Prepared, rows: &[usize]) -> Data {
@@ -281,10 +366,13 @@ pub fn run(
         .collect::<Result<_, _>>()?;
     let mut train = Vec::new();
     let mut val = Vec::new();
+    let mut test = Vec::new();
     let mut split_idx = Vec::new();
+    let mut pools = Vec::new();
     for (i, (d, input)) in prepared.iter().zip(inputs).enumerate() {
+        let (pool, te) = test_rows(p, d.y.len(), &mut Rng::derive(seed, &[0x7E57, i as u64]));
         let mut rng = Rng::derive(seed, &[0x5917, i as u64]);
-        let (tr, va) = split_rows(p, d, p.train_fraction, &mut rng);
+        let (tr, va) = split_rows(p, d, &pool, p.train_fraction, &mut rng);
         let field = if matches!(p.split, Split::Column(_)) {
             "params.split.column"
         } else {
@@ -303,8 +391,43 @@ pub fn run(
         }
         train.push(data(d, &tr));
         val.push(data(d, &va));
+        test.push(data(d, &te));
         split_idx.push((tr, va));
+        pools.push(pool);
     }
+    // The box of each dataset's rows the job uses (training and validation; not the test rows).
+    let validity = validity_of(&prepared, &pools);
+    // Scale-free search: columns divided by powers of ten (`decade`), common to all datasets
+    // (one structure); the found trees are written back in the data's units (`unscale`).
+    let max_abs = |f: &dyn Fn(&Prepared) -> &[f64]| {
+        prepared
+            .iter()
+            .zip(&pools)
+            .flat_map(|(d, pool)| pool.iter().map(move |&r| f(d)[r].abs()))
+            .fold(0.0, f64::max)
+    };
+    let sx: Vec<f64> = (0..names.len())
+        .map(|i| decade(max_abs(&|d| &d.cols[i])))
+        .collect();
+    let sy = decade(max_abs(&|d| &d.y));
+    let rescaled = sx.iter().any(|&s| s != 1.0) || sy != 1.0;
+    let scaled_prepared: Option<Vec<Prepared>> = rescaled.then(|| {
+        prepared
+            .iter()
+            .map(|d| Prepared {
+                cols: d
+                    .cols
+                    .iter()
+                    .zip(&sx)
+                    .map(|(c, s)| c.iter().map(|v| v / s).collect())
+                    .collect(),
+                y: d.y.iter().map(|v| v / sy).collect(),
+                validation_flag: None,
+                dropped: 0,
+            })
+            .collect()
+    });
+    let search_prepared = scaled_prepared.as_deref().unwrap_or(&prepared);
     let has_validation = val.iter().all(|d| d.rows() > 0);
     let datasets = train.len();
     let mut ev = Evaluator::new();
@@ -330,6 +453,7 @@ pub fn run(
             expr: e,
             params,
             fitness: f,
+            valid: true,
         };
         let counts = Counts {
             generations: 0,
@@ -358,13 +482,16 @@ pub fn run(
             p_crossover: p.crossover_probability,
             p_point_mutation: p.point_mutation_probability,
             time_limit_s: p.time_limit_s,
-            target_mse: p.target_mse,
+            target_mse: p.target_mse.map(|t| t / (sy * sy)),
             linear_scaling: p.linear_scaling,
+            validity: p
+                .refuse_invalid
+                .then(|| validity_of(search_prepared, &pools)),
         };
         let search: Vec<Data> = match p.search_rows {
             Some(max) => split_idx
                 .iter()
-                .zip(&prepared)
+                .zip(search_prepared)
                 .enumerate()
                 .map(|(i, ((tr, _), d))| {
                     let mut rows = tr.clone();
@@ -376,13 +503,20 @@ pub fn run(
                     data(d, &rows)
                 })
                 .collect(),
-            None => train.clone(),
+            None => split_idx
+                .iter()
+                .zip(search_prepared)
+                .map(|((tr, _), d)| data(d, tr))
+                .collect(),
         };
         let out = gp::evolve(&settings, &search, seed, ctx)?;
         let n = settings.grammar.params;
         let hof = out.hall_of_fame.into_iter().flatten().map(|mut ind| {
             if p.linear_scaling {
                 ind.expr = gp::scaled(&ind.expr, n);
+            }
+            if rescaled {
+                ind.expr = unscale(&ind.expr, &sx, sy);
             }
             ind
         });
@@ -450,6 +584,10 @@ pub fn run(
         .map(|(v, s)| (s, v))
         .collect();
     scored.retain(|(s, v)| s.fitness.is_finite() && v.is_finite());
+    if p.formula.is_none() && p.refuse_invalid {
+        // Simplification refits: keep only formulas still valid over the box.
+        scored.retain(|(s, _)| validity.check(&s.expr, &s.params).is_ok());
+    }
     if scored.is_empty() {
         return Err(JobError::Failed(
             "no formula gave finite values on the validation rows".into(),
@@ -485,15 +623,22 @@ pub fn run(
     let mut fits = Vec::new();
     for (i, input) in inputs.iter().enumerate() {
         let ps = &best.params[i];
-        let (mut ft, mut fv) = (vec![], vec![]);
+        let (mut ft, mut fv, mut fx) = (vec![], vec![], vec![]);
         ev.predict(&best.expr, &train[i], ps, &mut ft);
         ev.predict(&best.expr, &val[i], ps, &mut fv);
+        ev.predict(&best.expr, &test[i], ps, &mut fx);
+        let validity_box = names
+            .iter()
+            .zip(&validity.boxes[i])
+            .map(|(n, b)| (n.clone(), [b.lo, b.hi]))
+            .collect();
         fits.push(DatasetFit {
             dataset_id: input.id.clone(),
             name: input.name.clone(),
             parameters: named(&best.expr, ps),
             train: stats(train[i].y(), &ft),
             validation: (val[i].rows() > 0).then(|| stats(val[i].y(), &fv)),
+            test: (test[i].rows() > 0).then(|| stats(test[i].y(), &fx)),
             train_points: Points {
                 measured: train[i].y().to_vec(),
                 predicted: ft,
@@ -502,6 +647,13 @@ pub fn run(
                 measured: val[i].y().to_vec(),
                 predicted: fv,
             },
+            test_points: Points {
+                measured: test[i].y().to_vec(),
+                predicted: fx,
+            },
+            validity_box,
+            valid_on_box: interval::bounds(&best.expr, &validity.boxes[i], ps, f64::INFINITY)
+                .is_ok(),
         });
     }
 
@@ -526,7 +678,7 @@ pub fn run(
                 validation_flag: None,
                 dropped: 0,
             };
-            let (tr, va) = split_rows(&pr, &flagless, frac, &mut rng);
+            let (tr, va) = split_rows(&pr, &flagless, &pools[i], frac, &mut rng);
             let (dt, dv) = (data(d, &tr), data(d, &va));
             let (ps, _, _) = refit(
                 p,

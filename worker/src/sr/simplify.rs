@@ -84,6 +84,19 @@ fn fold_identities(nodes: &[Node], i: usize) -> Vec<Node> {
         {
             join(b, a[1..a.len() - 1].to_vec(), Func::Div)
         }
+        // (X * k) * c = X * (k * c) with k a parameter, so that the merge step folds the
+        // literal c (e.g. a unit factor of the scale-free search) into k.
+        Func::Mul if let Some(m) = absorb(&a, &b).or_else(|| absorb(&b, &a)) => m,
+        // |X|^Y * |X|^Y = |X|^(2 Y) (4.6), exact.
+        Func::Mul if a == b && a.last() == Some(&Node::Func(Func::Pow)) => {
+            let ([ia, ib], _) = children(&a, a.len() - 1);
+            let (base, exponent) = (a[..=ia].to_vec(), a[ia + 1..=ib].to_vec());
+            join(
+                base,
+                join(exponent, vec![Node::Const(2.0)], Func::Mul),
+                Func::Pow,
+            )
+        }
         // k + (x + c) = (k + c) + x, and likewise for *, so that the merge step folds c into k.
         Func::Add | Func::Mul
             if let Some((k, x, c)) = regroup(&a, &b, f).or_else(|| regroup(&b, &a, f)) =>
@@ -92,6 +105,44 @@ fn fold_identities(nodes: &[Node], i: usize) -> Vec<Node> {
         }
         _ => join(a, b, f),
     }
+}
+
+/// `m * c` with the constant `c` moved next to a parameter factor of `m`: m = k gives `k * c`,
+/// a product, quotient (numerator: (x / y) c = (x c) / y, also where y = 0 (4.5)) or negation
+/// passes it down. `None` if `c` is not a constant, `m` has no variable or no such parameter.
+fn absorb(m: &[Node], c: &[Node]) -> Option<Vec<Node>> {
+    // Without a variable, the merge step folds the whole subtree into one parameter anyway.
+    if !matches!(c, [Node::Const(_)]) || !m.iter().any(|n| matches!(n, Node::Var(_))) {
+        return None;
+    }
+    fn down(m: &[Node], c: Node) -> Option<Vec<Node>> {
+        match m.last()? {
+            Node::Param(_) if m.len() == 1 => Some(vec![m[0], c, Node::Func(Func::Mul)]),
+            Node::Func(f @ (Func::Mul | Func::Div)) => {
+                let ([ia, ib], _) = children(m, m.len() - 1);
+                let (x, y) = (&m[..=ia], &m[ia + 1..=ib]);
+                let try_y = if *f == Func::Mul { down(y, c) } else { None };
+                if let Some(y2) = try_y {
+                    let mut out = x.to_vec();
+                    out.extend(y2);
+                    out.push(Node::Func(*f));
+                    return Some(out);
+                }
+                let x2 = down(x, c)?;
+                let mut out = x2;
+                out.extend_from_slice(y);
+                out.push(Node::Func(*f));
+                Some(out)
+            }
+            Node::Func(Func::Neg) => {
+                let mut out = down(&m[..m.len() - 1], c)?;
+                out.push(Node::Func(Func::Neg));
+                Some(out)
+            }
+            _ => None,
+        }
+    }
+    down(m, c[0])
 }
 
 /// For `p` a lone parameter and `q` = `x f c` or `c f x` with `c` a constant: (p, x, c).
@@ -505,6 +556,28 @@ mod tests {
         // k2 * 3 merged into one parameter, whose value 2 is then a plain integer.
         assert_eq!(text(&s.expr, &n), "(k1 + x1) * (2 * x2)");
         assert!((s.params[0][0] + 1.5).abs() < 1e-9, "{:?}", s.params);
+    }
+
+    #[test]
+    fn unit_factors_and_repeated_powers_fold_into_parameters() {
+        let n = names();
+        let d = data(|a, b, _| 3.0 * a * b.powf(1.4));
+        // What the scale-free search writes back: x1 / 1000 next to k1, the target times 1000.
+        let e = parse("x1 * 0.001 * k1 * (x2 ^ k2 * x2 ^ k2) * 1000", &n, 8).unwrap();
+        let params = vec![vec![3.0, 0.7]];
+        let mut ev = Evaluator::new();
+        let (f, p) = tidy(&mut ev, &e, &params, std::slice::from_ref(&d));
+        assert_eq!(text(&f, &n), "k1 * x1 * x2^k2");
+        assert!(
+            (p[0][0] - 3.0).abs() < 1e-12 && (p[0][1] - 1.4).abs() < 1e-12,
+            "{p:?}"
+        );
+        let (mut before, mut after) = (vec![], vec![]);
+        ev.predict(&e, &d, &params[0], &mut before);
+        ev.predict(&f, &d, &p[0], &mut after);
+        for (a, b) in before.iter().zip(&after) {
+            assert!((a - b).abs() <= 1e-12 * a.abs(), "{a} {b}");
+        }
     }
 
     #[test]
