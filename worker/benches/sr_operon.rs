@@ -26,11 +26,10 @@
 
 #[path = "common/sr.rs"]
 mod common;
-use common::{columns, cpu_seconds, dataset, interpreter_set, sr};
+use common::{columns, cpu_seconds, dataset, interpreter_set, python_has, python_json, sr};
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::time::Instant;
 
 use calib_worker::ivs::network::{LmOptions, Mlp, Samples, train_lm};
@@ -47,30 +46,12 @@ use serde_json::Value;
 const SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/operon/compare.py");
 
 fn operon_available() -> bool {
-    Command::new("python3")
-        .args(["-c", "import pyoperon"])
-        .output()
-        .is_ok_and(|o| o.status.success())
+    python_has("pyoperon")
 }
 
 /// Runs the Operon script and parses its JSON line.
 fn operon(args: &[&str]) -> Option<Value> {
-    let out = Command::new("python3")
-        .arg(SCRIPT)
-        .args(args)
-        .output()
-        .ok()?;
-    if !out.status.success() {
-        let err = String::from_utf8_lossy(&out.stderr);
-        let tail: Vec<&str> = err.lines().rev().take(5).collect();
-        println!("   Operon failed ({}): {}", out.status, tail.join(" | "));
-        return None;
-    }
-    let parsed = serde_json::from_slice(&out.stdout);
-    if let Err(e) = &parsed {
-        println!("   Operon's output is not JSON: {e}");
-    }
-    parsed.ok()
+    python_json(SCRIPT, args)
 }
 
 fn write_csv(path: &Path, names: &[String], cols: &[&[f64]]) {

@@ -1,5 +1,8 @@
-//! What the `sr` and `sr_operon` benches share: the interpreter's tree set, CPU time, and running
-//! an `sr` job (included by both with `#[path]`; not a bench of its own).
+//! What the `sr`, `sr_operon` and `sr_real` benches share: the interpreter's tree set, CPU time,
+//! running an `sr` job and our Python scripts (included with `#[path]`; not a bench of its own).
+
+// Each bench uses a part of this file.
+#![allow(dead_code)]
 
 use std::sync::Arc;
 
@@ -90,4 +93,33 @@ pub fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
         #[allow(unreachable_patterns)]
         _ => unreachable!(),
     }
+}
+
+/// Whether `python3 -c "import <module>"` works (the peers' sides skip otherwise).
+pub fn python_has(module: &str) -> bool {
+    std::process::Command::new("python3")
+        .args(["-c", &format!("import {module}")])
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// Runs one of our Python scripts and parses the JSON object it prints; `None` (with the
+/// reason printed) if it fails.
+pub fn python_json(script: &str, args: &[&str]) -> Option<serde_json::Value> {
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .args(args)
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let tail: Vec<&str> = err.lines().rev().take(5).collect();
+        println!("   {script} failed ({}): {}", out.status, tail.join(" | "));
+        return None;
+    }
+    let parsed = serde_json::from_slice(&out.stdout);
+    if let Err(e) = &parsed {
+        println!("   {script}: output is not JSON: {e}");
+    }
+    parsed.ok()
 }
