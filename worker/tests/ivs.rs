@@ -197,3 +197,40 @@ fn a_split_column_chooses_the_validation_rows_and_costs_give_a_cost_front() {
     );
     assert_eq!(front[0].cost, Some(0.0));
 }
+
+#[test]
+fn constant_columns_and_row_counters_are_not_default_candidates() {
+    let mut input = planted_input("d", 120, 5);
+    let mut t = (*input.table).clone();
+    t.push("bench_id", vec![7.0; 120]);
+    t.push(
+        "measurement_no",
+        (0..120).map(|r| 101.0 + r as f64).collect(),
+    );
+    input.table = std::sync::Arc::new(t);
+    let p = IvsParams {
+        population: 20,
+        generations: 2,
+        restarts: 1,
+        ..IvsParams::new("y")
+    };
+    let r = ivs(&p, 1, &[input]);
+    let left_out: Vec<&str> = r.excluded.iter().map(|e| e.column.as_str()).collect();
+    assert_eq!(left_out, ["bench_id", "measurement_no"]);
+    assert!(
+        r.excluded[0].reason.contains("constant (7)"),
+        "{:?}",
+        r.excluded
+    );
+    assert!(
+        r.excluded[1].reason.contains("row counter"),
+        "{:?}",
+        r.excluded
+    );
+    assert_eq!(r.candidates.len(), 40);
+    assert!(
+        !r.candidates
+            .iter()
+            .any(|c| c == "bench_id" || c == "measurement_no")
+    );
+}

@@ -418,6 +418,36 @@ pub struct IvsResult {
     pub networks_trained: usize,
     pub cache_hits: usize,
     pub unique_subsets: usize,
+    /// Columns left out of the default candidates because they cannot inform a model, each
+    /// with the reason (constant in every dataset; a row counter).
+    pub excluded: Vec<Excluded>,
+}
+
+/// A column left out of the default candidates.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Excluded {
+    pub column: String,
+    pub reason: String,
+}
+
+/// Why a default candidate column carries no information about the operating point, if it
+/// does not: the same value on every row of every dataset, or a row counter (integers that step
+/// by one with the row order in every dataset, e.g. a measurement number).
+fn uninformative(columns: &[&[f64]]) -> Option<String> {
+    let constant = columns
+        .iter()
+        .all(|c| c.iter().all(|v| v.to_bits() == c[0].to_bits()));
+    if constant && columns.iter().all(|c| !c.is_empty()) {
+        let first = columns[0].first().copied().unwrap_or(f64::NAN);
+        if columns.iter().all(|c| c[0].to_bits() == first.to_bits()) {
+            return Some(format!("constant ({first}) on every row"));
+        }
+        return Some("constant on every row of each dataset".into());
+    }
+    let counter = columns
+        .iter()
+        .all(|c| c.len() > 2 && c[0].fract() == 0.0 && c.windows(2).all(|w| w[1] - w[0] == 1.0));
+    counter.then(|| "a row counter (integers stepping by 1 with the row order)".into())
 }
 
 /// Which rows validate: the split column's non-zero rows, or a seeded random share.
@@ -474,7 +504,39 @@ pub fn run(
         .iter()
         .map(|d| (d.id.as_str(), d.table.names()))
         .collect();
-    let r = p.resolve(&columns)?;
+    let mut r = p.resolve(&columns)?;
+    let mut excluded = Vec::new();
+    if p.candidates.is_none() {
+        r.candidates.retain(|name| {
+            let cols: Vec<&[f64]> = inputs
+                .iter()
+                .map(|d| d.table.column(name).expect("resolved columns exist"))
+                .collect();
+            match uninformative(&cols) {
+                Some(reason) => {
+                    excluded.push(Excluded {
+                        column: name.clone(),
+                        reason,
+                    });
+                    false
+                }
+                None => true,
+            }
+        });
+        let n = r.candidates.len();
+        check(p.n_desired < n, "params.candidates", || {
+            format!(
+                "{n} default candidates remain after leaving out constant columns and row counters \
+                 ({}); n_desired ({}) must be less",
+                excluded
+                    .iter()
+                    .map(|e| e.column.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                p.n_desired
+            )
+        })?;
+    }
     let mut prepared = Vec::new();
     let mut splits = Vec::new();
     for (d, input) in inputs.iter().enumerate() {
@@ -567,6 +629,7 @@ pub fn run(
         networks_trained: outcome.networks,
         cache_hits: outcome.cache_hits,
         unique_subsets: outcome.cache.len(),
+        excluded,
     };
     ctx.report_now(
         1.0,
