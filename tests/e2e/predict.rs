@@ -200,7 +200,11 @@ async fn predict_refusals_name_the_field() {
         .unwrap();
     assert_eq!(r.status().as_u16(), 400);
     let r = client().post(p.url(&path)).body("{}").send().await.unwrap();
-    assert_eq!(r.status().as_u16(), 415, "JSON routes take only application/json");
+    assert_eq!(
+        r.status().as_u16(),
+        415,
+        "JSON routes take only application/json"
+    );
     let (st, v) = post_json(
         &p,
         "/api/v1/jobs/job_nope/predict",

@@ -26,14 +26,13 @@ pub async fn predict(
     body: Body,
 ) -> Result<Response, ApiError> {
     let value = super::json_body(&headers, body, 1 << 20, "a prediction request").await?;
-    let req: FormulaPredictRequest = serde_path_to_error::deserialize(value)
-        .map_err(|e| {
-            let p = e.path().to_string();
-            ApiError::spec(SpecError::new(
-                if p == "." { "." } else { &p },
-                e.into_inner().to_string(),
-            ))
-        })?;
+    let req: FormulaPredictRequest = serde_path_to_error::deserialize(value).map_err(|e| {
+        let p = e.path().to_string();
+        ApiError::spec(SpecError::new(
+            if p == "." { "." } else { &p },
+            e.into_inner().to_string(),
+        ))
+    })?;
     let p = svc.predict_formula(&id, req).await?;
     Ok(match p.csv {
         Some(csv) => ([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], csv).into_response(),
