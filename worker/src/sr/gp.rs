@@ -258,12 +258,14 @@ pub fn evolve(
         stop: StopReason::Generations,
     };
 
-    // Generation 0: ramped half-and-half trees, parameters random in [-1, 1].
+    // Generation 0: ramped half-and-half trees, parameters random in [-1, 1]. A time limit
+    // lets it finish, so a limited search always has a formula to report; a cancel stops it
+    // before the next tree is built, so a huge population is cancelled within a second.
+    let cancelled = || ctx.is_cancelled();
     let results: Vec<Option<Evaluated>> = (0..s.population)
         .into_par_iter()
         .map_init(Evaluator::new, |ev, i| {
-            // Stop before building the tree: a huge population is cancelled within a second.
-            if stop() {
+            if cancelled() {
                 return None;
             }
             let mut rng = Rng::derive(seed, &[0, i as u64]);
@@ -271,14 +273,13 @@ pub fn evolve(
                 .grammar
                 .random_tree(&mut rng, s.initial_max_depth, s.max_nodes);
             let params = random_params(s, &mut rng, datasets);
-            evaluate(ev, s, train, expr, params, &stop)
+            evaluate(ev, s, train, expr, params, &cancelled)
         })
         .collect();
     ctx.check()?;
     let Some(mut pop) = absorb(&mut out, results) else {
-        // Out of time before a single generation completed: nothing to report but the limit.
-        out.stop = StopReason::TimeLimit;
-        return Ok(out);
+        // Only a cancel skips a tree of generation 0, and `check` above returned it.
+        return Err(Cancelled);
     };
     record(&mut out, &pop, 0, start, s, ctx);
 

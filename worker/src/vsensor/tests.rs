@@ -195,12 +195,13 @@ mod job {
         let mut p = SrParams::new(target, inputs);
         p.formula = structure.map(str::to_string);
         p.population = 200;
-        p.generations = if structure.is_none() && inputs.len() == 5 {
+        // The combustion model's searches (five and six inputs) get the larger budget.
+        p.generations = if structure.is_none() && inputs.len() >= 5 {
             40
         } else {
             15
         };
-        p.max_nodes = if structure.is_none() && inputs.len() == 5 {
+        p.max_nodes = if structure.is_none() && inputs.len() >= 5 {
             21
         } else {
             15
@@ -629,8 +630,8 @@ mod job {
         };
         let (coupled, qs) = nox(&r);
         let (alone, _) = nox(&run(&measured_burn, table.clone()));
-        // measured: R^2 0.83 coupled, 0.84 on the measured burn positions, 0.27 quasi-static;
-        // integral +19.5 %, +18.9 %, +28 %
+        // measured: R^2 0.81 coupled, 0.82 on the measured burn positions, 0.27 quasi-static;
+        // integral +21.1 %, +20.6 %, +28.1 %
         assert!(
             coupled.r2 > qs.r2 + 0.4
                 && (coupled.r2 - alone.r2).abs() < 0.05
@@ -644,8 +645,8 @@ mod job {
                 s.error.as_ref().unwrap(),
                 s.quasi_static_error.as_ref().unwrap(),
             );
-            // measured: phi_b50 RMSE 0.61 against 0.81 deg, R^2 0.43 against 0.03; phi_b90 RMSE
-            // 1.50 against 1.90 deg, R^2 0.81 against 0.70
+            // measured (pole-free search, 200 x 40): phi_b50 RMSE 0.33 against 0.81 deg, R^2
+            // 0.84 against 0.03; phi_b90 RMSE 1.03 against 1.90 deg, R^2 0.91 against 0.70
             assert!(
                 e.rmse < 0.85 * q.rmse && e.r2 > q.r2 + 0.1,
                 "{n}: {e:?} {q:?}"
