@@ -285,6 +285,36 @@ async fn openapi_lists_every_route() {
             "{method} {path} missing from the OpenAPI document"
         );
     }
+    // Every operation has its own id (generators name client methods by them).
+    let mut ids: Vec<&str> = paths
+        .values()
+        .flat_map(|ops| ops.as_object().unwrap().values())
+        .map(|op| op["operationId"].as_str().expect("an operationId"))
+        .collect();
+    let n = ids.len();
+    ids.sort_unstable();
+    ids.dedup();
+    assert_eq!(ids.len(), n, "duplicate operation ids: {ids:?}");
+    // The document is valid OpenAPI (openapi-spec-validator, which .ci/run installs).
+    let file = dir.0.join("openapi.json");
+    std::fs::write(&file, doc.to_string()).unwrap();
+    let check = "import json, sys\ntry:\n    from openapi_spec_validator import validate\nexcept ImportError:\n    sys.exit(3)\nvalidate(json.load(open(sys.argv[1])))";
+    match std::process::Command::new("python3")
+        .args(["-c", check, file.to_str().unwrap()])
+        .output()
+    {
+        Ok(out) if out.status.code() == Some(3) => {
+            eprintln!(
+                "SKIP: openapi-spec-validator is not installed (pip install openapi-spec-validator)"
+            )
+        }
+        Ok(out) => assert!(
+            out.status.success(),
+            "the OpenAPI document is invalid:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        ),
+        Err(e) => eprintln!("SKIP: no python3 ({e})"),
+    }
     let (st, h) = get_json(&p, "/healthz").await;
     assert_eq!((st, h["status"].as_str()), (200, Some("ok")));
     let page = client()

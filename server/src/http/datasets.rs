@@ -80,7 +80,7 @@ const CSV_TYPES: [&str; 3] = ["text/csv", "application/csv", "application/octet-
 /// Upload a dataset: `text/csv` with `?name=&kind=&engine=|meta=`, or multipart with parts
 /// `meta` (JSON, first) and `csv`. 201 with the new dataset, 200 with the existing one when
 /// the same bytes were uploaded with the same name, kind and metadata (`existing: true`).
-#[utoipa::path(post, path = "/api/v1/datasets", tag = "datasets",
+#[utoipa::path(post, operation_id = "datasets_upload", path = "/api/v1/datasets", tag = "datasets",
     params(("name" = Option<String>, Query), ("kind" = Option<String>, Query, description = "static | transient | table"),
            ("engine" = Option<String>, Query, description = "a built-in engine"), ("meta" = Option<String>, Query, description = "URL-encoded engine metadata JSON")),
     responses((status = 201, description = "stored"), (status = 200, description = "the same bytes and metadata were uploaded before"),
@@ -231,7 +231,7 @@ fn serde_urlencoded_query(q: &str) -> Result<UploadQuery, ApiError> {
 }
 
 /// List datasets.
-#[utoipa::path(get, path = "/api/v1/datasets", tag = "datasets", responses((status = 200, description = "all datasets")))]
+#[utoipa::path(get, operation_id = "datasets_list", path = "/api/v1/datasets", tag = "datasets", responses((status = 200, description = "all datasets")))]
 pub async fn list(State(svc): State<Service>) -> Result<Json<Value>, ApiError> {
     let all = svc.store.datasets().await?;
     Ok(Json(
@@ -240,7 +240,7 @@ pub async fn list(State(svc): State<Service>) -> Result<Json<Value>, ApiError> {
 }
 
 /// One dataset with per-column statistics (min, max, mean).
-#[utoipa::path(get, path = "/api/v1/datasets/{id}", tag = "datasets", params(("id" = String, Path)),
+#[utoipa::path(get, operation_id = "datasets_get", path = "/api/v1/datasets/{id}", tag = "datasets", params(("id" = String, Path)),
     responses((status = 200, description = "the dataset"), (status = 404, description = "unknown id")))]
 pub async fn get(
     State(svc): State<Service>,
@@ -250,7 +250,7 @@ pub async fn get(
 }
 
 /// Delete a dataset; 409 while a queued or running job uses it.
-#[utoipa::path(delete, path = "/api/v1/datasets/{id}", tag = "datasets", params(("id" = String, Path)),
+#[utoipa::path(delete, operation_id = "datasets_delete", path = "/api/v1/datasets/{id}", tag = "datasets", params(("id" = String, Path)),
     responses((status = 204, description = "deleted"), (status = 404, description = "unknown id"), (status = 409, description = "in use")))]
 pub async fn delete(
     State(svc): State<Service>,
@@ -261,7 +261,7 @@ pub async fn delete(
 }
 
 /// The data back as CSV (every value round-trips exactly).
-#[utoipa::path(get, path = "/api/v1/datasets/{id}/csv", tag = "datasets", params(("id" = String, Path)),
+#[utoipa::path(get, operation_id = "datasets_csv", path = "/api/v1/datasets/{id}/csv", tag = "datasets", params(("id" = String, Path)),
     responses((status = 200, description = "text/csv"), (status = 404, description = "unknown id")))]
 pub async fn csv(State(svc): State<Service>, Path(id): Path<String>) -> Result<Response, ApiError> {
     let body = svc.dataset_csv(&id).await?;
@@ -269,7 +269,7 @@ pub async fn csv(State(svc): State<Service>, Path(id): Path<String>) -> Result<R
 }
 
 /// The built-in engines and their metadata.
-#[utoipa::path(get, path = "/api/v1/engines", tag = "datasets", responses((status = 200, description = "built-in engines")))]
+#[utoipa::path(get, operation_id = "datasets_engines", path = "/api/v1/engines", tag = "datasets", responses((status = 200, description = "built-in engines")))]
 pub async fn engines() -> Json<Value> {
     let list: Vec<Value> = calib_worker::meta::EngineMeta::BUILTIN
         .iter()

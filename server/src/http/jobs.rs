@@ -30,7 +30,7 @@ pub fn view(j: &JobRecord) -> Value {
 }
 
 /// Submit a job `{"kind", "datasets", "params", "seed"}`; 202 with the queued job.
-#[utoipa::path(post, path = "/api/v1/jobs", tag = "jobs",
+#[utoipa::path(post, operation_id = "jobs_submit", path = "/api/v1/jobs", tag = "jobs",
     responses((status = 202, description = "queued"), (status = 400, description = "not JSON"), (status = 415, description = "not `Content-Type: application/json`"),
               (status = 404, description = "unknown dataset id"), (status = 422, description = "invalid, with the field path")))]
 pub async fn submit(
@@ -51,7 +51,7 @@ pub struct ListQuery {
 }
 
 /// List jobs, optionally filtered by `?state=` and `?kind=`.
-#[utoipa::path(get, path = "/api/v1/jobs", tag = "jobs",
+#[utoipa::path(get, operation_id = "jobs_list", path = "/api/v1/jobs", tag = "jobs",
     params(("state" = Option<String>, Query), ("kind" = Option<String>, Query)), responses((status = 200, description = "jobs")))]
 pub async fn list(
     State(svc): State<Service>,
@@ -67,7 +67,7 @@ pub async fn list(
 }
 
 /// One job with its state and latest progress.
-#[utoipa::path(get, path = "/api/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path)),
+#[utoipa::path(get, operation_id = "jobs_get", path = "/api/v1/jobs/{id}", tag = "jobs", params(("id" = String, Path)),
     responses((status = 200, description = "the job"), (status = 404, description = "unknown id")))]
 pub async fn get(
     State(svc): State<Service>,
@@ -78,7 +78,7 @@ pub async fn get(
 
 /// Server-Sent Events: `progress` events (with `id:`; `Last-Event-ID` resumes), then one
 /// `state` event with the terminal state, then the stream ends.
-#[utoipa::path(get, path = "/api/v1/jobs/{id}/events", tag = "jobs", params(("id" = String, Path)),
+#[utoipa::path(get, operation_id = "jobs_events", path = "/api/v1/jobs/{id}/events", tag = "jobs", params(("id" = String, Path)),
     responses((status = 200, description = "text/event-stream"), (status = 404, description = "unknown id")))]
 pub async fn events(
     State(svc): State<Service>,
@@ -100,7 +100,7 @@ pub async fn events(
 }
 
 /// The result JSON of a succeeded job; 409 until then.
-#[utoipa::path(get, path = "/api/v1/jobs/{id}/result", tag = "jobs", params(("id" = String, Path)),
+#[utoipa::path(get, operation_id = "jobs_result", path = "/api/v1/jobs/{id}/result", tag = "jobs", params(("id" = String, Path)),
     responses((status = 200, description = "the result"), (status = 404, description = "unknown id"), (status = 409, description = "not succeeded (yet)")))]
 pub async fn result(
     State(svc): State<Service>,
@@ -111,7 +111,7 @@ pub async fn result(
 }
 
 /// Cancel: a running job stops within a second, a queued one never starts. 202.
-#[utoipa::path(post, path = "/api/v1/jobs/{id}/cancel", tag = "jobs", params(("id" = String, Path)),
+#[utoipa::path(post, operation_id = "jobs_cancel", path = "/api/v1/jobs/{id}/cancel", tag = "jobs", params(("id" = String, Path)),
     responses((status = 202, description = "cancel requested"), (status = 404, description = "unknown id"), (status = 409, description = "already ended")))]
 pub async fn cancel(
     State(svc): State<Service>,

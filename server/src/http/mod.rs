@@ -71,7 +71,7 @@ pub async fn json_body(
 struct ApiDoc;
 
 /// Health: `{"status": "ok"}` when the store can write, 503 with the reason otherwise.
-#[utoipa::path(get, path = "/healthz", tag = "service", responses((status = 200, description = "the service is up and its store writes"),
+#[utoipa::path(get, operation_id = "service_healthz", path = "/healthz", tag = "service", responses((status = 200, description = "the service is up and its store writes"),
     (status = 503, description = "the store cannot write (read-only, full or locked database)")))]
 async fn healthz(
     axum::extract::State(svc): axum::extract::State<Service>,
@@ -88,7 +88,7 @@ async fn healthz(
 
 /// The job kinds this build runs, with how many datasets each takes (the dashboard offers
 /// only these; a release build has no test-only kinds).
-#[utoipa::path(get, path = "/api/v1/kinds", tag = "jobs", responses((status = 200, description = "the job kinds of this build")))]
+#[utoipa::path(get, operation_id = "service_kinds", path = "/api/v1/kinds", tag = "jobs", responses((status = 200, description = "the job kinds of this build")))]
 async fn kinds() -> Json<serde_json::Value> {
     let kinds: Vec<serde_json::Value> = calib_worker::job::JobKind::ALL
         .iter()
@@ -103,7 +103,7 @@ async fn kinds() -> Json<serde_json::Value> {
 static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
 
 /// This OpenAPI document.
-#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "service", responses((status = 200, description = "the OpenAPI 3.1 document of every route")))]
+#[utoipa::path(get, operation_id = "service_openapi_doc", path = "/api/v1/openapi.json", tag = "service", responses((status = 200, description = "the OpenAPI 3.1 document of every route")))]
 async fn openapi_doc() -> impl axum::response::IntoResponse {
     (
         [(axum::http::header::CONTENT_TYPE, "application/json")],

@@ -16,7 +16,7 @@ use crate::service::Service;
 const BODY_LIMIT: usize = 1 << 20;
 
 /// Create a model `{"name", "qss_job", "nox": {"sr_job", "dataset"}, "pm": {...}}`; 201.
-#[utoipa::path(post, path = "/api/v1/models", tag = "models",
+#[utoipa::path(post, operation_id = "models_create", path = "/api/v1/models", tag = "models",
     responses((status = 201, description = "created"), (status = 404, description = "unknown job id"),
               (status = 422, description = "invalid, with the field path")))]
 pub async fn create(
@@ -30,7 +30,7 @@ pub async fn create(
 }
 
 /// List models.
-#[utoipa::path(get, path = "/api/v1/models", tag = "models", responses((status = 200, description = "all models")))]
+#[utoipa::path(get, operation_id = "models_list", path = "/api/v1/models", tag = "models", responses((status = 200, description = "all models")))]
 pub async fn list(State(svc): State<Service>) -> Result<Json<Value>, ApiError> {
     let all = svc.store.models().await?;
     Ok(Json(
@@ -39,7 +39,7 @@ pub async fn list(State(svc): State<Service>) -> Result<Json<Value>, ApiError> {
 }
 
 /// One model with its frozen spec.
-#[utoipa::path(get, path = "/api/v1/models/{id}", tag = "models", params(("id" = String, Path)),
+#[utoipa::path(get, operation_id = "models_get", path = "/api/v1/models/{id}", tag = "models", params(("id" = String, Path)),
     responses((status = 200, description = "the model"), (status = 404, description = "unknown id")))]
 pub async fn get(
     State(svc): State<Service>,
@@ -49,7 +49,7 @@ pub async fn get(
 }
 
 /// Delete a model.
-#[utoipa::path(delete, path = "/api/v1/models/{id}", tag = "models", params(("id" = String, Path)),
+#[utoipa::path(delete, operation_id = "models_delete", path = "/api/v1/models/{id}", tag = "models", params(("id" = String, Path)),
     responses((status = 204, description = "deleted"), (status = 404, description = "unknown id")))]
 pub async fn delete(
     State(svc): State<Service>,
@@ -69,7 +69,7 @@ pub struct PredictBody {
 }
 
 /// Predict NOx and PM for every row of a dataset (with the quasi-static estimate beside).
-#[utoipa::path(post, path = "/api/v1/models/{id}/predict", tag = "models", params(("id" = String, Path)),
+#[utoipa::path(post, operation_id = "models_predict", path = "/api/v1/models/{id}/predict", tag = "models", params(("id" = String, Path)),
     responses((status = 200, description = "per-row predictions"), (status = 404, description = "unknown model or dataset"),
               (status = 422, description = "the dataset lacks a column the model needs")))]
 pub async fn predict(

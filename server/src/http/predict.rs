@@ -14,7 +14,7 @@ use crate::service::Service;
 /// Predict with an sr job's reported formula on every row of a dataset that has the columns
 /// it reads: `{"dataset": "ds_…", "parameters_from": 0, "format": "json" | "csv"}`. Rows where
 /// an input leaves the formula's validity box are flagged (`outside_validity_box`).
-#[utoipa::path(post, path = "/api/v1/jobs/{id}/predict", tag = "jobs", params(("id" = String, Path)),
+#[utoipa::path(post, operation_id = "jobs_predict", path = "/api/v1/jobs/{id}/predict", tag = "jobs", params(("id" = String, Path)),
     responses((status = 200, description = "per-row predictions (JSON, or CSV with format csv)"),
               (status = 404, description = "unknown job or dataset"),
               (status = 409, description = "the job has not succeeded"),
