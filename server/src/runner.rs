@@ -244,10 +244,18 @@ impl Runner {
         let mut heartbeat = tokio::time::interval(self.cfg.lease / 3);
         let mut cancel_poll = tokio::time::interval(Duration::from_millis(250));
         let mut lost = false;
-        let hard_stop = match (deadline, self.cfg.time_limit) {
-            (Some(d), Some(l)) => tokio::time::Instant::from_std(d + grace(l)),
-            _ => tokio::time::Instant::now() + Duration::from_secs(365 * 24 * 3600),
+        // Past the limit and its grace, a job that did not stop by itself is cancelled.
+        let hard_stop = self
+            .cfg
+            .time_limit
+            .map(|l| tokio::time::Instant::from_std(started + l + grace(l)));
+        let past_hard_stop = async {
+            match hard_stop {
+                Some(t) => tokio::time::sleep_until(t).await,
+                None => std::future::pending().await,
+            }
         };
+        tokio::pin!(past_hard_stop);
         let outcome = loop {
             tokio::select! {
                 biased;
@@ -260,7 +268,7 @@ impl Runner {
                 },
                 _ = cancel_poll.tick() => if let Ok(true) = self.store.cancel_requested(&job.id).await { cancel.cancel() },
                 _ = shutdown.cancelled(), if !cancel.is_cancelled() => cancel.cancel(),
-                _ = tokio::time::sleep_until(hard_stop), if !cancel.is_cancelled() => {
+                _ = &mut past_hard_stop, if !cancel.is_cancelled() => {
                     tracing::warn!("time limit passed and the job did not stop: cancelling it");
                     cancel.cancel()
                 }
