@@ -547,13 +547,24 @@ async fn the_wall_clock_limit_fails_a_job_and_keeps_its_best_result() {
         start.elapsed()
     );
 
-    let ds = dataset(&p).await;
-    // Estimated well under a second on the server's threads; runs for several.
+    // 400 noisy rows: the search's cost is in its node evaluations, which the estimate counts
+    // optimistically (2e9 per second and core; the search reaches about 4e8). Estimated at
+    // 0.95 s on 2 threads, just inside the limit; it runs for about 2 s (16 generations took
+    // 1.0 s on a quiet 2-core machine), so the limit stops it in mid-search.
+    let mut rng = calib_worker::rng::Rng::new(5);
+    let mut csv = String::from("x1,x2,y\n");
+    for _ in 0..400 {
+        let (a, b) = (rng.range(0.5, 2.0), rng.range(0.5, 2.0));
+        let y = a * b.exp() / (1.0 + a) + 0.05 * rng.normal();
+        csv.push_str(&format!("{a},{b},{y}\n"));
+    }
+    let (st, ds) = upload(&p, "name=noisy&kind=table", csv.as_bytes()).await;
+    assert_eq!(st, 201, "{ds}");
     let (st, job) = post_json(
         &p,
         "/api/v1/jobs",
-        &json!({"kind": "sr", "datasets": [ds], "seed": 1, "params": {
-            "target": "nox", "inputs": ["n_e", "p_2"], "population": 1500, "generations": 40}}),
+        &json!({"kind": "sr", "datasets": [ds["id"]], "seed": 1, "params": {
+            "target": "y", "inputs": ["x1", "x2"], "population": 1000, "generations": 35}}),
     )
     .await;
     assert_eq!(st, 202, "{job}");
