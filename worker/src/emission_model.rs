@@ -250,14 +250,14 @@ struct CompiledOutput {
 }
 
 /// The correction factors one output's formula used, by variable name.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InputSeries {
     pub name: String,
     pub values: Vec<f64>,
 }
 
 /// The estimate of one output on every row.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OutputPrediction {
     /// The formula's variables (`gamma_<u>`, `c_m`, `p_mf`) that it uses.
     pub inputs: Vec<InputSeries>,
@@ -273,7 +273,7 @@ pub struct OutputPrediction {
 }
 
 /// A raw emission model evaluated on a table.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Prediction {
     /// [m/s] (5.1) and [Pa] (5.2).
     pub c_m: Vec<f64>,

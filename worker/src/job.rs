@@ -312,7 +312,7 @@ impl SpinParams {
 }
 
 #[cfg(feature = "test-jobs")]
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SpinResult {
     pub spun_seconds: f64,
 }

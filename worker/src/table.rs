@@ -2,7 +2,7 @@
 
 use std::collections::HashMap;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Name of the one column that may hold text labels (data-format.md, "Optional in `static`").
 pub const POINT_ID: &str = "point_id";
@@ -21,7 +21,7 @@ pub struct Table {
 }
 
 /// min / max / mean of one numeric column.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ColumnStats {
     pub min: f64,
     pub max: f64,

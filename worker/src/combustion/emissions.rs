@@ -1,11 +1,11 @@
 //! Ground-truth engine-out emissions of the virtual engines (mvem-anchors 6.4 b, 6.5 a).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::{Charge, Combustion};
 
 /// Engine-out NOx and smoke of one operating point or sample.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Emissions {
     /// NOx emission index [g NOx (as NO2) per kg fuel], the thesis's scaled NOx mu_NOx.
     pub ei_nox: f64,

@@ -33,7 +33,7 @@ mod behaviour_tests;
 #[cfg(test)]
 pub(crate) mod testkit;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub use charge::Charge;
 pub use emissions::{Emissions, emissions};
@@ -43,7 +43,7 @@ pub use smoke::{exhaust_volume_flow_std, pm_mass_flow, soot_concentration};
 
 /// The combustion and spray variables of one cycle (thesis Table 5.1, column names of
 /// data-format.md). Angles in deg CA aTDC, durations in deg CA.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Combustion {
     /// Ignition delay [us] (Hardenberg-Hase, [`ignition`]).
     pub tau_id: f64,

@@ -7,7 +7,7 @@
 //! stores each subset's model output; only the fitness and scores are kept (the memo is for
 //! avoiding repeats, and outputs of thousands of subsets would dominate the result's size).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::network::{LmOptions, Mlp, Samples, train_lm};
 use crate::progress::CancelFlag;
@@ -101,7 +101,7 @@ fn gather(columns: &[Vec<f64>], chosen: &[usize], rows: usize) -> Vec<f64> {
 }
 
 /// How one subset does on one dataset (validation rows).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Score {
     /// MSE of the standardised target (unit: target variance) (4.3) without the factor f.
     pub validation_mse: f64,

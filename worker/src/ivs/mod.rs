@@ -365,7 +365,7 @@ struct Resolved {
 }
 
 /// The settings a run used, resolved from the params.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IvsSettings {
     pub n_desired: usize,
     pub population: usize,
@@ -388,7 +388,7 @@ pub struct IvsSettings {
 }
 
 /// How a dataset was split, and the target's scale that turns normalised MSEs into units.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DatasetSplit {
     pub dataset: String,
     pub train_rows: usize,
@@ -399,7 +399,7 @@ pub struct DatasetSplit {
 }
 
 /// The result of an `ivs` job.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IvsResult {
     pub target: String,
     pub always_in: Vec<String>,
@@ -424,7 +424,7 @@ pub struct IvsResult {
 }
 
 /// A column left out of the default candidates.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Excluded {
     pub column: String,
     pub reason: String,

@@ -22,7 +22,7 @@ use crate::mvem::ad::Real;
 /// A simulated (or measured) transient, one entry per sample. `lambda`, `p_exh`, `omega_tc` and
 /// `surge_margin` are needed only by the path constraints that use them. Generic over the
 /// scalar so that a recorded run ([`crate::mvem::ad`]) gives the cost's exact gradient.
-#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Transient<T = f64> {
     /// Time [s], strictly increasing.
     pub t: Vec<f64>,
@@ -129,7 +129,7 @@ impl Transient {
 }
 
 /// Totals over a transient, in the units of Tables 7.5-7.7.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Totals {
     /// Fuel [g].
     pub m_f: f64,
@@ -156,7 +156,7 @@ impl Totals {
 
 /// One row of a Table 7.5-7.7 style comparison: which inputs were optimised, their totals and
 /// the totals as percentages of the reference row.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TotalsRow {
     /// "reference", or the optimised inputs joined by ", " (e.g. "u_vtg, u_egr").
     pub label: String,

@@ -19,7 +19,7 @@
 //! row is the replay of the ECU's commands under this rule, which reproduces the ECU run
 //! (tested).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::cost::{Totals, Transient, driveability_cost, emission_cost};
 use rayon::prelude::*;
@@ -80,7 +80,7 @@ struct Prefix {
 
 /// Sampled trajectories of one run (on the shared time axis of the result), in data-format.md
 /// names where one exists.
-#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct Series {
     /// Time [s].
     pub t: Vec<f64>,
@@ -106,9 +106,9 @@ pub struct Series {
     pub pm: Vec<f64>,
     pub fsn: Vec<f64>,
     /// NOx [g/s] and PM [mg/s] by the fitted emission model (empty with the ground truth).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub nox_model: Vec<f64>,
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub pm_model: Vec<f64>,
 }
 

@@ -138,7 +138,7 @@ fn default_w2() -> f64 {
 }
 
 /// The resolved cost.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Cost {
     Emissions { w: f64 },
@@ -246,7 +246,7 @@ impl Default for OptimizeParams {
 pub const MAX_PARAMETERS: usize = 400;
 
 /// Validated, resolved parameters: what the job simulates and optimises.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OptimizeSpec {
     pub engine: String,
     pub case: Case,

@@ -2,7 +2,7 @@
 //! input parametrisation (7.57) inside an optimisation window, and coarse-to-fine grid
 //! refinement (7.3.3).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use rayon::prelude::*;
 
@@ -50,7 +50,7 @@ pub trait TransientProblem: Sync {
 }
 
 /// A uniform grid of `segments` intervals on the window [t0, t1] [s].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TimeGrid {
     pub t0: f64,
     pub t1: f64,
@@ -99,7 +99,7 @@ impl TimeGrid {
 /// Piecewise-constant ("stepwise", 7.3.3) parametrisation (7.57) of `channels` inputs on a time
 /// grid: inside the window input c is q[c * segments + k] on segment k; outside it the input
 /// follows its reference trajectory (the baseline ECU's), as do the inputs not optimised.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Parametrisation {
     pub grid: TimeGrid,
     pub channels: usize,
@@ -179,14 +179,14 @@ pub fn default_refinement(final_grid: TimeGrid) -> Vec<TimeGrid> {
 }
 
 /// One grid of a refinement run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RefinementStage {
     pub grid: TimeGrid,
     pub result: SolverResult,
 }
 
 /// The result of [`refine`]: one stage per grid, and the optimum on the finest grid.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Refinement {
     pub stages: Vec<RefinementStage>,
     pub parametrisation: Parametrisation,

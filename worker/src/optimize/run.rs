@@ -2,7 +2,7 @@
 //! (7.3.3) on the engine, and the result with trajectories, the totals table (Tables 7.5-7.7)
 //! and the solver statistics.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::cost::{TotalsRow, totals_table};
 use super::engine::{EngineCase, EngineProblem, Series};
@@ -15,7 +15,7 @@ use crate::progress::Ctx;
 use crate::spec::SpecError;
 
 /// Result of an `optimize` job.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OptimizeResult {
     pub engine: String,
     pub case: Case,

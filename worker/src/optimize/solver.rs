@@ -48,7 +48,7 @@ pub enum Differences {
 
 /// Solver settings. Tolerances refer to the scaled variables (each bounded variable mapped to
 /// a unit range).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SolverOptions {
     pub max_iterations: usize,
     /// Stop when the infinity norm of the scaled projected gradient, q - P(q - g), is below this.
@@ -74,7 +74,7 @@ impl Default for SolverOptions {
 }
 
 /// Why the solver stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Termination {
     MaxIterations,
@@ -92,7 +92,7 @@ pub enum Termination {
 }
 
 /// One iteration of the cost history.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct IterationRecord {
     pub iteration: usize,
     pub cost: f64,
@@ -102,7 +102,7 @@ pub struct IterationRecord {
 }
 
 /// The solution and its statistics.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SolverResult {
     pub x: Vec<f64>,
     pub cost: f64,

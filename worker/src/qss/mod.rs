@@ -195,7 +195,7 @@ impl QssParams {
 
 /// The result of a `qss` job: the base maps (for a dashboard heat map and for rebuilding them
 /// with [`QssResult::base_map`]) and the range of every correction factor.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct QssResult {
     /// Name of the derived dataset the job wrote.
     pub dataset: String,
@@ -218,13 +218,13 @@ pub struct QssResult {
     pub maps: Vec<MapSummary>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SkippedColumn {
     pub column: String,
     pub reason: String,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GridAxes {
     /// [m/s], ascending.
     pub c_m: Vec<f64>,
@@ -233,7 +233,7 @@ pub struct GridAxes {
 }
 
 /// One base map and the correction factors formed with it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MapSummary {
     /// The source column: a candidate, or an output's [`Output::map_name`] (`nox`, `pm`,
     /// `dphi_soi_b50`, `dphi_soi_b90`).

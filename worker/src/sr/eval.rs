@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 
 use pulp::{Simd, WithSimd};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::expr::{Expr, Func, Node};
 use super::fastmath;
@@ -610,7 +610,7 @@ fn adjoint_binary(f: Func, a: &Lane, b: &Lane, v: &Lane, g: &Lane, ga: &mut Lane
 }
 
 /// A formula's predictions on a table, with the rows outside its validity box flagged.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TablePrediction {
     /// The variables the formula reads, in column order of the formula's inputs.
     pub variables: Vec<String>,

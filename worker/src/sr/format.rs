@@ -17,7 +17,7 @@
 //! with `_2`, `_3`, ... ([`symbols`] is the map, part of every `sr` result): `pi`, `lambda`,
 //! `E`, `k1` or `p [bar]` become `v_pi`, `v_lambda`, `v_E`, `v_k1`, `v_p__bar_`.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::expr::{Expr, Func, Node, children};
 
@@ -37,7 +37,7 @@ enum Style {
 }
 
 /// How one column is written in each notation.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Symbol {
     /// The column's name in the dataset.
     pub column: String,
@@ -49,7 +49,7 @@ pub struct Symbol {
 }
 
 /// A formula in every notation, with the symbol map.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Formula {
     pub text: String,
     pub latex: String,

@@ -11,7 +11,7 @@
 use std::time::Instant;
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::eval::{Data, Evaluator};
 use std::collections::HashMap;
@@ -74,7 +74,7 @@ pub struct Individual {
 }
 
 /// One generation's summary.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GenerationStats {
     pub generation: usize,
     /// Best training fitness (sum of the datasets' MSEs).
@@ -87,7 +87,7 @@ pub struct GenerationStats {
 }
 
 /// Why the search ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StopReason {
     Generations,

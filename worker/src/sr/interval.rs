@@ -8,7 +8,7 @@
 //! The bounds are conservative (a variable that occurs twice is treated as two independent
 //! ones), so a tree may be refused that would be fine; never the other way round.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::expr::{Expr, Func, Node};
 
@@ -39,7 +39,7 @@ impl Interval {
 }
 
 /// Why a tree is not valid over the box.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Invalid {
     /// A denominator can be zero (a pole of the protected division (4.5)).

@@ -96,7 +96,7 @@ impl TestbenchParams {
 }
 
 /// One produced data set.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DatasetSummary {
     pub name: String,
     pub kind: DatasetKind,
@@ -104,7 +104,7 @@ pub struct DatasetSummary {
     pub columns: usize,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TestbenchResult {
     pub datasets: Vec<DatasetSummary>,
 }
