@@ -191,13 +191,30 @@ fn recovery() {
     }
 }
 
-/// The network fit before issue 17, kept as the baseline of the speed comparison: the same
-/// `trainlm` loop, with a full forward pass for the Jacobian each epoch (the accepted trial's
-/// is recomputed) and the normal equations accumulated one row at a time.
+/// The network fit as it was before the speed work, kept as the baseline of the speed
+/// comparison: the same `trainlm` loop, with libm's `exp` in the activation, a full forward
+/// pass for the Jacobian each epoch (the accepted trial's is recomputed), the normal
+/// equations accumulated one row at a time, and nalgebra's Cholesky.
 mod baseline {
-    use calib_worker::ivs::network::{LmOptions, Mlp, Samples, Trained, tansig};
+    use calib_worker::ivs::network::{LmOptions, Mlp, Samples, Trained};
     use calib_worker::progress::CancelFlag;
     use nalgebra::{DMatrix, DVector};
+
+    /// `tansig` by libm's `exp`, as the fit had it.
+    fn tansig(z: f64) -> f64 {
+        2.0 / (1.0 + (-2.0 * z).exp()) - 1.0
+    }
+
+    fn predict(net: &Mlp, x: &[f64]) -> f64 {
+        let n = net.inputs;
+        let out = &net.weights[net.hidden * (n + 1)..];
+        let mut y = out[net.hidden];
+        for (w, v) in net.weights.chunks_exact(n + 1).zip(&out[..net.hidden]) {
+            let z = w[n] + w[..n].iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
+            y += v * tansig(z);
+        }
+        y
+    }
 
     fn row<'a>(d: &Samples<'a>, k: usize) -> &'a [f64] {
         &d.x[k * d.inputs..(k + 1) * d.inputs]
@@ -205,7 +222,7 @@ mod baseline {
 
     fn mse(net: &Mlp, data: Samples) -> f64 {
         let sse: f64 = (0..data.rows())
-            .map(|k| (data.y[k] - net.predict(row(&data, k))).powi(2))
+            .map(|k| (data.y[k] - predict(net, row(&data, k))).powi(2))
             .sum();
         sse / data.rows().max(1) as f64
     }

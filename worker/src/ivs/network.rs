@@ -2,11 +2,17 @@
 //! hidden layer of tanh neurons and a linear output, trained by Levenberg-Marquardt
 //! backpropagation [25] with the damping schedule and validation stop of MATLAB's `trainlm`.
 //!
-//! Written by hand on nalgebra rather than with the `levenberg-marquardt` crate: that crate is
-//! MINPACK's trust-region method, runs to convergence without a validation stop, and was ~40x
-//! slower in a trial (research note `ivs-calibration-anchors.md`, section 3).
-
-use nalgebra::{DMatrix, DVector};
+//! Written by hand rather than with the `levenberg-marquardt` crate: that crate is MINPACK's
+//! trust-region method, runs to convergence without a validation stop, and was ~40x slower in
+//! a trial. The linear algebra is written out on flat slices too (the normal equations, a
+//! Cholesky factorisation in outer-product form, the two triangular solves): for the 10-60
+//! weights of these networks nalgebra's dynamic-size Cholesky was 12 % of the training time,
+//! and the flat loops are what the compiler vectorises.
+//!
+//! A training runs compiled for the best SIMD level the CPU has (pulp's run-time dispatch, as
+//! the sr interpreter does). Every loop is plain scalar code that the compiler vectorises
+//! across independent elements only; no `mul_add`, and Rust never contracts `a * b + c`, so
+//! every level computes the same bits (tested).
 
 use crate::progress::CancelFlag;
 use crate::rng::Rng;
@@ -25,6 +31,7 @@ impl Samples<'_> {
         self.y.len()
     }
 
+    #[inline(always)]
     fn row(&self, k: usize) -> &[f64] {
         &self.x[k * self.inputs..(k + 1) * self.inputs]
     }
@@ -67,11 +74,53 @@ impl Default for LmOptions {
     }
 }
 
-/// MATLAB's `tansig`, 2 / (1 + exp(-2z)) - 1: the same function as tanh, about twice as fast
-/// as libm's `tanh`, and saturating cleanly to +-1 (exp overflow gives -1, never NaN).
-#[inline]
+/// e^x for the activations, branch-free so that a loop over many arguments vectorises:
+/// x = n ln 2 + r with n = round(x / ln 2) (by the 1.5 * 2^52 rounding constant) and
+/// |r| <= ln 2 / 2 (Cody-Waite, ln 2 in two parts), e^r by its Taylor polynomial to degree 13
+/// (truncation below 1e-17 relative), 2^n assembled in the exponent bits. Arguments are
+/// clamped to [-700, 700], where e^x is a normal number; within 2 ulp of libm's `exp`.
+#[inline(always)]
+fn exp(x: f64) -> f64 {
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    const LN2_HI: f64 = 0.693_147_180_369_123_8; // ln 2 with its last 32 bits zero
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10; // ln 2 - LN2_HI
+    let x = x.clamp(-700.0, 700.0);
+    let t = x * std::f64::consts::LOG2_E + ROUND;
+    let n = t - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
+    for c in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    // the low bits of t hold n (|n| <= 1010 < 2^51); 2^n has exponent field n + 1023
+    let scale = f64::from_bits(
+        t.to_bits()
+            .wrapping_sub(ROUND.to_bits())
+            .wrapping_add(1023)
+            .wrapping_shl(52),
+    );
+    p * scale
+}
+
+/// MATLAB's `tansig`, 2 / (1 + exp(-2z)) - 1: the same function as tanh, saturating cleanly
+/// to +-1 (never NaN for a finite z).
+#[inline(always)]
 pub fn tansig(z: f64) -> f64 {
-    2.0 / (1.0 + (-2.0 * z).exp()) - 1.0
+    2.0 / (1.0 + exp(-2.0 * z)) - 1.0
 }
 
 /// A network y = c + sum_j v_j tanh(b_j + sum_i w_ji x_i) (one hidden layer, linear output).
@@ -110,86 +159,108 @@ impl Mlp {
         }
     }
 
-    /// The network output for one input row.
+    /// The network output for one input row (the operations of [`Mlp::forward`] for one row,
+    /// so the same bits).
     pub fn predict(&self, x: &[f64]) -> f64 {
         let n = self.inputs;
-        let out = &self.weights[self.hidden * (n + 1)..];
+        let (hidden, out) = self.weights.split_at(self.hidden * (n + 1));
         let mut y = out[self.hidden];
-        for (w, v) in self.weights.chunks_exact(n + 1).zip(&out[..self.hidden]) {
-            let z = w[n] + w[..n].iter().zip(x).map(|(a, b)| a * b).sum::<f64>();
-            y += v * tansig(z);
+        for (w, v) in hidden.chunks_exact(n + 1).zip(out) {
+            y += v * tansig(net_input(w, x));
         }
         y
     }
 
-    /// Mean square error on `data`.
+    /// Mean square error on `data` (the value training reports for the same weights).
     pub fn mse(&self, data: Samples) -> f64 {
-        let sse: f64 = (0..data.rows())
-            .map(|k| (data.y[k] - self.predict(data.row(k))).powi(2))
-            .sum();
-        sse / data.rows().max(1) as f64
+        let mut e = vec![0.0; data.rows()];
+        let mut act = vec![0.0; data.rows() * self.hidden];
+        self.forward(data, &mut e, &mut act) / data.rows().max(1) as f64
     }
 
     /// The forward pass over `data`: residuals e = y - yhat into `e`, the hidden activations
-    /// into `act` (row k's at `act[k*hidden..]`), and the sum of squared residuals. The same
-    /// operations as [`Mlp::predict`] and [`Mlp::mse`], so the same bits.
+    /// into `act` (row k's at `act[k*hidden..]`), and the sum of squared residuals. The net
+    /// inputs of all rows first, then one activation loop over all of them (it vectorises),
+    /// then the outputs.
+    #[inline(always)]
     fn forward(&self, data: Samples, e: &mut [f64], act: &mut [f64]) -> f64 {
         let n = self.inputs;
         let h = self.hidden;
-        let out = &self.weights[h * (n + 1)..];
-        let mut sse = -0.0;
-        for k in 0..data.rows() {
+        let (hidden, out) = self.weights.split_at(h * (n + 1));
+        if h == 0 {
+            act.fill(0.0);
+        }
+        for (k, zk) in act.chunks_exact_mut(h.max(1)).take(data.rows()).enumerate() {
             let x = data.row(k);
+            for (z, w) in zk.iter_mut().zip(hidden.chunks_exact(n + 1)) {
+                *z = net_input(w, x);
+            }
+        }
+        for a in act.iter_mut() {
+            *a = tansig(*a);
+        }
+        let mut sse = 0.0;
+        for k in 0..data.rows() {
             let mut y = out[h];
-            for ((a, w), v) in act[k * h..(k + 1) * h]
-                .iter_mut()
-                .zip(self.weights.chunks_exact(n + 1))
-                .zip(out)
-            {
-                *a = tansig(w[n] + w[..n].iter().zip(x).map(|(p, q)| p * q).sum::<f64>());
-                y += v * *a;
+            for (a, v) in act[k * h..(k + 1) * h].iter().zip(out) {
+                y += v * a;
             }
             e[k] = data.y[k] - y;
-            sse += e[k].powi(2);
+            sse += e[k] * e[k];
         }
         sse
     }
 
-    /// The transposed Jacobian (d yhat / d weights)' (weights x rows, so that each row's
-    /// derivatives are one contiguous column) from the activations of [`Mlp::forward`].
-    fn jacobian(&self, data: Samples, act: &[f64], jt: &mut DMatrix<f64>) {
+    /// The transposed Jacobian (d yhat / d weights)' as `rows` contiguous columns of
+    /// `weights.len()` values (row k's derivatives at `jt[k*p..]`), from the activations of
+    /// [`Mlp::forward`].
+    #[inline(always)]
+    fn jacobian(&self, data: Samples, act: &[f64], jt: &mut [f64]) {
         let n = self.inputs;
         let h = self.hidden;
+        let p = self.weights.len();
         let out = &self.weights[h * (n + 1)..];
-        for k in 0..data.rows() {
+        for (k, col) in jt.chunks_exact_mut(p).take(data.rows()).enumerate() {
             let x = data.row(k);
-            let mut col = jt.column_mut(k);
-            for (j, &a) in act[k * h..(k + 1) * h].iter().enumerate() {
+            let (hid, rest) = col.split_at_mut(h * (n + 1));
+            for (j, (c, &a)) in hid
+                .chunks_exact_mut(n + 1)
+                .zip(&act[k * h..(k + 1) * h])
+                .enumerate()
+            {
                 let d = out[j] * (1.0 - a * a);
-                let base = j * (n + 1);
-                for (i, &xi) in x.iter().enumerate() {
-                    col[base + i] = d * xi;
+                for (ci, &xi) in c.iter_mut().zip(x) {
+                    *ci = d * xi;
                 }
-                col[base + n] = d;
-                col[h * (n + 1) + j] = a;
+                c[n] = d;
+                rest[j] = a;
             }
-            col[h * (n + 2)] = 1.0;
+            rest[h] = 1.0;
         }
     }
 }
 
-/// J'J and J'e from the transposed Jacobian, accumulated into the upper triangle four rows at
-/// a time (each pass over the triangle does four multiply-adds per load and store of an
-/// accumulator instead of one: the row-by-row pass was memory-bound, issue 17), the remainder
-/// row by row. No dependence on a BLAS's blocking: the same bits on every build profile.
-fn normal_equations(jt: &DMatrix<f64>, e: &DVector<f64>) -> (DMatrix<f64>, DVector<f64>) {
-    let p = jt.nrows();
-    let m = jt.ncols();
-    let mut upper = vec![0.0; p * p];
-    let mut jte = DVector::zeros(p);
-    // column-major storage: row k of J (column k of J') is contiguous
-    let all = jt.as_slice();
-    let col = |k: usize| &all[k * p..(k + 1) * p];
+/// b_j + sum_i w_ji x_i for one neuron's weights `w` (inputs, then bias) and one row.
+#[inline(always)]
+fn net_input(w: &[f64], x: &[f64]) -> f64 {
+    let (w, b) = w.split_at(w.len() - 1);
+    let mut z = b[0];
+    for (a, b) in w.iter().zip(x) {
+        z += a * b;
+    }
+    z
+}
+
+/// The upper triangle of J'J (row-major p x p) and J'e from the transposed Jacobian (one
+/// contiguous column of p values per row), four rows at a time (each pass over the triangle
+/// does four multiply-adds per load and store of an accumulator instead of one: the
+/// row-by-row pass was memory-bound), the remainder row by row.
+#[inline(always)]
+fn normal_equations(jt: &[f64], p: usize, e: &[f64], upper: &mut [f64], jte: &mut [f64]) {
+    upper.fill(0.0);
+    jte.fill(0.0);
+    let m = e.len();
+    let col = |k: usize| &jt[k * p..(k + 1) * p];
     let mut k = 0;
     while k + 4 <= m {
         let (r0, r1, r2, r3) = (col(k), col(k + 1), col(k + 2), col(k + 3));
@@ -210,23 +281,61 @@ fn normal_equations(jt: &DMatrix<f64>, e: &DVector<f64>) -> (DMatrix<f64>, DVect
         }
         k += 4;
     }
-    for k in k..m {
-        let r = col(k);
+    for (r, &ek) in jt.chunks_exact(p).zip(e).skip(k) {
         for (a, &ra) in r.iter().enumerate() {
             for (acc, &rb) in upper[a * p + a..(a + 1) * p].iter_mut().zip(&r[a..]) {
                 *acc += ra * rb;
             }
-            jte[a] += ra * e[k];
+            jte[a] += ra * ek;
         }
     }
-    let jtj = DMatrix::from_fn(p, p, |i, j| {
-        if i <= j {
-            upper[i * p + j]
-        } else {
-            upper[j * p + i]
+}
+
+/// Solves A x = b for a symmetric positive definite A given by its upper triangle
+/// (row-major p x p, overwritten by the Cholesky factor R with A = R'R, in outer-product
+/// form so that every inner loop runs along a contiguous row), then R'y = b and R x = y;
+/// `b` becomes x. False (and `b` unspecified) when a pivot is not positive and finite.
+#[inline(always)]
+fn cholesky_solve(a: &mut [f64], p: usize, b: &mut [f64]) -> bool {
+    for i in 0..p {
+        let d = a[i * p + i];
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
         }
-    });
-    (jtj, jte)
+        let r = d.sqrt();
+        let (done, rest) = a.split_at_mut((i + 1) * p);
+        let row = &mut done[i * p + i..];
+        row[0] = r;
+        for v in &mut row[1..] {
+            *v /= r;
+        }
+        for (kk, below) in rest.chunks_exact_mut(p).enumerate() {
+            let k = i + 1 + kk;
+            let f = row[k - i];
+            for (v, &u) in below[k..].iter_mut().zip(&row[k - i..]) {
+                *v -= f * u;
+            }
+        }
+    }
+    // R'y = b, column by column of R' (rows of R)
+    for i in 0..p {
+        let row = &a[i * p..(i + 1) * p];
+        let y = b[i] / row[i];
+        b[i] = y;
+        for (bj, &r) in b[i + 1..].iter_mut().zip(&row[i + 1..]) {
+            *bj -= r * y;
+        }
+    }
+    // R x = y, from the last row up
+    for i in (0..p).rev() {
+        let row = &a[i * p..(i + 1) * p];
+        let mut s = b[i];
+        for (&r, &x) in row[i + 1..].iter().zip(&b[i + 1..]) {
+            s -= r * x;
+        }
+        b[i] = s / row[i];
+    }
+    true
 }
 
 /// A trained network and how training went.
@@ -248,87 +357,157 @@ pub struct Trained {
 /// best-validation weights. Never returns a non-finite error: a step that produces one is
 /// treated as a failed step, and the initial weights are finite.
 pub fn train_lm(
-    mut net: Mlp,
+    net: Mlp,
     train: Samples,
     validation: Samples,
     opts: &LmOptions,
     cancel: &CancelFlag,
 ) -> Trained {
-    let p = net.weights.len();
-    let m = train.rows();
-    let h = net.hidden;
-    let mut e = DVector::zeros(m);
-    let mut act = vec![0.0; m * h];
-    // the trial's forward pass, kept when the trial is accepted: the next epoch's Jacobian
-    // needs exactly these activations and residuals (one forward pass per epoch saved)
-    let mut e_trial = DVector::zeros(m);
-    let mut act_trial = vec![0.0; m * h];
-    let mut jt = DMatrix::zeros(p, m);
-    let mut mu = opts.mu;
-    let mut sse = net.forward(train, e.as_mut_slice(), &mut act) / m.max(1) as f64 * m as f64;
-    let mut best = Trained {
-        validation_mse: net.mse(validation),
-        training_mse: sse / m.max(1) as f64,
-        net: net.clone(),
-        epochs: 0,
+    let op = Train {
+        net,
+        train,
+        validation,
+        opts,
+        cancel,
     };
-    let mut fails = 0;
-    let mut trial = net.clone();
-    for epoch in 1..=opts.max_epochs {
-        if cancel.is_cancelled() {
-            break;
-        }
-        net.jacobian(train, &act, &mut jt);
-        let (jtj, jte) = normal_equations(&jt, &e);
-        if 2.0 * jte.norm() / (m.max(1) as f64) < opts.min_grad {
-            break;
-        }
-        let mut stepped = false;
-        while mu <= opts.mu_max {
-            let mut a = jtj.clone();
-            for i in 0..p {
-                a[(i, i)] += mu;
+    if baseline_only() {
+        pulp::WithSimd::with_simd(op, pulp::Scalar::new())
+    } else {
+        pulp::Arch::new().dispatch(op)
+    }
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests set this to train on the build's baseline instruction set (SSE2 on x86-64) and
+    /// compare the bits with the best level's.
+    static BASELINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+#[cfg(test)]
+fn baseline_only() -> bool {
+    BASELINE_ONLY.with(|b| b.get())
+}
+
+#[cfg(not(test))]
+#[inline(always)]
+fn baseline_only() -> bool {
+    false
+}
+
+/// One training as a [`pulp::WithSimd`] operation: [`Train::run`] and everything it calls
+/// are `#[inline(always)]`, so they are compiled inside each level's `#[target_feature]`
+/// function.
+struct Train<'a> {
+    net: Mlp,
+    train: Samples<'a>,
+    validation: Samples<'a>,
+    opts: &'a LmOptions,
+    cancel: &'a CancelFlag,
+}
+
+impl pulp::WithSimd for Train<'_> {
+    type Output = Trained;
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) -> Trained {
+        self.run()
+    }
+}
+
+impl Train<'_> {
+    #[inline(always)]
+    fn run(self) -> Trained {
+        let Train {
+            mut net,
+            train,
+            validation,
+            opts,
+            cancel,
+        } = self;
+        let p = net.weights.len();
+        let m = train.rows();
+        let h = net.hidden;
+        let mut e = vec![0.0; m];
+        let mut act = vec![0.0; m * h];
+        // the trial's forward pass, kept when the trial is accepted: the next epoch's
+        // Jacobian needs exactly these activations and residuals (one forward pass saved)
+        let mut e_trial = vec![0.0; m];
+        let mut act_trial = vec![0.0; m * h];
+        let mut e_val = vec![0.0; validation.rows()];
+        let mut act_val = vec![0.0; validation.rows() * h];
+        let val_rows = validation.rows().max(1) as f64;
+        let mut jt = vec![0.0; p * m];
+        let mut jtj = vec![0.0; p * p];
+        let mut jte = vec![0.0; p];
+        let mut a = vec![0.0; p * p];
+        let mut step = vec![0.0; p];
+        let mut mu = opts.mu;
+        let mut sse = net.forward(train, &mut e, &mut act) / m.max(1) as f64 * m as f64;
+        let mut best = Trained {
+            validation_mse: net.forward(validation, &mut e_val, &mut act_val) / val_rows,
+            training_mse: sse / m.max(1) as f64,
+            net: net.clone(),
+            epochs: 0,
+        };
+        let mut fails = 0;
+        let mut trial = net.clone();
+        for epoch in 1..=opts.max_epochs {
+            if cancel.is_cancelled() {
+                break;
             }
-            if let Some(step) = a.cholesky().map(|c| c.solve(&jte)) {
-                for ((t, w), s) in trial.weights.iter_mut().zip(&net.weights).zip(step.iter()) {
-                    *t = w + s;
+            net.jacobian(train, &act, &mut jt);
+            normal_equations(&jt, p, &e, &mut jtj, &mut jte);
+            let grad_norm = jte.iter().map(|g| g * g).sum::<f64>().sqrt();
+            if 2.0 * grad_norm / (m.max(1) as f64) < opts.min_grad {
+                break;
+            }
+            let mut stepped = false;
+            while mu <= opts.mu_max {
+                a.copy_from_slice(&jtj);
+                for i in 0..p {
+                    a[i * p + i] += mu;
                 }
-                let new_sse = trial.forward(train, e_trial.as_mut_slice(), &mut act_trial)
-                    / m.max(1) as f64
-                    * m as f64;
-                if new_sse.is_finite() && new_sse < sse {
-                    std::mem::swap(&mut net, &mut trial);
-                    std::mem::swap(&mut e, &mut e_trial);
-                    std::mem::swap(&mut act, &mut act_trial);
-                    sse = new_sse;
-                    mu *= opts.mu_dec;
-                    stepped = true;
+                step.copy_from_slice(&jte);
+                if cholesky_solve(&mut a, p, &mut step) {
+                    for ((t, w), s) in trial.weights.iter_mut().zip(&net.weights).zip(&step) {
+                        *t = w + s;
+                    }
+                    let new_sse = trial.forward(train, &mut e_trial, &mut act_trial)
+                        / m.max(1) as f64
+                        * m as f64;
+                    if new_sse.is_finite() && new_sse < sse {
+                        std::mem::swap(&mut net, &mut trial);
+                        std::mem::swap(&mut e, &mut e_trial);
+                        std::mem::swap(&mut act, &mut act_trial);
+                        sse = new_sse;
+                        mu *= opts.mu_dec;
+                        stepped = true;
+                        break;
+                    }
+                }
+                mu *= opts.mu_inc;
+            }
+            best.epochs = epoch;
+            if !stepped {
+                break;
+            }
+            let val = net.forward(validation, &mut e_val, &mut act_val) / val_rows;
+            if val < best.validation_mse {
+                best.validation_mse = val;
+                best.training_mse = sse / m as f64;
+                best.net.weights.copy_from_slice(&net.weights);
+                fails = 0;
+            } else if val > best.validation_mse {
+                // As `trainlm`: an equal validation error is neither a success nor a failure.
+                fails += 1;
+                if fails >= opts.max_fail {
                     break;
                 }
             }
-            mu *= opts.mu_inc;
         }
-        best.epochs = epoch;
-        if !stepped {
-            break;
-        }
-        let val = net.mse(validation);
-        if val < best.validation_mse {
-            best.validation_mse = val;
-            best.training_mse = sse / m as f64;
-            best.net.weights.copy_from_slice(&net.weights);
-            fails = 0;
-        } else if val > best.validation_mse {
-            // As `trainlm`: an equal validation error is neither a success nor a failure.
-            fails += 1;
-            if fails >= opts.max_fail {
-                break;
-            }
-        }
+        best
     }
-    best
 }
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -344,21 +523,16 @@ mod tests {
         (x, y)
     }
 
+    fn two_inputs<'a>(x: &'a [f64], y: &'a [f64]) -> Samples<'a> {
+        Samples { x, y, inputs: 2 }
+    }
+
     #[test]
     fn lm_fits_a_smooth_function_to_low_error() {
         let mut rng = Rng::new(3);
         let (xt, yt) = grid(200, &mut rng);
         let (xv, yv) = grid(100, &mut rng);
-        let train = Samples {
-            x: &xt,
-            y: &yt,
-            inputs: 2,
-        };
-        let val = Samples {
-            x: &xv,
-            y: &yv,
-            inputs: 2,
-        };
+        let (train, val) = (two_inputs(&xt, &yt), two_inputs(&xv, &yv));
         let var = yv.iter().map(|v| v * v).sum::<f64>() / yv.len() as f64;
         let net = Mlp::random(2, 5, &mut rng);
         let before = net.mse(val);
@@ -464,5 +638,62 @@ mod tests {
             &flag,
         );
         assert_eq!(t.epochs, 0);
+    }
+
+    #[test]
+    fn exp_is_within_two_ulp_of_libm_and_saturates() {
+        let mut worst: f64 = 0.0;
+        let mut x = -700.0;
+        while x <= 700.0 {
+            let (a, b) = (exp(x), x.exp());
+            worst = worst.max((a - b).abs() / b);
+            x += 0.013_7;
+        }
+        assert!(worst < 4.5e-16, "worst relative error {worst:e}");
+        assert_eq!(exp(0.0), 1.0);
+        assert!(exp(-1e6) > 0.0 && exp(1e6).is_finite());
+        assert!(exp(f64::NAN).is_nan());
+        assert_eq!(tansig(-1e6), -1.0);
+        assert_eq!(tansig(1e6), 1.0);
+        assert!((tansig(0.3) - 0.3f64.tanh()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn cholesky_solve_recovers_a_hand_computed_solution() {
+        // A = [[4, 2, 2], [2, 5, 3], [2, 3, 6]] (upper triangle given), x = [1, -2, 3]
+        let mut a = vec![4.0, 2.0, 2.0, 0.0, 5.0, 3.0, 0.0, 0.0, 6.0];
+        let mut b = vec![4.0 - 4.0 + 6.0, 2.0 - 10.0 + 9.0, 2.0 - 6.0 + 18.0];
+        assert!(cholesky_solve(&mut a, 3, &mut b));
+        for (got, want) in b.iter().zip([1.0, -2.0, 3.0]) {
+            assert!((got - want).abs() < 1e-14, "{b:?}");
+        }
+        // not positive definite
+        let mut a = vec![1.0, 2.0, 0.0, 1.0];
+        assert!(!cholesky_solve(&mut a, 2, &mut [1.0, 1.0]));
+    }
+
+    #[test]
+    fn every_simd_level_trains_to_the_same_bits() {
+        let mut rng = Rng::new(11);
+        let (xt, yt) = grid(203, &mut rng);
+        let (xv, yv) = grid(61, &mut rng);
+        let (train, val) = (two_inputs(&xt, &yt), two_inputs(&xv, &yv));
+        let net = Mlp::random(2, 7, &mut rng);
+        let opts = LmOptions::default();
+        let fast = train_lm(net.clone(), train, val, &opts, &CancelFlag::new());
+        BASELINE_ONLY.with(|b| b.set(true));
+        let base = train_lm(net, train, val, &opts, &CancelFlag::new());
+        BASELINE_ONLY.with(|b| b.set(false));
+        assert!(fast.epochs > 5);
+        assert_eq!(fast.epochs, base.epochs);
+        assert_eq!(fast.validation_mse.to_bits(), base.validation_mse.to_bits());
+        for (a, b) in fast.net.weights.iter().zip(&base.net.weights) {
+            assert_eq!(a.to_bits(), b.to_bits());
+        }
+        let row = [0.25, -0.5];
+        assert_eq!(
+            fast.net.predict(&row).to_bits(),
+            base.net.predict(&row).to_bits()
+        );
     }
 }
