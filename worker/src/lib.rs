@@ -14,6 +14,7 @@ pub mod budget;
 pub mod combustion;
 pub mod csv;
 pub mod emission_model;
+pub mod fastmath;
 pub mod ivs;
 pub mod job;
 pub mod meta;

@@ -14,6 +14,7 @@
 //! across independent elements only; no `mul_add`, and Rust never contracts `a * b + c`, so
 //! every level computes the same bits (tested).
 
+use crate::fastmath;
 use crate::progress::CancelFlag;
 use crate::rng::Rng;
 
@@ -74,53 +75,12 @@ impl Default for LmOptions {
     }
 }
 
-/// e^x for the activations, branch-free so that a loop over many arguments vectorises:
-/// x = n ln 2 + r with n = round(x / ln 2) (by the 1.5 * 2^52 rounding constant) and
-/// |r| <= ln 2 / 2 (Cody-Waite, ln 2 in two parts), e^r by its Taylor polynomial to degree 13
-/// (truncation below 1e-17 relative), 2^n assembled in the exponent bits. Arguments are
-/// clamped to [-700, 700], where e^x is a normal number; within 2 ulp of libm's `exp`.
-#[inline(always)]
-fn exp(x: f64) -> f64 {
-    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
-    const LN2_HI: f64 = 0.693_147_180_369_123_8; // ln 2 with its last 32 bits zero
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10; // ln 2 - LN2_HI
-    let x = x.clamp(-700.0, 700.0);
-    let t = x * std::f64::consts::LOG2_E + ROUND;
-    let n = t - ROUND;
-    let r = (x - n * LN2_HI) - n * LN2_LO;
-    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
-    for c in [
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
-        p = p * r + c;
-    }
-    // the low bits of t hold n (|n| <= 1010 < 2^51); 2^n has exponent field n + 1023
-    let scale = f64::from_bits(
-        t.to_bits()
-            .wrapping_sub(ROUND.to_bits())
-            .wrapping_add(1023)
-            .wrapping_shl(52),
-    );
-    p * scale
-}
-
 /// MATLAB's `tansig`, 2 / (1 + exp(-2z)) - 1: the same function as tanh, saturating cleanly
-/// to +-1 (never NaN for a finite z).
+/// to +-1 (never NaN for a finite z). By the branch-free [`fastmath::exp`], so that the
+/// activation loop over all rows vectorises.
 #[inline(always)]
 pub fn tansig(z: f64) -> f64 {
-    2.0 / (1.0 + exp(-2.0 * z)) - 1.0
+    2.0 / (1.0 + fastmath::exp(-2.0 * z)) - 1.0
 }
 
 /// A network y = c + sum_j v_j tanh(b_j + sum_i w_ji x_i) (one hidden layer, linear output).
@@ -641,21 +601,13 @@ mod tests {
     }
 
     #[test]
-    fn exp_is_within_two_ulp_of_libm_and_saturates() {
-        let mut worst: f64 = 0.0;
-        let mut x = -700.0;
-        while x <= 700.0 {
-            let (a, b) = (exp(x), x.exp());
-            worst = worst.max((a - b).abs() / b);
-            x += 0.013_7;
-        }
-        assert!(worst < 4.5e-16, "worst relative error {worst:e}");
-        assert_eq!(exp(0.0), 1.0);
-        assert!(exp(-1e6) > 0.0 && exp(1e6).is_finite());
-        assert!(exp(f64::NAN).is_nan());
+    fn tansig_is_tanh_and_saturates() {
         assert_eq!(tansig(-1e6), -1.0);
         assert_eq!(tansig(1e6), 1.0);
-        assert!((tansig(0.3) - 0.3f64.tanh()).abs() < 1e-15);
+        assert_eq!(tansig(0.0), 0.0);
+        for z in [-3.0, -0.3, 0.01, 0.3, 2.0] {
+            assert!((tansig(z) - f64::tanh(z)).abs() < 1e-15, "{z}");
+        }
     }
 
     #[test]

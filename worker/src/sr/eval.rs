@@ -11,7 +11,7 @@ use pulp::{Simd, WithSimd};
 use serde::{Deserialize, Serialize};
 
 use super::expr::{Expr, Func, Node};
-use super::fastmath;
+use crate::fastmath;
 use crate::spec::SpecError;
 
 /// Rows per chunk: small enough that the node values of a 60-node tree stay in L1.

@@ -8,7 +8,7 @@
 //! local search ([`local_search`]: Levenberg-Marquardt on the exact reverse-mode Jacobian by
 //! default, or the thesis's Nelder-Mead), and its fitness is the sum of the datasets' MSEs
 //! (thesis Sec. 5.5): one structure, parameters per dataset. The interpreter ([`eval`]) evaluates postfix
-//! trees ([`expr`]) over chunks of rows with vectorisable exp/log ([`fastmath`]).
+//! trees ([`expr`]) over chunks of rows with vectorisable exp/log ([`crate::fastmath`]).
 //!
 //! After the search, the best tree of every size is simplified ([`simplify`]), scored on the
 //! validation rows, and the Pareto front of validation error against nodes is formed; the
@@ -36,7 +36,7 @@
 
 pub mod eval;
 pub mod expr;
-pub mod fastmath;
+
 pub mod format;
 pub mod gp;
 pub mod interval;

@@ -115,9 +115,15 @@ pub struct SrParams {
     #[serde(default = "default_simplify_tolerance")]
     pub simplify_tolerance: f64,
     /// The reported formula is the smallest on the Pareto front whose validation fitness is
-    /// within this relative margin of the front's best.
+    /// within this relative margin of the front's best (or within `selection_standard_errors`,
+    /// whichever is wider).
     #[serde(default = "default_selection_tolerance")]
     pub selection_tolerance: f64,
+    /// ... or within this many standard errors of the difference to the best's validation
+    /// error (from the paired squared residuals of the validation rows): the one-standard-error
+    /// rule of model selection. 0 leaves the relative margin alone.
+    #[serde(default = "default_selection_standard_errors")]
+    pub selection_standard_errors: f64,
 }
 
 fn default_functions() -> Vec<String> {
@@ -168,6 +174,9 @@ fn default_simplify_tolerance() -> f64 {
 fn default_selection_tolerance() -> f64 {
     0.01
 }
+fn default_selection_standard_errors() -> f64 {
+    1.0
+}
 
 /// Most datasets one job takes.
 pub const MAX_DATASETS: usize = 8;
@@ -206,6 +215,7 @@ impl SrParams {
             search_rows: None,
             simplify_tolerance: default_simplify_tolerance(),
             selection_tolerance: default_selection_tolerance(),
+            selection_standard_errors: default_selection_standard_errors(),
         }
     }
 
@@ -395,6 +405,12 @@ impl SrParams {
             0.0,
             1.0,
             "params.selection_tolerance",
+        )?;
+        in_range(
+            self.selection_standard_errors,
+            0.0,
+            10.0,
+            "params.selection_standard_errors",
         )?;
         Ok(())
     }
@@ -624,6 +640,10 @@ mod tests {
         assert_eq!(
             with(&|p| p.selection_tolerance = 2.0),
             "params.selection_tolerance"
+        );
+        assert_eq!(
+            with(&|p| p.selection_standard_errors = -0.5),
+            "params.selection_standard_errors"
         );
         let mut ok = base.clone();
         ok.lags.insert("x1".into(), vec![1, 3]);

@@ -344,14 +344,17 @@ fn refit(
 }
 
 /// The Pareto front of validation error against size of `scored` (sorted by size, then error)
-/// and the index in it of the reported formula: the smallest within `tolerance` (relative) of
-/// the best. Errors below `floor` (the targets' scale at f64 precision, [`Data::mse_floor`])
-/// are equal: rounding does not decide between an exact formula and a larger one (#18).
+/// and the index in it of the reported formula: the smallest whose error exceeds the best's by
+/// at most `margin(i, best)` (an absolute margin for front member i, e.g. a standard error)
+/// or the relative `tolerance`, whichever is wider. Errors below `floor` (the targets' scale at
+/// f64 precision, [`Data::mse_floor`]) are equal: rounding does not decide between an exact
+/// formula and a larger one.
 fn pareto_choice<T>(
     scored: Vec<(T, f64)>,
     size: impl Fn(&T) -> usize,
     floor: f64,
     tolerance: f64,
+    mut margin: impl FnMut(&[(T, f64)], usize, usize) -> f64,
 ) -> (Vec<(T, f64)>, usize) {
     let eff = |v: f64| v.max(floor);
     let mut front: Vec<(T, f64)> = Vec::new();
@@ -363,16 +366,62 @@ fn pareto_choice<T>(
             front.push((s, v));
         }
     }
-    let min_val = front
-        .iter()
-        .map(|(_, v)| eff(*v))
-        .fold(f64::INFINITY, f64::min);
-    let threshold = min_val * (1.0 + tolerance) + 1e-300;
-    let chosen = front
-        .iter()
-        .position(|(_, v)| eff(*v) <= threshold)
+    // the front's errors fall with size: its last member is the best
+    let best = front.len() - 1;
+    let min_val = eff(front[best].1);
+    let chosen = (0..front.len())
+        .find(|&i| {
+            let allowed = (min_val * tolerance).max(margin(&front, i, best));
+            eff(front[i].1) <= min_val + allowed + 1e-300
+        })
         .expect("front holds the minimum");
     (front, chosen)
+}
+
+/// The standard error of the difference between two formulas' validation errors (sums of
+/// per-dataset MSEs), from their paired squared residuals: sqrt(sum_d var_k(r_a,k - r_b,k) /
+/// n_d), with `a` and `b` per dataset the squared residuals of each row. Selecting the smallest
+/// formula within one such error of the best is the one-standard-error rule of
+/// cross-validated model choice (Breiman et al. 1984; Hastie, Tibshirani and Friedman, The
+/// Elements of Statistical Learning, 2nd ed., sec. 7.10): a difference the validation rows
+/// cannot resolve does not buy a larger formula.
+fn paired_standard_error(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(ra, rb)| {
+            let n = ra.len();
+            if n < 2 {
+                return 0.0;
+            }
+            let d = || ra.iter().zip(rb).map(|(x, y)| x - y);
+            let mean = d().sum::<f64>() / n as f64;
+            let var = d().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1) as f64;
+            var / n as f64
+        })
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Squared residuals per dataset of `e` with per-dataset `params` on `datasets`.
+fn squared_residuals(
+    ev: &mut Evaluator,
+    e: &Expr,
+    params: &[Vec<f64>],
+    datasets: &[Data],
+) -> Vec<Vec<f64>> {
+    let mut f = Vec::new();
+    datasets
+        .iter()
+        .zip(params)
+        .map(|(d, p)| {
+            ev.predict(e, d, p, &mut f);
+            d.y()
+                .iter()
+                .zip(&f)
+                .map(|(y, f)| (y - f) * (y - f))
+                .collect()
+        })
+        .collect()
 }
 
 /// Runs an `sr` job on 1..=8 datasets.
@@ -624,7 +673,32 @@ pub fn run(
             .then(a.1.total_cmp(&b.1))
     });
     let floor: f64 = val_or_train.iter().map(Data::mse_floor).sum();
-    let (front, chosen) = pareto_choice(scored, |s| s.expr.len(), floor, p.selection_tolerance);
+    let (front, chosen) = {
+        let se = p.selection_standard_errors;
+        let mut residuals: BTreeMap<usize, Vec<Vec<f64>>> = BTreeMap::new();
+        let mut of = |front: &[(Simplified, f64)], i: usize| {
+            residuals
+                .entry(i)
+                .or_insert_with(|| {
+                    let s = &front[i].0;
+                    squared_residuals(&mut ev, &s.expr, &s.params, val_or_train)
+                })
+                .clone()
+        };
+        pareto_choice(
+            scored,
+            |s| s.expr.len(),
+            floor,
+            p.selection_tolerance,
+            |front, i, best| {
+                if se > 0.0 {
+                    se * paired_standard_error(&of(front, i), &of(front, best))
+                } else {
+                    0.0
+                }
+            },
+        )
+    };
     let (best, best_val) = front[chosen].clone();
 
     // Per-dataset fits of the chosen formula.
@@ -767,7 +841,11 @@ pub fn predict(
 mod tests {
     use super::*;
 
-    /// Issue #18: an exact 15-node formula at 2.2e-32 against a 21-node one at 1.6e-32, both
+    fn no_margin<T>(_: &[T], _: usize, _: usize) -> f64 {
+        0.0
+    }
+
+    /// An exact 15-node formula at 2.2e-32 against a 21-node one at 1.6e-32, both
     /// rounding on a target of scale 1: the smaller is reported. Above the floor the relative
     /// tolerance decides as before.
     #[test]
@@ -779,23 +857,69 @@ mod tests {
         assert!(floor > 2.2e-32 && floor < 1e-26, "{floor}");
         let scored = vec![("a", 0.3), ("b", 2.2e-32), ("c", 1.6e-32), ("d", 1e-33)];
         let size = |s: &&str| s.as_bytes()[0] as usize;
-        let (front, i) = pareto_choice(scored.clone(), size, floor, 0.01);
+        let (front, i) = pareto_choice(scored.clone(), size, floor, 0.01, no_margin);
         assert_eq!(front.iter().map(|f| f.0).collect::<Vec<_>>(), ["a", "b"]);
         assert_eq!(front[i].0, "b");
         // Without the floor (as before) the rounding decided for the larger formula.
-        let (front, i) = pareto_choice(scored, size, 0.0, 0.01);
+        let (front, i) = pareto_choice(scored, size, 0.0, 0.01, no_margin);
         assert_eq!(front[i].0, "d");
         // Errors well above the floor: unchanged, the smallest within 1 %.
         let scored = vec![("a", 0.3), ("b", 0.1005), ("c", 0.1), ("d", 0.05)];
-        let (front, i) = pareto_choice(scored, size, floor, 0.01);
+        let (front, i) = pareto_choice(scored, size, floor, 0.01, no_margin);
         assert_eq!(front.len(), 4);
         assert_eq!(front[i].0, "d");
         let scored = vec![("a", 0.3), ("b", 0.1005), ("c", 0.1)];
-        let (front, i) = pareto_choice(scored, size, floor, 0.01);
+        let (front, i) = pareto_choice(scored, size, floor, 0.01, no_margin);
         assert_eq!(front[i].0, "b");
         // The floor scales with the target: y * 1e6 lifts it by 1e12.
         let big: Vec<f64> = y.iter().map(|v| v * 1e6).collect();
         let db = Data::new(&[&x], &big);
         assert!((db.mse_floor() / floor - 1e12).abs() < 1e-3);
+    }
+
+    /// The one-standard-error rule on hand-made residuals of two front members, a 5-node and a
+    /// 9-node formula, on 90 validation rows. Noisy rows (unit noise, the small formula off by
+    /// 0.1 noise-like per row): 2 % worse, within one standard error, so the small one is
+    /// reported (the 1 % tolerance alone reported the large one). Noise-free rows where the
+    /// small formula is biased by 1e-3: consistently worse, so the large one is reported.
+    #[test]
+    fn a_difference_within_one_standard_error_does_not_buy_a_larger_formula() {
+        let mut rng = Rng::new(4);
+        let noise: Vec<f64> = (0..90).map(|_| rng.normal()).collect();
+        let wobble: Vec<f64> = (0..90).map(|_| 0.1 * rng.normal()).collect();
+        let choose = |small: Vec<f64>, big: Vec<f64>, se: f64| {
+            let mse = |r: &[f64]| r.iter().sum::<f64>() / r.len() as f64;
+            let residuals = [vec![small.clone()], vec![big.clone()]];
+            let scored = vec![(5usize, mse(&small)), (9, mse(&big))];
+            let (front, i) = pareto_choice(
+                scored,
+                |s| *s,
+                0.0,
+                0.01,
+                |_, i, b| se * paired_standard_error(&residuals[i], &residuals[b]),
+            );
+            assert_eq!(front.len(), 2, "{front:?}");
+            front[i].0
+        };
+        let big: Vec<f64> = noise.iter().map(|e| e * e).collect();
+        // scaled so the small formula is exactly 2 % worse
+        let raw: Vec<f64> = noise
+            .iter()
+            .zip(&wobble)
+            .map(|(e, w)| (e + w) * (e + w))
+            .collect();
+        let ratio = 1.02 * big.iter().sum::<f64>() / raw.iter().sum::<f64>();
+        let small: Vec<f64> = raw.iter().map(|r| r * ratio).collect();
+        let se = paired_standard_error(std::slice::from_ref(&small), std::slice::from_ref(&big));
+        let gap = (small.iter().sum::<f64>() - big.iter().sum::<f64>()) / 90.0;
+        assert!(
+            gap < se,
+            "the 2 % gap {gap} is within one standard error {se}"
+        );
+        assert_eq!(choose(small.clone(), big.clone(), 1.0), 5);
+        assert_eq!(choose(small, big, 0.0), 9, "the tolerance alone");
+        let exact: Vec<f64> = noise.iter().map(|e| (1e-9 * e).powi(2)).collect();
+        let biased: Vec<f64> = noise.iter().map(|e| (1e-9 * e + 1e-3).powi(2)).collect();
+        assert_eq!(choose(biased, exact, 1.0), 9);
     }
 }
