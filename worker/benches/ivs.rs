@@ -356,7 +356,7 @@ mod baseline {
 
 /// Networks/s of the fit against the baseline in the same run, on the same networks: the
 /// thesis-scale data (two planted engines of 300 rows, 40 candidates), random subsets of 1-8
-/// candidates plus the operating point, 3 starts each, all threads, the fastest of three
+/// candidates plus the operating point, 3 starts each, all threads, the fastest of five
 /// alternating rounds each; whether both rank the planted subset first among those of its
 /// size, and how far their fitness values differ.
 fn fit_vs_baseline() {
@@ -428,7 +428,7 @@ fn fit_vs_baseline() {
     // alternating rounds, the fastest of each: the machine may be shared
     let (mut t_new, mut t_old) = (f64::INFINITY, f64::INFINITY);
     let (mut new, mut old) = (vec![], vec![]);
-    for _ in 0..3 {
+    for _ in 0..5 {
         let (t, m) = run(&|n, t, v, o, c| train_lm(n, t, v, o, c).validation_mse);
         (t_new, new) = (t_new.min(t), m);
         let (t, m) = run(&|n, t, v, o, c| baseline::train_lm(n, t, v, o, c).validation_mse);
