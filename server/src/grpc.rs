@@ -10,8 +10,13 @@ use futures_util::{Stream, StreamExt};
 use serde_json::{Value, json};
 use tonic::{Request, Response, Status, Streaming};
 
+use calib_worker::job::JobResult;
+use calib_worker::optimize::cost::TotalsRow;
+use calib_worker::vsensor::{ErrorFigures, Signal};
+
 use crate::events;
 use crate::http::error::ApiError;
+use crate::results::{StoredResult, typed_result};
 use crate::service::{Service, UploadMeta};
 use crate::store::datasets::DatasetRecord;
 use crate::store::jobs::JobRecord;
@@ -283,130 +288,91 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
     Ok(v)
 }
 
-fn strings(v: Option<&Value>) -> Vec<String> {
-    v.and_then(Value::as_array)
-        .map(|a| {
-            a.iter()
-                .filter_map(|s| s.as_str().map(String::from))
-                .collect()
-        })
-        .unwrap_or_default()
+/// The finite numbers by name (a non-finite one, stored as `null`, is left out).
+fn finite<'a>(
+    entries: impl IntoIterator<Item = (&'a str, f64)>,
+) -> std::collections::HashMap<String, f64> {
+    entries
+        .into_iter()
+        .filter(|(_, x)| x.is_finite())
+        .map(|(k, x)| (k.to_string(), x))
+        .collect()
 }
 
-/// The numbers of the object at `ptr` (empty if there is none).
-fn percents(v: &Value, ptr: &str) -> std::collections::HashMap<String, f64> {
-    v.pointer(ptr)
-        .and_then(Value::as_object)
-        .map(|o| {
-            o.iter()
-                .filter_map(|(k, x)| Some((k.clone(), x.as_f64()?)))
-                .collect()
+/// A percentage row of the optimizer's totals (empty if there is none).
+fn percents(rows: Option<&[TotalsRow]>) -> std::collections::HashMap<String, f64> {
+    rows.and_then(|r| r.get(1))
+        .map_or_else(Default::default, |r| {
+            let p = &r.percent;
+            finite([
+                ("m_f", p.m_f),
+                ("m_nox", p.m_nox),
+                ("m_pm", p.m_pm),
+                ("e_mech", p.e_mech),
+            ])
         })
-        .unwrap_or_default()
-}
-
-fn f64_at(v: &Value, ptr: &str) -> f64 {
-    v.pointer(ptr).and_then(Value::as_f64).unwrap_or(f64::NAN)
 }
 
 /// The typed summary of a result, per kind.
-fn summary(kind: &str, v: &Value, produced: Vec<String>) -> Option<pb::job_result::Summary> {
+fn summary(stored: &StoredResult) -> Option<pb::job_result::Summary> {
     use pb::job_result::Summary;
-    Some(match kind {
-        "qss" => Summary::Qss(pb::QssSummary {
-            derived_datasets: produced,
-            base_map_points: v
-                .pointer("/points")
-                .and_then(Value::as_array)
-                .map_or(0, |a| a.len() as u32),
-            columns: v
-                .pointer("/maps")
-                .and_then(Value::as_array)
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|c| c.get("column")?.as_str().map(String::from))
-                        .collect()
-                })
-                .unwrap_or_default(),
+    let produced = || stored.produced.iter().map(|d| d.id.clone()).collect();
+    Some(match &stored.result {
+        JobResult::Qss(r) => Summary::Qss(pb::QssSummary {
+            derived_datasets: produced(),
+            base_map_points: r.points.len() as u32,
+            columns: r.maps.iter().map(|m| m.column.clone()).collect(),
         }),
-        "ivs" => Summary::Ivs(pb::IvsSummary {
-            best_inputs: strings(v.pointer("/best/inputs")),
-            best_fitness: f64_at(v, "/best/fitness"),
-            networks_trained: v
-                .pointer("/networks_trained")
-                .and_then(Value::as_u64)
-                .unwrap_or(0),
-            cache_hits: v
-                .pointer("/cache_hits")
-                .and_then(Value::as_u64)
-                .unwrap_or(0),
+        JobResult::Ivs(r) => Summary::Ivs(pb::IvsSummary {
+            best_inputs: r.best.inputs.clone(),
+            best_fitness: r.best.fitness,
+            networks_trained: r.networks_trained as u64,
+            cache_hits: r.cache_hits as u64,
         }),
-        "sr" => Summary::Sr(pb::SrSummary {
-            formula: v
-                .pointer("/formula/text")
-                .and_then(Value::as_str)
-                .unwrap_or("")
-                .into(),
-            sympy: v
-                .pointer("/formula/sympy")
-                .and_then(Value::as_str)
-                .unwrap_or("")
-                .into(),
-            latex: v
-                .pointer("/formula/latex")
-                .and_then(Value::as_str)
-                .unwrap_or("")
-                .into(),
-            validation_r2: v
-                .pointer("/datasets")
-                .and_then(Value::as_array)
-                .map(|a| a.iter().map(|d| f64_at(d, "/validation/r2")).collect())
-                .unwrap_or_default(),
+        JobResult::Sr(r) => Summary::Sr(pb::SrSummary {
+            formula: r.formula.text.clone(),
+            sympy: r.formula.sympy.clone(),
+            latex: r.formula.latex.clone(),
+            validation_r2: r
+                .datasets
+                .iter()
+                .map(|d| d.validation.as_ref().map_or(f64::NAN, |v| v.r2))
+                .collect(),
         }),
-        "simulate" => Summary::Simulate(pb::SimulateSummary {
-            m_f_g: f64_at(v, "/totals/m_f"),
-            m_nox_g: f64_at(v, "/totals/m_nox"),
-            m_pm_mg: f64_at(v, "/totals/m_pm"),
-            e_mech_kj: f64_at(v, "/totals/e_mech"),
+        JobResult::Simulate(r) => Summary::Simulate(pb::SimulateSummary {
+            m_f_g: r.totals.m_f,
+            m_nox_g: r.totals.m_nox,
+            m_pm_mg: r.totals.m_pm,
+            e_mech_kj: r.totals.e_mech,
         }),
-        "vsensor" => {
-            let per_signal = |key: &str| {
-                v["signals"]
-                    .as_array()
-                    .map(|a| {
-                        a.iter()
-                            .filter_map(|s| {
-                                let e = s.get(key)?.get("integral_relative_error")?.as_f64()?;
-                                Some((s["name"].as_str()?.to_string(), e))
-                            })
-                            .collect()
-                    })
-                    .unwrap_or_default()
-            };
+        JobResult::Vsensor(r) => {
+            let per_signal =
+                |figures: fn(&Signal) -> Option<&ErrorFigures>| {
+                    finite(r.signals.iter().filter_map(|s| {
+                        Some((s.name.as_str(), figures(s)?.integral_relative_error))
+                    }))
+                };
             Summary::Vsensor(pb::VsensorSummary {
-                integral_relative_error: per_signal("error"),
-                quasi_static_integral_error: per_signal("quasi_static_error"),
+                integral_relative_error: per_signal(|s| s.error.as_ref()),
+                quasi_static_integral_error: per_signal(|s| s.quasi_static_error.as_ref()),
             })
         }
-        "optimize" => Summary::Optimize(pb::OptimizeSummary {
-            reference_cost: f64_at(v, "/reference_cost"),
-            optimized_cost: f64_at(v, "/optimized_cost"),
-            percent_of_reference: percents(v, "/totals/1/percent"),
-            ground_truth_percent_of_reference: percents(v, "/totals_ground_truth/1/percent"),
-            iterations: v
-                .pointer("/iterations")
-                .and_then(Value::as_u64)
-                .unwrap_or(0) as u32,
-            evaluations: v
-                .pointer("/evaluations")
-                .and_then(Value::as_u64)
-                .unwrap_or(0) as u32,
-            termination: v
-                .pointer("/termination")
-                .map(|t| t.to_string().trim_matches('"').to_string())
+        JobResult::Optimize(r) => Summary::Optimize(pb::OptimizeSummary {
+            reference_cost: r.reference_cost,
+            optimized_cost: r.optimized_cost,
+            percent_of_reference: percents(Some(&r.totals)),
+            ground_truth_percent_of_reference: percents(r.totals_ground_truth.as_deref()),
+            iterations: r.iterations as u32,
+            evaluations: r.evaluations as u32,
+            termination: serde_json::to_value(r.termination)
+                .ok()
+                .and_then(|t| t.as_str().map(String::from))
                 .unwrap_or_default(),
         }),
-        "testbench" => Summary::Testbench(pb::TestbenchSummary { datasets: produced }),
+        JobResult::Testbench(_) => Summary::Testbench(pb::TestbenchSummary {
+            datasets: produced(),
+        }),
+        #[allow(unreachable_patterns)]
         _ => return None,
     })
 }
@@ -725,17 +691,9 @@ impl Calibration for Grpc {
     ) -> Result<Response<pb::JobResult>, Status> {
         let id = request.into_inner().id;
         let (job, result_json) = self.service.result(&id).await.map_err(status)?;
-        let value: Value = serde_json::from_str(&result_json).unwrap_or_default();
-        let produced: Vec<String> = value
-            .get("produced_datasets")
-            .and_then(Value::as_array)
-            .map(|a| {
-                a.iter()
-                    .filter_map(|d| d.get("id")?.as_str().map(String::from))
-                    .collect()
-            })
-            .unwrap_or_default();
-        let summary = summary(&job.kind, &value, produced);
+        let stored =
+            typed_result(&job.kind, &result_json).map_err(|e| status(ApiError::internal(e)))?;
+        let summary = summary(&stored);
         Ok(Response::new(pb::JobResult {
             id: job.id,
             kind: job.kind,

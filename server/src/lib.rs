@@ -15,6 +15,7 @@ pub mod memory;
 pub mod models;
 pub mod net;
 pub mod predict;
+pub mod results;
 pub mod runner;
 pub mod service;
 pub mod spec;

@@ -3,15 +3,15 @@
 //! `vsensor` job). One resource type carries any of the outputs NOx, PM (the raw emission model,
 //! thesis 5.8, 5.13) and phi_b50, phi_b90 (the combustion model, 6.5-6.10).
 
-use calib_worker::emission_model::{
-    CorrectionFormula, OutputSpec, RawEmissionModel, RawEmissionModelSpec, StoredMap,
-};
+use calib_worker::emission_model::{CorrectionFormula, RawEmissionModel, RawEmissionModelSpec};
+use calib_worker::job::JobResult;
 use calib_worker::qss::Output;
 use calib_worker::spec::SpecError;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
 use crate::http::error::ApiError;
+use crate::results::typed_result;
 use crate::service::Service;
 use crate::store::models::ModelRecord;
 
@@ -60,7 +60,14 @@ fn invalid(field: &str, message: impl Into<String>) -> ApiError {
 }
 
 impl Service {
-    async fn succeeded_result(&self, id: &str, kind: &str, field: &str) -> Result<Value, ApiError> {
+    /// The typed result of job `id`, which must be a succeeded job of `kind`; refusals name
+    /// `field` (the request field that gave the id).
+    async fn succeeded_result(
+        &self,
+        id: &str,
+        kind: &str,
+        field: &str,
+    ) -> Result<JobResult, ApiError> {
         let job = self.store.job(id).await?.ok_or_else(|| {
             let mut e = SpecError::new(field, format!("no job with id `{id}`"));
             e.unknown_id = Some(id.to_string());
@@ -78,45 +85,27 @@ impl Service {
                 format!("job {id} has not succeeded ({})", job.state.as_str()),
             )
         })?;
-        serde_json::from_str(&r).map_err(ApiError::internal)
+        Ok(typed_result(kind, &r).map_err(ApiError::internal)?.result)
     }
 
-    /// The sr job's best formula with one dataset's parameters.
+    /// The sr job's best formula with one dataset's parameters (the worker's
+    /// [`CorrectionFormula::from_sr`], its refusals at `<field>.dataset` and `<field>.sr_job`).
     async fn formula(
         &self,
         src: &FormulaSource,
         field: &str,
     ) -> Result<CorrectionFormula, ApiError> {
-        let r = self
-            .succeeded_result(&src.sr_job, "sr", &format!("{field}.sr_job"))
-            .await?;
-        let fit = r
-            .pointer(&format!("/datasets/{}", src.dataset))
-            .ok_or_else(|| {
-                let n = r["datasets"].as_array().map_or(0, Vec::len);
-                invalid(
-                    &format!("{field}.dataset"),
-                    format!(
-                        "the sr job has {n} dataset(s); index {} is out of range",
-                        src.dataset
-                    ),
-                )
-            })?;
-        if r.pointer("/settings/lags")
-            .and_then(Value::as_object)
-            .is_some_and(|l| !l.is_empty())
-        {
-            return Err(invalid(
-                &format!("{field}.sr_job"),
-                "a raw emission model uses static formulas; this sr job used lagged inputs",
-            ));
-        }
-        serde_json::from_value(json!({
-            "formula": r.pointer("/formula/text").cloned().unwrap_or_default(),
-            "inputs": r.pointer("/settings/inputs").cloned().unwrap_or_default(),
-            "parameters": fit.get("parameters").cloned().unwrap_or_default(),
-        }))
-        .map_err(ApiError::internal)
+        let sr_field = format!("{field}.sr_job");
+        let JobResult::Sr(r) = self.succeeded_result(&src.sr_job, "sr", &sr_field).await? else {
+            return Err(ApiError::internal("an sr job without an sr result"));
+        };
+        CorrectionFormula::from_sr(&r, src.dataset).map_err(|mut e| {
+            e.field = match e.field.as_str() {
+                "dataset" => format!("{field}.dataset"),
+                _ => sr_field.clone(),
+            };
+            ApiError::spec(e)
+        })
     }
 
     pub async fn create_model(&self, body: Value) -> Result<ModelRecord, ApiError> {
@@ -133,57 +122,20 @@ impl Service {
                 "give a correction formula for at least one output: nox, pm (emissions), phi_b50, phi_b90 (combustion)",
             ));
         }
-        let qss = self
+        let JobResult::Qss(qss) = self
             .succeeded_result(&new.qss_job, "qss", "qss_job")
-            .await?;
-        let map = |column: &str| -> Option<Vec<f64>> {
-            qss["maps"]
-                .as_array()?
-                .iter()
-                .find(|m| m["column"] == column)?["values"]
-                .as_array()?
-                .iter()
-                .map(Value::as_f64)
-                .collect()
+            .await?
+        else {
+            return Err(ApiError::internal("a qss job without a qss result"));
         };
-        let points = serde_json::from_value(qss["points"].clone()).map_err(ApiError::internal)?;
-        let triangles =
-            serde_json::from_value(qss["triangles"].clone()).map_err(ApiError::internal)?;
-        let mut spec = RawEmissionModelSpec {
-            points,
-            triangles,
-            ..Default::default()
-        };
+        let mut outputs = Vec::new();
         for o in Output::ALL {
             let Some(src) = new.source(o) else { continue };
-            let field = o.column();
-            let correction = self.formula(src, field).await?;
-            let column = o.map_name();
-            let base_values = map(column).ok_or_else(|| {
-                invalid(field, format!("the qss job has no base map of `{column}`"))
-            })?;
-            *spec.output_mut(o) = Some(OutputSpec {
-                base_values,
-                correction,
-            });
+            outputs.push((o, self.formula(src, o.column()).await?));
         }
-        // The base maps of the variables the formulas use (gamma_<u> needs u's map).
-        let mut maps = Vec::new();
-        for o in spec.outputs() {
-            let o = spec.output(o).expect("listed");
-            for input in &o.correction.inputs {
-                if let Some(u) = input.strip_prefix("gamma_")
-                    && !maps.iter().any(|m: &StoredMap| m.column == u)
-                    && let Some(values) = map(u)
-                {
-                    maps.push(StoredMap {
-                        column: u.to_string(),
-                        values,
-                    });
-                }
-            }
-        }
-        spec.maps = maps;
+        // The worker's rules: the base maps of the outputs and of the variables the formulas
+        // use, refused (at the output's field) when the qss job has none.
+        let spec = RawEmissionModelSpec::from_qss_outputs(&qss, outputs).map_err(ApiError::spec)?;
         let model = RawEmissionModel::new(spec).map_err(ApiError::spec)?;
         let source = |s: Option<&FormulaSource>| {
             s.map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset}))

@@ -4,11 +4,13 @@
 //! or model needed), as JSON or CSV, with the rows outside the formula's validity box flagged.
 //!
 //! The validity box is the one the sr result reports per dataset (`datasets[i].validity_box`);
-//! for results written before it existed, each variable's range over the sr job's dataset `i`
-//! (all its rows: training and validation), said so in `validity_box_source`.
+//! for results written before it existed (they read back with an empty box), each variable's
+//! range over the sr job's dataset `i` (all its rows: training and validation), said so in
+//! `validity_box_source`.
 
 use std::collections::BTreeMap;
 
+use calib_worker::job::JobResult;
 use calib_worker::spec::SpecError;
 use calib_worker::sr::eval::predict_table;
 use calib_worker::table::{Table, column_stats};
@@ -16,6 +18,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use crate::http::error::ApiError;
+use crate::results::typed_result;
 use crate::service::Service;
 
 /// The body of `POST /api/v1/jobs/{id}/predict`.
@@ -86,37 +89,32 @@ impl Service {
                 ),
             ));
         }
-        let r: Value = serde_json::from_str(&result).map_err(ApiError::internal)?;
-        if r.pointer("/settings/lags")
-            .and_then(Value::as_object)
-            .is_some_and(|l| !l.is_empty())
-        {
+        let JobResult::Sr(r) = typed_result(&job.kind, &result)
+            .map_err(ApiError::internal)?
+            .result
+        else {
+            return Err(ApiError::internal("an sr job without an sr result"));
+        };
+        if !r.settings.lags.is_empty() {
             return Err(invalid(
                 "job",
                 format!("sr job {job_id} used lagged inputs; predict reads each row's own columns"),
             ));
         }
-        let fits = r["datasets"].as_array().map_or(&[][..], Vec::as_slice);
-        let fit = fits.get(req.parameters_from).ok_or_else(|| {
+        let fit = r.datasets.get(req.parameters_from).ok_or_else(|| {
             invalid(
                 "parameters_from",
                 format!(
                     "sr job {job_id} has {} dataset(s); index {} is out of range",
-                    fits.len(),
+                    r.datasets.len(),
                     req.parameters_from
                 ),
             )
         })?;
-        let formula = r
-            .pointer("/formula/text")
-            .and_then(Value::as_str)
-            .ok_or_else(|| ApiError::internal("sr result without formula text"))?
-            .to_string();
-        let names: Vec<String> =
-            serde_json::from_value(r["settings"]["inputs"].clone()).map_err(ApiError::internal)?;
-        let parameters: BTreeMap<String, f64> =
-            serde_json::from_value(fit["parameters"].clone()).map_err(ApiError::internal)?;
-        let fit_dataset = fit["dataset_id"].as_str().unwrap_or_default().to_string();
+        let formula = r.formula.text.clone();
+        let names: Vec<String> = r.settings.inputs.clone();
+        let parameters: BTreeMap<String, f64> = fit.parameters.clone();
+        let fit_dataset = fit.dataset_id.clone();
 
         let rec = self.store.dataset(&req.dataset).await?.ok_or_else(|| {
             let mut e = SpecError::new("dataset", format!("no dataset with id `{}`", req.dataset));
@@ -126,23 +124,21 @@ impl Service {
         let table = self.store.load_table(&rec).await?;
         // The box the result reports, else the ranges of the sr job's own dataset.
         let (validity_box, source): (BTreeMap<String, [f64; 2]>, &str) =
-            match fit.get("validity_box").filter(|b| b.is_object()) {
-                Some(b) => (
-                    serde_json::from_value(b.clone()).map_err(ApiError::internal)?,
-                    "sr_result",
-                ),
-                None => match self.store.dataset(&fit_dataset).await? {
+            if !fit.validity_box.is_empty() || names.is_empty() {
+                (fit.validity_box.clone(), "sr_result")
+            } else {
+                match self.store.dataset(&fit_dataset).await? {
                     Some(src) if src.id == rec.id => (ranges(&table, &names), "sr_dataset"),
                     Some(src) => {
                         let t = self.store.load_table(&src).await?;
                         (ranges(&t, &names), "sr_dataset")
                     }
                     None => (BTreeMap::new(), "none: the sr job's dataset was deleted"),
-                },
+                }
             };
         let dataset_id = rec.id.clone();
         let job_dataset = fit_dataset.clone();
-        let fit_name = fit["name"].clone();
+        let fit_name = fit.name.clone();
         let (f, box_, params, table, p) = tokio::task::spawn_blocking(move || {
             let p = predict_table(
                 &formula,

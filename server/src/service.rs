@@ -231,7 +231,8 @@ impl Service {
         };
         for &field in fields {
             let Some(id) = value
-                .pointer(&format!("/params/{field}"))
+                .get("params")
+                .and_then(|p| p.get(field))
                 .and_then(|m| m.as_str())
                 .map(String::from)
             else {

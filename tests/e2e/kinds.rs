@@ -24,7 +24,33 @@ async fn run_id(p: &Proc, spec: Value) -> (String, Value) {
     .await;
     assert_eq!(j["state"], "succeeded", "{spec}: {j}");
     let r = get_json(p, &format!("/api/v1/jobs/{id}/result")).await.1;
+    assert_reads_typed(spec["kind"].as_str().unwrap(), &r);
     (id, r)
+}
+
+/// The result JSON of a job reads back as the kind's typed result, also with every
+/// non-integral number replaced by `null` (what serde_json writes for NaN and infinities).
+fn assert_reads_typed(kind: &str, result: &Value) {
+    use calib_server::results::typed_result;
+    if let Err(e) = typed_result(kind, &result.to_string()) {
+        panic!("the {kind} result does not read back typed: {e}");
+    }
+    fn null_floats(v: &mut Value) -> usize {
+        match v {
+            Value::Number(n) if n.is_f64() && n.as_f64().is_some_and(|x| x.fract() != 0.0) => {
+                *v = Value::Null;
+                1
+            }
+            Value::Array(a) => a.iter_mut().map(null_floats).sum(),
+            Value::Object(o) => o.values_mut().map(null_floats).sum(),
+            _ => 0,
+        }
+    }
+    let mut nulls = result.clone();
+    let n = null_floats(&mut nulls);
+    if let Err(e) = typed_result(kind, &nulls.to_string()) {
+        panic!("the {kind} result with {n} numbers as null does not read back typed: {e}");
+    }
 }
 
 #[tokio::test]
@@ -44,6 +70,8 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     )
     .await;
     assert_eq!(j["state"], "succeeded", "{j}");
+    let (_, bench) = get_json(&p, &format!("/api/v1/jobs/{seed}/result")).await;
+    assert_reads_typed("testbench", &bench);
     let (_, list) = get_json(&p, "/api/v1/datasets").await;
     let datasets = list["datasets"].as_array().unwrap();
     assert_eq!(
@@ -568,4 +596,76 @@ fn urlencode(s: &str) -> String {
             }
         })
         .collect()
+}
+
+/// A model is built by the worker's rules: the base maps kept are those of the variables the
+/// formulas use, and a used variable without a base map in the qss job is refused at the
+/// output's field (over REST and gRPC alike).
+#[tokio::test]
+async fn a_model_keeps_the_maps_its_formulas_use_and_refuses_a_missing_one() {
+    let dir = TempDir::new("model-maps");
+    let p = Proc::serve(&dir.db(), &[]);
+    let (st, ds) = upload(
+        &p,
+        "name=bench&kind=static&engine=light_duty",
+        &qss_static_csv(),
+    )
+    .await;
+    assert_eq!(st, 201, "{ds}");
+    let (qss_all, qss) = run_id(&p, json!({"kind": "qss", "datasets": [ds["id"]]})).await;
+    let derived = qss["produced_datasets"][0]["id"].clone();
+    let (qss_p2, _) = run_id(
+        &p,
+        json!({"kind": "qss", "datasets": [ds["id"]], "params": {"candidates": ["p_2"]}}),
+    )
+    .await;
+    let (sr_job, _) = run_id(
+        &p,
+        json!({"kind": "sr", "datasets": [derived], "seed": 1,
+               "params": {"target": "gamma_nox", "inputs": ["gamma_p_2", "gamma_u_soi"],
+                          "formula": "k1 * gamma_u_soi"}}),
+    )
+    .await;
+
+    let (st, m) = post_json(
+        &p,
+        "/api/v1/models",
+        &json!({"name": "soi", "qss_job": qss_all, "nox": {"sr_job": sr_job}}),
+    )
+    .await;
+    assert_eq!(st, 201, "{m}");
+    let maps: Vec<&str> = m["spec"]["maps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["column"].as_str().unwrap())
+        .collect();
+    assert_eq!(maps, ["u_soi"], "only the used input's map: {m}");
+
+    let body = json!({"name": "soi", "qss_job": qss_p2, "nox": {"sr_job": sr_job}});
+    let (st, e) = post_json(&p, "/api/v1/models", &body).await;
+    assert_eq!(st, 422, "{e}");
+    assert_eq!(e["error"]["code"], "invalid_spec", "{e}");
+    assert_eq!(e["error"]["details"]["field"], "nox", "{e}");
+    assert_eq!(
+        e["error"]["message"], "nox: the qss result has no base map of `u_soi`",
+        "{e}"
+    );
+
+    use calib_proto as pb;
+    let mut c = grpc_client(&p).await;
+    let e = c
+        .create_model(pb::NewModel {
+            name: "soi".into(),
+            qss_job: qss_p2,
+            nox: Some(pb::FormulaSource { sr_job, dataset: 0 }),
+            ..Default::default()
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), tonic::Code::InvalidArgument);
+    assert_eq!(
+        e.message(),
+        "nox: the qss result has no base map of `u_soi` [field nox]"
+    );
 }
