@@ -3,7 +3,6 @@
 
 use std::pin::Pin;
 
-use axum::http::StatusCode;
 use calib_proto as pb;
 use calib_proto::calibration_server::Calibration;
 use futures_util::{Stream, StreamExt};
@@ -14,9 +13,9 @@ use calib_worker::job::JobResult;
 use calib_worker::optimize::cost::TotalsRow;
 use calib_worker::vsensor::{ErrorFigures, Signal};
 
+use crate::error::Error;
 use crate::events;
-use crate::http::error::ApiError;
-use crate::results::{StoredResult, typed_result};
+use crate::results::{self, StoredResult};
 use crate::service::{Service, UploadMeta};
 use crate::store::datasets::DatasetRecord;
 use crate::store::jobs::JobRecord;
@@ -25,41 +24,39 @@ pub struct Grpc {
     pub service: Service,
 }
 
-/// REST status -> gRPC code, with the same message (and the field or line appended).
-pub fn status(e: ApiError) -> Status {
-    let mut msg = e.message.clone();
-    if let Some(f) = e.details.get("field").and_then(Value::as_str) {
+/// A service error as a gRPC status, with the message REST gives (and the field appended).
+pub fn status(e: Error) -> Status {
+    let mut msg = e.to_string();
+    if let Some(f) = e.field() {
         msg = format!("{msg} [field {f}]");
     }
-    match e.status {
-        StatusCode::BAD_REQUEST | StatusCode::UNPROCESSABLE_ENTITY => Status::invalid_argument(msg),
-        StatusCode::UNAUTHORIZED => Status::unauthenticated(msg),
-        StatusCode::NOT_FOUND => Status::not_found(msg),
-        StatusCode::CONFLICT => Status::failed_precondition(msg),
-        StatusCode::PAYLOAD_TOO_LARGE | StatusCode::INSUFFICIENT_STORAGE => {
-            Status::resource_exhausted(msg)
-        }
-        StatusCode::SERVICE_UNAVAILABLE => Status::unavailable(msg),
-        StatusCode::REQUEST_TIMEOUT => Status::deadline_exceeded(msg),
-        StatusCode::FORBIDDEN => Status::permission_denied(msg),
-        StatusCode::UNSUPPORTED_MEDIA_TYPE => Status::invalid_argument(msg),
-        _ => Status::internal(msg),
+    match e {
+        Error::Malformed(_) | Error::Csv(_) => Status::invalid_argument(msg),
+        Error::Invalid(e) if e.unknown_id.is_some() => Status::not_found(msg),
+        Error::Invalid(_) => Status::invalid_argument(msg),
+        Error::NotFound { .. } => Status::not_found(msg),
+        Error::Conflict { .. } => Status::failed_precondition(msg),
+        Error::TooLarge { .. } | Error::StorageFull => Status::resource_exhausted(msg),
+        Error::Busy { .. } => Status::unavailable(msg),
+        Error::TimedOut { .. } => Status::deadline_exceeded(msg),
+        Error::Internal => Status::internal(msg),
     }
 }
 
 /// A refused message of a client stream as the error the upload answers with.
-fn stream_error(s: Status) -> ApiError {
-    let status = match s.code() {
-        tonic::Code::ResourceExhausted => StatusCode::PAYLOAD_TOO_LARGE,
-        tonic::Code::DeadlineExceeded => StatusCode::REQUEST_TIMEOUT,
-        _ => StatusCode::BAD_REQUEST,
-    };
-    let code = match status {
-        StatusCode::PAYLOAD_TOO_LARGE => "too_large",
-        StatusCode::REQUEST_TIMEOUT => "timeout",
-        _ => "malformed",
-    };
-    ApiError::new(status, code, s.message().to_string())
+fn stream_error(s: Status) -> Error {
+    let message = s.message().to_string();
+    match s.code() {
+        tonic::Code::ResourceExhausted => Error::TooLarge {
+            message,
+            details: json!({}),
+        },
+        tonic::Code::DeadlineExceeded => Error::TimedOut {
+            message,
+            details: json!({}),
+        },
+        _ => Error::Malformed(message),
+    }
 }
 
 /// tonic's own refusals with the codes of api.md: a message that does not decode is
@@ -438,7 +435,7 @@ impl Calibration for Grpc {
                         })) => Ok(axum::body::Bytes::from(d)),
                         Ok(Some(pb::UploadChunk {
                             part: Some(Part::Meta(_)),
-                        })) => Err(ApiError::bad_request(
+                        })) => Err(Error::malformed(
                             "metadata may only come in the first chunk",
                         )),
                         Ok(Some(pb::UploadChunk { part: None })) => continue,
@@ -457,12 +454,7 @@ impl Calibration for Grpc {
         &self,
         _: Request<pb::ListDatasetsRequest>,
     ) -> Result<Response<pb::ListDatasetsResponse>, Status> {
-        let all = self
-            .service
-            .store
-            .datasets()
-            .await
-            .map_err(|e| status(e.into()))?;
+        let all = self.service.datasets().await.map_err(status)?;
         Ok(Response::new(pb::ListDatasetsResponse {
             datasets: all.iter().map(|r| dataset_to_pb(r, false, false)).collect(),
         }))
@@ -513,10 +505,9 @@ impl Calibration for Grpc {
         let q = request.into_inner();
         let jobs = self
             .service
-            .store
             .jobs(q.state.as_deref(), q.kind.as_deref())
             .await
-            .map_err(|e| status(e.into()))?;
+            .map_err(status)?;
         Ok(Response::new(pb::ListJobsResponse {
             jobs: jobs.iter().map(job_to_pb).collect(),
         }))
@@ -577,12 +568,7 @@ impl Calibration for Grpc {
         &self,
         _: Request<pb::ListModelsRequest>,
     ) -> Result<Response<pb::ListModelsResponse>, Status> {
-        let all = self
-            .service
-            .store
-            .models()
-            .await
-            .map_err(|e| status(e.into()))?;
+        let all = self.service.models().await.map_err(status)?;
         Ok(Response::new(pb::ListModelsResponse {
             models: all.iter().map(model_to_pb).collect(),
         }))
@@ -604,18 +590,11 @@ impl Calibration for Grpc {
         &self,
         request: Request<pb::ModelRef>,
     ) -> Result<Response<pb::DeleteModelResponse>, Status> {
-        let id = request.into_inner().id;
-        if self
-            .service
-            .store
-            .delete_model(&id)
+        self.service
+            .delete_model(&request.into_inner().id)
             .await
-            .map_err(|e| status(e.into()))?
-        {
-            Ok(Response::new(pb::DeleteModelResponse {}))
-        } else {
-            Err(status(ApiError::not_found("model", &id)))
-        }
+            .map_err(status)?;
+        Ok(Response::new(pb::DeleteModelResponse {}))
     }
 
     async fn predict(
@@ -691,8 +670,9 @@ impl Calibration for Grpc {
     ) -> Result<Response<pb::JobResult>, Status> {
         let id = request.into_inner().id;
         let (job, result_json) = self.service.result(&id).await.map_err(status)?;
-        let stored =
-            typed_result(&job.kind, &result_json).map_err(|e| status(ApiError::internal(e)))?;
+        let stored = results::load(&job.kind, result_json.clone())
+            .await
+            .map_err(status)?;
         let summary = summary(&stored);
         Ok(Response::new(pb::JobResult {
             id: job.id,

@@ -5,6 +5,7 @@ pub mod auth;
 pub mod client;
 pub mod config;
 pub mod dashboard;
+pub mod error;
 pub mod events;
 pub mod export;
 pub mod grpc;
@@ -138,7 +139,7 @@ async fn seed_demo_data(service: &Service) -> anyhow::Result<()> {
         let job = service
             .submit(serde_json::json!({"kind": "testbench", "params": {}, "seed": 1}))
             .await
-            .map_err(|e| anyhow::anyhow!("queueing the demo data: {}", e.message))?;
+            .map_err(|e| anyhow::anyhow!("queueing the demo data: {e}"))?;
         tracing::info!(job = %job.id, "empty database: the virtual test bench is generating the demo datasets");
     }
     Ok(())

@@ -6,12 +6,11 @@
 use calib_worker::emission_model::{CorrectionFormula, RawEmissionModel, RawEmissionModelSpec};
 use calib_worker::job::JobResult;
 use calib_worker::qss::Output;
-use calib_worker::spec::SpecError;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use crate::http::error::ApiError;
-use crate::results::typed_result;
+use crate::error::Error;
+use crate::results;
 use crate::service::Service;
 use crate::store::models::ModelRecord;
 
@@ -55,8 +54,8 @@ pub struct FormulaSource {
     pub dataset: usize,
 }
 
-fn invalid(field: &str, message: impl Into<String>) -> ApiError {
-    ApiError::spec(SpecError::new(field, message))
+fn invalid(field: &str, message: impl Into<String>) -> Error {
+    Error::invalid(field, message)
 }
 
 impl Service {
@@ -67,12 +66,12 @@ impl Service {
         id: &str,
         kind: &str,
         field: &str,
-    ) -> Result<JobResult, ApiError> {
-        let job = self.store.job(id).await?.ok_or_else(|| {
-            let mut e = SpecError::new(field, format!("no job with id `{id}`"));
-            e.unknown_id = Some(id.to_string());
-            ApiError::spec(e)
-        })?;
+    ) -> Result<JobResult, Error> {
+        let job = self
+            .store
+            .job(id)
+            .await?
+            .ok_or_else(|| Error::unknown(field, "job", id))?;
         if job.kind != kind {
             return Err(invalid(
                 field,
@@ -85,30 +84,26 @@ impl Service {
                 format!("job {id} has not succeeded ({})", job.state.as_str()),
             )
         })?;
-        Ok(typed_result(kind, &r).map_err(ApiError::internal)?.result)
+        Ok(results::load(kind, r).await?.result)
     }
 
     /// The sr job's best formula with one dataset's parameters (the worker's
     /// [`CorrectionFormula::from_sr`], its refusals at `<field>.dataset` and `<field>.sr_job`).
-    async fn formula(
-        &self,
-        src: &FormulaSource,
-        field: &str,
-    ) -> Result<CorrectionFormula, ApiError> {
+    async fn formula(&self, src: &FormulaSource, field: &str) -> Result<CorrectionFormula, Error> {
         let sr_field = format!("{field}.sr_job");
         let JobResult::Sr(r) = self.succeeded_result(&src.sr_job, "sr", &sr_field).await? else {
-            return Err(ApiError::internal("an sr job without an sr result"));
+            return Err(Error::internal("an sr job without an sr result"));
         };
         CorrectionFormula::from_sr(&r, src.dataset).map_err(|mut e| {
             e.field = match e.field.as_str() {
                 "dataset" => format!("{field}.dataset"),
                 _ => sr_field.clone(),
             };
-            ApiError::spec(e)
+            Error::Invalid(e)
         })
     }
 
-    pub async fn create_model(&self, body: Value) -> Result<ModelRecord, ApiError> {
+    pub async fn create_model(&self, body: Value) -> Result<ModelRecord, Error> {
         let new: NewModel = serde_path_to_error::deserialize(body).map_err(|e| {
             let p = e.path().to_string();
             invalid(if p == "." { "." } else { &p }, e.into_inner().to_string())
@@ -126,7 +121,7 @@ impl Service {
             .succeeded_result(&new.qss_job, "qss", "qss_job")
             .await?
         else {
-            return Err(ApiError::internal("a qss job without a qss result"));
+            return Err(Error::internal("a qss job without a qss result"));
         };
         let mut outputs = Vec::new();
         for o in Output::ALL {
@@ -135,8 +130,8 @@ impl Service {
         }
         // The worker's rules: the base maps of the outputs and of the variables the formulas
         // use, refused (at the output's field) when the qss job has none.
-        let spec = RawEmissionModelSpec::from_qss_outputs(&qss, outputs).map_err(ApiError::spec)?;
-        let model = RawEmissionModel::new(spec).map_err(ApiError::spec)?;
+        let spec = RawEmissionModelSpec::from_qss_outputs(&qss, outputs)?;
+        let model = RawEmissionModel::new(spec)?;
         let source = |s: Option<&FormulaSource>| {
             s.map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset}))
         };
@@ -152,29 +147,41 @@ impl Service {
                 sources[o.column()] = source(Some(s)).expect("given");
             }
         }
-        let spec_json = serde_json::to_string(model.spec()).map_err(ApiError::internal)?;
+        let spec_json = serde_json::to_string(model.spec()).map_err(Error::internal)?;
         Ok(self
             .store
             .insert_model(new.name.trim(), &spec_json, &sources)
             .await?)
     }
 
-    pub async fn model(&self, id: &str) -> Result<ModelRecord, ApiError> {
+    pub async fn model(&self, id: &str) -> Result<ModelRecord, Error> {
         self.store
             .model(id)
             .await?
-            .ok_or_else(|| ApiError::not_found("model", id))
+            .ok_or_else(|| Error::not_found("model", id))
+    }
+
+    pub async fn models(&self) -> Result<Vec<ModelRecord>, Error> {
+        Ok(self.store.models().await?)
+    }
+
+    pub async fn delete_model(&self, id: &str) -> Result<(), Error> {
+        if self.store.delete_model(id).await? {
+            Ok(())
+        } else {
+            Err(Error::not_found("model", id))
+        }
     }
 
     /// Predicts the model's outputs (NOx, PM, phi_b50, phi_b90) for every row of a dataset, next to
     /// the quasi-static (base-map) estimate.
-    pub async fn predict(&self, model_id: &str, dataset_id: &str) -> Result<Value, ApiError> {
+    pub async fn predict(&self, model_id: &str, dataset_id: &str) -> Result<Value, Error> {
         let model = self.model(model_id).await?;
-        let rec = self.store.dataset(dataset_id).await?.ok_or_else(|| {
-            let mut e = SpecError::new("dataset", format!("no dataset with id `{dataset_id}`"));
-            e.unknown_id = Some(dataset_id.to_string());
-            ApiError::spec(e)
-        })?;
+        let rec = self
+            .store
+            .dataset(dataset_id)
+            .await?
+            .ok_or_else(|| Error::unknown("dataset", "dataset", dataset_id))?;
         let meta = rec.meta.clone().ok_or_else(|| {
             invalid(
                 "dataset",
@@ -183,20 +190,20 @@ impl Service {
         })?;
         let table = self.store.load_table(&rec).await?;
         let spec: RawEmissionModelSpec =
-            serde_json::from_str(&model.spec_json).map_err(ApiError::internal)?;
+            serde_json::from_str(&model.spec_json).map_err(Error::internal)?;
         let prediction = tokio::task::spawn_blocking(move || {
             let m = RawEmissionModel::new(spec)?;
             m.predict(&table, &meta)
         })
         .await
-        .map_err(ApiError::internal)?
+        .map_err(Error::internal)?
         .map_err(|mut e| {
             if e.field.is_empty() || !e.field.starts_with("dataset") {
                 e.field = format!("dataset.{}", e.field);
             }
-            ApiError::spec(e)
+            Error::Invalid(e)
         })?;
-        serde_json::to_value(prediction).map_err(ApiError::internal)
+        serde_json::to_value(prediction).map_err(Error::internal)
     }
 }
 

@@ -22,6 +22,7 @@ use tokio::sync::{Semaphore, watch};
 use tokio_util::sync::CancellationToken;
 use tower::ServiceExt;
 
+use crate::error::Error;
 use crate::http::error::ApiError;
 
 /// The rate a request body is allowed to take on top of the body timeout.
@@ -77,17 +78,19 @@ impl BodyTimedOut {
         }
     }
 
+    pub fn error(&self) -> Error {
+        Error::TimedOut {
+            message: self.to_string(),
+            details: serde_json::json!({
+                "limit": "body_timeout",
+                "value": self.timeout.as_secs_f64(),
+                "received": self.received,
+            }),
+        }
+    }
+
     pub fn api_error(&self) -> ApiError {
-        ApiError::new(
-            axum::http::StatusCode::REQUEST_TIMEOUT,
-            "timeout",
-            self.to_string(),
-        )
-        .with_details(serde_json::json!({
-            "limit": "body_timeout",
-            "value": self.timeout.as_secs_f64(),
-            "received": self.received,
-        }))
+        self.error().into()
     }
 }
 

@@ -11,14 +11,13 @@
 use std::collections::BTreeMap;
 
 use calib_worker::job::JobResult;
-use calib_worker::spec::SpecError;
 use calib_worker::sr::eval::predict_table;
 use calib_worker::table::{Table, column_stats};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use crate::http::error::ApiError;
-use crate::results::typed_result;
+use crate::error::Error;
+use crate::results;
 use crate::service::Service;
 
 /// The body of `POST /api/v1/jobs/{id}/predict`.
@@ -41,8 +40,8 @@ pub struct FormulaPrediction {
     pub csv: Option<Vec<u8>>,
 }
 
-fn invalid(field: &str, message: impl Into<String>) -> ApiError {
-    ApiError::spec(SpecError::new(field, message))
+fn invalid(field: &str, message: impl Into<String>) -> Error {
+    Error::invalid(field, message)
 }
 
 /// Each variable's [min, max] over the finite values of `table` (variables it lacks: none).
@@ -68,7 +67,7 @@ impl Service {
         &self,
         job_id: &str,
         req: FormulaPredictRequest,
-    ) -> Result<FormulaPrediction, ApiError> {
+    ) -> Result<FormulaPrediction, Error> {
         let csv = match req.format.as_deref() {
             None | Some("json") => false,
             Some("csv") => true,
@@ -89,11 +88,8 @@ impl Service {
                 ),
             ));
         }
-        let JobResult::Sr(r) = typed_result(&job.kind, &result)
-            .map_err(ApiError::internal)?
-            .result
-        else {
-            return Err(ApiError::internal("an sr job without an sr result"));
+        let JobResult::Sr(r) = results::load(&job.kind, result).await?.result else {
+            return Err(Error::internal("an sr job without an sr result"));
         };
         if !r.settings.lags.is_empty() {
             return Err(invalid(
@@ -116,11 +112,11 @@ impl Service {
         let parameters: BTreeMap<String, f64> = fit.parameters.clone();
         let fit_dataset = fit.dataset_id.clone();
 
-        let rec = self.store.dataset(&req.dataset).await?.ok_or_else(|| {
-            let mut e = SpecError::new("dataset", format!("no dataset with id `{}`", req.dataset));
-            e.unknown_id = Some(req.dataset.clone());
-            ApiError::spec(e)
-        })?;
+        let rec = self
+            .store
+            .dataset(&req.dataset)
+            .await?
+            .ok_or_else(|| Error::unknown("dataset", "dataset", &req.dataset))?;
         let table = self.store.load_table(&rec).await?;
         // The box the result reports, else the ranges of the sr job's own dataset.
         let (validity_box, source): (BTreeMap<String, [f64; 2]>, &str) =
@@ -151,8 +147,8 @@ impl Service {
             (formula, validity_box, parameters, table, p)
         })
         .await
-        .map_err(ApiError::internal)?;
-        let p = p.map_err(ApiError::spec)?;
+        .map_err(Error::internal)?;
+        let p = p?;
         let rows_outside = p.outside_validity_box.iter().filter(|o| **o).count();
         let used_box: BTreeMap<&String, &[f64; 2]> = p
             .variables

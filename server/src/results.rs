@@ -20,6 +20,8 @@ use serde::de::value::BorrowedStrDeserializer;
 use serde::de::{self, DeserializeSeed, Deserializer, IntoDeserializer, Visitor};
 use serde_json::{Map, Value};
 
+use crate::error::Error;
+
 /// A dataset a job produced, as the runner lists it beside the result (`produced_datasets`).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct ProducedDataset {
@@ -71,6 +73,16 @@ pub fn typed_result(kind: &str, json: &str) -> Result<StoredResult, String> {
     };
     let produced = Produced::deserialize(de()).map_err(fail)?.produced_datasets;
     Ok(StoredResult { result, produced })
+}
+
+/// [`typed_result`] on the blocking pool (a result can hold a whole transient's series); a
+/// result that does not read back is an internal error.
+pub async fn load(kind: &str, json: String) -> Result<StoredResult, Error> {
+    let kind = kind.to_string();
+    tokio::task::spawn_blocking(move || typed_result(&kind, &json))
+        .await
+        .map_err(Error::internal)?
+        .map_err(Error::internal)
 }
 
 /// A JSON value as a deserializer that reads `null` as NaN where an `f64` (or `f32`) is

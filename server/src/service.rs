@@ -1,5 +1,5 @@
 //! The operations both front doors offer, so REST and gRPC behave alike: upload, submit,
-//! cancel and the reads. Errors are [`ApiError`]s; gRPC maps them to status codes.
+//! cancel and the reads. Errors are the service's [`Error`]s, which each door maps once.
 
 use std::sync::Arc;
 
@@ -7,12 +7,11 @@ use calib_worker::csv;
 use calib_worker::job::DatasetInfo;
 use calib_worker::meta::{DatasetKind, EngineMeta};
 use calib_worker::names;
-use calib_worker::spec::SpecError;
 use serde::Deserialize;
 use serde_json::json;
 
+use crate::error::Error;
 use crate::events::EventHub;
-use crate::http::error::ApiError;
 use crate::runner::Runner;
 use crate::spec::{self, SpecRefusal};
 use crate::store::Store;
@@ -70,7 +69,7 @@ pub struct JobLimits {
 
 impl JobLimits {
     /// Refuses a job whose estimate exceeds a limit, naming the parameter that drives it.
-    fn admit(&self, spec: &calib_worker::job::JobSpec, rows: &[usize]) -> Result<(), ApiError> {
+    fn admit(&self, spec: &calib_worker::job::JobSpec, rows: &[usize]) -> Result<(), Error> {
         let e = calib_worker::budget::estimate(spec, rows);
         if e.peak_bytes > self.memory as f64 {
             return Err(invalid(
@@ -98,8 +97,8 @@ impl JobLimits {
     }
 }
 
-fn invalid(field: &str, message: impl Into<String>) -> ApiError {
-    ApiError::spec(SpecError::new(field, message))
+fn invalid(field: &str, message: impl Into<String>) -> Error {
+    Error::invalid(field, message)
 }
 
 impl Service {
@@ -109,7 +108,7 @@ impl Service {
         &self,
         meta: UploadMeta,
         chunks: Chunks<'_>,
-    ) -> Result<(DatasetRecord, bool), ApiError> {
+    ) -> Result<(DatasetRecord, bool), Error> {
         let meta = self.check_upload_meta(meta)?;
         let _slot = self.uploads.slot().await?;
         let (table, sha256) = upload::parse(meta.kind, &self.uploads, chunks).await?;
@@ -128,7 +127,7 @@ impl Service {
     }
 
     /// The name, kind and engine metadata of an upload, checked before any byte is read.
-    fn check_upload_meta(&self, meta: UploadMeta) -> Result<CheckedMeta, ApiError> {
+    fn check_upload_meta(&self, meta: UploadMeta) -> Result<CheckedMeta, Error> {
         let name = meta.name.trim().to_string();
         if name.is_empty() {
             return Err(invalid("name", "a dataset needs a non-empty name"));
@@ -183,7 +182,7 @@ impl Service {
                         e.into_inner().to_string(),
                     )
                 })?;
-                m.validate("meta").map_err(ApiError::spec)?;
+                m.validate("meta")?;
                 Some(m)
             }
             (None, None) => None,
@@ -191,29 +190,33 @@ impl Service {
         Ok(CheckedMeta { name, kind, engine })
     }
 
-    pub async fn dataset(&self, id: &str) -> Result<DatasetRecord, ApiError> {
+    pub async fn datasets(&self) -> Result<Vec<DatasetRecord>, Error> {
+        Ok(self.store.datasets().await?)
+    }
+
+    pub async fn dataset(&self, id: &str) -> Result<DatasetRecord, Error> {
         self.store
             .dataset(id)
             .await?
-            .ok_or_else(|| ApiError::not_found("dataset", id))
+            .ok_or_else(|| Error::not_found("dataset", id))
     }
 
-    pub async fn dataset_csv(&self, id: &str) -> Result<Vec<u8>, ApiError> {
+    pub async fn dataset_csv(&self, id: &str) -> Result<Vec<u8>, Error> {
         let rec = self.dataset(id).await?;
         let table = self.store.load_table(&rec).await?;
         tokio::task::spawn_blocking(move || csv::write(&table))
             .await
-            .map_err(ApiError::internal)
+            .map_err(Error::internal)
     }
 
-    pub async fn delete_dataset(&self, id: &str) -> Result<(), ApiError> {
+    pub async fn delete_dataset(&self, id: &str) -> Result<(), Error> {
         self.store.delete_dataset(id).await.map_err(|e| match e {
-            DeleteError::NotFound(id) => ApiError::not_found("dataset", &id),
-            DeleteError::InUse { id, jobs } => {
-                ApiError::conflict(format!("dataset {id} is used by queued or running jobs"))
-                    .with_details(json!({"jobs": jobs}))
-            }
-            DeleteError::Db(e) => ApiError::internal(e),
+            DeleteError::NotFound(id) => Error::not_found("dataset", &id),
+            DeleteError::InUse { id, jobs } => Error::conflict(
+                format!("dataset {id} is used by queued or running jobs"),
+                json!({"jobs": jobs}),
+            ),
+            DeleteError::Db(e) => Error::internal(e),
         })
     }
 
@@ -221,7 +224,7 @@ impl Service {
     /// `params.emission_model` of an `optimize` job) by the models' frozen specs, so the queued
     /// job is self-contained and later model deletions cannot change it. An unknown id is
     /// refused with the field path.
-    async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), ApiError> {
+    async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), Error> {
         // The parameters holding a model id per job kind; the optimizer's also takes the name
         // "ground_truth" (the virtual engine's own emissions), which stays.
         let fields: &[&str] = match value.get("kind").and_then(|k| k.as_str()) {
@@ -242,36 +245,25 @@ impl Service {
                 continue;
             }
             let Some(m) = self.store.model(&id).await? else {
-                let mut e = SpecError::new(
-                    format!("params.{field}"),
-                    format!("no model with id `{id}`"),
-                );
-                e.unknown_id = Some(id);
-                return Err(ApiError::spec(e));
+                return Err(Error::unknown(format!("params.{field}"), "model", &id));
             };
-            value["params"][field] =
-                serde_json::from_str(&m.spec_json).map_err(ApiError::internal)?;
+            value["params"][field] = serde_json::from_str(&m.spec_json).map_err(Error::internal)?;
         }
         Ok(())
     }
 
     /// Parses, validates against the input datasets, and queues a job.
-    pub async fn submit(&self, mut value: serde_json::Value) -> Result<JobRecord, ApiError> {
+    pub async fn submit(&self, mut value: serde_json::Value) -> Result<JobRecord, Error> {
         self.resolve_model(&mut value).await?;
         let spec = spec::from_value(value).map_err(|r| match r {
-            SpecRefusal::Malformed(m) => ApiError::bad_request(m),
-            SpecRefusal::Invalid(e) => ApiError::spec(e),
+            SpecRefusal::Malformed(m) => Error::Malformed(m),
+            SpecRefusal::Invalid(e) => Error::Invalid(e),
         })?;
         let mut infos = Vec::with_capacity(spec.datasets.len());
         let mut rows = Vec::with_capacity(spec.datasets.len());
         for (i, id) in spec.datasets.iter().enumerate() {
             let Some(rec) = self.store.dataset(id).await? else {
-                let mut e = SpecError::new(
-                    format!("datasets[{i}]"),
-                    format!("no dataset with id `{id}`"),
-                );
-                e.unknown_id = Some(id.clone());
-                return Err(ApiError::spec(e));
+                return Err(Error::unknown(format!("datasets[{i}]"), "dataset", id));
             };
             rows.push(rec.rows as usize);
             infos.push(DatasetInfo {
@@ -281,39 +273,44 @@ impl Service {
                 meta: rec.meta,
             });
         }
-        spec.check_inputs(&infos).map_err(ApiError::spec)?;
+        spec.check_inputs(&infos)?;
         self.limits.admit(&spec, &rows)?;
         let json = spec::to_json(&spec);
         let rec = self
             .store
             .insert_job(spec.kind.as_str(), &json, &spec.datasets, self.max_attempts)
             .await?;
-        let rec = rec.map_err(|missing| {
-            let mut e = SpecError::new("datasets", format!("no dataset with id `{missing}`"));
-            e.unknown_id = Some(missing);
-            ApiError::spec(e)
-        })?;
+        let rec = rec.map_err(|missing| Error::unknown("datasets", "dataset", &missing))?;
         if let Some(r) = &self.runner {
             r.wake();
         }
         Ok(rec)
     }
 
-    pub async fn job(&self, id: &str) -> Result<JobRecord, ApiError> {
+    /// Jobs, optionally of one state and one kind.
+    pub async fn jobs(
+        &self,
+        state: Option<&str>,
+        kind: Option<&str>,
+    ) -> Result<Vec<JobRecord>, Error> {
+        Ok(self.store.jobs(state, kind).await?)
+    }
+
+    pub async fn job(&self, id: &str) -> Result<JobRecord, Error> {
         self.store
             .job(id)
             .await?
-            .ok_or_else(|| ApiError::not_found("job", id))
+            .ok_or_else(|| Error::not_found("job", id))
     }
 
-    pub async fn cancel(&self, id: &str) -> Result<JobRecord, ApiError> {
+    pub async fn cancel(&self, id: &str) -> Result<JobRecord, Error> {
         self.store.request_cancel(id).await.map_err(|e| match e {
-            CancelError::NotFound(id) => ApiError::not_found("job", &id),
-            CancelError::Ended(id, state) => {
-                ApiError::conflict(format!("job {id} already ended ({state})"))
-                    .with_details(json!({"state": state}))
-            }
-            CancelError::Db(e) => ApiError::internal(e),
+            CancelError::NotFound(id) => Error::not_found("job", &id),
+            CancelError::Ended(id, state) => Error::conflict(
+                format!("job {id} already ended ({state})"),
+                json!({"state": state}),
+            ),
+            CancelError::Db(e) => Error::internal(e),
         })?;
         if let Some(r) = &self.runner {
             r.cancel_local(id);
@@ -322,16 +319,20 @@ impl Service {
         self.job(id).await
     }
 
+    /// Whether the store can write (`/healthz`, gRPC health): the reason when it cannot.
+    pub async fn check_health(&self) -> Result<(), String> {
+        self.health.check(&self.store).await
+    }
+
     /// The result JSON of a succeeded job; 409 before that.
-    pub async fn result(&self, id: &str) -> Result<(JobRecord, String), ApiError> {
+    pub async fn result(&self, id: &str) -> Result<(JobRecord, String), Error> {
         let job = self.job(id).await?;
         match self.store.result(id).await? {
             Some(r) => Ok((job, r)),
-            None => Err(ApiError::conflict(format!(
-                "job {id} has no result: it is {}",
-                job.state.as_str()
-            ))
-            .with_details(json!({"state": job.state.as_str()}))),
+            None => Err(Error::conflict(
+                format!("job {id} has no result: it is {}", job.state.as_str()),
+                json!({"state": job.state.as_str()}),
+            )),
         }
     }
 }

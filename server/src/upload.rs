@@ -16,10 +16,10 @@ use futures_util::{Stream, StreamExt};
 use sha2::{Digest, Sha256};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore, mpsc};
 
-use crate::http::error::ApiError;
+use crate::error::Error;
 
 /// The body of an upload as it arrives, from whichever door.
-pub type Chunks<'a> = Pin<Box<dyn Stream<Item = Result<Bytes, ApiError>> + Send + 'a>>;
+pub type Chunks<'a> = Pin<Box<dyn Stream<Item = Result<Bytes, Error>> + Send + 'a>>;
 
 /// Limits of uploads (all configurable, see `calib serve --help`).
 #[derive(Clone)]
@@ -53,15 +53,17 @@ impl UploadLimits {
 
     /// A parse slot: waits up to `queue_wait` for one (the body is not read meanwhile, so a
     /// waiting upload costs no memory), then 503 with `Retry-After`.
-    pub async fn slot(&self) -> Result<OwnedSemaphorePermit, ApiError> {
+    pub async fn slot(&self) -> Result<OwnedSemaphorePermit, Error> {
         match tokio::time::timeout(self.queue_wait, self.parses.clone().acquire_owned()).await {
             Ok(Ok(permit)) => Ok(permit),
-            _ => Err(ApiError::busy(format!(
-                "{} uploads are being parsed, the limit (max_parallel_uploads), and none finished within {} s (upload_queue_wait); retry shortly",
-                self.max_parallel,
-                self.queue_wait.as_secs_f64()
-            ))
-            .with_details(serde_json::json!({"limit": "max_parallel_uploads", "value": self.max_parallel}))),
+            _ => Err(Error::busy(
+                format!(
+                    "{} uploads are being parsed, the limit (max_parallel_uploads), and none finished within {} s (upload_queue_wait); retry shortly",
+                    self.max_parallel,
+                    self.queue_wait.as_secs_f64()
+                ),
+                serde_json::json!({"limit": "max_parallel_uploads", "value": self.max_parallel}),
+            )),
         }
     }
 }
@@ -89,7 +91,7 @@ pub async fn parse(
     kind: DatasetKind,
     limits: &UploadLimits,
     mut chunks: Chunks<'_>,
-) -> Result<(Table, String), ApiError> {
+) -> Result<(Table, String), Error> {
     let (tx, rx) = mpsc::channel::<Option<Bytes>>(4);
     let abandoned = Arc::new(AtomicBool::new(false));
     let _raise = RaiseOnDrop(abandoned.clone());
@@ -101,7 +103,7 @@ pub async fn parse(
             let chunk = chunk?;
             total += chunk.len();
             if total > limits.max_bytes {
-                return Err(ApiError::too_large(limits.max_bytes));
+                return Err(Error::too_large(limits.max_bytes));
             }
             if tx.send(Some(chunk)).await.is_err() {
                 return Ok(()); // the parser refused the data; its error is the answer
@@ -112,12 +114,12 @@ pub async fn parse(
     };
     let read = read.await;
     drop(tx);
-    let parsed = task.await.map_err(ApiError::internal)?;
+    let parsed = task.await.map_err(Error::internal)?;
     read?;
     match parsed {
         Ok(done) => Ok(done),
-        Err(Stop::Refused(e)) => Err(ApiError::csv(e)),
-        Err(Stop::Abandoned) => Err(ApiError::bad_request("the upload ended early")),
+        Err(Stop::Refused(e)) => Err(Error::Csv(e)),
+        Err(Stop::Abandoned) => Err(Error::malformed("the upload ended early")),
     }
 }
 

@@ -10,6 +10,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::error::ApiError;
+use crate::error::Error;
 use crate::service::{Service, UploadMeta};
 use crate::store::datasets::DatasetRecord;
 use crate::upload::Chunks;
@@ -54,23 +55,23 @@ fn body_chunks(body: Body) -> Chunks<'static> {
 }
 
 /// A body that failed while being read: 408 when it was too slow, 400 otherwise.
-pub fn body_error(e: axum::Error) -> ApiError {
+pub fn body_error(e: axum::Error) -> Error {
     let inner = e.into_inner();
     if let Some(t) = crate::net::BodyTimedOut::find(inner.as_ref()) {
-        return t.api_error();
+        return t.error();
     }
-    ApiError::bad_request(format!("reading the body failed: {inner}"))
+    Error::malformed(format!("reading the body failed: {inner}"))
 }
 
-fn multipart_error(e: axum::extract::multipart::MultipartError, body_limit: usize) -> ApiError {
+fn multipart_error(e: axum::extract::multipart::MultipartError, body_limit: usize) -> Error {
     if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
         multipart_too_large(body_limit)
     } else {
         let source = std::error::Error::source(&e);
         if let Some(t) = source.and_then(crate::net::BodyTimedOut::find) {
-            return t.api_error();
+            return t.error();
         }
-        ApiError::bad_request(format!("bad multipart body: {}", e.body_text()))
+        Error::malformed(format!("bad multipart body: {}", e.body_text()))
     }
 }
 
@@ -102,7 +103,7 @@ pub async fn upload(State(svc): State<Service>, req: Request) -> Result<Response
     if multipart {
         let body_limit = limit + MULTIPART_FRAMING;
         if declared.is_some_and(|len| len > body_limit) {
-            return Err(multipart_too_large(body_limit));
+            return Err(multipart_too_large(body_limit).into());
         }
         return upload_multipart(svc, req, body_limit).await;
     }
@@ -118,7 +119,7 @@ pub async fn upload(State(svc): State<Service>, req: Request) -> Result<Response
         ));
     }
     if declared.is_some_and(|len| len > limit) {
-        return Err(ApiError::too_large(limit));
+        return Err(Error::too_large(limit).into());
     }
     let query = req.uri().query().unwrap_or("");
     let q: UploadQuery = serde_urlencoded_query(query)?;
@@ -139,8 +140,8 @@ pub async fn upload(State(svc): State<Service>, req: Request) -> Result<Response
     Ok(stored_response(stored))
 }
 
-fn multipart_too_large(body_limit: usize) -> ApiError {
-    ApiError::too_large_for(
+fn multipart_too_large(body_limit: usize) -> Error {
+    Error::too_large_for(
         "the multipart body",
         body_limit,
         "upload_limit plus 64 KiB of form framing",
@@ -233,7 +234,7 @@ fn serde_urlencoded_query(q: &str) -> Result<UploadQuery, ApiError> {
 /// List datasets.
 #[utoipa::path(get, operation_id = "datasets_list", path = "/api/v1/datasets", tag = "datasets", responses((status = 200, description = "all datasets")))]
 pub async fn list(State(svc): State<Service>) -> Result<Json<Value>, ApiError> {
-    let all = svc.store.datasets().await?;
+    let all = svc.datasets().await?;
     Ok(Json(
         json!({"datasets": all.iter().map(view).collect::<Vec<_>>()}),
     ))

@@ -57,10 +57,7 @@ pub async fn list(
     State(svc): State<Service>,
     Query(q): Query<ListQuery>,
 ) -> Result<Json<Value>, ApiError> {
-    let jobs = svc
-        .store
-        .jobs(q.state.as_deref(), q.kind.as_deref())
-        .await?;
+    let jobs = svc.jobs(q.state.as_deref(), q.kind.as_deref()).await?;
     Ok(Json(
         json!({"jobs": jobs.iter().map(view).collect::<Vec<_>>()}),
     ))

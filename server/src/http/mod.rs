@@ -76,7 +76,7 @@ struct ApiDoc;
 async fn healthz(
     axum::extract::State(svc): axum::extract::State<Service>,
 ) -> Result<Json<serde_json::Value>, ApiError> {
-    svc.health.check(&svc.store).await.map_err(|reason| {
+    svc.check_health().await.map_err(|reason| {
         ApiError::new(
             axum::http::StatusCode::SERVICE_UNAVAILABLE,
             "unhealthy",

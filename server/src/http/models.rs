@@ -32,7 +32,7 @@ pub async fn create(
 /// List models.
 #[utoipa::path(get, operation_id = "models_list", path = "/api/v1/models", tag = "models", responses((status = 200, description = "all models")))]
 pub async fn list(State(svc): State<Service>) -> Result<Json<Value>, ApiError> {
-    let all = svc.store.models().await?;
+    let all = svc.models().await?;
     Ok(Json(
         json!({"models": all.iter().map(|m| view(m, false)).collect::<Vec<_>>()}),
     ))
@@ -55,11 +55,8 @@ pub async fn delete(
     State(svc): State<Service>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, ApiError> {
-    if svc.store.delete_model(&id).await? {
-        Ok(StatusCode::NO_CONTENT)
-    } else {
-        Err(ApiError::not_found("model", &id))
-    }
+    svc.delete_model(&id).await?;
+    Ok(StatusCode::NO_CONTENT)
 }
 
 #[derive(Debug, Deserialize)]
@@ -79,8 +76,7 @@ pub async fn predict(
     body: Body,
 ) -> Result<Json<Value>, ApiError> {
     let value = super::json_body(&headers, body, BODY_LIMIT, "a prediction request").await?;
-    let body: PredictBody = serde_json::from_value(value).map_err(|e| {
-        ApiError::spec(calib_worker::spec::SpecError::new("dataset", e.to_string()))
-    })?;
+    let body: PredictBody = serde_json::from_value(value)
+        .map_err(|e| crate::error::Error::invalid("dataset", e.to_string()))?;
     Ok(Json(svc.predict(&id, &body.dataset).await?))
 }

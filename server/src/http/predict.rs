@@ -5,9 +5,9 @@ use axum::body::Body;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, header};
 use axum::response::{IntoResponse, Response};
-use calib_worker::spec::SpecError;
 
 use super::error::ApiError;
+use crate::error::Error;
 use crate::predict::FormulaPredictRequest;
 use crate::service::Service;
 
@@ -28,10 +28,7 @@ pub async fn predict(
     let value = super::json_body(&headers, body, 1 << 20, "a prediction request").await?;
     let req: FormulaPredictRequest = serde_path_to_error::deserialize(value).map_err(|e| {
         let p = e.path().to_string();
-        ApiError::spec(SpecError::new(
-            if p == "." { "." } else { &p },
-            e.into_inner().to_string(),
-        ))
+        Error::invalid(if p == "." { "." } else { &p }, e.into_inner().to_string())
     })?;
     let p = svc.predict_formula(&id, req).await?;
     Ok(match p.csv {
