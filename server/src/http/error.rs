@@ -112,13 +112,6 @@ impl From<Error> for ApiError {
     }
 }
 
-/// A store failure straight from a handler: the disk is full, or an internal error.
-impl From<anyhow::Error> for ApiError {
-    fn from(e: anyhow::Error) -> Self {
-        Error::from(e).into()
-    }
-}
-
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let body =
