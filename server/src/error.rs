@@ -155,3 +155,6 @@ impl From<anyhow::Error> for Error {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;
