@@ -670,10 +670,11 @@ impl Calibration for Grpc {
     ) -> Result<Response<pb::JobResult>, Status> {
         let id = request.into_inner().id;
         let (job, result_json) = self.service.result(&id).await.map_err(status)?;
-        let stored = results::load(&job.kind, result_json.clone())
+        // A result that does not read back as its type (logged by `load`) still comes as JSON.
+        let summary = results::load(&job.kind, result_json.clone())
             .await
-            .map_err(status)?;
-        let summary = summary(&stored);
+            .ok()
+            .and_then(|stored| summary(&stored));
         Ok(Response::new(pb::JobResult {
             id: job.id,
             kind: job.kind,
