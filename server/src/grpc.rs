@@ -3,15 +3,19 @@
 
 use std::pin::Pin;
 
-use axum::http::StatusCode;
 use calib_proto as pb;
 use calib_proto::calibration_server::Calibration;
 use futures_util::{Stream, StreamExt};
 use serde_json::{Value, json};
 use tonic::{Request, Response, Status, Streaming};
 
+use calib_worker::job::JobResult;
+use calib_worker::optimize::cost::TotalsRow;
+use calib_worker::vsensor::{ErrorFigures, Signal};
+
+use crate::error::Error;
 use crate::events;
-use crate::http::error::ApiError;
+use crate::results::{self, StoredResult};
 use crate::service::{Service, UploadMeta};
 use crate::store::datasets::DatasetRecord;
 use crate::store::jobs::JobRecord;
@@ -20,41 +24,39 @@ pub struct Grpc {
     pub service: Service,
 }
 
-/// REST status -> gRPC code, with the same message (and the field or line appended).
-pub fn status(e: ApiError) -> Status {
-    let mut msg = e.message.clone();
-    if let Some(f) = e.details.get("field").and_then(Value::as_str) {
+/// A service error as a gRPC status, with the message REST gives (and the field appended).
+pub fn status(e: Error) -> Status {
+    let mut msg = e.to_string();
+    if let Some(f) = e.field() {
         msg = format!("{msg} [field {f}]");
     }
-    match e.status {
-        StatusCode::BAD_REQUEST | StatusCode::UNPROCESSABLE_ENTITY => Status::invalid_argument(msg),
-        StatusCode::UNAUTHORIZED => Status::unauthenticated(msg),
-        StatusCode::NOT_FOUND => Status::not_found(msg),
-        StatusCode::CONFLICT => Status::failed_precondition(msg),
-        StatusCode::PAYLOAD_TOO_LARGE | StatusCode::INSUFFICIENT_STORAGE => {
-            Status::resource_exhausted(msg)
-        }
-        StatusCode::SERVICE_UNAVAILABLE => Status::unavailable(msg),
-        StatusCode::REQUEST_TIMEOUT => Status::deadline_exceeded(msg),
-        StatusCode::FORBIDDEN => Status::permission_denied(msg),
-        StatusCode::UNSUPPORTED_MEDIA_TYPE => Status::invalid_argument(msg),
-        _ => Status::internal(msg),
+    match e {
+        Error::Malformed(_) | Error::Csv(_) => Status::invalid_argument(msg),
+        Error::Invalid(e) if e.unknown_id.is_some() => Status::not_found(msg),
+        Error::Invalid(_) => Status::invalid_argument(msg),
+        Error::NotFound { .. } => Status::not_found(msg),
+        Error::Conflict { .. } => Status::failed_precondition(msg),
+        Error::TooLarge { .. } | Error::StorageFull => Status::resource_exhausted(msg),
+        Error::Busy { .. } => Status::unavailable(msg),
+        Error::TimedOut { .. } => Status::deadline_exceeded(msg),
+        Error::Internal => Status::internal(msg),
     }
 }
 
 /// A refused message of a client stream as the error the upload answers with.
-fn stream_error(s: Status) -> ApiError {
-    let status = match s.code() {
-        tonic::Code::ResourceExhausted => StatusCode::PAYLOAD_TOO_LARGE,
-        tonic::Code::DeadlineExceeded => StatusCode::REQUEST_TIMEOUT,
-        _ => StatusCode::BAD_REQUEST,
-    };
-    let code = match status {
-        StatusCode::PAYLOAD_TOO_LARGE => "too_large",
-        StatusCode::REQUEST_TIMEOUT => "timeout",
-        _ => "malformed",
-    };
-    ApiError::new(status, code, s.message().to_string())
+fn stream_error(s: Status) -> Error {
+    let message = s.message().to_string();
+    match s.code() {
+        tonic::Code::ResourceExhausted => Error::TooLarge {
+            message,
+            details: json!({}),
+        },
+        tonic::Code::DeadlineExceeded => Error::TimedOut {
+            message,
+            details: json!({}),
+        },
+        _ => Error::Malformed(message),
+    }
 }
 
 /// tonic's own refusals with the codes of api.md: a message that does not decode is
@@ -283,130 +285,91 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
     Ok(v)
 }
 
-fn strings(v: Option<&Value>) -> Vec<String> {
-    v.and_then(Value::as_array)
-        .map(|a| {
-            a.iter()
-                .filter_map(|s| s.as_str().map(String::from))
-                .collect()
-        })
-        .unwrap_or_default()
+/// The finite numbers by name (a non-finite one, stored as `null`, is left out).
+fn finite<'a>(
+    entries: impl IntoIterator<Item = (&'a str, f64)>,
+) -> std::collections::HashMap<String, f64> {
+    entries
+        .into_iter()
+        .filter(|(_, x)| x.is_finite())
+        .map(|(k, x)| (k.to_string(), x))
+        .collect()
 }
 
-/// The numbers of the object at `ptr` (empty if there is none).
-fn percents(v: &Value, ptr: &str) -> std::collections::HashMap<String, f64> {
-    v.pointer(ptr)
-        .and_then(Value::as_object)
-        .map(|o| {
-            o.iter()
-                .filter_map(|(k, x)| Some((k.clone(), x.as_f64()?)))
-                .collect()
+/// A percentage row of the optimizer's totals (empty if there is none).
+fn percents(rows: Option<&[TotalsRow]>) -> std::collections::HashMap<String, f64> {
+    rows.and_then(|r| r.get(1))
+        .map_or_else(Default::default, |r| {
+            let p = &r.percent;
+            finite([
+                ("m_f", p.m_f),
+                ("m_nox", p.m_nox),
+                ("m_pm", p.m_pm),
+                ("e_mech", p.e_mech),
+            ])
         })
-        .unwrap_or_default()
-}
-
-fn f64_at(v: &Value, ptr: &str) -> f64 {
-    v.pointer(ptr).and_then(Value::as_f64).unwrap_or(f64::NAN)
 }
 
 /// The typed summary of a result, per kind.
-fn summary(kind: &str, v: &Value, produced: Vec<String>) -> Option<pb::job_result::Summary> {
+fn summary(stored: &StoredResult) -> Option<pb::job_result::Summary> {
     use pb::job_result::Summary;
-    Some(match kind {
-        "qss" => Summary::Qss(pb::QssSummary {
-            derived_datasets: produced,
-            base_map_points: v
-                .pointer("/points")
-                .and_then(Value::as_array)
-                .map_or(0, |a| a.len() as u32),
-            columns: v
-                .pointer("/maps")
-                .and_then(Value::as_array)
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|c| c.get("column")?.as_str().map(String::from))
-                        .collect()
-                })
-                .unwrap_or_default(),
+    let produced = || stored.produced.iter().map(|d| d.id.clone()).collect();
+    Some(match &stored.result {
+        JobResult::Qss(r) => Summary::Qss(pb::QssSummary {
+            derived_datasets: produced(),
+            base_map_points: r.points.len() as u32,
+            columns: r.maps.iter().map(|m| m.column.clone()).collect(),
         }),
-        "ivs" => Summary::Ivs(pb::IvsSummary {
-            best_inputs: strings(v.pointer("/best/inputs")),
-            best_fitness: f64_at(v, "/best/fitness"),
-            networks_trained: v
-                .pointer("/networks_trained")
-                .and_then(Value::as_u64)
-                .unwrap_or(0),
-            cache_hits: v
-                .pointer("/cache_hits")
-                .and_then(Value::as_u64)
-                .unwrap_or(0),
+        JobResult::Ivs(r) => Summary::Ivs(pb::IvsSummary {
+            best_inputs: r.best.inputs.clone(),
+            best_fitness: r.best.fitness,
+            networks_trained: r.networks_trained as u64,
+            cache_hits: r.cache_hits as u64,
         }),
-        "sr" => Summary::Sr(pb::SrSummary {
-            formula: v
-                .pointer("/formula/text")
-                .and_then(Value::as_str)
-                .unwrap_or("")
-                .into(),
-            sympy: v
-                .pointer("/formula/sympy")
-                .and_then(Value::as_str)
-                .unwrap_or("")
-                .into(),
-            latex: v
-                .pointer("/formula/latex")
-                .and_then(Value::as_str)
-                .unwrap_or("")
-                .into(),
-            validation_r2: v
-                .pointer("/datasets")
-                .and_then(Value::as_array)
-                .map(|a| a.iter().map(|d| f64_at(d, "/validation/r2")).collect())
-                .unwrap_or_default(),
+        JobResult::Sr(r) => Summary::Sr(pb::SrSummary {
+            formula: r.formula.text.clone(),
+            sympy: r.formula.sympy.clone(),
+            latex: r.formula.latex.clone(),
+            validation_r2: r
+                .datasets
+                .iter()
+                .map(|d| d.validation.as_ref().map_or(f64::NAN, |v| v.r2))
+                .collect(),
         }),
-        "simulate" => Summary::Simulate(pb::SimulateSummary {
-            m_f_g: f64_at(v, "/totals/m_f"),
-            m_nox_g: f64_at(v, "/totals/m_nox"),
-            m_pm_mg: f64_at(v, "/totals/m_pm"),
-            e_mech_kj: f64_at(v, "/totals/e_mech"),
+        JobResult::Simulate(r) => Summary::Simulate(pb::SimulateSummary {
+            m_f_g: r.totals.m_f,
+            m_nox_g: r.totals.m_nox,
+            m_pm_mg: r.totals.m_pm,
+            e_mech_kj: r.totals.e_mech,
         }),
-        "vsensor" => {
-            let per_signal = |key: &str| {
-                v["signals"]
-                    .as_array()
-                    .map(|a| {
-                        a.iter()
-                            .filter_map(|s| {
-                                let e = s.get(key)?.get("integral_relative_error")?.as_f64()?;
-                                Some((s["name"].as_str()?.to_string(), e))
-                            })
-                            .collect()
-                    })
-                    .unwrap_or_default()
-            };
+        JobResult::Vsensor(r) => {
+            let per_signal =
+                |figures: fn(&Signal) -> Option<&ErrorFigures>| {
+                    finite(r.signals.iter().filter_map(|s| {
+                        Some((s.name.as_str(), figures(s)?.integral_relative_error))
+                    }))
+                };
             Summary::Vsensor(pb::VsensorSummary {
-                integral_relative_error: per_signal("error"),
-                quasi_static_integral_error: per_signal("quasi_static_error"),
+                integral_relative_error: per_signal(|s| s.error.as_ref()),
+                quasi_static_integral_error: per_signal(|s| s.quasi_static_error.as_ref()),
             })
         }
-        "optimize" => Summary::Optimize(pb::OptimizeSummary {
-            reference_cost: f64_at(v, "/reference_cost"),
-            optimized_cost: f64_at(v, "/optimized_cost"),
-            percent_of_reference: percents(v, "/totals/1/percent"),
-            ground_truth_percent_of_reference: percents(v, "/totals_ground_truth/1/percent"),
-            iterations: v
-                .pointer("/iterations")
-                .and_then(Value::as_u64)
-                .unwrap_or(0) as u32,
-            evaluations: v
-                .pointer("/evaluations")
-                .and_then(Value::as_u64)
-                .unwrap_or(0) as u32,
-            termination: v
-                .pointer("/termination")
-                .map(|t| t.to_string().trim_matches('"').to_string())
+        JobResult::Optimize(r) => Summary::Optimize(pb::OptimizeSummary {
+            reference_cost: r.reference_cost,
+            optimized_cost: r.optimized_cost,
+            percent_of_reference: percents(Some(&r.totals)),
+            ground_truth_percent_of_reference: percents(r.totals_ground_truth.as_deref()),
+            iterations: r.iterations as u32,
+            evaluations: r.evaluations as u32,
+            termination: serde_json::to_value(r.termination)
+                .ok()
+                .and_then(|t| t.as_str().map(String::from))
                 .unwrap_or_default(),
         }),
-        "testbench" => Summary::Testbench(pb::TestbenchSummary { datasets: produced }),
+        JobResult::Testbench(_) => Summary::Testbench(pb::TestbenchSummary {
+            datasets: produced(),
+        }),
+        #[allow(unreachable_patterns)]
         _ => return None,
     })
 }
@@ -472,7 +435,7 @@ impl Calibration for Grpc {
                         })) => Ok(axum::body::Bytes::from(d)),
                         Ok(Some(pb::UploadChunk {
                             part: Some(Part::Meta(_)),
-                        })) => Err(ApiError::bad_request(
+                        })) => Err(Error::malformed(
                             "metadata may only come in the first chunk",
                         )),
                         Ok(Some(pb::UploadChunk { part: None })) => continue,
@@ -491,12 +454,7 @@ impl Calibration for Grpc {
         &self,
         _: Request<pb::ListDatasetsRequest>,
     ) -> Result<Response<pb::ListDatasetsResponse>, Status> {
-        let all = self
-            .service
-            .store
-            .datasets()
-            .await
-            .map_err(|e| status(e.into()))?;
+        let all = self.service.datasets().await.map_err(status)?;
         Ok(Response::new(pb::ListDatasetsResponse {
             datasets: all.iter().map(|r| dataset_to_pb(r, false, false)).collect(),
         }))
@@ -547,10 +505,9 @@ impl Calibration for Grpc {
         let q = request.into_inner();
         let jobs = self
             .service
-            .store
             .jobs(q.state.as_deref(), q.kind.as_deref())
             .await
-            .map_err(|e| status(e.into()))?;
+            .map_err(status)?;
         Ok(Response::new(pb::ListJobsResponse {
             jobs: jobs.iter().map(job_to_pb).collect(),
         }))
@@ -611,12 +568,7 @@ impl Calibration for Grpc {
         &self,
         _: Request<pb::ListModelsRequest>,
     ) -> Result<Response<pb::ListModelsResponse>, Status> {
-        let all = self
-            .service
-            .store
-            .models()
-            .await
-            .map_err(|e| status(e.into()))?;
+        let all = self.service.models().await.map_err(status)?;
         Ok(Response::new(pb::ListModelsResponse {
             models: all.iter().map(model_to_pb).collect(),
         }))
@@ -638,18 +590,11 @@ impl Calibration for Grpc {
         &self,
         request: Request<pb::ModelRef>,
     ) -> Result<Response<pb::DeleteModelResponse>, Status> {
-        let id = request.into_inner().id;
-        if self
-            .service
-            .store
-            .delete_model(&id)
+        self.service
+            .delete_model(&request.into_inner().id)
             .await
-            .map_err(|e| status(e.into()))?
-        {
-            Ok(Response::new(pb::DeleteModelResponse {}))
-        } else {
-            Err(status(ApiError::not_found("model", &id)))
-        }
+            .map_err(status)?;
+        Ok(Response::new(pb::DeleteModelResponse {}))
     }
 
     async fn predict(
@@ -725,17 +670,11 @@ impl Calibration for Grpc {
     ) -> Result<Response<pb::JobResult>, Status> {
         let id = request.into_inner().id;
         let (job, result_json) = self.service.result(&id).await.map_err(status)?;
-        let value: Value = serde_json::from_str(&result_json).unwrap_or_default();
-        let produced: Vec<String> = value
-            .get("produced_datasets")
-            .and_then(Value::as_array)
-            .map(|a| {
-                a.iter()
-                    .filter_map(|d| d.get("id")?.as_str().map(String::from))
-                    .collect()
-            })
-            .unwrap_or_default();
-        let summary = summary(&job.kind, &value, produced);
+        // A result that does not read back as its type (logged by `load`) still comes as JSON.
+        let summary = results::load(&job.kind, result_json.clone())
+            .await
+            .ok()
+            .and_then(|stored| summary(&stored));
         Ok(Response::new(pb::JobResult {
             id: job.id,
             kind: job.kind,

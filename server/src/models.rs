@@ -3,15 +3,14 @@
 //! `vsensor` job). One resource type carries any of the outputs NOx, PM (the raw emission model,
 //! thesis 5.8, 5.13) and phi_b50, phi_b90 (the combustion model, 6.5-6.10).
 
-use calib_worker::emission_model::{
-    CorrectionFormula, OutputSpec, RawEmissionModel, RawEmissionModelSpec, StoredMap,
-};
+use calib_worker::emission_model::{CorrectionFormula, RawEmissionModel, RawEmissionModelSpec};
+use calib_worker::job::JobResult;
 use calib_worker::qss::Output;
-use calib_worker::spec::SpecError;
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use crate::http::error::ApiError;
+use crate::error::Error;
+use crate::results;
 use crate::service::Service;
 use crate::store::models::ModelRecord;
 
@@ -55,17 +54,24 @@ pub struct FormulaSource {
     pub dataset: usize,
 }
 
-fn invalid(field: &str, message: impl Into<String>) -> ApiError {
-    ApiError::spec(SpecError::new(field, message))
+fn invalid(field: &str, message: impl Into<String>) -> Error {
+    Error::invalid(field, message)
 }
 
 impl Service {
-    async fn succeeded_result(&self, id: &str, kind: &str, field: &str) -> Result<Value, ApiError> {
-        let job = self.store.job(id).await?.ok_or_else(|| {
-            let mut e = SpecError::new(field, format!("no job with id `{id}`"));
-            e.unknown_id = Some(id.to_string());
-            ApiError::spec(e)
-        })?;
+    /// The typed result of job `id`, which must be a succeeded job of `kind`; refusals name
+    /// `field` (the request field that gave the id).
+    async fn succeeded_result(
+        &self,
+        id: &str,
+        kind: &str,
+        field: &str,
+    ) -> Result<JobResult, Error> {
+        let job = self
+            .store
+            .job(id)
+            .await?
+            .ok_or_else(|| Error::unknown(field, "job", id))?;
         if job.kind != kind {
             return Err(invalid(
                 field,
@@ -78,48 +84,26 @@ impl Service {
                 format!("job {id} has not succeeded ({})", job.state.as_str()),
             )
         })?;
-        serde_json::from_str(&r).map_err(ApiError::internal)
+        Ok(results::load(kind, r).await?.result)
     }
 
-    /// The sr job's best formula with one dataset's parameters.
-    async fn formula(
-        &self,
-        src: &FormulaSource,
-        field: &str,
-    ) -> Result<CorrectionFormula, ApiError> {
-        let r = self
-            .succeeded_result(&src.sr_job, "sr", &format!("{field}.sr_job"))
-            .await?;
-        let fit = r
-            .pointer(&format!("/datasets/{}", src.dataset))
-            .ok_or_else(|| {
-                let n = r["datasets"].as_array().map_or(0, Vec::len);
-                invalid(
-                    &format!("{field}.dataset"),
-                    format!(
-                        "the sr job has {n} dataset(s); index {} is out of range",
-                        src.dataset
-                    ),
-                )
-            })?;
-        if r.pointer("/settings/lags")
-            .and_then(Value::as_object)
-            .is_some_and(|l| !l.is_empty())
-        {
-            return Err(invalid(
-                &format!("{field}.sr_job"),
-                "a raw emission model uses static formulas; this sr job used lagged inputs",
-            ));
-        }
-        serde_json::from_value(json!({
-            "formula": r.pointer("/formula/text").cloned().unwrap_or_default(),
-            "inputs": r.pointer("/settings/inputs").cloned().unwrap_or_default(),
-            "parameters": fit.get("parameters").cloned().unwrap_or_default(),
-        }))
-        .map_err(ApiError::internal)
+    /// The sr job's best formula with one dataset's parameters (the worker's
+    /// [`CorrectionFormula::from_sr`], its refusals at `<field>.dataset` and `<field>.sr_job`).
+    async fn formula(&self, src: &FormulaSource, field: &str) -> Result<CorrectionFormula, Error> {
+        let sr_field = format!("{field}.sr_job");
+        let JobResult::Sr(r) = self.succeeded_result(&src.sr_job, "sr", &sr_field).await? else {
+            return Err(Error::internal("an sr job without an sr result"));
+        };
+        CorrectionFormula::from_sr(&r, src.dataset).map_err(|mut e| {
+            e.field = match e.field.as_str() {
+                "dataset" => format!("{field}.dataset"),
+                _ => sr_field.clone(),
+            };
+            Error::Invalid(e)
+        })
     }
 
-    pub async fn create_model(&self, body: Value) -> Result<ModelRecord, ApiError> {
+    pub async fn create_model(&self, body: Value) -> Result<ModelRecord, Error> {
         let new: NewModel = serde_path_to_error::deserialize(body).map_err(|e| {
             let p = e.path().to_string();
             invalid(if p == "." { "." } else { &p }, e.into_inner().to_string())
@@ -133,58 +117,21 @@ impl Service {
                 "give a correction formula for at least one output: nox, pm (emissions), phi_b50, phi_b90 (combustion)",
             ));
         }
-        let qss = self
+        let JobResult::Qss(qss) = self
             .succeeded_result(&new.qss_job, "qss", "qss_job")
-            .await?;
-        let map = |column: &str| -> Option<Vec<f64>> {
-            qss["maps"]
-                .as_array()?
-                .iter()
-                .find(|m| m["column"] == column)?["values"]
-                .as_array()?
-                .iter()
-                .map(Value::as_f64)
-                .collect()
+            .await?
+        else {
+            return Err(Error::internal("a qss job without a qss result"));
         };
-        let points = serde_json::from_value(qss["points"].clone()).map_err(ApiError::internal)?;
-        let triangles =
-            serde_json::from_value(qss["triangles"].clone()).map_err(ApiError::internal)?;
-        let mut spec = RawEmissionModelSpec {
-            points,
-            triangles,
-            ..Default::default()
-        };
+        let mut outputs = Vec::new();
         for o in Output::ALL {
             let Some(src) = new.source(o) else { continue };
-            let field = o.column();
-            let correction = self.formula(src, field).await?;
-            let column = o.map_name();
-            let base_values = map(column).ok_or_else(|| {
-                invalid(field, format!("the qss job has no base map of `{column}`"))
-            })?;
-            *spec.output_mut(o) = Some(OutputSpec {
-                base_values,
-                correction,
-            });
+            outputs.push((o, self.formula(src, o.column()).await?));
         }
-        // The base maps of the variables the formulas use (gamma_<u> needs u's map).
-        let mut maps = Vec::new();
-        for o in spec.outputs() {
-            let o = spec.output(o).expect("listed");
-            for input in &o.correction.inputs {
-                if let Some(u) = input.strip_prefix("gamma_")
-                    && !maps.iter().any(|m: &StoredMap| m.column == u)
-                    && let Some(values) = map(u)
-                {
-                    maps.push(StoredMap {
-                        column: u.to_string(),
-                        values,
-                    });
-                }
-            }
-        }
-        spec.maps = maps;
-        let model = RawEmissionModel::new(spec).map_err(ApiError::spec)?;
+        // The worker's rules: the base maps of the outputs and of the variables the formulas
+        // use, refused (at the output's field) when the qss job has none.
+        let spec = RawEmissionModelSpec::from_qss_outputs(&qss, outputs)?;
+        let model = RawEmissionModel::new(spec)?;
         let source = |s: Option<&FormulaSource>| {
             s.map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset}))
         };
@@ -200,29 +147,41 @@ impl Service {
                 sources[o.column()] = source(Some(s)).expect("given");
             }
         }
-        let spec_json = serde_json::to_string(model.spec()).map_err(ApiError::internal)?;
+        let spec_json = serde_json::to_string(model.spec()).map_err(Error::internal)?;
         Ok(self
             .store
             .insert_model(new.name.trim(), &spec_json, &sources)
             .await?)
     }
 
-    pub async fn model(&self, id: &str) -> Result<ModelRecord, ApiError> {
+    pub async fn model(&self, id: &str) -> Result<ModelRecord, Error> {
         self.store
             .model(id)
             .await?
-            .ok_or_else(|| ApiError::not_found("model", id))
+            .ok_or_else(|| Error::not_found("model", id))
+    }
+
+    pub async fn models(&self) -> Result<Vec<ModelRecord>, Error> {
+        Ok(self.store.models().await?)
+    }
+
+    pub async fn delete_model(&self, id: &str) -> Result<(), Error> {
+        if self.store.delete_model(id).await? {
+            Ok(())
+        } else {
+            Err(Error::not_found("model", id))
+        }
     }
 
     /// Predicts the model's outputs (NOx, PM, phi_b50, phi_b90) for every row of a dataset, next to
     /// the quasi-static (base-map) estimate.
-    pub async fn predict(&self, model_id: &str, dataset_id: &str) -> Result<Value, ApiError> {
+    pub async fn predict(&self, model_id: &str, dataset_id: &str) -> Result<Value, Error> {
         let model = self.model(model_id).await?;
-        let rec = self.store.dataset(dataset_id).await?.ok_or_else(|| {
-            let mut e = SpecError::new("dataset", format!("no dataset with id `{dataset_id}`"));
-            e.unknown_id = Some(dataset_id.to_string());
-            ApiError::spec(e)
-        })?;
+        let rec = self
+            .store
+            .dataset(dataset_id)
+            .await?
+            .ok_or_else(|| Error::unknown("dataset", "dataset", dataset_id))?;
         let meta = rec.meta.clone().ok_or_else(|| {
             invalid(
                 "dataset",
@@ -231,20 +190,20 @@ impl Service {
         })?;
         let table = self.store.load_table(&rec).await?;
         let spec: RawEmissionModelSpec =
-            serde_json::from_str(&model.spec_json).map_err(ApiError::internal)?;
+            serde_json::from_str(&model.spec_json).map_err(Error::internal)?;
         let prediction = tokio::task::spawn_blocking(move || {
             let m = RawEmissionModel::new(spec)?;
             m.predict(&table, &meta)
         })
         .await
-        .map_err(ApiError::internal)?
+        .map_err(Error::internal)?
         .map_err(|mut e| {
             if e.field.is_empty() || !e.field.starts_with("dataset") {
                 e.field = format!("dataset.{}", e.field);
             }
-            ApiError::spec(e)
+            Error::Invalid(e)
         })?;
-        serde_json::to_value(prediction).map_err(ApiError::internal)
+        serde_json::to_value(prediction).map_err(Error::internal)
     }
 }
 

@@ -4,18 +4,20 @@
 //! or model needed), as JSON or CSV, with the rows outside the formula's validity box flagged.
 //!
 //! The validity box is the one the sr result reports per dataset (`datasets[i].validity_box`);
-//! for results written before it existed, each variable's range over the sr job's dataset `i`
-//! (all its rows: training and validation), said so in `validity_box_source`.
+//! for results written before it existed (they read back with an empty box), each variable's
+//! range over the sr job's dataset `i` (all its rows: training and validation), said so in
+//! `validity_box_source`.
 
 use std::collections::BTreeMap;
 
-use calib_worker::spec::SpecError;
+use calib_worker::job::JobResult;
 use calib_worker::sr::eval::predict_table;
 use calib_worker::table::{Table, column_stats};
 use serde::Deserialize;
 use serde_json::{Value, json};
 
-use crate::http::error::ApiError;
+use crate::error::Error;
+use crate::results;
 use crate::service::Service;
 
 /// The body of `POST /api/v1/jobs/{id}/predict`.
@@ -38,8 +40,8 @@ pub struct FormulaPrediction {
     pub csv: Option<Vec<u8>>,
 }
 
-fn invalid(field: &str, message: impl Into<String>) -> ApiError {
-    ApiError::spec(SpecError::new(field, message))
+fn invalid(field: &str, message: impl Into<String>) -> Error {
+    Error::invalid(field, message)
 }
 
 /// Each variable's [min, max] over the finite values of `table` (variables it lacks: none).
@@ -65,7 +67,7 @@ impl Service {
         &self,
         job_id: &str,
         req: FormulaPredictRequest,
-    ) -> Result<FormulaPrediction, ApiError> {
+    ) -> Result<FormulaPrediction, Error> {
         let csv = match req.format.as_deref() {
             None | Some("json") => false,
             Some("csv") => true,
@@ -86,63 +88,53 @@ impl Service {
                 ),
             ));
         }
-        let r: Value = serde_json::from_str(&result).map_err(ApiError::internal)?;
-        if r.pointer("/settings/lags")
-            .and_then(Value::as_object)
-            .is_some_and(|l| !l.is_empty())
-        {
+        let JobResult::Sr(r) = results::load(&job.kind, result).await?.result else {
+            return Err(Error::internal("an sr job without an sr result"));
+        };
+        if !r.settings.lags.is_empty() {
             return Err(invalid(
                 "job",
                 format!("sr job {job_id} used lagged inputs; predict reads each row's own columns"),
             ));
         }
-        let fits = r["datasets"].as_array().map_or(&[][..], Vec::as_slice);
-        let fit = fits.get(req.parameters_from).ok_or_else(|| {
+        let fit = r.datasets.get(req.parameters_from).ok_or_else(|| {
             invalid(
                 "parameters_from",
                 format!(
                     "sr job {job_id} has {} dataset(s); index {} is out of range",
-                    fits.len(),
+                    r.datasets.len(),
                     req.parameters_from
                 ),
             )
         })?;
-        let formula = r
-            .pointer("/formula/text")
-            .and_then(Value::as_str)
-            .ok_or_else(|| ApiError::internal("sr result without formula text"))?
-            .to_string();
-        let names: Vec<String> =
-            serde_json::from_value(r["settings"]["inputs"].clone()).map_err(ApiError::internal)?;
-        let parameters: BTreeMap<String, f64> =
-            serde_json::from_value(fit["parameters"].clone()).map_err(ApiError::internal)?;
-        let fit_dataset = fit["dataset_id"].as_str().unwrap_or_default().to_string();
+        let formula = r.formula.text.clone();
+        let names: Vec<String> = r.settings.inputs.clone();
+        let parameters: BTreeMap<String, f64> = fit.parameters.clone();
+        let fit_dataset = fit.dataset_id.clone();
 
-        let rec = self.store.dataset(&req.dataset).await?.ok_or_else(|| {
-            let mut e = SpecError::new("dataset", format!("no dataset with id `{}`", req.dataset));
-            e.unknown_id = Some(req.dataset.clone());
-            ApiError::spec(e)
-        })?;
+        let rec = self
+            .store
+            .dataset(&req.dataset)
+            .await?
+            .ok_or_else(|| Error::unknown("dataset", "dataset", &req.dataset))?;
         let table = self.store.load_table(&rec).await?;
         // The box the result reports, else the ranges of the sr job's own dataset.
         let (validity_box, source): (BTreeMap<String, [f64; 2]>, &str) =
-            match fit.get("validity_box").filter(|b| b.is_object()) {
-                Some(b) => (
-                    serde_json::from_value(b.clone()).map_err(ApiError::internal)?,
-                    "sr_result",
-                ),
-                None => match self.store.dataset(&fit_dataset).await? {
+            if !fit.validity_box.is_empty() || names.is_empty() {
+                (fit.validity_box.clone(), "sr_result")
+            } else {
+                match self.store.dataset(&fit_dataset).await? {
                     Some(src) if src.id == rec.id => (ranges(&table, &names), "sr_dataset"),
                     Some(src) => {
                         let t = self.store.load_table(&src).await?;
                         (ranges(&t, &names), "sr_dataset")
                     }
                     None => (BTreeMap::new(), "none: the sr job's dataset was deleted"),
-                },
+                }
             };
         let dataset_id = rec.id.clone();
         let job_dataset = fit_dataset.clone();
-        let fit_name = fit["name"].clone();
+        let fit_name = fit.name.clone();
         let (f, box_, params, table, p) = tokio::task::spawn_blocking(move || {
             let p = predict_table(
                 &formula,
@@ -155,8 +147,8 @@ impl Service {
             (formula, validity_box, parameters, table, p)
         })
         .await
-        .map_err(ApiError::internal)?;
-        let p = p.map_err(ApiError::spec)?;
+        .map_err(Error::internal)?;
+        let p = p?;
         let rows_outside = p.outside_validity_box.iter().filter(|o| **o).count();
         let used_box: BTreeMap<&String, &[f64; 2]> = p
             .variables
