@@ -66,7 +66,7 @@ impl Runner {
         pool: Arc<ComputePool>,
         cfg: RunnerConfig,
     ) -> Arc<Self> {
-        let owner = util::new_id("worker");
+        let owner = crate::store::worker_identity(&util::new_id("worker"), pool.threads());
         Arc::new(Runner {
             store,
             hub,

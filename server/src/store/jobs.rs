@@ -4,7 +4,7 @@ use serde::Serialize;
 use sqlx::Row as _;
 use sqlx::sqlite::SqliteConnection;
 
-use super::Store;
+use super::{Db, Store, pg};
 use crate::util;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -119,7 +119,7 @@ pub enum CancelError {
     Db(#[from] anyhow::Error),
 }
 
-const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json";
+pub(super) const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json";
 
 async fn job_datasets(conn: &mut SqliteConnection, id: &str) -> anyhow::Result<Vec<String>> {
     Ok(
@@ -132,29 +132,47 @@ async fn job_datasets(conn: &mut SqliteConnection, id: &str) -> anyhow::Result<V
     )
 }
 
-fn job_record(row: &sqlx::sqlite::SqliteRow, datasets: Vec<String>) -> anyhow::Result<JobRecord> {
-    let state: String = row.get("state");
-    let progress: Option<String> = row.get("progress_json");
-    Ok(JobRecord {
-        id: row.get("id"),
-        kind: row.get("kind"),
-        state: JobState::parse(&state).ok_or_else(|| anyhow::anyhow!("bad state {state}"))?,
-        progress: match progress {
-            Some(p) => serde_json::from_str(&p)?,
-            None => {
-                serde_json::json!({"fraction": 0.0, "phase": "queued", "message": "", "metrics": {}})
-            }
-        },
-        attempts: row.get::<i64, _>("attempts") as u32,
-        max_attempts: row.get::<i64, _>("max_attempts") as u32,
-        datasets,
-        created_at: row.get("created_at"),
-        started_at: row.get("started_at"),
-        finished_at: row.get("finished_at"),
-        error: row.get("error"),
-        cancel_requested: row.get::<i64, _>("cancel_requested") != 0,
-        spec_json: row.get("spec_json"),
-    })
+/// A `jobs` row as both backends return it (`JOB_COLUMNS`).
+#[derive(sqlx::FromRow)]
+pub(super) struct JobRow {
+    id: String,
+    kind: String,
+    state: String,
+    progress_json: Option<String>,
+    attempts: i64,
+    max_attempts: i64,
+    created_at: String,
+    started_at: Option<String>,
+    finished_at: Option<String>,
+    error: Option<String>,
+    cancel_requested: bool,
+    spec_json: String,
+}
+
+impl JobRow {
+    pub(super) fn into_record(self, datasets: Vec<String>) -> anyhow::Result<JobRecord> {
+        let state = self.state;
+        Ok(JobRecord {
+            id: self.id,
+            kind: self.kind,
+            state: JobState::parse(&state).ok_or_else(|| anyhow::anyhow!("bad state {state}"))?,
+            progress: match self.progress_json {
+                Some(p) => serde_json::from_str(&p)?,
+                None => {
+                    serde_json::json!({"fraction": 0.0, "phase": "queued", "message": "", "metrics": {}})
+                }
+            },
+            attempts: self.attempts as u32,
+            max_attempts: self.max_attempts as u32,
+            datasets,
+            created_at: self.created_at,
+            started_at: self.started_at,
+            finished_at: self.finished_at,
+            error: self.error,
+            cancel_requested: self.cancel_requested,
+            spec_json: self.spec_json,
+        })
+    }
 }
 
 /// Appends an event in the caller's transaction; returns its sequence number.
@@ -178,7 +196,7 @@ async fn append_event(
     Ok(seq as u64)
 }
 
-fn state_event(state: JobState, error: Option<&str>) -> String {
+pub(super) fn state_event(state: JobState, error: Option<&str>) -> String {
     serde_json::json!({"state": state.as_str(), "error": error}).to_string()
 }
 
@@ -191,8 +209,14 @@ impl Store {
         datasets: &[String],
         max_attempts: u32,
     ) -> anyhow::Result<Result<JobRecord, String>> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => {
+                return pg::insert_job(pg, kind, spec_json, datasets, max_attempts).await;
+            }
+        };
         let id = util::new_id("job");
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = pool.begin_with("BEGIN IMMEDIATE").await?;
         for ds in datasets {
             let found = sqlx::query("SELECT 1 FROM datasets WHERE id = ?")
                 .bind(ds)
@@ -228,9 +252,13 @@ impl Store {
     }
 
     pub async fn job(&self, id: &str) -> anyhow::Result<Option<JobRecord>> {
-        let mut conn = self.pool.acquire().await?;
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::job(pg, id).await,
+        };
+        let mut conn = pool.acquire().await?;
         let q = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?");
-        let Some(row) = sqlx::query(sqlx::AssertSqlSafe(q))
+        let Some(row) = sqlx::query_as::<_, JobRow>(sqlx::AssertSqlSafe(q))
             .bind(id)
             .fetch_optional(&mut *conn)
             .await?
@@ -238,7 +266,7 @@ impl Store {
             return Ok(None);
         };
         let ds = job_datasets(&mut conn, id).await?;
-        Ok(Some(job_record(&row, ds)?))
+        Ok(Some(row.into_record(ds)?))
     }
 
     pub async fn jobs(
@@ -246,27 +274,35 @@ impl Store {
         state: Option<&str>,
         kind: Option<&str>,
     ) -> anyhow::Result<Vec<JobRecord>> {
-        let mut conn = self.pool.acquire().await?;
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::jobs(pg, state, kind).await,
+        };
+        let mut conn = pool.acquire().await?;
         let q = format!(
             "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR kind = ?2) ORDER BY num"
         );
-        let rows = sqlx::query(sqlx::AssertSqlSafe(q))
+        let rows = sqlx::query_as::<_, JobRow>(sqlx::AssertSqlSafe(q))
             .bind(state)
             .bind(kind)
             .fetch_all(&mut *conn)
             .await?;
         let mut out = Vec::with_capacity(rows.len());
-        for row in &rows {
-            let ds = job_datasets(&mut conn, row.get("id")).await?;
-            out.push(job_record(row, ds)?);
+        for row in rows {
+            let ds = job_datasets(&mut conn, &row.id).await?;
+            out.push(row.into_record(ds)?);
         }
         Ok(out)
     }
 
     /// Cancels a queued job at once (it never starts) or flags a running one.
     pub async fn request_cancel(&self, id: &str) -> Result<JobState, CancelError> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::request_cancel(pg, id).await,
+        };
         let run = async {
-            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+            let mut tx = pool.begin_with("BEGIN IMMEDIATE").await?;
             let state: Option<String> = sqlx::query_scalar("SELECT state FROM jobs WHERE id = ?")
                 .bind(id)
                 .fetch_optional(&mut *tx)
@@ -316,10 +352,14 @@ impl Store {
         kinds: &[&str],
         idle: bool,
     ) -> anyhow::Result<Option<Claimed>> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::claim(pg, owner, lease_ms, kinds, idle).await,
+        };
         let kinds_json = serde_json::to_string(kinds)?;
         loop {
             let now = util::now_ms();
-            let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+            let mut tx = pool.begin_with("BEGIN IMMEDIATE").await?;
             let row = sqlx::query(
                 "SELECT id, kind, spec_json, state, attempts, max_attempts, lease_solo, shared_crashes, isolate
                  FROM jobs
@@ -373,10 +413,11 @@ impl Store {
             }
             let token = util::new_id("lease");
             sqlx::query(
-                "UPDATE jobs SET state = 'running', lease_owner = ?, lease_token = ?, lease_until = ?,
-                 attempts = attempts + 1, lease_solo = ?, shared_crashes = ?, isolate = ?,
-                 started_at = COALESCE(started_at, ?) WHERE id = ?",
+                "UPDATE jobs SET state = 'running', lease_owner = ?, claimed_by = ?, lease_token = ?,
+                 lease_until = ?, attempts = attempts + 1, lease_solo = ?, shared_crashes = ?,
+                 isolate = ?, started_at = COALESCE(started_at, ?) WHERE id = ?",
             )
+            .bind(owner)
             .bind(owner)
             .bind(&token)
             .bind(now + lease_ms)
@@ -403,13 +444,17 @@ impl Store {
 
     /// Extends the lease; tells whether it is still held and whether cancel was requested.
     pub async fn heartbeat(&self, id: &str, token: &str, lease_ms: i64) -> anyhow::Result<Lease> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::heartbeat(pg, id, token, lease_ms).await,
+        };
         let row: Option<i64> = sqlx::query_scalar(
             "UPDATE jobs SET lease_until = ? WHERE id = ? AND lease_token = ? AND state = 'running' RETURNING cancel_requested",
         )
         .bind(util::now_ms() + lease_ms)
         .bind(id)
         .bind(token)
-        .fetch_optional(&self.pool)
+        .fetch_optional(pool)
         .await?;
         Ok(match row {
             Some(c) => Lease::Held {
@@ -421,9 +466,13 @@ impl Store {
 
     /// Whether cancel was requested (a cheap read between heartbeats).
     pub async fn cancel_requested(&self, id: &str) -> anyhow::Result<bool> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::cancel_requested(pg, id).await,
+        };
         let c: Option<i64> = sqlx::query_scalar("SELECT cancel_requested FROM jobs WHERE id = ?")
             .bind(id)
-            .fetch_optional(&self.pool)
+            .fetch_optional(pool)
             .await?;
         Ok(c.unwrap_or(0) != 0)
     }
@@ -436,7 +485,11 @@ impl Store {
         token: &str,
         progress_json: &str,
     ) -> anyhow::Result<Option<u64>> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::record_progress(pg, id, token, progress_json).await,
+        };
+        let mut tx = pool.begin_with("BEGIN IMMEDIATE").await?;
         let held = sqlx::query("UPDATE jobs SET progress_json = ? WHERE id = ? AND lease_token = ? AND state = 'running'")
             .bind(progress_json)
             .bind(id)
@@ -455,7 +508,11 @@ impl Store {
     /// Ends the attempt holding `token` (fenced by it). Produced datasets must have been
     /// stored before; their ids are in the result JSON. Returns false if the lease was lost.
     pub async fn finish(&self, id: &str, token: &str, finish: Finish) -> anyhow::Result<bool> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::finish(pg, id, token, finish).await,
+        };
+        let mut tx = pool.begin_with("BEGIN IMMEDIATE").await?;
         let held: Option<i64> = sqlx::query_scalar(
             "SELECT 1 FROM jobs WHERE id = ? AND lease_token = ? AND state = 'running'",
         )
@@ -525,12 +582,16 @@ impl Store {
     }
 
     pub async fn events_after(&self, id: &str, after: u64) -> anyhow::Result<Vec<EventRow>> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::events_after(pg, id, after).await,
+        };
         let rows = sqlx::query(
             "SELECT seq, event, data FROM job_events WHERE job_id = ? AND seq > ? ORDER BY seq",
         )
         .bind(id)
         .bind(after as i64)
-        .fetch_all(&self.pool)
+        .fetch_all(pool)
         .await?;
         Ok(rows
             .iter()
@@ -543,10 +604,14 @@ impl Store {
     }
 
     pub async fn result(&self, id: &str) -> anyhow::Result<Option<String>> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::result(pg, id).await,
+        };
         Ok(
             sqlx::query_scalar("SELECT result_json FROM job_results WHERE job_id = ?")
                 .bind(id)
-                .fetch_optional(&self.pool)
+                .fetch_optional(pool)
                 .await?,
         )
     }
@@ -556,14 +621,13 @@ impl Store {
 mod tests {
     use super::*;
 
-    async fn store(tag: &str) -> (Store, std::path::PathBuf) {
-        let dir = std::env::temp_dir().join(format!(
-            "calib-jobs-{tag}-{}-{}",
-            std::process::id(),
-            util::now_ms()
-        ));
-        (Store::open(&dir.join("t.db")).await.unwrap(), dir)
-    }
+    on_both_backends!(
+        fencing_tells_attempts_of_the_same_worker_apart,
+        a_crash_counts_only_against_the_job_that_ran_alone,
+        a_lone_crash_counts_at_once,
+        many_claimers_take_each_job_once,
+        cancel_and_requeue,
+    );
 
     async fn queue(store: &Store, max_attempts: u32) -> String {
         store
@@ -577,24 +641,24 @@ mod tests {
     /// Lets every lease lapse, as time does once a process died (set, not slept, so the test
     /// does not depend on the machine's speed).
     async fn lapse(s: &Store) {
-        sqlx::query("UPDATE jobs SET lease_until = 0 WHERE state = 'running'")
-            .execute(&s.pool)
-            .await
-            .unwrap();
+        let sql = "UPDATE jobs SET lease_until = 0 WHERE state = 'running'";
+        match &s.db {
+            Db::Sqlite(pool) => sqlx::query(sql).execute(pool).await.map(drop),
+            Db::Postgres(pool) => sqlx::query(sql).execute(pool).await.map(drop),
+        }
+        .unwrap();
     }
 
     /// Item 9 of the hardening issue: a worker that re-claims its own job after its lease
     /// lapsed holds a new attempt; the old attempt's writes are refused.
-    #[tokio::test]
-    async fn fencing_tells_attempts_of_the_same_worker_apart() {
-        let (s, dir) = store("fence").await;
-        let id = queue(&s, 5).await;
+    async fn fencing_tells_attempts_of_the_same_worker_apart(s: &Store, _: &std::path::Path) {
+        let id = queue(s, 5).await;
         let first = s
             .claim("w1", 60_000, &["spin"], true)
             .await
             .unwrap()
             .unwrap();
-        lapse(&s).await;
+        lapse(s).await;
         let second = s
             .claim("w1", 60_000, &["spin"], true)
             .await
@@ -639,17 +703,14 @@ mod tests {
             s.job(&id).await.unwrap().unwrap().state,
             JobState::Succeeded
         );
-        let _ = std::fs::remove_dir_all(dir);
     }
 
     /// Item 2: two jobs lost with one process are both suspects: neither counts the lost
     /// attempt, each then runs alone (only an idle worker may claim it), and only a job that
     /// takes its process down while alone reaches the cap, with the reason in its error.
-    #[tokio::test]
-    async fn a_crash_counts_only_against_the_job_that_ran_alone() {
-        let (s, dir) = store("isolate").await;
-        let good = queue(&s, 1).await;
-        let bad = queue(&s, 1).await;
+    async fn a_crash_counts_only_against_the_job_that_ran_alone(s: &Store, _: &std::path::Path) {
+        let good = queue(s, 1).await;
+        let bad = queue(s, 1).await;
         let a = s
             .claim("w1", 60_000, &["spin"], true)
             .await
@@ -665,7 +726,7 @@ mod tests {
             (good.as_str(), bad.as_str())
         );
         assert!(!a.exclusive && !b.exclusive);
-        lapse(&s).await; // the process died with both
+        lapse(s).await; // the process died with both
         assert!(
             s.claim("w2", 60_000, &["spin"], false)
                 .await
@@ -692,7 +753,7 @@ mod tests {
             .unwrap()
             .unwrap();
         assert_eq!((b2.id.as_str(), b2.exclusive), (bad.as_str(), true));
-        lapse(&s).await; // it took the process down while alone
+        lapse(s).await; // it took the process down while alone
         assert!(
             s.claim("w3", 60_000, &["spin"], true)
                 .await
@@ -707,19 +768,16 @@ mod tests {
             s.job(&good).await.unwrap().unwrap().state,
             JobState::Succeeded
         );
-        let _ = std::fs::remove_dir_all(dir);
     }
 
     /// A busy worker's claim marks its running attempts as shared; an idle one's is alone.
-    #[tokio::test]
-    async fn a_lone_crash_counts_at_once() {
-        let (s, dir) = store("alone").await;
-        let id = queue(&s, 1).await;
+    async fn a_lone_crash_counts_at_once(s: &Store, _: &std::path::Path) {
+        let id = queue(s, 1).await;
         s.claim("w1", 60_000, &["spin"], true)
             .await
             .unwrap()
             .unwrap();
-        lapse(&s).await;
+        lapse(s).await;
         assert!(
             s.claim("w2", 60_000, &["spin"], true)
                 .await
@@ -729,6 +787,125 @@ mod tests {
         let j = s.job(&id).await.unwrap().unwrap();
         assert_eq!(j.state, JobState::Failed);
         assert!(j.error.unwrap().contains("gave up after 1 attempts"));
-        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// Four stores on one database (as four processes) with four claimers each take 200 jobs:
+    /// every job is claimed exactly once, and all of them are.
+    async fn many_claimers_take_each_job_once(s: &Store, db: &std::path::Path) {
+        let mut ids = Vec::new();
+        for _ in 0..200 {
+            ids.push(queue(s, 3).await);
+        }
+        let mut stores = vec![s.clone()];
+        for _ in 0..3 {
+            stores.push(Store::open(db).await.unwrap());
+        }
+        let mut tasks = tokio::task::JoinSet::new();
+        for (n, store) in stores.iter().enumerate() {
+            for k in 0..4 {
+                let store = store.clone();
+                tasks.spawn(async move {
+                    let owner = format!("w{n}-{k}");
+                    let mut got = Vec::new();
+                    while let Some(c) = store.claim(&owner, 60_000, &["spin"], true).await.unwrap()
+                    {
+                        let done = Finish::Succeeded {
+                            result_json: "{}".into(),
+                        };
+                        assert!(store.finish(&c.id, &c.token, done).await.unwrap());
+                        got.push(c.id);
+                    }
+                    got
+                });
+            }
+        }
+        let mut claimed = Vec::new();
+        while let Some(got) = tasks.join_next().await {
+            claimed.extend(got.unwrap());
+        }
+        claimed.sort();
+        let mut expected = ids.clone();
+        expected.sort();
+        assert_eq!(claimed, expected, "each job claimed exactly once");
+        for j in s.jobs(None, None).await.unwrap() {
+            assert_eq!((j.state, j.attempts), (JobState::Succeeded, 1), "{}", j.id);
+            let states = s.events_after(&j.id, 0).await.unwrap();
+            assert_eq!(states.iter().filter(|e| e.event == "state").count(), 1);
+        }
+    }
+
+    /// Cancel: a queued job ends at once, a running one is flagged (the heartbeat says so);
+    /// a graceful requeue gives the attempt back; progress events come in order.
+    async fn cancel_and_requeue(s: &Store, _: &std::path::Path) {
+        let queued = queue(s, 3).await;
+        assert_eq!(s.request_cancel(&queued).await.unwrap(), JobState::Queued);
+        assert_eq!(
+            s.job(&queued).await.unwrap().unwrap().state,
+            JobState::Cancelled
+        );
+        assert!(matches!(
+            s.request_cancel(&queued).await,
+            Err(CancelError::Ended(_, "cancelled"))
+        ));
+        let id = queue(s, 3).await;
+        let c = s
+            .claim("w1", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(c.id, id);
+        for k in 0..3 {
+            let seq = s
+                .record_progress(&id, &c.token, &format!(r#"{{"fraction":0.{k}}}"#))
+                .await
+                .unwrap();
+            assert_eq!(seq, Some(k + 1));
+        }
+        assert!(s.finish(&id, &c.token, Finish::Requeue).await.unwrap());
+        let j = s.job(&id).await.unwrap().unwrap();
+        assert_eq!((j.state, j.attempts), (JobState::Queued, 0));
+        let c = s
+            .claim("w2", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!((c.id.as_str(), c.attempts), (id.as_str(), 1));
+        assert!(!s.cancel_requested(&id).await.unwrap());
+        assert_eq!(s.request_cancel(&id).await.unwrap(), JobState::Running);
+        assert!(s.cancel_requested(&id).await.unwrap());
+        assert_eq!(
+            s.heartbeat(&id, &c.token, 60_000).await.unwrap(),
+            Lease::Held {
+                cancel_requested: true
+            }
+        );
+        assert!(s.finish(&id, &c.token, Finish::Cancelled).await.unwrap());
+        let events = s.events_after(&id, 0).await.unwrap();
+        let seqs: Vec<u64> = events.iter().map(|e| e.seq).collect();
+        assert_eq!(seqs, [1, 2, 3, 4]);
+        assert_eq!(events[3].event, "state");
+        assert!(events[3].data.contains("cancelled"));
+        let ok = Finish::Succeeded {
+            result_json: r#"{"a":1}"#.into(),
+        };
+        let id = queue(s, 3).await;
+        let c = s
+            .claim("w2", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        s.record_progress(&id, &c.token, r#"{"fraction":0.5,"phase":"x"}"#)
+            .await
+            .unwrap();
+        assert!(s.finish(&id, &c.token, ok).await.unwrap());
+        let j = s.job(&id).await.unwrap().unwrap();
+        assert_eq!(
+            (
+                j.progress["fraction"].as_f64(),
+                j.progress["phase"].as_str()
+            ),
+            (Some(1.0), Some("x"))
+        );
+        assert_eq!(s.result(&id).await.unwrap().as_deref(), Some(r#"{"a":1}"#));
     }
 }

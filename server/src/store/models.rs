@@ -1,10 +1,8 @@
 //! Raw emission models: a frozen spec (JSON) and the jobs it was built from.
 
-use serde::Serialize;
-use sqlx::Row as _;
-
-use super::Store;
+use super::{Db, Store, pg};
 use crate::util;
+use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct ModelRecord {
@@ -16,14 +14,26 @@ pub struct ModelRecord {
     pub spec_json: String,
 }
 
-fn record(r: &sqlx::sqlite::SqliteRow) -> anyhow::Result<ModelRecord> {
-    Ok(ModelRecord {
-        id: r.get("id"),
-        name: r.get("name"),
-        sources: serde_json::from_str(r.get::<&str, _>("sources_json"))?,
-        created_at: r.get("created_at"),
-        spec_json: r.get("spec_json"),
-    })
+/// A `models` row as both backends return it.
+#[derive(sqlx::FromRow)]
+pub(super) struct ModelRow {
+    id: String,
+    name: String,
+    spec_json: String,
+    sources_json: String,
+    created_at: String,
+}
+
+impl ModelRow {
+    pub(super) fn into_record(self) -> anyhow::Result<ModelRecord> {
+        Ok(ModelRecord {
+            id: self.id,
+            name: self.name,
+            sources: serde_json::from_str(&self.sources_json)?,
+            created_at: self.created_at,
+            spec_json: self.spec_json,
+        })
+    }
 }
 
 impl Store {
@@ -33,6 +43,10 @@ impl Store {
         spec_json: &str,
         sources: &serde_json::Value,
     ) -> anyhow::Result<ModelRecord> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::insert_model(pg, name, spec_json, sources).await,
+        };
         let id = util::new_id("mdl");
         sqlx::query("INSERT INTO models (id, name, spec_json, sources_json, created_at) VALUES (?, ?, ?, ?, ?)")
             .bind(&id)
@@ -40,7 +54,7 @@ impl Store {
             .bind(spec_json)
             .bind(sources.to_string())
             .bind(util::now_rfc3339())
-            .execute(&self.pool)
+            .execute(pool)
             .await?;
         self.model(&id)
             .await?
@@ -48,27 +62,39 @@ impl Store {
     }
 
     pub async fn model(&self, id: &str) -> anyhow::Result<Option<ModelRecord>> {
-        let row = sqlx::query(
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::model(pg, id).await,
+        };
+        let row = sqlx::query_as::<_, ModelRow>(
             "SELECT id, name, spec_json, sources_json, created_at FROM models WHERE id = ?",
         )
         .bind(id)
-        .fetch_optional(&self.pool)
+        .fetch_optional(pool)
         .await?;
-        row.as_ref().map(record).transpose()
+        row.map(ModelRow::into_record).transpose()
     }
 
     pub async fn models(&self) -> anyhow::Result<Vec<ModelRecord>> {
-        let rows = sqlx::query("SELECT id, name, spec_json, sources_json, created_at FROM models ORDER BY created_at, id")
-            .fetch_all(&self.pool)
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::models(pg).await,
+        };
+        let rows = sqlx::query_as::<_, ModelRow>("SELECT id, name, spec_json, sources_json, created_at FROM models ORDER BY created_at, id")
+            .fetch_all(pool)
             .await?;
-        rows.iter().map(record).collect()
+        rows.into_iter().map(ModelRow::into_record).collect()
     }
 
     /// `false` when there was no such model.
     pub async fn delete_model(&self, id: &str) -> anyhow::Result<bool> {
+        let pool = match &self.db {
+            Db::Sqlite(pool) => pool,
+            Db::Postgres(pg) => return pg::delete_model(pg, id).await,
+        };
         Ok(sqlx::query("DELETE FROM models WHERE id = ?")
             .bind(id)
-            .execute(&self.pool)
+            .execute(pool)
             .await?
             .rows_affected()
             > 0)
