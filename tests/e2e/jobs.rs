@@ -5,6 +5,14 @@ use serde_json::{Value, json};
 
 use crate::util::*;
 
+crate::on_both_backends!(
+    queued_job_cancels_at_once_and_guards_its_dataset,
+    running_job_streams_progress_resumes_and_cancels_within_a_second,
+    a_job_that_fails_for_its_own_reason_fails_once,
+    qss_job_produces_a_derived_dataset_and_base_maps,
+    a_panicking_job_fails_alone_with_its_message,
+);
+
 async fn dataset(p: &Proc) -> String {
     let (_, ds) = upload(p, "name=s&kind=static&engine=light_duty", &qss_static_csv()).await;
     ds["id"].as_str().unwrap().to_string()
@@ -87,10 +95,12 @@ async fn spec_refusals_carry_the_field_path() {
     );
 }
 
-#[tokio::test]
-async fn queued_job_cancels_at_once_and_guards_its_dataset() {
+async fn queued_job_cancels_at_once_and_guards_its_dataset(backend: Backend) {
     let dir = TempDir::new("queued");
-    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &["--no-worker"]);
     let ds = dataset(&p).await;
     let (st, job) = post_json(
         &p,
@@ -159,10 +169,12 @@ pub async fn read_sse(url: &str, last_event_id: Option<u64>) -> Vec<(u64, String
         .collect()
 }
 
-#[tokio::test]
-async fn running_job_streams_progress_resumes_and_cancels_within_a_second() {
+async fn running_job_streams_progress_resumes_and_cancels_within_a_second(backend: Backend) {
     let dir = TempDir::new("sse");
-    let p = Proc::serve(&dir.db(), &[]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &[]);
     let (_, job) = post_json(
         &p,
         "/api/v1/jobs",
@@ -227,10 +239,12 @@ async fn running_job_streams_progress_resumes_and_cancels_within_a_second() {
     assert!(j["finished_at"].is_string());
 }
 
-#[tokio::test]
-async fn a_job_that_fails_for_its_own_reason_fails_once() {
+async fn a_job_that_fails_for_its_own_reason_fails_once(backend: Backend) {
     let dir = TempDir::new("fail");
-    let p = Proc::serve(&dir.db(), &[]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &[]);
     let (_, job) = post_json(
         &p,
         "/api/v1/jobs",
@@ -328,10 +342,12 @@ async fn openapi_lists_every_route() {
     assert!(page.contains("<title>calib"));
 }
 
-#[tokio::test]
-async fn qss_job_produces_a_derived_dataset_and_base_maps() {
+async fn qss_job_produces_a_derived_dataset_and_base_maps(backend: Backend) {
     let dir = TempDir::new("qss");
-    let p = Proc::serve(&dir.db(), &[]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &[]);
     let (_, ds) = upload(
         &p,
         "name=static&kind=static&engine=light_duty",
@@ -430,10 +446,12 @@ async fn deep_or_long_formulas_are_refused_and_the_service_lives() {
 }
 
 /// A job that panics fails alone with the panic's message; the job beside it succeeds.
-#[tokio::test]
-async fn a_panicking_job_fails_alone_with_its_message() {
+async fn a_panicking_job_fails_alone_with_its_message(backend: Backend) {
     let dir = TempDir::new("panic");
-    let p = Proc::serve(&dir.db(), &["--max-jobs", "2"]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &["--max-jobs", "2"]);
     let (_, good) = post_json(
         &p,
         "/api/v1/jobs",

@@ -1,5 +1,6 @@
 //! End-to-end tests of the real `calib` binary on real loopback ports, each with its own
-//! SQLite file. One test binary with a module per area (as ripgrep does).
+//! SQLite file or PostgreSQL database (the queue, jobs and process tests run on both; `team`
+//! on PostgreSQL only). One test binary with a module per area (as ripgrep does).
 
 mod auth;
 mod big;
@@ -18,5 +19,6 @@ mod predict;
 mod process;
 mod refusals;
 mod robustness;
+mod team;
 mod uploads;
 mod util;

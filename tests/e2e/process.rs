@@ -7,10 +7,20 @@ use serde_json::json;
 use crate::jobs::read_sse;
 use crate::util::*;
 
-#[tokio::test]
-async fn sigkill_mid_job_then_restart_runs_it_to_the_end() {
+crate::on_both_backends!(
+    sigkill_mid_job_then_restart_runs_it_to_the_end,
+    attempts_are_capped,
+    a_separate_worker_process_runs_jobs_and_the_api_streams_them,
+    sigint_with_open_streams_exits_promptly_and_requeues_running_jobs,
+    a_job_that_crashes_the_worker_fails_alone,
+);
+
+async fn sigkill_mid_job_then_restart_runs_it_to_the_end(backend: Backend) {
     let dir = TempDir::new("crash");
-    let mut p = Proc::serve(&dir.db(), &["--lease-secs", "1"]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let mut p = Proc::serve(&db, &["--lease-secs", "1"]);
     let (_, job) = post_json(
         &p,
         "/api/v1/jobs",
@@ -22,7 +32,7 @@ async fn sigkill_mid_job_then_restart_runs_it_to_the_end() {
     assert_eq!(running["attempts"], 1);
     tokio::time::sleep(Duration::from_millis(300)).await;
     p.kill(); // SIGKILL: no chance to clean up
-    let p = Proc::serve(&dir.db(), &["--lease-secs", "1"]);
+    let p = Proc::serve(&db, &["--lease-secs", "1"]);
     let done = wait_state(&p, &id, &["succeeded", "failed"], Duration::from_secs(30)).await;
     assert_eq!(done["state"], "succeeded", "{done}");
     assert_eq!(done["attempts"], 2);
@@ -30,11 +40,13 @@ async fn sigkill_mid_job_then_restart_runs_it_to_the_end() {
     assert_eq!((st, r["spun_seconds"].as_f64()), (200, Some(2.0)));
 }
 
-#[tokio::test]
-async fn attempts_are_capped() {
+async fn attempts_are_capped(backend: Backend) {
     let dir = TempDir::new("cap");
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
     let args = ["--lease-secs", "0.6", "--max-attempts", "1"];
-    let mut p = Proc::serve(&dir.db(), &args);
+    let mut p = Proc::serve(&db, &args);
     let (_, job) = post_json(
         &p,
         "/api/v1/jobs",
@@ -44,7 +56,7 @@ async fn attempts_are_capped() {
     let id = job["id"].as_str().unwrap().to_string();
     wait_state(&p, &id, &["running"], Duration::from_secs(10)).await;
     p.kill();
-    let p = Proc::serve(&dir.db(), &args);
+    let p = Proc::serve(&db, &args);
     let j = wait_state(&p, &id, &["failed"], Duration::from_secs(20)).await;
     assert!(
         j["error"]
@@ -55,10 +67,12 @@ async fn attempts_are_capped() {
     );
 }
 
-#[tokio::test]
-async fn a_separate_worker_process_runs_jobs_and_the_api_streams_them() {
+async fn a_separate_worker_process_runs_jobs_and_the_api_streams_them(backend: Backend) {
     let dir = TempDir::new("worker");
-    let api = Proc::serve(&dir.db(), &["--no-worker"]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let api = Proc::serve(&db, &["--no-worker"]);
     let (_, job) = post_json(
         &api,
         "/api/v1/jobs",
@@ -69,7 +83,6 @@ async fn a_separate_worker_process_runs_jobs_and_the_api_streams_them() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     let (_, j) = get_json(&api, &format!("/api/v1/jobs/{id}")).await;
     assert_eq!(j["state"], "queued", "the API process runs no jobs");
-    let db = dir.db();
     let _worker = Proc::spawn(&["worker", "--db", db.to_str().unwrap()], &[]);
     let events = read_sse(&api.url(&format!("/api/v1/jobs/{id}/events")), None).await;
     assert_eq!(events.last().unwrap().2["state"], "succeeded");
@@ -79,10 +92,12 @@ async fn a_separate_worker_process_runs_jobs_and_the_api_streams_them() {
     );
 }
 
-#[tokio::test]
-async fn sigint_with_open_streams_exits_promptly_and_requeues_running_jobs() {
+async fn sigint_with_open_streams_exits_promptly_and_requeues_running_jobs(backend: Backend) {
     let dir = TempDir::new("shutdown");
-    let mut p = Proc::serve(&dir.db(), &[]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let mut p = Proc::serve(&db, &[]);
     let (_, job) = post_json(
         &p,
         "/api/v1/jobs",
@@ -104,7 +119,7 @@ async fn sigint_with_open_streams_exits_promptly_and_requeues_running_jobs() {
         events.iter().all(|e| e.1 == "progress"),
         "no terminal event: the job was not finished"
     );
-    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let p = Proc::serve(&db, &["--no-worker"]);
     let (_, j) = get_json(&p, &format!("/api/v1/jobs/{id}")).await;
     assert_eq!(
         (j["state"].as_str(), j["attempts"].as_u64()),
@@ -116,9 +131,11 @@ async fn sigint_with_open_streams_exits_promptly_and_requeues_running_jobs() {
 /// A job that aborts its process (no unwinding can catch that) is failed once it took the
 /// process down `--max-attempts` times while running alone; a job that was running beside it
 /// when it first crashed is not blamed: it runs alone next and succeeds.
-#[tokio::test]
-async fn a_job_that_crashes_the_worker_fails_alone() {
+async fn a_job_that_crashes_the_worker_fails_alone(backend: Backend) {
     let dir = TempDir::new("crashloop");
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
     let args = [
         "--lease-secs",
         "0.6",
@@ -127,7 +144,7 @@ async fn a_job_that_crashes_the_worker_fails_alone() {
         "--max-attempts",
         "2",
     ];
-    let mut p = Proc::serve(&dir.db(), &args);
+    let mut p = Proc::serve(&db, &args);
     let (_, good) = post_json(
         &p,
         "/api/v1/jobs",
@@ -175,7 +192,7 @@ async fn a_job_that_crashes_the_worker_fails_alone() {
             break;
         }
         assert!(starts < 6, "still crash-looping after {starts} starts");
-        p = Proc::serve(&dir.db(), &args);
+        p = Proc::serve(&db, &args);
         starts += 1;
     }
     let (_, b) = get_json(&p, &format!("/api/v1/jobs/{bad}")).await;

@@ -9,6 +9,11 @@ use serde_json::json;
 
 use crate::util::*;
 
+crate::on_both_backends!(
+    two_servers_started_at_once_on_a_fresh_database_both_start,
+    sse_resumed_at_or_past_the_end_of_a_finished_job_ends_with_its_state,
+);
+
 /// A loopback port that was free a moment ago.
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -208,11 +213,12 @@ async fn health_says_unavailable_when_the_database_cannot_write() {
     }
 }
 
-#[tokio::test]
-async fn two_servers_started_at_once_on_a_fresh_database_both_start() {
+async fn two_servers_started_at_once_on_a_fresh_database_both_start(backend: Backend) {
     for round in 0..5 {
         let dir = TempDir::new(&format!("race{round}"));
-        let db = dir.db();
+        let Some(db) = dir.db_on(backend).await else {
+            return;
+        };
         let both: Vec<_> = (0..2)
             .map(|_| {
                 let db = db.clone();
@@ -230,10 +236,12 @@ async fn two_servers_started_at_once_on_a_fresh_database_both_start() {
     }
 }
 
-#[tokio::test]
-async fn sse_resumed_at_or_past_the_end_of_a_finished_job_ends_with_its_state() {
+async fn sse_resumed_at_or_past_the_end_of_a_finished_job_ends_with_its_state(backend: Backend) {
     let dir = TempDir::new("sse-end");
-    let p = Proc::serve(&dir.db(), &[]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &[]);
     let (_, job) = post_json(
         &p,
         "/api/v1/jobs",

@@ -34,6 +34,50 @@ impl TempDir {
     }
 }
 
+impl TempDir {
+    /// The `--db` of a test on `backend`: this directory's SQLite file, or a fresh PostgreSQL
+    /// database on `CALIB_TEST_PG` (`None`: the test is skipped, with a notice; a failure when
+    /// `CALIB_REQUIRE_PG=1`).
+    pub async fn db_on(&self, backend: Backend) -> Option<PathBuf> {
+        match backend {
+            Backend::Sqlite => Some(self.db()),
+            Backend::Postgres => {
+                let tag = self.0.file_name().unwrap().to_string_lossy();
+                let tag = tag.trim_start_matches("calib-e2e-");
+                let tag: String = tag.chars().take_while(|c| !c.is_ascii_digit()).collect();
+                calib_server::store::testing::fresh_postgres(&tag)
+                    .await
+                    .map(PathBuf::from)
+            }
+        }
+    }
+}
+
+/// Which store a test's processes share.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+/// Runs each named test (`async fn(Backend)`) on SQLite and on PostgreSQL:
+/// `<name>::sqlite` and `<name>::postgres`.
+#[macro_export]
+macro_rules! on_both_backends {
+    ($($name:ident),* $(,)?) => {$(
+        mod $name {
+            #[tokio::test]
+            async fn sqlite() {
+                super::$name($crate::util::Backend::Sqlite).await
+            }
+            #[tokio::test]
+            async fn postgres() {
+                super::$name($crate::util::Backend::Postgres).await
+            }
+        }
+    )*};
+}
+
 impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
@@ -88,6 +132,20 @@ impl Proc {
             "--no-demo",
         ];
         Self::serve_with_in(args.to_vec(), Some(cwd))
+    }
+
+    /// Starts `calib serve --no-demo <args>` on a free port with `cwd` as its working directory.
+    pub fn serve_in_with(cwd: &Path, db: &Path, args: &[&str]) -> Proc {
+        let mut all = vec![
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--db",
+            db.to_str().unwrap(),
+            "--no-demo",
+        ];
+        all.extend_from_slice(args);
+        Self::serve_with_in(all, Some(cwd))
     }
 
     fn serve_with(all: Vec<&str>) -> Proc {
