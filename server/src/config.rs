@@ -21,7 +21,7 @@ pub struct Cli {
 pub enum Command {
     /// Serve REST and gRPC with an in-process worker pool.
     Serve(ServeConfig),
-    /// Run jobs only (no API), on the same database file as a `calib serve`.
+    /// Run jobs only (no API), on the same database (file or PostgreSQL URL) as a `calib serve`.
     Worker(WorkerConfig),
     /// Client: upload a CSV dataset to a running service; prints the stored dataset.
     Upload(crate::client::UploadArgs),
@@ -37,7 +37,8 @@ pub enum Command {
 
 #[derive(Debug, Clone, Args)]
 pub struct WorkerConfig {
-    /// SQLite database file (created if missing).
+    /// SQLite database file (created if missing), or a `postgres://user:password@host/db` URL
+    /// (a database shared by processes on several hosts).
     #[arg(long, env = "CALIB_DB", default_value = "data/calib.db")]
     pub db: PathBuf,
     /// Compute threads of the rayon pool; 0 = one per core.

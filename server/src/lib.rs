@@ -106,7 +106,7 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
     .await?;
     let app = http::guard::wrap(app, http::guard::Guard::new(addr, &cfg.allowed_hosts));
     let net = cfg.net();
-    tracing::info!(%addr, db = %cfg.worker.db.display(), "calib listening (REST and gRPC)");
+    tracing::info!(%addr, db = %store::display_db(&cfg.worker.db), "calib listening (REST and gRPC)");
     let sd = shutdown.clone();
     let done = tokio::spawn(async move {
         let worker = runner.map(|r| tokio::spawn(r.run(sd.clone())));

@@ -90,6 +90,24 @@ pub fn postgres_url(db: &Path) -> Option<&str> {
         .filter(|s| s.starts_with("postgres://") || s.starts_with("postgresql://"))
 }
 
+/// `db` as it may be logged: a PostgreSQL URL without its password.
+pub fn display_db(db: &Path) -> String {
+    let Some(url) = postgres_url(db) else {
+        return db.display().to_string();
+    };
+    let Some((scheme, rest)) = url.split_once("://") else {
+        return url.to_string();
+    };
+    let (authority, tail) = rest.split_at(rest.find(['/', '?']).unwrap_or(rest.len()));
+    match authority
+        .rsplit_once('@')
+        .and_then(|(userinfo, host)| Some((userinfo.split_once(':')?.0, host)))
+    {
+        Some((user, host)) => format!("{scheme}://{user}:***@{host}{tail}"),
+        None => url.to_string(),
+    }
+}
+
 impl Store {
     /// Opens the store `db` names and applies the migrations: a `postgres://` URL, or a
     /// SQLite file (created if needed).
@@ -282,6 +300,23 @@ pub mod testing {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn logged_urls_hide_the_password() {
+        use super::display_db;
+        use std::path::Path;
+        assert_eq!(
+            display_db(Path::new(
+                "postgres://calib:s3cr@t@db.lan:5432/calib?sslmode=require"
+            )),
+            "postgres://calib:***@db.lan:5432/calib?sslmode=require"
+        );
+        assert_eq!(
+            display_db(Path::new("postgresql://calib@db.lan/calib")),
+            "postgresql://calib@db.lan/calib"
+        );
+        assert_eq!(display_db(Path::new("data/calib.db")), "data/calib.db");
+    }
+
     #[test]
     fn test_urls_name_the_database() {
         use super::testing::with_database;
