@@ -800,6 +800,7 @@ mod tests {
         for _ in 0..3 {
             stores.push(Store::open(db).await.unwrap());
         }
+        let started = std::time::Instant::now();
         let mut tasks = tokio::task::JoinSet::new();
         for (n, store) in stores.iter().enumerate() {
             for k in 0..4 {
@@ -823,6 +824,12 @@ mod tests {
         while let Some(got) = tasks.join_next().await {
             claimed.extend(got.unwrap());
         }
+        let took = started.elapsed().as_secs_f64();
+        eprintln!(
+            "{}: 200 claims + finishes by 16 claimers on 4 stores in {took:.2} s ({:.0}/s)",
+            s.backend(),
+            200.0 / took
+        );
         claimed.sort();
         let mut expected = ids.clone();
         expected.sort();

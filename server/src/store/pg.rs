@@ -267,12 +267,17 @@ pub(super) async fn claim(
             continue;
         }
         if !idle {
-            sqlx::query(
-                "UPDATE jobs SET lease_solo = FALSE WHERE lease_owner = $1 AND state = 'running'",
-            )
-            .bind(owner)
-            .execute(&mut *tx)
-            .await?;
+            // Only attempts whose lease holds: a lapsed one may be another claimer's candidate,
+            // locked by it, and that claimer may in turn wait here (a deadlock PostgreSQL
+            // would break by failing one claim). A lapsed attempt is lost anyway.
+            let q = format!(
+                "UPDATE jobs SET lease_solo = FALSE
+                 WHERE lease_owner = $1 AND state = 'running' AND lease_until >= {NOW_MS}"
+            );
+            sqlx::query(sqlx::AssertSqlSafe(q))
+                .bind(owner)
+                .execute(&mut *tx)
+                .await?;
         }
         let token = util::new_id("lease");
         let q = format!(
