@@ -841,6 +841,22 @@ mod tests {
         }
     }
 
+    /// Who ran the latest attempt of `id` (kept after the job ended).
+    async fn claimed_by(s: &Store, id: &str) -> Option<String> {
+        match &s.db {
+            Db::Sqlite(pool) => sqlx::query_scalar("SELECT claimed_by FROM jobs WHERE id = ?")
+                .bind(id)
+                .fetch_one(pool)
+                .await
+                .unwrap(),
+            Db::Postgres(pool) => sqlx::query_scalar("SELECT claimed_by FROM jobs WHERE id = $1")
+                .bind(id)
+                .fetch_one(pool)
+                .await
+                .unwrap(),
+        }
+    }
+
     /// Cancel: a queued job ends at once, a running one is flagged (the heartbeat says so);
     /// a graceful requeue gives the attempt back; progress events come in order.
     async fn cancel_and_requeue(s: &Store, _: &std::path::Path) {
@@ -887,6 +903,7 @@ mod tests {
             }
         );
         assert!(s.finish(&id, &c.token, Finish::Cancelled).await.unwrap());
+        assert_eq!(claimed_by(s, &id).await.as_deref(), Some("w2"));
         let events = s.events_after(&id, 0).await.unwrap();
         let seqs: Vec<u64> = events.iter().map(|e| e.seq).collect();
         assert_eq!(seqs, [1, 2, 3, 4]);
