@@ -45,7 +45,8 @@ impl TempDir {
                 let tag = self.0.file_name().unwrap().to_string_lossy();
                 let tag = tag.trim_start_matches("calib-e2e-");
                 let tag: String = tag.chars().take_while(|c| !c.is_ascii_digit()).collect();
-                calib_server::store::testing::fresh_postgres(&tag)
+                let tag = tag.trim_end_matches('-');
+                calib_server::store::testing::fresh_postgres(tag)
                     .await
                     .map(PathBuf::from)
             }
