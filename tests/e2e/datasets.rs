@@ -2,10 +2,17 @@ use serde_json::{Value, json};
 
 use crate::util::*;
 
-#[tokio::test]
-async fn upload_raw_and_multipart_dedupe_list_get_csv_delete() {
+crate::on_both_backends!(
+    upload_raw_and_multipart_dedupe_list_get_csv_delete,
+    large_transient_goes_to_a_file_and_round_trips,
+);
+
+async fn upload_raw_and_multipart_dedupe_list_get_csv_delete(backend: Backend) {
     let dir = TempDir::new("ds");
-    let p = Proc::serve(&dir.db(), &[]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &[]);
     let csv = small_static_csv();
     let (st, ds) = upload(&p, "name=bench1&kind=static&engine=light_duty", &csv).await;
     assert_eq!(st, 201, "{ds}");
@@ -228,10 +235,12 @@ async fn refusals_name_line_column_and_field_and_store_nothing() {
     );
 }
 
-#[tokio::test]
-async fn large_transient_goes_to_a_file_and_round_trips() {
+async fn large_transient_goes_to_a_file_and_round_trips(backend: Backend) {
     let dir = TempDir::new("big");
-    let p = Proc::serve(&dir.db(), &[]);
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let p = Proc::serve(&db, &[]);
     let mut csv = String::from("t,n_e,m_f,p_2\n");
     for i in 0..40_000 {
         let t = i as f64 * 0.01;
@@ -249,7 +258,12 @@ async fn large_transient_goes_to_a_file_and_round_trips() {
     )
     .await;
     assert_eq!(st, 201, "{ds}");
-    assert_eq!(ds["storage"], "file");
+    // SQLite keeps large payloads in files beside the database; PostgreSQL keeps them all in it.
+    let storage = match backend {
+        Backend::Sqlite => "file",
+        Backend::Postgres => "blob",
+    };
+    assert_eq!(ds["storage"], storage);
     let id = ds["id"].as_str().unwrap();
     let back = client()
         .get(p.url(&format!("/api/v1/datasets/{id}/csv")))

@@ -10,7 +10,8 @@ use crate::util::*;
 
 const JOBS: usize = 200;
 
-/// ~200 small jobs over three workers; one worker is killed with SIGKILL mid-job. Every job
+/// ~200 small jobs over three workers (a quarter of them read a 1.3 MB dataset uploaded to
+/// the API process); one worker is killed with SIGKILL mid-job. Every job
 /// succeeds exactly once (one terminal event, one result, one "job succeeded" line in all the
 /// workers' logs together), and the killed worker's jobs finish on the other workers.
 #[tokio::test]
@@ -43,13 +44,35 @@ async fn three_workers_on_postgres_survive_a_sigkill_and_run_every_job_once() {
         .collect();
     let pids: Vec<u32> = workers.iter().map(|w| w.child.id()).collect();
 
+    // A dataset above SQLite's file threshold (1.3 MB of values) that every fourth job takes
+    // as input: the workers read it from the database, not from any folder.
+    let mut csv = String::from("t,n_e,m_f,p_2\n");
+    for i in 0..40_000 {
+        let t = i as f64 * 0.01;
+        csv.push_str(&format!(
+            "{t},{},{},{}\n",
+            2000.0 + t.sin(),
+            0.001,
+            1.1e5 + t
+        ));
+    }
+    let (st, ds) = upload(
+        &api,
+        "name=tr&kind=transient&engine=light_duty",
+        csv.as_bytes(),
+    )
+    .await;
+    assert_eq!((st, ds["storage"].as_str()), (201, Some("blob")), "{ds}");
+    let ds = ds["id"].as_str().unwrap().to_string();
+
     let started = Instant::now();
     let mut ids = Vec::with_capacity(JOBS);
-    for _ in 0..JOBS {
+    for k in 0..JOBS {
+        let datasets = if k % 4 == 0 { vec![ds.clone()] } else { vec![] };
         let (st, job) = post_json(
             &api,
             "/api/v1/jobs",
-            &json!({"kind": "spin", "params": {"seconds": 0.25}}),
+            &json!({"kind": "spin", "datasets": datasets, "params": {"seconds": 0.25}}),
         )
         .await;
         assert_eq!(st, 202, "{job}");
