@@ -129,14 +129,15 @@ impl From<CsvError> for Error {
 }
 
 /// Whether an error (anywhere in its chain) says the disk or the database is full:
-/// `ENOSPC` from a payload file, or SQLite's `SQLITE_FULL` (13).
+/// `ENOSPC` from a payload file, SQLite's `SQLITE_FULL` (13) or PostgreSQL's SQLSTATE
+/// `53100` (disk_full).
 pub fn is_storage_full(e: &anyhow::Error) -> bool {
     e.chain().any(|cause| {
         if let Some(io) = cause.downcast_ref::<std::io::Error>() {
             return io.kind() == std::io::ErrorKind::StorageFull;
         }
         if let Some(sqlx::Error::Database(db)) = cause.downcast_ref::<sqlx::Error>() {
-            return db.code().as_deref() == Some("13");
+            return matches!(db.code().as_deref(), Some("13" | "53100"));
         }
         if let Some(sqlx::Error::Io(io)) = cause.downcast_ref::<sqlx::Error>() {
             return io.kind() == std::io::ErrorKind::StorageFull;
