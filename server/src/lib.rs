@@ -16,6 +16,7 @@ pub mod models;
 pub mod net;
 pub mod predict;
 pub mod runner;
+pub mod schema;
 pub mod service;
 pub mod spec;
 pub mod store;

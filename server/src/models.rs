@@ -16,7 +16,7 @@ use crate::service::Service;
 use crate::store::models::ModelRecord;
 
 /// `POST /api/v1/models` body.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewModel {
     pub name: String,
@@ -46,7 +46,7 @@ impl NewModel {
 }
 
 /// A correction formula: the best formula of an `sr` job with one dataset's (engine's) parameters.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FormulaSource {
     pub sr_job: String,

@@ -19,7 +19,7 @@ use crate::http::error::ApiError;
 use crate::service::Service;
 
 /// The body of `POST /api/v1/jobs/{id}/predict`.
-#[derive(Debug, Clone, Default, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FormulaPredictRequest {
     /// The dataset to predict for.

@@ -103,7 +103,7 @@ mod tests {
     use proptest::prelude::*;
     use serde_json::{Value, json};
 
-    use super::{SpecRefusal, from_value, parse};
+    use super::{SpecRefusal, from_value, parse, to_json};
 
     /// Arbitrary JSON, biased towards the shapes of real specs.
     fn json_value() -> impl Strategy<Value = Value> {
@@ -123,7 +123,11 @@ mod tests {
                 "testbench",
                 "nox",
                 "gamma_nox",
-                "light_duty"
+                "light_duty",
+                "vsensor",
+                "optimize",
+                "load_step",
+                "ground_truth"
             ])
             .prop_map(Value::from),
         ];
@@ -156,6 +160,12 @@ mod tests {
                         "grid",
                         "costs",
                         "mutation",
+                        "engines",
+                        "static_set",
+                        "case",
+                        "max_iterations",
+                        "model",
+                        "seconds",
                         "x",
                     ])
                     .prop_map(String::from),
@@ -167,20 +177,49 @@ mod tests {
         })
     }
 
+    /// Every job kind of this build.
+    fn kinds() -> Vec<&'static str> {
+        calib_worker::job::JobKind::ALL
+            .iter()
+            .map(|k| k.as_str())
+            .collect()
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(2000))]
 
-        /// Hostile specs never panic the parser and validator; refusals always name a field.
+        /// Hostile specs never panic the parser and validator. A spec it accepts is of the kind
+        /// asked for and its stored form (defaults filled in) is accepted again as the same spec;
+        /// a refusal names a field of the envelope (`kind`, `datasets`, `params...`, `seed`), an
+        /// unknown key of the body, or the whole body (`.`).
         #[test]
-        fn any_json_is_parsed_or_refused_with_a_field(v in json_value(), kind in prop::sample::select(vec!["qss", "ivs", "sr", "simulate", "testbench"])) {
+        fn any_json_is_parsed_or_refused_with_a_field(v in json_value(), kind in prop::sample::select(kinds())) {
             let mut spec = v.clone();
             if let Value::Object(m) = &mut spec {
                 m.insert("kind".into(), json!(kind));
             }
             for candidate in [v, spec] {
+                let asked = candidate.get("kind").cloned();
+                let keys: Vec<String> = candidate.as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
                 match from_value(candidate) {
-                    Ok(s) => prop_assert!(s.validate().is_ok()),
-                    Err(SpecRefusal::Invalid(e)) => prop_assert!(!e.field.is_empty()),
+                    Ok(s) => {
+                        prop_assert_eq!(Some(json!(s.kind.as_str())), asked);
+                        let stored: Value = serde_json::from_str(&to_json(&s)).unwrap();
+                        match from_value(stored) {
+                            Ok(again) => prop_assert_eq!(again, s),
+                            Err(SpecRefusal::Invalid(e)) => prop_assert!(false, "stored form refused: {e}"),
+                            Err(SpecRefusal::Malformed(m)) => prop_assert!(false, "stored form malformed: {m}"),
+                        }
+                    }
+                    Err(SpecRefusal::Invalid(e)) => {
+                        let head = e.field.split(['.', '[']).next().unwrap_or("");
+                        prop_assert!(
+                            e.field == "."
+                                || ["kind", "datasets", "params", "seed"].contains(&head)
+                                || keys.iter().any(|k| k == head),
+                            "refusal names no field of the spec: {:?}", e.field
+                        );
+                    }
                     Err(SpecRefusal::Malformed(m)) => prop_assert!(!m.is_empty()),
                 }
             }

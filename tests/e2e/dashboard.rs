@@ -66,3 +66,52 @@ async fn the_served_kinds_are_the_kinds_this_build_runs() {
         (Some(1), true)
     );
 }
+
+#[tokio::test]
+async fn each_kind_serves_its_params_schema() {
+    let dir = TempDir::new("kinds-schema");
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let (_, list) = get_json(&p, "/api/v1/kinds").await;
+    for k in list["kinds"].as_array().unwrap() {
+        let kind = k["kind"].as_str().unwrap();
+        let (st, one) = get_json(&p, &format!("/api/v1/kinds/{kind}")).await;
+        assert_eq!(st, 200, "{one}");
+        assert_eq!(&one, k, "GET /api/v1/kinds/{kind} is its entry of the list");
+        let params = &one["params"];
+        assert_eq!(params["type"], "object", "{kind}: {params}");
+        assert_eq!(
+            params["additionalProperties"], false,
+            "{kind}: unknown fields are refused"
+        );
+        assert!(params["$schema"].as_str().unwrap().contains("2020-12"));
+    }
+    // Defaults, ranges and doc strings come from the worker's types.
+    let (_, ivs) = get_json(&p, "/api/v1/kinds/ivs").await;
+    let population = &ivs["params"]["properties"]["population"];
+    assert_eq!(
+        (
+            population["default"].as_u64(),
+            population["minimum"].as_u64(),
+            population["maximum"].as_u64()
+        ),
+        (Some(500), Some(4), Some(100_000))
+    );
+    assert!(
+        ivs["params"]["properties"]["generations"]["description"]
+            .as_str()
+            .unwrap()
+            .contains("initial population")
+    );
+    assert_eq!(ivs["params"]["required"], serde_json::json!(["target"]));
+    let (_, qss) = get_json(&p, "/api/v1/kinds/qss").await;
+    assert_eq!(
+        qss["datasets"],
+        serde_json::json!({"min": 1, "max": 1, "kinds": ["static"]})
+    );
+    let (st, e) = get_json(&p, "/api/v1/kinds/nope").await;
+    assert_eq!(
+        (st, e["error"]["code"].as_str()),
+        (404, Some("not_found")),
+        "{e}"
+    );
+}

@@ -295,6 +295,71 @@ async fn openapi_lists_every_route() {
     ids.sort_unstable();
     ids.dedup();
     assert_eq!(ids.len(), n, "duplicate operation ids: {ids:?}");
+    // Every POST says what it takes; every job kind's params schema (derived from the worker's
+    // types) is in the components, and the job spec is a union discriminated by `kind`.
+    for (path, ops) in paths {
+        if let Some(post) = ops.get("post") {
+            let content = post["requestBody"]["content"].as_object();
+            assert!(
+                content
+                    .is_some_and(|c| !c.is_empty() && c.values().all(|m| m["schema"].is_object())),
+                "POST {path} has no requestBody schema: {post}"
+            );
+        }
+    }
+    let (_, kinds) = get_json(&p, "/api/v1/kinds").await;
+    let schemas = doc["components"]["schemas"]
+        .as_object()
+        .expect("components.schemas");
+    let mapping = &doc["components"]["schemas"]["JobSpec"]["discriminator"]["mapping"];
+    for k in kinds["kinds"].as_array().unwrap() {
+        let kind = k["kind"].as_str().unwrap();
+        let name = format!("{}{}Params", kind[..1].to_ascii_uppercase(), &kind[1..]);
+        let component = schemas
+            .get(&name)
+            .unwrap_or_else(|| panic!("{name} not in the components"));
+        assert_eq!(
+            component["properties"]
+                .as_object()
+                .map(|o| o.keys().collect::<Vec<_>>()),
+            k["params"]["properties"]
+                .as_object()
+                .map(|o| o.keys().collect::<Vec<_>>()),
+            "{name}: the component and GET /api/v1/kinds differ"
+        );
+        let variant = mapping[kind]
+            .as_str()
+            .unwrap_or_else(|| panic!("JobSpec has no `{kind}` variant"));
+        let variant = &schemas[variant.trim_start_matches("#/components/schemas/")];
+        assert_eq!(
+            variant["properties"]["params"]["$ref"],
+            format!("#/components/schemas/{name}")
+        );
+    }
+    assert_eq!(
+        doc["paths"]["/api/v1/jobs"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+            ["$ref"],
+        "#/components/schemas/JobSpec"
+    );
+    // No reference points at a schema the document lacks.
+    fn refs<'a>(v: &'a Value, out: &mut Vec<&'a str>) {
+        match v {
+            Value::Object(o) => o.iter().for_each(|(k, x)| match x {
+                Value::String(s) if k == "$ref" => out.push(s),
+                _ => refs(x, out),
+            }),
+            Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
+            _ => {}
+        }
+    }
+    let mut all = vec![];
+    refs(&doc, &mut all);
+    for r in all {
+        let name = r
+            .strip_prefix("#/components/schemas/")
+            .unwrap_or_else(|| panic!("ref {r}"));
+        assert!(schemas.contains_key(name), "{r} points at no schema");
+    }
     // The document is valid OpenAPI (openapi-spec-validator, which .ci/run installs).
     let file = dir.0.join("openapi.json");
     std::fs::write(&file, doc.to_string()).unwrap();

@@ -287,10 +287,11 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
 
 /// Parameters of the test-only `spin` kind.
 #[cfg(feature = "test-jobs")]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SpinParams {
     /// How long to run [s].
+    #[schemars(range(min = 0.0, max = 600.0))]
     pub seconds: f64,
     /// Fail with this message at the end instead of succeeding.
     #[serde(default)]

@@ -24,6 +24,7 @@ pub mod pool;
 pub mod progress;
 pub mod qss;
 pub mod rng;
+pub mod schema;
 pub mod simulate;
 pub mod spec;
 pub mod sr;

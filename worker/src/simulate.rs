@@ -38,7 +38,9 @@ impl EngineSpec {
 }
 
 /// How a trajectory is interpolated between its points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Interp {
     #[default]
@@ -49,7 +51,7 @@ pub enum Interp {
 
 /// A signal over time: points `t` [s] (strictly increasing) with values `v`; before the first
 /// point the first value holds, after the last the last.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Trajectory {
     pub t: Vec<f64>,
@@ -59,7 +61,7 @@ pub struct Trajectory {
 }
 
 /// A constant or a trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum Signal {
     Constant(f64),
@@ -157,7 +159,7 @@ impl Signal {
 
 /// Open-loop inputs. Each actuator left out follows the engine's ECU feed-forward map at the
 /// current speed and fuel (no feedback); exactly one of `m_f` and `torque` must be given.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InputSignals {
     /// VTG position [-] (0 closed, 1 open).
@@ -184,18 +186,19 @@ pub struct InputSignals {
 }
 
 /// The series ECU with a load-torque profile [N m].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EcuSignals {
     pub load_torque: Signal,
 }
 
 /// Parameters of a `simulate` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimulateParams {
     /// Default `"light_duty"`.
     #[serde(default)]
+    #[schemars(schema_with = "crate::schema::engine")]
     pub engine: EngineSpec,
     #[serde(default)]
     pub inputs: Option<InputSignals>,
@@ -204,9 +207,11 @@ pub struct SimulateParams {
     /// Engine speed [rpm], imposed by the bench.
     pub speed: Signal,
     /// Simulated time [s] (at most 3600).
+    #[schemars(range(max = 3600.0), extend("exclusiveMinimum" = 0))]
     pub duration: f64,
     /// Rate of the returned time series [Hz] (default 100, at most 500).
     #[serde(default = "default_rate")]
+    #[schemars(range(max = 500.0), extend("exclusiveMinimum" = 0))]
     pub output_rate: f64,
 }
 

@@ -6,6 +6,7 @@ pub mod error;
 pub mod guard;
 pub mod jobs;
 pub mod models;
+pub mod openapi;
 pub mod predict;
 
 use axum::Json;
@@ -86,18 +87,40 @@ async fn healthz(
     Ok(Json(serde_json::json!({"status": "ok"})))
 }
 
-/// The job kinds this build runs, with how many datasets each takes (the dashboard offers
-/// only these; a release build has no test-only kinds).
+/// The job kinds this build runs, each with its dataset needs and its params schema (JSON
+/// Schema 2020-12 from the worker's types; the dashboard builds its forms from it and offers
+/// only these kinds; a release build has no test-only kinds).
 #[utoipa::path(get, operation_id = "service_kinds", path = "/api/v1/kinds", tag = "jobs", responses((status = 200, description = "the job kinds of this build")))]
 async fn kinds() -> Json<serde_json::Value> {
     let kinds: Vec<serde_json::Value> = calib_worker::job::JobKind::ALL
         .iter()
-        .map(|k| {
-            let (min, max) = k.dataset_count();
-            serde_json::json!({"kind": k.as_str(), "datasets": {"min": min, "max": max}})
-        })
+        .map(|&k| crate::schema::kind_contract(k))
         .collect();
     Json(serde_json::json!({ "kinds": kinds }))
+}
+
+/// One job kind: its dataset needs and its params schema (defaults, ranges, doc strings).
+#[utoipa::path(get, operation_id = "service_kind", path = "/api/v1/kinds/{kind}", tag = "jobs", params(("kind" = String, Path)),
+    responses((status = 200, description = "the kind's params schema and dataset needs"), (status = 404, description = "no such kind in this build")))]
+async fn kind(
+    axum::extract::Path(kind): axum::extract::Path<String>,
+) -> Result<Json<serde_json::Value>, ApiError> {
+    let k = calib_worker::job::JobKind::parse(&kind).ok_or_else(|| {
+        let known: Vec<&str> = calib_worker::job::JobKind::ALL
+            .iter()
+            .map(|k| k.as_str())
+            .collect();
+        ApiError::new(
+            axum::http::StatusCode::NOT_FOUND,
+            "not_found",
+            format!(
+                "no job kind `{}` in this build; known: {}",
+                calib_worker::names::excerpt(&kind),
+                known.join(", ")
+            ),
+        )
+    })?;
+    Ok(Json(crate::schema::kind_contract(k)))
 }
 
 static DOC: std::sync::OnceLock<String> = std::sync::OnceLock::new();
@@ -117,6 +140,7 @@ pub fn router(service: Service) -> Router {
         .routes(routes!(healthz))
         .routes(routes!(openapi_doc))
         .routes(routes!(kinds))
+        .routes(routes!(kind))
         .routes(routes!(datasets::upload, datasets::list))
         .routes(routes!(datasets::get, datasets::delete))
         .routes(routes!(datasets::csv))
@@ -134,9 +158,8 @@ pub fn router(service: Service) -> Router {
         // Every handler reads its body with its own limit (uploads: --upload-limit).
         .layer(axum::extract::DefaultBodyLimit::disable())
         .split_for_parts();
-    let _ = DOC.set(
-        api.to_pretty_json()
-            .expect("the OpenAPI document serialises"),
-    );
+    let mut doc = serde_json::to_value(&api).expect("the OpenAPI document serialises");
+    openapi::complete(&mut doc);
+    let _ = DOC.set(serde_json::to_string_pretty(&doc).expect("the OpenAPI document serialises"));
     router
 }

@@ -9,7 +9,7 @@ use crate::table::Table;
 /// Noise sizes (one standard deviation) and analyser response times. Defaults are
 /// mvem-anchors 9.11: pressures 0.5 %, temperatures 2 K, NOx 3 % or 5 ppm, FSN 0.02 or 3 %,
 /// analyser t90 NOx 0.2 s (CLD 0.1-0.3 s) and opacimeter-based FSN 0.1 s.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseModel {
     /// Relative noise of pressures `p_2`, `p_3`, `p_f`, `p_max` [-].

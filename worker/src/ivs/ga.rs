@@ -16,7 +16,7 @@ const BREED_KEY: u64 = 0x0042_5245_4544;
 /// How a mutation child is made from its parent with the asymmetric rates r01 = n_des / n_tot
 /// (4.1) and r10 = 1 - n_des / n_tot (4.2). The thesis's wording ("point mutations ... where
 /// randomly chosen bits are mutated") allows both readings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Mutation {
     /// One randomly chosen position per child, flipped with its rate (r01 if it is 0, r10 if

@@ -52,7 +52,7 @@ fn leaks_target(target: &str, column: &str) -> bool {
 }
 
 /// Parameters of an `ivs` job. Defaults follow Table 4.1 and thesis 5.4.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct IvsParams {
     /// The column to model (e.g. `gamma_nox`).
@@ -70,20 +70,26 @@ pub struct IvsParams {
     /// n_des of (4.1), (4.2), (4.4): desired number of selected candidates, not counting the
     /// always-in columns (thesis 5.4: three in addition to the operating point).
     #[serde(default = "default_n_desired")]
+    #[schemars(range(min = 1, max = 64))]
     pub n_desired: usize,
     #[serde(default = "default_population")]
+    #[schemars(range(min = 4, max = 100_000))]
     pub population: usize,
     /// Generations evaluated, the initial population included.
     #[serde(default = "default_generations")]
+    #[schemars(range(min = 1, max = 10_000))]
     pub generations: usize,
     #[serde(default = "default_hidden")]
+    #[schemars(range(min = 1, max = 50))]
     pub hidden_neurons: usize,
     /// Network starts per subset and dataset; the best by validation MSE is the fitness.
     #[serde(default = "default_restarts")]
+    #[schemars(range(min = 1, max = 50))]
     pub restarts: usize,
     /// Share of each dataset's rows used for training (the rest validates), drawn at random
     /// from the seed once per run so that every subset is judged on the same rows.
     #[serde(default = "default_train_fraction")]
+    #[schemars(extend("exclusiveMinimum" = 0, "exclusiveMaximum" = 1))]
     pub train_fraction: f64,
     /// A column whose non-zero rows are the validation rows (e.g. a later year), instead of the
     /// random `train_fraction` split. Never a candidate.
@@ -102,19 +108,24 @@ pub struct IvsParams {
     pub costs: Option<BTreeMap<String, f64>>,
     /// Elitism fraction (Table 4.1: 0.1).
     #[serde(default = "default_elite")]
+    #[schemars(range(min = 0.0, max = 0.9))]
     pub elite_fraction: f64,
     /// Crossover fraction (Table 4.1: 0.25). Both fractions are of the whole population; the
     /// rest, 0.65 by default (Table 4.1's mutation fraction), are mutation children.
     #[serde(default = "default_crossover")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub crossover_fraction: f64,
     /// Subsets per size on the front (Tables 5.2, 5.3 list up to 5 or so).
     #[serde(default = "default_top_k")]
+    #[schemars(range(min = 1, max = 100))]
     pub top_k: usize,
     /// Epoch cap of one network's training.
     #[serde(default = "default_max_epochs")]
+    #[schemars(range(min = 1, max = 10_000))]
     pub max_epochs: usize,
     /// Validation failures in a row that stop training (`trainlm`'s max_fail).
     #[serde(default = "default_max_fail")]
+    #[schemars(range(min = 1, max = 1000))]
     pub max_fail: usize,
 }
 

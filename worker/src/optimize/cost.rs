@@ -177,7 +177,7 @@ pub fn totals_table(reference: Totals, optimised: &[(String, Totals)]) -> Vec<To
 }
 
 /// European emission standards of Table 7.4.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EmissionStandard {
     Euro2,
@@ -188,7 +188,7 @@ pub enum EmissionStandard {
 }
 
 /// Vehicle classes of Table 7.4.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum VehicleClass {
     Passenger,
@@ -252,18 +252,23 @@ pub fn driveability_cost<T: Real>(tr: &Transient<T>, w1: f64, w2: f64, h_l: f64)
 /// rho int sum_k max(0, v_k)^2 dt of the relative violations v_k, e.g. (lambda_min - lambda) /
 /// lambda_min. A quadratic penalty leaves a violation of order (dJ/du)/rho at the optimum;
 /// the default rho = 1e4 keeps it below 0.1 % for costs of order one per second.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PathConstraints {
     /// Minimum air/fuel ratio lambda [-] (smoke limit).
+    #[schemars(range(min = 1.0, max = 5.0))]
     pub lambda_min: Option<f64>,
     /// Maximum exhaust manifold pressure [Pa].
+    #[schemars(range(min = 1.1e5, max = 10e5))]
     pub p_exh_max: Option<f64>,
     /// Maximum turbocharger speed [rad/s].
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub omega_tc_max: Option<f64>,
     /// Minimum compressor surge margin [-].
+    #[schemars(range(min = -1.0, max = 1.0))]
     pub surge_margin_min: Option<f64>,
     /// Penalty weight rho (per second of violation of relative size 1).
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub weight: f64,
 }
 

@@ -77,7 +77,9 @@ pub const RAIL_MAX: f64 = 1600e5;
 pub const RAIL_MAX_DRIVEABILITY: f64 = 1400e5;
 
 /// Which transient.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Case {
     /// Case 1: load step 20 -> 80 % at 2250 rpm, window 0.3-2.3 s, cost (7.59) with w = 10.
@@ -93,7 +95,7 @@ pub enum Case {
 }
 
 /// A load step or drop at constant speed.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct LoadTransient {
     /// Engine speed [rpm].
@@ -109,7 +111,7 @@ pub struct LoadTransient {
 }
 
 /// The cost function and its weights.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum CostSpec {
     /// (7.59) with w given, or from Table 7.4 by `standard` and `vehicle`.
@@ -146,7 +148,9 @@ pub enum Cost {
 }
 
 /// The interval the cost integrates over.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum CostInterval {
     /// The optimisation window [t0, t1], as (7.55) ("minimizes J during the time interval t0 to
@@ -161,7 +165,7 @@ pub enum CostInterval {
 }
 
 /// Parameters of an `optimize` job. Fields left out take the case's defaults.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct OptimizeParams {
     /// Engine name, one of [`EngineParams::BUILTIN`]. Default "light_duty".
@@ -184,6 +188,7 @@ pub struct OptimizeParams {
     pub window: Option<[f64; 2]>,
     /// Final grid step [s]. Default 0.1 (7.3.3: "a finer grid does not improve the cost").
     #[serde(default = "default_grid")]
+    #[schemars(range(min = 0.01))]
     pub grid: f64,
     /// Coarse-to-fine steps [s], ending with `grid`. Default [`default_refinement`].
     #[serde(default)]
@@ -197,9 +202,11 @@ pub struct OptimizeParams {
     /// "ground_truth" (the virtual engine's emissions) or a fitted raw emission model: its id
     /// (the server replaces it by the stored spec) or the spec itself.
     #[serde(default)]
+    #[schemars(schema_with = "crate::schema::emission_model")]
     pub emission_model: EmissionModelChoice,
     /// Solver iterations per grid, 1..=1000. Default 100.
     #[serde(default = "default_max_iterations")]
+    #[schemars(range(min = 1, max = 1000))]
     pub max_iterations: usize,
     /// Optional path constraints, off by default.
     #[serde(default)]

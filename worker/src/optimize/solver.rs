@@ -32,7 +32,9 @@ use super::problem::TransientProblem;
 use crate::progress::{Cancelled, Ctx};
 
 /// How gradients are formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Differences {
     /// The problem's own gradient ([`TransientProblem::cost_gradient`]: the engine's is exact,

@@ -47,7 +47,7 @@ pub const NOT_DEFAULT_CANDIDATES: &[&str] = &["t", "t_e"];
 const ZERO_BASE: f64 = 1e-9;
 
 /// Parameters of a `qss` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct QssParams {
     /// Outputs to scale: any of "nox", "pm" (the raw emission model) and "phi_b50", "phi_b90"
@@ -63,6 +63,7 @@ pub struct QssParams {
     /// Points per axis of the regular grid on which the result evaluates each base map for
     /// plotting, 2..=200. Default 30.
     #[serde(default = "default_grid")]
+    #[schemars(range(min = 2, max = 200))]
     pub grid: usize,
 }
 

@@ -9,7 +9,7 @@ use super::eval::{Data, Evaluator};
 use super::expr::Expr;
 
 /// The local search used to calibrate parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Method {
     /// The thesis's simplex search [27].

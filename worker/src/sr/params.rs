@@ -12,7 +12,7 @@ use crate::meta::DatasetKind;
 use crate::spec::{SpecError, check, in_range};
 
 /// How each dataset's rows are split into training and validation rows.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Split {
     /// A seeded random `train_fraction` of the rows trains, the rest validates.
@@ -28,7 +28,7 @@ pub enum Split {
 
 /// Parameters of an `sr` job (thesis 4.2, Table 4.2, 5.5). Several datasets: one structure,
 /// parameters calibrated per dataset, fitness = sum of the datasets' MSEs (thesis Sec. 5.5).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SrParams {
     /// Column to model (e.g. a correction factor gamma_NOx, 5.11).
@@ -39,30 +39,38 @@ pub struct SrParams {
     #[serde(default = "default_functions")]
     pub functions: Vec<String>,
     #[serde(default = "default_population")]
+    #[schemars(range(min = 2, max = 1_000_000))]
     pub population: usize,
     #[serde(default = "default_generations")]
+    #[schemars(range(min = 0, max = 1_000_000))]
     pub generations: usize,
     /// Maximal tree size [nodes]; larger offspring are replaced by new random trees.
     #[serde(default = "default_max_nodes")]
+    #[schemars(range(min = 1, max = 255))]
     pub max_nodes: usize,
     /// Number of parameters k1..k_n available as terminals.
     #[serde(default = "default_max_params")]
+    #[schemars(range(min = 0, max = MAX_PARAMS))]
     pub max_params: usize,
     /// Initial maximal level (depth) of random trees and of tree-mutation subtrees.
     #[serde(default = "default_initial_max_depth")]
+    #[schemars(range(min = 1, max = 16))]
     pub initial_max_depth: usize,
     #[serde(default = "default_local_search")]
     pub local_search: Method,
     /// Budget per tree and dataset: LM iterations (default 10) or NM evaluations (default 100).
     #[serde(default)]
+    #[schemars(range(min = 1, max = 1_000_000))]
     pub local_search_iterations: Option<usize>,
     /// Share of the rows (after `test_fraction`) that trains; the rest validates (selection).
     #[serde(default = "default_train_fraction")]
+    #[schemars(range(max = 1.0), extend("exclusiveMinimum" = 0))]
     pub train_fraction: f64,
     /// Share of each dataset's rows held out before anything else (seeded random rows; the
     /// last rows for an `ordered` split): never seen by the search, the selection or the
     /// fits, reported separately as `test`.
     #[serde(default)]
+    #[schemars(extend("exclusiveMinimum" = 0, "exclusiveMaximum" = 1))]
     pub test_fraction: Option<f64>,
     /// Refuse trees that have a pole (a denominator that can be 0), a log/pow/sqrt base that
     /// changes sign or reaches a pole, an overflow, or values beyond 1e9 times the data's
@@ -74,9 +82,11 @@ pub struct SrParams {
     pub split: Split,
     /// Stop after this wall time [s] (results then depend on the machine's speed).
     #[serde(default)]
+    #[schemars(extend("exclusiveMinimum" = 0))]
     pub time_limit_s: Option<f64>,
     /// Stop once the best training fitness (sum of the datasets' MSEs) is at most this.
     #[serde(default)]
+    #[schemars(range(min = 0.0))]
     pub target_mse: Option<f64>,
     /// Time-delayed inputs (4.7, 4.8): input column -> delays in samples; each delay d adds
     /// the input `<column>_lag<d>` (the value d rows earlier). The first max-delay rows drop.
@@ -94,14 +104,17 @@ pub struct SrParams {
     #[serde(default)]
     pub train_fractions: Option<Vec<f64>>,
     #[serde(default = "default_tournament_size")]
+    #[schemars(range(min = 1))]
     pub tournament_size: usize,
     /// Best individuals copied unchanged into the next generation ("keep best").
     #[serde(default = "default_elite")]
     pub elite: usize,
     #[serde(default = "default_crossover")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub crossover_probability: f64,
     /// Point mutation share; the rest of the offspring come from tree mutation.
     #[serde(default = "default_point_mutation")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub point_mutation_probability: f64,
     /// Evaluate every tree t as k_a + k_b t with two extra parameters per dataset (Operon's
     /// linear scaling; not in the thesis). Formulas then carry up to max_params + 2 parameters.
@@ -113,10 +126,12 @@ pub struct SrParams {
     pub search_rows: Option<usize>,
     /// Relative fitness loss a simplification step may cost.
     #[serde(default = "default_simplify_tolerance")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub simplify_tolerance: f64,
     /// The reported formula is the smallest on the Pareto front whose validation fitness is
     /// within this relative margin of the front's best.
     #[serde(default = "default_selection_tolerance")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub selection_tolerance: f64,
 }
 

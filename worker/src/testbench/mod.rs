@@ -34,7 +34,7 @@ use crate::progress::{Cancelled, Ctx};
 use crate::spec::SpecError;
 use crate::table::Table;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TestbenchParams {
     /// Built-in engines to measure (default both).

@@ -8,7 +8,7 @@ use crate::mvem::EngineParams;
 use crate::mvem::cylinder::{self, CylinderParams};
 
 /// The gas-path constants the estimate needs besides the engine metadata.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ChargeParams {
     /// Volumetric efficiency coefficients k_lambda,0..2 [-, s/m, s^2/m^2] and polytropic

@@ -31,12 +31,13 @@ pub const ESTIMATED: [&str; 8] = [
 /// `phi_b50`, `phi_b90` (6.5), (6.8), and with both `dphi_b50_b90` = phi_b90 - phi_b50.
 pub const COMBUSTION: [&str; 3] = ["phi_b50", "phi_b90", "dphi_b50_b90"];
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FilterParams {
     /// Window of the pressure-derivative filter [s], 0.02..=2 (default 0.1): the lag bound of an
     /// EGR step (see [`SlopeFilter`]).
     #[serde(default = "default_window")]
+    #[schemars(range(min = 0.02, max = 2.0))]
     pub window_s: f64,
 }
 
@@ -53,16 +54,18 @@ impl Default for FilterParams {
 }
 
 /// Parameters of a `vsensor` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VsensorParams {
     /// The raw emission model (the server resolves a model id to its spec).
+    #[schemars(schema_with = "crate::schema::model")]
     pub model: RawEmissionModelSpec,
     /// The combustion model (thesis 6.2; a model with a `phi_b50` and / or `phi_b90` output;
     /// the server resolves a model id). When given, phi_B50 / phi_B90 are estimated on every
     /// sample from the estimated charge and replace the measured columns; when absent, the
     /// measured combustion columns are used.
     #[serde(default)]
+    #[schemars(schema_with = "crate::schema::optional_model")]
     pub combustion_model: Option<RawEmissionModelSpec>,
     /// Gas-path constants of a built-in engine (`light_duty`, `heavy_duty`)...
     #[serde(default)]
@@ -75,6 +78,7 @@ pub struct VsensorParams {
     /// Rate of the returned time series [Hz], 0 < rate <= 1000 (default 10); the error
     /// figures use every sample.
     #[serde(default = "default_rate")]
+    #[schemars(range(max = 1000.0), extend("exclusiveMinimum" = 0))]
     pub output_rate_hz: f64,
 }
 
