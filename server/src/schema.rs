@@ -348,6 +348,13 @@ mod tests {
                 .as_array()
                 .map(|a| a.iter().filter_map(Value::as_str).collect())
                 .unwrap_or_default();
+            for (name, p) in props {
+                assert!(
+                    p.get("description").is_some(),
+                    "{}: `{name}` has no doc string (the dashboard shows it as the field's help)",
+                    kind.as_str()
+                );
+            }
             let given = valid_params(kind);
             for (name, p) in props {
                 if let Some(d) = p.get("default") {

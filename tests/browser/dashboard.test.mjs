@@ -190,6 +190,60 @@ test('a spin job moves the progress bar live and charts its metric', T, async ()
   await shot('04-spin');
 });
 
+test('every job form is built from its kind\u2019s params schema: fields, defaults, ranges and help', T, async () => {
+  const { kinds } = await (await page.request.get(`${server.url}/api/v1/kinds`)).json();
+  assert.ok(kinds.length >= 7, 'every kind is served');
+  const resolve = (root, s) => {
+    for (;;) {
+      if (s?.$ref) s = root.$defs[s.$ref.replace('#/$defs/', '')];
+      else if (s?.anyOf?.length === 2 && s.anyOf[1].type === 'null') s = s.anyOf[0];
+      else return s;
+    }
+  };
+  for (const { kind } of kinds) {
+    // Fetched per kind, as a client would, not taken from the list.
+    const contract = await (await page.request.get(`${server.url}/api/v1/kinds/${kind}`)).json();
+    const schema = contract.params;
+    await page.goto(`${server.url}/#/new/${kind}`);
+    await page.waitForSelector('#job-form fieldset.params');
+    assert.equal(await page.inputValue('#job-kind'), kind);
+    const hidden = (await page.getAttribute('#job-form fieldset.params', 'data-hidden-params')).split(' ').filter(Boolean);
+    for (const [name, prop] of Object.entries(schema.properties)) {
+      const id = `#param-${name}`;
+      if (hidden.includes(name)) {
+        assert.equal(await page.$(id), null, `${kind}.${name} is left to the kind's own fields`);
+        continue;
+      }
+      const input = await page.$(id);
+      if (!input && name === 'combustion_model') continue; // shown only where the server has combustion models
+      assert.ok(input, `${kind}: the schema's \`${name}\` has a field`);
+      const help = await page.textContent(`${id}-help`);
+      if ((await input.getAttribute('data-help')) === 'schema') {
+        const words = (prop.description || '').replace(/\[`([^`\]]+)`\]/g, '$1').replace(/\s*\n\s*/g, ' ').split(' ').slice(0, 4).join(' ');
+        assert.ok(words && help.includes(words), `${kind}.${name}: help "${help}" from the doc string "${words}…"`);
+      }
+      const s = resolve(schema, prop);
+      const lo = s.minimum ?? s.exclusiveMinimum;
+      const hi = s.maximum ?? s.exclusiveMaximum;
+      if (lo !== undefined || hi !== undefined) assert.ok(help.includes(`Range: ${lo ?? '−∞'} … ${hi ?? '∞'}.`), `${kind}.${name}: the range is shown in "${help}"`);
+      if ((await input.getAttribute('data-schema')) !== 'default') continue; // the form's own preset (pickers of models, the case's inputs)
+      const required = (schema.required || []).includes(name);
+      const expected = 'default' in prop ? prop.default : required ? (prop.examples?.[0] ?? null) : null;
+      if ((await input.getAttribute('type')) === 'checkbox') {
+        assert.equal(await input.isChecked(), Boolean(expected), `${kind}.${name}: default ${expected}`);
+        continue;
+      }
+      const types = [].concat(s.type || []);
+      const constEnum = s.oneOf?.length && s.oneOf.every((o) => 'const' in o);
+      const simpleArray = types.includes('array') && ['string', 'number', 'integer'].includes(resolve(schema, s.items)?.type);
+      const select = (await input.evaluate((e) => e.tagName)) === 'SELECT';
+      const shown = expected === null ? '' : select ? String(expected) : simpleArray ? expected.join(', ')
+        : constEnum || s.enum || types.some((t) => ['string', 'number', 'integer'].includes(t)) ? String(expected) : JSON.stringify(expected);
+      assert.equal(await input.inputValue(), shown, `${kind}.${name}: the form shows the schema's default`);
+    }
+  }
+});
+
 test('a qss job runs to the end and its base map is drawn', T, async () => {
   await page.goto(server.url + '/#/new/qss');
   await page.waitForSelector('#param-grid');

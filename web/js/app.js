@@ -4,6 +4,7 @@ import { api, token, watchJob, isTerminal, ApiError } from './api.js';
 import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.js';
 import { liveChart, scatter } from './plot.js';
 import { KINDS, kindOf } from './kinds/index.js';
+import { formFields } from './schema.js';
 import { OUTPUTS, modelsOf } from './models.js';
 
 const main = document.getElementById('main');
@@ -239,8 +240,15 @@ function optionsOf(p, context) {
 }
 
 function paramInput(p, context) {
+  const input = paramControl(p, context);
+  if (p.schema) input.dataset.schema = p.formDefault ? 'form-default' : 'default';
+  if (p.schema && !p.formHelp) input.dataset.help = 'schema';
+  return input;
+}
+
+function paramControl(p, context) {
   const id = 'param-' + p.name;
-  const show = (v) => (v === null || v === undefined ? '' : Array.isArray(v) ? v.join(', ') : typeof v === 'object' ? JSON.stringify(v) : String(v));
+  const show = (v) => (v === null || v === undefined ? '' : p.type === 'json' ? JSON.stringify(v) : Array.isArray(v) ? v.join(', ') : typeof v === 'object' ? JSON.stringify(v) : String(v));
   let input;
   if (p.type === 'bool') input = h('input', { type: 'checkbox', id, checked: Boolean(p.default) });
   else if (p.type === 'enum') input = h('select', { id, 'aria-describedby': id + '-help' }, optionsOf(p, context).map((o) => h('option', { value: o.value, selected: o.value === p.default }, o.label)));
@@ -260,9 +268,10 @@ async function newJobPage(kindName) {
   const { datasets } = await api('/datasets');
   // Server resources the pickers offer (a model id for vsensor and optimize).
   const context = { models: (await api('/models').catch(() => null))?.models || [] };
-  // Only the kinds this server runs (a release build has no test-only kinds).
-  const served = new Set(((await api('/kinds').catch(() => null))?.kinds || []).map((k) => k.kind));
-  const offered = KINDS.filter((k) => served.has(k.kind));
+  // Only the kinds this server runs (a release build has no test-only kinds), each with its
+  // contract: the params schema the form is built from and the dataset needs.
+  const contracts = new Map(((await api('/kinds').catch(() => null))?.kinds || []).map((k) => [k.kind, k]));
+  const offered = KINDS.filter((k) => contracts.has(k.kind));
   const kindSel = h('select', { id: 'job-kind' }, offered.map((k) => h('option', { value: k.kind, selected: k.kind === (kindName || 'qss') }, `${k.kind} — ${k.title}`)));
   const body = h('div');
   const form = h('form', { class: 'card', id: 'job-form' }, h('div', { class: 'row' }, field('Kind', kindSel)), body);
@@ -270,12 +279,15 @@ async function newJobPage(kindName) {
   let current = null;
   const build = () => {
     const kind = kindOf(kindSel.value);
+    const contract = contracts.get(kind.kind);
+    const needs = contract.datasets; // {min, max, kinds}: kinds null = any with the needed columns
+    const fields = formFields(kind, contract);
     const inputs = new Map();
     const errs = new Map();
-    const usable = [...datasets].reverse().filter((d) => !kind.datasets.kinds || kind.datasets.kinds.includes(d.kind));
-    const dsSel = h('select', { id: 'job-datasets', multiple: kind.datasets.max > 1, size: kind.datasets.max > 1 ? Math.min(6, Math.max(2, usable.length)) : undefined },
-      kind.datasets.max <= 1 && kind.datasets.min === 0 ? h('option', { value: '' }, '(none)') : null,
-      usable.map((d, i) => h('option', { value: d.id, selected: preselect ? d.id === preselect : i === 0 && kind.datasets.min > 0 }, `${d.name} (${d.kind}, ${d.rows} rows)`)));
+    const usable = [...datasets].reverse().filter((d) => !needs.kinds || needs.kinds.includes(d.kind));
+    const dsSel = h('select', { id: 'job-datasets', multiple: needs.max > 1, size: needs.max > 1 ? Math.min(6, Math.max(2, usable.length)) : undefined },
+      needs.max <= 1 && needs.min === 0 ? h('option', { value: '' }, '(none)') : null,
+      usable.map((d, i) => h('option', { value: d.id, selected: preselect ? d.id === preselect : i === 0 && needs.min > 0 }, `${d.name} (${d.kind}, ${d.rows} rows)`)));
     const dsErr = h('span', { class: 'err', id: 'err-datasets' });
     const seed = h('input', { id: 'job-seed', value: '0', inputmode: 'numeric' });
     const seedErr = h('span', { class: 'err' });
@@ -290,15 +302,17 @@ async function newJobPage(kindName) {
         const label = p.type === 'set' ? h('span', { class: 'label', id: input.id + '-label' }, name) : h('label', { for: input.id }, name);
         if (p.type === 'set') input.setAttribute('aria-labelledby', input.id + '-label');
         const shown = p.type === 'set' || p.required || p.default === null || p.default === undefined || p.default === '' ? ''
-          : ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : p.default}.`;
-        return h('div', { class: 'field' }, label, input, h('span', { class: 'help', id: input.id + '-help' }, p.help, shown), err);
+          : ` Default: ${Array.isArray(p.default) ? p.default.join(', ') : typeof p.default === 'object' ? JSON.stringify(p.default) : p.default}.`;
+        const range = p.min !== undefined || p.max !== undefined ? ` Range: ${p.min ?? '−∞'} … ${p.max ?? '∞'}.` : '';
+        return h('div', { class: 'field' }, label, input, h('span', { class: 'help', id: input.id + '-help' }, p.help, shown, range), err);
     };
     // Params with `group: 'title'` sit in a closed <details> of that title (e.g. path constraints).
     const groups = new Map();
     // `when(context)` false: the field does not apply on this server (e.g. no combustion models) and is left out.
-    const shownParams = kind.params.filter((p) => !p.when || p.when(context));
+    const shownParams = fields.filter((p) => !p.when || p.when(context));
     for (const p of shownParams.filter((q) => q.group)) groups.set(p.group, [...(groups.get(p.group) || []), p]);
-    const params = h('fieldset', { class: 'params' }, h('legend', {}, 'Parameters'),
+    // The schema's params the form leaves to toParams (or to the API) are named on the fieldset.
+    const params = h('fieldset', { class: 'params', 'data-hidden-params': fields.hidden.join(' ') }, h('legend', {}, 'Parameters'),
       shownParams.filter((p) => !p.group).map(fieldOf),
       [...groups].map(([title, ps]) => h('details', { class: 'group' }, h('summary', {}, title), ps.map(fieldOf))));
     errs.set('datasets', dsErr);
@@ -308,7 +322,7 @@ async function newJobPage(kindName) {
       h('div', { class: 'row' }, h('div', { class: 'field' }, h('label', { for: dsSel.id }, 'Datasets'), dsSel, h('span', { class: 'help' }, kind.datasets.help), dsErr),
         h('div', { class: 'field' }, h('label', { for: seed.id }, 'Seed'), seed, h('span', { class: 'help' }, 'Same seed and parameters, same result.'), seedErr)),
       params, general, h('button', { type: 'submit', id: 'job-submit' }, 'Submit'));
-    current = { kind, inputs, errs, dsSel, seed, general };
+    current = { kind, fields, inputs, errs, dsSel, seed, general };
     kind.wire?.(inputs, context); // fields that follow others (e.g. optimize's inputs follow the case)
     for (const [k, v] of query) { // links may preset a field: #/new/vsensor?model=mdl_...
       const input = inputs.get(k);
@@ -319,7 +333,7 @@ async function newJobPage(kindName) {
   build();
   form.addEventListener('submit', async (e) => {
     e.preventDefault();
-    const { kind, inputs, errs, dsSel, seed, general } = current;
+    const { kind, fields, inputs, errs, dsSel, seed, general } = current;
     for (const el of errs.values()) el.textContent = '';
     general.textContent = '';
     const show = (fieldPath, message) => {
@@ -334,7 +348,7 @@ async function newJobPage(kindName) {
     };
     try {
       const params = {};
-      for (const p of kind.params) {
+      for (const p of fields) {
         if (!inputs.has(p.name)) continue; // left out by `when`
         const v = readParam(p, inputs.get(p.name));
         if (v !== undefined) params[p.name] = v;

@@ -292,6 +292,7 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
 pub struct SpinParams {
     /// How long to run [s].
     #[schemars(range(min = 0.0, max = 600.0))]
+    #[schemars(example = 3.0)]
     pub seconds: f64,
     /// Fail with this message at the end instead of succeeding.
     #[serde(default)]

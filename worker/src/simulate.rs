@@ -200,14 +200,18 @@ pub struct SimulateParams {
     #[serde(default)]
     #[schemars(schema_with = "crate::schema::engine")]
     pub engine: EngineSpec,
+    /// Open-loop actuator trajectories; give either `inputs` or `ecu`.
     #[serde(default)]
     pub inputs: Option<InputSignals>,
+    /// The series ECU following a load-torque profile; give either `inputs` or `ecu`.
     #[serde(default)]
     pub ecu: Option<EcuSignals>,
     /// Engine speed [rpm], imposed by the bench.
+    #[schemars(example = 2000.0)]
     pub speed: Signal,
     /// Simulated time [s] (at most 3600).
     #[schemars(range(max = 3600.0), extend("exclusiveMinimum" = 0))]
+    #[schemars(example = 10.0)]
     pub duration: f64,
     /// Rate of the returned time series [Hz] (default 100, at most 500).
     #[serde(default = "default_rate")]

@@ -8,25 +8,10 @@ export default {
   kind: 'ivs',
   title: 'Input variable selection',
   summary: 'A genetic algorithm searches the subset of candidate inputs whose small neural network predicts the target best on validation rows, penalising subsets larger than n_desired (thesis 4.1, Table 4.1, 5.4).',
-  datasets: { min: 1, max: 8, kinds: null, help: 'One or more datasets (one per engine) with the target and candidate columns, e.g. the derived dataset of a qss job.' },
+  datasets: { help: 'One or more datasets (one per engine) with the target and candidate columns, e.g. the derived dataset of a qss job.' },
   metric: ['best', 'mean'],
-  params: [
-    { name: 'target', type: 'string', required: true, default: 'gamma_nox', help: 'The column to model, e.g. gamma_nox.' },
-    { name: 'candidates', type: 'list', default: null, help: 'Columns the search chooses from. Empty: every suitable numeric column.' },
-    { name: 'always_in', type: 'list', default: null, help: 'Columns in every model. Empty: c_m and p_mf where present.' },
-    { name: 'n_desired', type: 'int', default: 3, help: 'Desired number of selected candidates (n_des of (4.1), (4.2), (4.4)).' },
-    { name: 'population', type: 'int', default: 500, help: 'Individuals per generation.' },
-    { name: 'generations', type: 'int', default: 100, help: 'Generations evaluated, the initial population included.' },
-    { name: 'hidden_neurons', type: 'int', default: 5, help: 'Hidden neurons of each network.' },
-    { name: 'restarts', type: 'int', default: 3, help: 'Network starts per subset and dataset; the best by validation MSE counts.' },
-    { name: 'train_fraction', type: 'number', default: 0.7, help: 'Share of rows used for training; the rest validates.' },
-    { name: 'split_column', type: 'string', default: null, help: 'A column whose non-zero rows validate, instead of the random split.' },
-    { name: 'mutation', type: 'enum', options: ['point', 'per_bit'], default: 'point', help: 'Reading of the mutation rates (4.1), (4.2).' },
-    { name: 'elite_fraction', type: 'number', default: 0.1, help: 'Elitism fraction (Table 4.1).' },
-    { name: 'crossover_fraction', type: 'number', default: 0.25, help: 'Crossover fraction (Table 4.1); the rest are mutation children.' },
-    { name: 'top_k', type: 'int', default: 5, help: 'Subsets per size kept on the front.' },
-    { name: 'costs', type: 'json', default: null, help: 'Cost per candidate, e.g. {"p_2": 1}; adds the front of error against cost.' },
-  ],
+  layout: ['target', 'candidates', 'always_in', 'n_desired', 'population', 'generations', 'hidden_neurons', 'restarts',
+    'train_fraction', 'split_column', 'mutation', 'elite_fraction', 'crossover_fraction', 'top_k', 'costs'],
   render(result, el) {
     // The result names datasets by id: show their names once known.
     api('/datasets').then(({ datasets }) => {

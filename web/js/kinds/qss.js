@@ -7,13 +7,9 @@ export default {
   kind: 'qss',
   title: 'Quasi-static scaling',
   summary: 'Builds the base maps over the operating point (mean piston speed c_m, fuel mean effective pressure p_mf) from the base-map rows and forms the correction factors gamma = u / u0 of every other row (thesis 5.2).',
-  datasets: { min: 1, max: 1, kinds: ['static'], help: 'One static dataset with a base_map column (1 = base-map point).' },
+  datasets: { help: 'One static dataset with a base_map column (1 = base-map point).' },
   metric: null,
-  params: [
-    { name: 'outputs', type: 'list', default: ['nox', 'pm'], help: 'Outputs to scale: any of nox, pm (emissions), phi_b50, phi_b90 (burn durations from SOI, for a combustion model).' },
-    { name: 'candidates', type: 'list', default: null, help: 'Process variables u to scale. Empty: every numeric column except the operating point, base_map, point_id, the outputs, t and t_e; a column whose base value vanishes is then skipped.' },
-    { name: 'grid', type: 'int', default: 30, min: 2, max: 200, help: 'Points per axis of the grid on which each base map is evaluated for the plot.' },
-  ],
+  layout: ['outputs', 'candidates', 'grid'],
   render(result, el) {
     const maps = result.maps || [];
     el.append(h('p', {}, `${result.base_rows} base-map rows of ${result.rows}; ${result.points.length} distinct base points, ${result.triangles.length} triangles. Derived dataset: ${result.dataset}.`));

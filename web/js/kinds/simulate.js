@@ -8,16 +8,21 @@ export default {
   kind: 'simulate',
   title: 'Engine simulation',
   summary: 'Runs the mean-value engine model (thesis 7.1) at an imposed engine speed, its actuators set by the baseline (series) ECU while the bench applies a load-torque step. Returns the trajectories of inputs, boost, EGR rate, λ, torque, NOx and PM and the totals of the run (as Fig. 7.8-7.17, Tables 7.5-7.7).',
-  datasets: { min: 0, max: 0, kinds: [], help: 'None: the engine is simulated.' },
+  datasets: { help: 'None: the engine is simulated.' },
   metric: null,
-  params: [
-    { name: 'engine', type: 'enum', options: ['light_duty', 'heavy_duty'], default: 'light_duty', help: 'Built-in engine: light_duty (2.0 l, 440 N m rated, 800-4200 rpm) or heavy_duty (950 N m rated, 600-2500 rpm).' },
-    { name: 'speed', type: 'number', required: true, default: 2000, help: 'Engine speed held by the bench [rpm], within the engine\u2019s speed range.' },
-    { name: 'duration', type: 'number', required: true, default: 10, help: 'Simulated time [s], at most 3600.' },
-    { name: 'load_before', type: 'number', local: true, default: 50, help: 'Load torque before the step [N m] (the ECU sets fuel and actuators to follow it).' },
-    { name: 'load_after', type: 'number', local: true, default: 200, field: 'params.ecu', help: 'Load torque after the step [N m], up to 1.1 times the rated torque.' },
-    { name: 'step_at', type: 'number', local: true, default: 2, help: 'Time of the load step [s].' },
-    { name: 'output_rate', type: 'number', default: 100, help: 'Rate of the returned time series [Hz], at most 500.' },
+  layout: ['engine', 'speed', 'duration', 'load_before', 'load_after', 'step_at', 'output_rate'],
+  fields: {
+    engine: { type: 'enum', options: ['light_duty', 'heavy_duty'], help: 'Built-in engine: light_duty (2.0 l, 440 N m rated, 800-4200 rpm) or heavy_duty (950 N m rated, 600-2500 rpm).' },
+    speed: { type: 'number' }, // a constant here; the API also takes a trajectory
+    // The form drives the baseline ECU with a load step (toParams); open-loop inputs are the API's.
+    ecu: { hidden: true },
+    inputs: { hidden: true },
+  },
+  // Form-only fields: toParams turns them into params.ecu.
+  local: [
+    { name: 'load_before', type: 'number', default: 50, help: 'Load torque before the step [N m] (the ECU sets fuel and actuators to follow it).' },
+    { name: 'load_after', type: 'number', default: 200, field: 'params.ecu', help: 'Load torque after the step [N m], up to 1.1 times the rated torque.' },
+    { name: 'step_at', type: 'number', default: 2, help: 'Time of the load step [s].' },
   ],
   /** The baseline ECU follows a load-torque profile held at `load_before` until `step_at`. */
   toParams({ load_before, load_after, step_at, ...rest }) {

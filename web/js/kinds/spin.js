@@ -6,11 +6,9 @@ export default {
   kind: 'spin',
   title: 'Spin (test only)',
   summary: 'Spins for a given time reporting progress; only on servers built with the test-jobs feature.',
-  datasets: { min: 0, max: 8, kinds: null, help: 'None needed.' },
+  datasets: { help: 'None needed.' },
   metric: ['elapsed'],
-  params: [
-    { name: 'seconds', type: 'number', required: true, default: 3, help: 'How long to spin [s], 0 to 600.' },
-  ],
+  layout: ['seconds'],
   render(result, el) {
     el.append(h('p', {}, `Spun for ${result.spun_seconds} s.`));
   },

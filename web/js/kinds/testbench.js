@@ -7,14 +7,10 @@ export default {
   kind: 'testbench',
   title: 'Virtual test bench',
   summary: 'Measures the built-in engines on a virtual test bench as in Table 3.2: per engine a static set (a base map over speed and fuel plus single and double variations of boost, EGR rate, rail pressure, SOI and intake temperature in six operating points) and transient sets at 100 Hz (load steps, a load drop and open-loop actuator steps), with measurement noise and analyser lags. The datasets are stored and listed in the result.',
-  datasets: { min: 0, max: 0, kinds: [], help: 'None: the bench produces datasets.' },
+  datasets: { help: 'None: the bench produces datasets.' },
   metric: null,
   listsProduced: true, // the view links the stored datasets itself
-  params: [
-    { name: 'engines', type: 'list', default: ['light_duty', 'heavy_duty'], help: 'Built-in engines to measure: light_duty, heavy_duty.' },
-    { name: 'static_set', type: 'bool', default: true, help: 'Measure the static set (about 280 points per engine).' },
-    { name: 'transients', type: 'bool', default: true, help: 'Record the transient sets (load steps and actuator steps at 100 Hz).' },
-  ],
+  layout: ['engines', 'static_set', 'transients'],
   render(result, el) {
     const produced = result.produced_datasets || [];
     const idOf = (name) => produced.find((d) => d.name === name)?.id;

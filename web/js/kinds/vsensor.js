@@ -20,19 +20,23 @@ export default {
   kind: 'vsensor',
   title: 'Virtual sensor',
   summary: 'Runs a raw emission model as a virtual sensor on a measured transient (thesis 6): the cylinder charge (EGR mass flow, burnt-gas fraction, charge mass) is estimated from the gas-path signals with a filtered pressure derivative, and the model predicts NOx and PM at every sample. Each signal is shown measured, estimated and quasi-static (the base map alone), with the error figures (Fig. 6.6-6.12).',
-  datasets: { min: 1, max: 1, kinds: ['transient'], help: 'One transient dataset with engine metadata and the columns t, n_e, m_f, m_ia, p_2, temp_2, p_3, temp_3, lambda and those the model needs (e.g. a test-bench load step).' },
+  datasets: { help: 'One transient dataset with engine metadata and the columns t, n_e, m_f, m_ia, p_2, temp_2, p_3, temp_3, lambda and those the model needs (e.g. a test-bench load step).' },
   metric: null,
-  params: [
-    { name: 'model', type: 'enum', required: true, default: null,
+  layout: ['model', 'combustion_model', 'engine', 'filter_window_s', 'output_rate_hz'],
+  fields: {
+    model: { type: 'enum', required: true, default: null,
       options: ({ models }) => modelsOf(models, 'emission').map((m) => ({ value: m.id, label: `${m.name} (${m.id})` })),
       help: 'The raw emission model (create one on the Models page from a qss and an sr job).' },
     // Shown once the server lists combustion models; left out (and not sent) otherwise.
-    { name: 'combustion_model', type: 'enum', default: '', when: ({ models }) => modelsOf(models, 'combustion').length > 0,
+    combustion_model: { type: 'enum', default: '', when: ({ models }) => modelsOf(models, 'combustion').length > 0,
       options: ({ models }) => [{ value: '', label: '(none)' }, ...modelsOf(models, 'combustion').map((m) => ({ value: m.id, label: `${m.name} (${m.id})` }))],
       help: 'Optional, where the server offers combustion models: estimates the combustion signals (phi_b50, …) instead of taking them as measured. (none): measured combustion columns are used.' },
-    { name: 'engine', type: 'enum', options: ['light_duty', 'heavy_duty'], default: 'light_duty', required: true, help: 'Gas-path constants (volumes, gas constants, valve delays) of a built-in engine for the charge estimate.' },
-    { name: 'filter_window_s', label: 'filter window [s]', type: 'number', local: true, default: 0.1, field: 'params.filter', help: 'Window of the pressure-derivative filter, 0.02 to 2 s: the lag bound of an EGR step.' },
-    { name: 'output_rate_hz', type: 'number', default: 10, help: 'Rate of the returned time series [Hz], up to 1000; the error figures use every sample.' },
+    // The form always names a built-in engine (the API also takes inline `charge` constants).
+    engine: { type: 'enum', options: ['light_duty', 'heavy_duty'], default: 'light_duty', required: true, help: 'Gas-path constants (volumes, gas constants, valve delays) of a built-in engine for the charge estimate.' },
+    filter: { hidden: true },
+  },
+  local: [
+    { name: 'filter_window_s', label: 'filter window [s]', type: 'number', default: 0.1, field: 'params.filter', help: 'Window of the pressure-derivative filter, 0.02 to 2 s: the lag bound of an EGR step.' },
   ],
   toParams({ filter_window_s, combustion_model, ...rest }) {
     const params = { ...rest };

@@ -56,6 +56,7 @@ fn leaks_target(target: &str, column: &str) -> bool {
 #[serde(deny_unknown_fields)]
 pub struct IvsParams {
     /// The column to model (e.g. `gamma_nox`).
+    #[schemars(example = &"gamma_nox")]
     pub target: String,
     /// Columns the search chooses from. Default: every numeric column present in all datasets
     /// except the target, the always-in columns, the split column, bookkeeping columns
@@ -72,6 +73,7 @@ pub struct IvsParams {
     #[serde(default = "default_n_desired")]
     #[schemars(range(min = 1, max = 64))]
     pub n_desired: usize,
+    /// Individuals per generation.
     #[serde(default = "default_population")]
     #[schemars(range(min = 4, max = 100_000))]
     pub population: usize,
@@ -79,6 +81,7 @@ pub struct IvsParams {
     #[serde(default = "default_generations")]
     #[schemars(range(min = 1, max = 10_000))]
     pub generations: usize,
+    /// Hidden neurons of each network (one tanh layer).
     #[serde(default = "default_hidden")]
     #[schemars(range(min = 1, max = 50))]
     pub hidden_neurons: usize,

@@ -171,6 +171,8 @@ pub struct OptimizeParams {
     /// Engine name, one of [`EngineParams::BUILTIN`]. Default "light_duty".
     #[serde(default = "default_engine")]
     pub engine: String,
+    /// The transient of thesis 7.3.4 (4 s simulated, the load changes at 0.5 s), or
+    /// `custom` with `transient`.
     #[serde(default)]
     pub case: Case,
     /// The transient of a `custom` case (refused for the built-in ones).
@@ -186,7 +188,8 @@ pub struct OptimizeParams {
     /// Optimisation window [t0, t1] [s]. Default: the case's.
     #[serde(default)]
     pub window: Option<[f64; 2]>,
-    /// Final grid step [s]. Default 0.1 (7.3.3: "a finer grid does not improve the cost").
+    /// Final grid step [s], at least 0.01; must divide the window into whole segments. Default
+    /// 0.1 (7.3.3: "a finer grid does not improve the cost").
     #[serde(default = "default_grid")]
     #[schemars(range(min = 0.01))]
     pub grid: f64,

@@ -32,15 +32,18 @@ pub enum Split {
 #[serde(deny_unknown_fields)]
 pub struct SrParams {
     /// Column to model (e.g. a correction factor gamma_NOx, 5.11).
+    #[schemars(example = &"gamma_nox")]
     pub target: String,
     /// Input columns (terminals u_1..u_n).
     pub inputs: Vec<String>,
     /// Function set: add, sub, mul, div (protected, 4.5), pow (4.6), exp, neg, log, sqrt, square.
     #[serde(default = "default_functions")]
     pub functions: Vec<String>,
+    /// Trees per generation.
     #[serde(default = "default_population")]
     #[schemars(range(min = 2, max = 1_000_000))]
     pub population: usize,
+    /// Generations of the search.
     #[serde(default = "default_generations")]
     #[schemars(range(min = 0, max = 1_000_000))]
     pub generations: usize,
@@ -56,6 +59,7 @@ pub struct SrParams {
     #[serde(default = "default_initial_max_depth")]
     #[schemars(range(min = 1, max = 16))]
     pub initial_max_depth: usize,
+    /// Parameter calibration of each tree per dataset.
     #[serde(default = "default_local_search")]
     pub local_search: Method,
     /// Budget per tree and dataset: LM iterations (default 10) or NM evaluations (default 100).
@@ -78,6 +82,8 @@ pub struct SrParams {
     /// arithmetic, not only on the rows; `sr::interval`).
     #[serde(default = "default_true")]
     pub refuse_invalid: bool,
+    /// How rows are split into training and validation: `random`, `ordered`, or
+    /// `{"column": name}` (rows where the column is non-zero validate).
     #[serde(default)]
     pub split: Split,
     /// Stop after this wall time [s] (results then depend on the machine's speed).
@@ -103,12 +109,14 @@ pub struct SrParams {
     /// rows when its parameters are refitted on each fraction of random rows.
     #[serde(default)]
     pub train_fractions: Option<Vec<f64>>,
+    /// Trees per selection tournament, at most the population.
     #[serde(default = "default_tournament_size")]
     #[schemars(range(min = 1))]
     pub tournament_size: usize,
     /// Best individuals copied unchanged into the next generation ("keep best").
     #[serde(default = "default_elite")]
     pub elite: usize,
+    /// Share of the offspring made by subtree crossover.
     #[serde(default = "default_crossover")]
     #[schemars(range(min = 0.0, max = 1.0))]
     pub crossover_probability: f64,

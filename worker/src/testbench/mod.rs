@@ -40,9 +40,10 @@ pub struct TestbenchParams {
     /// Built-in engines to measure (default both).
     #[serde(default = "default_engines")]
     pub engines: Vec<String>,
-    /// Produce the static sets (default true) and the transient sets (default true).
+    /// Measure the static set (about 280 points per engine; default true).
     #[serde(default = "yes")]
     pub static_set: bool,
+    /// Record the transient sets (load steps and actuator steps at 100 Hz; default true).
     #[serde(default = "yes")]
     pub transients: bool,
     /// Measurement noise and analyser lags (default: mvem-anchors 9.11).

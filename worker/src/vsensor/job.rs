@@ -73,6 +73,7 @@ pub struct VsensorParams {
     /// ... or given inline; exactly one of the two.
     #[serde(default)]
     pub charge: Option<ChargeParams>,
+    /// The pressure-derivative filter of the charge estimate.
     #[serde(default)]
     pub filter: FilterParams,
     /// Rate of the returned time series [Hz], 0 < rate <= 1000 (default 10); the error
