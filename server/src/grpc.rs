@@ -182,6 +182,91 @@ fn merge_extra(p: &mut Value, extra: &str) -> Result<(), Status> {
     Ok(())
 }
 
+/// An object of the fields that are set.
+fn set_fields<const N: usize>(fields: [(&str, Option<Value>); N]) -> Value {
+    Value::Object(
+        fields
+            .into_iter()
+            .filter_map(|(k, v)| Some((k.to_string(), v?)))
+            .collect(),
+    )
+}
+
+fn signal_json(s: pb::Signal) -> Value {
+    match s.value {
+        Some(pb::signal::Value::Constant(c)) => json!(c),
+        Some(pb::signal::Value::Trajectory(t)) => {
+            let mut v = json!({"t": t.t, "v": t.v});
+            put(&mut v, "interp", t.interp);
+            v
+        }
+        None => Value::Null, // refused by the params' parser: a signal needs a value
+    }
+}
+
+fn signals_json(i: pb::InputSignals) -> Value {
+    let s = |x: Option<pb::Signal>| x.map(signal_json);
+    set_fields([
+        ("u_vtg", s(i.u_vtg)),
+        ("u_egr", s(i.u_egr)),
+        ("u_thr", s(i.u_thr)),
+        ("p_f", s(i.p_f)),
+        ("u_soi", s(i.u_soi)),
+        ("m_f", s(i.m_f)),
+        ("torque", s(i.torque)),
+    ])
+}
+
+fn noise_json(n: pb::NoiseModel) -> Value {
+    let f = |x: Option<f64>| x.map(|x| json!(x));
+    set_fields([
+        ("pressure_rel", f(n.pressure_rel)),
+        ("temperature_abs", f(n.temperature_abs)),
+        ("flow_rel", f(n.flow_rel)),
+        ("nox_rel", f(n.nox_rel)),
+        ("nox_abs_ppm", f(n.nox_abs_ppm)),
+        ("fsn_rel", f(n.fsn_rel)),
+        ("fsn_abs", f(n.fsn_abs)),
+        ("angle_abs", f(n.angle_abs)),
+        ("late_angle_abs", f(n.late_angle_abs)),
+        ("estimate_rel", f(n.estimate_rel)),
+        ("t90_nox", f(n.t90_nox)),
+        ("t90_pm", f(n.t90_pm)),
+    ])
+}
+
+fn cost_json(c: pb::CostSpec) -> Value {
+    let f = |x: Option<f64>| x.map(|x| json!(x));
+    match c.cost {
+        Some(pb::cost_spec::Cost::Emissions(e)) => {
+            let mut v = set_fields([
+                ("w", f(e.w)),
+                ("standard", e.standard.map(Value::from)),
+                ("vehicle", e.vehicle.map(Value::from)),
+            ]);
+            v["type"] = json!("emissions");
+            v
+        }
+        Some(pb::cost_spec::Cost::Driveability(d)) => {
+            let mut v = set_fields([("w1", f(d.w1)), ("w2", f(d.w2))]);
+            v["type"] = json!("driveability");
+            v
+        }
+        None => json!({}), // refused by the params' parser: a cost needs its type
+    }
+}
+
+fn constraints_json(c: pb::PathConstraints) -> Value {
+    let f = |x: Option<f64>| x.map(|x| json!(x));
+    set_fields([
+        ("lambda_min", f(c.lambda_min)),
+        ("p_exh_max", f(c.p_exh_max)),
+        ("omega_tc_max", f(c.omega_tc_max)),
+        ("surge_margin_min", f(c.surge_margin_min)),
+        ("weight", f(c.weight)),
+    ])
+}
+
 /// A typed gRPC spec as the JSON spec REST takes, so both are validated by one path.
 pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
     use pb::job_spec::Params;
@@ -210,6 +295,11 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             if !q.costs.is_empty() {
                 p["costs"] = json!(q.costs);
             }
+            put(&mut p, "elite_fraction", q.elite_fraction);
+            put(&mut p, "crossover_fraction", q.crossover_fraction);
+            put(&mut p, "top_k", q.top_k);
+            put(&mut p, "max_epochs", q.max_epochs);
+            put(&mut p, "max_fail", q.max_fail);
             merge_extra(&mut p, &q.extra_json)?;
             "ivs"
         }
@@ -229,6 +319,43 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "time_limit_s", q.time_limit_s);
             put(&mut p, "target_mse", q.target_mse);
             put(&mut p, "formula", q.formula);
+            put(&mut p, "local_search_iterations", q.local_search_iterations);
+            put(&mut p, "test_fraction", q.test_fraction);
+            put(&mut p, "refuse_invalid", q.refuse_invalid);
+            match (q.split, q.split_column) {
+                (Some(_), Some(_)) => {
+                    return Err(Status::invalid_argument(
+                        "give split or split_column, not both [field params.split]",
+                    ));
+                }
+                (split, column) => {
+                    put(&mut p, "split", split);
+                    put(&mut p, "split", column.map(|c| json!({"column": c})));
+                }
+            }
+            if !q.lags.is_empty() {
+                let lags: std::collections::BTreeMap<String, Vec<u32>> =
+                    q.lags.into_iter().map(|(k, l)| (k, l.values)).collect();
+                p["lags"] = json!(lags);
+            }
+            if !q.formula_parameters.is_empty() {
+                p["formula_parameters"] = json!(q.formula_parameters);
+            }
+            if !q.train_fractions.is_empty() {
+                p["train_fractions"] = json!(q.train_fractions);
+            }
+            put(&mut p, "tournament_size", q.tournament_size);
+            put(&mut p, "elite", q.elite);
+            put(&mut p, "crossover_probability", q.crossover_probability);
+            put(
+                &mut p,
+                "point_mutation_probability",
+                q.point_mutation_probability,
+            );
+            put(&mut p, "linear_scaling", q.linear_scaling);
+            put(&mut p, "search_rows", q.search_rows);
+            put(&mut p, "simplify_tolerance", q.simplify_tolerance);
+            put(&mut p, "selection_tolerance", q.selection_tolerance);
             merge_extra(&mut p, &q.extra_json)?;
             "sr"
         }
@@ -237,6 +364,13 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "speed", q.speed);
             put(&mut p, "duration", q.duration);
             put(&mut p, "output_rate", q.output_rate);
+            put(&mut p, "inputs", q.inputs.map(signals_json));
+            put(
+                &mut p,
+                "ecu",
+                q.ecu
+                    .map(|e| json!({"load_torque": e.load_torque.map(signal_json)})),
+            );
             merge_extra(&mut p, &q.extra_json)?;
             "simulate"
         }
@@ -245,6 +379,20 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "combustion_model", q.combustion_model);
             put(&mut p, "engine", q.engine);
             put(&mut p, "output_rate_hz", q.output_rate_hz);
+            put(
+                &mut p,
+                "charge",
+                q.charge.map(|c| {
+                    json!({"k_lambda": c.k_lambda, "kappa_vol": c.kappa_vol, "intake_volume": c.intake_volume,
+                           "r_air": c.r_air, "r_exh": c.r_exh, "delays_deg": c.delays_deg})
+                }),
+            );
+            put(
+                &mut p,
+                "filter",
+                q.filter
+                    .map(|f| set_fields([("window_s", f.window_s.map(|w| json!(w)))])),
+            );
             merge_extra(&mut p, &q.extra_json)?;
             "vsensor"
         }
@@ -260,6 +408,29 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "grid", q.grid);
             put(&mut p, "max_iterations", q.max_iterations);
             put(&mut p, "emission_model", q.emission_model);
+            put(
+                &mut p,
+                "transient",
+                q.transient.map(|t| {
+                    json!({"speed_rpm": t.speed_rpm, "load_from": t.load_from, "load_to": t.load_to,
+                           "t_step": t.t_step, "duration": t.duration})
+                }),
+            );
+            if !q.bounds.is_empty() {
+                let bounds: std::collections::BTreeMap<String, [f64; 2]> = q
+                    .bounds
+                    .into_iter()
+                    .map(|(k, b)| (k, [b.lower, b.upper]))
+                    .collect();
+                p["bounds"] = json!(bounds);
+            }
+            if !q.grids.is_empty() {
+                p["grids"] = json!(q.grids);
+            }
+            put(&mut p, "cost", q.cost.map(cost_json));
+            put(&mut p, "cost_interval", q.cost_interval);
+            put(&mut p, "constraints", q.constraints.map(constraints_json));
+            put(&mut p, "gradient", q.gradient);
             merge_extra(&mut p, &q.extra_json)?;
             "optimize"
         }
@@ -269,6 +440,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             }
             put(&mut p, "static_set", q.static_set);
             put(&mut p, "transients", q.transients);
+            put(&mut p, "noise", q.noise.map(noise_json));
             merge_extra(&mut p, &q.extra_json)?;
             "testbench"
         }

@@ -123,11 +123,12 @@ mod tests {
     use super::*;
     use crate::spec::{SpecRefusal, from_value};
 
-    /// A frozen model that compiles: one output, a constant correction.
+    /// A frozen model that compiles: NOx and PM, constant corrections.
     fn model() -> Value {
+        let output = json!({"base_values": [1.0, 1.0, 1.0],
+                            "correction": {"formula": "k1", "inputs": [], "parameters": {"k1": 1.0}}});
         json!({"points": [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]], "triangles": [[0, 1, 2]],
-               "nox": {"base_values": [1.0, 1.0, 1.0],
-                       "correction": {"formula": "k1", "inputs": [], "parameters": {"k1": 1.0}}}})
+               "nox": output, "pm": output})
     }
 
     /// Params every kind accepts (each kind's required fields, the rest left to the defaults).
@@ -374,6 +375,343 @@ mod tests {
                         kind.as_str()
                     );
                 }
+            }
+        }
+    }
+
+    /// The field names of a message of `calib.proto`.
+    fn proto_fields(message: &str) -> Vec<String> {
+        let proto = include_str!("../../proto/calib/v1/calib.proto");
+        let start = proto
+            .find(&format!("\nmessage {message} {{"))
+            .unwrap_or_else(|| panic!("no message {message}"));
+        let body = &proto[start..];
+        let body = &body[..body.find("\n}").unwrap()];
+        body.lines()
+            .skip(1)
+            .filter_map(|l| {
+                let l = l.split("//").next()?.trim();
+                let (decl, _) = l.split_once(" = ")?;
+                decl.split_whitespace().last().map(String::from)
+            })
+            .collect()
+    }
+
+    /// A frozen model with a `phi_b50` output (a combustion model).
+    fn combustion_model() -> Value {
+        let mut m = model();
+        let nox = m["nox"].take();
+        let o = m.as_object_mut().unwrap();
+        o.remove("nox");
+        o.remove("pm");
+        m["phi_b50"] = nox;
+        m
+    }
+
+    fn signal(v: f64) -> Option<calib_proto::Signal> {
+        Some(calib_proto::Signal {
+            value: Some(calib_proto::signal::Value::Constant(v)),
+        })
+    }
+
+    /// Per kind, proto params with every typed field set to a value other than its default
+    /// (more than one where fields exclude each other), all admissible.
+    fn full_proto(kind: JobKind) -> Vec<calib_proto::job_spec::Params> {
+        use calib_proto as pb;
+        use pb::job_spec::Params;
+        let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let list = |v: &[&str]| Some(pb::StringList { values: strings(v) });
+        match kind {
+            JobKind::Qss => vec![Params::Qss(pb::QssParams {
+                outputs: strings(&["nox"]),
+                candidates: list(&["p_2"]),
+                grid: Some(40),
+            })],
+            JobKind::Ivs => vec![Params::Ivs(pb::IvsParams {
+                target: "y".into(),
+                candidates: list(&["a", "b"]),
+                always_in: list(&["c"]),
+                n_desired: Some(2),
+                population: Some(40),
+                generations: Some(5),
+                hidden_neurons: Some(4),
+                restarts: Some(2),
+                train_fraction: Some(0.6),
+                split_column: Some("year".into()),
+                mutation: Some("per_bit".into()),
+                costs: [("a".to_string(), 1.0)].into(),
+                elite_fraction: Some(0.2),
+                crossover_fraction: Some(0.3),
+                extra_json: String::new(),
+                top_k: Some(4),
+                max_epochs: Some(50),
+                max_fail: Some(5),
+            })],
+            JobKind::Sr => {
+                let sr = pb::SrParams {
+                    target: "y".into(),
+                    inputs: strings(&["x1", "x2"]),
+                    functions: strings(&["add", "mul"]),
+                    population: Some(50),
+                    generations: Some(5),
+                    max_nodes: Some(20),
+                    max_params: Some(4),
+                    initial_max_depth: Some(4),
+                    local_search: Some("nelder_mead".into()),
+                    train_fraction: Some(0.6),
+                    time_limit_s: Some(10.0),
+                    target_mse: Some(1e-6),
+                    formula: Some("k1 * x1 + k2".into()),
+                    extra_json: String::new(),
+                    local_search_iterations: Some(50),
+                    test_fraction: Some(0.1),
+                    refuse_invalid: Some(false),
+                    split: Some("ordered".into()),
+                    split_column: None,
+                    lags: [("x1".to_string(), pb::UintList { values: vec![1, 2] })].into(),
+                    formula_parameters: [("k1".to_string(), 2.0)].into(),
+                    train_fractions: vec![0.5],
+                    tournament_size: Some(3),
+                    elite: Some(2),
+                    crossover_probability: Some(0.5),
+                    point_mutation_probability: Some(0.3),
+                    linear_scaling: Some(true),
+                    search_rows: Some(100),
+                    simplify_tolerance: Some(0.01),
+                    selection_tolerance: Some(0.05),
+                };
+                let by_column = pb::SrParams {
+                    split: None,
+                    split_column: Some("year".into()),
+                    ..sr.clone()
+                };
+                vec![Params::Sr(sr), Params::Sr(by_column)]
+            }
+            JobKind::Simulate => {
+                let ecu = pb::SimulateParams {
+                    engine: Some("heavy_duty".into()),
+                    speed: Some(1500.0),
+                    duration: Some(2.0),
+                    output_rate: Some(50.0),
+                    extra_json: String::new(),
+                    inputs: None,
+                    ecu: Some(pb::EcuSignals {
+                        load_torque: Some(pb::Signal {
+                            value: Some(pb::signal::Value::Trajectory(pb::Trajectory {
+                                t: vec![0.0, 1.0],
+                                v: vec![100.0, 300.0],
+                                interp: Some("hold".into()),
+                            })),
+                        }),
+                    }),
+                };
+                let open_loop = pb::SimulateParams {
+                    ecu: None,
+                    inputs: Some(pb::InputSignals {
+                        u_vtg: signal(0.5),
+                        u_egr: signal(0.2),
+                        u_thr: signal(0.9),
+                        p_f: signal(8e7),
+                        u_soi: signal(-4.0),
+                        m_f: signal(2e-3),
+                        torque: None,
+                    }),
+                    ..ecu.clone()
+                };
+                vec![Params::Simulate(ecu), Params::Simulate(open_loop)]
+            }
+            JobKind::Testbench => {
+                let noise = pb::NoiseModel {
+                    pressure_rel: Some(0.01),
+                    t90_pm: Some(0.3),
+                    ..Default::default()
+                };
+                vec![
+                    Params::Testbench(pb::TestbenchParams {
+                        engines: strings(&["light_duty"]),
+                        static_set: Some(false),
+                        transients: None,
+                        extra_json: String::new(),
+                        noise: Some(noise),
+                    }),
+                    Params::Testbench(pb::TestbenchParams {
+                        engines: strings(&["heavy_duty"]),
+                        static_set: None,
+                        transients: Some(false),
+                        extra_json: String::new(),
+                        noise: None,
+                    }),
+                ]
+            }
+            JobKind::Vsensor => {
+                let v = pb::VsensorParams {
+                    model: "mdl_test".into(),
+                    engine: Some("heavy_duty".into()),
+                    output_rate_hz: Some(20.0),
+                    combustion_model: Some("mdl_burn".into()),
+                    extra_json: String::new(),
+                    charge: None,
+                    filter: Some(pb::FilterParams {
+                        window_s: Some(0.2),
+                    }),
+                };
+                let inline = pb::VsensorParams {
+                    engine: None,
+                    charge: Some(pb::ChargeParams {
+                        k_lambda: vec![0.9, 0.0, 0.0],
+                        kappa_vol: 1.3,
+                        intake_volume: 0.01,
+                        r_air: 287.0,
+                        r_exh: 288.0,
+                        delays_deg: vec![200.0, 250.0],
+                    }),
+                    ..v.clone()
+                };
+                vec![Params::Vsensor(v), Params::Vsensor(inline)]
+            }
+            JobKind::Optimize => vec![Params::Optimize(pb::OptimizeParams {
+                engine: Some("heavy_duty".into()),
+                case: Some("custom".into()),
+                inputs: strings(&["u_vtg"]),
+                window: vec![0.3, 1.9],
+                grid: Some(0.2),
+                max_iterations: Some(10),
+                emission_model: Some("mdl_test".into()),
+                extra_json: String::new(),
+                transient: Some(pb::LoadTransient {
+                    speed_rpm: 1500.0,
+                    load_from: 20.0,
+                    load_to: 60.0,
+                    t_step: 0.5,
+                    duration: 3.0,
+                }),
+                bounds: [(
+                    "u_vtg".to_string(),
+                    pb::Bounds {
+                        lower: 0.1,
+                        upper: 0.9,
+                    },
+                )]
+                .into(),
+                grids: vec![0.4, 0.2],
+                cost: Some(pb::CostSpec {
+                    cost: Some(pb::cost_spec::Cost::Emissions(pb::EmissionsCost {
+                        w: Some(5.0),
+                        standard: None,
+                        vehicle: None,
+                    })),
+                }),
+                cost_interval: Some("horizon".into()),
+                constraints: Some(pb::PathConstraints {
+                    lambda_min: Some(1.2),
+                    weight: Some(100.0),
+                    ..Default::default()
+                }),
+                gradient: Some("central".into()),
+            })],
+            #[cfg(feature = "test-jobs")]
+            JobKind::Spin => vec![],
+        }
+    }
+
+    /// `a` has every key and value of `b` (objects: recursively; the rest: equal).
+    fn covers(a: &Value, b: &Value) -> bool {
+        match (a, b) {
+            (Value::Object(a), Value::Object(b)) => b
+                .iter()
+                .all(|(k, v)| a.get(k).is_some_and(|x| covers(x, v))),
+            (Value::Number(x), Value::Number(y)) => x.as_f64() == y.as_f64(),
+            _ => a == b,
+        }
+    }
+
+    /// gRPC stays typed and complete: each kind's proto message has a field for every param of
+    /// the schema and no other (besides `extra_json`); and a message with every field set to a
+    /// value other than its default goes proto -> JSON (the gRPC door) -> typed params (the REST
+    /// path) and back to JSON with every value intact, so a field the conversion forgets fails.
+    #[test]
+    fn proto_params_round_trip_every_field() {
+        for &kind in JobKind::ALL {
+            let variants = full_proto(kind);
+            if variants.is_empty() {
+                continue; // test-only kinds have no proto message
+            }
+            let schema = params_schema(kind);
+            let k = kind.as_str();
+            let props: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
+            // In JSON terms: sr's split_column is the `split` {"column": ...}.
+            let json_name = |f: &str| {
+                if k == "sr" && f == "split_column" {
+                    "split".to_string()
+                } else {
+                    f.to_string()
+                }
+            };
+            let fields: Vec<String> = proto_fields(&params_name(kind))
+                .into_iter()
+                .filter(|f| f != "extra_json")
+                .collect();
+            for p in &props {
+                assert!(
+                    fields.contains(p),
+                    "{k}: the schema's `{p}` has no field in calib.proto"
+                );
+            }
+            for f in &fields {
+                assert!(
+                    props.contains(&&json_name(f)),
+                    "{k}: calib.proto's `{f}` is no param of the schema"
+                );
+            }
+            let mut forwarded: Vec<String> = vec![];
+            for params in variants {
+                let grpc = crate::grpc::spec_to_json(calib_proto::JobSpec {
+                    datasets: vec!["ds_1".into(); kind.dataset_count().0],
+                    seed: Some(7),
+                    params: Some(params),
+                })
+                .unwrap_or_else(|e| panic!("{k}: {e}"));
+                let mut rest = grpc.clone();
+                // What the service does with model ids before the params are parsed.
+                for (field, m) in [
+                    ("model", model()),
+                    ("combustion_model", combustion_model()),
+                    ("emission_model", model()),
+                ] {
+                    if rest["params"].get(field).is_some_and(Value::is_string) {
+                        rest["params"][field] = m;
+                    }
+                }
+                let typed = match from_value(rest) {
+                    Ok(s) => s,
+                    Err(SpecRefusal::Invalid(e)) => panic!("{k}: {grpc} refused: {e}"),
+                    Err(SpecRefusal::Malformed(m)) => panic!("{m}"),
+                };
+                let back = serde_json::to_value(&typed.params).unwrap();
+                for (key, v) in grpc["params"].as_object().unwrap() {
+                    forwarded.push(key.clone());
+                    if ["model", "combustion_model", "emission_model"].contains(&key.as_str())
+                        && v.is_string()
+                    {
+                        continue; // replaced by the model's spec, as the service does
+                    }
+                    assert!(
+                        covers(&back[key], v),
+                        "{k}.{key}: sent {v}, the job has {}",
+                        back[key]
+                    );
+                    let default = &schema["properties"][key]["default"];
+                    assert!(
+                        !covers(default, v) || default.is_null() && !v.is_null(),
+                        "{k}.{key}: {v} is the default, so the test proves nothing"
+                    );
+                }
+            }
+            for f in &fields {
+                assert!(
+                    forwarded.contains(&json_name(f)),
+                    "{k}: calib.proto's `{f}` is not converted to the params"
+                );
             }
         }
     }
