@@ -41,6 +41,30 @@ fn subschema(kind: JobKind, g: &mut SchemaGenerator) -> Schema {
     }
 }
 
+/// The result schema of `kind` in `generator`: a `$ref` into its definitions.
+fn result_subschema(kind: JobKind, g: &mut SchemaGenerator) -> Schema {
+    use calib_worker::{ivs, optimize, qss, simulate, sr, testbench, vsensor};
+    match kind {
+        JobKind::Qss => g.subschema_for::<qss::QssResult>(),
+        JobKind::Ivs => g.subschema_for::<ivs::IvsResult>(),
+        JobKind::Sr => g.subschema_for::<sr::SrResult>(),
+        JobKind::Simulate => g.subschema_for::<simulate::SimulateResult>(),
+        JobKind::Testbench => g.subschema_for::<testbench::TestbenchResult>(),
+        JobKind::Vsensor => g.subschema_for::<vsensor::VsensorResult>(),
+        JobKind::Optimize => g.subschema_for::<optimize::run::OptimizeResult>(),
+        #[cfg(feature = "test-jobs")]
+        JobKind::Spin => g.subschema_for::<calib_worker::job::SpinResult>(),
+    }
+}
+
+/// The name of a kind's result schema in the OpenAPI components (`QssResult`, ...).
+pub fn result_ref(kind: JobKind) -> Value {
+    let mut g = SchemaGenerator::default();
+    let mut r = result_subschema(kind, &mut g).to_value();
+    rewrite_refs(&mut r);
+    r
+}
+
 /// The self-contained params schema of one kind (its nested types under `$defs`).
 pub fn params_schema(kind: JobKind) -> Value {
     let mut g = SchemaGenerator::default();
@@ -83,12 +107,13 @@ pub fn kind_contract(kind: JobKind) -> Value {
     })
 }
 
-/// Every kind's params schema and the types they use, by name, with `$ref`s pointing at
+/// Every kind's params and result schemas and the types they use, by name, with `$ref`s pointing at
 /// `#/components/schemas/` (the OpenAPI document's place for them).
 pub fn components() -> Map<String, Value> {
     let mut g = SchemaGenerator::default();
     for &k in JobKind::ALL {
         subschema(k, &mut g);
+        result_subschema(k, &mut g);
     }
     let mut out = Map::new();
     for (name, mut s) in g.take_definitions(true) {

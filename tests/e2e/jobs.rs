@@ -341,6 +341,16 @@ async fn openapi_lists_every_route() {
             ["$ref"],
         "#/components/schemas/JobSpec"
     );
+    // A result's schema is its kind's result type.
+    let results = doc["paths"]["/api/v1/jobs/{id}/result"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]["anyOf"]
+        .as_array()
+        .expect("the result schemas");
+    assert_eq!(
+        results.len(),
+        kinds["kinds"].as_array().unwrap().len(),
+        "one result schema per kind"
+    );
+    assert!(schemas.contains_key("QssResult") && schemas.contains_key("OptimizeResult"));
     // No reference points at a schema the document lacks.
     fn refs<'a>(v: &'a Value, out: &mut Vec<&'a str>) {
         match v {

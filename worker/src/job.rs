@@ -314,7 +314,7 @@ impl SpinParams {
 }
 
 #[cfg(feature = "test-jobs")]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SpinResult {
     pub spun_seconds: f64,
 }

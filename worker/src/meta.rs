@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use crate::spec::SpecError;
 
 /// What rows of a dataset mean, which decides the required columns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum DatasetKind {
     /// One steady-state measurement point per row.

@@ -308,7 +308,7 @@ impl SimulateParams {
 }
 
 /// Totals over the run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Totals {
     /// Fuel [g].
     pub m_f: f64,
@@ -322,7 +322,7 @@ pub struct Totals {
 
 /// Result of a `simulate` job: time series at `output_rate` (columns named as data-format.md
 /// where the quantity has a name there) and totals.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimulateResult {
     pub engine: String,
     pub output_rate: f64,

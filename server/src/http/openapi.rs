@@ -197,8 +197,8 @@ fn success_schema(path: &str, method: &str) -> Option<Value> {
         }
         ("/api/v1/kinds/{kind}", "get") => component("KindContract"),
         ("/api/v1/jobs/{id}/result", "get") => json!({
-            "type": "object",
-            "description": "The result of the job's kind, with `produced_datasets` naming the datasets it stored.",
+            "description": "The result of the job's kind (`<Kind>Result`), with `produced_datasets` naming the datasets it stored. A number that is not finite (NaN, e.g. an R² without validation rows) is sent as null.",
+            "anyOf": JobKind::ALL.iter().map(|&k| schema::result_ref(k)).collect::<Vec<_>>(),
         }),
         _ => return None,
     })

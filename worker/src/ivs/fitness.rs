@@ -101,7 +101,7 @@ fn gather(columns: &[Vec<f64>], chosen: &[usize], rows: usize) -> Vec<f64> {
 }
 
 /// How one subset does on one dataset (validation rows).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Score {
     /// MSE of the standardised target (unit: target variance) (4.3) without the factor f.
     pub validation_mse: f64,

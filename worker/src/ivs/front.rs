@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::fitness::{Evaluation, Score};
 
 /// How one subset does on one dataset.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetScore {
     /// The dataset's id.
     pub dataset: String,
@@ -17,7 +17,7 @@ pub struct DatasetScore {
 }
 
 /// One subset on a front.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FrontEntry {
     /// The selected candidates (the always-in columns are part of every model and not listed).
     pub inputs: Vec<String>,
@@ -32,7 +32,7 @@ pub struct FrontEntry {
 }
 
 /// The best subsets with `size` selected candidates, best first.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FrontSize {
     pub size: usize,
     pub entries: Vec<FrontEntry>,

@@ -51,7 +51,7 @@ impl GaSettings {
 }
 
 /// One generation of the search, as streamed in progress.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct GenerationStats {
     pub generation: usize,
     /// Lowest fitness J in the population.

@@ -379,7 +379,7 @@ struct Resolved {
 }
 
 /// The settings a run used, resolved from the params.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IvsSettings {
     pub n_desired: usize,
     pub population: usize,
@@ -402,7 +402,7 @@ pub struct IvsSettings {
 }
 
 /// How a dataset was split, and the target's scale that turns normalised MSEs into units.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetSplit {
     pub dataset: String,
     pub train_rows: usize,
@@ -413,7 +413,7 @@ pub struct DatasetSplit {
 }
 
 /// The result of an `ivs` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IvsResult {
     pub target: String,
     pub always_in: Vec<String>,
@@ -438,7 +438,7 @@ pub struct IvsResult {
 }
 
 /// A column left out of the default candidates.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Excluded {
     pub column: String,
     pub reason: String,

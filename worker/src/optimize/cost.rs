@@ -129,7 +129,7 @@ impl Transient {
 }
 
 /// Totals over a transient, in the units of Tables 7.5-7.7.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Totals {
     /// Fuel [g].
     pub m_f: f64,
@@ -156,7 +156,7 @@ impl Totals {
 
 /// One row of a Table 7.5-7.7 style comparison: which inputs were optimised, their totals and
 /// the totals as percentages of the reference row.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TotalsRow {
     /// "reference", or the optimised inputs joined by ", " (e.g. "u_vtg, u_egr").
     pub label: String,

@@ -80,7 +80,7 @@ struct Prefix {
 
 /// Sampled trajectories of one run (on the shared time axis of the result), in data-format.md
 /// names where one exists.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Series {
     /// Time [s].
     pub t: Vec<f64>,

@@ -140,7 +140,7 @@ fn default_w2() -> f64 {
 }
 
 /// The resolved cost.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Cost {
     Emissions { w: f64 },

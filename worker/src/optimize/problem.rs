@@ -50,7 +50,7 @@ pub trait TransientProblem: Sync {
 }
 
 /// A uniform grid of `segments` intervals on the window [t0, t1] [s].
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TimeGrid {
     pub t0: f64,
     pub t1: f64,
@@ -179,7 +179,7 @@ pub fn default_refinement(final_grid: TimeGrid) -> Vec<TimeGrid> {
 }
 
 /// One grid of a refinement run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RefinementStage {
     pub grid: TimeGrid,
     pub result: SolverResult,

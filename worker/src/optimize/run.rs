@@ -15,7 +15,7 @@ use crate::progress::Ctx;
 use crate::spec::SpecError;
 
 /// Result of an `optimize` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct OptimizeResult {
     pub engine: String,
     pub case: Case,

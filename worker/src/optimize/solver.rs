@@ -76,7 +76,7 @@ impl Default for SolverOptions {
 }
 
 /// Why the solver stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Termination {
     MaxIterations,
@@ -94,7 +94,7 @@ pub enum Termination {
 }
 
 /// One iteration of the cost history.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IterationRecord {
     pub iteration: usize,
     pub cost: f64,
@@ -104,7 +104,7 @@ pub struct IterationRecord {
 }
 
 /// The solution and its statistics.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SolverResult {
     pub x: Vec<f64>,
     pub cost: f64,

@@ -196,7 +196,7 @@ impl QssParams {
 
 /// The result of a `qss` job: the base maps (for a dashboard heat map and for rebuilding them
 /// with [`QssResult::base_map`]) and the range of every correction factor.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct QssResult {
     /// Name of the derived dataset the job wrote.
     pub dataset: String,
@@ -219,13 +219,13 @@ pub struct QssResult {
     pub maps: Vec<MapSummary>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SkippedColumn {
     pub column: String,
     pub reason: String,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct GridAxes {
     /// [m/s], ascending.
     pub c_m: Vec<f64>,
@@ -234,7 +234,7 @@ pub struct GridAxes {
 }
 
 /// One base map and the correction factors formed with it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MapSummary {
     /// The source column: a candidate, or an output's [`Output::map_name`] (`nox`, `pm`,
     /// `dphi_soi_b50`, `dphi_soi_b90`).

@@ -37,7 +37,7 @@ enum Style {
 }
 
 /// How one column is written in each notation.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Symbol {
     /// The column's name in the dataset.
     pub column: String,
@@ -49,7 +49,7 @@ pub struct Symbol {
 }
 
 /// A formula in every notation, with the symbol map.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Formula {
     pub text: String,
     pub latex: String,

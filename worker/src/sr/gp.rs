@@ -74,7 +74,7 @@ pub struct Individual {
 }
 
 /// One generation's summary.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct GenerationStats {
     pub generation: usize,
     /// Best training fitness (sum of the datasets' MSEs).
@@ -87,7 +87,7 @@ pub struct GenerationStats {
 }
 
 /// Why the search ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum StopReason {
     Generations,

@@ -22,7 +22,7 @@ use crate::rng::Rng;
 use crate::spec::SpecError;
 
 /// Error measures of one dataset's rows.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FitStats {
     pub rows: usize,
     pub mse: f64,
@@ -33,14 +33,14 @@ pub struct FitStats {
 }
 
 /// Measured and predicted values, for regression plots (Fig. 5.7, 5.8).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Points {
     pub measured: Vec<f64>,
     pub predicted: Vec<f64>,
 }
 
 /// The formula's fit on one dataset (one row of Table 5.4 plus errors).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetFit {
     pub dataset_id: String,
     pub name: String,
@@ -66,7 +66,7 @@ pub struct DatasetFit {
 pub use super::format::Formula;
 
 /// One point of the Pareto front of error against size (Fig. 5.5).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ParetoPoint {
     pub nodes: usize,
     pub text: String,
@@ -79,7 +79,7 @@ pub struct ParetoPoint {
 }
 
 /// One training fraction of the sweep (Fig. 5.6).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SweepPoint {
     pub train_fraction: f64,
     /// Per dataset, in the order of `datasets`.
@@ -88,7 +88,7 @@ pub struct SweepPoint {
 }
 
 /// How much work the job did.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Counts {
     pub generations: usize,
     pub trees_evaluated: u64,
@@ -104,7 +104,7 @@ pub struct Counts {
 }
 
 /// Result of an `sr` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SrResult {
     pub formula: Formula,
     pub datasets: Vec<DatasetFit>,

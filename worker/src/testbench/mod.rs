@@ -97,7 +97,7 @@ impl TestbenchParams {
 }
 
 /// One produced data set.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetSummary {
     pub name: String,
     pub kind: DatasetKind,
@@ -105,7 +105,7 @@ pub struct DatasetSummary {
     pub columns: usize,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TestbenchResult {
     pub datasets: Vec<DatasetSummary>,
 }

@@ -267,7 +267,7 @@ fn check_dataset(
 }
 
 /// Error figures of an estimate against the measured signal, over every sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ErrorFigures {
     pub rmse: f64,
     /// 1 - SSE / SST.
@@ -308,7 +308,7 @@ fn integral(x: &[f64], t: &[f64]) -> f64 {
 
 /// One signal: the estimate, and where available the measured and the quasi-static series
 /// (decimated) with error figures (all samples).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Signal {
     pub name: String,
     pub unit: String,
@@ -320,7 +320,7 @@ pub struct Signal {
 }
 
 /// Result of a `vsensor` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct VsensorResult {
     /// Samples of the input, its sample period [s], and every how many samples the series keep.
     pub rows: usize,
