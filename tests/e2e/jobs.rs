@@ -341,6 +341,19 @@ async fn openapi_lists_every_route() {
             ["$ref"],
         "#/components/schemas/JobSpec"
     );
+    // Every response but a 204 says what it carries.
+    for (path, ops) in paths {
+        for (method, op) in ops.as_object().unwrap() {
+            for (status, r) in op["responses"].as_object().unwrap() {
+                if status != "204" {
+                    assert!(
+                        r["content"].is_object(),
+                        "{method} {path} {status} has no content schema"
+                    );
+                }
+            }
+        }
+    }
     // A result's schema is its kind's result type.
     let results = doc["paths"]["/api/v1/jobs/{id}/result"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]["anyOf"]
         .as_array()

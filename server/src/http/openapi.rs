@@ -135,6 +135,18 @@ fn components() -> Map<String, Value> {
             },
         }),
     );
+    c.insert(
+        "Model".into(),
+        json!({
+            "type": "object",
+            "required": ["id", "name", "created_at", "sources"],
+            "properties": {
+                "id": {"type": "string"}, "name": {"type": "string"}, "created_at": {"type": "string"},
+                "sources": {"type": "object", "description": "the qss and sr jobs the model was made of"},
+                "spec": {"type": "object", "description": "the frozen model spec (one model's view)"},
+            },
+        }),
+    );
     add_schema::<crate::models::NewModel>(&mut c);
     add_schema::<crate::predict::FormulaPredictRequest>(&mut c);
     c
@@ -179,9 +191,41 @@ fn request_body(path: &str) -> Option<Value> {
     })
 }
 
+/// The content of a success response that is not JSON, by path.
+fn success_content(path: &str) -> Option<Value> {
+    let text = |t: &str| json!({ t: {"schema": {"type": "string"}} });
+    Some(match path {
+        "/api/v1/datasets/{id}/csv" => text("text/csv"),
+        "/api/v1/jobs/{id}/events" => text("text/event-stream"),
+        "/api/v1/jobs/{id}/predict" => json!({
+            "application/json": {"schema": {"type": "object", "description": "formula, variables, parameters, predicted, outside_validity_box, rows_outside, validity_box"}},
+            "text/csv": {"schema": {"type": "string", "description": "with format csv: point_id, the inputs, predicted, outside_validity_box"}},
+        }),
+        _ => return None,
+    })
+}
+
 /// The schema of a success response, by path and method (absent: left as utoipa wrote it).
 fn success_schema(path: &str, method: &str) -> Option<Value> {
     Some(match (path, method) {
+        ("/api/v1/models", "post") | ("/api/v1/models/{id}", "get") => component("Model"),
+        ("/api/v1/models", "get") => {
+            json!({"type": "object", "properties": {"models": {"type": "array", "items": component("Model")}}})
+        }
+        ("/api/v1/models/{id}/predict", "post") => json!({
+            "type": "object",
+            "description": "per-row predictions of every output, with the quasi-static estimate beside",
+        }),
+        ("/api/v1/engines", "get") => {
+            json!({"type": "object", "properties": {"engines": {"type": "array", "items": {
+            "type": "object", "properties": {"name": {"type": "string"}, "meta": {"type": "object", "description": "engine metadata (data-format.md)"}}}}}})
+        }
+        ("/healthz", "get") => {
+            json!({"type": "object", "properties": {"status": {"type": "string", "const": "ok"}}})
+        }
+        ("/api/v1/openapi.json", "get") => {
+            json!({"type": "object", "description": "this document"})
+        }
         ("/api/v1/jobs", "post")
         | ("/api/v1/jobs/{id}", "get")
         | ("/api/v1/jobs/{id}/cancel", "post") => component("Job"),
@@ -234,11 +278,18 @@ pub fn complete(doc: &mut Value) {
                 op["requestBody"] = body;
             }
             let success = success_schema(path, method);
+            let content = success_content(path);
             let Some(responses) = op.get_mut("responses").and_then(Value::as_object_mut) else {
                 continue;
             };
             for (status, r) in responses.iter_mut() {
                 let code: u16 = status.parse().unwrap_or(0);
+                if let Some(c) = &content
+                    && (200..=299).contains(&code)
+                {
+                    r["content"] = c.clone();
+                    continue;
+                }
                 let schema = match code {
                     400.. => Some(component("Error")),
                     200..=299 if code != 204 => success.clone(),
