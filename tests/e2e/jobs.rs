@@ -387,22 +387,7 @@ async fn openapi_lists_every_route() {
     let file = dir.0.join("openapi.json");
     std::fs::write(&file, doc.to_string()).unwrap();
     let check = "import json, sys\ntry:\n    from openapi_spec_validator import validate\nexcept ImportError:\n    sys.exit(3)\nvalidate(json.load(open(sys.argv[1])))";
-    match std::process::Command::new("python3")
-        .args(["-c", check, file.to_str().unwrap()])
-        .output()
-    {
-        Ok(out) if out.status.code() == Some(3) => {
-            eprintln!(
-                "SKIP: openapi-spec-validator is not installed (pip install openapi-spec-validator)"
-            )
-        }
-        Ok(out) => assert!(
-            out.status.success(),
-            "the OpenAPI document is invalid:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        ),
-        Err(e) => eprintln!("SKIP: no python3 ({e})"),
-    }
+    python_check(check, &file, "the OpenAPI document is invalid");
     let (st, h) = get_json(&p, "/healthz").await;
     assert_eq!((st, h["status"].as_str()), (200, Some("ok")));
     let page = client()
@@ -671,4 +656,93 @@ async fn the_wall_clock_limit_fails_a_job_and_keeps_its_best_result() {
         r["formula"]["text"].as_str().is_some_and(|t| !t.is_empty()),
         "{r}"
     );
+}
+
+/// Real results (and the specs that made them) validate against the OpenAPI document's schemas
+/// (python's jsonschema, which openapi-spec-validator brings along; skipped without it).
+#[tokio::test]
+async fn results_and_specs_validate_against_the_openapi_schemas() {
+    let dir = TempDir::new("openapi-results");
+    let p = Proc::serve(&dir.db(), &[]);
+    let (_, doc) = get_json(&p, "/api/v1/openapi.json").await;
+    let (_, ds) = upload(
+        &p,
+        "name=s&kind=static&engine=light_duty",
+        &qss_static_csv(),
+    )
+    .await;
+    let ds = ds["id"].as_str().unwrap().to_string();
+    let specs = [
+        (
+            "QssResult",
+            json!({"kind": "qss", "datasets": [ds], "params": {"grid": 10}}),
+        ),
+        (
+            "SimulateResult",
+            json!({"kind": "simulate", "params": {"speed": 2000, "duration": 0.5, "output_rate": 20,
+            "ecu": {"load_torque": {"t": [0, 0.2], "v": [100, 200], "interp": "hold"}}}}),
+        ),
+        (
+            "SpinResult",
+            json!({"kind": "spin", "params": {"seconds": 0.1}}),
+        ),
+    ];
+    let mut cases = vec![];
+    for (name, spec) in specs {
+        let (st, job) = post_json(&p, "/api/v1/jobs", &spec).await;
+        assert_eq!(st, 202, "{job}");
+        let id = job["id"].as_str().unwrap();
+        let done = wait_state(&p, id, &["succeeded", "failed"], Duration::from_secs(60)).await;
+        assert_eq!(done["state"], "succeeded", "{done}");
+        let (_, result) = get_json(&p, &format!("/api/v1/jobs/{id}/result")).await;
+        cases.push(json!({"schema": name, "value": result}));
+        cases.push(json!({"schema": "JobSpec", "value": spec}));
+        cases.push(json!({"schema": "Job", "value": done}));
+    }
+    // And a spec the server refuses is refused by the schema too.
+    cases.push(json!({"schema": "JobSpec", "value": {"kind": "qss", "params": {"grid": 1}}, "invalid": true}));
+    cases.push(json!({"schema": "JobSpec", "value": {"kind": "ivs", "params": {"target": "y", "nope": 1}}, "invalid": true}));
+    let file = dir.0.join("cases.json");
+    std::fs::write(&file, json!({"doc": doc, "cases": cases}).to_string()).unwrap();
+    let check = r##"
+import json, sys
+try:
+    import jsonschema
+except ImportError:
+    sys.exit(3)
+data = json.load(open(sys.argv[1]))
+bad = []
+for c in data["cases"]:
+    schema = {"$ref": "#/components/schemas/" + c["schema"], "components": data["doc"]["components"]}
+    errors = list(jsonschema.Draft202012Validator(schema).iter_errors(c["value"]))
+    if c.get("invalid"):
+        if not errors:
+            bad.append(c["schema"] + ": accepted " + json.dumps(c["value"]))
+    elif errors:
+        bad.append(c["schema"] + ": " + "; ".join(f"{list(e.path)}: {e.message[:200]}" for e in errors[:3]))
+print("\n".join(bad), file=sys.stderr)
+sys.exit(1 if bad else 0)
+"##;
+    python_check(check, &file, "values that do not match their schemas");
+}
+
+/// Runs a python `check` on `file`; exit code 3 means a module is missing (skipped, as .ci/run
+/// installs it: pip install openapi-spec-validator).
+fn python_check(check: &str, file: &std::path::Path, failure: &str) {
+    match std::process::Command::new("python3")
+        .args(["-c", check, file.to_str().unwrap()])
+        .output()
+    {
+        Ok(out) if out.status.code() == Some(3) => {
+            eprintln!(
+                "SKIP: openapi-spec-validator is not installed (pip install openapi-spec-validator)"
+            )
+        }
+        Ok(out) => assert!(
+            out.status.success(),
+            "{failure}:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        ),
+        Err(e) => eprintln!("SKIP: no python3 ({e})"),
+    }
 }
