@@ -287,10 +287,12 @@ pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutp
 
 /// Parameters of the test-only `spin` kind.
 #[cfg(feature = "test-jobs")]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SpinParams {
     /// How long to run [s].
+    #[schemars(range(min = 0.0, max = 600.0))]
+    #[schemars(example = 3.0)]
     pub seconds: f64,
     /// Fail with this message at the end instead of succeeding.
     #[serde(default)]
@@ -312,7 +314,7 @@ impl SpinParams {
 }
 
 #[cfg(feature = "test-jobs")]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SpinResult {
     pub spun_seconds: f64,
 }

@@ -47,7 +47,7 @@ pub const NOT_DEFAULT_CANDIDATES: &[&str] = &["t", "t_e"];
 const ZERO_BASE: f64 = 1e-9;
 
 /// Parameters of a `qss` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct QssParams {
     /// Outputs to scale: any of "nox", "pm" (the raw emission model) and "phi_b50", "phi_b90"
@@ -63,6 +63,7 @@ pub struct QssParams {
     /// Points per axis of the regular grid on which the result evaluates each base map for
     /// plotting, 2..=200. Default 30.
     #[serde(default = "default_grid")]
+    #[schemars(range(min = 2, max = 200))]
     pub grid: usize,
 }
 
@@ -195,7 +196,7 @@ impl QssParams {
 
 /// The result of a `qss` job: the base maps (for a dashboard heat map and for rebuilding them
 /// with [`QssResult::base_map`]) and the range of every correction factor.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct QssResult {
     /// Name of the derived dataset the job wrote.
     pub dataset: String,
@@ -218,13 +219,13 @@ pub struct QssResult {
     pub maps: Vec<MapSummary>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SkippedColumn {
     pub column: String,
     pub reason: String,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct GridAxes {
     /// [m/s], ascending.
     pub c_m: Vec<f64>,
@@ -233,7 +234,7 @@ pub struct GridAxes {
 }
 
 /// One base map and the correction factors formed with it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct MapSummary {
     /// The source column: a candidate, or an output's [`Output::map_name`] (`nox`, `pm`,
     /// `dphi_soi_b50`, `dphi_soi_b90`).

@@ -34,15 +34,16 @@ use crate::progress::{Cancelled, Ctx};
 use crate::spec::SpecError;
 use crate::table::Table;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TestbenchParams {
     /// Built-in engines to measure (default both).
     #[serde(default = "default_engines")]
     pub engines: Vec<String>,
-    /// Produce the static sets (default true) and the transient sets (default true).
+    /// Measure the static set (about 280 points per engine; default true).
     #[serde(default = "yes")]
     pub static_set: bool,
+    /// Record the transient sets (load steps and actuator steps at 100 Hz; default true).
     #[serde(default = "yes")]
     pub transients: bool,
     /// Measurement noise and analyser lags (default: mvem-anchors 9.11).
@@ -96,7 +97,7 @@ impl TestbenchParams {
 }
 
 /// One produced data set.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetSummary {
     pub name: String,
     pub kind: DatasetKind,
@@ -104,7 +105,7 @@ pub struct DatasetSummary {
     pub columns: usize,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TestbenchResult {
     pub datasets: Vec<DatasetSummary>,
 }
