@@ -358,6 +358,11 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "search_rows", q.search_rows);
             put(&mut p, "simplify_tolerance", q.simplify_tolerance);
             put(&mut p, "selection_tolerance", q.selection_tolerance);
+            put(
+                &mut p,
+                "selection_standard_errors",
+                q.selection_standard_errors,
+            );
             merge_extra(&mut p, &q.extra_json)?;
             "sr"
         }

@@ -12,15 +12,32 @@ use crate::util::*;
 async fn a_100k_column_header_parses_in_linear_time_and_the_column_cap_names_itself() {
     let dir = TempDir::new("wide");
     let p = Proc::serve(&dir.db(), &["--max-columns", "100000"]);
-    let t = Instant::now();
-    let (st, ds) = upload(&p, "name=wide&kind=table", &wide_csv(100_000)).await;
-    let took = t.elapsed();
-    assert_eq!(
-        (st, ds["columns"].as_array().map(Vec::len)),
-        (201, Some(100_000))
+    let timed = |columns: usize| {
+        let p = &p;
+        async move {
+            let t = Instant::now();
+            let (st, ds) = upload(
+                p,
+                &format!("name=wide{columns}&kind=table"),
+                &wide_csv(columns),
+            )
+            .await;
+            let took = t.elapsed();
+            assert_eq!(
+                (st, ds["columns"].as_array().map(Vec::len)),
+                (201, Some(columns))
+            );
+            took
+        }
+    };
+    // Linear: ten times the columns take about ten times as long (quadratic before: 88 s for
+    // 100k, a hundred times 10k's). The ratio in one run, since the machine may be shared.
+    let small = timed(10_000).await;
+    let large = timed(100_000).await;
+    assert!(
+        large < small * 30 + Duration::from_millis(500),
+        "100k columns took {large:?}, 10k took {small:?}"
     );
-    // Quadratic before: 88 s for this header.
-    assert!(took < Duration::from_secs(10), "100k columns took {took:?}");
 
     let q = TempDir::new("wide-cap");
     let p = Proc::serve(&q.db(), &["--max-columns", "500"]);

@@ -146,6 +146,7 @@ pub struct SrParams {
     /// error (from the paired squared residuals of the validation rows): the one-standard-error
     /// rule of model selection. 0 leaves the relative margin alone.
     #[serde(default = "default_selection_standard_errors")]
+    #[schemars(range(min = 0.0, max = 10.0))]
     pub selection_standard_errors: f64,
 }
 
