@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use calib_server::config::{Cli, Command};
 use calib_worker::csv;
-use calib_worker::job::DatasetInput;
 use calib_worker::meta::{DatasetKind, EngineMeta};
+use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
 use clap::Parser;
 use futures_util::StreamExt;
@@ -195,7 +195,13 @@ async fn main() {
     let reps = 20;
     for _ in 0..reps {
         std::hint::black_box(
-            calib_worker::qss::run(&params, &input, &Ctx::new(&Silent, CancelFlag::new())).unwrap(),
+            calib_worker::qss::Qss::run(
+                &params,
+                std::slice::from_ref(&input),
+                0,
+                &Ctx::new(&Silent, CancelFlag::new()),
+            )
+            .unwrap(),
         );
     }
     let compute = t.elapsed().as_secs_f64() / reps as f64;

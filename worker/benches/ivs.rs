@@ -12,19 +12,15 @@ use rayon::prelude::*;
 
 use calib_worker::ivs::fitness::{Fitness, Prepared};
 use calib_worker::ivs::network::{LmOptions, Mlp, Samples, train_lm};
-use calib_worker::ivs::{IvsParams, IvsResult, Mutation, run};
-use calib_worker::job::{DatasetInput, JobResult};
+use calib_worker::ivs::{Ivs, IvsParams, IvsResult, Mutation};
+use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
 use calib_worker::rng::Rng;
 
 fn ivs(p: &IvsParams, seed: u64, inputs: &[DatasetInput]) -> IvsResult {
-    match run(p, seed, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+    Ivs::run(p, inputs, seed, &Ctx::new(&Silent, CancelFlag::new()))
         .unwrap()
         .result
-    {
-        JobResult::Ivs(r) => *r,
-        _ => unreachable!(),
-    }
 }
 
 fn mean_sd(v: &[f64]) -> (f64, f64) {

@@ -9,10 +9,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use calib_worker::csv;
-use calib_worker::job::DatasetInput;
 use calib_worker::meta::{DatasetKind, EngineMeta};
+use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
-use calib_worker::qss::{self, QssParams};
+use calib_worker::qss::{Qss, QssParams};
 use calib_worker::rng::Rng;
 use calib_worker::table::Table;
 
@@ -84,7 +84,15 @@ fn main() {
         black_box(csv::parse(black_box(&bytes), DatasetKind::Static).unwrap());
     });
     let run = median(30, || {
-        black_box(qss::run(&params, &input, &Ctx::new(&Silent, CancelFlag::new())).unwrap());
+        black_box(
+            Qss::run(
+                &params,
+                std::slice::from_ref(&input),
+                0,
+                &Ctx::new(&Silent, CancelFlag::new()),
+            )
+            .unwrap(),
+        );
     });
     println!(
         "qss {ROWS} rows x {} columns, 100 base points, {CANDIDATES} candidates: {:.2} x the CSV parse of the same table \

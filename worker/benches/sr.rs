@@ -17,7 +17,7 @@ use common::{columns, cpu_seconds, dataset, interpreter_set, sr};
 use std::hint::black_box;
 use std::time::Instant;
 
-use calib_worker::job::DatasetInput;
+use calib_worker::method::DatasetInput;
 use calib_worker::rng::Rng;
 use calib_worker::sr::eval::{Data, Evaluator};
 use calib_worker::sr::expr::{Expr, Func, Node, children};

@@ -52,7 +52,7 @@ mod chapter5;
 use std::time::Instant;
 
 use calib_worker::ivs::{IvsParams, IvsResult};
-use calib_worker::job::DatasetInput;
+use calib_worker::method::DatasetInput;
 use calib_worker::sr::{SrParams, SrResult};
 
 const SEED: u64 = 1;

@@ -1,140 +1,166 @@
-//! Job kinds, their typed parameters, and the one entry point that runs a job.
+//! The registry: every job kind, listed once, with its typed parameters and result, and the
+//! one entry point that runs a job.
 //!
 //! The server parses a request into a [`JobSpec`] (serde, with unknown fields refused), checks
 //! it with [`JobSpec::validate`] and [`JobSpec::check_inputs`] before queueing, and a worker
-//! later calls [`run`] on the rayon pool with the datasets loaded.
+//! later calls [`run`] on the rayon pool with the datasets loaded. Each kind is a
+//! [`Method`](crate::method::Method) of its module; the one `kinds!` table below generates
+//! [`JobKind`], [`JobParams`], [`JobResult`] and the dispatch from it, so adding a kind is adding
+//! its module and one line here (and its doors in the server and the dashboard). The methods
+//! never import this module: what they share is in [`crate::method`].
 
-use std::sync::Arc;
+use std::borrow::Borrow;
 
 use serde::{Deserialize, Deserializer, Serialize};
 
-use crate::ivs::{IvsParams, IvsResult};
-use crate::meta::{DatasetKind, EngineMeta};
-use crate::optimize::params::OptimizeParams;
-use crate::optimize::run::OptimizeResult;
-use crate::progress::{Cancelled, Ctx};
-use crate::qss::{QssParams, QssResult};
-use crate::simulate::{SimulateParams, SimulateResult};
+use crate::ivs::{Ivs, IvsParams, IvsResult};
+use crate::method::{Method, Output};
+use crate::optimize::{Optimize, OptimizeParams, OptimizeResult};
+use crate::progress::Ctx;
+use crate::qss::{Qss, QssParams, QssResult};
+use crate::simulate::{Simulate, SimulateParams, SimulateResult};
 use crate::spec::SpecError;
-use crate::sr::{SrParams, SrResult};
-use crate::table::Table;
-use crate::testbench::{TestbenchParams, TestbenchResult};
-use crate::vsensor::{VsensorParams, VsensorResult};
+#[cfg(feature = "test-jobs")]
+use crate::spin::Spin;
+use crate::sr::{Sr, SrParams, SrResult};
+use crate::testbench::{Testbench, TestbenchParams, TestbenchResult};
+use crate::vsensor::{Vsensor, VsensorParams, VsensorResult};
 
-/// Every job kind the service knows (api.md, "Job kinds").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum JobKind {
-    Qss,
-    Ivs,
+pub use crate::method::{DatasetInfo, DatasetInput, JobError, NewDataset};
+#[cfg(feature = "test-jobs")]
+pub use crate::spin::{SpinParams, SpinResult};
+
+/// A finished job: its result in the registry's enum and the datasets it produced.
+pub type JobOutput = Output<JobResult>;
+
+/// Generates the registry from one line per kind: `Variant(params) -> result = Method;` (the
+/// params and result types as the enums hold them, boxed where large).
+macro_rules! kinds {
+    ($(
+        $(#[doc = $doc:literal])*
+        $(#[cfg($cfg:meta)])?
+        $kind:ident($params:ty) -> $result:ty = $method:ty;
+    )*) => {
+        /// Every job kind the service knows (api.md, "Job kinds").
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+        #[serde(rename_all = "snake_case")]
+        pub enum JobKind {
+            $($(#[doc = $doc])* $(#[cfg($cfg)])? $kind,)*
+        }
+
+        impl JobKind {
+            pub const ALL: &'static [JobKind] = &[$($(#[cfg($cfg)])? JobKind::$kind,)*];
+
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $($(#[cfg($cfg)])? JobKind::$kind => <$method as Method>::KIND,)*
+                }
+            }
+
+            /// How many input datasets the kind takes: (at least, at most).
+            pub fn dataset_count(self) -> (usize, usize) {
+                match self {
+                    $($(#[cfg($cfg)])? JobKind::$kind => <$method as Method>::DATASETS,)*
+                }
+            }
+        }
+
+        /// Typed parameters, one variant per kind.
+        #[derive(Debug, Clone, PartialEq, Serialize)]
+        #[serde(untagged)]
+        pub enum JobParams {
+            $($(#[cfg($cfg)])? $kind($params),)*
+        }
+
+        impl JobParams {
+            /// Deserializes the `params` object of a job of `kind`. Unknown fields are refused by
+            /// each params type (`deny_unknown_fields`); the caller adds the `params.` path prefix.
+            pub fn deserialize_for<'de, D: Deserializer<'de>>(
+                kind: JobKind,
+                d: D,
+            ) -> Result<Self, D::Error> {
+                Ok(match kind {
+                    $($(#[cfg($cfg)])? JobKind::$kind => JobParams::$kind(
+                        <<$method as Method>::Params as Deserialize>::deserialize(d)?.into(),
+                    ),)*
+                })
+            }
+
+            pub fn kind(&self) -> JobKind {
+                match self {
+                    $($(#[cfg($cfg)])? JobParams::$kind(_) => JobKind::$kind,)*
+                }
+            }
+
+            fn validate(&self) -> Result<(), SpecError> {
+                match self {
+                    $($(#[cfg($cfg)])? JobParams::$kind(p) => <$method as Method>::validate(p.borrow()),)*
+                }
+            }
+
+            fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+                match self {
+                    $($(#[cfg($cfg)])? JobParams::$kind(p) => {
+                        <$method as Method>::check_inputs(p.borrow(), datasets)
+                    })*
+                }
+            }
+
+            fn run(&self, inputs: &[DatasetInput], seed: u64, ctx: &Ctx) -> Result<JobOutput, JobError> {
+                match self {
+                    $($(#[cfg($cfg)])? JobParams::$kind(p) => {
+                        Ok(<$method as Method>::run(p.borrow(), inputs, seed, ctx)?
+                            .map(|r| JobResult::$kind(r.into())))
+                    })*
+                }
+            }
+        }
+
+        $(
+            $(#[cfg($cfg)])?
+            impl From<<$method as Method>::Params> for JobParams {
+                fn from(p: <$method as Method>::Params) -> Self {
+                    JobParams::$kind(p.into())
+                }
+            }
+        )*
+
+        /// The typed result of a job, one variant per kind.
+        #[derive(Debug, Clone, PartialEq, Serialize)]
+        #[serde(untagged)]
+        pub enum JobResult {
+            $($(#[cfg($cfg)])? $kind($result),)*
+        }
+
+        impl JobResult {
+            pub fn kind(&self) -> JobKind {
+                match self {
+                    $($(#[cfg($cfg)])? JobResult::$kind(_) => JobKind::$kind,)*
+                }
+            }
+        }
+    };
+}
+
+kinds! {
+    Qss(QssParams) -> QssResult = Qss;
+    Ivs(IvsParams) -> Box<IvsResult> = Ivs;
     /// Symbolic regression with calibrated parameters (thesis 4.2, 5.5).
-    Sr,
-    Simulate,
-    Testbench,
+    Sr(Box<SrParams>) -> Box<SrResult> = Sr;
+    Simulate(Box<SimulateParams>) -> SimulateResult = Simulate;
+    Testbench(TestbenchParams) -> TestbenchResult = Testbench;
     /// The raw emission model as a virtual sensor on a transient (thesis chapter 6).
-    Vsensor,
+    Vsensor(Box<VsensorParams>) -> Box<VsensorResult> = Vsensor;
     /// Optimal actuator trajectories in load transients (thesis 7.3-7.4).
-    Optimize,
-    #[cfg(feature = "test-jobs")]
+    Optimize(Box<OptimizeParams>) -> Box<OptimizeResult> = Optimize;
     /// Test-only: spins for a given time reporting progress (crash-recovery tests).
-    Spin,
+    #[cfg(feature = "test-jobs")]
+    Spin(SpinParams) -> SpinResult = Spin;
 }
 
 impl JobKind {
-    pub const ALL: &'static [JobKind] = &[
-        JobKind::Qss,
-        JobKind::Ivs,
-        JobKind::Sr,
-        JobKind::Simulate,
-        JobKind::Testbench,
-        JobKind::Vsensor,
-        JobKind::Optimize,
-        #[cfg(feature = "test-jobs")]
-        JobKind::Spin,
-    ];
-
-    pub fn as_str(self) -> &'static str {
-        match self {
-            JobKind::Qss => "qss",
-            JobKind::Ivs => "ivs",
-            JobKind::Sr => "sr",
-            JobKind::Simulate => "simulate",
-            JobKind::Testbench => "testbench",
-            JobKind::Vsensor => "vsensor",
-            JobKind::Optimize => "optimize",
-            #[cfg(feature = "test-jobs")]
-            JobKind::Spin => "spin",
-        }
-    }
-
     pub fn parse(s: &str) -> Option<Self> {
         Self::ALL.iter().copied().find(|k| k.as_str() == s)
-    }
-
-    /// How many input datasets the kind takes: (at least, at most).
-    pub fn dataset_count(self) -> (usize, usize) {
-        match self {
-            JobKind::Qss => (1, 1),
-            // One dataset per engine (5.10).
-            JobKind::Ivs => (1, 8),
-            JobKind::Sr => (1, crate::sr::params::MAX_DATASETS),
-            JobKind::Simulate => (0, 0),
-            JobKind::Testbench => (0, 0),
-            JobKind::Vsensor => (1, 1),
-            JobKind::Optimize => (0, 0),
-            #[cfg(feature = "test-jobs")]
-            JobKind::Spin => (0, 8),
-        }
-    }
-}
-
-/// Typed parameters, one variant per kind.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(untagged)]
-pub enum JobParams {
-    Qss(QssParams),
-    Ivs(IvsParams),
-    Sr(Box<SrParams>),
-    Simulate(Box<SimulateParams>),
-    Testbench(TestbenchParams),
-    Vsensor(Box<VsensorParams>),
-    Optimize(Box<OptimizeParams>),
-    #[cfg(feature = "test-jobs")]
-    Spin(SpinParams),
-}
-
-impl JobParams {
-    /// Deserializes the `params` object of a job of `kind`. Unknown fields are refused by
-    /// each params type (`deny_unknown_fields`); the caller adds the `params.` path prefix.
-    pub fn deserialize_for<'de, D: Deserializer<'de>>(
-        kind: JobKind,
-        d: D,
-    ) -> Result<Self, D::Error> {
-        Ok(match kind {
-            JobKind::Qss => JobParams::Qss(QssParams::deserialize(d)?),
-            JobKind::Ivs => JobParams::Ivs(IvsParams::deserialize(d)?),
-            JobKind::Sr => JobParams::Sr(Box::new(SrParams::deserialize(d)?)),
-            JobKind::Simulate => JobParams::Simulate(Box::new(SimulateParams::deserialize(d)?)),
-            JobKind::Testbench => JobParams::Testbench(TestbenchParams::deserialize(d)?),
-            JobKind::Vsensor => JobParams::Vsensor(Box::new(VsensorParams::deserialize(d)?)),
-            JobKind::Optimize => JobParams::Optimize(Box::new(OptimizeParams::deserialize(d)?)),
-            #[cfg(feature = "test-jobs")]
-            JobKind::Spin => JobParams::Spin(SpinParams::deserialize(d)?),
-        })
-    }
-
-    pub fn kind(&self) -> JobKind {
-        match self {
-            JobParams::Qss(_) => JobKind::Qss,
-            JobParams::Ivs(_) => JobKind::Ivs,
-            JobParams::Sr(_) => JobKind::Sr,
-            JobParams::Simulate(_) => JobKind::Simulate,
-            JobParams::Testbench(_) => JobKind::Testbench,
-            JobParams::Vsensor(_) => JobKind::Vsensor,
-            JobParams::Optimize(_) => JobKind::Optimize,
-            #[cfg(feature = "test-jobs")]
-            JobParams::Spin(_) => JobKind::Spin,
-        }
     }
 }
 
@@ -145,80 +171,6 @@ pub struct JobSpec {
     pub datasets: Vec<String>,
     pub params: JobParams,
     pub seed: u64,
-}
-
-/// What the server knows about an input dataset before loading its rows.
-#[derive(Debug, Clone)]
-pub struct DatasetInfo {
-    pub id: String,
-    pub kind: DatasetKind,
-    pub columns: Vec<String>,
-    pub meta: Option<EngineMeta>,
-}
-
-/// An input dataset, loaded.
-#[derive(Debug, Clone)]
-pub struct DatasetInput {
-    pub id: String,
-    pub name: String,
-    pub kind: DatasetKind,
-    pub meta: Option<EngineMeta>,
-    pub table: Arc<Table>,
-}
-
-/// A dataset a job produces (qss's derived table, the test bench's measurements).
-#[derive(Debug, Clone)]
-pub struct NewDataset {
-    pub name: String,
-    pub kind: DatasetKind,
-    pub meta: Option<EngineMeta>,
-    pub table: Table,
-}
-
-/// The typed result of a job, one variant per kind.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(untagged)]
-pub enum JobResult {
-    Qss(QssResult),
-    Ivs(Box<IvsResult>),
-    Sr(Box<SrResult>),
-    Simulate(SimulateResult),
-    Testbench(TestbenchResult),
-    Vsensor(Box<VsensorResult>),
-    Optimize(Box<OptimizeResult>),
-    #[cfg(feature = "test-jobs")]
-    Spin(SpinResult),
-}
-
-/// A finished job: its result and the datasets it produced.
-#[derive(Debug, Clone)]
-pub struct JobOutput {
-    pub result: JobResult,
-    pub datasets: Vec<NewDataset>,
-}
-
-/// Why a job did not succeed.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum JobError {
-    #[error("cancelled")]
-    Cancelled,
-    /// The inputs turned out unusable in a way only the method can see (e.g. no base-map rows).
-    #[error("{0}")]
-    Invalid(SpecError),
-    #[error("{0}")]
-    Failed(String),
-}
-
-impl From<Cancelled> for JobError {
-    fn from(_: Cancelled) -> Self {
-        JobError::Cancelled
-    }
-}
-
-impl From<SpecError> for JobError {
-    fn from(e: SpecError) -> Self {
-        JobError::Invalid(e)
-    }
 }
 
 impl JobSpec {
@@ -240,31 +192,13 @@ impl JobSpec {
                 ),
             ));
         }
-        match &self.params {
-            JobParams::Qss(p) => p.validate(),
-            JobParams::Ivs(p) => p.validate(),
-            JobParams::Sr(p) => p.validate(),
-            JobParams::Simulate(p) => p.validate(),
-            JobParams::Testbench(p) => p.validate(),
-            JobParams::Vsensor(p) => p.validate(),
-            JobParams::Optimize(p) => p.validate(),
-            #[cfg(feature = "test-jobs")]
-            JobParams::Spin(p) => p.validate(),
-        }
+        self.params.validate()
     }
 
     /// Checks the parameters against the input datasets (kinds, required columns, metadata).
     /// `datasets` is in the order of `self.datasets`.
     pub fn check_inputs(&self, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
-        match &self.params {
-            JobParams::Qss(p) => p.check_inputs(datasets),
-            JobParams::Ivs(p) => p.check_inputs(datasets),
-            JobParams::Sr(p) => p.check_inputs(datasets),
-            JobParams::Vsensor(p) => p.check_inputs(datasets),
-            JobParams::Simulate(_) | JobParams::Testbench(_) | JobParams::Optimize(_) => Ok(()),
-            #[cfg(feature = "test-jobs")]
-            JobParams::Spin(_) => Ok(()),
-        }
+        self.params.check_inputs(datasets)
     }
 }
 
@@ -272,81 +206,8 @@ impl JobSpec {
 /// methods parallelise with rayon and inherit the pool they are called from).
 pub fn run(spec: &JobSpec, inputs: &[DatasetInput], ctx: &Ctx) -> Result<JobOutput, JobError> {
     ctx.check()?;
-    match &spec.params {
-        JobParams::Qss(p) => crate::qss::run(p, &inputs[0], ctx),
-        JobParams::Ivs(p) => crate::ivs::run(p, spec.seed, inputs, ctx),
-        JobParams::Sr(p) => crate::sr::run(p, inputs, spec.seed, ctx),
-        JobParams::Simulate(p) => crate::simulate::run(p, ctx),
-        JobParams::Testbench(p) => crate::testbench::run(p, spec.seed, ctx),
-        JobParams::Vsensor(p) => crate::vsensor::run(p, &inputs[0], ctx),
-        JobParams::Optimize(p) => crate::optimize::run::run(p, ctx),
-        #[cfg(feature = "test-jobs")]
-        JobParams::Spin(p) => spin(p, ctx),
-    }
+    spec.params.run(inputs, spec.seed, ctx)
 }
 
-/// Parameters of the test-only `spin` kind.
-#[cfg(feature = "test-jobs")]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SpinParams {
-    /// How long to run [s].
-    pub seconds: f64,
-    /// Fail with this message at the end instead of succeeding.
-    #[serde(default)]
-    pub fail: Option<String>,
-    /// Panic with this message at the end (a bug in a method).
-    #[serde(default)]
-    pub panic: Option<String>,
-    /// Abort the whole process at the end (a crash no unwinding can catch, such as a stack
-    /// overflow).
-    #[serde(default)]
-    pub abort: bool,
-}
-
-#[cfg(feature = "test-jobs")]
-impl SpinParams {
-    fn validate(&self) -> Result<(), SpecError> {
-        crate::spec::in_range(self.seconds, 0.0, 600.0, "params.seconds")
-    }
-}
-
-#[cfg(feature = "test-jobs")]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SpinResult {
-    pub spun_seconds: f64,
-}
-
-#[cfg(feature = "test-jobs")]
-fn spin(p: &SpinParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
-    let start = std::time::Instant::now();
-    loop {
-        ctx.check()?;
-        let el = start.elapsed().as_secs_f64();
-        if el >= p.seconds {
-            break;
-        }
-        ctx.report(
-            el / p.seconds.max(1e-9),
-            "spinning",
-            || format!("{el:.1} s of {} s", p.seconds),
-            &[("elapsed", el)],
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    if let Some(msg) = &p.fail {
-        return Err(JobError::Failed(msg.clone()));
-    }
-    if let Some(msg) = &p.panic {
-        panic!("{msg}");
-    }
-    if p.abort {
-        std::process::abort();
-    }
-    Ok(JobOutput {
-        result: JobResult::Spin(SpinResult {
-            spun_seconds: p.seconds,
-        }),
-        datasets: vec![],
-    })
-}
+#[cfg(test)]
+mod tests;

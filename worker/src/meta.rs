@@ -115,44 +115,4 @@ impl EngineMeta {
         positive(self.stoich_afr, "stoich_afr", 100.0)?;
         Ok(())
     }
-
-    /// The light-duty 3.0 l six-cylinder of thesis Table 3.1 (bore x stroke 83.0 x 92.0 mm
-    /// as the Mercedes OM642 it matches, mvem-anchors.md 1; r_c 17 assumed there, 4.1).
-    pub fn light_duty() -> Self {
-        EngineMeta {
-            name: "light-duty 3.0 l".into(),
-            displacement: 2.987e-3,
-            stroke: 0.092,
-            cylinders: 6,
-            compression_ratio: 17.0,
-            lower_heating_value: 42.8e6,
-            stoich_afr: 14.5,
-        }
-    }
-
-    /// The heavy-duty 6.5 l six-cylinder of thesis Table 3.1 (stroke 124 mm assumed: a
-    /// 105 x 124 mm six gives 6.44 l; r_c 17.2 as the 6.7 l genset of mvem-anchors.md 4.3).
-    pub fn heavy_duty() -> Self {
-        EngineMeta {
-            name: "heavy-duty 6.5 l".into(),
-            displacement: 6.44e-3,
-            stroke: 0.124,
-            cylinders: 6,
-            compression_ratio: 17.2,
-            lower_heating_value: 42.8e6,
-            stoich_afr: 14.5,
-        }
-    }
-
-    /// A built-in engine by its API name.
-    pub fn builtin(name: &str) -> Option<Self> {
-        match name {
-            "light_duty" => Some(Self::light_duty()),
-            "heavy_duty" => Some(Self::heavy_duty()),
-            _ => None,
-        }
-    }
-
-    /// Names accepted by [`EngineMeta::builtin`].
-    pub const BUILTIN: &'static [&'static str] = &["light_duty", "heavy_duty"];
 }

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::combustion::{self, Charge, EngineGeometry};
-use crate::job::{JobError, JobOutput, JobResult};
+use crate::combustion::{self, EngineGeometry};
+use crate::method::{DatasetInput, JobError, Method, Output};
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
 use crate::progress::Ctx;
@@ -323,49 +323,9 @@ pub struct SimulateResult {
     pub totals: Totals,
 }
 
-/// The output columns and how each is read from a sample.
-pub(crate) type Column = (&'static str, fn(&Sample) -> f64);
-
-pub(crate) const COLUMNS: &[Column] = &[
-    ("n_e", |s| s.n_e),
-    ("m_f", |s| s.m_f),
-    ("t_e", |s| s.torque),
-    ("u_vtg", |s| s.u_vtg),
-    ("u_egr", |s| s.u_egr),
-    ("u_thr", |s| s.u_thr),
-    ("u_soi", |s| s.u_soi),
-    ("p_f", |s| s.p_f),
-    ("p_f_des", |s| s.p_f_des),
-    ("p_21", |s| s.p_21),
-    ("p_2", |s| s.p_2),
-    ("p_3", |s| s.p_3),
-    ("p_4", |s| s.p_4),
-    ("temp_2", |s| s.temp_2),
-    ("temp_3", |s| s.temp_3),
-    ("temp_eo", |s| s.temp_eo),
-    ("x_2", |s| s.x_2),
-    ("x_bg", |s| s.x_bg_ivc),
-    ("egr_rate", |s| s.egr_rate),
-    ("m_egr", |s| s.m_egr),
-    ("m_ia", |s| s.m_air),
-    ("lambda", |s| s.lambda),
-    ("w_tc", |s| s.w_tc),
-    ("m_e", |s| s.m_e),
-    ("surge_ratio", |s| s.surge_ratio),
-];
-
 /// NOx mass flow [kg/s], FSN [-] and PM mass flow [kg/s] of one sample.
 fn emissions_of(s: &Sample, geo: &EngineGeometry) -> (f64, f64, f64, f64) {
-    let charge = Charge {
-        n_e: s.n_e,
-        m_f_cyc: s.m_f_cyc,
-        p_ivc: s.p_ivc,
-        temp_ivc: s.temp_ivc,
-        m_e: s.m_e,
-        x_bg: s.x_bg_ivc,
-        p_f: s.p_f,
-        u_soi: s.u_soi,
-    };
+    let charge = s.charge();
     let comb = combustion::combustion(&charge, geo);
     let em = combustion::emissions(&charge, &comb, s.lambda);
     let pm = combustion::pm_mass_flow(em.fsn, combustion::exhaust_volume_flow_std(s.m_t));
@@ -410,12 +370,28 @@ fn open_command(
     }
 }
 
-/// Runs a validated `simulate` job.
-pub fn run(params: &SimulateParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
-    Ok(JobOutput {
-        result: JobResult::Simulate(simulate(params, ctx)?),
-        datasets: vec![],
-    })
+/// The `simulate` kind.
+pub struct Simulate;
+
+impl Method for Simulate {
+    const KIND: &'static str = "simulate";
+    const DATASETS: (usize, usize) = (0, 0);
+    type Params = SimulateParams;
+    type Result = SimulateResult;
+
+    fn validate(p: &SimulateParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    /// Runs a validated `simulate` job ([`simulate`]; no inputs, no random draws).
+    fn run(
+        params: &SimulateParams,
+        _inputs: &[DatasetInput],
+        _seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<SimulateResult>, JobError> {
+        Ok(Output::new(simulate(params, ctx)?))
+    }
 }
 
 /// The simulation itself (see the module documentation).
@@ -504,7 +480,7 @@ pub fn simulate(params: &SimulateParams, ctx: &Ctx) -> Result<SimulateResult, Jo
         totals.m_pm += emission.2 * h * 1e6;
         if k % every == 0 {
             t_out.push(t);
-            for (name, get) in COLUMNS {
+            for (name, get) in Sample::COLUMNS {
                 series.entry((*name).to_string()).or_default().push(get(&s));
             }
             series.entry("nox".into()).or_default().push(emission.0);
@@ -577,27 +553,6 @@ mod tests {
             serde_json::from_str::<SimulateParams>(r#"{"speed": 2000, "duration": 1, "extra": 1}"#)
                 .is_err()
         );
-    }
-
-    #[test]
-    fn job_registry_knows_simulate() {
-        use crate::job::{JobKind, JobParams, JobSpec};
-        assert_eq!(JobKind::parse("simulate"), Some(JobKind::Simulate));
-        assert_eq!(JobKind::Simulate.dataset_count(), (0, 0));
-        let spec = JobSpec {
-            kind: JobKind::Simulate,
-            datasets: vec!["x".into()],
-            params: JobParams::Simulate(Box::new(ecu_step())),
-            seed: 1,
-        };
-        assert_eq!(spec.validate().unwrap_err().field, "datasets");
-        let spec = JobSpec {
-            datasets: vec![],
-            ..spec
-        };
-        spec.validate().unwrap();
-        let out = crate::job::run(&spec, &[], &Ctx::new(&Silent, CancelFlag::new())).unwrap();
-        assert!(matches!(out.result, JobResult::Simulate(_)) && out.datasets.is_empty());
     }
 
     #[test]

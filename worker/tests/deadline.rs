@@ -7,8 +7,9 @@ mod support {
 
 use std::time::{Duration, Instant};
 
-use calib_worker::ivs::{self, IvsParams};
-use calib_worker::job::JobResult;
+use calib_worker::ivs::{Ivs, IvsParams};
+use calib_worker::method::Method;
+use calib_worker::optimize::Optimize;
 use calib_worker::optimize::params::OptimizeParams;
 use calib_worker::optimize::solver::Termination;
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
@@ -27,10 +28,9 @@ fn ivs_keeps_the_generations_done_by_the_deadline() {
         ..IvsParams::new("y")
     };
     let start = Instant::now();
-    let out = ivs::run(&p, 1, &[planted_input("d", 200, 1)], &soon(500)).unwrap();
-    let JobResult::Ivs(r) = out.result else {
-        panic!("not an ivs result")
-    };
+    let r = Ivs::run(&p, &[planted_input("d", 200, 1)], 1, &soon(500))
+        .unwrap()
+        .result;
     assert!(
         !r.history.is_empty() && r.history.len() < 100_000,
         "{}",
@@ -48,10 +48,7 @@ fn optimize_stops_on_its_current_grid_with_the_best_point() {
         ..OptimizeParams::default()
     };
     let start = Instant::now();
-    let out = calib_worker::optimize::run::run(&p, &soon(300)).unwrap();
-    let JobResult::Optimize(r) = out.result else {
-        panic!("not an optimize result")
-    };
+    let r = Optimize::run(&p, &[], 1, &soon(300)).unwrap().result;
     let last = r.stages.last().unwrap();
     assert_eq!(last.result.termination, Termination::TimeLimit);
     assert!(r.optimized_cost <= r.stages[0].result.start_cost);

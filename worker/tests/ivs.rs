@@ -4,8 +4,8 @@ mod support {
     pub mod planted;
 }
 
-use calib_worker::ivs::{IvsParams, IvsResult, Mutation, run};
-use calib_worker::job::{DatasetInput, JobResult};
+use calib_worker::ivs::{Ivs, IvsParams, IvsResult, Mutation};
+use calib_worker::method::{DatasetInput, JobError, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Recorder, Silent};
 use support::planted::{DRIVERS, planted_input};
 
@@ -21,13 +21,9 @@ fn small(mutation: Mutation) -> IvsParams {
 }
 
 fn ivs(p: &IvsParams, seed: u64, inputs: &[DatasetInput]) -> IvsResult {
-    match run(p, seed, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+    Ivs::run(p, inputs, seed, &Ctx::new(&Silent, CancelFlag::new()))
         .unwrap()
         .result
-    {
-        JobResult::Ivs(r) => *r,
-        _ => unreachable!(),
-    }
 }
 
 fn best_of_size(r: &IvsResult, size: usize) -> Vec<String> {
@@ -127,10 +123,10 @@ fn progress_every_generation_and_cancel_stops_the_job() {
         generations: 3,
         ..small(Mutation::Point)
     };
-    run(
+    Ivs::run(
         &p,
-        1,
         &[planted_input("d", 120, 1)],
+        1,
         &Ctx::new(&rec, CancelFlag::new()),
     )
     .unwrap();
@@ -154,14 +150,14 @@ fn progress_every_generation_and_cancel_stops_the_job() {
     }
     let flag = CancelFlag::new();
     flag.cancel();
-    let err = run(
+    let err = Ivs::run(
         &p,
-        1,
         &[planted_input("d", 120, 1)],
+        1,
         &Ctx::new(&Silent, flag),
     )
     .unwrap_err();
-    assert_eq!(err, calib_worker::job::JobError::Cancelled);
+    assert_eq!(err, JobError::Cancelled);
 }
 
 #[test]

@@ -28,7 +28,7 @@ mod support {
 use std::sync::OnceLock;
 
 use calib_worker::ivs::{IvsParams, IvsResult};
-use calib_worker::job::DatasetInput;
+use calib_worker::method::DatasetInput;
 use calib_worker::sr::SrParams;
 use support::chapter5;
 

@@ -3,12 +3,11 @@
 use std::sync::Arc;
 
 use calib_worker::csv;
-use calib_worker::job::{
-    self, DatasetInfo, DatasetInput, JobError, JobKind, JobOutput, JobParams, JobResult, JobSpec,
-};
+use calib_worker::job::{self, JobKind, JobParams, JobResult, JobSpec};
 use calib_worker::meta::{DatasetKind, EngineMeta};
+use calib_worker::method::{DatasetInfo, DatasetInput, JobError, Method, Output};
 use calib_worker::progress::{CancelFlag, Ctx, Recorder, Silent};
-use calib_worker::qss::{self, QssParams, QssResult};
+use calib_worker::qss::{self, Qss, QssParams, QssResult};
 use calib_worker::spec::SpecError;
 use calib_worker::table::Table;
 
@@ -67,8 +66,13 @@ fn input(t: Table) -> DatasetInput {
     }
 }
 
-fn run(p: &QssParams, i: &DatasetInput) -> Result<JobOutput, JobError> {
-    qss::run(p, i, &Ctx::new(&Silent, CancelFlag::new()))
+fn run(p: &QssParams, i: &DatasetInput) -> Result<Output<QssResult>, JobError> {
+    Qss::run(
+        p,
+        std::slice::from_ref(i),
+        0,
+        &Ctx::new(&Silent, CancelFlag::new()),
+    )
 }
 
 fn ok(p: &QssParams, i: &DatasetInput) -> (QssResult, Table) {
@@ -78,11 +82,7 @@ fn ok(p: &QssParams, i: &DatasetInput) -> (QssResult, Table) {
     assert_eq!(d.kind, DatasetKind::Derived);
     assert_eq!(d.name, format!("{} qss", i.name));
     assert_eq!(d.meta, i.meta);
-    match out.result {
-        JobResult::Qss(r) => (r, d.table),
-        #[allow(unreachable_patterns)]
-        _ => panic!("not a qss result"),
-    }
+    (out.result, d.table)
 }
 
 fn refused(p: &QssParams, i: &DatasetInput) -> SpecError {
@@ -343,9 +343,10 @@ fn deterministic_to_the_bit() {
 #[test]
 fn reports_phases_and_stops_when_cancelled() {
     let rec = Recorder::default();
-    qss::run(
+    Qss::run(
         &QssParams::default(),
-        &input(table()),
+        &[input(table())],
+        0,
         &Ctx::new(&rec, CancelFlag::new()),
     )
     .unwrap();
@@ -366,9 +367,10 @@ fn reports_phases_and_stops_when_cancelled() {
     }
     let cancel = CancelFlag::new();
     cancel.cancel();
-    let r = qss::run(
+    let r = Qss::run(
         &QssParams::default(),
-        &input(table()),
+        &[input(table())],
+        0,
         &Ctx::new(&Silent, cancel),
     );
     assert!(matches!(r, Err(JobError::Cancelled)));

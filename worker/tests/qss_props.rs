@@ -3,10 +3,10 @@
 
 use std::sync::Arc;
 
-use calib_worker::job::DatasetInput;
 use calib_worker::meta::{DatasetKind, EngineMeta};
+use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
-use calib_worker::qss::{self, QssParams};
+use calib_worker::qss::{Qss, QssParams};
 use calib_worker::table::Table;
 use proptest::prelude::*;
 
@@ -86,7 +86,7 @@ proptest! {
             meta: Some(EngineMeta::heavy_duty()),
             table: Arc::new(t),
         };
-        let out = qss::run(&QssParams::default(), &input, &Ctx::new(&Silent, CancelFlag::new()))
+        let out = Qss::run(&QssParams::default(), std::slice::from_ref(&input), 0, &Ctx::new(&Silent, CancelFlag::new()))
             .map_err(|e| TestCaseError::fail(e.to_string()))?;
         let d = &out.datasets[0].table;
         prop_assert_eq!(d.rows(), input.table.rows());

@@ -3,11 +3,12 @@
 
 use std::sync::Arc;
 
-use calib_worker::job::{DatasetInput, JobError, JobKind, JobParams, JobResult, JobSpec, run};
+use calib_worker::job::{JobKind, JobParams, JobSpec};
 use calib_worker::meta::DatasetKind;
+use calib_worker::method::{DatasetInput, JobError, Method as _};
 use calib_worker::progress::{CancelFlag, Ctx, Observer, Progress, Silent};
 use calib_worker::rng::Rng;
-use calib_worker::sr::{SrParams, SrResult};
+use calib_worker::sr::{Sr, SrParams, SrResult};
 use calib_worker::table::Table;
 
 fn dataset(id: &str, kind: DatasetKind, cols: Vec<(&str, Vec<f64>)>) -> DatasetInput {
@@ -21,27 +22,23 @@ fn dataset(id: &str, kind: DatasetKind, cols: Vec<(&str, Vec<f64>)>) -> DatasetI
     }
 }
 
-fn spec(p: SrParams, n: usize, seed: u64) -> JobSpec {
+/// `p` for `n` datasets, checked as the server checks a job's spec.
+fn spec(p: SrParams, n: usize, seed: u64) -> SrParams {
     let s = JobSpec {
         kind: JobKind::Sr,
         datasets: (0..n).map(|i| format!("ds{i}")).collect(),
-        params: JobParams::Sr(Box::new(p)),
+        params: JobParams::Sr(Box::new(p.clone())),
         seed,
     };
     s.validate().unwrap();
-    s
+    p
 }
 
 fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
-    let spec = spec(p, inputs.len(), seed);
-    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+    let p = spec(p, inputs.len(), seed);
+    Sr::run(&p, inputs, seed, &Ctx::new(&Silent, CancelFlag::new()))
         .unwrap()
         .result
-    {
-        JobResult::Sr(r) => *r,
-        #[allow(unreachable_patterns)]
-        _ => panic!("not an sr result"),
-    }
 }
 
 /// x1..x5 uniform in [0.5, 2] and y = f(x) * (1 + noise N(0, 1)).
@@ -265,11 +262,11 @@ impl Observer for CancelOnFirstReport {
 #[test]
 fn cancel_stops_the_search() {
     let d = planted(150, 9, 0.0, |x| x[0]);
-    let spec = spec(small(&["x1"]), 1, 1);
+    let p = spec(small(&["x1"]), 1, 1);
     let flag = CancelFlag::new();
     let obs = CancelOnFirstReport(flag.clone());
     // The first report comes after generation 0; the next generation sees the flag.
-    let r = run(&spec, std::slice::from_ref(&d), &Ctx::new(&obs, flag));
+    let r = Sr::run(&p, std::slice::from_ref(&d), 1, &Ctx::new(&obs, flag));
     assert!(matches!(r, Err(JobError::Cancelled)), "{:?}", r.map(|_| ()));
 }
 
@@ -280,14 +277,13 @@ fn a_deadline_keeps_the_best_formula_so_far() {
     let d = planted(150, 9, 0.0, |x| x[0] * 2.0);
     let mut p = small(&["x1"]);
     p.generations = 1_000_000;
-    let spec = spec(p, 1, 1);
+    let p = spec(p, 1, 1);
     let start = std::time::Instant::now();
     let ctx = Ctx::new(&Silent, CancelFlag::new())
         .with_deadline(start + std::time::Duration::from_millis(300));
-    let r = match run(&spec, std::slice::from_ref(&d), &ctx).unwrap().result {
-        JobResult::Sr(r) => r,
-        _ => panic!("not an sr result"),
-    };
+    let r = Sr::run(&p, std::slice::from_ref(&d), 1, &ctx)
+        .unwrap()
+        .result;
     assert_eq!(
         r.stop,
         Some(calib_worker::sr::gp::StopReason::TimeLimit),

@@ -10,15 +10,16 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
-use calib_worker::job::{DatasetInput, JobKind, JobParams, JobResult, JobSpec, run};
+use calib_worker::job::{JobKind, JobParams, JobSpec};
 use calib_worker::meta::DatasetKind;
+use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
 use calib_worker::rng::Rng;
 use calib_worker::sr::eval::{Data, Evaluator};
 use calib_worker::sr::expr::{Expr, Func};
 use calib_worker::sr::format::{self, symbols};
 use calib_worker::sr::tree::Grammar;
-use calib_worker::sr::{SrParams, SrResult};
+use calib_worker::sr::{Sr, SrParams, SrResult};
 use calib_worker::table::Table;
 
 /// Column names sympy, Python or C would read as something else, or that collide once escaped.
@@ -319,18 +320,14 @@ fn a_found_formula_exports_to_its_own_predictions() {
         seed: 3,
     };
     spec.validate().expect("valid spec");
-    let r: SrResult = match run(
-        &spec,
+    let r: SrResult = Sr::run(
+        &p,
         std::slice::from_ref(&input),
+        3,
         &Ctx::new(&Silent, CancelFlag::new()),
     )
     .expect("sr runs")
-    .result
-    {
-        JobResult::Sr(r) => *r,
-        #[allow(unreachable_patterns)]
-        _ => unreachable!(),
-    };
+    .result;
     let f = &r.formula;
     assert_eq!(f.symbols.len(), f.variables.len());
     for (s, v) in f.symbols.iter().zip(&f.variables) {

@@ -9,10 +9,11 @@
 
 use std::sync::Arc;
 
-use calib_worker::job::{DatasetInput, JobKind, JobParams, JobResult, JobSpec, run};
+use calib_worker::job::{JobKind, JobParams, JobSpec};
 use calib_worker::meta::DatasetKind;
+use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
-use calib_worker::sr::{Split, SrParams, predict};
+use calib_worker::sr::{Split, Sr, SrParams, predict};
 use calib_worker::table::Table;
 
 const INPUTS: [&str; 9] = ["AT", "AP", "AH", "AFDP", "GTEP", "TIT", "TAT", "TEY", "CDP"];
@@ -110,18 +111,13 @@ fn gas_turbine_nox_formula_beats_linear_regression_on_the_year_split() {
     let spec = JobSpec {
         kind: JobKind::Sr,
         datasets: vec!["gt".into()],
-        params: JobParams::Sr(Box::new(p)),
+        params: JobParams::Sr(Box::new(p.clone())),
         seed: 3,
     };
     spec.validate().unwrap();
-    let r = match run(&spec, &[input], &Ctx::new(&Silent, CancelFlag::new()))
+    let r = Sr::run(&p, &[input], 3, &Ctx::new(&Silent, CancelFlag::new()))
         .unwrap()
-        .result
-    {
-        JobResult::Sr(r) => r,
-        #[allow(unreachable_patterns)]
-        _ => panic!("not an sr result"),
-    };
+        .result;
     let names: Vec<String> = INPUTS.iter().map(|s| s.to_string()).collect();
     let test_table = Table::from_columns(test.clone());
     let f = predict(

@@ -3,19 +3,17 @@
 
 use std::sync::Arc;
 
-use calib_worker::job::{DatasetInput, JobKind, JobParams, JobResult, JobSpec, run};
+use calib_worker::job::JobResult;
 use calib_worker::meta::DatasetKind;
+use calib_worker::method::{DatasetInput, Method as _};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
-use calib_worker::sr::{Method, Split, SrParams};
+use calib_worker::sr::{Method, Split, Sr, SrParams};
 use calib_worker::table::Table;
+use serde::Deserialize;
 
 fn params(json: &str) -> Result<SrParams, serde_json::Error> {
-    let mut d = serde_json::Deserializer::from_str(json);
-    match JobParams::deserialize_for(JobKind::Sr, &mut d)? {
-        JobParams::Sr(p) => Ok(*p),
-        #[allow(unreachable_patterns)]
-        _ => unreachable!(),
-    }
+    // What `JobParams::deserialize_for(JobKind::Sr, ..)` runs.
+    SrParams::deserialize(&mut serde_json::Deserializer::from_str(json))
 }
 
 #[test]
@@ -78,17 +76,12 @@ fn result_serialises_to_json() {
     p.population = 20;
     p.generations = 2;
     p.train_fractions = Some(vec![0.5]);
-    let spec = JobSpec {
-        kind: JobKind::Sr,
-        datasets: vec!["d".into()],
-        params: JobParams::Sr(Box::new(p)),
-        seed: 1,
-    };
-    let out = run(&spec, &[input], &Ctx::new(&Silent, CancelFlag::new())).unwrap();
-    let JobResult::Sr(r) = &out.result else {
-        panic!("not sr")
-    };
-    let json = serde_json::to_value(&out.result).unwrap();
+    let r = Sr::run(&p, &[input], 1, &Ctx::new(&Silent, CancelFlag::new()))
+        .unwrap()
+        .result;
+    // As the runner stores it: the registry's result enum.
+    let json = serde_json::to_value(JobResult::Sr(Box::new(r.clone()))).unwrap();
+    assert_eq!(json, serde_json::to_value(&r).unwrap());
     assert_eq!(json["formula"]["text"], r.formula.text);
     assert!(json["datasets"][0]["parameters"].is_object());
     assert!(

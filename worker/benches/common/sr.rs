@@ -6,13 +6,14 @@
 
 use std::sync::Arc;
 
-use calib_worker::job::{DatasetInput, JobKind, JobParams, JobResult, JobSpec, run};
+use calib_worker::job::{JobKind, JobParams, JobSpec};
 use calib_worker::meta::DatasetKind;
+use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
 use calib_worker::rng::Rng;
 use calib_worker::sr::expr::{Expr, Func};
 use calib_worker::sr::tree::Grammar;
-use calib_worker::sr::{SrParams, SrResult};
+use calib_worker::sr::{Sr, SrParams, SrResult};
 use calib_worker::table::Table;
 
 /// Process CPU time [s] (user + system) from /proc/self/stat, at the usual 100 ticks/s.
@@ -76,23 +77,18 @@ pub fn dataset(id: &str, cols: Vec<(String, Vec<f64>)>) -> DatasetInput {
     }
 }
 
-/// Runs an `sr` job through the registry, as the service does.
+/// Runs an `sr` job with the registry's checks, as the service does.
 pub fn sr(p: SrParams, inputs: &[DatasetInput], seed: u64) -> SrResult {
     let spec = JobSpec {
         kind: JobKind::Sr,
         datasets: inputs.iter().map(|d| d.id.clone()).collect(),
-        params: JobParams::Sr(Box::new(p)),
+        params: JobParams::Sr(Box::new(p.clone())),
         seed,
     };
     spec.validate().expect("valid spec");
-    match run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new()))
+    Sr::run(&p, inputs, seed, &Ctx::new(&Silent, CancelFlag::new()))
         .expect("sr runs")
         .result
-    {
-        JobResult::Sr(r) => *r,
-        #[allow(unreachable_patterns)]
-        _ => unreachable!(),
-    }
 }
 
 /// Whether `python3 -c "import <module>"` works (the peers' sides skip otherwise).

@@ -29,9 +29,9 @@ pub mod spray;
 pub mod wiebe;
 
 #[cfg(test)]
-mod behaviour_tests;
-#[cfg(test)]
 pub(crate) mod testkit;
+#[cfg(test)]
+mod tests;
 
 use serde::{Deserialize, Serialize};
 

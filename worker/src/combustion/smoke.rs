@@ -1,7 +1,7 @@
 //! Filter smoke number to soot mass (mvem-anchors 6.5 c).
 
 /// Standard reference conditions of the exhaust volume: 273.15 K, 101 325 Pa.
-use crate::mvem::ad::Real;
+use crate::ad::Real;
 
 pub const T_STD: f64 = 273.15;
 pub const P_STD: f64 = 101_325.0;

@@ -2,11 +2,13 @@ use std::sync::Arc;
 
 use super::*;
 use crate::combustion::NoiseModel;
-use crate::job::{DatasetInput, JobResult};
 use crate::meta::DatasetKind;
+use crate::method::{DatasetInput, JobError, Method};
 use crate::mvem::EngineParams;
 use crate::progress::{CancelFlag, Ctx, Silent};
+use crate::qss::Qss;
 use crate::qss::QssParams;
+use crate::sr::Sr;
 use crate::sr::SrParams;
 use crate::testbench::static_set;
 
@@ -28,15 +30,14 @@ fn input(name: &str, kind: DatasetKind, table: Table) -> DatasetInput {
 fn qss_of(noise: &NoiseModel) -> (Table, QssResult, Table) {
     let p = EngineParams::light_duty();
     let table = static_set(&p, noise, 7, &ctx()).unwrap();
-    let out = crate::qss::run(
+    let out = Qss::run(
         &QssParams::default(),
-        &input("static", DatasetKind::Static, table.clone()),
+        &[input("static", DatasetKind::Static, table.clone())],
+        0,
         &ctx(),
     )
     .unwrap();
-    let JobResult::Qss(result) = out.result else {
-        panic!("not a qss result")
-    };
+    let result = out.result;
     (table, result, out.datasets[0].table.clone())
 }
 
@@ -235,7 +236,7 @@ fn formulas_fitted_by_sr_predict_held_out_static_rows_better_than_the_base_maps(
         p.generations = 15;
         p.max_nodes = 15;
         p.train_fraction = 1.0;
-        let out = crate::sr::run(
+        let out = Sr::run(
             &p,
             &[input(
                 "derived",
@@ -246,9 +247,7 @@ fn formulas_fitted_by_sr_predict_held_out_static_rows_better_than_the_base_maps(
             &ctx(),
         )
         .unwrap();
-        let JobResult::Sr(r) = out.result else {
-            panic!()
-        };
+        let r = out.result;
         CorrectionFormula::from_sr(&r, 0).unwrap()
     };
     let nox = fit(
@@ -336,15 +335,14 @@ fn a_planted_combustion_model_is_recovered_through_qss_and_sr() {
         candidates: Some(vec!["m_e".into(), "p_f".into(), "u_soi".into()]),
         grid: 10,
     };
-    let out = crate::qss::run(
+    let out = Qss::run(
         &p,
-        &input("planted", DatasetKind::Static, table.clone()),
+        &[input("planted", DatasetKind::Static, table.clone())],
+        0,
         &ctx(),
     )
     .unwrap();
-    let JobResult::Qss(qss) = out.result else {
-        panic!()
-    };
+    let qss = out.result;
     // a burn position needs the start of injection it is measured from
     let no_soi: Vec<(String, Vec<f64>)> = table
         .columns()
@@ -355,9 +353,14 @@ fn a_planted_combustion_model_is_recovered_through_qss_and_sr() {
         candidates: Some(vec!["m_e".into()]),
         ..p.clone()
     };
-    let Err(crate::job::JobError::Invalid(e)) = crate::qss::run(
+    let Err(JobError::Invalid(e)) = Qss::run(
         &q,
-        &input("no soi", DatasetKind::Static, Table::from_columns(no_soi)),
+        &[input(
+            "no soi",
+            DatasetKind::Static,
+            Table::from_columns(no_soi),
+        )],
+        0,
         &ctx(),
     ) else {
         panic!("a phi_b50 output without u_soi must be refused")
@@ -397,16 +400,14 @@ fn a_planted_combustion_model_is_recovered_through_qss_and_sr() {
         let mut sp = SrParams::new(target, inputs);
         sp.formula = Some(structure.into());
         sp.train_fraction = 1.0;
-        let out = crate::sr::run(
+        let out = Sr::run(
             &sp,
             &[input("derived", DatasetKind::Derived, derived.clone())],
             1,
             &ctx(),
         )
         .unwrap();
-        let JobResult::Sr(r) = out.result else {
-            panic!()
-        };
+        let r = out.result;
         CorrectionFormula::from_sr(&r, 0).unwrap()
     };
     let f50 = refit(

@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
+use crate::method::{DatasetInfo, DatasetInput, JobError, Method, Output};
 use crate::progress::Ctx;
 use crate::rng::Rng;
 use crate::spec::{SpecError, check, in_range};
@@ -31,18 +31,18 @@ const SPLIT_KEY: u64 = 0x0053_504C_4954;
 /// Bookkeeping columns that are never default candidates.
 const BOOKKEEPING: &[&str] = &["point_id", "base_map", "t"];
 
-/// Outputs (data-format.md) and their scaled forms: never default candidates, since for an
-/// emission target they would leak the target itself.
-const OUTPUTS: &[&str] = &[
-    "nox",
-    "pm",
-    "mu_nox",
-    "mu_nox0",
-    "gamma_nox",
-    "mu_pm",
-    "mu_pm0",
-    "gamma_pm",
-];
+/// Whether `column` is an emission output (data-format.md) or one of the scaled forms qss
+/// derives from it (named by [`crate::qss::Output`]: `mu_nox`, `mu_nox0`, `gamma_nox`, ...):
+/// never a default candidate, since for an emission target it would leak the target itself.
+fn is_emission_output(column: &str) -> bool {
+    use crate::qss::Output;
+    [Output::Nox, Output::Pm].into_iter().any(|o| {
+        column == o.column()
+            || column == o.scaled_name()
+            || column == o.base_name()
+            || column == o.gamma_name()
+    })
+}
 
 /// Whether a column is the unscaled quantity of a correction-factor target: for `gamma_<u>`
 /// (5.6: gamma_u = u / u_0) the column `<u>` carries the target over the base map, e.g.
@@ -319,7 +319,7 @@ impl IvsParams {
                         || always_in.iter().any(|a| a == n)
                         || self.split_column.as_deref() == Some(n)
                         || BOOKKEEPING.contains(&n)
-                        || OUTPUTS.contains(&n)
+                        || is_emission_output(n)
                         || n.starts_with("u0_")
                         || leaks_target(&self.target, n)
                 };
@@ -493,13 +493,41 @@ fn validation_rows(
     Ok(is_validation)
 }
 
-/// Runs the selection on `inputs` (one per engine).
-pub fn run(
+/// The `ivs` kind.
+pub struct Ivs;
+
+impl Method for Ivs {
+    const KIND: &'static str = "ivs";
+    /// One dataset per engine (5.10).
+    const DATASETS: (usize, usize) = (1, 8);
+    type Params = IvsParams;
+    type Result = IvsResult;
+
+    fn validate(p: &IvsParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    fn check_inputs(p: &IvsParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        p.check_inputs(datasets)
+    }
+
+    /// Runs the selection on `inputs` (one per engine).
+    fn run(
+        p: &IvsParams,
+        inputs: &[DatasetInput],
+        seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<IvsResult>, JobError> {
+        run(p, seed, inputs, ctx)
+    }
+}
+
+fn run(
     p: &IvsParams,
     seed: u64,
     inputs: &[DatasetInput],
     ctx: &Ctx,
-) -> Result<JobOutput, JobError> {
+) -> Result<Output<IvsResult>, JobError> {
     let columns: Vec<(&str, &[String])> = inputs
         .iter()
         .map(|d| (d.id.as_str(), d.table.names()))
@@ -640,10 +668,7 @@ pub fn run(
         ),
         &[],
     );
-    Ok(JobOutput {
-        result: JobResult::Ivs(Box::new(result)),
-        datasets: vec![],
-    })
+    Ok(Output::new(result))
 }
 
 #[cfg(test)]

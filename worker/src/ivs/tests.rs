@@ -4,8 +4,8 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use super::*;
-use crate::job::{DatasetInfo, JobKind, JobParams, JobSpec};
 use crate::meta::DatasetKind;
+use crate::method::DatasetInfo;
 use crate::progress::{CancelFlag, Silent};
 use crate::table::Table;
 
@@ -335,29 +335,6 @@ fn default_candidates_leave_out_bookkeeping_outputs_and_base_map_values() {
 }
 
 #[test]
-fn the_job_registry_knows_ivs() {
-    let spec = JobSpec {
-        kind: JobKind::Ivs,
-        datasets: vec![],
-        params: JobParams::Ivs(IvsParams::new("y")),
-        seed: 1,
-    };
-    assert_eq!(JobKind::parse("ivs"), Some(JobKind::Ivs));
-    assert_eq!(spec.validate().unwrap_err().field, "datasets");
-    let nine = JobSpec {
-        datasets: vec!["d".into(); 9],
-        ..spec.clone()
-    };
-    assert_eq!(nine.validate().unwrap_err().field, "datasets");
-    JobSpec {
-        datasets: vec!["d".into(); 2],
-        ..spec
-    }
-    .validate()
-    .unwrap();
-}
-
-#[test]
 fn too_few_rows_for_a_split_are_refused_at_run_time() {
     let column = |name: &str, v: &[f64]| (name.to_string(), v.to_vec());
     let t = Table::from_columns(vec![
@@ -374,11 +351,15 @@ fn too_few_rows_for_a_split_are_refused_at_run_time() {
         table: Arc::new(t),
     };
     let ctx = Ctx::new(&Silent, CancelFlag::new());
-    let field =
-        |p: &IvsParams, input: &DatasetInput| match run(p, 1, std::slice::from_ref(input), &ctx) {
-            Err(JobError::Invalid(e)) => e.field,
-            other => panic!("{:?}", other.map(|_| ())),
-        };
+    let field = |p: &IvsParams, input: &DatasetInput| match Ivs::run(
+        p,
+        std::slice::from_ref(input),
+        1,
+        &ctx,
+    ) {
+        Err(JobError::Invalid(e)) => e.field,
+        other => panic!("{:?}", other.map(|_| ())),
+    };
     let p = IvsParams {
         n_desired: 1,
         candidates: names(&["x1", "x2"]),
@@ -411,31 +392,6 @@ fn too_few_rows_for_a_split_are_refused_at_run_time() {
         ..input
     };
     assert_eq!(field(&p, &two), "datasets");
-}
-
-#[test]
-fn params_parse_from_json_with_defaults_and_refuse_unknown_fields() {
-    let parse = |text: &str| {
-        JobParams::deserialize_for(JobKind::Ivs, &mut serde_json::Deserializer::from_str(text))
-    };
-    let JobParams::Ivs(p) =
-        parse(r#"{"target": "gamma_nox", "mutation": "per_bit", "costs": {"x_air": 0.5}}"#)
-            .unwrap()
-    else {
-        panic!("not ivs")
-    };
-    assert_eq!(p.mutation, Mutation::PerBit);
-    assert_eq!(p.costs.unwrap()["x_air"], 0.5);
-    assert_eq!(
-        (p.population, p.restarts, p.top_k, p.max_fail),
-        (500, 3, 5, 6)
-    );
-    let unknown = parse(r#"{"target": "y", "populaton": 5}"#)
-        .unwrap_err()
-        .to_string();
-    assert!(unknown.contains("populaton"), "{unknown}");
-    assert!(parse(r#"{"target": "y", "mutation": "uniform"}"#).is_err());
-    assert!(parse(r#"{"population": 5}"#).is_err(), "target is required");
 }
 
 /// Cancels its flag on the first progress report (as a cancel request arriving mid-run would).
@@ -473,6 +429,26 @@ fn a_cancel_during_the_search_stops_it_before_the_next_generation() {
         generations: 1000,
         ..IvsParams::new("x0")
     };
-    let err = run(&p, 1, &[input], &Ctx::new(&observer, flag)).unwrap_err();
+    let err = Ivs::run(&p, &[input], 1, &Ctx::new(&observer, flag)).unwrap_err();
     assert_eq!(err, JobError::Cancelled);
+}
+
+#[test]
+fn the_emission_outputs_and_their_scaled_forms_are_no_default_candidates() {
+    let outputs = [
+        "nox",
+        "pm",
+        "mu_nox",
+        "mu_nox0",
+        "gamma_nox",
+        "mu_pm",
+        "mu_pm0",
+        "gamma_pm",
+    ];
+    assert!(outputs.iter().all(|c| is_emission_output(c)));
+    assert!(
+        !["phi_b50", "gamma_phi_b50", "m_f", "x_bg"]
+            .iter()
+            .any(|c| is_emission_output(c))
+    );
 }

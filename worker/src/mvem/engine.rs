@@ -45,8 +45,8 @@ use super::torque::{self, TorqueInputs, TorqueOut};
 use super::turbine::Turbine;
 use crate::combustion::{self, Charge, EngineGeometry};
 
-/// Number of ODE states.
-pub const N: usize = 12;
+/// Number of ODE states (the size [`crate::ad`]'s integrator solve is built for).
+pub const N: usize = crate::ad::N;
 pub type State<T = f64> = SVector<T, N>;
 
 /// State indices.
@@ -242,6 +242,66 @@ pub struct Sample<T = f64> {
     pub temp_ivc: T,
     pub power_c: T,
     pub power_t: T,
+}
+
+/// A column of a sample: its data-format.md name and how it is read.
+pub type Column = (&'static str, fn(&Sample) -> f64);
+
+impl Sample {
+    /// The sample's columns as data-format.md names them, each with how it is read from a
+    /// sample: the one column table of the engine model (the `simulate` job's series, the test
+    /// bench's measured rows, the fitted emission models' inputs in `optimize`).
+    pub const COLUMNS: &'static [Column] = &[
+        ("n_e", |s| s.n_e),
+        ("m_f", |s| s.m_f),
+        ("t_e", |s| s.torque),
+        ("u_vtg", |s| s.u_vtg),
+        ("u_egr", |s| s.u_egr),
+        ("u_thr", |s| s.u_thr),
+        ("u_soi", |s| s.u_soi),
+        ("p_f", |s| s.p_f),
+        ("p_f_des", |s| s.p_f_des),
+        ("p_21", |s| s.p_21),
+        ("p_2", |s| s.p_2),
+        ("p_3", |s| s.p_3),
+        ("p_4", |s| s.p_4),
+        ("temp_2", |s| s.temp_2),
+        ("temp_3", |s| s.temp_3),
+        ("temp_eo", |s| s.temp_eo),
+        ("x_2", |s| s.x_2),
+        ("x_bg", |s| s.x_bg_ivc),
+        ("egr_rate", |s| s.egr_rate),
+        ("m_egr", |s| s.m_egr),
+        ("m_ia", |s| s.m_air),
+        ("lambda", |s| s.lambda),
+        ("w_tc", |s| s.w_tc),
+        ("m_e", |s| s.m_e),
+        ("surge_ratio", |s| s.surge_ratio),
+    ];
+
+    /// How the column `name` of [`Self::COLUMNS`] is read, if it is one.
+    pub fn column(name: &str) -> Option<fn(&Sample) -> f64> {
+        Self::COLUMNS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|&(_, get)| get)
+    }
+
+    /// The cylinder charge at intake valve closing of this sample: what the combustion model
+    /// (5.3, 6.2) and the ground-truth emissions read. The one conversion from the engine
+    /// model's sample to the combustion model's input.
+    pub fn charge(&self) -> Charge {
+        Charge {
+            n_e: self.n_e,
+            m_f_cyc: self.m_f_cyc,
+            p_ivc: self.p_ivc,
+            temp_ivc: self.temp_ivc,
+            m_e: self.m_e,
+            x_bg: self.x_bg_ivc,
+            p_f: self.p_f,
+            u_soi: self.u_soi,
+        }
+    }
 }
 
 /// Cylinder history record layout.

@@ -28,7 +28,6 @@
 //! Table 7.1), [`rail`] (7.48-7.51), [`fuel`] (7.52, Table 7.2), [`smooth`] (the C1 clamps).
 
 pub mod actuator;
-pub mod ad;
 pub mod compressor;
 pub mod cylinder;
 pub mod delay;
@@ -46,6 +45,8 @@ pub mod smooth;
 pub mod torque;
 pub mod turbine;
 
+/// The scalar the model is generic over (at the crate root, as `combustion` uses it too).
+pub use crate::ad;
 pub use engine::{Command, Engine, Fuel, Method, Sample, Settings};
 pub use params::EngineParams;
 

@@ -719,6 +719,45 @@ impl EngineParams {
     pub const BUILTIN: &'static [&'static str] = &["light_duty", "heavy_duty"];
 }
 
+/// The built-in engines' metadata (what an upload naming `engine=light_duty` gets), from the
+/// model parameters of the engine: one source for the geometry. Name and lower heating value
+/// are still the upload's own and differ from the model's (`EngineParams::meta`: H_l 42.9 MJ/kg
+/// and the model's name), so uploaded and bench data of one engine get p_mf (5.2) 0.23 % apart;
+/// unifying them changes results that tests pin, so it is left as a decision to make.
+impl crate::meta::EngineMeta {
+    /// The light-duty 3.0 l six-cylinder of thesis Table 3.1 (bore x stroke 83.0 x 92.0 mm
+    /// as the Mercedes OM642 it matches, mvem-anchors.md 1; r_c 17 assumed there, 4.1).
+    pub fn light_duty() -> Self {
+        Self {
+            name: "light-duty 3.0 l".into(),
+            lower_heating_value: 42.8e6,
+            ..EngineParams::light_duty().meta()
+        }
+    }
+
+    /// The heavy-duty 6.5 l six-cylinder of thesis Table 3.1 (stroke 124 mm assumed: a
+    /// 105 x 124 mm six gives 6.44 l; r_c 17.2 as the 6.7 l genset of mvem-anchors.md 4.3).
+    pub fn heavy_duty() -> Self {
+        Self {
+            name: "heavy-duty 6.5 l".into(),
+            lower_heating_value: 42.8e6,
+            ..EngineParams::heavy_duty().meta()
+        }
+    }
+
+    /// A built-in engine by its API name ([`Self::BUILTIN`]).
+    pub fn builtin(name: &str) -> Option<Self> {
+        match name {
+            "light_duty" => Some(Self::light_duty()),
+            "heavy_duty" => Some(Self::heavy_duty()),
+            _ => None,
+        }
+    }
+
+    /// Names accepted by [`crate::meta::EngineMeta::builtin`]: the model's built-in engines.
+    pub const BUILTIN: &'static [&'static str] = EngineParams::BUILTIN;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

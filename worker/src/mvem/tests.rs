@@ -377,3 +377,54 @@ fn ecu_load_step_shows_turbo_lag_under_the_smoke_limiter() {
     );
     assert!(at(3.9).p_2 > 1.9e5 && at(3.9).egr_rate < 0.05);
 }
+
+#[test]
+fn the_built_in_engine_metadata_is_the_model_geometry() {
+    use crate::meta::EngineMeta;
+    // The values the metadata had as literals before it was derived from the model.
+    let ld = EngineMeta::light_duty();
+    assert_eq!(
+        (
+            ld.displacement,
+            ld.stroke,
+            ld.cylinders,
+            ld.compression_ratio
+        ),
+        (2.987e-3, 0.092, 6, 17.0)
+    );
+    assert_eq!(
+        (ld.name.as_str(), ld.lower_heating_value, ld.stoich_afr),
+        ("light-duty 3.0 l", 42.8e6, 14.5)
+    );
+    let hd = EngineMeta::heavy_duty();
+    assert_eq!(
+        (
+            hd.displacement,
+            hd.stroke,
+            hd.cylinders,
+            hd.compression_ratio
+        ),
+        (6.44e-3, 0.124, 6, 17.2)
+    );
+    assert_eq!(
+        (hd.name.as_str(), hd.lower_heating_value, hd.stoich_afr),
+        ("heavy-duty 6.5 l", 42.8e6, 14.5)
+    );
+    assert_eq!(EngineMeta::BUILTIN, EngineParams::BUILTIN);
+    for name in EngineMeta::BUILTIN {
+        let (meta, model) = (
+            EngineMeta::builtin(name).unwrap(),
+            EngineParams::builtin(name).unwrap().meta(),
+        );
+        // The known divergence (see `EngineMeta::light_duty`): H_l and the name only.
+        assert_eq!(
+            EngineMeta {
+                name: meta.name.clone(),
+                lower_heating_value: meta.lower_heating_value,
+                ..model.clone()
+            },
+            meta
+        );
+        assert_eq!(model.lower_heating_value, 42.9e6);
+    }
+}

@@ -5,7 +5,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::params::GROUND_TRUTH;
 use crate::combustion::Combustion;
 use crate::emission_model::{RawEmissionModel, RawEmissionModelSpec};
 use crate::meta::EngineMeta;
@@ -13,6 +12,9 @@ use crate::mvem::Sample;
 use crate::mvem::ad::{Real, Var};
 use crate::spec::SpecError;
 use crate::table::Table;
+
+/// The emission model named by a string: the virtual engine's own NOx and PM.
+pub const GROUND_TRUTH: &str = "ground_truth";
 
 /// `params.emission_model`: the string "ground_truth", or a raw emission model spec (the server
 /// replaces a model id by the stored spec before the worker sees it).
@@ -81,14 +83,14 @@ impl EmissionModelChoice {
 
 /// Whether the simulation gives column `name` ([`simulated_value`]).
 pub fn is_simulated(name: &str) -> bool {
-    crate::simulate::COLUMNS.iter().any(|(n, _)| *n == name) || Combustion::COLUMNS.contains(&name)
+    Sample::column(name).is_some() || Combustion::COLUMNS.contains(&name)
 }
 
-/// The value of data-format.md column `name` at a simulated sample: the `simulate` job's
-/// columns ([`crate::simulate`]) and the combustion, spray and charge-composition variables of
+/// The value of data-format.md column `name` at a simulated sample: the engine model's
+/// columns ([`Sample::COLUMNS`], the `simulate` job's series) and the combustion, spray and charge-composition variables of
 /// the combustion model ([`Combustion::COLUMNS`]); `None` for a column the simulation does not give.
 pub fn simulated_value(name: &str, s: &Sample, c: &Combustion) -> Option<f64> {
-    if let Some((_, get)) = crate::simulate::COLUMNS.iter().find(|(n, _)| *n == name) {
+    if let Some(get) = Sample::column(name) {
         return Some(get(s));
     }
     let i = Combustion::COLUMNS.iter().position(|n| *n == name)?;
@@ -96,7 +98,7 @@ pub fn simulated_value(name: &str, s: &Sample, c: &Combustion) -> Option<f64> {
 }
 
 /// The value of `simulate` column `name` at a sample of any scalar (the columns of
-/// `crate::simulate::COLUMNS`, which a test checks this against); `None` for other columns.
+/// [`Sample::COLUMNS`], which a test checks this against); `None` for other columns.
 pub fn sample_value<T: Real>(name: &str, s: &Sample<T>) -> Option<T> {
     Some(match name {
         "n_e" => T::cst(s.n_e),
@@ -275,7 +277,7 @@ mod tests {
         }
         s.m_e = 30.0;
         s.surge_ratio = 31.0;
-        for (name, get) in crate::simulate::COLUMNS {
+        for (name, get) in Sample::COLUMNS {
             assert_eq!(sample_value(name, &s), Some(get(&s)), "{name}");
         }
         assert_eq!(sample_value::<f64>("phi_b50", &s), None);

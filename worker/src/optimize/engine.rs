@@ -28,7 +28,7 @@ use super::emissions::FittedEmissions;
 use super::params::{Cost, CostInterval, Input, OptimizeSpec};
 use super::problem::{Parametrisation, TransientProblem};
 use crate::combustion::{self, Charge, EngineGeometry};
-use crate::job::JobError;
+use crate::method::JobError;
 use crate::mvem::ad::{self, Real, Tape, Var};
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
@@ -294,7 +294,7 @@ impl EngineCase {
                 em
             }
             // the same emissions without the variables only a fitted model reads
-            None => combustion::ground_truth(&charge_of(s), &self.geo, s.lambda),
+            None => combustion::ground_truth(&s.charge(), &self.geo, s.lambda),
         };
         let tr = &mut run.transient;
         tr.t.push(s.t);
@@ -572,20 +572,6 @@ impl EngineCase {
     }
 }
 
-/// The cylinder charge of a sample.
-fn charge_of(s: &Sample) -> Charge {
-    Charge {
-        n_e: s.n_e,
-        m_f_cyc: s.m_f_cyc,
-        p_ivc: s.p_ivc,
-        temp_ivc: s.temp_ivc,
-        m_e: s.m_e,
-        x_bg: s.x_bg_ivc,
-        p_f: s.p_f,
-        u_soi: s.u_soi,
-    }
-}
-
 /// Appends a recorded sample to `tr` (as [`EngineCase::record`] does), the ground-truth NOx
 /// emission index and FSN as one leaf of the combustion model when `emissions` (else left to
 /// the fitted model: zeros).
@@ -630,7 +616,7 @@ fn ground_truth_emissions(
     s: &Sample,
     geo: &EngineGeometry,
 ) -> (combustion::Combustion, combustion::Emissions) {
-    let charge = charge_of(s);
+    let charge = s.charge();
     let comb = combustion::combustion(&charge, geo);
     let em = combustion::emissions(&charge, &comb, s.lambda);
     (comb, em)

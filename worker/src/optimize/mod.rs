@@ -1,10 +1,10 @@
 //! Optimal actuator trajectories by direct single shooting (issue 6, thesis 7.3-7.4): the
-//! bound-constrained NLP (7.58) and its solver ([`solver`]), the problem trait with the
+//! bound-constrained NLP (7.58) ([`nlp`]) and its solver ([`solver`]), the problem trait with the
 //! piecewise-constant input parametrisation and coarse-to-fine refinement ([`problem`]), the
 //! emission and driveability costs (7.59), (7.62) with totals and optional path-constraint
 //! penalties ([`cost`]), and the job parameters with the built-in test cases ([`params`]).
 //!
-//! The job ([`run::run`], result [`run::OptimizeResult`]):
+//! The job ([`Optimize`], result [`OptimizeResult`]):
 //! 1. [`params::OptimizeParams::resolve`] gives the transient, the inputs with their bounds, the
 //!    window, the coarse-to-fine grids, the cost and the path constraints.
 //! 2. [`engine::EngineCase::new`] settles the engine under the baseline ECU and records the ECU
@@ -27,6 +27,7 @@
 pub mod cost;
 pub mod emissions;
 pub mod engine;
+pub mod nlp;
 pub mod params;
 pub mod problem;
 pub mod run;
@@ -34,13 +35,12 @@ pub mod solver;
 pub mod testproblems;
 
 #[cfg(test)]
-mod engine_tests;
-#[cfg(test)]
-mod solver_tests;
+mod tests;
 
-pub use problem::{
-    Parametrisation, Refinement, TimeGrid, TransientProblem, default_refinement, refine,
-};
+pub use nlp::TransientProblem;
+pub use params::OptimizeParams;
+pub use problem::{Parametrisation, Refinement, TimeGrid, default_refinement, refine};
+pub use run::{Optimize, OptimizeResult};
 pub use solver::{
     Differences, SolverOptions, SolverResult, Termination, minimize, minimize_projected_gradient,
 };

@@ -13,8 +13,7 @@ use super::solver::Differences;
 use crate::mvem::EngineParams;
 use crate::spec::{SpecError, check, in_range};
 
-/// The emission model named by a string: the virtual engine's own NOx and PM.
-pub const GROUND_TRUTH: &str = "ground_truth";
+pub use super::emissions::GROUND_TRUTH;
 
 /// The actuators (and the load torque) that can be optimised, with data-format.md names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]

@@ -9,7 +9,7 @@ use super::engine::{EngineCase, EngineProblem, Series};
 use super::params::{Case, Cost, OptimizeParams, OptimizeSpec};
 use super::problem::{RefinementStage, TimeGrid, refine};
 use super::solver::{SolverOptions, Termination};
-use crate::job::{JobError, JobOutput, JobResult};
+use crate::method::{DatasetInput, JobError, Method, Output};
 use crate::mvem::EngineParams;
 use crate::progress::Ctx;
 use crate::spec::SpecError;
@@ -51,13 +51,34 @@ pub struct OptimizeResult {
     pub termination: Termination,
 }
 
-/// Runs a validated `optimize` job.
-pub fn run(params: &OptimizeParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
-    let spec = params.resolve()?;
-    Ok(JobOutput {
-        result: JobResult::Optimize(Box::new(optimize(&spec, &SolverOptions::default(), ctx)?)),
-        datasets: vec![],
-    })
+/// The `optimize` kind.
+pub struct Optimize;
+
+impl Method for Optimize {
+    const KIND: &'static str = "optimize";
+    const DATASETS: (usize, usize) = (0, 0);
+    type Params = OptimizeParams;
+    type Result = OptimizeResult;
+
+    fn validate(p: &OptimizeParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    /// Runs a validated `optimize` job ([`optimize`] of the resolved spec, default solver
+    /// settings; no inputs, no random draws).
+    fn run(
+        params: &OptimizeParams,
+        _inputs: &[DatasetInput],
+        _seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<OptimizeResult>, JobError> {
+        let spec = params.resolve()?;
+        Ok(Output::new(optimize(
+            &spec,
+            &SolverOptions::default(),
+            ctx,
+        )?))
+    }
 }
 
 /// The optimisation of a resolved spec; `base` gives the solver settings other than

@@ -28,7 +28,7 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::problem::TransientProblem;
+use super::nlp::TransientProblem;
 use crate::progress::{Cancelled, Ctx};
 
 /// How gradients are formed.

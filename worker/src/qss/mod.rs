@@ -25,8 +25,8 @@ pub use operating_point::{
 pub use scaling::{CRANK_ANGLE_POSITIONS, CRANK_ANGLE_SHIFT, Output, correction_factor, shift_of};
 pub use triangulation::{Location, Triangulation, TriangulationError};
 
-use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult, NewDataset};
 use crate::meta::{DatasetKind, EngineMeta};
+use crate::method::{self, DatasetInfo, DatasetInput, JobError, Method, NewDataset};
 use crate::progress::Ctx;
 use crate::spec::{SpecError, in_range};
 use crate::table::{POINT_ID, Table};
@@ -297,6 +297,35 @@ struct MapOutput {
     gamma: Vec<f64>,
 }
 
+/// The `qss` kind.
+pub struct Qss;
+
+impl Method for Qss {
+    const KIND: &'static str = "qss";
+    const DATASETS: (usize, usize) = (1, 1);
+    type Params = QssParams;
+    type Result = QssResult;
+
+    fn validate(p: &QssParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    fn check_inputs(p: &QssParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        p.check_inputs(datasets)
+    }
+
+    /// The preprocessing of the one dataset (refusals as listed at the module's `run`); the
+    /// seed is unused (the preprocessing draws nothing).
+    fn run(
+        p: &QssParams,
+        inputs: &[DatasetInput],
+        _seed: u64,
+        ctx: &Ctx,
+    ) -> Result<method::Output<QssResult>, JobError> {
+        run(p, method::single::<Qss>(inputs)?, ctx)
+    }
+}
+
 /// Runs the preprocessing on one static dataset with engine metadata.
 ///
 /// Refused (`JobError::Invalid`, field `datasets[0]` unless stated): a dataset that is not
@@ -307,7 +336,11 @@ struct MapOutput {
 /// `base_map = 1` rows, fewer than 3 distinct base-map points, or collinear ones; a base
 /// value that vanishes at some row for an output or a named candidate (the field of that
 /// entry; the message names the column and the row with its point_id).
-pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, JobError> {
+fn run(
+    p: &QssParams,
+    input: &DatasetInput,
+    ctx: &Ctx,
+) -> Result<method::Output<QssResult>, JobError> {
     let table = input.table.as_ref();
     p.check_dataset(
         &input.id,
@@ -389,8 +422,8 @@ pub fn run(p: &QssParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, 
         maps: maps.into_iter().map(|(_, o)| o.summary).collect(),
     };
     ctx.report_now(1.0, "done", format!("{} maps", result.maps.len()), &[]);
-    Ok(JobOutput {
-        result: JobResult::Qss(result),
+    Ok(method::Output {
+        result,
         datasets: vec![NewDataset {
             name,
             kind: DatasetKind::Derived,

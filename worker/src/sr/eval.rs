@@ -634,7 +634,7 @@ pub fn predict_table(
     table: &crate::table::Table,
     dataset_id: &str,
 ) -> Result<TablePrediction, SpecError> {
-    let max_k = super::params::MAX_PARAMS + 2;
+    let max_k = super::expr::MAX_PARAMS + 2;
     let e = super::format::parse(formula, names, max_k)
         .map_err(|err| SpecError::new("formula", err.to_string()))?;
     let used = e.vars_used();

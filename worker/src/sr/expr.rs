@@ -1,6 +1,9 @@
 //! Expression trees as a flat postfix array of [`Node`]s (thesis 4.2, Fig. 4.3): no box per
 //! node, children always precede their parent, the root is the last node.
 
+/// Most parameters of a formula, k1..k16 (the LM normal equations are sized for it).
+pub const MAX_PARAMS: usize = 16;
+
 /// The functions a tree may use. Arity 2: add, sub, mul, div, pow; arity 1: the rest.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Func {

@@ -48,4 +48,4 @@ pub mod tree;
 
 pub use local_search::Method;
 pub use params::{Split, SrParams};
-pub use run::{SrResult, predict, run};
+pub use run::{Sr, SrResult, predict};

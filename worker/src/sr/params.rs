@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 use super::expr::Func;
 use super::format;
 use super::local_search::Method;
-use crate::job::DatasetInfo;
 use crate::meta::DatasetKind;
+use crate::method::DatasetInfo;
 use crate::spec::{SpecError, check, in_range};
 
 /// How each dataset's rows are split into training and validation rows.
@@ -171,8 +171,7 @@ fn default_selection_tolerance() -> f64 {
 
 /// Most datasets one job takes.
 pub const MAX_DATASETS: usize = 8;
-/// Most parameters (the LM normal equations are sized for it).
-pub const MAX_PARAMS: usize = 16;
+pub use super::expr::MAX_PARAMS;
 
 impl SrParams {
     /// A job with defaults for everything but target and inputs.

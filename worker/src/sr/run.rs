@@ -16,7 +16,7 @@ use super::local_search::{Effort, LocalSearch, Method, fit_all, fitness};
 use super::params::{Split, SrParams};
 use super::simplify::{Simplified, simplify};
 use super::tree::Grammar;
-use crate::job::{DatasetInput, JobError, JobOutput, JobResult};
+use crate::method::{self, DatasetInfo, DatasetInput, JobError, Output};
 use crate::progress::Ctx;
 use crate::rng::Rng;
 use crate::spec::SpecError;
@@ -375,13 +375,40 @@ fn pareto_choice<T>(
     (front, chosen)
 }
 
-/// Runs an `sr` job on 1..=8 datasets.
-pub fn run(
+/// The `sr` kind.
+pub struct Sr;
+
+impl method::Method for Sr {
+    const KIND: &'static str = "sr";
+    const DATASETS: (usize, usize) = (1, super::params::MAX_DATASETS);
+    type Params = SrParams;
+    type Result = SrResult;
+
+    fn validate(p: &SrParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    fn check_inputs(p: &SrParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        p.check_inputs(datasets)
+    }
+
+    /// Runs an `sr` job on 1..=8 datasets.
+    fn run(
+        p: &SrParams,
+        inputs: &[DatasetInput],
+        seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<SrResult>, JobError> {
+        run(p, inputs, seed, ctx)
+    }
+}
+
+fn run(
     p: &SrParams,
     inputs: &[DatasetInput],
     seed: u64,
     ctx: &Ctx,
-) -> Result<JobOutput, JobError> {
+) -> Result<Output<SrResult>, JobError> {
     let start = Instant::now();
     let names = p.variable_names();
     let prepared: Vec<Prepared> = inputs
@@ -743,10 +770,7 @@ pub fn run(
         format!("best formula: {}", result.formula.text),
         &[("train_fitness", result.train_fitness)],
     );
-    Ok(JobOutput {
-        result: JobResult::Sr(Box::new(result)),
-        datasets: vec![],
-    })
+    Ok(Output::new(result))
 }
 
 /// Evaluates a formula (text syntax) with the given parameters (`k1` -> value) on every row of

@@ -25,9 +25,9 @@
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::combustion::{self, Charge, EngineGeometry, NoiseModel};
-use crate::job::{JobError, JobOutput, JobResult, NewDataset};
+use crate::combustion::{self, EngineGeometry, NoiseModel};
 use crate::meta::DatasetKind;
+use crate::method::{DatasetInput, JobError, Method, NewDataset, Output};
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
 use crate::progress::{Cancelled, Ctx};
@@ -109,7 +109,8 @@ pub struct TestbenchResult {
     pub datasets: Vec<DatasetSummary>,
 }
 
-/// Columns taken from the MVEM sample, in order (then the combustion columns, then the outputs).
+/// Columns taken from the MVEM sample ([`Sample::COLUMNS`] reads them), in order (then the
+/// combustion columns, then the outputs).
 const MVEM_COLUMNS: [&str; 18] = [
     "n_e", "m_f", "t_e", "u_vtg", "u_egr", "u_thr", "u_soi", "p_f", "p_2", "temp_2", "m_egr",
     "m_ia", "p_3", "temp_3", "lambda", "w_tc", "m_e", "x_bg",
@@ -125,22 +126,13 @@ pub fn columns() -> Vec<&'static str> {
 
 /// The true (noise-free) values of one row for a model sample.
 pub fn row(s: &Sample, geo: &EngineGeometry) -> Vec<f64> {
-    let charge = Charge {
-        n_e: s.n_e,
-        m_f_cyc: s.m_f_cyc,
-        p_ivc: s.p_ivc,
-        temp_ivc: s.temp_ivc,
-        m_e: s.m_e,
-        x_bg: s.x_bg_ivc,
-        p_f: s.p_f,
-        u_soi: s.u_soi,
-    };
+    let charge = s.charge();
     let comb = combustion::combustion(&charge, geo);
     let em = combustion::emissions(&charge, &comb, s.lambda);
-    let mut v = vec![
-        s.n_e, s.m_f, s.torque, s.u_vtg, s.u_egr, s.u_thr, s.u_soi, s.p_f, s.p_2, s.temp_2,
-        s.m_egr, s.m_air, s.p_3, s.temp_3, s.lambda, s.w_tc, s.m_e, s.x_bg_ivc,
-    ];
+    let mut v: Vec<f64> = MVEM_COLUMNS
+        .iter()
+        .map(|&c| Sample::column(c).expect("a column of the engine model")(s))
+        .collect();
     v.extend(comb.values());
     v.extend(em.values(s.m_f));
     v
@@ -573,8 +565,35 @@ pub fn transient_set(
     Ok(noise.perturb_transient(&Table::from_columns(cols), SAMPLE_PERIOD, seed))
 }
 
-/// Runs a validated `testbench` job.
-pub fn run(params: &TestbenchParams, seed: u64, ctx: &Ctx) -> Result<JobOutput, JobError> {
+/// The `testbench` kind.
+pub struct Testbench;
+
+impl Method for Testbench {
+    const KIND: &'static str = "testbench";
+    const DATASETS: (usize, usize) = (0, 0);
+    type Params = TestbenchParams;
+    type Result = TestbenchResult;
+
+    fn validate(p: &TestbenchParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    /// Runs a validated `testbench` job: the measurements as datasets, their summary as result.
+    fn run(
+        params: &TestbenchParams,
+        _inputs: &[DatasetInput],
+        seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<TestbenchResult>, JobError> {
+        run(params, seed, ctx)
+    }
+}
+
+fn run(
+    params: &TestbenchParams,
+    seed: u64,
+    ctx: &Ctx,
+) -> Result<Output<TestbenchResult>, JobError> {
     let mut datasets = vec![];
     let total =
         params.engines.len() * (params.static_set as usize + 7 * params.transients as usize);
@@ -641,8 +660,8 @@ pub fn run(params: &TestbenchParams, seed: u64, ctx: &Ctx) -> Result<JobOutput, 
             columns: d.table.names().len(),
         })
         .collect();
-    Ok(JobOutput {
-        result: JobResult::Testbench(TestbenchResult { datasets: summary }),
+    Ok(Output {
+        result: TestbenchResult { datasets: summary },
         datasets,
     })
 }

@@ -166,43 +166,6 @@ fn testbench_params_are_checked() {
 }
 
 #[test]
-fn testbench_job_produces_named_transient_datasets_for_the_heavy_duty_engine() {
-    use crate::job::{JobKind, JobParams, JobSpec};
-    let params = TestbenchParams {
-        engines: vec!["heavy_duty".into()],
-        static_set: false,
-        ..TestbenchParams::default()
-    };
-    let spec = JobSpec {
-        kind: JobKind::Testbench,
-        datasets: vec![],
-        params: JobParams::Testbench(params),
-        seed: 5,
-    };
-    spec.validate().unwrap();
-    let out = crate::job::run(&spec, &[], &ctx()).unwrap();
-    assert_eq!(out.datasets.len(), 7);
-    assert!(
-        out.datasets[0]
-            .name
-            .starts_with("heavy_duty load step 40-80 %"),
-        "{}",
-        out.datasets[0].name
-    );
-    for d in &out.datasets {
-        assert_eq!(d.kind, DatasetKind::Transient);
-        assert_eq!(d.table.rows(), 600);
-        assert_eq!(d.meta.as_ref().unwrap().displacement, 6.44e-3);
-        crate::csv::parse(&crate::csv::write(&d.table), DatasetKind::Transient).unwrap();
-    }
-    let JobResult::Testbench(r) = out.result else {
-        panic!("wrong result kind")
-    };
-    assert_eq!(r.datasets.len(), 7);
-    assert_eq!(r.datasets[0].columns, 46);
-}
-
-#[test]
 fn heavy_duty_static_set_is_valid_data() {
     let p = EngineParams::heavy_duty();
     let t = static_set(&p, &NoiseModel::default(), 2, &ctx()).unwrap();

@@ -7,8 +7,8 @@ use super::filter::SlopeFilter;
 use crate::combustion::charge::Y_O2_AIR;
 use crate::combustion::smoke;
 use crate::emission_model::{Prediction, RawEmissionModel, RawEmissionModelSpec};
-use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
 use crate::meta::{DatasetKind, EngineMeta};
+use crate::method::{self, DatasetInfo, DatasetInput, JobError, Method};
 use crate::mvem::EngineParams;
 use crate::progress::Ctx;
 use crate::qss::Output;
@@ -417,8 +417,40 @@ fn with_combustion(table: &Table, p: &Prediction) -> Table {
     replaced(table, cols)
 }
 
-/// Estimates charge and emissions on every sample of one transient (see the module doc).
-pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, JobError> {
+/// The `vsensor` kind.
+pub struct Vsensor;
+
+impl Method for Vsensor {
+    const KIND: &'static str = "vsensor";
+    const DATASETS: (usize, usize) = (1, 1);
+    type Params = VsensorParams;
+    type Result = VsensorResult;
+
+    fn validate(p: &VsensorParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    fn check_inputs(p: &VsensorParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        p.check_inputs(datasets)
+    }
+
+    /// Estimates charge and emissions on every sample of one transient (see the module doc);
+    /// the seed is unused.
+    fn run(
+        p: &VsensorParams,
+        inputs: &[DatasetInput],
+        _seed: u64,
+        ctx: &Ctx,
+    ) -> Result<method::Output<VsensorResult>, JobError> {
+        run(p, method::single::<Vsensor>(inputs)?, ctx)
+    }
+}
+
+fn run(
+    p: &VsensorParams,
+    input: &DatasetInput,
+    ctx: &Ctx,
+) -> Result<method::Output<VsensorResult>, JobError> {
     let model = RawEmissionModel::new(p.model.clone()).map_err(prefixed)?;
     let combustion_model = p.combustion()?;
     let table = input.table.as_ref();
@@ -509,14 +541,11 @@ pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutp
         ));
     }
     ctx.report_now(1.0, "done", format!("{} signals", out.len()), &[]);
-    Ok(JobOutput {
-        result: JobResult::Vsensor(Box::new(VsensorResult {
-            rows: table.rows(),
-            sample_period: dt,
-            decimation,
-            t: keep(t),
-            signals: out,
-        })),
-        datasets: vec![],
-    })
+    Ok(method::Output::new(VsensorResult {
+        rows: table.rows(),
+        sample_period: dt,
+        decimation,
+        t: keep(t),
+        signals: out,
+    }))
 }

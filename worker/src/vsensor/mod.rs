@@ -13,7 +13,7 @@ pub mod charge;
 pub mod filter;
 pub mod job;
 
-pub use job::{ErrorFigures, FilterParams, Signal, VsensorParams, VsensorResult, run};
+pub use job::{ErrorFigures, FilterParams, Signal, Vsensor, VsensorParams, VsensorResult};
 
 #[cfg(test)]
 mod tests;

@@ -137,14 +137,17 @@ fn burnt_gas_fraction_by_hand() {
 mod job {
     use std::sync::Arc;
 
+    use super::super::Vsensor;
     use super::super::job::{ErrorFigures, FilterParams, VsensorParams, VsensorResult};
     use crate::combustion::NoiseModel;
     use crate::emission_model::{CorrectionFormula, RawEmissionModelSpec};
-    use crate::job::{DatasetInfo, DatasetInput, JobResult};
     use crate::meta::{DatasetKind, EngineMeta};
+    use crate::method::{DatasetInfo, DatasetInput, Method};
     use crate::mvem::EngineParams;
     use crate::progress::{CancelFlag, Ctx, Silent};
+    use crate::qss::Qss;
     use crate::qss::{Output, QssParams, QssResult};
+    use crate::sr::Sr;
     use crate::sr::SrParams;
     use crate::table::Table;
     use crate::testbench::{Transient, static_set, transient_plan, transient_set};
@@ -177,10 +180,8 @@ mod job {
                 .to_vec(),
             ..QssParams::default()
         };
-        let out = crate::qss::run(&p, &input(DatasetKind::Static, table), &ctx()).unwrap();
-        let JobResult::Qss(r) = out.result else {
-            panic!()
-        };
+        let out = Qss::run(&p, &[input(DatasetKind::Static, table)], 0, &ctx()).unwrap();
+        let r = out.result;
         (r, out.datasets[0].table.clone())
     }
 
@@ -207,16 +208,14 @@ mod job {
             15
         };
         p.train_fraction = 1.0;
-        let out = crate::sr::run(
+        let out = Sr::run(
             &p,
             &[input(DatasetKind::Derived, derived.clone())],
             3,
             &ctx(),
         )
         .unwrap();
-        let JobResult::Sr(r) = out.result else {
-            panic!()
-        };
+        let r = out.result;
         CorrectionFormula::from_sr(&r, 0).unwrap()
     }
 
@@ -250,11 +249,8 @@ mod job {
     }
 
     fn run(p: &VsensorParams, table: Table) -> VsensorResult {
-        let out = super::super::run(p, &input(DatasetKind::Transient, table), &ctx()).unwrap();
-        let JobResult::Vsensor(r) = out.result else {
-            panic!()
-        };
-        *r
+        let out = Vsensor::run(p, &[input(DatasetKind::Transient, table)], 0, &ctx()).unwrap();
+        out.result
     }
 
     #[test]
@@ -565,9 +561,10 @@ mod job {
             .map(|(n, c)| (n.to_string(), c.to_vec()))
             .collect();
         cols[0].1[5] = cols[0].1[4];
-        let e = super::super::run(
+        let e = Vsensor::run(
             &ok,
-            &input(DatasetKind::Transient, Table::from_columns(cols)),
+            &[input(DatasetKind::Transient, Table::from_columns(cols))],
+            0,
             &ctx(),
         )
         .unwrap_err();

@@ -7,21 +7,32 @@
 
 use std::sync::Arc;
 
+use calib_worker::ivs::Ivs;
 use calib_worker::ivs::{IvsParams, IvsResult};
-use calib_worker::job::{
-    DatasetInfo, DatasetInput, JobOutput, JobParams, JobResult, JobSpec, NewDataset, run,
-};
+use calib_worker::job::{JobParams, JobSpec};
+use calib_worker::method::{DatasetInfo, DatasetInput, Method, NewDataset, Output};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
+use calib_worker::qss::Qss;
 use calib_worker::qss::QssParams;
+use calib_worker::sr::Sr;
 use calib_worker::sr::{SrParams, SrResult};
+use calib_worker::testbench::Testbench;
 use calib_worker::testbench::TestbenchParams;
 
-/// Validates, checks against the inputs and runs a job as the service does.
-pub fn run_job(params: JobParams, inputs: &[DatasetInput], seed: u64) -> JobOutput {
+/// Validates, checks against the inputs and runs a job of kind `M` as the service does; the
+/// method's typed output.
+pub fn run_job<M: Method>(
+    params: M::Params,
+    inputs: &[DatasetInput],
+    seed: u64,
+) -> Output<M::Result>
+where
+    M::Params: Clone + Into<JobParams>,
+{
     let spec = JobSpec {
-        kind: params.kind(),
+        kind: params.clone().into().kind(),
         datasets: inputs.iter().map(|d| d.id.clone()).collect(),
-        params,
+        params: params.clone().into(),
         seed,
     };
     spec.validate().expect("valid spec");
@@ -35,8 +46,8 @@ pub fn run_job(params: JobParams, inputs: &[DatasetInput], seed: u64) -> JobOutp
         })
         .collect();
     spec.check_inputs(&infos).expect("inputs fit the spec");
-    assert_eq!(spec.kind, spec.params.kind());
-    run(&spec, inputs, &Ctx::new(&Silent, CancelFlag::new())).expect("job succeeds")
+    assert_eq!(spec.kind.as_str(), M::KIND);
+    M::run(&params, inputs, seed, &Ctx::new(&Silent, CancelFlag::new())).expect("job succeeds")
 }
 
 fn stored(d: NewDataset, id: String) -> DatasetInput {
@@ -55,8 +66,7 @@ pub fn static_sets(seed: u64) -> Vec<DatasetInput> {
         transients: false,
         ..TestbenchParams::default()
     };
-    let out = run_job(JobParams::Testbench(p), &[], seed);
-    assert!(matches!(out.result, JobResult::Testbench(_)));
+    let out = run_job::<Testbench>(p, &[], seed);
     out.datasets
         .into_iter()
         .enumerate()
@@ -66,11 +76,7 @@ pub fn static_sets(seed: u64) -> Vec<DatasetInput> {
 
 /// The qss derived dataset of a static set (default candidates, both outputs).
 pub fn derived(input: &DatasetInput) -> DatasetInput {
-    let out = run_job(
-        JobParams::Qss(QssParams::default()),
-        std::slice::from_ref(input),
-        0,
-    );
+    let out = run_job::<Qss>(QssParams::default(), std::slice::from_ref(input), 0);
     let d = out
         .datasets
         .into_iter()
@@ -104,18 +110,12 @@ pub fn ivs(target: &str, datasets: &[DatasetInput], p: IvsParams, seed: u64) -> 
         candidates: Some(gamma_candidates(datasets)),
         ..p
     };
-    match run_job(JobParams::Ivs(p), datasets, seed).result {
-        JobResult::Ivs(r) => *r,
-        _ => unreachable!("an ivs job returns an ivs result"),
-    }
+    run_job::<Ivs>(p, datasets, seed).result
 }
 
 /// An sr job: one structure over all datasets, parameters per dataset (5.5).
 pub fn sr(p: SrParams, datasets: &[DatasetInput], seed: u64) -> SrResult {
-    match run_job(JobParams::Sr(Box::new(p)), datasets, seed).result {
-        JobResult::Sr(r) => *r,
-        _ => unreachable!("an sr job returns an sr result"),
-    }
+    run_job::<Sr>(p, datasets, seed).result
 }
 
 /// The best subset of `size` selected inputs on the front, sorted.

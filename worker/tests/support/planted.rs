@@ -4,8 +4,8 @@
 
 use std::sync::Arc;
 
-use calib_worker::job::DatasetInput;
 use calib_worker::meta::DatasetKind;
+use calib_worker::method::DatasetInput;
 use calib_worker::rng::Rng;
 use calib_worker::table::Table;
 

@@ -21,7 +21,9 @@ use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
 use nalgebra::{Const, LU, SMatrix, SVector};
 
-use super::engine::N;
+/// The size of the state the integrator's linear solve ([`Real::w_solve`]) is built for: the
+/// engine model's number of ODE states (`mvem::engine::N` is this constant).
+pub const N: usize = 12;
 type Matrix = SMatrix<f64, N, N>;
 type Lu = LU<f64, Const<N>, Const<N>>;
 

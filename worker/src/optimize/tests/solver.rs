@@ -2,9 +2,9 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use super::problem::TransientProblem;
-use super::solver::*;
-use super::testproblems::{PlantedBox, Rosenbrock, Separable};
+use crate::optimize::problem::TransientProblem;
+use crate::optimize::solver::*;
+use crate::optimize::testproblems::{PlantedBox, Rosenbrock, Separable};
 use crate::progress::{CancelFlag, Ctx, Recorder, Silent};
 
 fn solve(p: &dyn TransientProblem, x0: &[f64], o: &SolverOptions) -> SolverResult {
@@ -406,8 +406,8 @@ fn forward_and_central_gradients_match_the_analytic_one() {
 
 #[test]
 fn forward_gradient_agrees_with_central_reference_on_a_toy_load_step() {
-    use super::problem::{Parametrisation, TimeGrid};
-    use super::testproblems::ToyLoadStep;
+    use crate::optimize::problem::{Parametrisation, TimeGrid};
+    use crate::optimize::testproblems::ToyLoadStep;
     let p = ToyLoadStep {
         par: Parametrisation::new(TimeGrid::with_step([0.3, 2.3], 0.1), 4),
         dt: 2e-3,
@@ -444,11 +444,11 @@ fn forward_gradient_agrees_with_central_reference_on_a_toy_load_step() {
 
 #[test]
 fn coarse_to_fine_on_a_four_input_toy_load_step() {
-    use super::problem::{TimeGrid, default_refinement, refine};
-    use super::testproblems::ToyLoadStep;
+    use crate::optimize::problem::{TimeGrid, default_refinement, refine};
+    use crate::optimize::testproblems::ToyLoadStep;
     let grids = default_refinement(TimeGrid::with_step([0.3, 2.3], 0.1));
     let ctx = Ctx::new(&Silent, CancelFlag::new());
-    let make = |par: &super::problem::Parametrisation| ToyLoadStep {
+    let make = |par: &crate::optimize::problem::Parametrisation| ToyLoadStep {
         par: *par,
         dt: 2e-3,
     };

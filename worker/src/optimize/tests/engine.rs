@@ -2,14 +2,15 @@
 //! small (coarse grids, few iterations) so each test runs in seconds; the full-budget figures
 //! are printed by `benches/optimize.rs`.
 
-use super::engine::{EngineCase, EngineProblem};
-use super::params::{Input, OptimizeParams, OptimizeSpec};
-use super::problem::{Parametrisation, TransientProblem};
-use super::run::{OptimizeResult, optimize};
-use super::solver::{Differences, SolverOptions, gradient};
-use crate::job::{JobKind, JobParams, JobResult, JobSpec};
+use crate::method::{JobError, Method};
 use crate::mvem::EngineParams;
-use crate::progress::{CancelFlag, Ctx, Recorder, Silent};
+use crate::optimize::engine::{EngineCase, EngineProblem};
+use crate::optimize::params::{Input, OptimizeParams, OptimizeSpec};
+use crate::optimize::problem::{Parametrisation, TransientProblem};
+use crate::optimize::run::{Optimize, OptimizeResult, optimize};
+use crate::optimize::solver::{Differences, SolverOptions, gradient};
+use crate::progress::{CancelFlag, Ctx, Silent};
+use crate::qss::Qss;
 
 fn spec(inputs: &[&str], grid: f64, iterations: usize) -> OptimizeSpec {
     OptimizeParams {
@@ -238,52 +239,6 @@ fn injection_timing_alone_gains_little() {
     );
 }
 
-#[test]
-fn the_job_runs_with_overall_progress_and_stops_on_cancel() {
-    let params = OptimizeParams {
-        inputs: Some(vec!["u_egr".into()]),
-        grid: 0.5,
-        grids: Some(vec![1.0, 0.5]),
-        max_iterations: 2,
-        ..OptimizeParams::default()
-    };
-    let job = JobSpec {
-        kind: JobKind::Optimize,
-        datasets: vec![],
-        params: JobParams::Optimize(Box::new(params)),
-        seed: 1,
-    };
-    job.validate().unwrap();
-    let rec = Recorder(Default::default());
-    let ctx = Ctx::new(&rec, CancelFlag::new());
-    let out = crate::job::run(&job, &[], &ctx).unwrap();
-    let JobResult::Optimize(r) = out.result else {
-        panic!("wrong result kind")
-    };
-    assert_eq!(r.stages.len(), 2);
-    assert_eq!((r.grid.segments, r.q.len()), (4, 4));
-    assert_eq!(r.totals[0].label, "reference");
-    assert_eq!(r.totals[1].label, "u_egr");
-    assert_eq!(r.reference.t, r.optimized.t);
-    assert_eq!(
-        r.evaluations,
-        r.stages.iter().map(|s| s.result.evaluations).sum::<usize>()
-    );
-    let fractions: Vec<f64> = rec.0.lock().unwrap().iter().map(|p| p.fraction).collect();
-    assert!(
-        fractions.windows(2).all(|w| w[1] >= w[0] - 1e-12),
-        "{fractions:?}"
-    );
-    assert_eq!(*fractions.last().unwrap(), 1.0);
-    let cancel = CancelFlag::new();
-    cancel.cancel();
-    let ctx = Ctx::new(&Silent, cancel);
-    assert!(matches!(
-        crate::optimize::run::run(&OptimizeParams::default(), &ctx),
-        Err(crate::job::JobError::Cancelled)
-    ));
-}
-
 fn solve_case(json: &str) -> OptimizeResult {
     let params: OptimizeParams = serde_json::from_str(json).unwrap();
     optimize(
@@ -346,11 +301,8 @@ fn a_cancel_during_the_solve_stops_the_job() {
         max_iterations: 50,
         ..OptimizeParams::default()
     };
-    let out = crate::optimize::run::run(&params, &ctx);
-    assert!(
-        matches!(out, Err(crate::job::JobError::Cancelled)),
-        "{out:?}"
-    );
+    let out = Optimize::run(&params, &[], 1, &ctx);
+    assert!(matches!(out, Err(JobError::Cancelled)), "{out:?}");
 }
 
 /// A raw emission model on the virtual bench's base maps (a `qss` run on the static set) with
@@ -359,8 +311,8 @@ fn a_cancel_during_the_solve_stops_the_job() {
 fn bench_model() -> crate::emission_model::RawEmissionModelSpec {
     use crate::combustion::NoiseModel;
     use crate::emission_model::{CorrectionFormula, RawEmissionModelSpec};
-    use crate::job::DatasetInput;
     use crate::meta::{DatasetKind, EngineMeta};
+    use crate::method::DatasetInput;
     let p = EngineParams::light_duty();
     let table = crate::testbench::static_set(&p, &NoiseModel::default(), 7, &silent()).unwrap();
     let input = DatasetInput {
@@ -370,10 +322,8 @@ fn bench_model() -> crate::emission_model::RawEmissionModelSpec {
         meta: Some(EngineMeta::light_duty()),
         table: std::sync::Arc::new(table),
     };
-    let out = crate::qss::run(&crate::qss::QssParams::default(), &input, &silent()).unwrap();
-    let JobResult::Qss(qss) = out.result else {
-        panic!("qss result")
-    };
+    let out = Qss::run(&crate::qss::QssParams::default(), &[input], 0, &silent()).unwrap();
+    let qss = out.result;
     let power = |k: f64| CorrectionFormula {
         formula: "gamma_lambda ^ k1".into(),
         inputs: vec!["gamma_lambda".into()],
@@ -384,7 +334,7 @@ fn bench_model() -> crate::emission_model::RawEmissionModelSpec {
 
 #[test]
 fn a_fitted_emission_model_is_optimised_and_reported_beside_the_ground_truth() {
-    use super::emissions::EmissionModelChoice;
+    use crate::optimize::emissions::EmissionModelChoice;
     let model = bench_model();
     let params = OptimizeParams {
         inputs: Some(vec!["u_vtg".into(), "u_egr".into()]),
@@ -433,8 +383,8 @@ fn a_fitted_emission_model_is_optimised_and_reported_beside_the_ground_truth() {
 
 #[test]
 fn emission_models_the_optimizer_cannot_use_are_refused_with_the_field() {
-    use super::emissions::EmissionModelChoice;
     use crate::emission_model::StoredMap;
+    use crate::optimize::emissions::EmissionModelChoice;
     let refused = |choice: EmissionModelChoice| {
         OptimizeParams {
             emission_model: choice,
@@ -620,7 +570,7 @@ fn exact_gradients_match_the_difference_oracle_on_tables_7_6_and_7_7() {
 
 #[test]
 fn exact_gradients_match_the_difference_oracle_with_a_fitted_model() {
-    use super::emissions::EmissionModelChoice;
+    use crate::optimize::emissions::EmissionModelChoice;
     let params = OptimizeParams {
         inputs: Some(vec!["u_vtg".into(), "u_egr".into()]),
         grid: 0.5,
