@@ -94,6 +94,16 @@ pub trait Real:
     ) -> [Self; N];
 }
 
+/// The trapezoidal integral of f(i) over the samples at times `t` [s]: sum over i of
+/// (f(i-1) + f(i)) / 2 (t_i - t_(i-1)), summed from -0.0 in order as `f64`'s `sum` (so the `f64`
+/// result is that of the plain loop). The one integral of the costs (7.59) and the virtual
+/// sensor's error figures.
+pub fn trapezoid<T: Real>(t: &[f64], f: impl Fn(usize) -> T) -> T {
+    (1..t.len())
+        .map(|i| (f(i - 1) + f(i)) * 0.5 * (t[i] - t[i - 1]))
+        .fold(T::cst(-0.0), |a, b| a + b)
+}
+
 impl Real for f64 {
     type Lu = Lu;
     const TAPED: bool = false;

@@ -383,7 +383,11 @@ impl EngineParams {
                 egr_rate: grid(&speeds, &loads, |n, l| {
                     0.32 * (1.0 - l).max(0.0).powf(1.7) * ((4000.0 - n) / 1500.0).clamp(0.0, 1.0)
                 }),
-                // Feed-forward positions: the steady PI outputs over this grid (computed with this model).
+                // Feed-forward positions: the steady PI outputs over this grid, computed with an
+                // earlier version of this model. `cargo run -p calib-worker --example
+                // feedforward_tables` computes them with the current one: they differ by up to
+                // 0.10 (VTG) and 0.27 (EGR), mostly at zero load; kept as they are because the
+                // ECU's measured behaviour (bench data, optimize tables) rests on them.
                 vtg: Map2 {
                     speeds: speeds.to_vec(),
                     loads: loads.to_vec(),
@@ -503,7 +507,9 @@ impl EngineParams {
             egr_rate: grid(&speeds, &loads, |n, l| {
                 0.25 * (1.0 - l).max(0.0).powf(1.7) * ((2400.0 - n) / 900.0).clamp(0.0, 1.0)
             }),
-            // feed-forward positions: the steady PI outputs over this grid (computed with this model)
+            // Feed-forward positions: the steady PI outputs over this grid, computed with an
+            // earlier version of this model (`--example feedforward_tables` recomputes them:
+            // up to 0.17 (VTG) and 0.16 (EGR) apart, mostly at zero load; kept as they are).
             vtg: Map2 {
                 speeds: speeds.to_vec(),
                 loads: loads.to_vec(),

@@ -91,10 +91,7 @@ impl<T: Real> Transient<T> {
 
     /// Trapezoidal integral of f(i) over the samples.
     pub fn integrate(&self, f: impl Fn(usize) -> T) -> T {
-        // from -0.0, as f64's `sum`
-        (1..self.t.len())
-            .map(|i| (f(i - 1) + f(i)) * 0.5 * (self.t[i] - self.t[i - 1]))
-            .fold(T::cst(-0.0), |a, b| a + b)
+        crate::ad::trapezoid(&self.t, f)
     }
 
     /// The transient over another scalar (values as constants).

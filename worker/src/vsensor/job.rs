@@ -296,9 +296,7 @@ impl ErrorFigures {
 }
 
 fn integral(x: &[f64], t: &[f64]) -> f64 {
-    (1..x.len())
-        .map(|k| 0.5 * (x[k] + x[k - 1]) * (t[k] - t[k - 1]))
-        .sum()
+    crate::ad::trapezoid(&t[..x.len()], |k| x[k])
 }
 
 /// One signal: the estimate, and where available the measured and the quasi-static series
