@@ -504,6 +504,7 @@ mod tests {
                     search_rows: Some(100),
                     simplify_tolerance: Some(0.01),
                     selection_tolerance: Some(0.05),
+                    selection_standard_errors: Some(2.0),
                 };
                 let by_column = pb::SrParams {
                     split: None,

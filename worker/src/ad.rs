@@ -21,7 +21,9 @@ use std::ops::{Add, AddAssign, Div, Mul, Neg, Sub, SubAssign};
 
 use nalgebra::{Const, LU, SMatrix, SVector};
 
-use super::engine::N;
+/// The size of the state the integrator's linear solve ([`Real::w_solve`]) is built for: the
+/// engine model's number of ODE states (`mvem::engine::N` is this constant).
+pub const N: usize = 12;
 type Matrix = SMatrix<f64, N, N>;
 type Lu = LU<f64, Const<N>, Const<N>>;
 
@@ -90,6 +92,16 @@ pub trait Real:
         h: f64,
         f: &[Self; N],
     ) -> [Self; N];
+}
+
+/// The trapezoidal integral of f(i) over the samples at times `t` [s]: sum over i of
+/// (f(i-1) + f(i)) / 2 (t_i - t_(i-1)), summed from -0.0 in order as `f64`'s `sum` (so the `f64`
+/// result is that of the plain loop). The one integral of the costs (7.59) and the virtual
+/// sensor's error figures.
+pub fn trapezoid<T: Real>(t: &[f64], f: impl Fn(usize) -> T) -> T {
+    (1..t.len())
+        .map(|i| (f(i - 1) + f(i)) * 0.5 * (t[i] - t[i - 1]))
+        .fold(T::cst(-0.0), |a, b| a + b)
 }
 
 impl Real for f64 {
