@@ -12,7 +12,7 @@ export default {
   metric: null,
   layout: ['engine', 'speed', 'duration', 'load_before', 'load_after', 'step_at', 'output_rate'],
   fields: {
-    engine: { type: 'enum', options: ['light_duty', 'heavy_duty'], help: 'Built-in engine: light_duty (2.0 l, 440 N m rated, 800-4200 rpm) or heavy_duty (950 N m rated, 600-2500 rpm).' },
+    engine: { type: 'enum', options: ['light_duty', 'heavy_duty'], help: 'Built-in engine: light_duty (3.0 l V6, 440 N m rated, 800-4200 rpm) or heavy_duty (950 N m rated, 600-2500 rpm).' },
     speed: { type: 'number' }, // a constant here; the API also takes a trajectory
     // The form drives the baseline ECU with a load step (toParams); open-loop inputs are the API's.
     ecu: { hidden: true },
