@@ -1,4 +1,4 @@
--- A dataset's identity is its bytes and its name, kind and engine metadata (issue 12, item 8):
+-- A dataset's identity is its bytes and its name, kind and engine metadata:
 -- the same bytes uploaded with other metadata make a new dataset that shares the stored
 -- payload. `identity` (the renamed, still UNIQUE, former `sha256` column) holds the key the
 -- upload is deduplicated by; `sha256` is again the hash of the bytes, shared between such

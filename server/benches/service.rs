@@ -1,4 +1,4 @@
-//! Service benchmarks (issue 2), printed as ratios against a baseline measured in the same run:
+//! Service benchmarks, printed as ratios against a baseline measured in the same run:
 //! 1. parsing and storing a 300-row x 45-column CSV (baseline: parsing alone);
 //! 2. submit-to-succeeded latency of a small `qss` job (baseline: the qss computation alone);
 //! 3. SSE fan-out of one job's events to 100 watchers (baseline: one watcher).

@@ -1,4 +1,4 @@
-//! Upload costs (issue 12, items 4 and 5), before and after in the same run: the time to
+//! Upload costs, before and after in the same run: the time to
 //! upload a 100k-column header and the peak RSS per uploaded byte of a 64 MiB upload, each
 //! measured on a `calib serve` process of the binary under test and, when `CALIB_BASELINE_BIN`
 //! names one, of an earlier binary, printed with their ratio.

@@ -1,5 +1,5 @@
 //! The terminal client: `calib upload`, `submit`, `watch` and `result` against a running
-//! service over REST (api.md), for people who live in a terminal.
+//! service over REST (docs/api.md), for people who live in a terminal.
 
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;

@@ -1,5 +1,5 @@
 //! The service's errors ([`Error`]): what went wrong in an operation, whichever door asked.
-//! Each door maps them once: REST to a status and api.md's error envelope
+//! Each door maps them once: REST to a status and docs/api.md's error envelope
 //! (`http::error::ApiError`), gRPC to a status code (`grpc::status`).
 
 use calib_worker::csv::CsvError;

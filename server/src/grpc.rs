@@ -59,7 +59,7 @@ fn stream_error(s: Status) -> Error {
     }
 }
 
-/// tonic's own refusals with the codes of api.md: a message that does not decode is
+/// tonic's own refusals with the codes of docs/api.md: a message that does not decode is
 /// INVALID_ARGUMENT (tonic says INTERNAL), one over the size limit RESOURCE_EXHAUSTED
 /// (tonic says OUT_OF_RANGE). Every other status is kept.
 pub fn normalize(s: Status) -> Status {

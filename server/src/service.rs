@@ -30,7 +30,7 @@ pub struct UploadMeta {
     /// A built-in engine name.
     #[serde(default)]
     pub engine: Option<String>,
-    /// Explicit engine metadata (data-format.md).
+    /// Explicit engine metadata (docs/data-format.md).
     #[serde(default)]
     pub meta: Option<serde_json::Value>,
 }

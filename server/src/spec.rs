@@ -5,7 +5,7 @@ use calib_worker::job::{JobKind, JobParams, JobSpec};
 use calib_worker::spec::SpecError;
 use serde::Deserialize;
 
-/// The request envelope (api.md: `{"kind", "datasets", "params", "seed"}`).
+/// The request envelope (docs/api.md: `{"kind", "datasets", "params", "seed"}`).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Envelope {

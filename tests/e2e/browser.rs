@@ -1,4 +1,4 @@
-//! Browser-side attacks on a loopback service without tokens (issue 12, item 13): cross-site
+//! Browser-side attacks on a loopback service without tokens: cross-site
 //! writes and DNS rebinding are refused, the dashboard's own requests and non-browser clients
 //! pass.
 

@@ -1,4 +1,4 @@
-//! A bounded abuse suite (issue 12, "Proof"): random CSVs as raw and multipart uploads, and
+//! A bounded abuse suite: random CSVs as raw and multipart uploads, and
 //! random gRPC frames, against one server for a few seconds. No answer may be a 5xx (or a
 //! gRPC INTERNAL / UNKNOWN), the process must stay up with no panic in its log, and every
 //! accepted upload must read back.

@@ -1,4 +1,4 @@
-//! Slow and idle clients (issue 12, item 6): header, body and idle timeouts, the connection
+//! Slow and idle clients: header, body and idle timeouts, the connection
 //! cap, and streams that outlive the idle timeout on their keep-alives.
 
 use std::time::{Duration, Instant};

@@ -1,5 +1,5 @@
-//! Small refusals that must be clean (issue 12, item 14): the JSON envelope on every error,
-//! bounded quotes of bad cells, name limits, api.md's gRPC codes, and a full disk.
+//! Small refusals that must be clean: the JSON envelope on every error,
+//! bounded quotes of bad cells, name limits, docs/api.md's gRPC codes, and a full disk.
 
 use std::process::Command;
 

@@ -1,4 +1,4 @@
-//! The process under a broken environment (issue 12, items 10, 11 and 12): a stderr that
+//! The process under a broken environment: a stderr that
 //! fails or stalls, a read-only database, two servers starting at once, and SSE resumed at
 //! or past the end of a finished job.
 

@@ -1,4 +1,4 @@
-//! Uploads under load and abuse (issue 12, items 4, 5, 7 and 8): wide headers, memory per
+//! Uploads under load and abuse: wide headers, memory per
 //! byte, concurrent parses, multipart limits, and dataset identity.
 
 use std::time::{Duration, Instant};

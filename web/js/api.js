@@ -10,7 +10,7 @@ export const token = {
   },
 };
 
-/** A refusal from the API: `{"error": {"code", "message", "details"}}` (api.md). */
+/** A refusal from the API: `{"error": {"code", "message", "details"}}` (docs/api.md). */
 export class ApiError extends Error {
   constructor(status, body) {
     super(body?.error?.message || `the server answered HTTP ${status}`);

@@ -1,4 +1,4 @@
-// The calib dashboard: hash routes over the REST API (api.md). No build step.
+// The calib dashboard: hash routes over the REST API (docs/api.md). No build step.
 
 import { api, token, watchJob, isTerminal, ApiError } from './api.js';
 import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.js';

@@ -1,4 +1,4 @@
-//! Speed of the combustion and emission ground truth (issue 3: thousands of evaluations per
+//! Speed of the combustion and emission ground truth (the aim: thousands of evaluations per
 //! second). Prints ratios against baselines measured in this process:
 //! - against the closed-form part alone (ignition delay + Wiebe burn points, no pressure trace and
 //!   no spray), to show what the trace and the spray cost;

@@ -1,4 +1,4 @@
-//! Speed of the `optimize` solver (issue 6). Prints ratios against baselines measured in this
+//! Speed of the `optimize` solver. Prints ratios against baselines measured in this
 //! process:
 //! - cost evaluations per second of the parallel finite-difference gradient on an 80-parameter
 //!   problem whose single evaluation costs about as much as a 4 s engine simulation (a toy load
@@ -8,7 +8,7 @@
 //!   step so the run stays short);
 //! - the engine (light-duty virtual engine, case 1, load step 20 -> 80 % at 2250 rpm): one cost
 //!   evaluation (a simulation to the end of the window 0.3-2.3 s with ground-truth emissions) as
-//!   the unit; the exact gradient (issue 17) in equivalent evaluations beside a finite-difference
+//!   the unit; the exact gradient in equivalent evaluations beside a finite-difference
 //!   gradient restarting every perturbed run at t0 on 1 thread (the baseline), restarting it
 //!   where its segment opens on 1 thread, and on all threads; the job (default budget) with all
 //!   four inputs (u_vtg, u_egr, p_f, u_soi: 80 parameters at 100 ms, grids 0.4/0.2/0.1 s) and

@@ -165,7 +165,7 @@ fn interpreter() {
         "   forward + normal equations (no params, overhead of the LM path): {with_normal_eq:.3e} /s"
     );
     println!(
-        "   vs Operon's 1.5e8-3.2e8 /s per core (sr-anchors.md, measured on this machine type): {:.1}x-{:.1}x",
+        "   vs Operon's 1.5e8-3.2e8 /s per core (docs/research/sr-anchors.md, measured on this machine type): {:.1}x-{:.1}x",
         ours / 3.2e8,
         ours / 1.5e8
     );

@@ -9,7 +9,7 @@
 //! 1. `interp`: interpreter throughput on the same 2,000 random trees (<= 35 nodes, + - * / exp
 //!    pow) and the same 300 rows, 1 thread: calib (f64) vs Operon's `EvaluateTrees` (float32:
 //!    pyoperon evaluates in float32 only).
-//! 2. `power`: y = (x1 (x3 + 0.5))^(0.3 x2), 5 % noise, distractors x4, x5 (issue 5).
+//! 2. `power`: y = (x1 (x3 + 0.5))^(0.3 x2), 5 % noise, distractors x4, x5.
 //! 3. `ratio`: y = x1 x2 / x3, noise free, distractors x4, x5.
 //! 4. `gas`: gas-turbine NOx (UCI 551), train 2011-2012, validate 2013, test 2014-2015, with the
 //!    training mean, a linear regression and the ivs network as baselines on the same split; both

@@ -1,5 +1,5 @@
 //! `sr` on real measurements against Operon, linear regression and gradient-boosted trees, on
-//! fixed held-out rows, in one run (issue 14's proof). Per set and seed: held-out R2 and MAE,
+//! fixed held-out rows, in one run. Per set and seed: held-out R2 and MAE,
 //! formula size, wall and CPU time; then per set the means and the floor: calib's mean held-out
 //! R2 at or above Operon's and above linear regression's, and no pole, base sign change or
 //! overflow of calib's formula anywhere in the set's data box (interval arithmetic,

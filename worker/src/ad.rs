@@ -1,5 +1,5 @@
 //! The scalar the engine model is generic over, and reverse-mode algorithmic differentiation
-//! of it (issue 17: exact gradients of the optimisation cost through the integrator).
+//! of it: exact gradients of the optimisation cost through the integrator.
 //!
 //! [`Real`] is implemented by `f64` (every ordinary simulation: the generic code performs the
 //! same floating-point operations in the same order as the plain `f64` code it replaced, so

@@ -1,4 +1,4 @@
-//! The measurement-data format (shared/design/data-format.md): parse CSV bytes once into a
+//! The measurement-data format (docs/data-format.md): parse CSV bytes once into a
 //! [`Table`], refusing bad input with the 1-based line and column and the rule broken, and
 //! write a table back so that every value round-trips exactly.
 
@@ -9,7 +9,7 @@ use crate::meta::DatasetKind;
 use crate::names;
 use crate::table::{POINT_ID, Table};
 
-/// Which rule of data-format.md an upload broke (a stable code for clients).
+/// Which rule of docs/data-format.md an upload broke (a stable code for clients).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Rule {
     NotUtf8,

@@ -41,7 +41,7 @@ macro_rules! kinds {
         $(#[cfg($cfg:meta)])?
         $kind:ident($params:ty) -> $result:ty = $method:ty;
     )*) => {
-        /// Every job kind the service knows (api.md, "Job kinds").
+        /// Every job kind the service knows (docs/api.md, "Job kinds").
         #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
         #[serde(rename_all = "snake_case")]
         pub enum JobKind {

@@ -1,4 +1,4 @@
-//! Dataset kinds and engine metadata (data-format.md, "Kinds" and "Engine metadata").
+//! Dataset kinds and engine metadata (docs/data-format.md, "Kinds" and "Engine metadata").
 
 use serde::{Deserialize, Serialize};
 
@@ -38,7 +38,7 @@ impl DatasetKind {
         })
     }
 
-    /// Columns a dataset of this kind must have (data-format.md, "Kinds").
+    /// Columns a dataset of this kind must have (docs/data-format.md, "Kinds").
     pub fn required_columns(self) -> &'static [&'static str] {
         match self {
             DatasetKind::Static => &["n_e", "m_f"],
@@ -48,7 +48,7 @@ impl DatasetKind {
     }
 }
 
-/// Engine constants that travel beside the CSV (data-format.md, "Engine metadata (JSON)").
+/// Engine constants that travel beside the CSV (docs/data-format.md, "Engine metadata (JSON)").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EngineMeta {

@@ -320,7 +320,7 @@ pub struct Totals {
     pub e_mech: f64,
 }
 
-/// Result of a `simulate` job: time series at `output_rate` (columns named as data-format.md
+/// Result of a `simulate` job: time series at `output_rate` (columns named as docs/data-format.md
 /// where the quantity has a name there) and totals.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimulateResult {

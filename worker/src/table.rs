@@ -4,7 +4,7 @@ use std::collections::HashMap;
 
 use serde::{Deserialize, Serialize};
 
-/// Name of the one column that may hold text labels (data-format.md, "Optional in `static`").
+/// Name of the one column that may hold text labels (docs/data-format.md, "Optional in `static`").
 pub const POINT_ID: &str = "point_id";
 
 /// A dataset parsed once into columns. Every numeric column has `rows()` values.

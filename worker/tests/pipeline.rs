@@ -1,4 +1,4 @@
-//! The chapter-5 pipeline on the virtual test bench (issue 4's and issue 5's proofs on bench
+//! The chapter-5 pipeline on the virtual test bench (the proofs of qss, ivs and sr on bench
 //! data): testbench static sets of both engines -> qss -> ivs on the correction factors of both
 //! engines at once (5.10) -> sr with the chosen inputs (5.5), all through `job::run`.
 //!

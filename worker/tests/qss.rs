@@ -113,7 +113,7 @@ fn explicit(candidates: &[&str]) -> QssParams {
 #[test]
 fn hand_computed_values_on_a_small_table() {
     let (r, t) = ok(&QssParams::default(), &input(table()));
-    // Columns in the order of data-format.md; t_e is not a default candidate, u_egr is
+    // Columns in the order of docs/data-format.md; t_e is not a default candidate, u_egr is
     // skipped because its base value at A is 0.
     assert_eq!(
         t.names(),

@@ -68,7 +68,7 @@ fn small(inputs: &[&str]) -> SrParams {
 
 #[test]
 fn noisy_power_formula_reaches_the_noise_floor_with_the_right_variables() {
-    // y = (x1 (x3 + 0.5))^(0.3 x2) with 5 % noise and two distractors (issue 5).
+    // y = (x1 (x3 + 0.5))^(0.3 x2) with 5 % noise and two distractors.
     let f = |x: &[f64]| (x[0] * (x[2] + 0.5)).powf(0.3 * x[1]);
     let d = planted(400, 1, 0.05, f);
     let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);

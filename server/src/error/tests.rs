@@ -1,5 +1,5 @@
 //! The two mappings of the service's errors: to REST's status, code and details, and to gRPC's
-//! code and message (api.md, "Errors").
+//! code and message (docs/api.md, "Errors").
 
 use axum::http::StatusCode;
 use serde_json::json;

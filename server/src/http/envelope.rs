@@ -1,7 +1,7 @@
-//! Every error answer in the envelope of api.md. Handlers build [`ApiError`]s already; this
+//! Every error answer in the envelope of docs/api.md. Handlers build [`ApiError`]s already; this
 //! layer catches the rest: axum's extractor rejections (text/plain), 404 and 405 of the
 //! router and the static files (empty bodies), and the 413 of a body limit. gRPC answers get
-//! the status codes api.md names instead of tonic's (see [`crate::grpc::normalize`]).
+//! the status codes docs/api.md names instead of tonic's (see [`crate::grpc::normalize`]).
 
 use axum::extract::Request;
 use axum::http::{HeaderValue, StatusCode, header};
@@ -91,7 +91,7 @@ pub async fn normalize_errors(req: Request, next: Next) -> Response {
 }
 
 /// A trailers-only gRPC answer (status in the headers, as tonic sends refusals before the
-/// handler runs) with api.md's code.
+/// handler runs) with docs/api.md's code.
 fn normalize_grpc(mut response: Response) -> Response {
     let Some(status) = tonic::Status::from_header_map(response.headers()) else {
         return response;

@@ -1,4 +1,4 @@
-//! The REST error body: `{"error": {"code", "message", "details"}}` (api.md, "Errors (REST)"),
+//! The REST error body: `{"error": {"code", "message", "details"}}` (docs/api.md, "Errors (REST)"),
 //! and the one mapping of the service's [`Error`]s to HTTP statuses and that body.
 
 use axum::Json;

@@ -1,4 +1,4 @@
-//! The REST door (api.md, "REST"): axum handlers over [`Service`], OpenAPI from the handlers.
+//! The REST door (docs/api.md, "REST"): axum handlers over [`Service`], OpenAPI from the handlers.
 
 pub mod datasets;
 pub mod envelope;

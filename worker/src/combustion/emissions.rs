@@ -14,7 +14,7 @@ pub struct Emissions {
 }
 
 impl Emissions {
-    /// The data-format.md output columns, in the order of [`Self::values`].
+    /// The docs/data-format.md output columns, in the order of [`Self::values`].
     pub const COLUMNS: [&'static str; 2] = ["nox", "pm"];
 
     /// `nox` NOx mass flow [kg/s] for the fuel mass flow `m_f` [kg/s], and `pm` the FSN [-].

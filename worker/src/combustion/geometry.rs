@@ -37,7 +37,7 @@ pub struct EngineGeometry {
 }
 
 impl EngineGeometry {
-    /// The geometry of an engine given by its metadata (data-format.md): bore from the
+    /// The geometry of an engine given by its metadata (docs/data-format.md): bore from the
     /// displacement and stroke, con rod 1.63 strokes, 8 nozzle holes of 0.12 mm scaled with the
     /// square root of the cylinder displacement (hole area with the fuel per cycle), C_d 0.75,
     /// cetane number 52, n_c 1.35 [assumed: a typical common-rail injector and EN 590 fuel; the

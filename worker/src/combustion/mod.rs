@@ -1,11 +1,11 @@
-//! Combustion and emissions of the virtual engines (issue 3, "Combustion and emissions").
+//! Combustion and emissions of the virtual engines.
 //!
 //! Pure functions, no state, no I/O. From the cylinder charge at intake valve closing and the
 //! injection of one operating point (or one sample of a transient) they give the combustion and
 //! spray variables of thesis Table 5.1 ([`combustion`]) and the ground-truth engine-out NOx and
 //! smoke ([`emissions()`]); [`NoiseModel`] adds the measurement noise and analyser dynamics of a test
-//! bench. Correlations and their constants are from `mvem-anchors.md` section 6; each function cites
-//! its source. Crank angles are deg CA after TDC (negative = before TDC) as in data-format.md.
+//! bench. Correlations and their constants are from `docs/research/mvem-anchors.md` section 6; each function cites
+//! its source. Crank angles are deg CA after TDC (negative = before TDC) as in docs/data-format.md.
 //!
 //! Figures (light duty, 2000 rpm, 30 mg, 1.6 bar, 320 K, 10 % EGR, 1200 bar, SOI -2 deg CA aTDC):
 //! tau_id 200 us, phi_B10/B50/B90 3.3/11.2/26.1 deg CA aTDC, p_max 116 bar at 12.0 deg CA,
@@ -42,7 +42,7 @@ pub use noise::{AnalyserLag, NoiseModel};
 pub use smoke::{exhaust_volume_flow_std, pm_mass_flow, soot_concentration};
 
 /// The combustion and spray variables of one cycle (thesis Table 5.1, column names of
-/// data-format.md). Angles in deg CA aTDC, durations in deg CA.
+/// docs/data-format.md). Angles in deg CA aTDC, durations in deg CA.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Combustion {
     /// Ignition delay [us] (Hardenberg-Hase, [`ignition`]).
@@ -104,7 +104,7 @@ pub struct Combustion {
 }
 
 impl Combustion {
-    /// Names of the data-format.md columns this struct fills (Table 5.1 combustion, spray and
+    /// Names of the docs/data-format.md columns this struct fills (Table 5.1 combustion, spray and
     /// charge-composition variables, and the injection duration), in the order of [`Self::values`].
     pub const COLUMNS: [&'static str; 25] = [
         "tau_id",
@@ -134,7 +134,7 @@ impl Combustion {
         "m_bg",
     ];
 
-    /// The values of [`Self::COLUMNS`], in the units of data-format.md.
+    /// The values of [`Self::COLUMNS`], in the units of docs/data-format.md.
     pub fn values(&self) -> [f64; 25] {
         [
             self.tau_id,

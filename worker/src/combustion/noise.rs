@@ -58,7 +58,7 @@ impl Default for NoiseModel {
     }
 }
 
-/// How a column of data-format.md is measured.
+/// How a column of docs/data-format.md is measured.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Channel {
     /// Set points, time, labels, unknown columns: exact.
@@ -118,7 +118,7 @@ impl NoiseModel {
         }
     }
 
-    /// One noisy reading of `value` in `column` (data-format.md names). `m_f` [kg/s] and
+    /// One noisy reading of `value` in `column` (docs/data-format.md names). `m_f` [kg/s] and
     /// `lambda` [-] of the same row size the ppm floor of NOx (pass 0 when unknown). Exact
     /// channels return `value` and draw nothing; every other channel draws one normal number.
     pub fn reading(&self, column: &str, value: f64, m_f: f64, lambda: f64, rng: &mut Rng) -> f64 {

@@ -1,4 +1,4 @@
-//! Behaviour of the whole chain that the thesis measured (issue 3), with charges from the
+//! Behaviour of the whole chain that the thesis measured, with charges from the
 //! speed-density [`testkit`](super::testkit).
 
 use super::testkit::{Point, ld_base};

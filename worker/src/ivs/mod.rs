@@ -31,7 +31,7 @@ const SPLIT_KEY: u64 = 0x0053_504C_4954;
 /// Bookkeeping columns that are never default candidates.
 const BOOKKEEPING: &[&str] = &["point_id", "base_map", "t"];
 
-/// Whether `column` is an emission output (data-format.md) or one of the scaled forms qss
+/// Whether `column` is an emission output (docs/data-format.md) or one of the scaled forms qss
 /// derives from it (named by [`crate::qss::Output`]: `mu_nox`, `mu_nox0`, `gamma_nox`, ...):
 /// never a default candidate, since for an emission target it would leak the target itself.
 fn is_emission_output(column: &str) -> bool {

@@ -23,7 +23,7 @@
 //! noise in finite-difference gradients). Fixed-step RK4 (h <= 0.5 ms) is kept as the reference.
 //!
 //! The engine is generic over its scalar ([`super::ad::Real`]): `f64` for every simulation, and
-//! the recorded [`super::ad::Var`] for the exact gradient of the optimisation cost (issue 17),
+//! the recorded [`super::ad::Var`] for the exact gradient of the optimisation cost,
 //! which differentiates this scheme as computed, the forward-difference Jacobian refreshes
 //! included.
 
@@ -244,11 +244,11 @@ pub struct Sample<T = f64> {
     pub power_t: T,
 }
 
-/// A column of a sample: its data-format.md name and how it is read.
+/// A column of a sample: its docs/data-format.md name and how it is read.
 pub type Column = (&'static str, fn(&Sample) -> f64);
 
 impl Sample {
-    /// The sample's columns as data-format.md names them, each with how it is read from a
+    /// The sample's columns as docs/data-format.md names them, each with how it is read from a
     /// sample: the one column table of the engine model (the `simulate` job's series, the test
     /// bench's measured rows, the fitted emission models' inputs in `optimize`).
     pub const COLUMNS: &'static [Column] = &[

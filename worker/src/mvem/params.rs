@@ -1,6 +1,6 @@
 //! Engine parameters as data: a user can supply a third engine as JSON (serde, unknown fields
 //! refused). The two built-in engines are the thesis's Table 3.1 engines; the light-duty set is
-//! mvem-anchors.md 4.1 (prototype-checked there), the heavy-duty set its scaled variant.
+//! docs/research/mvem-anchors.md 4.1 (prototype-checked there), the heavy-duty set its scaled variant.
 
 use serde::{Deserialize, Serialize};
 
@@ -200,7 +200,7 @@ fn grid(speeds: &[f64], loads: &[f64], f: impl Fn(f64, f64) -> f64) -> Map2 {
 }
 
 impl EngineParams {
-    /// The light-duty 3.0 l V6 with VTG and EGR (440 N m, 140 kW): mvem-anchors.md 4.1.
+    /// The light-duty 3.0 l V6 with VTG and EGR (440 N m, 140 kW): docs/research/mvem-anchors.md 4.1.
     pub fn light_duty() -> Self {
         let stroke = 0.092;
         let s_pi = stroke / std::f64::consts::PI; // c_m = w_e S / pi
@@ -699,7 +699,7 @@ impl EngineParams {
         Ok(())
     }
 
-    /// The engine metadata (data-format.md) of these parameters.
+    /// The engine metadata (docs/data-format.md) of these parameters.
     pub fn meta(&self) -> crate::meta::EngineMeta {
         crate::meta::EngineMeta {
             name: self.name.clone(),
@@ -732,7 +732,7 @@ impl EngineParams {
 /// unifying them changes results that tests pin, so it is left as a decision to make.
 impl crate::meta::EngineMeta {
     /// The light-duty 3.0 l six-cylinder of thesis Table 3.1 (bore x stroke 83.0 x 92.0 mm
-    /// as the Mercedes OM642 it matches, mvem-anchors.md 1; r_c 17 assumed there, 4.1).
+    /// as the Mercedes OM642 it matches, docs/research/mvem-anchors.md 1; r_c 17 assumed there, 4.1).
     pub fn light_duty() -> Self {
         Self {
             name: "light-duty 3.0 l".into(),
@@ -742,7 +742,7 @@ impl crate::meta::EngineMeta {
     }
 
     /// The heavy-duty 6.5 l six-cylinder of thesis Table 3.1 (stroke 124 mm assumed: a
-    /// 105 x 124 mm six gives 6.44 l; r_c 17.2 as the 6.7 l genset of mvem-anchors.md 4.3).
+    /// 105 x 124 mm six gives 6.44 l; r_c 17.2 as the 6.7 l genset of docs/research/mvem-anchors.md 4.3).
     pub fn heavy_duty() -> Self {
         Self {
             name: "heavy-duty 6.5 l".into(),

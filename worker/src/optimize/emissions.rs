@@ -86,7 +86,7 @@ pub fn is_simulated(name: &str) -> bool {
     Sample::column(name).is_some() || Combustion::COLUMNS.contains(&name)
 }
 
-/// The value of data-format.md column `name` at a simulated sample: the engine model's
+/// The value of docs/data-format.md column `name` at a simulated sample: the engine model's
 /// columns ([`Sample::COLUMNS`], the `simulate` job's series) and the combustion, spray and charge-composition variables of
 /// the combustion model ([`Combustion::COLUMNS`]); `None` for a column the simulation does not give.
 pub fn simulated_value(name: &str, s: &Sample, c: &Combustion) -> Option<f64> {

@@ -78,7 +78,7 @@ struct Prefix {
     model_columns: Vec<Vec<f64>>,
 }
 
-/// Sampled trajectories of one run (on the shared time axis of the result), in data-format.md
+/// Sampled trajectories of one run (on the shared time axis of the result), in docs/data-format.md
 /// names where one exists.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Series {

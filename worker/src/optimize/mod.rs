@@ -1,4 +1,4 @@
-//! Optimal actuator trajectories by direct single shooting (issue 6, thesis 7.3-7.4): the
+//! Optimal actuator trajectories by direct single shooting (thesis 7.3-7.4): the
 //! bound-constrained NLP (7.58) ([`nlp`]) and its solver ([`solver`]), the problem trait with the
 //! piecewise-constant input parametrisation and coarse-to-fine refinement ([`problem`]), the
 //! emission and driveability costs (7.59), (7.62) with totals and optional path-constraint

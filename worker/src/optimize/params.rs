@@ -1,4 +1,4 @@
-//! Parameters of an `optimize` job (issue 6), the three built-in test cases of thesis 7.3.4 and
+//! Parameters of an `optimize` job, the three built-in test cases of thesis 7.3.4 and
 //! the input bounds of Table 7.3. [`OptimizeParams::resolve`] turns validated parameters into
 //! the concrete [`OptimizeSpec`] the job runs.
 
@@ -15,7 +15,7 @@ use crate::spec::{SpecError, check, in_range};
 
 pub use super::emissions::GROUND_TRUTH;
 
-/// The actuators (and the load torque) that can be optimised, with data-format.md names.
+/// The actuators (and the load torque) that can be optimised, with docs/data-format.md names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Input {
@@ -55,7 +55,7 @@ impl Input {
         Input::ALL.into_iter().find(|i| i.name() == s)
     }
 
-    /// The widest bounds allowed (Table 7.3), in data-format.md units. Where the table gives no
+    /// The widest bounds allowed (Table 7.3), in docs/data-format.md units. Where the table gives no
     /// limit we choose one (marked): SOI no later than 10 deg CA aTDC (later injection hardly
     /// burns), rail pressure at least 200 bar, load torque at least 0 Nm. Table 7.3's SOI limit
     /// "10 deg CA bTDC" is the earliest injection allowed, i.e. u_soi >= -10 deg CA aTDC.
@@ -260,7 +260,7 @@ pub struct OptimizeSpec {
     pub engine: String,
     pub case: Case,
     pub transient: LoadTransient,
-    /// Optimised inputs with their bounds (lower, upper), in data-format.md units.
+    /// Optimised inputs with their bounds (lower, upper), in docs/data-format.md units.
     pub inputs: Vec<(Input, (f64, f64))>,
     pub window: [f64; 2],
     /// Coarse to fine, the last one the final grid.

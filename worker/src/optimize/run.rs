@@ -19,7 +19,7 @@ use crate::spec::SpecError;
 pub struct OptimizeResult {
     pub engine: String,
     pub case: Case,
-    /// The optimised inputs (data-format.md names) in the order of the parameter vector.
+    /// The optimised inputs (docs/data-format.md names) in the order of the parameter vector.
     pub inputs: Vec<String>,
     pub cost_function: Cost,
     /// The reference (the ECU's commands replayed, see [`super::engine`]) and the optimised run,

@@ -13,7 +13,7 @@
 //! equally conditioned.
 //!
 //! Gradients are the problem's own ([`Differences::Exact`], the default: the engine problem's
-//! is exact, by reverse-mode differentiation of the simulation, issue 17), or the thesis's
+//! is exact, by reverse-mode differentiation of the simulation), or the thesis's
 //! forward or central differences; the n (or 2n) perturbed evaluations are independent and
 //! run on the rayon pool (the thesis's 8-computer cluster) through
 //! [`TransientProblem::costs_along_axes`], which the engine problem overrides to restart each

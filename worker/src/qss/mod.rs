@@ -645,7 +645,7 @@ fn compute_map(
     })
 }
 
-/// The derived dataset (data-format.md, "Columns of a derived dataset"): `point_id` (when the
+/// The derived dataset (docs/data-format.md, "Columns of a derived dataset"): `point_id` (when the
 /// source had one), `c_m` [m/s], `p_mf` [Pa], `u0_<u>` and `gamma_<u>` per candidate, then per
 /// output its scaled value, base value and correction factor (`mu_<y>`, `mu_<y>0`, `gamma_<y>`;
 /// `dphi_soi_b50`, `u0_dphi_soi_b50`, `gamma_dphi_soi_b50`); then the source's `n_e`, `m_f` and `base_map`, so

@@ -66,7 +66,7 @@ impl Data {
 
     /// The smallest mean squared error that means anything for this target in f64: (64 eps
     /// rms(y))^2, with rms(y) the root mean square of the target (its scale, offset included).
-    /// A formula of a few dozen nodes rounds to about that; errors below it are equal (#18).
+    /// A formula of a few dozen nodes rounds to about that; errors below it are equal.
     pub fn mse_floor(&self) -> f64 {
         let n = self.y.len().max(1) as f64;
         let ms = self.y.iter().map(|v| v * v).sum::<f64>() / n;

@@ -274,7 +274,7 @@ mod tests {
         );
         let r = check("k1 / (x1 + k2)", &[(-5.97, 6.43)], &[2.0, 7.0]).unwrap();
         assert!((r.lo - 2.0 / 13.43).abs() < 1e-12 && (r.hi - 2.0 / 1.03).abs() < 1e-12);
-        // A literal / 0 (issue 18) is refused too.
+        // A literal / 0 is refused too.
         assert_eq!(check("x1 / 0", &[(1.0, 2.0)], &[]), Err(Invalid::Pole));
         assert_eq!(
             check("x1 ^ 0.5", &[(-1.0, 2.0)], &[]),

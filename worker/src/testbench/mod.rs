@@ -19,7 +19,7 @@
 //!
 //! Every row carries the operating point, the actuators, the gas path and cylinder charge from
 //! the MVEM ([`crate::mvem`]), the combustion, spray and ground-truth emissions from
-//! [`crate::combustion`] (column names of data-format.md), with the seeded measurement noise and
+//! [`crate::combustion`] (column names of docs/data-format.md), with the seeded measurement noise and
 //! analyser lags of [`NoiseModel`].
 
 use rayon::prelude::*;

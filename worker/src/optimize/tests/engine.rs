@@ -1,4 +1,4 @@
-//! Proof tests of the `optimize` job on the light-duty virtual engine (issue 6). Budgets are
+//! Proof tests of the `optimize` job on the light-duty virtual engine. Budgets are
 //! small (coarse grids, few iterations) so each test runs in seconds; the full-budget figures
 //! are printed by `benches/optimize.rs`.
 
@@ -132,7 +132,7 @@ fn case_1_vtg_and_egr_cut_soot_never_worsen_stay_in_bounds_and_repeat() {
     assert!(stage.history.windows(2).all(|w| w[1].cost <= w[0].cost));
     let [m_f, nox, pm, e_mech] = percent(&r);
     // Honest floor at this budget (8 parameters, 12 iterations): PM -20 % at most +30 % NOx;
-    // the issue's floor on the 100 ms grid is the next test. Same torque, same work.
+    // the floor on the 100 ms grid is the next test. Same torque, same work.
     assert!(pm < 80.0 && nox < 130.0, "PM {pm:.1} %, NOx {nox:.1} %");
     assert!(
         (e_mech - 100.0).abs() < 0.1 && (m_f - 100.0).abs() < 2.0,
@@ -422,7 +422,7 @@ fn emission_models_the_optimizer_cannot_use_are_refused_with_the_field() {
     assert_eq!(e.field, "params.emission_model");
 }
 
-/// The FD oracle of issue 17 for component i at q: fourth-order central differences
+/// The finite-difference oracle for component i at q: fourth-order central differences
 /// (Richardson) inside the bounds, third-order one-sided differences at a bound (so an active
 /// bound is checked to the same accuracy), each perturbed cost a whole run from the window's
 /// opening, at the relative step `h` of the range.
