@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::combustion::{self, EngineGeometry};
 use crate::method::{DatasetInput, JobError, Method, Output};
+pub use crate::mvem::Totals;
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
 use crate::progress::Ctx;
@@ -305,19 +306,6 @@ impl SimulateParams {
             }
         }
     }
-}
-
-/// Totals over the run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct Totals {
-    /// Fuel [g].
-    pub m_f: f64,
-    /// NOx (as NO2) [g].
-    pub m_nox: f64,
-    /// PM (soot) [mg].
-    pub m_pm: f64,
-    /// Mechanical (brake) energy [kJ].
-    pub e_mech: f64,
 }
 
 /// Result of a `simulate` job: time series at `output_rate` (columns named as docs/data-format.md

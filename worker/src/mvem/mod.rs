@@ -43,12 +43,14 @@ pub mod receiver;
 pub mod restriction;
 pub mod smooth;
 pub mod torque;
+pub mod totals;
 pub mod turbine;
 
 /// The scalar the model is generic over (at the crate root, as `combustion` uses it too).
 pub use crate::ad;
 pub use engine::{Command, Engine, Fuel, Method, Sample, Settings};
 pub use params::EngineParams;
+pub use totals::Totals;
 
 #[cfg(test)]
 mod tests;

@@ -17,6 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::combustion::{exhaust_volume_flow_std, pm_mass_flow};
+pub use crate::mvem::Totals;
 use crate::mvem::ad::Real;
 
 /// A simulated (or measured) transient, one entry per sample. `lambda`, `p_exh`, `omega_tc` and
@@ -121,32 +122,6 @@ impl Transient {
             m_nox: self.integrate(|i| self.nox_flow(i)) * 1e3,
             m_pm: self.integrate(|i| self.pm_flow(i)) * 1e6,
             e_mech: self.integrate(|i| self.torque[i] * self.omega[i]) * 1e-3,
-        }
-    }
-}
-
-/// Totals over a transient, in the units of Tables 7.5-7.7.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct Totals {
-    /// Fuel [g].
-    pub m_f: f64,
-    /// NOx [g].
-    pub m_nox: f64,
-    /// PM [mg].
-    pub m_pm: f64,
-    /// Mechanical (crankshaft) energy [kJ].
-    pub e_mech: f64,
-}
-
-impl Totals {
-    /// Each total as a percentage of `reference`'s (the tables' "(96%)").
-    pub fn percent_of(&self, reference: &Totals) -> Totals {
-        let p = |a: f64, b: f64| 100.0 * a / b;
-        Totals {
-            m_f: p(self.m_f, reference.m_f),
-            m_nox: p(self.m_nox, reference.m_nox),
-            m_pm: p(self.m_pm, reference.m_pm),
-            e_mech: p(self.e_mech, reference.e_mech),
         }
     }
 }
