@@ -247,6 +247,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "combustion_model", q.combustion_model);
             put(&mut p, "engine", q.engine);
             put(&mut p, "output_rate_hz", q.output_rate_hz);
+            put(&mut p, "allow_engine_mismatch", q.allow_engine_mismatch);
             merge_extra(&mut p, &q.extra_json)?;
             "vsensor"
         }

@@ -5,6 +5,7 @@
 
 use calib_worker::emission_model::{CorrectionFormula, RawEmissionModel, RawEmissionModelSpec};
 use calib_worker::job::JobResult;
+use calib_worker::names;
 use calib_worker::qss::Output;
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -12,6 +13,7 @@ use serde_json::{Value, json};
 use crate::error::Error;
 use crate::results;
 use crate::service::Service;
+use crate::store::jobs::JobRecord;
 use crate::store::models::ModelRecord;
 
 /// `POST /api/v1/models` body.
@@ -59,14 +61,14 @@ fn invalid(field: &str, message: impl Into<String>) -> Error {
 }
 
 impl Service {
-    /// The typed result of job `id`, which must be a succeeded job of `kind`; refusals name
+    /// Job `id` and its typed result; it must be a succeeded job of `kind`; refusals name
     /// `field` (the request field that gave the id).
     async fn succeeded_result(
         &self,
         id: &str,
         kind: &str,
         field: &str,
-    ) -> Result<JobResult, Error> {
+    ) -> Result<(JobRecord, JobResult), Error> {
         let job = self
             .store
             .job(id)
@@ -84,23 +86,75 @@ impl Service {
                 format!("job {id} has not succeeded ({})", job.state.as_str()),
             )
         })?;
-        Ok(results::load(kind, r).await?.result)
+        Ok((job, results::load(kind, r).await?.result))
     }
 
-    /// The sr job's best formula with one dataset's parameters (the worker's
+    /// The sr job's best formula for `output` with one dataset's parameters (the worker's
     /// [`CorrectionFormula::from_sr`], its refusals at `<field>.dataset` and `<field>.sr_job`).
-    async fn formula(&self, src: &FormulaSource, field: &str) -> Result<CorrectionFormula, Error> {
+    /// Refused at `<field>.sr_job`: an sr job whose target is not the output's correction
+    /// factor in the qss job's derived table ([`Output::gamma_name`]: `gamma_nox` for `nox`,
+    /// `gamma_dphi_soi_b50` for `phi_b50`). Also the sr job's datasets, for
+    /// [`Self::check_fitted_on`].
+    async fn formula(
+        &self,
+        src: &FormulaSource,
+        output: Output,
+    ) -> Result<(CorrectionFormula, Vec<String>), Error> {
+        let field = output.column();
         let sr_field = format!("{field}.sr_job");
-        let JobResult::Sr(r) = self.succeeded_result(&src.sr_job, "sr", &sr_field).await? else {
+        let (job, JobResult::Sr(r)) = self.succeeded_result(&src.sr_job, "sr", &sr_field).await?
+        else {
             return Err(Error::internal("an sr job without an sr result"));
         };
-        CorrectionFormula::from_sr(&r, src.dataset).map_err(|mut e| {
+        let expected = output.gamma_name();
+        if r.settings.target != expected {
+            return Err(invalid(
+                &sr_field,
+                format!(
+                    "sr job {} models `{}`; the {field} output needs an sr job on `{expected}` (the correction factor of {field} in the qss job's derived table)",
+                    src.sr_job,
+                    names::excerpt(&r.settings.target)
+                ),
+            ));
+        }
+        let f = CorrectionFormula::from_sr(&r, src.dataset).map_err(|mut e| {
             e.field = match e.field.as_str() {
                 "dataset" => format!("{field}.dataset"),
                 _ => sr_field.clone(),
             };
             Error::Invalid(e)
-        })
+        })?;
+        Ok((f, job.datasets))
+    }
+
+    /// Refuses (at `<output>.sr_job`) an sr job fitted on a dataset that the qss job
+    /// `qss_job` did not produce: its correction factors are relative to other base maps than
+    /// the ones the model uses.
+    async fn check_fitted_on(
+        &self,
+        output: Output,
+        src: &FormulaSource,
+        datasets: &[String],
+        qss_job: &str,
+    ) -> Result<(), Error> {
+        let sr_field = format!("{}.sr_job", output.column());
+        for (i, id) in datasets.iter().enumerate() {
+            let source = self.store.dataset(id).await?.and_then(|d| d.source_job);
+            if source.as_deref() != Some(qss_job) {
+                let origin = match &source {
+                    Some(j) => format!("was produced by job {j}"),
+                    None => "was not produced by a job".to_string(),
+                };
+                return Err(invalid(
+                    &sr_field,
+                    format!(
+                        "sr job {}'s dataset {id} (datasets[{i}]) {origin}, not by the qss job {qss_job}: the formula must be fitted on the correction factors of the qss job whose base maps the model uses",
+                        src.sr_job
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     pub async fn create_model(&self, body: Value) -> Result<ModelRecord, Error> {
@@ -117,21 +171,28 @@ impl Service {
                 "give a correction formula for at least one output: nox, pm (emissions), phi_b50, phi_b90 (combustion)",
             ));
         }
-        let JobResult::Qss(qss) = self
+        let (qss_rec, JobResult::Qss(qss)) = self
             .succeeded_result(&new.qss_job, "qss", "qss_job")
             .await?
         else {
             return Err(Error::internal("a qss job without a qss result"));
         };
         let mut outputs = Vec::new();
+        let mut fitted_on = Vec::new();
         for o in Output::ALL {
             let Some(src) = new.source(o) else { continue };
-            outputs.push((o, self.formula(src, o.column()).await?));
+            let (f, datasets) = self.formula(src, o).await?;
+            outputs.push((o, f));
+            fitted_on.push((o, src, datasets));
         }
         // The worker's rules: the base maps of the outputs and of the variables the formulas
         // use, refused (at the output's field) when the qss job has none.
         let spec = RawEmissionModelSpec::from_qss_outputs(&qss, outputs)?;
         let model = RawEmissionModel::new(spec)?;
+        for (o, src, datasets) in fitted_on {
+            self.check_fitted_on(o, src, &datasets, &new.qss_job)
+                .await?;
+        }
         let source = |s: Option<&FormulaSource>| {
             s.map(|s| json!({"sr_job": s.sr_job, "dataset": s.dataset}))
         };
@@ -141,6 +202,7 @@ impl Service {
             "pm": source(new.pm.as_ref()),
             "outputs": model.outputs().iter().map(|o| o.column()).collect::<Vec<_>>(),
             "required_columns": model.required_columns(),
+            "engines": self.engines_of(&qss_rec.datasets).await?,
         });
         for o in [Output::PhiB50, Output::PhiB90] {
             if let Some(s) = new.source(o) {
@@ -152,6 +214,43 @@ impl Service {
             .store
             .insert_model(new.name.trim(), &spec_json, &sources)
             .await?)
+    }
+
+    /// The distinct engine names (`meta.name`) of these datasets, in order; datasets without
+    /// engine metadata (or no longer stored) add none.
+    pub(crate) async fn engines_of(&self, datasets: &[String]) -> Result<Vec<String>, Error> {
+        let mut engines: Vec<String> = Vec::new();
+        for id in datasets {
+            if let Some(name) = self
+                .store
+                .dataset(id)
+                .await?
+                .and_then(|d| d.meta)
+                .map(|m| m.name)
+                && !engines.contains(&name)
+            {
+                engines.push(name);
+            }
+        }
+        Ok(engines)
+    }
+
+    /// The engines a stored model was made for: `sources.engines`, or for a model stored
+    /// before that was recorded, the engines of its qss job's datasets.
+    pub(crate) async fn model_engines(&self, m: &ModelRecord) -> Result<Vec<String>, Error> {
+        if let Some(list) = m.sources.get("engines").and_then(Value::as_array) {
+            return Ok(list
+                .iter()
+                .filter_map(|v| v.as_str().map(String::from))
+                .collect());
+        }
+        let Some(qss) = m.sources.get("qss_job").and_then(Value::as_str) else {
+            return Ok(vec![]);
+        };
+        match self.store.job(qss).await? {
+            Some(job) => self.engines_of(&job.datasets).await,
+            None => Ok(vec![]),
+        }
     }
 
     pub async fn model(&self, id: &str) -> Result<ModelRecord, Error> {

@@ -227,7 +227,9 @@ impl Service {
     async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), Error> {
         // The parameters holding a model id per job kind; the optimizer's also takes the name
         // "ground_truth" (the virtual engine's own emissions), which stays.
-        let fields: &[&str] = match value.get("kind").and_then(|k| k.as_str()) {
+        let kind = value.get("kind").and_then(|k| k.as_str()).map(String::from);
+        let kind = kind.as_deref();
+        let fields: &[&str] = match kind {
             Some("vsensor") => &["model", "combustion_model"],
             Some("optimize") => &["emission_model"],
             _ => return Ok(()),
@@ -247,9 +249,62 @@ impl Service {
             let Some(m) = self.store.model(&id).await? else {
                 return Err(Error::unknown(format!("params.{field}"), "model", &id));
             };
+            if kind == Some("vsensor") {
+                self.check_model_engine(value, field, &m).await?;
+            }
             value["params"][field] = serde_json::from_str(&m.spec_json).map_err(Error::internal)?;
         }
         Ok(())
+    }
+
+    /// Refuses (at `params.<field>`) a `vsensor` job whose dataset's engine (`meta.name`) is
+    /// none of the engines model `m` was made for, naming both, unless the job sets
+    /// `params.allow_engine_mismatch: true`. A dataset without engine metadata, or a model
+    /// whose engines are not known, is left to the job's own checks.
+    async fn check_model_engine(
+        &self,
+        value: &serde_json::Value,
+        field: &str,
+        m: &crate::store::models::ModelRecord,
+    ) -> Result<(), Error> {
+        let allowed = value
+            .get("params")
+            .and_then(|p| p.get("allow_engine_mismatch"))
+            .and_then(|a| a.as_bool())
+            .unwrap_or(false);
+        let Some(ds) = value
+            .get("datasets")
+            .and_then(|d| d.get(0))
+            .and_then(|d| d.as_str())
+        else {
+            return Ok(());
+        };
+        if allowed {
+            return Ok(());
+        }
+        let Some(engine) = self.store.dataset(ds).await?.and_then(|d| d.meta) else {
+            return Ok(());
+        };
+        let engines = self.model_engines(m).await?;
+        if engines.is_empty() || engines.contains(&engine.name) {
+            return Ok(());
+        }
+        let quoted = |names: &[String]| {
+            names
+                .iter()
+                .map(|n| format!("`{}`", names::excerpt(n)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        Err(invalid(
+            &format!("params.{field}"),
+            format!(
+                "model {} was made for engine {}, but dataset {ds} is from engine {}; name a model of that engine, or set `params.allow_engine_mismatch: true` to run it anyway",
+                m.id,
+                quoted(&engines),
+                quoted(std::slice::from_ref(&engine.name)),
+            ),
+        ))
     }
 
     /// Parses, validates against the input datasets, and queues a job.

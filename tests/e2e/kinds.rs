@@ -11,7 +11,8 @@ async fn run(p: &Proc, spec: Value) -> Value {
     run_id(p, spec).await.1
 }
 
-async fn run_id(p: &Proc, spec: Value) -> (String, Value) {
+/// Submits `spec`, waits until the job succeeds and returns its id and typed-checked result.
+pub(crate) async fn run_id(p: &Proc, spec: Value) -> (String, Value) {
     let (st, job) = post_json(p, "/api/v1/jobs", &spec).await;
     assert_eq!(st, 202, "{spec}: {job}");
     let id = job["id"].as_str().unwrap().to_string();

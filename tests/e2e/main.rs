@@ -20,5 +20,6 @@ mod process;
 mod refusals;
 mod robustness;
 mod team;
+mod traps;
 mod uploads;
 mod util;

@@ -76,6 +76,11 @@ pub struct VsensorParams {
     /// figures use every sample.
     #[serde(default = "default_rate")]
     pub output_rate_hz: f64,
+    /// Run the models on a dataset of another engine than the ones they were made for
+    /// (default false: the server refuses such a job at `params.model`, naming both engines;
+    /// the method itself does not read it).
+    #[serde(default)]
+    pub allow_engine_mismatch: bool,
 }
 
 fn default_rate() -> f64 {

@@ -237,6 +237,7 @@ mod job {
             charge: None,
             filter: FilterParams::default(),
             output_rate_hz: 10.0,
+            allow_engine_mismatch: false,
         }
     }
 
