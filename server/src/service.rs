@@ -289,20 +289,22 @@ impl Service {
         if engines.is_empty() || engines.contains(&engine.name) {
             return Ok(());
         }
-        let quoted = |names: &[String]| {
-            names
-                .iter()
-                .map(|n| format!("`{}`", names::excerpt(n)))
-                .collect::<Vec<_>>()
-                .join(", ")
+        // Engine names are free text: quoted whole when short and printable, else an excerpt.
+        let quote = |n: &str| {
+            if n.chars().count() <= 80 && !n.chars().any(names::is_unprintable) {
+                format!("`{n}`")
+            } else {
+                format!("`{}`", names::excerpt(n))
+            }
         };
+        let made_for: Vec<String> = engines.iter().map(|n| quote(n)).collect();
         Err(invalid(
             &format!("params.{field}"),
             format!(
-                "model {} was made for engine {}, but dataset {ds} is from engine {}; name a model of that engine, or set `params.allow_engine_mismatch: true` to run it anyway",
+                "model {} is of engine {}, dataset {ds} of engine {} (set `params.allow_engine_mismatch: true` to run it anyway)",
                 m.id,
-                quoted(&engines),
-                quoted(std::slice::from_ref(&engine.name)),
+                made_for.join(", "),
+                quote(&engine.name),
             ),
         ))
     }
