@@ -4,7 +4,7 @@ import { api, token, watchJob, isTerminal, ApiError } from './api.js';
 import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.js';
 import { liveChart, scatter } from './plot.js';
 import { KINDS, kindOf } from './kinds/index.js';
-import { OUTPUTS, modelsOf } from './models.js';
+import { OUTPUTS, modelsOf, srJobFor, srJobLabel, srJobsWithTargets } from './models.js';
 
 const main = document.getElementById('main');
 let leave = null; // stops the current page's streams
@@ -434,12 +434,16 @@ async function modelsPage() {
   const jobOption = (j) => h('option', { value: j.id }, `${j.id} (${when(j.finished_at)})`);
   const name = h('input', { id: 'model-name', placeholder: 'e.g. light duty NOx' });
   const qss = h('select', { id: 'model-qss' }, done('qss').map(jobOption));
+  const srJobs = await srJobsWithTargets(api, done('sr'));
+  const srOption = (j) => h('option', { value: j.id }, `${srJobLabel(j)} (${when(j.finished_at)})`);
   const source = (out) => ({
-    job: h('select', { id: `model-${out}-job` }, h('option', { value: '' }, '(none)'), done('sr').map(jobOption)),
+    job: h('select', { id: `model-${out}-job` }, h('option', { value: '' }, '(none)'), srJobs.map(srOption)),
     dataset: h('input', { id: `model-${out}-dataset`, value: '0', inputmode: 'numeric', size: 4 }),
   });
   const sources = Object.fromEntries(OUTPUTS.map((o) => [o.name, source(o.name)]));
-  if (sources.nox.job.options.length > 1) sources.nox.job.selectedIndex = 1;
+  // Only an sr job on the output's correction factor is preselected (NOx's, as before).
+  const nox = srJobFor(OUTPUTS[0], srJobs);
+  if (nox) sources.nox.job.value = nox.id;
   const errs = {};
   const errFor = (key) => (errs[key] = h('span', { class: 'err', id: `err-model-${key.replace('.', '-')}` }));
   const general = h('p', { class: 'field-error', id: 'model-error', role: 'alert' });

@@ -19,3 +19,22 @@ export const modelsOf = (models, kind) => models.filter((m) => {
   const wanted = kind === 'combustion' ? ['phi_b50', 'phi_b90'] : ['nox', 'pm'];
   return outputs.some((o) => wanted.includes(o));
 });
+
+/**
+ * Succeeded sr jobs (in the order given) with what each models, read from its result's
+ * settings: `target` and `inputs` (null and [] when the result cannot be read).
+ */
+export const srJobsWithTargets = (api, srJobs) => Promise.all(srJobs.map(async (j) => {
+  try {
+    const { settings } = await api(`/jobs/${j.id}/result`);
+    return { ...j, target: settings?.target ?? null, inputs: settings?.inputs || [] };
+  } catch {
+    return { ...j, target: null, inputs: [] };
+  }
+}));
+
+/** An sr job's label in a model's picker: its target and inputs. */
+export const srJobLabel = (j) => `${j.id}: ${j.target ?? '?'} from ${j.inputs.join(', ') || '?'}`;
+
+/** The sr job to preselect for an output: the first (newest) whose target is the output's. */
+export const srJobFor = (output, srJobs) => srJobs.find((j) => j.target === output.target);
