@@ -544,6 +544,10 @@ test('the models page creates a model from a qss and an sr job, lists and delete
   await page.waitForSelector('#model-form');
   assert.equal(await page.getAttribute('nav a[data-nav=models]', 'aria-current'), 'page');
   assert.ok(await page.isVisible('#model-none'), 'no models yet');
+  // The picker names each sr job's target and inputs, and preselects only one on the output's.
+  assert.match(await page.textContent(`#model-nox-job option[value="${srJob}"]`), /gamma_nox from gamma_x_o2, gamma_phi_b50/);
+  assert.equal(await page.inputValue('#model-nox-job'), srJob, 'the sr job on gamma_nox for NOx');
+  assert.equal(await page.inputValue('#model-pm-job'), '', 'no sr job on gamma_pm: none for PM');
   // A refusal lands at its field: a model needs a formula.
   allow('status of 422');
   await page.fill('#model-name', 'no formula');
