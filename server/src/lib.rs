@@ -18,6 +18,7 @@ pub mod net;
 pub mod predict;
 pub mod results;
 pub mod runner;
+pub mod schema;
 pub mod service;
 pub mod spec;
 pub mod store;

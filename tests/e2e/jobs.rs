@@ -309,26 +309,99 @@ async fn openapi_lists_every_route() {
     ids.sort_unstable();
     ids.dedup();
     assert_eq!(ids.len(), n, "duplicate operation ids: {ids:?}");
+    // Every POST says what it takes; every job kind's params schema (derived from the worker's
+    // types) is in the components, and the job spec is a union discriminated by `kind`.
+    for (path, ops) in paths {
+        if let Some(post) = ops.get("post") {
+            let content = post["requestBody"]["content"].as_object();
+            assert!(
+                content
+                    .is_some_and(|c| !c.is_empty() && c.values().all(|m| m["schema"].is_object())),
+                "POST {path} has no requestBody schema: {post}"
+            );
+        }
+    }
+    let (_, kinds) = get_json(&p, "/api/v1/kinds").await;
+    let schemas = doc["components"]["schemas"]
+        .as_object()
+        .expect("components.schemas");
+    let mapping = &doc["components"]["schemas"]["JobSpec"]["discriminator"]["mapping"];
+    for k in kinds["kinds"].as_array().unwrap() {
+        let kind = k["kind"].as_str().unwrap();
+        let name = format!("{}{}Params", kind[..1].to_ascii_uppercase(), &kind[1..]);
+        let component = schemas
+            .get(&name)
+            .unwrap_or_else(|| panic!("{name} not in the components"));
+        assert_eq!(
+            component["properties"]
+                .as_object()
+                .map(|o| o.keys().collect::<Vec<_>>()),
+            k["params"]["properties"]
+                .as_object()
+                .map(|o| o.keys().collect::<Vec<_>>()),
+            "{name}: the component and GET /api/v1/kinds differ"
+        );
+        let variant = mapping[kind]
+            .as_str()
+            .unwrap_or_else(|| panic!("JobSpec has no `{kind}` variant"));
+        let variant = &schemas[variant.trim_start_matches("#/components/schemas/")];
+        assert_eq!(
+            variant["properties"]["params"]["$ref"],
+            format!("#/components/schemas/{name}")
+        );
+    }
+    assert_eq!(
+        doc["paths"]["/api/v1/jobs"]["post"]["requestBody"]["content"]["application/json"]["schema"]
+            ["$ref"],
+        "#/components/schemas/JobSpec"
+    );
+    // Every response but a 204 says what it carries.
+    for (path, ops) in paths {
+        for (method, op) in ops.as_object().unwrap() {
+            for (status, r) in op["responses"].as_object().unwrap() {
+                if status != "204" {
+                    assert!(
+                        r["content"].is_object(),
+                        "{method} {path} {status} has no content schema"
+                    );
+                }
+            }
+        }
+    }
+    // A result's schema is its kind's result type.
+    let results = doc["paths"]["/api/v1/jobs/{id}/result"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]["anyOf"]
+        .as_array()
+        .expect("the result schemas");
+    assert_eq!(
+        results.len(),
+        kinds["kinds"].as_array().unwrap().len(),
+        "one result schema per kind"
+    );
+    assert!(schemas.contains_key("QssResult") && schemas.contains_key("OptimizeResult"));
+    // No reference points at a schema the document lacks.
+    fn refs<'a>(v: &'a Value, out: &mut Vec<&'a str>) {
+        match v {
+            Value::Object(o) => o.iter().for_each(|(k, x)| match x {
+                Value::String(s) if k == "$ref" => out.push(s),
+                _ => refs(x, out),
+            }),
+            Value::Array(a) => a.iter().for_each(|x| refs(x, out)),
+            _ => {}
+        }
+    }
+    let mut all = vec![];
+    refs(&doc, &mut all);
+    for r in all {
+        let name = r
+            .strip_prefix("#/components/schemas/")
+            .unwrap_or_else(|| panic!("ref {r}"));
+        assert!(schemas.contains_key(name), "{r} points at no schema");
+    }
     // The document is valid OpenAPI (openapi-spec-validator, which .ci/run installs).
     let file = dir.0.join("openapi.json");
     std::fs::write(&file, doc.to_string()).unwrap();
     let check = "import json, sys\ntry:\n    from openapi_spec_validator import validate\nexcept ImportError:\n    sys.exit(3)\nvalidate(json.load(open(sys.argv[1])))";
-    match std::process::Command::new("python3")
-        .args(["-c", check, file.to_str().unwrap()])
-        .output()
-    {
-        Ok(out) if out.status.code() == Some(3) => {
-            eprintln!(
-                "SKIP: openapi-spec-validator is not installed (pip install openapi-spec-validator)"
-            )
-        }
-        Ok(out) => assert!(
-            out.status.success(),
-            "the OpenAPI document is invalid:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        ),
-        Err(e) => eprintln!("SKIP: no python3 ({e})"),
-    }
+    python_check(check, &file, "the OpenAPI document is invalid");
     let (st, h) = get_json(&p, "/healthz").await;
     assert_eq!((st, h["status"].as_str()), (200, Some("ok")));
     let page = client()
@@ -601,4 +674,93 @@ async fn the_wall_clock_limit_fails_a_job_and_keeps_its_best_result() {
         r["formula"]["text"].as_str().is_some_and(|t| !t.is_empty()),
         "{r}"
     );
+}
+
+/// Real results (and the specs that made them) validate against the OpenAPI document's schemas
+/// (python's jsonschema, which openapi-spec-validator brings along; skipped without it).
+#[tokio::test]
+async fn results_and_specs_validate_against_the_openapi_schemas() {
+    let dir = TempDir::new("openapi-results");
+    let p = Proc::serve(&dir.db(), &[]);
+    let (_, doc) = get_json(&p, "/api/v1/openapi.json").await;
+    let (_, ds) = upload(
+        &p,
+        "name=s&kind=static&engine=light_duty",
+        &qss_static_csv(),
+    )
+    .await;
+    let ds = ds["id"].as_str().unwrap().to_string();
+    let specs = [
+        (
+            "QssResult",
+            json!({"kind": "qss", "datasets": [ds], "params": {"grid": 10}}),
+        ),
+        (
+            "SimulateResult",
+            json!({"kind": "simulate", "params": {"speed": 2000, "duration": 0.5, "output_rate": 20,
+            "ecu": {"load_torque": {"t": [0, 0.2], "v": [100, 200], "interp": "hold"}}}}),
+        ),
+        (
+            "SpinResult",
+            json!({"kind": "spin", "params": {"seconds": 0.1}}),
+        ),
+    ];
+    let mut cases = vec![];
+    for (name, spec) in specs {
+        let (st, job) = post_json(&p, "/api/v1/jobs", &spec).await;
+        assert_eq!(st, 202, "{job}");
+        let id = job["id"].as_str().unwrap();
+        let done = wait_state(&p, id, &["succeeded", "failed"], Duration::from_secs(60)).await;
+        assert_eq!(done["state"], "succeeded", "{done}");
+        let (_, result) = get_json(&p, &format!("/api/v1/jobs/{id}/result")).await;
+        cases.push(json!({"schema": name, "value": result}));
+        cases.push(json!({"schema": "JobSpec", "value": spec}));
+        cases.push(json!({"schema": "Job", "value": done}));
+    }
+    // And a spec the server refuses is refused by the schema too.
+    cases.push(json!({"schema": "JobSpec", "value": {"kind": "qss", "params": {"grid": 1}}, "invalid": true}));
+    cases.push(json!({"schema": "JobSpec", "value": {"kind": "ivs", "params": {"target": "y", "nope": 1}}, "invalid": true}));
+    let file = dir.0.join("cases.json");
+    std::fs::write(&file, json!({"doc": doc, "cases": cases}).to_string()).unwrap();
+    let check = r##"
+import json, sys
+try:
+    import jsonschema
+except ImportError:
+    sys.exit(3)
+data = json.load(open(sys.argv[1]))
+bad = []
+for c in data["cases"]:
+    schema = {"$ref": "#/components/schemas/" + c["schema"], "components": data["doc"]["components"]}
+    errors = list(jsonschema.Draft202012Validator(schema).iter_errors(c["value"]))
+    if c.get("invalid"):
+        if not errors:
+            bad.append(c["schema"] + ": accepted " + json.dumps(c["value"]))
+    elif errors:
+        bad.append(c["schema"] + ": " + "; ".join(f"{list(e.path)}: {e.message[:200]}" for e in errors[:3]))
+print("\n".join(bad), file=sys.stderr)
+sys.exit(1 if bad else 0)
+"##;
+    python_check(check, &file, "values that do not match their schemas");
+}
+
+/// Runs a python `check` on `file`; exit code 3 means a module is missing (skipped, as .ci/run
+/// installs it: pip install openapi-spec-validator).
+fn python_check(check: &str, file: &std::path::Path, failure: &str) {
+    match std::process::Command::new("python3")
+        .args(["-c", check, file.to_str().unwrap()])
+        .output()
+    {
+        Ok(out) if out.status.code() == Some(3) => {
+            eprintln!(
+                "SKIP: openapi-spec-validator is not installed (pip install openapi-spec-validator)"
+            )
+        }
+        Ok(out) => assert!(
+            out.status.success(),
+            "{failure}:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        ),
+        Err(e) => eprintln!("SKIP: no python3 ({e})"),
+    }
 }

@@ -7,8 +7,8 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::combustion::{self, Charge, EngineGeometry};
-use crate::job::{JobError, JobOutput, JobResult};
+use crate::combustion::{self, EngineGeometry};
+use crate::method::{DatasetInput, JobError, Method, Output};
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
 use crate::progress::Ctx;
@@ -38,7 +38,9 @@ impl EngineSpec {
 }
 
 /// How a trajectory is interpolated between its points.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Interp {
     #[default]
@@ -49,7 +51,7 @@ pub enum Interp {
 
 /// A signal over time: points `t` [s] (strictly increasing) with values `v`; before the first
 /// point the first value holds, after the last the last.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Trajectory {
     pub t: Vec<f64>,
@@ -59,7 +61,7 @@ pub struct Trajectory {
 }
 
 /// A constant or a trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 pub enum Signal {
     Constant(f64),
@@ -157,7 +159,7 @@ impl Signal {
 
 /// Open-loop inputs. Each actuator left out follows the engine's ECU feed-forward map at the
 /// current speed and fuel (no feedback); exactly one of `m_f` and `torque` must be given.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct InputSignals {
     /// VTG position [-] (0 closed, 1 open).
@@ -184,29 +186,36 @@ pub struct InputSignals {
 }
 
 /// The series ECU with a load-torque profile [N m].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EcuSignals {
     pub load_torque: Signal,
 }
 
 /// Parameters of a `simulate` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SimulateParams {
     /// Default `"light_duty"`.
     #[serde(default)]
+    #[schemars(schema_with = "crate::schema::engine")]
     pub engine: EngineSpec,
+    /// Open-loop actuator trajectories; give either `inputs` or `ecu`.
     #[serde(default)]
     pub inputs: Option<InputSignals>,
+    /// The series ECU following a load-torque profile; give either `inputs` or `ecu`.
     #[serde(default)]
     pub ecu: Option<EcuSignals>,
     /// Engine speed [rpm], imposed by the bench.
+    #[schemars(example = 2000.0)]
     pub speed: Signal,
     /// Simulated time [s] (at most 3600).
+    #[schemars(range(max = 3600.0), extend("exclusiveMinimum" = 0))]
+    #[schemars(example = 10.0)]
     pub duration: f64,
     /// Rate of the returned time series [Hz] (default 100, at most 500).
     #[serde(default = "default_rate")]
+    #[schemars(range(max = 500.0), extend("exclusiveMinimum" = 0))]
     pub output_rate: f64,
 }
 
@@ -299,7 +308,7 @@ impl SimulateParams {
 }
 
 /// Totals over the run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Totals {
     /// Fuel [g].
     pub m_f: f64,
@@ -313,7 +322,7 @@ pub struct Totals {
 
 /// Result of a `simulate` job: time series at `output_rate` (columns named as data-format.md
 /// where the quantity has a name there) and totals.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SimulateResult {
     pub engine: String,
     pub output_rate: f64,
@@ -323,49 +332,9 @@ pub struct SimulateResult {
     pub totals: Totals,
 }
 
-/// The output columns and how each is read from a sample.
-pub(crate) type Column = (&'static str, fn(&Sample) -> f64);
-
-pub(crate) const COLUMNS: &[Column] = &[
-    ("n_e", |s| s.n_e),
-    ("m_f", |s| s.m_f),
-    ("t_e", |s| s.torque),
-    ("u_vtg", |s| s.u_vtg),
-    ("u_egr", |s| s.u_egr),
-    ("u_thr", |s| s.u_thr),
-    ("u_soi", |s| s.u_soi),
-    ("p_f", |s| s.p_f),
-    ("p_f_des", |s| s.p_f_des),
-    ("p_21", |s| s.p_21),
-    ("p_2", |s| s.p_2),
-    ("p_3", |s| s.p_3),
-    ("p_4", |s| s.p_4),
-    ("temp_2", |s| s.temp_2),
-    ("temp_3", |s| s.temp_3),
-    ("temp_eo", |s| s.temp_eo),
-    ("x_2", |s| s.x_2),
-    ("x_bg", |s| s.x_bg_ivc),
-    ("egr_rate", |s| s.egr_rate),
-    ("m_egr", |s| s.m_egr),
-    ("m_ia", |s| s.m_air),
-    ("lambda", |s| s.lambda),
-    ("w_tc", |s| s.w_tc),
-    ("m_e", |s| s.m_e),
-    ("surge_ratio", |s| s.surge_ratio),
-];
-
 /// NOx mass flow [kg/s], FSN [-] and PM mass flow [kg/s] of one sample.
 fn emissions_of(s: &Sample, geo: &EngineGeometry) -> (f64, f64, f64, f64) {
-    let charge = Charge {
-        n_e: s.n_e,
-        m_f_cyc: s.m_f_cyc,
-        p_ivc: s.p_ivc,
-        temp_ivc: s.temp_ivc,
-        m_e: s.m_e,
-        x_bg: s.x_bg_ivc,
-        p_f: s.p_f,
-        u_soi: s.u_soi,
-    };
+    let charge = s.charge();
     let comb = combustion::combustion(&charge, geo);
     let em = combustion::emissions(&charge, &comb, s.lambda);
     let pm = combustion::pm_mass_flow(em.fsn, combustion::exhaust_volume_flow_std(s.m_t));
@@ -410,12 +379,28 @@ fn open_command(
     }
 }
 
-/// Runs a validated `simulate` job.
-pub fn run(params: &SimulateParams, ctx: &Ctx) -> Result<JobOutput, JobError> {
-    Ok(JobOutput {
-        result: JobResult::Simulate(simulate(params, ctx)?),
-        datasets: vec![],
-    })
+/// The `simulate` kind.
+pub struct Simulate;
+
+impl Method for Simulate {
+    const KIND: &'static str = "simulate";
+    const DATASETS: (usize, usize) = (0, 0);
+    type Params = SimulateParams;
+    type Result = SimulateResult;
+
+    fn validate(p: &SimulateParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    /// Runs a validated `simulate` job ([`simulate`]; no inputs, no random draws).
+    fn run(
+        params: &SimulateParams,
+        _inputs: &[DatasetInput],
+        _seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<SimulateResult>, JobError> {
+        Ok(Output::new(simulate(params, ctx)?))
+    }
 }
 
 /// The simulation itself (see the module documentation).
@@ -504,7 +489,7 @@ pub fn simulate(params: &SimulateParams, ctx: &Ctx) -> Result<SimulateResult, Jo
         totals.m_pm += emission.2 * h * 1e6;
         if k % every == 0 {
             t_out.push(t);
-            for (name, get) in COLUMNS {
+            for (name, get) in Sample::COLUMNS {
                 series.entry((*name).to_string()).or_default().push(get(&s));
             }
             series.entry("nox".into()).or_default().push(emission.0);
@@ -577,27 +562,6 @@ mod tests {
             serde_json::from_str::<SimulateParams>(r#"{"speed": 2000, "duration": 1, "extra": 1}"#)
                 .is_err()
         );
-    }
-
-    #[test]
-    fn job_registry_knows_simulate() {
-        use crate::job::{JobKind, JobParams, JobSpec};
-        assert_eq!(JobKind::parse("simulate"), Some(JobKind::Simulate));
-        assert_eq!(JobKind::Simulate.dataset_count(), (0, 0));
-        let spec = JobSpec {
-            kind: JobKind::Simulate,
-            datasets: vec!["x".into()],
-            params: JobParams::Simulate(Box::new(ecu_step())),
-            seed: 1,
-        };
-        assert_eq!(spec.validate().unwrap_err().field, "datasets");
-        let spec = JobSpec {
-            datasets: vec![],
-            ..spec
-        };
-        spec.validate().unwrap();
-        let out = crate::job::run(&spec, &[], &Ctx::new(&Silent, CancelFlag::new())).unwrap();
-        assert!(matches!(out.result, JobResult::Simulate(_)) && out.datasets.is_empty());
     }
 
     #[test]

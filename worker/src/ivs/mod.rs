@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
+use crate::method::{DatasetInfo, DatasetInput, JobError, Method, Output};
 use crate::progress::Ctx;
 use crate::rng::Rng;
 use crate::spec::{SpecError, check, in_range};
@@ -31,18 +31,18 @@ const SPLIT_KEY: u64 = 0x0053_504C_4954;
 /// Bookkeeping columns that are never default candidates.
 const BOOKKEEPING: &[&str] = &["point_id", "base_map", "t"];
 
-/// Outputs (data-format.md) and their scaled forms: never default candidates, since for an
-/// emission target they would leak the target itself.
-const OUTPUTS: &[&str] = &[
-    "nox",
-    "pm",
-    "mu_nox",
-    "mu_nox0",
-    "gamma_nox",
-    "mu_pm",
-    "mu_pm0",
-    "gamma_pm",
-];
+/// Whether `column` is an emission output (data-format.md) or one of the scaled forms qss
+/// derives from it (named by [`crate::qss::Output`]: `mu_nox`, `mu_nox0`, `gamma_nox`, ...):
+/// never a default candidate, since for an emission target it would leak the target itself.
+fn is_emission_output(column: &str) -> bool {
+    use crate::qss::Output;
+    [Output::Nox, Output::Pm].into_iter().any(|o| {
+        column == o.column()
+            || column == o.scaled_name()
+            || column == o.base_name()
+            || column == o.gamma_name()
+    })
+}
 
 /// Whether a column is the unscaled quantity of a correction-factor target: for `gamma_<u>`
 /// (5.6: gamma_u = u / u_0) the column `<u>` carries the target over the base map, e.g.
@@ -52,10 +52,11 @@ fn leaks_target(target: &str, column: &str) -> bool {
 }
 
 /// Parameters of an `ivs` job. Defaults follow Table 4.1 and thesis 5.4.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct IvsParams {
     /// The column to model (e.g. `gamma_nox`).
+    #[schemars(example = &"gamma_nox")]
     pub target: String,
     /// Columns the search chooses from. Default: every numeric column present in all datasets
     /// except the target, the always-in columns, the split column, bookkeeping columns
@@ -70,20 +71,28 @@ pub struct IvsParams {
     /// n_des of (4.1), (4.2), (4.4): desired number of selected candidates, not counting the
     /// always-in columns (thesis 5.4: three in addition to the operating point).
     #[serde(default = "default_n_desired")]
+    #[schemars(range(min = 1, max = 64))]
     pub n_desired: usize,
+    /// Individuals per generation.
     #[serde(default = "default_population")]
+    #[schemars(range(min = 4, max = 100_000))]
     pub population: usize,
     /// Generations evaluated, the initial population included.
     #[serde(default = "default_generations")]
+    #[schemars(range(min = 1, max = 10_000))]
     pub generations: usize,
+    /// Hidden neurons of each network (one tanh layer).
     #[serde(default = "default_hidden")]
+    #[schemars(range(min = 1, max = 50))]
     pub hidden_neurons: usize,
     /// Network starts per subset and dataset; the best by validation MSE is the fitness.
     #[serde(default = "default_restarts")]
+    #[schemars(range(min = 1, max = 50))]
     pub restarts: usize,
     /// Share of each dataset's rows used for training (the rest validates), drawn at random
     /// from the seed once per run so that every subset is judged on the same rows.
     #[serde(default = "default_train_fraction")]
+    #[schemars(extend("exclusiveMinimum" = 0, "exclusiveMaximum" = 1))]
     pub train_fraction: f64,
     /// A column whose non-zero rows are the validation rows (e.g. a later year), instead of the
     /// random `train_fraction` split. Never a candidate.
@@ -102,19 +111,24 @@ pub struct IvsParams {
     pub costs: Option<BTreeMap<String, f64>>,
     /// Elitism fraction (Table 4.1: 0.1).
     #[serde(default = "default_elite")]
+    #[schemars(range(min = 0.0, max = 0.9))]
     pub elite_fraction: f64,
     /// Crossover fraction (Table 4.1: 0.25). Both fractions are of the whole population; the
     /// rest, 0.65 by default (Table 4.1's mutation fraction), are mutation children.
     #[serde(default = "default_crossover")]
+    #[schemars(range(min = 0.0, max = 1.0))]
     pub crossover_fraction: f64,
     /// Subsets per size on the front (Tables 5.2, 5.3 list up to 5 or so).
     #[serde(default = "default_top_k")]
+    #[schemars(range(min = 1, max = 100))]
     pub top_k: usize,
     /// Epoch cap of one network's training.
     #[serde(default = "default_max_epochs")]
+    #[schemars(range(min = 1, max = 10_000))]
     pub max_epochs: usize,
     /// Validation failures in a row that stop training (`trainlm`'s max_fail).
     #[serde(default = "default_max_fail")]
+    #[schemars(range(min = 1, max = 1000))]
     pub max_fail: usize,
 }
 
@@ -319,7 +333,7 @@ impl IvsParams {
                         || always_in.iter().any(|a| a == n)
                         || self.split_column.as_deref() == Some(n)
                         || BOOKKEEPING.contains(&n)
-                        || OUTPUTS.contains(&n)
+                        || is_emission_output(n)
                         || n.starts_with("u0_")
                         || leaks_target(&self.target, n)
                 };
@@ -365,7 +379,7 @@ struct Resolved {
 }
 
 /// The settings a run used, resolved from the params.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IvsSettings {
     pub n_desired: usize,
     pub population: usize,
@@ -388,7 +402,7 @@ pub struct IvsSettings {
 }
 
 /// How a dataset was split, and the target's scale that turns normalised MSEs into units.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetSplit {
     pub dataset: String,
     pub train_rows: usize,
@@ -399,7 +413,7 @@ pub struct DatasetSplit {
 }
 
 /// The result of an `ivs` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IvsResult {
     pub target: String,
     pub always_in: Vec<String>,
@@ -424,7 +438,7 @@ pub struct IvsResult {
 }
 
 /// A column left out of the default candidates.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Excluded {
     pub column: String,
     pub reason: String,
@@ -493,13 +507,41 @@ fn validation_rows(
     Ok(is_validation)
 }
 
-/// Runs the selection on `inputs` (one per engine).
-pub fn run(
+/// The `ivs` kind.
+pub struct Ivs;
+
+impl Method for Ivs {
+    const KIND: &'static str = "ivs";
+    /// One dataset per engine (5.10).
+    const DATASETS: (usize, usize) = (1, 8);
+    type Params = IvsParams;
+    type Result = IvsResult;
+
+    fn validate(p: &IvsParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    fn check_inputs(p: &IvsParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        p.check_inputs(datasets)
+    }
+
+    /// Runs the selection on `inputs` (one per engine).
+    fn run(
+        p: &IvsParams,
+        inputs: &[DatasetInput],
+        seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<IvsResult>, JobError> {
+        run(p, seed, inputs, ctx)
+    }
+}
+
+fn run(
     p: &IvsParams,
     seed: u64,
     inputs: &[DatasetInput],
     ctx: &Ctx,
-) -> Result<JobOutput, JobError> {
+) -> Result<Output<IvsResult>, JobError> {
     let columns: Vec<(&str, &[String])> = inputs
         .iter()
         .map(|d| (d.id.as_str(), d.table.names()))
@@ -640,10 +682,7 @@ pub fn run(
         ),
         &[],
     );
-    Ok(JobOutput {
-        result: JobResult::Ivs(Box::new(result)),
-        datasets: vec![],
-    })
+    Ok(Output::new(result))
 }
 
 #[cfg(test)]

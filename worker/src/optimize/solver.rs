@@ -28,11 +28,13 @@
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
-use super::problem::TransientProblem;
+use super::nlp::TransientProblem;
 use crate::progress::{Cancelled, Ctx};
 
 /// How gradients are formed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, schemars::JsonSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Differences {
     /// The problem's own gradient ([`TransientProblem::cost_gradient`]: the engine's is exact,
@@ -74,7 +76,7 @@ impl Default for SolverOptions {
 }
 
 /// Why the solver stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Termination {
     MaxIterations,
@@ -92,7 +94,7 @@ pub enum Termination {
 }
 
 /// One iteration of the cost history.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct IterationRecord {
     pub iteration: usize,
     pub cost: f64,
@@ -102,7 +104,7 @@ pub struct IterationRecord {
 }
 
 /// The solution and its statistics.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SolverResult {
     pub x: Vec<f64>,
     pub cost: f64,

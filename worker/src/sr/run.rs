@@ -16,13 +16,13 @@ use super::local_search::{Effort, LocalSearch, Method, fit_all, fitness};
 use super::params::{Split, SrParams};
 use super::simplify::{Simplified, simplify};
 use super::tree::Grammar;
-use crate::job::{DatasetInput, JobError, JobOutput, JobResult};
+use crate::method::{self, DatasetInfo, DatasetInput, JobError, Output};
 use crate::progress::Ctx;
 use crate::rng::Rng;
 use crate::spec::SpecError;
 
 /// Error measures of one dataset's rows.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct FitStats {
     pub rows: usize,
     pub mse: f64,
@@ -33,14 +33,14 @@ pub struct FitStats {
 }
 
 /// Measured and predicted values, for regression plots (Fig. 5.7, 5.8).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Points {
     pub measured: Vec<f64>,
     pub predicted: Vec<f64>,
 }
 
 /// The formula's fit on one dataset (one row of Table 5.4 plus errors).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetFit {
     pub dataset_id: String,
     pub name: String,
@@ -66,7 +66,7 @@ pub struct DatasetFit {
 pub use super::format::Formula;
 
 /// One point of the Pareto front of error against size (Fig. 5.5).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ParetoPoint {
     pub nodes: usize,
     pub text: String,
@@ -79,7 +79,7 @@ pub struct ParetoPoint {
 }
 
 /// One training fraction of the sweep (Fig. 5.6).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SweepPoint {
     pub train_fraction: f64,
     /// Per dataset, in the order of `datasets`.
@@ -88,7 +88,7 @@ pub struct SweepPoint {
 }
 
 /// How much work the job did.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Counts {
     pub generations: usize,
     pub trees_evaluated: u64,
@@ -104,7 +104,7 @@ pub struct Counts {
 }
 
 /// Result of an `sr` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct SrResult {
     pub formula: Formula,
     pub datasets: Vec<DatasetFit>,
@@ -424,13 +424,40 @@ fn squared_residuals(
         .collect()
 }
 
-/// Runs an `sr` job on 1..=8 datasets.
-pub fn run(
+/// The `sr` kind.
+pub struct Sr;
+
+impl method::Method for Sr {
+    const KIND: &'static str = "sr";
+    const DATASETS: (usize, usize) = (1, super::params::MAX_DATASETS);
+    type Params = SrParams;
+    type Result = SrResult;
+
+    fn validate(p: &SrParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    fn check_inputs(p: &SrParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        p.check_inputs(datasets)
+    }
+
+    /// Runs an `sr` job on 1..=8 datasets.
+    fn run(
+        p: &SrParams,
+        inputs: &[DatasetInput],
+        seed: u64,
+        ctx: &Ctx,
+    ) -> Result<Output<SrResult>, JobError> {
+        run(p, inputs, seed, ctx)
+    }
+}
+
+fn run(
     p: &SrParams,
     inputs: &[DatasetInput],
     seed: u64,
     ctx: &Ctx,
-) -> Result<JobOutput, JobError> {
+) -> Result<Output<SrResult>, JobError> {
     let start = Instant::now();
     let names = p.variable_names();
     let prepared: Vec<Prepared> = inputs
@@ -817,10 +844,7 @@ pub fn run(
         format!("best formula: {}", result.formula.text),
         &[("train_fitness", result.train_fitness)],
     );
-    Ok(JobOutput {
-        result: JobResult::Sr(Box::new(result)),
-        datasets: vec![],
-    })
+    Ok(Output::new(result))
 }
 
 /// Evaluates a formula (text syntax) with the given parameters (`k1` -> value) on every row of

@@ -7,8 +7,8 @@ use super::filter::SlopeFilter;
 use crate::combustion::charge::Y_O2_AIR;
 use crate::combustion::smoke;
 use crate::emission_model::{Prediction, RawEmissionModel, RawEmissionModelSpec};
-use crate::job::{DatasetInfo, DatasetInput, JobError, JobOutput, JobResult};
 use crate::meta::{DatasetKind, EngineMeta};
+use crate::method::{self, DatasetInfo, DatasetInput, JobError, Method};
 use crate::mvem::EngineParams;
 use crate::progress::Ctx;
 use crate::qss::Output;
@@ -31,12 +31,13 @@ pub const ESTIMATED: [&str; 8] = [
 /// `phi_b50`, `phi_b90` (6.5), (6.8), and with both `dphi_b50_b90` = phi_b90 - phi_b50.
 pub const COMBUSTION: [&str; 3] = ["phi_b50", "phi_b90", "dphi_b50_b90"];
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FilterParams {
     /// Window of the pressure-derivative filter [s], 0.02..=2 (default 0.1): the lag bound of an
     /// EGR step (see [`SlopeFilter`]).
     #[serde(default = "default_window")]
+    #[schemars(range(min = 0.02, max = 2.0))]
     pub window_s: f64,
 }
 
@@ -53,16 +54,18 @@ impl Default for FilterParams {
 }
 
 /// Parameters of a `vsensor` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct VsensorParams {
     /// The raw emission model (the server resolves a model id to its spec).
+    #[schemars(schema_with = "crate::schema::model")]
     pub model: RawEmissionModelSpec,
     /// The combustion model (thesis 6.2; a model with a `phi_b50` and / or `phi_b90` output;
     /// the server resolves a model id). When given, phi_B50 / phi_B90 are estimated on every
     /// sample from the estimated charge and replace the measured columns; when absent, the
     /// measured combustion columns are used.
     #[serde(default)]
+    #[schemars(schema_with = "crate::schema::optional_model")]
     pub combustion_model: Option<RawEmissionModelSpec>,
     /// Gas-path constants of a built-in engine (`light_duty`, `heavy_duty`)...
     #[serde(default)]
@@ -70,11 +73,13 @@ pub struct VsensorParams {
     /// ... or given inline; exactly one of the two.
     #[serde(default)]
     pub charge: Option<ChargeParams>,
+    /// The pressure-derivative filter of the charge estimate.
     #[serde(default)]
     pub filter: FilterParams,
     /// Rate of the returned time series [Hz], 0 < rate <= 1000 (default 10); the error
     /// figures use every sample.
     #[serde(default = "default_rate")]
+    #[schemars(range(max = 1000.0), extend("exclusiveMinimum" = 0))]
     pub output_rate_hz: f64,
     /// Run the models on a dataset of another engine than the ones they were made for
     /// (default false: the server refuses such a job at `params.model`, naming both engines;
@@ -267,7 +272,7 @@ fn check_dataset(
 }
 
 /// Error figures of an estimate against the measured signal, over every sample.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ErrorFigures {
     pub rmse: f64,
     /// 1 - SSE / SST.
@@ -301,14 +306,12 @@ impl ErrorFigures {
 }
 
 fn integral(x: &[f64], t: &[f64]) -> f64 {
-    (1..x.len())
-        .map(|k| 0.5 * (x[k] + x[k - 1]) * (t[k] - t[k - 1]))
-        .sum()
+    crate::ad::trapezoid(&t[..x.len()], |k| x[k])
 }
 
 /// One signal: the estimate, and where available the measured and the quasi-static series
 /// (decimated) with error figures (all samples).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Signal {
     pub name: String,
     pub unit: String,
@@ -320,7 +323,7 @@ pub struct Signal {
 }
 
 /// Result of a `vsensor` job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct VsensorResult {
     /// Samples of the input, its sample period [s], and every how many samples the series keep.
     pub rows: usize,
@@ -422,8 +425,40 @@ fn with_combustion(table: &Table, p: &Prediction) -> Table {
     replaced(table, cols)
 }
 
-/// Estimates charge and emissions on every sample of one transient (see the module doc).
-pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutput, JobError> {
+/// The `vsensor` kind.
+pub struct Vsensor;
+
+impl Method for Vsensor {
+    const KIND: &'static str = "vsensor";
+    const DATASETS: (usize, usize) = (1, 1);
+    type Params = VsensorParams;
+    type Result = VsensorResult;
+
+    fn validate(p: &VsensorParams) -> Result<(), SpecError> {
+        p.validate()
+    }
+
+    fn check_inputs(p: &VsensorParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
+        p.check_inputs(datasets)
+    }
+
+    /// Estimates charge and emissions on every sample of one transient (see the module doc);
+    /// the seed is unused.
+    fn run(
+        p: &VsensorParams,
+        inputs: &[DatasetInput],
+        _seed: u64,
+        ctx: &Ctx,
+    ) -> Result<method::Output<VsensorResult>, JobError> {
+        run(p, method::single::<Vsensor>(inputs)?, ctx)
+    }
+}
+
+fn run(
+    p: &VsensorParams,
+    input: &DatasetInput,
+    ctx: &Ctx,
+) -> Result<method::Output<VsensorResult>, JobError> {
     let model = RawEmissionModel::new(p.model.clone()).map_err(prefixed)?;
     let combustion_model = p.combustion()?;
     let table = input.table.as_ref();
@@ -514,14 +549,11 @@ pub fn run(p: &VsensorParams, input: &DatasetInput, ctx: &Ctx) -> Result<JobOutp
         ));
     }
     ctx.report_now(1.0, "done", format!("{} signals", out.len()), &[]);
-    Ok(JobOutput {
-        result: JobResult::Vsensor(Box::new(VsensorResult {
-            rows: table.rows(),
-            sample_period: dt,
-            decimation,
-            t: keep(t),
-            signals: out,
-        })),
-        datasets: vec![],
-    })
+    Ok(method::Output::new(VsensorResult {
+        rows: table.rows(),
+        sample_period: dt,
+        decimation,
+        t: keep(t),
+        signals: out,
+    }))
 }
