@@ -575,6 +575,7 @@ mod tests {
                     engine: Some("heavy_duty".into()),
                     output_rate_hz: Some(20.0),
                     combustion_model: Some("mdl_burn".into()),
+                    allow_engine_mismatch: Some(true),
                     extra_json: String::new(),
                     charge: None,
                     filter: Some(pb::FilterParams {

@@ -81,6 +81,11 @@ pub struct VsensorParams {
     #[serde(default = "default_rate")]
     #[schemars(range(max = 1000.0), extend("exclusiveMinimum" = 0))]
     pub output_rate_hz: f64,
+    /// Run the models on a dataset of another engine than the ones they were made for
+    /// (default false: the server refuses such a job at `params.model`, naming both engines;
+    /// the method itself does not read it).
+    #[serde(default)]
+    pub allow_engine_mismatch: bool,
 }
 
 fn default_rate() -> f64 {
