@@ -1,4 +1,4 @@
-//! Traps that make wrong models easy (issue 15, section 4): a model refuses an sr job on
+//! Traps that make wrong models easy: a model refuses an sr job on
 //! another target than the output's correction factor and one fitted on datasets another
 //! job produced, over REST and gRPC; a `vsensor` job refuses a model of another engine than
 //! its dataset's unless told otherwise.
@@ -109,7 +109,11 @@ async fn a_model_refuses_sr_jobs_on_another_target_or_on_another_jobs_datasets()
     )
     .await;
     assert_eq!(st, 201, "{m}");
-    assert_eq!(m["sources"]["engines"], json!(["light-duty 3.0 l"]), "{m}");
+    assert_eq!(
+        m["sources"]["engines"],
+        json!(["light-duty 3.0 l V6 (VTG, EGR)"]),
+        "{m}"
+    );
 
     // The same refusals over gRPC.
     use calib_proto as pb;
@@ -236,8 +240,8 @@ async fn vsensor_refuses_a_model_of_another_engine_unless_allowed() {
         "params.model",
         &[
             &mid,
-            "`light-duty 3.0 l`",
-            "`heavy-duty 6.5 l`",
+            "`light-duty 3.0 l V6 (VTG, EGR)`",
+            "`heavy-duty 6.5 l six-cylinder (EGR, twin-scroll turbine)`",
             heavy["id"].as_str().unwrap(),
             "allow_engine_mismatch",
         ],
@@ -248,7 +252,12 @@ async fn vsensor_refuses_a_model_of_another_engine_unless_allowed() {
         &job(&heavy, json!({"allow_engine_mismatch": false})),
     )
     .await;
-    assert_refused(st, &e, "params.model", &["`heavy-duty 6.5 l`"]);
+    assert_refused(
+        st,
+        &e,
+        "params.model",
+        &["`heavy-duty 6.5 l six-cylinder (EGR, twin-scroll turbine)`"],
+    );
     // With the override, or on the model's own engine, the job is queued.
     for spec in [
         job(&heavy, json!({"allow_engine_mismatch": true})),
@@ -274,7 +283,9 @@ async fn vsensor_refuses_a_model_of_another_engine_unless_allowed() {
     let e = c.submit_job(spec(&heavy, None)).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");
     assert!(
-        e.message().contains("`heavy-duty 6.5 l`") && e.message().ends_with("[field params.model]"),
+        e.message()
+            .contains("`heavy-duty 6.5 l six-cylinder (EGR, twin-scroll turbine)`")
+            && e.message().ends_with("[field params.model]"),
         "{}",
         e.message()
     );

@@ -726,16 +726,18 @@ impl EngineParams {
 }
 
 /// The built-in engines' metadata (what an upload naming `engine=light_duty` gets), from the
-/// model parameters of the engine: one source for the geometry. Name and lower heating value
-/// are still the upload's own and differ from the model's (`EngineParams::meta`: H_l 42.9 MJ/kg
-/// and the model's name), so uploaded and bench data of one engine get p_mf (5.2) 0.23 % apart;
-/// unifying them changes results that tests pin, so it is left as a decision to make.
+/// model parameters of the engine: one source for the name and the geometry, so uploaded and
+/// bench data of one engine name the same engine (a model fitted on one is accepted on the
+/// other). The lower heating value is still the upload's own (42.8 MJ/kg, the data format's
+/// default) and differs from the model's (`EngineParams::meta`: 42.9 MJ/kg), so uploaded and
+/// bench data of one engine get p_mf (5.2) 0.23 % apart. Unifying it was tried: the optimizer's
+/// fitted-model gradient test then saw exact and difference gradients 5.5e-6 apart (relative;
+/// it allows 1e-6), not yet explained, so it is left open.
 impl crate::meta::EngineMeta {
     /// The light-duty 3.0 l six-cylinder of thesis Table 3.1 (bore x stroke 83.0 x 92.0 mm
     /// as the Mercedes OM642 it matches, docs/research/mvem-anchors.md 1; r_c 17 assumed there, 4.1).
     pub fn light_duty() -> Self {
         Self {
-            name: "light-duty 3.0 l".into(),
             lower_heating_value: 42.8e6,
             ..EngineParams::light_duty().meta()
         }
@@ -745,7 +747,6 @@ impl crate::meta::EngineMeta {
     /// 105 x 124 mm six gives 6.44 l; r_c 17.2 as the 6.7 l genset of docs/research/mvem-anchors.md 4.3).
     pub fn heavy_duty() -> Self {
         Self {
-            name: "heavy-duty 6.5 l".into(),
             lower_heating_value: 42.8e6,
             ..EngineParams::heavy_duty().meta()
         }

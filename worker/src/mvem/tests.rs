@@ -394,7 +394,7 @@ fn the_built_in_engine_metadata_is_the_model_geometry() {
     );
     assert_eq!(
         (ld.name.as_str(), ld.lower_heating_value, ld.stoich_afr),
-        ("light-duty 3.0 l", 42.8e6, 14.5)
+        ("light-duty 3.0 l V6 (VTG, EGR)", 42.8e6, 14.5)
     );
     let hd = EngineMeta::heavy_duty();
     assert_eq!(
@@ -408,7 +408,11 @@ fn the_built_in_engine_metadata_is_the_model_geometry() {
     );
     assert_eq!(
         (hd.name.as_str(), hd.lower_heating_value, hd.stoich_afr),
-        ("heavy-duty 6.5 l", 42.8e6, 14.5)
+        (
+            "heavy-duty 6.5 l six-cylinder (EGR, twin-scroll turbine)",
+            42.8e6,
+            14.5
+        )
     );
     assert_eq!(EngineMeta::BUILTIN, EngineParams::BUILTIN);
     for name in EngineMeta::BUILTIN {
@@ -416,10 +420,9 @@ fn the_built_in_engine_metadata_is_the_model_geometry() {
             EngineMeta::builtin(name).unwrap(),
             EngineParams::builtin(name).unwrap().meta(),
         );
-        // The known divergence (see `EngineMeta::light_duty`): H_l and the name only.
+        // The known divergence (see `EngineMeta::light_duty`): H_l only.
         assert_eq!(
             EngineMeta {
-                name: meta.name.clone(),
                 lower_heating_value: meta.lower_heating_value,
                 ..model.clone()
             },
