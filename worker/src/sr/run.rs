@@ -33,7 +33,7 @@ pub struct FitStats {
 }
 
 /// Measured and predicted values, for regression plots (Fig. 5.7, 5.8).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Points {
     pub measured: Vec<f64>,
     pub predicted: Vec<f64>,
@@ -52,13 +52,19 @@ pub struct DatasetFit {
     pub test: Option<FitStats>,
     pub train_points: Points,
     pub validation_points: Points,
+    /// (Empty in results stored before held-out test rows existed.)
+    #[serde(default)]
     pub test_points: Points,
     /// Each input's range [min, max] over the rows the job used (training and validation):
-    /// the box over which the formula was checked (`sr::interval`).
+    /// the box over which the formula was checked (`sr::interval`). Empty in results stored
+    /// before the check existed.
+    #[serde(default)]
     pub validity_box: BTreeMap<String, [f64; 2]>,
     /// The formula with these parameters has no pole, sign change of a log/pow/sqrt base or
     /// overflow anywhere in `validity_box` (always true for a searched formula unless
     /// `refuse_invalid` is off; a given formula in refit mode is reported, not refused).
+    /// False (not known) in results stored before the check existed.
+    #[serde(default)]
     pub valid_on_box: bool,
 }
 
@@ -945,5 +951,40 @@ mod tests {
         let exact: Vec<f64> = noise.iter().map(|e| (1e-9 * e).powi(2)).collect();
         let biased: Vec<f64> = noise.iter().map(|e| (1e-9 * e + 1e-3).powi(2)).collect();
         assert_eq!(choose(biased, exact, 1.0), 9);
+    }
+
+    /// A fit stored before held-out test rows and the validity check existed (no
+    /// `test_points`, `validity_box`, `valid_on_box`) still reads back as the type.
+    #[test]
+    fn a_fit_stored_before_the_validity_fields_reads_back() {
+        let stats = FitStats {
+            rows: 3,
+            mse: 0.5,
+            rmse: 0.5f64.sqrt(),
+            mae: 0.4,
+            r2: 0.9,
+        };
+        let fit = DatasetFit {
+            dataset_id: "ds_1".into(),
+            name: "bench".into(),
+            parameters: BTreeMap::from([("k1".into(), 2.0)]),
+            train: stats.clone(),
+            validation: Some(stats),
+            test: None,
+            train_points: Points {
+                measured: vec![1.0, 2.0],
+                predicted: vec![1.1, 1.9],
+            },
+            validation_points: Points::default(),
+            test_points: Points::default(),
+            validity_box: BTreeMap::new(),
+            valid_on_box: false,
+        };
+        let mut v = serde_json::to_value(&fit).unwrap();
+        for key in ["test_points", "validity_box", "valid_on_box"] {
+            v.as_object_mut().unwrap().remove(key).unwrap();
+        }
+        let back: DatasetFit = serde_json::from_value(v).unwrap();
+        assert_eq!(back, fit);
     }
 }
