@@ -12,8 +12,10 @@
 //!
 //! After the search, the best tree of every size is simplified ([`simplify`]), scored on the
 //! validation rows, and the Pareto front of validation error against nodes is formed; the
-//! reported formula is the smallest front member within `selection_tolerance` of the best
-//! validation fitness. Formulas come as text (parsed back by [`format::parse`]), LaTeX and a
+//! reported formula is the smallest front member within `selection_standard_errors` standard
+//! errors of the best validation fitness (the one-standard-error rule, from the paired
+//! squared residuals) or within `selection_tolerance` of it, whichever is wider. Formulas come
+//! as text (parsed back by [`format::parse`]), LaTeX and a
 //! sympy string ([`format`]).
 //!
 //! Training and validation rows: per dataset, `split` = `random` (seeded, `train_fraction` of
