@@ -11,6 +11,18 @@ async fn run(p: &Proc, spec: Value) -> Value {
     run_id(p, spec).await.1
 }
 
+/// Uploads the small light-duty static set of `qss_static_csv` as "bench" and returns it.
+pub(crate) async fn bench_static(p: &Proc) -> Value {
+    let (st, ds) = upload(
+        p,
+        "name=bench&kind=static&engine=light_duty",
+        &qss_static_csv(),
+    )
+    .await;
+    assert_eq!(st, 201, "{ds}");
+    ds
+}
+
 /// Submits `spec`, waits until the job succeeds and returns its id and typed-checked result.
 pub(crate) async fn run_id(p: &Proc, spec: Value) -> (String, Value) {
     let (st, job) = post_json(p, "/api/v1/jobs", &spec).await;
@@ -606,13 +618,7 @@ fn urlencode(s: &str) -> String {
 async fn a_model_keeps_the_maps_its_formulas_use_and_refuses_a_missing_one() {
     let dir = TempDir::new("model-maps");
     let p = Proc::serve(&dir.db(), &[]);
-    let (st, ds) = upload(
-        &p,
-        "name=bench&kind=static&engine=light_duty",
-        &qss_static_csv(),
-    )
-    .await;
-    assert_eq!(st, 201, "{ds}");
+    let ds = bench_static(&p).await;
     let (qss_all, qss) = run_id(&p, json!({"kind": "qss", "datasets": [ds["id"]]})).await;
     let derived = qss["produced_datasets"][0]["id"].clone();
     let (qss_p2, _) = run_id(

@@ -5,7 +5,7 @@
 
 use serde_json::{Value, json};
 
-use crate::kinds::run_id;
+use crate::kinds::{bench_static, run_id};
 use crate::util::*;
 
 /// An sr job with a fixed structure (fast): `k1 * gamma_u_soi` on `target`.
@@ -30,13 +30,7 @@ fn assert_refused(st: u16, e: &Value, field: &str, parts: &[&str]) {
 async fn a_model_refuses_sr_jobs_on_another_target_or_on_another_jobs_datasets() {
     let dir = TempDir::new("model-traps");
     let p = Proc::serve(&dir.db(), &[]);
-    let (st, ds) = upload(
-        &p,
-        "name=bench&kind=static&engine=light_duty",
-        &qss_static_csv(),
-    )
-    .await;
-    assert_eq!(st, 201, "{ds}");
+    let ds = bench_static(&p).await;
     let (qss_a, qa) = run_id(&p, json!({"kind": "qss", "datasets": [ds["id"]]})).await;
     let derived_a = qa["produced_datasets"][0]["id"].clone();
     let (qss_b, qb) = run_id(&p, json!({"kind": "qss", "datasets": [ds["id"]]})).await;
@@ -192,12 +186,7 @@ fn transient_csv(columns: &[String]) -> Vec<u8> {
 async fn vsensor_refuses_a_model_of_another_engine_unless_allowed() {
     let dir = TempDir::new("vsensor-engine");
     let p = Proc::serve(&dir.db(), &[]);
-    let (_, ds) = upload(
-        &p,
-        "name=bench&kind=static&engine=light_duty",
-        &qss_static_csv(),
-    )
-    .await;
+    let ds = bench_static(&p).await;
     let (qss, q) = run_id(&p, json!({"kind": "qss", "datasets": [ds["id"]]})).await;
     let (sr_nox, _) = run_id(&p, sr(&q["produced_datasets"][0]["id"], "gamma_nox")).await;
     let (st, m) = post_json(
