@@ -373,6 +373,20 @@ impl RawEmissionModel {
         &self.spec
     }
 
+    /// The mesh of the base-map points the model interpolates on.
+    pub fn mesh(&self) -> &BaseMapMesh {
+        &self.mesh
+    }
+
+    /// One output's compiled correction formula: the tree, the variable names it is parsed
+    /// over and the parameter values by slot (k1 at 0); `None` if the model lacks the output.
+    pub fn correction(&self, o: Output) -> Option<(&Expr, &[String], &[f64])> {
+        self.outputs
+            .iter()
+            .find(|c| c.output == o)
+            .map(|c| (&c.expr, &c.inputs[..], &c.params[..]))
+    }
+
     /// The outputs the model has, in [`Output::ALL`] order.
     pub fn outputs(&self) -> Vec<Output> {
         self.outputs.iter().map(|o| o.output).collect()

@@ -18,6 +18,7 @@ pub mod budget;
 pub mod combustion;
 pub mod csv;
 pub mod emission_model;
+pub mod export;
 pub mod fastmath;
 pub mod ivs;
 pub mod job;

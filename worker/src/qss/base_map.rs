@@ -105,6 +105,23 @@ impl BaseMapMesh {
         let n = self.norm;
         (n.lo, [n.lo[0] + n.span[0], n.lo[1] + n.span[1]])
     }
+
+    /// The normalisation to the unit square: (lower corner, span) per axis; a point (c_m,
+    /// p_mf) maps to ((c_m - lo[0]) / span[0], (p_mf - lo[1]) / span[1]).
+    pub fn normalisation(&self) -> ([f64; 2], [f64; 2]) {
+        (self.norm.lo, self.norm.span)
+    }
+
+    /// The base-map points in the normalised coordinates [`Self::locate`] works in.
+    pub fn unit_points(&self) -> &[[f64; 2]] {
+        self.triangulation.points()
+    }
+
+    /// The boundary edges of the triangulated region, counter-clockwise, in the order
+    /// [`Self::locate`] searches them.
+    pub fn boundary(&self) -> &[[usize; 2]] {
+        self.triangulation.boundary()
+    }
 }
 
 /// One base map: a value per base-map point, interpolated over the shared mesh.

@@ -23,7 +23,7 @@ pub use operating_point::{
     angular_speed, fuel_mean_effective_pressure, mean_piston_speed, operating_point,
 };
 pub use scaling::{CRANK_ANGLE_POSITIONS, CRANK_ANGLE_SHIFT, Output, correction_factor, shift_of};
-pub use triangulation::{Location, Triangulation, TriangulationError};
+pub use triangulation::{Location, ON_EDGE, Triangulation, TriangulationError};
 
 use crate::meta::{DatasetKind, EngineMeta};
 use crate::method::{self, DatasetInfo, DatasetInput, JobError, Method, NewDataset};

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 pub const SAME_POINT: f64 = 1e-9;
 
 /// Barycentric weights down to this are taken as "on the triangle" (points on an edge).
-const ON_EDGE: f64 = 1e-12;
+pub const ON_EDGE: f64 = 1e-12;
 
 /// Half-size of the Bowyer-Watson super triangle, relative to the unit square. Large, so that
 /// the triangulation covers the convex hull up to slivers thinner than ~1/(8 SUPER) (here
