@@ -8,12 +8,14 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::combustion::{self, EngineGeometry};
-use crate::method::{DatasetInput, JobError, Method, Output};
+use crate::meta::{DatasetKind, EngineMeta};
+use crate::method::{DatasetInput, JobError, Method, NewDataset, Output};
 pub use crate::mvem::Totals;
 use crate::mvem::ecu::Ecu;
 use crate::mvem::{Command, Engine, EngineParams, Fuel, Sample, Settings};
 use crate::progress::Ctx;
 use crate::spec::SpecError;
+use crate::table::Table;
 
 /// An engine: a built-in name (`"light_duty"`, `"heavy_duty"`) or a full parameter object.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -320,6 +322,22 @@ pub struct SimulateResult {
     pub totals: Totals,
 }
 
+impl SimulateResult {
+    /// The series as a `transient` dataset named `<engine> simulate`: `t` [s], then every
+    /// series under its name (docs/data-format.md names and units; `m_pm` the PM mass flow
+    /// [kg/s]).
+    pub fn dataset(&self, meta: Option<EngineMeta>) -> NewDataset {
+        let mut columns = vec![("t".to_string(), self.t.clone())];
+        columns.extend(self.series.iter().map(|(k, v)| (k.clone(), v.clone())));
+        NewDataset {
+            name: format!("{} simulate", self.engine),
+            kind: DatasetKind::Transient,
+            meta,
+            table: Table::from_columns(columns),
+        }
+    }
+}
+
 /// NOx mass flow [kg/s], FSN [-] and PM mass flow [kg/s] of one sample.
 fn emissions_of(s: &Sample, geo: &EngineGeometry) -> (f64, f64, f64, f64) {
     let charge = s.charge();
@@ -380,14 +398,20 @@ impl Method for Simulate {
         p.validate()
     }
 
-    /// Runs a validated `simulate` job ([`simulate`]; no inputs, no random draws).
+    /// Runs a validated `simulate` job ([`simulate`]; no inputs, no random draws). The series
+    /// are also stored as a `transient` dataset ([`SimulateResult::dataset`]).
     fn run(
         params: &SimulateParams,
         _inputs: &[DatasetInput],
         _seed: u64,
         ctx: &Ctx,
     ) -> Result<Output<SimulateResult>, JobError> {
-        Ok(Output::new(simulate(params, ctx)?))
+        let result = simulate(params, ctx)?;
+        let meta = params.engine.resolve().map(|p| p.meta());
+        Ok(Output {
+            datasets: vec![result.dataset(meta)],
+            result,
+        })
     }
 }
 
@@ -513,6 +537,28 @@ mod tests {
             v: v.to_vec(),
             interp: Interp::Hold,
         })
+    }
+
+    #[test]
+    fn the_series_are_a_transient_dataset_that_round_trips_through_the_csv_parser() {
+        let mut p = ecu_step();
+        p.duration = 1.0;
+        let out = Simulate::run(&p, &[], 0, &Ctx::new(&Silent, CancelFlag::new())).unwrap();
+        let [d] = &out.datasets[..] else {
+            panic!("one dataset, got {}", out.datasets.len())
+        };
+        assert_eq!(d.kind, DatasetKind::Transient);
+        assert_eq!(d.name, format!("{} simulate", out.result.engine));
+        assert_eq!(d.meta, Some(EngineParams::light_duty().meta()));
+        assert_eq!(d.table.column("t").unwrap(), &out.result.t[..]);
+        for (name, v) in &out.result.series {
+            assert_eq!(d.table.column(name).unwrap(), &v[..], "{name}");
+        }
+        let bytes = crate::csv::write(&d.table);
+        assert_eq!(
+            crate::csv::parse(&bytes, DatasetKind::Transient).unwrap(),
+            d.table
+        );
     }
 
     fn ecu_step() -> SimulateParams {

@@ -9,10 +9,12 @@ use super::engine::{EngineCase, EngineProblem, Series};
 use super::params::{Case, Cost, OptimizeParams, OptimizeSpec};
 use super::problem::{RefinementStage, TimeGrid, refine};
 use super::solver::{SolverOptions, Termination};
-use crate::method::{DatasetInput, JobError, Method, Output};
+use crate::meta::DatasetKind;
+use crate::method::{DatasetInput, JobError, Method, NewDataset, Output};
 use crate::mvem::EngineParams;
 use crate::progress::Ctx;
 use crate::spec::SpecError;
+use crate::table::Table;
 
 /// Result of an `optimize` job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -73,11 +75,67 @@ impl Method for Optimize {
         ctx: &Ctx,
     ) -> Result<Output<OptimizeResult>, JobError> {
         let spec = params.resolve()?;
-        Ok(Output::new(optimize(
-            &spec,
-            &SolverOptions::default(),
-            ctx,
-        )?))
+        let result = optimize(&spec, &SolverOptions::default(), ctx)?;
+        let meta = EngineParams::builtin(&spec.engine).map(|p| p.meta());
+        let n_e = spec.transient.speed_rpm;
+        Ok(Output {
+            datasets: vec![
+                result.dataset(&result.optimized, "optimized", n_e, meta.clone()),
+                result.dataset(&result.reference, "reference", n_e, meta),
+            ],
+            result,
+        })
+    }
+}
+
+impl OptimizeResult {
+    /// One run's series as a `transient` dataset `<engine> optimize <label>` in the names and
+    /// units of docs/data-format.md: `t` [s], `n_e` [rpm] (the case's constant speed), `m_f`
+    /// [kg/s], `t_e` [N m], the commands `u_vtg`, `u_egr`, `u_thr` [-], `p_f_des` [Pa],
+    /// `u_soi` [deg CA aTDC], the load torque `t_l` [N m], `p_2` [Pa], `egr_rate`, `lambda`
+    /// [-], `nox` [kg/s], `pm` [FSN], `m_pm` [kg/s]; with a fitted model also its `nox_model`
+    /// and `m_pm_model` [kg/s].
+    pub fn dataset(
+        &self,
+        s: &Series,
+        label: &str,
+        n_e: f64,
+        meta: Option<crate::meta::EngineMeta>,
+    ) -> NewDataset {
+        let scaled = |v: &[f64], f: f64| v.iter().map(|x| x * f).collect::<Vec<f64>>();
+        let mut columns = vec![
+            ("t", s.t.clone()),
+            ("n_e", vec![n_e; s.t.len()]),
+            ("m_f", scaled(&s.m_f, 1e-3)),
+            ("t_e", s.torque.clone()),
+            ("u_vtg", s.u_vtg.clone()),
+            ("u_egr", s.u_egr.clone()),
+            ("u_thr", s.u_thr.clone()),
+            ("p_f_des", s.p_f_des.clone()),
+            ("u_soi", s.u_soi.clone()),
+            ("t_l", s.t_l.clone()),
+            ("p_2", s.p_2.clone()),
+            ("egr_rate", s.egr_rate.clone()),
+            ("lambda", s.lambda.clone()),
+            ("nox", scaled(&s.nox, 1e-3)),
+            ("pm", s.fsn.clone()),
+            ("m_pm", scaled(&s.pm, 1e-6)),
+        ];
+        if !s.nox_model.is_empty() {
+            columns.push(("nox_model", scaled(&s.nox_model, 1e-3)));
+            columns.push(("m_pm_model", scaled(&s.pm_model, 1e-6)));
+        }
+        NewDataset {
+            name: format!("{} optimize {label}", self.engine),
+            kind: DatasetKind::Transient,
+            meta,
+            table: Table::from_columns(
+                columns
+                    .into_iter()
+                    .map(|(n, v)| (n.to_string(), v))
+                    .collect(),
+            ),
+        }
     }
 }
 

@@ -549,11 +549,51 @@ fn run(
         ));
     }
     ctx.report_now(1.0, "done", format!("{} signals", out.len()), &[]);
-    Ok(method::Output::new(VsensorResult {
+    let result = VsensorResult {
         rows: table.rows(),
         sample_period: dt,
         decimation,
         t: keep(t),
         signals: out,
-    }))
+    };
+    let dataset = result.dataset(&input.name, keep(col("n_e")), keep(col("m_f")), meta);
+    Ok(method::Output {
+        result,
+        datasets: vec![dataset],
+    })
+}
+
+impl VsensorResult {
+    /// The estimates as a `transient` dataset `<input> vsensor` at the kept samples: `t` [s],
+    /// the input's `n_e` [rpm] and `m_f` [kg/s], every signal's estimate as `<name>_est` and,
+    /// where there is one, its quasi-static estimate as `<name>_qs` (names of
+    /// docs/data-format.md with the signal's unit; `pm_mass` [kg/s], `x_2` [-]). The suffixes
+    /// keep an estimate apart from a measurement: a filtered estimate may leave the physical
+    /// range the upload of a measured column must keep (a slightly negative `m_egr`), and the
+    /// file must read back.
+    pub fn dataset(
+        &self,
+        input: &str,
+        n_e: Vec<f64>,
+        m_f: Vec<f64>,
+        meta: &EngineMeta,
+    ) -> method::NewDataset {
+        let mut columns = vec![
+            ("t".to_string(), self.t.clone()),
+            ("n_e".to_string(), n_e),
+            ("m_f".to_string(), m_f),
+        ];
+        for s in &self.signals {
+            columns.push((format!("{}_est", s.name), s.estimated.clone()));
+            if let Some(q) = &s.quasi_static {
+                columns.push((format!("{}_qs", s.name), q.clone()));
+            }
+        }
+        method::NewDataset {
+            name: format!("{input} vsensor"),
+            kind: DatasetKind::Transient,
+            meta: Some(meta.clone()),
+            table: Table::from_columns(columns),
+        }
+    }
 }

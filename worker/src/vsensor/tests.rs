@@ -663,4 +663,42 @@ mod job {
         assert!(s2.measured.is_none() && s2.error.is_none());
         assert_eq!(s2.estimated, sig("phi_b50").estimated);
     }
+
+    #[test]
+    fn the_estimates_are_a_transient_dataset_that_round_trips_through_the_csv_parser() {
+        let (qss, _) = qss();
+        let p = params(simple_model(&qss));
+        let out = Vsensor::run(
+            &p,
+            &[input(
+                DatasetKind::Transient,
+                load_step(&NoiseModel::none()),
+            )],
+            0,
+            &ctx(),
+        )
+        .unwrap();
+        let [d] = &out.datasets[..] else {
+            panic!("one dataset, got {}", out.datasets.len())
+        };
+        assert_eq!(
+            (d.name.as_str(), d.kind),
+            ("d vsensor", DatasetKind::Transient)
+        );
+        assert_eq!(d.meta, Some(EngineMeta::light_duty()));
+        let r = &out.result;
+        assert_eq!(d.table.column("t").unwrap(), &r.t[..]);
+        let pm = r.signals.iter().find(|s| s.name == "pm").unwrap();
+        assert_eq!(d.table.column("pm_est").unwrap(), &pm.estimated[..]);
+        assert_eq!(
+            d.table.column("pm_qs").unwrap(),
+            &pm.quasi_static.clone().unwrap()[..]
+        );
+        assert_eq!(d.table.column("n_e").unwrap().len(), r.t.len());
+        let bytes = crate::csv::write(&d.table);
+        assert_eq!(
+            crate::csv::parse(&bytes, DatasetKind::Transient).unwrap(),
+            d.table
+        );
+    }
 }

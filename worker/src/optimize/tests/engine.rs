@@ -305,6 +305,44 @@ fn a_cancel_during_the_solve_stops_the_job() {
     assert!(matches!(out, Err(JobError::Cancelled)), "{out:?}");
 }
 
+#[test]
+fn the_optimized_and_reference_runs_are_transient_datasets_in_data_format_units() {
+    let params = OptimizeParams {
+        inputs: Some(vec!["u_vtg".into()]),
+        grid: 0.5,
+        grids: Some(vec![0.5]),
+        max_iterations: 2,
+        ..OptimizeParams::default()
+    };
+    let out = Optimize::run(&params, &[], 1, &silent()).unwrap();
+    let r = &out.result;
+    let [opt, reference] = &out.datasets[..] else {
+        panic!("two datasets, got {}", out.datasets.len())
+    };
+    assert!(
+        opt.name.ends_with("optimize optimized") && reference.name.ends_with("optimize reference")
+    );
+    for (d, s) in [(opt, &r.optimized), (reference, &r.reference)] {
+        let col = |c: &str| d.table.column(c).unwrap();
+        assert_eq!(col("t"), &s.t[..]);
+        assert_eq!(col("u_vtg"), &s.u_vtg[..]);
+        // g/s and mg/s of the series to the kg/s of docs/data-format.md; FSN as `pm`
+        for (k, &v) in col("m_f").iter().enumerate() {
+            assert!((v * 1e3 - s.m_f[k]).abs() <= 1e-12 * s.m_f[k].abs().max(1.0));
+            assert!((col("m_pm")[k] * 1e6 - s.pm[k]).abs() <= 1e-12 * s.pm[k].abs().max(1.0));
+        }
+        assert_eq!(col("pm"), &s.fsn[..]);
+        assert!(
+            col("n_e")
+                .iter()
+                .all(|&n| n == params.resolve().unwrap().transient.speed_rpm)
+        );
+        let bytes = crate::csv::write(&d.table);
+        let back = crate::csv::parse(&bytes, crate::meta::DatasetKind::Transient).unwrap();
+        assert_eq!(back, d.table);
+    }
+}
+
 /// A raw emission model on the virtual bench's base maps (a `qss` run on the static set) with
 /// hand-made corrections: NOx rises and PM falls with the air/fuel ratio (gamma_lambda^0.5 and
 /// gamma_lambda^-2).
