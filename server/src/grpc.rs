@@ -780,14 +780,70 @@ impl Calibration for Grpc {
         request: Request<pb::PredictRequest>,
     ) -> Result<Response<pb::Prediction>, Status> {
         let r = request.into_inner();
+        let csv = match r.format.as_str() {
+            "" | "json" => false,
+            "csv" => true,
+            other => {
+                return Err(status(Error::invalid(
+                    "format",
+                    format!(
+                        "format must be json or csv, got `{}`",
+                        calib_worker::names::excerpt(other)
+                    ),
+                )));
+            }
+        };
         let v = self
             .service
             .predict(&r.model, &r.dataset)
             .await
             .map_err(status)?;
+        let csv = if csv {
+            self.service
+                .predict_csv(&r.model, &r.dataset)
+                .await
+                .map_err(status)?
+        } else {
+            vec![]
+        };
         Ok(Response::new(pb::Prediction {
             prediction_json: v.to_string(),
+            csv,
         }))
+    }
+
+    async fn export_base_maps(
+        &self,
+        request: Request<pb::ExportBaseMapsRequest>,
+    ) -> Result<Response<pb::ExportedFile>, Status> {
+        let r = request.into_inner();
+        let axis = |v: Vec<f64>| Some(v).filter(|v| !v.is_empty());
+        let req = crate::exports::BaseMapRequest {
+            format: Some(r.format).filter(|f| !f.is_empty()),
+            axes: Some(r.axes).filter(|a| !a.is_empty()),
+            n_e: axis(r.n_e),
+            q_inj: axis(r.q_inj),
+            c_m: axis(r.c_m),
+            p_mf: axis(r.p_mf),
+        };
+        let f = self
+            .service
+            .export_base_maps(&r.job, req)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(exported(f)))
+    }
+
+    async fn export_model_code(
+        &self,
+        request: Request<pb::ModelRef>,
+    ) -> Result<Response<pb::ExportedFile>, Status> {
+        let f = self
+            .service
+            .export_model_code(&request.into_inner().id)
+            .await
+            .map_err(status)?;
+        Ok(Response::new(exported(f)))
     }
 
     async fn predict_formula(
@@ -859,5 +915,13 @@ impl Calibration for Grpc {
             result_json,
             summary,
         }))
+    }
+}
+
+fn exported(f: crate::exports::ExportFile) -> pb::ExportedFile {
+    pb::ExportedFile {
+        filename: f.filename,
+        content_type: f.content_type.to_string(),
+        content: f.body,
     }
 }

@@ -8,6 +8,7 @@ pub mod dashboard;
 pub mod error;
 pub mod events;
 pub mod export;
+pub mod exports;
 pub mod grpc;
 pub mod health;
 pub mod http;

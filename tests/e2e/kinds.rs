@@ -200,6 +200,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
             .predict(pb::PredictRequest {
                 model: m.id.clone(),
                 dataset: light.into(),
+                ..Default::default()
             })
             .await
             .unwrap()

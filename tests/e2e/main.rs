@@ -8,6 +8,7 @@ mod browser;
 mod cli;
 mod dashboard;
 mod datasets;
+mod exports;
 mod fuzz;
 mod grpc;
 mod hostile_specs;

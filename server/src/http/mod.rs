@@ -3,6 +3,7 @@
 pub mod datasets;
 pub mod envelope;
 pub mod error;
+pub mod exports;
 pub mod guard;
 pub mod jobs;
 pub mod models;
@@ -154,6 +155,8 @@ pub fn router(service: Service) -> Router {
         .routes(routes!(models::create, models::list))
         .routes(routes!(models::get, models::delete))
         .routes(routes!(models::predict))
+        .routes(routes!(exports::base_maps))
+        .routes(routes!(exports::model_code))
         .with_state(service)
         // Every handler reads its body with its own limit (uploads: --upload-limit).
         .layer(axum::extract::DefaultBodyLimit::disable())

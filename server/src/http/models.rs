@@ -63,20 +63,54 @@ pub async fn delete(
 #[serde(deny_unknown_fields)]
 pub struct PredictBody {
     dataset: String,
+    /// `json` (default) or `csv`.
+    #[serde(default)]
+    format: Option<String>,
 }
 
-/// Predict NOx and PM for every row of a dataset (with the quasi-static estimate beside).
+/// Predict NOx and PM for every row of a dataset (with the quasi-static estimate beside):
+/// `{"dataset": "ds_…", "format": "json" | "csv"}`; CSV also with `Accept: text/csv`.
 #[utoipa::path(post, operation_id = "models_predict", path = "/api/v1/models/{id}/predict", tag = "models", params(("id" = String, Path)),
-    responses((status = 200, description = "per-row predictions"), (status = 404, description = "unknown model or dataset"),
-              (status = 422, description = "the dataset lacks a column the model needs")))]
+    responses((status = 200, description = "per-row predictions (JSON, or CSV with format csv or Accept: text/csv)"), (status = 404, description = "unknown model or dataset"),
+              (status = 422, description = "the dataset lacks a column the model needs, or a bad format")))]
 pub async fn predict(
     State(svc): State<Service>,
     Path(id): Path<String>,
     headers: HeaderMap,
     body: Body,
-) -> Result<Json<Value>, ApiError> {
+) -> Result<Response, ApiError> {
     let value = super::json_body(&headers, body, BODY_LIMIT, "a prediction request").await?;
     let body: PredictBody = serde_json::from_value(value)
         .map_err(|e| crate::error::Error::invalid("dataset", e.to_string()))?;
-    Ok(Json(svc.predict(&id, &body.dataset).await?))
+    let accepts_csv = headers
+        .get(axum::http::header::ACCEPT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|a| a.contains("text/csv"));
+    let csv = match body.format.as_deref() {
+        Some("csv") => true,
+        Some("json") => false,
+        None => accepts_csv,
+        Some(other) => {
+            return Err(crate::error::Error::invalid(
+                "format",
+                format!(
+                    "format must be json or csv, got `{}`",
+                    calib_worker::names::excerpt(other)
+                ),
+            )
+            .into());
+        }
+    };
+    if csv {
+        let bytes = svc.predict_csv(&id, &body.dataset).await?;
+        return Ok(super::exports::download(crate::exports::ExportFile {
+            filename: format!(
+                "{}_predictions.csv",
+                id.replace(|c: char| !c.is_ascii_alphanumeric() && c != '_', "_")
+            ),
+            content_type: crate::exports::CSV,
+            body: bytes,
+        }));
+    }
+    Ok(Json(svc.predict(&id, &body.dataset).await?).into_response())
 }

@@ -103,7 +103,10 @@ fn job_registry_knows_simulate() {
     };
     spec.validate().unwrap();
     let out = run(&spec, &[], &ctx()).unwrap();
-    assert!(matches!(out.result, JobResult::Simulate(_)) && out.datasets.is_empty());
+    // the series come back as one transient dataset
+    assert!(matches!(out.result, JobResult::Simulate(_)));
+    assert_eq!(out.datasets.len(), 1);
+    assert_eq!(out.datasets[0].kind, DatasetKind::Transient);
 }
 
 #[test]
