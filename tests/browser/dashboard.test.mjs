@@ -706,6 +706,58 @@ test('a real vsensor job from its form: measured, estimated and quasi-static cur
   assert.deepEqual(offered, ['ground_truth', model.id], 'emission models only');
 });
 
+/** Clicks a download button and returns the download and the response that carried it. */
+async function downloadBy(selector, urlPart) {
+  const [dl, resp] = await Promise.all([
+    page.waitForEvent('download'),
+    page.waitForResponse((r) => r.url().includes(urlPart)),
+    page.click(selector),
+  ]);
+  return { name: dl.suggestedFilename(), type: resp.headers()['content-type'] || '', text: await resp.text() };
+}
+
+test('every export button downloads a file with its content type', { timeout: 180_000 }, async () => {
+  const { qssJob, srJob, step } = await modelPrerequisites();
+  // qss: base maps as CSV and DCM
+  await page.goto(`${server.url}/#/jobs/${qssJob}`);
+  await page.waitForSelector(`[data-download="${qssJob}_base_maps.dcm"]`);
+  let f = await downloadBy(`[data-download="${qssJob}_base_maps.dcm"]`, '/base_maps?format=dcm');
+  assert.equal(f.name, `${qssJob}_base_maps.dcm`);
+  assert.match(f.type, /^application\/x-dcm/);
+  assert.match(f.text, /KONSERVIERUNG_FORMAT 2.0/);
+  assert.match(f.text, /EINHEIT_X "rpm"/);
+  f = await downloadBy(`[data-download="${qssJob}_base_maps.csv"]`, '/base_maps?format=csv');
+  assert.match(f.type, /^text\/csv/);
+  assert.match(f.text, /^n_e,q_inj,c_m,p_mf,inside,/);
+  await shot('17-qss-exports');
+  // models page: the C code
+  const r = await page.request.post(`${server.url}/api/v1/models`, { data: { name: 'export model', qss_job: qssJob, nox: { sr_job: srJob } } });
+  assert.equal(r.status(), 201, await r.text());
+  const model = (await r.json()).id;
+  await page.goto(`${server.url}/#/models`);
+  await page.waitForSelector(`[data-download="${model}.c"]`);
+  f = await downloadBy(`[data-download="${model}.c"]`, `/models/${model}/code`);
+  assert.equal(f.name, `${model}.c`);
+  assert.match(f.type, /^text\/x-csrc/);
+  assert.match(f.text, /int calib_model\(const double in\[CALIB_MODEL_N_IN\]/);
+  // simulate, optimize and vsensor: their transient datasets as CSV
+  const [sim] = await restJob({ kind: 'simulate', params: { engine: 'light_duty', speed: 2000, duration: 0.5,
+    ecu: { load_torque: { t: [0, 0.2], v: [80, 200], interp: 'hold' } } } });
+  const [opt] = await restJob({ kind: 'optimize', params: { inputs: ['u_vtg'], grid: 0.5, grids: [0.5], max_iterations: 2 } });
+  const [vs] = await restJob({ kind: 'vsensor', datasets: [step], params: { model, engine: 'light_duty' } });
+  for (const [job, first] of [[sim, 't,'], [opt, 't,n_e,m_f,'], [vs, 't,n_e,m_f,']]) {
+    await page.goto(`${server.url}/#/jobs/${job}`);
+    const button = page.locator('.downloads [data-download]').first();
+    await button.waitFor();
+    const name = await button.getAttribute('data-download');
+    f = await downloadBy(`.downloads [data-download="${name}"]`, '/csv');
+    assert.equal(f.name, name);
+    assert.match(f.type, /^text\/csv/);
+    assert.ok(f.text.startsWith(first), `${job}: ${f.text.slice(0, 60)}`);
+  }
+  await shot('18-vsensor-export');
+});
+
 test('on an empty database the datasets page points at the job measuring the demo data', T, async () => {
   const demo = await serve([], '127.0.0.1:0', { demo: true });
   try {

@@ -56,6 +56,29 @@ export async function api(path, { method = 'GET', body, type, as = 'json', signa
   return as === 'text' ? r.text() : r.json();
 }
 
+/**
+ * Downloads a file from the API (with the bearer token, which a plain link would not send):
+ * fetches it, then saves it under the server's Content-Disposition name (or `fallback`).
+ */
+export async function download(path, fallback, { method = 'GET', body } = {}) {
+  const init = { method, headers: headers() };
+  if (body !== undefined) {
+    init.body = JSON.stringify(body);
+    init.headers['Content-Type'] = 'application/json';
+  }
+  const r = await fetch('/api/v1' + path, init);
+  if (!r.ok) throw await refusal(r);
+  const name = /filename="([^"]+)"/.exec(r.headers.get('content-disposition') || '')?.[1] || fallback;
+  const url = URL.createObjectURL(await r.blob());
+  const a = document.createElement('a');
+  a.href = url;
+  a.download = name;
+  document.body.append(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10000);
+}
+
 const TERMINAL = new Set(['succeeded', 'failed', 'cancelled']);
 export const isTerminal = (state) => TERMINAL.has(state);
 

@@ -1,11 +1,11 @@
 // The calib dashboard: hash routes over the REST API (docs/api.md). No build step.
 
-import { api, token, watchJob, isTerminal, ApiError } from './api.js';
-import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.js';
+import { api, token, watchJob, isTerminal, ApiError, download } from './api.js';
+import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv, downloadButton } from './dom.js';
 import { liveChart, scatter } from './plot.js';
 import { KINDS, kindOf } from './kinds/index.js';
 import { formFields } from './schema.js';
-import { OUTPUTS, modelsOf, srJobFor, srJobLabel, srJobsWithTargets } from './models.js';
+import { OUTPUTS, codeButton, modelsOf, srJobFor, srJobLabel, srJobsWithTargets } from './models.js';
 
 const main = document.getElementById('main');
 let leave = null; // stops the current page's streams
@@ -504,6 +504,7 @@ async function modelsPage() {
       h('td', { class: 'small' }, (m.sources?.required_columns || []).join(', ')), h('td', { class: 'small' }, when(m.created_at)),
       h('td', {}, modelsOf([m], 'emission').length ? [h('a', { class: 'button secondary', href: `#/new/vsensor?model=${m.id}` }, 'Virtual sensor'), ' ']
         : [h('a', { class: 'button secondary', href: `#/new/vsensor?combustion_model=${m.id}` }, 'Virtual sensor'), ' '],
+        codeButton(m, download, downloadButton), ' ',
         h('button', { type: 'button', class: 'danger', 'aria-label': `Delete ${m.name}`, onclick: async () => {
           if (!confirm(`Delete model ${m.name}?`)) return;
           try { await api(`/models/${encodeURIComponent(m.id)}`, { method: 'DELETE' }); toast(`Deleted ${m.name}`); await modelsPage(); } catch (err) { toast(err.message, true); }

@@ -84,3 +84,21 @@ export function parseCsv(text) {
   }
   return { header, columns };
 }
+
+/**
+ * A button that downloads `path` from the API ([`download`] of api.js, passed in so that this
+ * module needs no API client); failures become a toast.
+ */
+export function downloadButton(label, path, fallback, download, options) {
+  return h('button', { type: 'button', class: 'secondary', 'data-download': fallback, onclick: async () => {
+    try { await download(path, fallback, options); } catch (e) { toast(e.message, true); }
+  } }, label);
+}
+
+/** Download buttons for the datasets a job produced (`produced_datasets`), as CSV. */
+export function producedButtons(result, download) {
+  const produced = result.produced_datasets || [];
+  if (!produced.length) return [];
+  return h('p', { class: 'downloads' }, 'Download: ', produced.map((d) => [downloadButton(`${d.name} (CSV)`,
+    `/datasets/${encodeURIComponent(d.id)}/csv`, `${d.id}.csv`, download), ' ']));
+}

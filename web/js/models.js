@@ -38,3 +38,7 @@ export const srJobLabel = (j) => `${j.id}: ${j.target ?? '?'} from ${j.inputs.jo
 
 /** The sr job to preselect for an output: the first (newest) whose target is the output's. */
 export const srJobFor = (output, srJobs) => srJobs.find((j) => j.target === output.target);
+
+/** The model as a standalone C99 function (GET /models/{id}/code), for the models table. */
+export const codeButton = (m, download, downloadButton) => downloadButton('C code',
+  `/models/${encodeURIComponent(m.id)}/code`, `${m.id}.c`, download);

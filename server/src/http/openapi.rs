@@ -185,7 +185,9 @@ fn request_body(path: &str) -> Option<Value> {
         "/api/v1/models" => json_body(component("NewModel")),
         "/api/v1/models/{id}/predict" => json_body(json!({
             "type": "object", "required": ["dataset"], "additionalProperties": false,
-            "properties": {"dataset": {"type": "string", "description": "the dataset id to predict for"}},
+            "properties": {"dataset": {"type": "string", "description": "the dataset id to predict for"},
+                           "format": {"type": "string", "enum": ["json", "csv"], "default": "json",
+                                      "description": "csv: the predictions as CSV (also with Accept: text/csv)"}},
         })),
         _ => return None,
     })
@@ -201,6 +203,15 @@ fn success_content(path: &str) -> Option<Value> {
             "application/json": {"schema": {"type": "object", "description": "formula, variables, parameters, predicted, outside_validity_box, rows_outside, validity_box"}},
             "text/csv": {"schema": {"type": "string", "description": "with format csv: point_id, the inputs, predicted, outside_validity_box"}},
         }),
+        "/api/v1/models/{id}/predict" => json!({
+            "application/json": {"schema": {"type": "object", "description": "per-row predictions of every output, with the quasi-static estimate beside"}},
+            "text/csv": {"schema": {"type": "string", "description": "with format csv or Accept: text/csv: point_id, t, c_m, p_mf, then per output <output>_est, <output>_qs, gamma_<output>"}},
+        }),
+        "/api/v1/jobs/{id}/base_maps" => json!({
+            "text/csv": {"schema": {"type": "string", "description": "one row per grid point: the two axes, c_m, p_mf, inside, one column per base map"}},
+            "application/x-dcm": {"schema": {"type": "string", "description": "ASAM DCM 2.0, one KENNFELD per base map"}},
+        }),
+        "/api/v1/models/{id}/code" => text("text/x-csrc"),
         _ => return None,
     })
 }

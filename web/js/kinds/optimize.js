@@ -2,7 +2,8 @@
 // engine model, coarse to fine (thesis 7.3). Result: reference against optimized trajectories,
 // the totals table (Tables 7.5-7.7) and the solver statistics.
 
-import { h, fmt } from '../dom.js';
+import { h, fmt, producedButtons } from '../dom.js';
+import { download } from '../api.js';
 import { lineChart } from '../plot.js';
 import { timePanels } from '../trajectories.js';
 import { modelsOf } from '../models.js';
@@ -116,6 +117,7 @@ export default {
       'Cost ', h('strong', {}, fmt(result.reference_cost)), ' (reference) → ', h('strong', { id: 'optimize-cost' }, fmt(result.optimized_cost)),
       ` (optimized, ${Number.isFinite(change) ? (change > 0 ? '+' : '') + change.toFixed(1) : '–'} %).`));
 
+    el.append(producedButtons(result, download));
     el.append(h('h3', {}, 'Totals (as Tables 7.5-7.7)'), h('div', { class: 'scroll' }, h('table', { id: 'optimize-totals' },
       h('thead', {}, h('tr', {}, h('th', {}, 'run'), QUANTITIES.map(([, label, unit]) => h('th', { class: 'num' }, `${label} [${unit}]`)))),
       h('tbody', {}, result.totals.map((row, i) => h('tr', {}, h('td', {}, i === 0 ? 'reference' : `optimized (${row.label})`),

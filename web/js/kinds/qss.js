@@ -1,6 +1,7 @@
 // qss: quasi-static scaling (thesis 5.2). Result: base maps over (c_m, p_mf) and correction-factor ranges.
 
-import { h, fmt } from '../dom.js';
+import { h, fmt, downloadButton } from '../dom.js';
+import { download } from '../api.js';
 import { heatMap } from '../plot.js';
 
 export default {
@@ -10,8 +11,14 @@ export default {
   datasets: { help: 'One static dataset with a base_map column (1 = base-map point).' },
   metric: null,
   layout: ['outputs', 'candidates', 'grid'],
-  render(result, el) {
+  render(result, el, { job } = {}) {
     const maps = result.maps || [];
+    if (job) {
+      const path = (format) => `/jobs/${encodeURIComponent(job.id)}/base_maps?format=${format}`;
+      el.append(h('p', { class: 'downloads' }, 'Base maps over n_e [rpm] × q_inj [mg/stroke]: ',
+        downloadButton('CSV', path('csv'), `${job.id}_base_maps.csv`, download), ' ',
+        downloadButton('DCM (KENNFELD)', path('dcm'), `${job.id}_base_maps.dcm`, download)));
+    }
     el.append(h('p', {}, `${result.base_rows} base-map rows of ${result.rows}; ${result.points.length} distinct base points, ${result.triangles.length} triangles. Derived dataset: ${result.dataset}.`));
     if (result.skipped?.length) {
       el.append(h('p', { class: 'small muted' }, 'Skipped: ', result.skipped.map((s) => `${s.column} (${s.reason})`).join('; ')));

@@ -1,7 +1,8 @@
 // simulate: one run of the mean-value engine model on a test bench in speed control, driven by
 // the baseline ECU with a load-torque step (thesis 7.1). Result: trajectories and totals.
 
-import { h, fmt } from '../dom.js';
+import { h, fmt, producedButtons } from '../dom.js';
+import { download } from '../api.js';
 import { timePanels, totalsTable } from '../trajectories.js';
 
 export default {
@@ -33,6 +34,7 @@ export default {
   render(result, el) {
     const t = result.t;
     el.append(h('p', {}, `${result.engine}: ${fmt(t[t.length - 1] ?? 0)} s at ${fmt(result.output_rate)} Hz (${t.length} samples).`));
+    el.append(producedButtons(result, download));
     el.append(h('h3', {}, 'Totals (as Tables 7.5-7.7)'), totalsTable([{ label: 'run', totals: result.totals }], { id: 'simulate-totals' }));
     el.append(h('h3', {}, 'Trajectories (as Fig. 7.8-7.17)'));
     timePanels(el, [{ label: 'run', t, series: result.series }]);

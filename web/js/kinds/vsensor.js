@@ -2,7 +2,8 @@
 // estimated from the gas-path signals, the model predicts NOx and PM at every sample. Result:
 // measured, estimated and quasi-static curves of every signal and their error figures.
 
-import { h, fmt } from '../dom.js';
+import { h, fmt, producedButtons } from '../dom.js';
+import { download } from '../api.js';
 import { lineChart } from '../plot.js';
 import { modelsOf } from '../models.js';
 
@@ -48,6 +49,7 @@ export default {
     const t = result.t;
     el.append(h('p', {}, `${result.rows} samples every ${fmt(result.sample_period)} s; the curves keep every ${result.decimation}. sample (${t.length} points). `,
       'Signals: ', result.signals.map((s) => s.name).join(', '), '.'));
+    el.append(producedButtons(result, download));
     const units = new Map(result.signals.map((s) => [s.name, displayUnit(s.unit, s.estimated)]));
     const figures = (e, scale) => (e ? [fmt(e.rmse * scale), fmt(e.r2), pct(e.integral_relative_error)] : ['–', '–', '–']);
     el.append(h('h3', {}, 'Error figures (estimate and quasi-static against the measurement, every sample)'),
