@@ -112,7 +112,7 @@ fn nice_step(span: f64, points: usize) -> f64 {
 
 /// At most [`DEFAULT_POINTS`] round values covering [lo, hi].
 fn nice_axis(lo: f64, hi: f64) -> Vec<f64> {
-    if !(hi > lo) {
+    if hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
         return vec![lo, lo + 1.0];
     }
     let step = nice_step(hi - lo, DEFAULT_POINTS - 1);

@@ -171,7 +171,8 @@ fn the_csv_round_trips_through_the_services_parser() {
 fn bad_axes_are_refused_naming_the_axis() {
     let (_, qss) = qss_of();
     let meta = EngineMeta::light_duty();
-    let cases: Vec<(Axes, Vec<f64>, Vec<f64>, &str, &str)> = vec![
+    type Case = (Axes, Vec<f64>, Vec<f64>, &'static str, &'static str);
+    let cases: Vec<Case> = vec![
         (Axes::Engine, vec![1000.0], vec![10.0, 20.0], "n_e", "2 to"),
         (
             Axes::Engine,
