@@ -4,7 +4,7 @@
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import { spawn } from 'node:child_process';
-import { mkdtempSync, rmSync, mkdirSync } from 'node:fs';
+import { mkdtempSync, rmSync, mkdirSync, readFileSync } from 'node:fs';
 import { tmpdir } from 'node:os';
 import { join, dirname, resolve } from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -713,7 +713,7 @@ async function downloadBy(selector, urlPart) {
     page.waitForResponse((r) => r.url().includes(urlPart)),
     page.click(selector),
   ]);
-  return { name: dl.suggestedFilename(), type: resp.headers()['content-type'] || '', text: await resp.text() };
+  return { name: dl.suggestedFilename(), type: resp.headers()['content-type'] || '', text: readFileSync(await dl.path(), 'utf8') };
 }
 
 test('every export button downloads a file with its content type', { timeout: 180_000 }, async () => {
