@@ -292,6 +292,8 @@ async fn openapi_lists_every_route() {
         ("/api/v1/jobs/{id}/result", "get"),
         ("/api/v1/jobs/{id}/cancel", "post"),
         ("/api/v1/jobs/{id}/predict", "post"),
+        ("/api/v1/jobs/{id}/base_maps", "get"),
+        ("/api/v1/models/{id}/code", "get"),
     ];
     for (path, method) in expect {
         assert!(
