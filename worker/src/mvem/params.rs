@@ -725,31 +725,22 @@ impl EngineParams {
     pub const BUILTIN: &'static [&'static str] = &["light_duty", "heavy_duty"];
 }
 
-/// The built-in engines' metadata (what an upload naming `engine=light_duty` gets), from the
-/// model parameters of the engine: one source for the name and the geometry, so uploaded and
-/// bench data of one engine name the same engine (a model fitted on one is accepted on the
-/// other). The lower heating value is still the upload's own (42.8 MJ/kg, the data format's
-/// default) and differs from the model's (`EngineParams::meta`: 42.9 MJ/kg), so uploaded and
-/// bench data of one engine get p_mf (5.2) 0.23 % apart. Unifying it was tried: the optimizer's
-/// fitted-model gradient test then saw exact and difference gradients 5.5e-6 apart (relative;
-/// it allows 1e-6), not yet explained, so it is left open.
+/// The built-in engines' metadata (what an upload naming `engine=light_duty` gets): the model
+/// parameters' own ([`EngineParams::meta`]), one source for the name, the geometry and the fuel
+/// (H_l 42.9 MJ/kg, against the data format's default of 42.8 for an engine it does not know),
+/// so uploaded and bench data of one engine get the same p_mf (5.2) and a model fitted on one
+/// is accepted on the other.
 impl crate::meta::EngineMeta {
     /// The light-duty 3.0 l six-cylinder of thesis Table 3.1 (bore x stroke 83.0 x 92.0 mm
     /// as the Mercedes OM642 it matches, docs/research/mvem-anchors.md 1; r_c 17 assumed there, 4.1).
     pub fn light_duty() -> Self {
-        Self {
-            lower_heating_value: 42.8e6,
-            ..EngineParams::light_duty().meta()
-        }
+        EngineParams::light_duty().meta()
     }
 
     /// The heavy-duty 6.5 l six-cylinder of thesis Table 3.1 (stroke 124 mm assumed: a
     /// 105 x 124 mm six gives 6.44 l; r_c 17.2 as the 6.7 l genset of docs/research/mvem-anchors.md 4.3).
     pub fn heavy_duty() -> Self {
-        Self {
-            lower_heating_value: 42.8e6,
-            ..EngineParams::heavy_duty().meta()
-        }
+        EngineParams::heavy_duty().meta()
     }
 
     /// A built-in engine by its API name ([`Self::BUILTIN`]).

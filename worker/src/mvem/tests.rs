@@ -381,7 +381,8 @@ fn ecu_load_step_shows_turbo_lag_under_the_smoke_limiter() {
 #[test]
 fn the_built_in_engine_metadata_is_the_model_geometry() {
     use crate::meta::EngineMeta;
-    // The values the metadata had as literals before it was derived from the model.
+    // The values the metadata had as literals before it was derived from the model (H_l then
+    // 42.8 MJ/kg, the data format's default; now the model's fuel).
     let ld = EngineMeta::light_duty();
     assert_eq!(
         (
@@ -394,7 +395,7 @@ fn the_built_in_engine_metadata_is_the_model_geometry() {
     );
     assert_eq!(
         (ld.name.as_str(), ld.lower_heating_value, ld.stoich_afr),
-        ("light-duty 3.0 l V6 (VTG, EGR)", 42.8e6, 14.5)
+        ("light-duty 3.0 l V6 (VTG, EGR)", 42.9e6, 14.5)
     );
     let hd = EngineMeta::heavy_duty();
     assert_eq!(
@@ -410,7 +411,7 @@ fn the_built_in_engine_metadata_is_the_model_geometry() {
         (hd.name.as_str(), hd.lower_heating_value, hd.stoich_afr),
         (
             "heavy-duty 6.5 l six-cylinder (EGR, twin-scroll turbine)",
-            42.8e6,
+            42.9e6,
             14.5
         )
     );
@@ -420,14 +421,7 @@ fn the_built_in_engine_metadata_is_the_model_geometry() {
             EngineMeta::builtin(name).unwrap(),
             EngineParams::builtin(name).unwrap().meta(),
         );
-        // The known divergence (see `EngineMeta::light_duty`): H_l only.
-        assert_eq!(
-            EngineMeta {
-                lower_heating_value: meta.lower_heating_value,
-                ..model.clone()
-            },
-            meta
-        );
-        assert_eq!(model.lower_heating_value, 42.9e6);
+        // One source: an upload naming the engine and the bench's data get the same p_mf (5.2).
+        assert_eq!(meta, model);
     }
 }

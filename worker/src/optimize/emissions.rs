@@ -172,7 +172,12 @@ impl FittedEmissions {
 
     /// [`Self::evaluate`] of recorded columns: each sample's EI_NOx and FSN a leaf over that
     /// sample's model inputs, their partial derivatives by central differences (relative step
-    /// 1e-5 per column, all samples at once: each row's prediction depends on its row only).
+    /// 1e-7 per column, all samples at once: each row's prediction depends on its row only).
+    /// Why so small a step: the base maps (5.7) are linear on each triangle and kink at its
+    /// edges, and a difference that straddles an edge blends the two slopes where the run's own
+    /// perturbation sees one (at a relative step of 1e-5 that put the gradient 5.5e-6 off the
+    /// difference oracle on a light-duty load step); the rounding error at 1e-7 is about 2e-9
+    /// relative, far below the 1e-6 the gradient is checked to.
     pub fn evaluate_var(&self, values: &[Vec<Var>]) -> Option<(Vec<Var>, Vec<Var>)> {
         let v: Vec<Vec<f64>> = values
             .iter()
@@ -188,7 +193,7 @@ impl FittedEmissions {
             }
             let step: Vec<f64> = v[j]
                 .iter()
-                .map(|&x| if x == 0.0 { 1e-8 } else { 1e-5 * x.abs() })
+                .map(|&x| if x == 0.0 { 1e-8 } else { 1e-7 * x.abs() })
                 .collect();
             let shifted = |sign: f64| {
                 let mut w = v.clone();

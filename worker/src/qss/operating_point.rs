@@ -41,8 +41,8 @@ mod tests {
         assert!((angular_speed(2000.0) - 209.439_510_239_319_5).abs() < 1e-9);
         assert!((mean_piston_speed(2000.0, meta.stroke) - 6.133_333_333_333_333).abs() < 1e-12);
         // m_f = 2 g/s: cycle time 4 pi / w_e = 0.06 s, fuel per cycle 1.2e-4 kg, energy
-        // 42.8e6 * 1.2e-4 = 5136 J, over V_d = 2.987e-3 m^3: 1.719451e6 Pa.
+        // 42.9e6 * 1.2e-4 = 5148 J, over V_d = 2.987e-3 m^3: 1.723468e6 Pa.
         let p = fuel_mean_effective_pressure(2e-3, 2000.0, &meta);
-        assert!((p - 5136.0 / 2.987e-3).abs() < 1e-6, "{p}");
+        assert!((p - 5148.0 / 2.987e-3).abs() < 1e-6, "{p}");
     }
 }
