@@ -305,12 +305,3 @@ impl Service {
         serde_json::to_value(prediction).map_err(Error::internal)
     }
 }
-
-pub fn view(m: &ModelRecord, with_spec: bool) -> Value {
-    let mut v =
-        json!({"id": m.id, "name": m.name, "created_at": m.created_at, "sources": m.sources});
-    if with_spec {
-        v["spec"] = serde_json::from_str(&m.spec_json).unwrap_or_default();
-    }
-    v
-}

@@ -5,7 +5,7 @@
 //! `components.schemas`, and read by the dashboard to build its forms.
 
 use calib_worker::job::JobKind;
-use schemars::{Schema, SchemaGenerator};
+use schemars::SchemaGenerator;
 use serde_json::{Map, Value, json};
 
 /// The name of a kind's params schema in the OpenAPI components (`QssParams`, ...).
@@ -14,53 +14,18 @@ pub fn params_name(kind: JobKind) -> String {
     format!("{}{}Params", k[..1].to_ascii_uppercase(), &k[1..])
 }
 
-/// The dataset kinds a job kind takes as input (`None`: any kind with the needed columns).
-/// The worker's `check_inputs` refuses the others with the field path.
-pub fn dataset_kinds(kind: JobKind) -> Option<&'static [&'static str]> {
-    match kind {
-        JobKind::Qss => Some(&["static"]),
-        JobKind::Vsensor => Some(&["transient"]),
-        JobKind::Simulate | JobKind::Testbench | JobKind::Optimize => Some(&[]),
-        _ => None,
-    }
-}
-
-/// The params schema of `kind` in `generator`: a `$ref` into its definitions.
-fn subschema(kind: JobKind, g: &mut SchemaGenerator) -> Schema {
-    use calib_worker::{ivs, optimize, qss, simulate, sr, testbench, vsensor};
-    match kind {
-        JobKind::Qss => g.subschema_for::<qss::QssParams>(),
-        JobKind::Ivs => g.subschema_for::<ivs::IvsParams>(),
-        JobKind::Sr => g.subschema_for::<sr::SrParams>(),
-        JobKind::Simulate => g.subschema_for::<simulate::SimulateParams>(),
-        JobKind::Testbench => g.subschema_for::<testbench::TestbenchParams>(),
-        JobKind::Vsensor => g.subschema_for::<vsensor::VsensorParams>(),
-        JobKind::Optimize => g.subschema_for::<optimize::params::OptimizeParams>(),
-        #[cfg(feature = "test-jobs")]
-        JobKind::Spin => g.subschema_for::<calib_worker::job::SpinParams>(),
-    }
-}
-
-/// The result schema of `kind` in `generator`: a `$ref` into its definitions.
-fn result_subschema(kind: JobKind, g: &mut SchemaGenerator) -> Schema {
-    use calib_worker::{ivs, optimize, qss, simulate, sr, testbench, vsensor};
-    match kind {
-        JobKind::Qss => g.subschema_for::<qss::QssResult>(),
-        JobKind::Ivs => g.subschema_for::<ivs::IvsResult>(),
-        JobKind::Sr => g.subschema_for::<sr::SrResult>(),
-        JobKind::Simulate => g.subschema_for::<simulate::SimulateResult>(),
-        JobKind::Testbench => g.subschema_for::<testbench::TestbenchResult>(),
-        JobKind::Vsensor => g.subschema_for::<vsensor::VsensorResult>(),
-        JobKind::Optimize => g.subschema_for::<optimize::run::OptimizeResult>(),
-        #[cfg(feature = "test-jobs")]
-        JobKind::Spin => g.subschema_for::<calib_worker::job::SpinResult>(),
-    }
+/// The dataset kinds a job kind takes as input (`None`: any kind with the needed columns;
+/// the method's [`INPUT_KINDS`](calib_worker::method::Method::INPUT_KINDS)). The worker's
+/// `check_inputs` refuses the others with the field path.
+pub fn dataset_kinds(kind: JobKind) -> Option<Vec<&'static str>> {
+    kind.input_kinds()
+        .map(|ks| ks.iter().map(|k| k.as_str()).collect())
 }
 
 /// The name of a kind's result schema in the OpenAPI components (`QssResult`, ...).
 pub fn result_ref(kind: JobKind) -> Value {
     let mut g = SchemaGenerator::default();
-    let mut r = result_subschema(kind, &mut g).to_value();
+    let mut r = kind.result_schema(&mut g).to_value();
     rewrite_refs(&mut r);
     r
 }
@@ -68,7 +33,7 @@ pub fn result_ref(kind: JobKind) -> Value {
 /// The self-contained params schema of one kind (its nested types under `$defs`).
 pub fn params_schema(kind: JobKind) -> Value {
     let mut g = SchemaGenerator::default();
-    let root = subschema(kind, &mut g);
+    let root = kind.params_schema(&mut g);
     let defs = g.take_definitions(true);
     // The kind's own struct is the root; the types it uses stay under `$defs`.
     let name = root
@@ -97,6 +62,53 @@ pub fn params_schema(kind: JobKind) -> Value {
     schema
 }
 
+/// A params field of a kind that names a stored model (its schema carries
+/// [`MODEL_REFERENCE`](calib_worker::schema::MODEL_REFERENCE)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelField {
+    /// The field under `params`.
+    pub name: String,
+    /// Strings the field takes that are names, not model ids (`ground_truth`).
+    pub names: Vec<String>,
+}
+
+/// The params fields of `kind` that take a model id, read off its schema once per process.
+pub fn model_fields(kind: JobKind) -> &'static [ModelField] {
+    use std::collections::HashMap;
+    use std::sync::OnceLock;
+    static FIELDS: OnceLock<HashMap<JobKind, Vec<ModelField>>> = OnceLock::new();
+    let all = FIELDS.get_or_init(|| {
+        JobKind::ALL
+            .iter()
+            .map(|&k| (k, model_fields_of(&params_schema(k))))
+            .collect()
+    });
+    all.get(&kind).map(Vec::as_slice).unwrap_or(&[])
+}
+
+fn model_fields_of(schema: &Value) -> Vec<ModelField> {
+    use calib_worker::schema::{MODEL_NAMES, MODEL_REFERENCE};
+    let Some(props) = schema.get("properties").and_then(Value::as_object) else {
+        return vec![];
+    };
+    props
+        .iter()
+        .filter(|(_, p)| p.get(MODEL_REFERENCE) == Some(&Value::Bool(true)))
+        .map(|(name, p)| ModelField {
+            name: name.clone(),
+            names: p
+                .get(MODEL_NAMES)
+                .and_then(Value::as_array)
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|n| n.as_str().map(String::from))
+                        .collect()
+                })
+                .unwrap_or_default(),
+        })
+        .collect()
+}
+
 /// What `GET /api/v1/kinds/{kind}` answers: the params schema and the dataset needs.
 pub fn kind_contract(kind: JobKind) -> Value {
     let (min, max) = kind.dataset_count();
@@ -112,8 +124,8 @@ pub fn kind_contract(kind: JobKind) -> Value {
 pub fn components() -> Map<String, Value> {
     let mut g = SchemaGenerator::default();
     for &k in JobKind::ALL {
-        subschema(k, &mut g);
-        result_subschema(k, &mut g);
+        k.params_schema(&mut g);
+        k.result_schema(&mut g);
     }
     let mut out = Map::new();
     for (name, mut s) in g.take_definitions(true) {
@@ -147,6 +159,32 @@ pub fn rewrite_refs(v: &mut Value) {
 mod tests {
     use super::*;
     use crate::spec::{SpecRefusal, from_value};
+
+    #[test]
+    fn the_model_reference_fields_are_read_off_the_params_types() {
+        let fields = |k: JobKind| -> Vec<(String, Vec<String>)> {
+            model_fields(k)
+                .iter()
+                .map(|f| (f.name.clone(), f.names.clone()))
+                .collect()
+        };
+        assert_eq!(
+            fields(JobKind::Vsensor),
+            [
+                ("combustion_model".into(), vec![]),
+                ("model".into(), vec![])
+            ]
+        );
+        assert_eq!(
+            fields(JobKind::Optimize),
+            [("emission_model".into(), vec!["ground_truth".into()])]
+        );
+        for &k in JobKind::ALL {
+            if !matches!(k, JobKind::Vsensor | JobKind::Optimize) {
+                assert_eq!(fields(k), [], "{k:?}");
+            }
+        }
+    }
 
     /// A frozen model that compiles: NOx and PM, constant corrections.
     fn model() -> Value {

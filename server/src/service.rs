@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use calib_worker::csv;
-use calib_worker::job::DatasetInfo;
+use calib_worker::job::{DatasetInfo, JobKind};
 use calib_worker::meta::{DatasetKind, EngineMeta};
 use calib_worker::names;
 use serde::Deserialize;
@@ -225,39 +225,40 @@ impl Service {
     /// job is self-contained and later model deletions cannot change it. An unknown id is
     /// refused with the field path.
     async fn resolve_model(&self, value: &mut serde_json::Value) -> Result<(), Error> {
-        // The parameters holding a model id per job kind; the optimizer's also takes the name
-        // "ground_truth" (the virtual engine's own emissions), which stays.
-        let kind = value.get("kind").and_then(|k| k.as_str()).map(String::from);
-        let kind = kind.as_deref();
-        let fields: &[&str] = match kind {
-            Some("vsensor") => &["model", "combustion_model"],
-            Some("optimize") => &["emission_model"],
-            _ => return Ok(()),
+        // The fields that take a model id are those the kind's params schema marks
+        // (`calib_worker::schema::MODEL_REFERENCE`); a name such as the optimizer's
+        // "ground_truth" (the virtual engine's own emissions) stays.
+        let Some(kind) = value
+            .get("kind")
+            .and_then(|k| k.as_str())
+            .and_then(JobKind::parse)
+        else {
+            return Ok(());
         };
-        for &field in fields {
+        for field in crate::schema::model_fields(kind) {
             let Some(id) = value
                 .get("params")
-                .and_then(|p| p.get(field))
+                .and_then(|p| p.get(&field.name))
                 .and_then(|m| m.as_str())
                 .map(String::from)
             else {
                 continue;
             };
-            if field == "emission_model" && id == calib_worker::optimize::params::GROUND_TRUTH {
+            if field.names.contains(&id) {
                 continue;
             }
+            let path = format!("params.{}", field.name);
             let Some(m) = self.store.model(&id).await? else {
-                return Err(Error::unknown(format!("params.{field}"), "model", &id));
+                return Err(Error::unknown(path, "model", &id));
             };
-            if kind == Some("vsensor") {
-                self.check_model_engine(value, field, &m).await?;
-            }
-            value["params"][field] = serde_json::from_str(&m.spec_json).map_err(Error::internal)?;
+            self.check_model_engine(value, &field.name, &m).await?;
+            value["params"][&field.name] =
+                serde_json::from_str(&m.spec_json).map_err(Error::internal)?;
         }
         Ok(())
     }
 
-    /// Refuses (at `params.<field>`) a `vsensor` job whose dataset's engine (`meta.name`) is
+    /// Refuses (at `params.<field>`) a job (today `vsensor`) whose dataset's engine (`meta.name`) is
     /// none of the engines model `m` was made for, naming both, unless the job sets
     /// `params.allow_engine_mismatch: true`. A dataset without engine metadata, or a model
     /// whose engines are not known, is left to the job's own checks.

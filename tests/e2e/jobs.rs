@@ -683,13 +683,26 @@ async fn results_and_specs_validate_against_the_openapi_schemas() {
     let dir = TempDir::new("openapi-results");
     let p = Proc::serve(&dir.db(), &[]);
     let (_, doc) = get_json(&p, "/api/v1/openapi.json").await;
-    let (_, ds) = upload(
+    let (_, uploaded) = upload(
         &p,
         "name=s&kind=static&engine=light_duty",
         &qss_static_csv(),
     )
     .await;
-    let ds = ds["id"].as_str().unwrap().to_string();
+    let ds = uploaded["id"].as_str().unwrap().to_string();
+    // The dataset views (upload answer, single and list views) as the routes send them; the
+    // view schemas refuse properties they do not declare, so a field a route adds without its
+    // view type fails here.
+    let (_, one) = get_json(&p, &format!("/api/v1/datasets/{ds}")).await;
+    let (_, all) = get_json(&p, "/api/v1/datasets").await;
+    let mut cases = vec![
+        json!({"schema": "Dataset", "value": uploaded}),
+        json!({"schema": "Dataset", "value": one}),
+        json!({"schema": "Dataset", "value": all["datasets"][0]}),
+    ];
+    let mut extra = one.clone();
+    extra["undeclared"] = json!(1);
+    cases.push(json!({"schema": "Dataset", "value": extra, "invalid": true}));
     let specs = [
         (
             "QssResult",
@@ -705,7 +718,6 @@ async fn results_and_specs_validate_against_the_openapi_schemas() {
             json!({"kind": "spin", "params": {"seconds": 0.1}}),
         ),
     ];
-    let mut cases = vec![];
     for (name, spec) in specs {
         let (st, job) = post_json(&p, "/api/v1/jobs", &spec).await;
         assert_eq!(st, 202, "{job}");
@@ -716,51 +728,12 @@ async fn results_and_specs_validate_against_the_openapi_schemas() {
         cases.push(json!({"schema": name, "value": result}));
         cases.push(json!({"schema": "JobSpec", "value": spec}));
         cases.push(json!({"schema": "Job", "value": done}));
+        let mut extra = done.clone();
+        extra["undeclared"] = json!(1);
+        cases.push(json!({"schema": "Job", "value": extra, "invalid": true}));
     }
     // And a spec the server refuses is refused by the schema too.
     cases.push(json!({"schema": "JobSpec", "value": {"kind": "qss", "params": {"grid": 1}}, "invalid": true}));
     cases.push(json!({"schema": "JobSpec", "value": {"kind": "ivs", "params": {"target": "y", "nope": 1}}, "invalid": true}));
-    let file = dir.0.join("cases.json");
-    std::fs::write(&file, json!({"doc": doc, "cases": cases}).to_string()).unwrap();
-    let check = r##"
-import json, sys
-try:
-    import jsonschema
-except ImportError:
-    sys.exit(3)
-data = json.load(open(sys.argv[1]))
-bad = []
-for c in data["cases"]:
-    schema = {"$ref": "#/components/schemas/" + c["schema"], "components": data["doc"]["components"]}
-    errors = list(jsonschema.Draft202012Validator(schema).iter_errors(c["value"]))
-    if c.get("invalid"):
-        if not errors:
-            bad.append(c["schema"] + ": accepted " + json.dumps(c["value"]))
-    elif errors:
-        bad.append(c["schema"] + ": " + "; ".join(f"{list(e.path)}: {e.message[:200]}" for e in errors[:3]))
-print("\n".join(bad), file=sys.stderr)
-sys.exit(1 if bad else 0)
-"##;
-    python_check(check, &file, "values that do not match their schemas");
-}
-
-/// Runs a python `check` on `file`; exit code 3 means a module is missing (skipped, as .ci/run
-/// installs it: pip install openapi-spec-validator).
-fn python_check(check: &str, file: &std::path::Path, failure: &str) {
-    match std::process::Command::new("python3")
-        .args(["-c", check, file.to_str().unwrap()])
-        .output()
-    {
-        Ok(out) if out.status.code() == Some(3) => {
-            eprintln!(
-                "SKIP: openapi-spec-validator is not installed (pip install openapi-spec-validator)"
-            )
-        }
-        Ok(out) => assert!(
-            out.status.success(),
-            "{failure}:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        ),
-        Err(e) => eprintln!("SKIP: no python3 ({e})"),
-    }
+    assert_match_openapi(&doc, &dir, cases);
 }

@@ -179,6 +179,23 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     );
     let (_, list) = get_json(&p, "/api/v1/models").await;
     assert_eq!(list["models"].as_array().unwrap().len(), 1);
+    // The model views as the routes send them match the OpenAPI document's `Model` (which
+    // refuses undeclared properties).
+    let (_, doc) = get_json(&p, "/api/v1/openapi.json").await;
+    let (_, one) = get_json(&p, &format!("/api/v1/models/{mid}")).await;
+    assert!(
+        one["spec"].is_object() && list["models"][0].get("spec").is_none(),
+        "{one}"
+    );
+    assert_match_openapi(
+        &doc,
+        &dir,
+        vec![
+            json!({"schema": "Model", "value": m}),
+            json!({"schema": "Model", "value": one}),
+            json!({"schema": "Model", "value": list["models"][0]}),
+        ],
+    );
     // The same over gRPC.
     {
         use calib_proto as pb;

@@ -374,3 +374,56 @@ pub fn qss_static_csv() -> Vec<u8> {
     ));
     s.into_bytes()
 }
+
+/// Asserts that each case `{"schema": <component name>, "value": ..., "invalid": bool}` is
+/// valid (or, with `invalid`, refused) against the OpenAPI document `doc`'s component schemas
+/// (python's jsonschema, which openapi-spec-validator brings along; skipped without it).
+pub fn assert_match_openapi(doc: &Value, dir: &TempDir, cases: Vec<Value>) {
+    let file = dir.0.join("cases.json");
+    std::fs::write(
+        &file,
+        serde_json::json!({"doc": doc, "cases": cases}).to_string(),
+    )
+    .unwrap();
+    let check = r##"
+import json, sys
+try:
+    import jsonschema
+except ImportError:
+    sys.exit(3)
+data = json.load(open(sys.argv[1]))
+bad = []
+for c in data["cases"]:
+    schema = {"$ref": "#/components/schemas/" + c["schema"], "components": data["doc"]["components"]}
+    errors = list(jsonschema.Draft202012Validator(schema).iter_errors(c["value"]))
+    if c.get("invalid"):
+        if not errors:
+            bad.append(c["schema"] + ": accepted " + json.dumps(c["value"]))
+    elif errors:
+        bad.append(c["schema"] + ": " + "; ".join(f"{list(e.path)}: {e.message[:200]}" for e in errors[:3]))
+print("\n".join(bad), file=sys.stderr)
+sys.exit(1 if bad else 0)
+"##;
+    python_check(check, &file, "values that do not match their schemas");
+}
+
+/// Runs a python `check` on `file`; exit code 3 means a module is missing (skipped, as .ci/run
+/// installs it: pip install openapi-spec-validator).
+pub fn python_check(check: &str, file: &std::path::Path, failure: &str) {
+    match std::process::Command::new("python3")
+        .args(["-c", check, file.to_str().unwrap()])
+        .output()
+    {
+        Ok(out) if out.status.code() == Some(3) => {
+            eprintln!(
+                "SKIP: openapi-spec-validator is not installed (pip install openapi-spec-validator)"
+            )
+        }
+        Ok(out) => assert!(
+            out.status.success(),
+            "{failure}:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        ),
+        Err(e) => eprintln!("SKIP: no python3 ({e})"),
+    }
+}

@@ -11,9 +11,11 @@
 
 use std::borrow::Borrow;
 
+use schemars::{Schema, SchemaGenerator};
 use serde::{Deserialize, Deserializer, Serialize};
 
 use crate::ivs::{Ivs, IvsParams, IvsResult};
+use crate::meta::DatasetKind;
 use crate::method::{Method, Output};
 use crate::optimize::{Optimize, OptimizeParams, OptimizeResult};
 use crate::progress::Ctx;
@@ -61,6 +63,35 @@ macro_rules! kinds {
             pub fn dataset_count(self) -> (usize, usize) {
                 match self {
                     $($(#[cfg($cfg)])? JobKind::$kind => <$method as Method>::DATASETS,)*
+                }
+            }
+
+            /// The dataset kinds the kind takes ([`Method::INPUT_KINDS`]; empty for a kind
+            /// that takes no datasets, `None`: any kind with the needed columns).
+            pub fn input_kinds(self) -> Option<&'static [DatasetKind]> {
+                let (inputs, datasets) = match self {
+                    $($(#[cfg($cfg)])? JobKind::$kind => {
+                        (<$method as Method>::INPUT_KINDS, <$method as Method>::DATASETS)
+                    })*
+                };
+                if datasets.1 == 0 { Some(&[]) } else { inputs }
+            }
+
+            /// The kind's params schema in `g` (a `$ref` into `g`'s definitions).
+            pub fn params_schema(self, g: &mut SchemaGenerator) -> Schema {
+                match self {
+                    $($(#[cfg($cfg)])? JobKind::$kind => {
+                        g.subschema_for::<<$method as Method>::Params>()
+                    })*
+                }
+            }
+
+            /// The kind's result schema in `g` (a `$ref` into `g`'s definitions).
+            pub fn result_schema(self, g: &mut SchemaGenerator) -> Schema {
+                match self {
+                    $($(#[cfg($cfg)])? JobKind::$kind => {
+                        g.subschema_for::<<$method as Method>::Result>()
+                    })*
                 }
             }
         }

@@ -49,7 +49,7 @@ impl DatasetKind {
 }
 
 /// Engine constants that travel beside the CSV (docs/data-format.md, "Engine metadata (JSON)").
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct EngineMeta {
     /// Free text, e.g. "light-duty 3.0 l".

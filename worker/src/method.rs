@@ -20,8 +20,14 @@ pub trait Method {
     const KIND: &'static str;
     /// How many input datasets the kind takes: (at least, at most).
     const DATASETS: (usize, usize);
-    type Params;
-    type Result;
+    /// The dataset kinds the method takes as input (`None`: any kind with the needed columns;
+    /// [`Self::check_inputs`] refuses the others with the field path). A kind that takes no
+    /// datasets takes no kind whatever this says.
+    const INPUT_KINDS: Option<&'static [DatasetKind]> = None;
+    /// The parameters, with their JSON Schema (doc strings, defaults, ranges) for the doors.
+    type Params: schemars::JsonSchema;
+    /// The typed result, with its JSON Schema.
+    type Result: schemars::JsonSchema;
 
     /// Range checks of the parameters, independent of the data.
     fn validate(params: &Self::Params) -> Result<(), SpecError>;

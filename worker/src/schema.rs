@@ -5,6 +5,13 @@
 
 use schemars::{Schema, SchemaGenerator, json_schema};
 
+/// The schema keyword that marks a params field as a model reference: the server replaces a
+/// stored model's id there by the model's frozen spec at submission.
+pub const MODEL_REFERENCE: &str = "x-calib-model-reference";
+
+/// Beside [`MODEL_REFERENCE`]: the strings the field takes that are names, not model ids.
+pub const MODEL_NAMES: &str = "x-calib-model-names";
+
 /// `simulate`'s `engine`: a built-in engine name or a full engine parameter object.
 pub fn engine(_: &mut SchemaGenerator) -> Schema {
     json_schema!({
@@ -22,7 +29,8 @@ pub fn engine(_: &mut SchemaGenerator) -> Schema {
 pub fn model(_: &mut SchemaGenerator) -> Schema {
     json_schema!({
         "description": "A model id (`mdl_...`, see /api/v1/models; the server inlines the model's spec at submission) or a frozen model spec object.",
-        "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}]
+        "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}],
+        MODEL_REFERENCE: true
     })
 }
 
@@ -30,7 +38,8 @@ pub fn model(_: &mut SchemaGenerator) -> Schema {
 pub fn optional_model(_: &mut SchemaGenerator) -> Schema {
     json_schema!({
         "description": "A model id (`mdl_...`) with `phi_b50` / `phi_b90` outputs or a frozen model spec object; absent: the measured combustion columns are used.",
-        "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}, {"type": "null"}]
+        "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}, {"type": "null"}],
+        MODEL_REFERENCE: true
     })
 }
 
@@ -38,7 +47,9 @@ pub fn optional_model(_: &mut SchemaGenerator) -> Schema {
 pub fn emission_model(_: &mut SchemaGenerator) -> Schema {
     json_schema!({
         "description": "`ground_truth` (the virtual engine's own NOx and PM), a model id (`mdl_...`) or a frozen model spec object.",
-        "default": "ground_truth",
-        "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}]
+        "default": crate::optimize::params::GROUND_TRUTH,
+        "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}],
+        MODEL_REFERENCE: true,
+        MODEL_NAMES: [crate::optimize::params::GROUND_TRUTH]
     })
 }

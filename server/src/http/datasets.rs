@@ -10,6 +10,7 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::error::ApiError;
+use super::views;
 use crate::error::Error;
 use crate::service::{Service, UploadMeta};
 use crate::store::datasets::DatasetRecord;
@@ -17,22 +18,12 @@ use crate::upload::Chunks;
 
 /// The list/summary view of a dataset.
 pub fn view(rec: &DatasetRecord) -> Value {
-    serde_json::to_value(rec).unwrap_or_default()
+    views::to_value(&views::Dataset::summary(rec))
 }
 
 /// The full view with per-column statistics.
 fn view_with_stats(rec: &DatasetRecord) -> Value {
-    let mut v = view(rec);
-    let stats: Vec<Value> = rec
-        .stats
-        .iter()
-        .map(|(n, s)| match s {
-            Some(s) => json!({"name": n, "min": s.min, "max": s.max, "mean": s.mean}),
-            None => json!({"name": n, "min": null, "max": null, "mean": null}),
-        })
-        .collect();
-    v["stats"] = Value::Array(stats);
-    v
+    views::to_value(&views::Dataset::with_stats(rec))
 }
 
 #[derive(Debug, Deserialize)]
@@ -154,9 +145,11 @@ fn stored_response((rec, existed): (DatasetRecord, bool)) -> Response {
     } else {
         StatusCode::CREATED
     };
-    let mut v = view_with_stats(&rec);
-    v["existing"] = json!(existed);
-    (status, Json(v)).into_response()
+    let view = views::Dataset {
+        existing: Some(existed),
+        ..views::Dataset::with_stats(&rec)
+    };
+    (status, Json(views::to_value(&view))).into_response()
 }
 
 /// A multipart upload: the `meta` part first (so it is checked before any data is read),

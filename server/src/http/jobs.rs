@@ -21,12 +21,7 @@ use crate::store::jobs::JobRecord;
 const SPEC_LIMIT: usize = 1 << 20;
 
 pub fn view(j: &JobRecord) -> Value {
-    json!({
-        "id": j.id, "kind": j.kind, "state": j.state.as_str(), "progress": j.progress,
-        "attempts": j.attempts, "datasets": j.datasets, "created_at": j.created_at,
-        "started_at": j.started_at, "finished_at": j.finished_at, "error": j.error,
-        "cancel_requested": j.cancel_requested,
-    })
+    super::views::to_value(&super::views::Job::from(j))
 }
 
 /// Submit a job `{"kind", "datasets", "params", "seed"}`; 202 with the queued job.

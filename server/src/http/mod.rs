@@ -8,6 +8,7 @@ pub mod jobs;
 pub mod models;
 pub mod openapi;
 pub mod predict;
+pub mod views;
 
 use axum::Json;
 use axum::Router;

@@ -9,8 +9,12 @@ use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::error::ApiError;
-use crate::models::view;
 use crate::service::Service;
+
+/// The view of model `m` (with its frozen spec if `with_spec`).
+fn view(m: &crate::store::models::ModelRecord, with_spec: bool) -> Value {
+    super::views::to_value(&super::views::Model::new(m, with_spec))
+}
 
 /// Model definitions and prediction requests are small.
 const BODY_LIMIT: usize = 1 << 20;

@@ -88,39 +88,6 @@ fn components() -> Map<String, Value> {
         }),
     );
     c.insert(
-        "Job".into(),
-        json!({
-            "type": "object",
-            "required": ["id", "kind", "state"],
-            "properties": {
-                "id": {"type": "string"}, "kind": {"type": "string"},
-                "state": {"type": "string", "enum": ["queued", "running", "succeeded", "failed", "cancelled"]},
-                "progress": {"type": ["object", "null"], "properties": {
-                    "fraction": {"type": "number"}, "phase": {"type": "string"}, "message": {"type": "string"},
-                    "metrics": {"type": "object", "additionalProperties": {"type": "number"}}}},
-                "attempts": {"type": "integer"}, "datasets": {"type": "array", "items": {"type": "string"}},
-                "created_at": {"type": "string"}, "started_at": {"type": ["string", "null"]},
-                "finished_at": {"type": ["string", "null"]}, "error": {"type": ["string", "null"]},
-                "cancel_requested": {"type": "boolean"},
-            },
-        }),
-    );
-    c.insert(
-        "Dataset".into(),
-        json!({
-            "type": "object",
-            "required": ["id", "name", "kind", "rows", "columns", "sha256"],
-            "properties": {
-                "id": {"type": "string"}, "name": {"type": "string"},
-                "kind": {"type": "string", "enum": ["static", "transient", "table", "derived"]},
-                "rows": {"type": "integer"}, "columns": {"type": "array", "items": {"type": "string"}},
-                "sha256": {"type": "string"}, "created_at": {"type": "string"},
-                "existing": {"type": "boolean"},
-                "stats": {"type": "array", "items": {"type": "object"}},
-            },
-        }),
-    );
-    c.insert(
         "KindContract".into(),
         json!({
             "type": "object",
@@ -135,18 +102,9 @@ fn components() -> Map<String, Value> {
             },
         }),
     );
-    c.insert(
-        "Model".into(),
-        json!({
-            "type": "object",
-            "required": ["id", "name", "created_at", "sources"],
-            "properties": {
-                "id": {"type": "string"}, "name": {"type": "string"}, "created_at": {"type": "string"},
-                "sources": {"type": "object", "description": "the qss and sr jobs the model was made of"},
-                "spec": {"type": "object", "description": "the frozen model spec (one model's view)"},
-            },
-        }),
-    );
+    add_schema::<super::views::Job>(&mut c);
+    add_schema::<super::views::Dataset>(&mut c);
+    add_schema::<super::views::Model>(&mut c);
     add_schema::<crate::models::NewModel>(&mut c);
     add_schema::<crate::predict::FormulaPredictRequest>(&mut c);
     c

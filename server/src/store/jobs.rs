@@ -7,7 +7,7 @@ use sqlx::sqlite::SqliteConnection;
 use super::{Db, Store, pg};
 use crate::util;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum JobState {
     Queued,

@@ -304,6 +304,7 @@ pub struct Qss;
 impl Method for Qss {
     const KIND: &'static str = "qss";
     const DATASETS: (usize, usize) = (1, 1);
+    const INPUT_KINDS: Option<&'static [DatasetKind]> = Some(&[DatasetKind::Static]);
     type Params = QssParams;
     type Result = QssResult;
 

@@ -431,6 +431,7 @@ pub struct Vsensor;
 impl Method for Vsensor {
     const KIND: &'static str = "vsensor";
     const DATASETS: (usize, usize) = (1, 1);
+    const INPUT_KINDS: Option<&'static [DatasetKind]> = Some(&[DatasetKind::Transient]);
     type Params = VsensorParams;
     type Result = VsensorResult;
 
