@@ -150,6 +150,7 @@ fn job_to_pb(j: &JobRecord) -> pb::Job {
         finished_at: j.finished_at.clone(),
         error: j.error.clone(),
         datasets: j.datasets.clone(),
+        claimed_by: j.claimed_by.clone(),
     }
 }
 

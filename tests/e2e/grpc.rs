@@ -137,6 +137,12 @@ async fn upload_submit_watch_result_health_reflection() {
         .unwrap()
         .into_inner();
     assert_eq!(state, j.state);
+    assert!(
+        j.claimed_by
+            .as_deref()
+            .is_some_and(|b| b.contains(" host=") && b.contains(" pid=")),
+        "{j:?}"
+    );
     if state == "succeeded" {
         let r = c
             .get_result(pb::JobRef { id: job.id.clone() })

@@ -728,6 +728,12 @@ async fn results_and_specs_validate_against_the_openapi_schemas() {
         cases.push(json!({"schema": name, "value": result}));
         cases.push(json!({"schema": "JobSpec", "value": spec}));
         cases.push(json!({"schema": "Job", "value": done}));
+        // The serving process ran it, and the job says so.
+        let by = done["claimed_by"].as_str().unwrap_or_default();
+        assert!(
+            by.contains(&format!(" pid={} ", p.child.id())) && by.contains(" host="),
+            "{done}"
+        );
         let mut extra = done.clone();
         extra["undeclared"] = json!(1);
         cases.push(json!({"schema": "Job", "value": extra, "invalid": true}));

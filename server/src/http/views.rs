@@ -34,6 +34,9 @@ pub struct Job<'a> {
     /// Why the job failed.
     pub error: Option<&'a str>,
     pub cancel_requested: bool,
+    /// The worker that claimed the latest attempt: its id, host, process id and threads
+    /// (`w-... host=... pid=... threads=...`); `null` before any claim.
+    pub claimed_by: Option<&'a str>,
 }
 
 impl<'a> From<&'a JobRecord> for Job<'a> {
@@ -50,6 +53,7 @@ impl<'a> From<&'a JobRecord> for Job<'a> {
             finished_at: j.finished_at.as_deref(),
             error: j.error.as_deref(),
             cancel_requested: j.cancel_requested,
+            claimed_by: j.claimed_by.as_deref(),
         }
     }
 }

@@ -62,6 +62,8 @@ pub struct JobRecord {
     pub cancel_requested: bool,
     #[serde(skip)]
     pub spec_json: String,
+    /// The worker that claimed the latest attempt (`<id> host=... pid=... threads=...`).
+    pub claimed_by: Option<String>,
 }
 
 /// One stored event.
@@ -119,7 +121,7 @@ pub enum CancelError {
     Db(#[from] anyhow::Error),
 }
 
-pub(super) const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json";
+pub(super) const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json, claimed_by";
 
 async fn job_datasets(conn: &mut SqliteConnection, id: &str) -> anyhow::Result<Vec<String>> {
     Ok(
@@ -147,6 +149,7 @@ pub(super) struct JobRow {
     error: Option<String>,
     cancel_requested: bool,
     spec_json: String,
+    claimed_by: Option<String>,
 }
 
 impl JobRow {
@@ -171,6 +174,7 @@ impl JobRow {
             error: self.error,
             cancel_requested: self.cancel_requested,
             spec_json: self.spec_json,
+            claimed_by: self.claimed_by,
         })
     }
 }
