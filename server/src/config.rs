@@ -41,6 +41,11 @@ pub struct WorkerConfig {
     /// (a database shared by processes on several hosts).
     #[arg(long, env = "CALIB_DB", default_value = "data/calib.db")]
     pub db: PathBuf,
+    /// Connections this process keeps to the database at most (1-1000). On PostgreSQL the
+    /// sum over every process must stay below the server's `max_connections` (100 by default).
+    #[arg(long, env = "CALIB_DB_CONNECTIONS", default_value_t = 8,
+          value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub db_connections: u32,
     /// Compute threads of the rayon pool; 0 = one per core.
     #[arg(long, env = "CALIB_THREADS", default_value_t = 0)]
     pub threads: usize,
@@ -207,4 +212,28 @@ pub fn parse_size(s: &str) -> Result<usize, String> {
     };
     n.checked_mul(mult)
         .ok_or_else(|| "size too large".to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Parser;
+
+    use super::{Cli, Command};
+
+    #[test]
+    fn db_connections_default_to_eight_and_refuse_zero_naming_the_flag() {
+        let Command::Worker(w) = Cli::try_parse_from(["calib", "worker"]).unwrap().command else {
+            panic!("not a worker command")
+        };
+        assert_eq!(w.db_connections, crate::store::DEFAULT_CONNECTIONS);
+        let Command::Worker(w) = Cli::try_parse_from(["calib", "worker", "--db-connections", "3"])
+            .unwrap()
+            .command
+        else {
+            panic!("not a worker command")
+        };
+        assert_eq!(w.db_connections, 3);
+        let e = Cli::try_parse_from(["calib", "worker", "--db-connections", "0"]).unwrap_err();
+        assert!(e.to_string().contains("--db-connections"), "{e}");
+    }
 }

@@ -64,7 +64,7 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
             "listening on {addr} (not loopback) needs bearer tokens: pass --tokens-file or CALIB_TOKENS"
         );
     }
-    let store = Store::open(&cfg.worker.db).await?;
+    let store = Store::open_with(&cfg.worker.db, cfg.worker.db_connections).await?;
     let hub = EventHub::new(store.clone(), shutdown.clone());
     let runner = if cfg.no_worker {
         None
@@ -185,7 +185,7 @@ async fn app(
 
 /// `calib worker`: a compute-only process on the same database.
 pub async fn work(cfg: WorkerConfig, shutdown: CancellationToken) -> anyhow::Result<()> {
-    let store = Store::open(&cfg.db).await?;
+    let store = Store::open_with(&cfg.db, cfg.db_connections).await?;
     let pool = Arc::new(ComputePool::new(cfg.threads)?);
     Runner::new(store, None, pool, runner_config(&cfg))
         .run(shutdown)

@@ -108,12 +108,21 @@ pub fn display_db(db: &Path) -> String {
     }
 }
 
+/// Connections a store keeps at most unless told (`--db-connections`).
+pub const DEFAULT_CONNECTIONS: u32 = 8;
+
 impl Store {
     /// Opens the store `db` names and applies the migrations: a `postgres://` URL, or a
-    /// SQLite file (created if needed).
+    /// SQLite file (created if needed); at most [`DEFAULT_CONNECTIONS`] connections.
     pub async fn open(path: &Path) -> anyhow::Result<Store> {
+        Self::open_with(path, DEFAULT_CONNECTIONS).await
+    }
+
+    /// [`Store::open`] keeping at most `connections` connections (at least 1).
+    pub async fn open_with(path: &Path, connections: u32) -> anyhow::Result<Store> {
+        let connections = connections.max(1);
         if let Some(url) = postgres_url(path) {
-            return Self::open_postgres(url).await;
+            return Self::open_postgres(url, connections).await;
         }
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir)?;
@@ -128,7 +137,7 @@ impl Store {
         // (and to switch the journal mode): one migrates while the other waits for the lock.
         let lock = migration_lock(path).await?;
         let pool = SqlitePoolOptions::new()
-            .max_connections(8)
+            .max_connections(connections)
             .connect_with(opts)
             .await?;
         MIGRATOR.run(&pool).await?;
@@ -142,12 +151,12 @@ impl Store {
 
     /// Connects to PostgreSQL and migrates (sqlx holds an advisory lock while it migrates,
     /// so processes starting at once on a new database do not race).
-    async fn open_postgres(url: &str) -> anyhow::Result<Store> {
+    async fn open_postgres(url: &str, connections: u32) -> anyhow::Result<Store> {
         let opts = PgConnectOptions::from_str(url)
             .map_err(|e| anyhow::anyhow!("bad PostgreSQL URL: {e}"))?
             .application_name("calib");
         let pool = PgPoolOptions::new()
-            .max_connections(8)
+            .max_connections(connections)
             .acquire_timeout(Duration::from_secs(10))
             .connect_with(opts)
             .await
@@ -157,6 +166,14 @@ impl Store {
             db: Db::Postgres(pool),
             blob_dir: PathBuf::new(),
         })
+    }
+
+    /// The most connections the store keeps open.
+    pub fn max_connections(&self) -> u32 {
+        match &self.db {
+            Db::Sqlite(pool) => pool.options().get_max_connections(),
+            Db::Postgres(pool) => pool.options().get_max_connections(),
+        }
     }
 
     /// Which backend runs: `sqlite` or `postgres`.
@@ -339,11 +356,13 @@ mod tests {
         store.check_writable().await.unwrap();
         assert!(store.datasets().await.unwrap().is_empty());
         assert!(store.models().await.unwrap().is_empty());
-        // A second process on the same database finds it migrated.
-        let again = super::Store::open(std::path::Path::new(&url))
+        assert_eq!(store.max_connections(), super::DEFAULT_CONNECTIONS);
+        // A second process on the same database finds it migrated, with its own pool size.
+        let again = super::Store::open_with(std::path::Path::new(&url), 3)
             .await
             .unwrap();
         assert!(again.jobs(None, None).await.unwrap().is_empty());
+        assert_eq!(again.max_connections(), 3);
     }
 
     #[tokio::test]
@@ -351,6 +370,9 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("calib-store-{}", std::process::id()));
         let store = super::Store::open(&dir.join("t.db")).await.unwrap();
         assert_eq!(store.journal_mode().await.unwrap(), "wal");
+        assert_eq!(store.max_connections(), super::DEFAULT_CONNECTIONS);
+        let small = super::Store::open_with(&dir.join("t.db"), 2).await.unwrap();
+        assert_eq!(small.max_connections(), 2);
         assert!(store.datasets().await.unwrap().is_empty());
         assert!(store.models().await.unwrap().is_empty());
         let _ = std::fs::remove_dir_all(&dir);
