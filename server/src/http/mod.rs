@@ -9,6 +9,7 @@ pub mod jobs;
 pub mod models;
 pub mod openapi;
 pub mod predict;
+pub mod views;
 
 use axum::Json;
 use axum::Router;
