@@ -26,11 +26,15 @@ use crate::sr::expr::Expr;
 use crate::sr::{SrResult, format};
 use crate::table::Table;
 
+pub mod validity;
+
+use validity::{FormulaQuality, ModelValidity, OutputValidity, Region, SampleValidity};
+
 /// Parameter slots a stored formula may name (k1..k18, as [`crate::sr::predict`] accepts).
 const MAX_K: usize = crate::sr::params::MAX_PARAMS + 2;
 
 /// One correction formula: an `sr` structure with one dataset's (engine's) parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CorrectionFormula {
     /// The formula in the `sr` text syntax (`SrResult::formula.text`).
@@ -41,6 +45,14 @@ pub struct CorrectionFormula {
     pub inputs: Vec<String>,
     /// `k1` -> value, for one dataset.
     pub parameters: BTreeMap<String, f64>,
+    /// Each input's training range [min, max] (the sr dataset's `validity_box`: its training
+    /// and validation rows). Empty in specs stored before ranges were recorded, and for
+    /// hand-made formulas: then no input is flagged or kept inside.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub validity_box: BTreeMap<String, [f64; 2]>,
+    /// The fit quality on the sr job's rows (absent in specs stored before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quality: Option<FormulaQuality>,
 }
 
 impl CorrectionFormula {
@@ -67,6 +79,16 @@ impl CorrectionFormula {
             formula: result.formula.text.clone(),
             inputs: result.settings.inputs.clone(),
             parameters: fit.parameters.clone(),
+            validity_box: fit.validity_box.clone(),
+            quality: Some(FormulaQuality {
+                target: result.settings.target.clone(),
+                dataset_id: fit.dataset_id.clone(),
+                dataset_name: fit.name.clone(),
+                engine: None,
+                train: fit.train.clone(),
+                validation: fit.validation.clone(),
+                test: fit.test.clone(),
+            }),
         })
     }
 }
@@ -237,6 +259,9 @@ pub struct RawEmissionModel {
     spec: RawEmissionModelSpec,
     mesh: Arc<BaseMapMesh>,
     outputs: Vec<CompiledOutput>,
+    /// Evaluate each formula with its inputs saturated at their training ranges
+    /// ([`Self::saturating`]).
+    saturate: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -246,6 +271,8 @@ struct CompiledOutput {
     expr: Expr,
     /// Per formula variable: its name (unused ones are never evaluated).
     inputs: Vec<String>,
+    /// Per formula variable: its training range, where recorded.
+    ranges: Vec<Option<[f64; 2]>>,
     params: Vec<f64>,
 }
 
@@ -270,6 +297,11 @@ pub struct OutputPrediction {
     pub estimate: Vec<f64>,
     /// The base maps alone (gamma = 1): mu_nox0 m_f [kg/s], mu_pm0 [FSN], u_soi + Delta phi_0.
     pub quasi_static: Vec<f64>,
+    /// Per row: outside the base-map region or a used input's training range, and why
+    /// ([`RawEmissionModel::validity`]); the inputs are checked as computed, before any
+    /// saturation. Empty in predictions stored before the check existed.
+    #[serde(default)]
+    pub validity: SampleValidity,
 }
 
 /// A raw emission model evaluated on a table.
@@ -352,6 +384,11 @@ impl RawEmissionModel {
                 output: o,
                 base,
                 expr,
+                ranges: f
+                    .inputs
+                    .iter()
+                    .map(|n| f.validity_box.get(n).copied())
+                    .collect(),
                 inputs: f.inputs.clone(),
                 params,
             });
@@ -366,11 +403,77 @@ impl RawEmissionModel {
             spec,
             mesh,
             outputs,
+            saturate: false,
         })
     }
 
     pub fn spec(&self) -> &RawEmissionModelSpec {
         &self.spec
+    }
+
+    /// The model evaluating each formula with every used input clamped to its training range
+    /// (min(max(x, lo), hi)), so that a formula never extrapolates: outside its range it gives
+    /// its value at the range's bound (the base maps never extrapolate either,
+    /// [`BaseMapMesh::locate`]). The flags still report the inputs as computed.
+    pub fn saturating(mut self) -> Self {
+        self.saturate = true;
+        self
+    }
+
+    /// Where the model was fitted: the base-map region, and per output the training range of
+    /// each variable its formula uses and the formula's quality figures.
+    pub fn validity(&self) -> ModelValidity {
+        let outputs = self
+            .input_ranges()
+            .into_iter()
+            .map(|(o, inputs)| {
+                let quality = self
+                    .spec
+                    .output(o)
+                    .and_then(|s| s.correction.quality.clone());
+                let inputs = inputs.into_iter().collect();
+                (o.column().to_string(), OutputValidity { inputs, quality })
+            })
+            .collect();
+        ModelValidity {
+            region: Region::of(&self.mesh),
+            outputs,
+        }
+    }
+
+    /// The distance [-] of an operating point (c_m [m/s], p_mf [Pa]) from the base-map region,
+    /// in the coordinates normalised by the base-map points' bounding box (0 inside).
+    pub fn region_distance(&self, c_m: f64, p_mf: f64) -> f64 {
+        let l = self.mesh.locate(c_m, p_mf);
+        if l.inside {
+            return 0.0;
+        }
+        let points = self.mesh.points();
+        let near = |k: usize| {
+            (0..3)
+                .map(|j| l.weights[j] * points[l.vertices[j]][k])
+                .sum::<f64>()
+        };
+        let (lo, hi) = self.mesh.bounds();
+        let d = |k: usize, x: f64| (x - near(k)) / (hi[k] - lo[k]);
+        d(0, c_m).hypot(d(1, p_mf))
+    }
+
+    /// Per output (in [`Self::outputs`] order) the used formula variables with their training
+    /// ranges, where recorded.
+    pub fn input_ranges(&self) -> Vec<(Output, Vec<(String, [f64; 2])>)> {
+        self.outputs
+            .iter()
+            .map(|o| {
+                let r = o
+                    .expr
+                    .vars_used()
+                    .into_iter()
+                    .filter_map(|v| Some((o.inputs[v as usize].clone(), o.ranges[v as usize]?)))
+                    .collect();
+                (o.output, r)
+            })
+            .collect()
     }
 
     /// The outputs the model has, in [`Output::ALL`] order.
@@ -452,6 +555,24 @@ impl RawEmissionModel {
                     values,
                 });
             }
+            let inside: Vec<bool> = locations.iter().map(|l| l.inside).collect();
+            let checked: Vec<(&str, &[f64], Option<[f64; 2]>)> = used
+                .iter()
+                .map(|&v| {
+                    let i = v as usize;
+                    (o.inputs[i].as_str(), &cols[i][..], o.ranges[i])
+                })
+                .collect();
+            let validity = SampleValidity::of(&inside, &checked);
+            if self.saturate {
+                for &v in &used {
+                    if let Some([lo, hi]) = o.ranges[v as usize] {
+                        for x in &mut cols[v as usize] {
+                            *x = x.clamp(lo, hi);
+                        }
+                    }
+                }
+            }
             let zeros = vec![0.0; table.rows()];
             let refs: Vec<&[f64]> = cols
                 .iter()
@@ -476,6 +597,7 @@ impl RawEmissionModel {
                 mu_0,
                 estimate,
                 quasi_static,
+                validity,
             };
             match o.output {
                 Output::Nox => prediction.nox = Some(p),

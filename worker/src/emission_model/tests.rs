@@ -50,6 +50,7 @@ fn formula(text: &str, inputs: &[&str], k: &[f64]) -> CorrectionFormula {
             .enumerate()
             .map(|(i, &v)| (format!("k{}", i + 1), v))
             .collect(),
+        ..Default::default()
     }
 }
 
@@ -248,7 +249,14 @@ fn formulas_fitted_by_sr_predict_held_out_static_rows_better_than_the_base_maps(
         )
         .unwrap();
         let r = out.result;
-        CorrectionFormula::from_sr(&r, 0).unwrap()
+        let f = CorrectionFormula::from_sr(&r, 0).unwrap();
+        // the formula records where it was fitted and how well, as the sr result has it
+        assert!(!f.validity_box.is_empty());
+        assert_eq!(f.validity_box, r.datasets[0].validity_box);
+        let q = f.quality.as_ref().unwrap();
+        assert_eq!(q.target, target);
+        assert_eq!((&q.train, &q.test), (&r.datasets[0].train, &None));
+        f
     };
     let nox = fit(
         "gamma_nox",
@@ -263,6 +271,28 @@ fn formulas_fitted_by_sr_predict_held_out_static_rows_better_than_the_base_maps(
             .unwrap();
     let test = table.filter_rows(&held);
     let pred = model.predict(&test, &EngineMeta::light_duty()).unwrap();
+    // The flags of each used input are its rows outside its range, the region's the rows
+    // outside the triangulation (by a separate point location).
+    let v = model.validity();
+    for o in [pred.nox.as_ref().unwrap(), pred.pm.as_ref().unwrap()] {
+        for s in &o.inputs {
+            let box_of = v
+                .outputs
+                .values()
+                .find_map(|x| x.inputs.get(&s.name))
+                .unwrap();
+            let outside: Vec<usize> = (0..s.values.len())
+                .filter(|&r| !(box_of[0]..=box_of[1]).contains(&s.values[r]))
+                .collect();
+            assert_eq!(o.validity.rows_by_reason[&s.name], outside, "{}", s.name);
+        }
+        let mesh = BaseMapMesh::from_stored(qss.points.clone(), &qss.triangles).unwrap();
+        let region: Vec<usize> = (0..test.rows())
+            .filter(|&r| mesh.locate_inside(pred.c_m[r], pred.p_mf[r]).is_none())
+            .collect();
+        assert_eq!(o.validity.rows_by_reason["region"], region);
+        assert_eq!(o.validity.outside.len(), test.rows());
+    }
     for (o, p) in [("nox", pred.nox.unwrap()), ("pm", pred.pm.unwrap())] {
         let measured = test.column(o).unwrap();
         let (e_model, e_base) = (rmse(&p.estimate, measured), rmse(&p.quasi_static, measured));
@@ -470,6 +500,17 @@ fn stored_specs_without_combustion_outputs_still_read_and_omit_them() {
     );
     let back: RawEmissionModelSpec = serde_json::from_value(json).unwrap();
     assert!(back.phi_b50.is_none() && back.phi_b90.is_none());
+    // ... and of one stored before ranges and quality were recorded: the region from its base
+    // maps, no ranges, no quality, so only the region flags a row.
+    assert!(
+        !serde_json::to_string(&back)
+            .unwrap()
+            .contains("validity_box")
+    );
+    let model = RawEmissionModel::new(back).unwrap();
+    let v = model.validity();
+    assert_eq!(v.region.points, qss.points.len());
+    assert!(v.outputs["nox"].inputs.is_empty() && v.outputs["nox"].quality.is_none());
     // an output given twice is refused
     let f = formula("gamma_m_e", &["gamma_m_e"], &[]);
     let e = RawEmissionModelSpec::from_qss_outputs(

@@ -1,11 +1,14 @@
 //! The `vsensor` job: parameters, checks, run and result.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 use super::charge::{self, Charge, ChargeParams, Signals};
 use super::filter::SlopeFilter;
 use crate::combustion::charge::Y_O2_AIR;
 use crate::combustion::smoke;
+use crate::emission_model::validity::SampleValidity;
 use crate::emission_model::{Prediction, RawEmissionModel, RawEmissionModelSpec};
 use crate::meta::{DatasetKind, EngineMeta};
 use crate::method::{self, DatasetInfo, DatasetInput, JobError, Method};
@@ -339,6 +342,42 @@ pub struct VsensorResult {
     /// whose integral is the transient's PM mass.
     /// Without a combustion model the measured combustion columns are used.
     pub signals: Vec<Signal>,
+    /// Per model output (the combustion model's burn positions, then the emission model's
+    /// `nox`, `pm`): the samples outside the model's validity region (the base-map region or a
+    /// formula input's training range, [`crate::emission_model::validity`]). Empty in results
+    /// stored before the check existed.
+    #[serde(default)]
+    pub validity: Vec<SignalValidity>,
+}
+
+/// One output's samples outside its model's validity region.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct SignalValidity {
+    /// The output (`phi_b50`, `phi_b90`, `nox`, `pm`).
+    pub name: String,
+    /// Per kept sample (aligned with `t`): outside the region or some input's range.
+    pub outside: Vec<bool>,
+    /// Over all samples: how many are outside, and their share [-].
+    pub rows_outside: usize,
+    pub share_outside: f64,
+    /// Over all samples, per reason (`region` or a formula input): how many are outside it.
+    pub rows_outside_by: BTreeMap<String, usize>,
+}
+
+impl SignalValidity {
+    fn of(name: &str, v: &SampleValidity, decimation: usize) -> Self {
+        SignalValidity {
+            name: name.into(),
+            outside: v.outside.iter().step_by(decimation).copied().collect(),
+            rows_outside: v.rows_outside,
+            share_outside: v.share_outside,
+            rows_outside_by: v
+                .rows_by_reason
+                .iter()
+                .map(|(k, rows)| (k.clone(), rows.len()))
+                .collect(),
+        }
+    }
 }
 
 /// PM mass flow [kg/s] from the FSN and the exhaust mass flow [kg/s] (intake air sensor plus
@@ -529,8 +568,10 @@ fn run(
     let emissions = [(Output::Nox, "kg/s"), (Output::Pm, "FSN")]
         .into_iter()
         .filter_map(|(o, unit)| Some((o, prediction.output(o)?, unit)));
+    let mut validity = Vec::new();
     for (o, x, unit) in burn.chain(emissions) {
         out.push(signal(o.column(), unit, &x.estimate, Some(&x.quasi_static)));
+        validity.push(SignalValidity::of(o.column(), &x.validity, decimation));
     }
     if let Some(pm) = &prediction.pm {
         let exhaust: Vec<f64> = col("m_ia")
@@ -555,5 +596,6 @@ fn run(
         decimation,
         t: keep(t),
         signals: out,
+        validity,
     }))
 }

@@ -224,6 +224,7 @@ mod job {
             formula: "gamma_lambda ^ k1".into(),
             inputs: vec!["gamma_lambda".into()],
             parameters: [("k1".to_string(), -2.0)].into(),
+            ..Default::default()
         };
         RawEmissionModelSpec::from_qss(qss, None, Some(f)).unwrap()
     }
@@ -452,6 +453,7 @@ mod job {
             formula: "gamma_m_e ^ k1".into(),
             inputs: vec!["gamma_m_e".into()],
             parameters: [("k1".to_string(), -0.5)].into(),
+            ..Default::default()
         };
         let burn =
             RawEmissionModelSpec::from_qss_outputs(&qss, vec![(Output::PhiB50, duration)]).unwrap();
@@ -507,6 +509,7 @@ mod job {
                 formula: format!("gamma_{u}"),
                 inputs: vec![format!("gamma_{u}")],
                 parameters: Default::default(),
+                ..Default::default()
             };
             let m = RawEmissionModelSpec::from_qss(&qss, None, Some(f)).unwrap();
             params(m)
@@ -519,6 +522,7 @@ mod job {
             formula: "gamma_phi_b50".into(),
             inputs: vec!["gamma_phi_b50".into()],
             parameters: Default::default(),
+            ..Default::default()
         };
         let mut p = params(RawEmissionModelSpec::from_qss(&qss, None, Some(on_b50)).unwrap());
         let e = p
@@ -537,6 +541,7 @@ mod job {
             formula: "gamma_phi_b50".into(),
             inputs: vec!["gamma_phi_b50".into()],
             parameters: Default::default(),
+            ..Default::default()
         };
         let b50 = p
             .combustion_model
