@@ -141,7 +141,7 @@ impl FittedEmissions {
     pub fn new(model: RawEmissionModel, meta: EngineMeta) -> Self {
         let columns = model.required_columns();
         FittedEmissions {
-            model,
+            model: model.saturating(),
             meta,
             columns,
         }
@@ -174,45 +174,12 @@ impl FittedEmissions {
     /// sample's model inputs, their partial derivatives by central differences (relative step
     /// 1e-5 per column, all samples at once: each row's prediction depends on its row only).
     pub fn evaluate_var(&self, values: &[Vec<Var>]) -> Option<(Vec<Var>, Vec<Var>)> {
-        let v: Vec<Vec<f64>> = values
-            .iter()
-            .map(|c| c.iter().map(|x| x.val()).collect())
-            .collect();
-        let (ei, fsn) = self.evaluate(&v)?;
-        let rows = ei.len();
-        let mut edges_ei: Vec<Vec<(Var, f64)>> = vec![Vec::new(); rows];
-        let mut edges_fsn: Vec<Vec<(Var, f64)>> = vec![Vec::new(); rows];
-        for (j, column) in values.iter().enumerate() {
-            if column.iter().all(|x| x.is_const()) {
-                continue;
-            }
-            let step: Vec<f64> = v[j]
-                .iter()
-                .map(|&x| if x == 0.0 { 1e-8 } else { 1e-5 * x.abs() })
-                .collect();
-            let shifted = |sign: f64| {
-                let mut w = v.clone();
-                for (x, h) in w[j].iter_mut().zip(&step) {
-                    *x += sign * h;
-                }
-                w
-            };
-            let (up, down) = (shifted(1.0), shifted(-1.0));
-            let (eu, fu) = self.evaluate(&up)?;
-            let (ed, fd) = self.evaluate(&down)?;
-            for i in 0..rows {
-                let dx = up[j][i] - down[j][i];
-                edges_ei[i].push((column[i], (eu[i] - ed[i]) / dx));
-                edges_fsn[i].push((column[i], (fu[i] - fd[i]) / dx));
-            }
-        }
-        let ei = (0..rows)
-            .map(|i| Var::custom(ei[i], &edges_ei[i]))
-            .collect();
-        let fsn = (0..rows)
-            .map(|i| Var::custom(fsn[i], &edges_fsn[i]))
-            .collect();
-        Some((ei, fsn))
+        let mut y = super::validity::row_leaves(values, |v| {
+            let (ei, fsn) = self.evaluate(v)?;
+            Some(vec![ei, fsn])
+        })?;
+        let fsn = y.pop()?;
+        Some((y.pop()?, fsn))
     }
 
     /// The NOx emission index [g/kg] (the model's NOx mass flow, kg/s, over the fuel flow) and

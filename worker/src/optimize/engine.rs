@@ -27,6 +27,7 @@ use rayon::prelude::*;
 use super::emissions::FittedEmissions;
 use super::params::{Cost, CostInterval, Input, OptimizeSpec};
 use super::problem::{Parametrisation, TransientProblem};
+use super::validity::{RunValidity, ValidityPenalty};
 use crate::combustion::{self, Charge, EngineGeometry};
 use crate::method::JobError;
 use crate::mvem::ad::{self, Real, Tape, Var};
@@ -62,6 +63,8 @@ pub struct EngineCase {
     end_step: usize,
     /// The fitted emission model the cost uses (`None`: the ground truth).
     fitted: Option<FittedEmissions>,
+    /// With a fitted model: the penalty keeping runs inside its validity region.
+    validity: Option<ValidityPenalty>,
     /// The replay up to the first step inside the window: state, samples so far, step index.
     prefix: Prefix,
 }
@@ -119,6 +122,8 @@ pub struct Series {
 pub struct Run {
     pub transient: Transient,
     pub modelled: Option<Transient>,
+    /// With a fitted model: the samples outside its validity region and the penalty.
+    pub validity: Option<RunValidity>,
     pub series: Series,
     /// The optimisation window [t0, t1] [s].
     pub window: [f64; 2],
@@ -181,10 +186,11 @@ impl EngineCase {
     /// light-duty engine's maximum, 440 N m, is at 2250 rpm; we scale every case by it).
     /// Refused: an emission model that does not compile (see [`super::emissions::EmissionModelChoice::compile`]).
     pub fn new(spec: &OptimizeSpec, p: EngineParams, ctx: &Ctx) -> Result<Self, JobError> {
-        let fitted = spec
-            .emission_model
-            .compile()?
-            .map(|m| FittedEmissions::new(m, p.meta()));
+        let compiled = spec.emission_model.compile()?;
+        let validity = compiled
+            .clone()
+            .map(|m| ValidityPenalty::new(m, p.meta(), spec.window[0]));
+        let fitted = compiled.map(|m| FittedEmissions::new(m, p.meta()));
         let tr = spec.transient;
         let n = tr.speed_rpm;
         let t_from = tr.load_from / 100.0 * p.rated_torque;
@@ -237,6 +243,7 @@ impl EngineCase {
                 model_columns: vec![Vec::new(); fitted.as_ref().map_or(0, |f| f.columns.len())],
             },
             fitted,
+            validity,
         };
         // advance the shared prefix to the first step inside the window
         let t0 = spec.window[0];
@@ -244,6 +251,17 @@ impl EngineCase {
         let mut prefix = case.prefix.clone();
         case.advance(&mut prefix, k0, &|_, _, _| {});
         case.prefix = prefix;
+        if case.validity.is_some() {
+            // the validity penalty in the scale of the reference's cost (super::validity)
+            let reference = case
+                .simulate(&[], None, Some(ctx.cancel_flag()))
+                .ok_or(JobError::Cancelled)?;
+            let j = case.cost_of(reference.costed());
+            let window = spec.window[1] - spec.window[0];
+            if let Some(v) = case.validity.as_mut() {
+                v.scale_to(j, window);
+            }
+        }
         Ok(case)
     }
 
@@ -341,6 +359,10 @@ impl EngineCase {
         let end = self.commands.len();
         let run = self.replay(self.prefix.clone(), inputs, shooting, cancel, end, None)?;
         let modelled = self.modelled(&run);
+        let validity = self
+            .validity
+            .as_ref()
+            .and_then(|v| v.of_run(&run.transient.t, &run.model_columns));
         let mut series = run.series.unwrap_or_default();
         if let Some(m) = &modelled {
             series.nox_model = (0..m.t.len()).map(|i| m.nox_flow(i) * 1e3).collect();
@@ -349,6 +371,7 @@ impl EngineCase {
         Some(Run {
             transient: run.transient,
             modelled,
+            validity,
             series,
             window: self.window,
         })
@@ -368,8 +391,17 @@ impl EngineCase {
     fn cost_of_replay(&self, run: &Prefix) -> f64 {
         match &self.fitted {
             None => self.cost_of(&run.transient),
-            Some(_) => self.modelled(run).map_or(f64::NAN, |tr| self.cost_of(&tr)),
+            Some(_) => self
+                .modelled(run)
+                .map_or(f64::NAN, |tr| self.cost_of(&tr) + self.penalty_of(run)),
         }
+    }
+
+    /// The validity penalty of a replay ([`super::validity`]; 0 without a fitted model).
+    fn penalty_of(&self, run: &Prefix) -> f64 {
+        self.validity
+            .as_ref()
+            .map_or(0.0, |v| v.penalty(&run.transient.t, &run.model_columns))
     }
 
     /// The cost (7.59) or (7.62) of q: the replay stops after the window's last sample and keeps
@@ -544,7 +576,15 @@ impl EngineCase {
                 Some((ei, fsn)) => {
                     tr.mu_nox = ei;
                     tr.fsn = fsn;
-                    self.cost_of(&tr)
+                    let penalty = self
+                        .validity
+                        .as_ref()
+                        .map(|v| v.penalty_var(&tr.t, &columns));
+                    match penalty {
+                        Some(Some(p)) => self.cost_of(&tr) + p,
+                        Some(None) => return Some((f64::NAN, vec![0.0; q.len()])),
+                        None => self.cost_of(&tr),
+                    }
                 }
                 None => return Some((f64::NAN, vec![0.0; q.len()])),
             },

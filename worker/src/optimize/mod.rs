@@ -33,6 +33,7 @@ pub mod problem;
 pub mod run;
 pub mod solver;
 pub mod testproblems;
+pub mod validity;
 
 #[cfg(test)]
 mod tests;

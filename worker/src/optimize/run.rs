@@ -9,6 +9,7 @@ use super::engine::{EngineCase, EngineProblem, Series};
 use super::params::{Case, Cost, OptimizeParams, OptimizeSpec};
 use super::problem::{RefinementStage, TimeGrid, refine};
 use super::solver::{SolverOptions, Termination};
+use super::validity::OptimizeValidity;
 use crate::method::{DatasetInput, JobError, Method, Output};
 use crate::mvem::EngineParams;
 use crate::progress::Ctx;
@@ -49,6 +50,11 @@ pub struct OptimizeResult {
     pub iterations: usize,
     pub evaluations: usize,
     pub termination: Termination,
+    /// With a fitted emission model: the samples of the reference and of the optimum outside
+    /// the model's validity region, and the penalty their costs include
+    /// ([`super::validity`]). `None` with the ground truth (and in results stored before).
+    #[serde(default)]
+    pub validity: Option<OptimizeValidity>,
 }
 
 /// The `optimize` kind.
@@ -96,7 +102,8 @@ pub fn optimize(
     let reference = case
         .simulate(&names, None, Some(ctx.cancel_flag()))
         .ok_or(JobError::Cancelled)?;
-    let reference_cost = case.cost_of(reference.costed());
+    let reference_cost =
+        case.cost_of(reference.costed()) + reference.validity.as_ref().map_or(0.0, |v| v.penalty);
     let options = SolverOptions {
         max_iterations: spec.max_iterations,
         differences: spec.gradient,
@@ -138,6 +145,14 @@ pub fn optimize(
         reference.totals_horizon(),
         &[(label, optimized.totals_horizon())],
     );
+    let validity = reference
+        .validity
+        .clone()
+        .zip(optimized.validity.clone())
+        .map(|(reference, optimized)| OptimizeValidity {
+            reference,
+            optimized,
+        });
     let last = refinement.stages.last().expect("at least one grid");
     Ok(OptimizeResult {
         engine: spec.engine.clone(),
@@ -157,5 +172,6 @@ pub fn optimize(
         evaluations: refinement.evaluations(),
         termination: last.result.termination,
         stages: refinement.stages,
+        validity,
     })
 }

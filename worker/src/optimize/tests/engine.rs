@@ -10,7 +10,6 @@ use crate::optimize::problem::{Parametrisation, TransientProblem};
 use crate::optimize::run::{Optimize, OptimizeResult, optimize};
 use crate::optimize::solver::{Differences, SolverOptions, gradient};
 use crate::progress::{CancelFlag, Ctx, Silent};
-use crate::qss::Qss;
 
 fn spec(inputs: &[&str], grid: f64, iterations: usize) -> OptimizeSpec {
     OptimizeParams {
@@ -309,25 +308,13 @@ fn a_cancel_during_the_solve_stops_the_job() {
 /// hand-made corrections: NOx rises and PM falls with the air/fuel ratio (gamma_lambda^0.5 and
 /// gamma_lambda^-2).
 fn bench_model() -> crate::emission_model::RawEmissionModelSpec {
-    use crate::combustion::NoiseModel;
     use crate::emission_model::{CorrectionFormula, RawEmissionModelSpec};
-    use crate::meta::{DatasetKind, EngineMeta};
-    use crate::method::DatasetInput;
-    let p = EngineParams::light_duty();
-    let table = crate::testbench::static_set(&p, &NoiseModel::default(), 7, &silent()).unwrap();
-    let input = DatasetInput {
-        id: "s".into(),
-        name: "s".into(),
-        kind: DatasetKind::Static,
-        meta: Some(EngineMeta::light_duty()),
-        table: std::sync::Arc::new(table),
-    };
-    let out = Qss::run(&crate::qss::QssParams::default(), &[input], 0, &silent()).unwrap();
-    let qss = out.result;
+    let (qss, _, _) = crate::optimize::validity::tests::qss();
     let power = |k: f64| CorrectionFormula {
         formula: "gamma_lambda ^ k1".into(),
         inputs: vec!["gamma_lambda".into()],
         parameters: [("k1".to_string(), k)].into(),
+        ..Default::default()
     };
     RawEmissionModelSpec::from_qss(&qss, Some(power(0.5)), Some(power(-2.0))).unwrap()
 }
@@ -478,6 +465,11 @@ fn oracle(problem: &EngineProblem, q: &[f64], tol: f64) -> Vec<Option<f64>> {
 /// against the oracle: the same cost bits, every component the oracle resolves within `tol` of
 /// the oracle's norm.
 fn check_exact_gradient(spec: &OptimizeSpec, tol: f64) {
+    check_exact_gradient_resolving(spec, tol, 0.75);
+}
+
+/// [`check_exact_gradient`] with the share of the components the oracle must resolve.
+fn check_exact_gradient_resolving(spec: &OptimizeSpec, tol: f64, share: f64) {
     let case = EngineCase::new(spec, EngineParams::light_duty(), &silent()).unwrap();
     let par = Parametrisation::new(spec.grids[0], spec.inputs.len());
     let names: Vec<Input> = spec.inputs.iter().map(|i| i.0).collect();
@@ -515,7 +507,7 @@ fn check_exact_gradient(spec: &OptimizeSpec, tol: f64) {
         .collect();
     // Every component but a few where the cost is not smooth at any step the oracle tries.
     assert!(
-        4 * resolved.len() >= 3 * q.len(),
+        resolved.len() as f64 >= share * q.len() as f64,
         "{:?} {names:?}: only {} of {} components resolved: {reference:?}",
         spec.case,
         resolved.len(),
@@ -579,4 +571,22 @@ fn exact_gradients_match_the_difference_oracle_with_a_fitted_model() {
         ..OptimizeParams::default()
     };
     check_exact_gradient(&params.resolve().unwrap(), 1e-6);
+}
+
+#[test]
+fn exact_gradients_match_the_difference_oracle_with_the_validity_penalty() {
+    // A fitted model with training ranges, which the reference leaves: the cost includes the
+    // saturated formulas and the exterior penalty (optimize::validity). The saturation makes
+    // the cost C0 where a sample crosses a range bound, which differences straddle at more
+    // components: half must resolve (5 of 8 do), and those match to 1e-6.
+    use crate::optimize::emissions::EmissionModelChoice;
+    let (model, _, _) = crate::optimize::validity::tests::ranged_model();
+    let params = OptimizeParams {
+        inputs: Some(vec!["u_vtg".into(), "u_egr".into()]),
+        grid: 0.5,
+        grids: Some(vec![0.5]),
+        emission_model: EmissionModelChoice::Fitted(Box::new(model)),
+        ..OptimizeParams::default()
+    };
+    check_exact_gradient_resolving(&params.resolve().unwrap(), 1e-6, 0.5);
 }
