@@ -85,9 +85,9 @@ impl CorrectionFormula {
                 dataset_id: fit.dataset_id.clone(),
                 dataset_name: fit.name.clone(),
                 engine: None,
-                train: fit.train.clone(),
-                validation: fit.validation.clone(),
-                test: fit.test.clone(),
+                train: (&fit.train).into(),
+                validation: fit.validation.as_ref().map(Into::into),
+                test: fit.test.as_ref().map(Into::into),
             }),
         })
     }

@@ -255,7 +255,9 @@ fn formulas_fitted_by_sr_predict_held_out_static_rows_better_than_the_base_maps(
         assert_eq!(f.validity_box, r.datasets[0].validity_box);
         let q = f.quality.as_ref().unwrap();
         assert_eq!(q.target, target);
-        assert_eq!((&q.train, &q.test), (&r.datasets[0].train, &None));
+        assert_eq!(q.train, (&r.datasets[0].train).into());
+        assert_eq!(q.train.r2, Some(r.datasets[0].train.r2));
+        assert!(q.test.is_none());
         f
     };
     let nox = fit(

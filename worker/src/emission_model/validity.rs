@@ -103,13 +103,39 @@ pub struct FormulaQuality {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub engine: Option<String>,
     /// On the training rows (the rows the parameters were fitted on).
-    pub train: FitStats,
+    pub train: FitFigures,
     /// On the validation rows (fitted on neither, used to select the formula), if any.
     #[serde(default)]
-    pub validation: Option<FitStats>,
+    pub validation: Option<FitFigures>,
     /// On the held-out test rows (`test_fraction`: seen by neither search nor fit), if any.
     #[serde(default)]
-    pub test: Option<FitStats>,
+    pub test: Option<FitFigures>,
+}
+
+/// The error measures of [`FitStats`] on one set of rows, each `None` where it is not finite
+/// (R^2 of a constant target), so that a spec holding them round-trips through JSON.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct FitFigures {
+    pub rows: usize,
+    /// Coefficient of determination 1 - SSE / SST [-].
+    pub r2: Option<f64>,
+    /// Root mean square, mean square and mean absolute error, in the target's unit.
+    pub rmse: Option<f64>,
+    pub mse: Option<f64>,
+    pub mae: Option<f64>,
+}
+
+impl From<&FitStats> for FitFigures {
+    fn from(s: &FitStats) -> Self {
+        let f = |x: f64| x.is_finite().then_some(x);
+        FitFigures {
+            rows: s.rows,
+            r2: f(s.r2),
+            rmse: f(s.rmse),
+            mse: f(s.mse),
+            mae: f(s.mae),
+        }
+    }
 }
 
 /// Where one output's formula is valid and how well it fits.
@@ -216,6 +242,30 @@ mod tests {
             .sum::<f64>()
             / 2.0;
         assert!((area - 2e6).abs() < 1e-6, "{area}");
+    }
+
+    #[test]
+    fn quality_figures_that_are_not_finite_are_absent_and_round_trip() {
+        let stats = FitStats {
+            rows: 4,
+            mse: 0.25,
+            rmse: 0.5,
+            mae: 0.5,
+            r2: f64::NAN,
+        };
+        let f = FitFigures::from(&stats);
+        assert_eq!((f.rows, f.r2, f.rmse), (4, None, Some(0.5)));
+        let q = FormulaQuality {
+            target: "gamma_nox".into(),
+            dataset_id: "d".into(),
+            dataset_name: "n".into(),
+            engine: None,
+            train: f.clone(),
+            validation: None,
+            test: Some(f),
+        };
+        let json = serde_json::to_string(&q).unwrap();
+        assert_eq!(serde_json::from_str::<FormulaQuality>(&json).unwrap(), q);
     }
 
     #[test]
