@@ -559,6 +559,9 @@ fn model_to_pb(m: &crate::store::models::ModelRecord) -> pb::Model {
         created_at: m.created_at.clone(),
         sources_json: m.sources.to_string(),
         spec_json: m.spec_json.clone(),
+        validity_json: crate::models::validity_of(m)
+            .map(|v| v.to_string())
+            .unwrap_or_default(),
     }
 }
 
@@ -785,8 +788,16 @@ impl Calibration for Grpc {
             .predict(&r.model, &r.dataset)
             .await
             .map_err(status)?;
+        let share_outside = calib_worker::qss::Output::ALL
+            .iter()
+            .filter_map(|o| {
+                let share = v[o.column()]["validity"]["share_outside"].as_f64()?;
+                Some((o.column().to_string(), share))
+            })
+            .collect();
         Ok(Response::new(pb::Prediction {
             prediction_json: v.to_string(),
+            share_outside,
         }))
     }
 

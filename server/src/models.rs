@@ -181,7 +181,13 @@ impl Service {
         let mut fitted_on = Vec::new();
         for o in Output::ALL {
             let Some(src) = new.source(o) else { continue };
-            let (f, datasets) = self.formula(src, o).await?;
+            let (mut f, datasets) = self.formula(src, o).await?;
+            if let Some(q) = f.quality.as_mut() {
+                q.engine = self
+                    .engines_of(std::slice::from_ref(&q.dataset_id))
+                    .await?
+                    .pop();
+            }
             outputs.push((o, f));
             fitted_on.push((o, src, datasets));
         }
@@ -312,5 +318,18 @@ pub fn view(m: &ModelRecord, with_spec: bool) -> Value {
     if with_spec {
         v["spec"] = serde_json::from_str(&m.spec_json).unwrap_or_default();
     }
+    if let Some(validity) = validity_of(m) {
+        v["validity"] = validity;
+    }
     v
+}
+
+/// Where a stored model was fitted and how well ([`RawEmissionModel::validity`]: the base-map
+/// region, each formula input's training range and the formulas' quality figures) as JSON;
+/// `None` for a spec that no longer compiles. Models stored before ranges and quality were
+/// recorded have the region and empty `inputs`, `quality` null.
+pub fn validity_of(m: &ModelRecord) -> Option<Value> {
+    let spec: RawEmissionModelSpec = serde_json::from_str(&m.spec_json).ok()?;
+    let model = RawEmissionModel::new(spec).ok()?;
+    serde_json::to_value(model.validity()).ok()
 }

@@ -144,10 +144,12 @@ fn components() -> Map<String, Value> {
                 "id": {"type": "string"}, "name": {"type": "string"}, "created_at": {"type": "string"},
                 "sources": {"type": "object", "description": "the qss and sr jobs the model was made of"},
                 "spec": {"type": "object", "description": "the frozen model spec (one model's view)"},
+                "validity": {"$ref": "#/components/schemas/ModelValidity"},
             },
         }),
     );
     add_schema::<crate::models::NewModel>(&mut c);
+    add_schema::<calib_worker::emission_model::validity::ModelValidity>(&mut c);
     add_schema::<crate::predict::FormulaPredictRequest>(&mut c);
     c
 }
@@ -214,7 +216,7 @@ fn success_schema(path: &str, method: &str) -> Option<Value> {
         }
         ("/api/v1/models/{id}/predict", "post") => json!({
             "type": "object",
-            "description": "per-row predictions of every output, with the quasi-static estimate beside",
+            "description": "per-row predictions of every output, with the quasi-static estimate beside; each output's `validity` flags the rows outside the model's validity region (`outside`, `rows_by_reason`: `region` or a formula input, `rows_outside`, `share_outside`)",
         }),
         ("/api/v1/engines", "get") => {
             json!({"type": "object", "properties": {"engines": {"type": "array", "items": {
