@@ -23,3 +23,4 @@ mod team;
 mod traps;
 mod uploads;
 mod util;
+mod validity;
