@@ -621,6 +621,11 @@ test('the models page creates a model from a qss and an sr job, lists and delete
   const row = page.locator('#model-list tbody tr').first();
   assert.match(await row.textContent(), new RegExp(qssJob));
   assert.match(await row.textContent(), /phi_b50/, 'the columns the model needs');
+  // Where it was fitted and how well: the base-map region, the inputs' ranges, R² and RMSE.
+  const validity = await row.locator('.model-validity').textContent();
+  assert.match(validity, /base maps: c_m \[[-+\d.e]+, [-+\d.e]+\] m\/s, p_mf \[[-+\d.e]+, [-+\d.e]+\] Pa \(\d+ points, hull of \d+\)/, validity);
+  assert.match(validity, /NOx inputs: (gamma_x_o2|gamma_phi_b50) \[/, validity);
+  assert.match(validity, /NOx quality of gamma_nox on light-duty[^:]*: train R² [-+\d.e]+, RMSE [+\d.e]+ \(\d+ rows\)/, validity);
   await shot('14-models');
   // A second model, deleted again.
   const r = await page.request.post(`${server.url}/api/v1/models`, { data: { name: 'to delete', qss_job: qssJob, nox: { sr_job: srJob } } });

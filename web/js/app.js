@@ -5,7 +5,7 @@ import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.j
 import { liveChart, scatter } from './plot.js';
 import { KINDS, kindOf } from './kinds/index.js';
 import { formFields } from './schema.js';
-import { OUTPUTS, modelsOf, srJobFor, srJobLabel, srJobsWithTargets } from './models.js';
+import { OUTPUTS, modelsOf, srJobFor, srJobLabel, srJobsWithTargets, validityLines } from './models.js';
 
 const main = document.getElementById('main');
 let leave = null; // stops the current page's streams
@@ -497,11 +497,12 @@ async function modelsPage() {
   });
   const src = (s) => (s ? [h('a', { href: `#/jobs/${s.sr_job}` }, s.sr_job), s.dataset ? ` [dataset ${s.dataset}]` : ''] : '–');
   const list = models.length ? h('div', { class: 'card scroll' }, h('table', { id: 'model-list' },
-    h('thead', {}, h('tr', {}, ['name', 'id', 'qss job', 'formulas (sr jobs)', 'needs columns', 'created', ''].map((c) => h('th', {}, c)))),
+    h('thead', {}, h('tr', {}, ['name', 'id', 'qss job', 'formulas (sr jobs)', 'needs columns', 'validity and quality', 'created', ''].map((c) => h('th', {}, c)))),
     h('tbody', {}, [...models].reverse().map((m) => h('tr', { 'data-model': m.id }, h('td', {}, m.name), h('td', { class: 'small' }, m.id),
       h('td', { class: 'small' }, m.sources?.qss_job ? h('a', { href: `#/jobs/${m.sources.qss_job}` }, m.sources.qss_job) : '–'),
       h('td', { class: 'small' }, OUTPUTS.filter((o) => m.sources?.[o.name]).map((o) => h('div', {}, `${o.label}: `, src(m.sources[o.name])))),
-      h('td', { class: 'small' }, (m.sources?.required_columns || []).join(', ')), h('td', { class: 'small' }, when(m.created_at)),
+      h('td', { class: 'small' }, (m.sources?.required_columns || []).join(', ')),
+      h('td', { class: 'small model-validity' }, validityLines(m).map((l) => h('div', {}, l))), h('td', { class: 'small' }, when(m.created_at)),
       h('td', {}, modelsOf([m], 'emission').length ? [h('a', { class: 'button secondary', href: `#/new/vsensor?model=${m.id}` }, 'Virtual sensor'), ' ']
         : [h('a', { class: 'button secondary', href: `#/new/vsensor?combustion_model=${m.id}` }, 'Virtual sensor'), ' '],
         h('button', { type: 'button', class: 'danger', 'aria-label': `Delete ${m.name}`, onclick: async () => {

@@ -38,3 +38,32 @@ export const srJobLabel = (j) => `${j.id}: ${j.target ?? '?'} from ${j.inputs.jo
 
 /** The sr job to preselect for an output: the first (newest) whose target is the output's. */
 export const srJobFor = (output, srJobs) => srJobs.find((j) => j.target === output.target);
+
+const num = (x) => (typeof x === 'number' && Number.isFinite(x) ? Number(x.toPrecision(3)).toString() : '–');
+const range = (r) => `[${num(r[0])}, ${num(r[1])}]`;
+const stats = (label, s) => (s ? `${label} R² ${num(s.r2)}, RMSE ${num(s.rmse)} (${s.rows} rows)` : null);
+
+/**
+ * What a model's `validity` says, as lines of text for the models page: the base-map region
+ * (c_m [m/s], p_mf [Pa] ranges and its hull's vertices) and per output its formula inputs'
+ * training ranges and the fit quality of the correction factor on the sr job's rows
+ * (training rows: fitted on; validation: selection only; test: held out), with the engine.
+ * Models stored before this was recorded show "not recorded".
+ */
+export const validityLines = (m) => {
+  const v = m.validity;
+  if (!v) return ['validity not recorded'];
+  const r = v.region;
+  const lines = [`base maps: c_m ${range(r.c_m)} m/s, p_mf ${range(r.p_mf)} Pa (${r.points} points, hull of ${r.boundary.length})`];
+  for (const o of OUTPUTS) {
+    const out = v.outputs?.[o.name];
+    if (!out) continue;
+    const inputs = Object.entries(out.inputs || {}).map(([k, b]) => `${k} ${range(b)}`).join(', ');
+    lines.push(`${o.label} inputs: ${inputs || 'ranges not recorded'}`);
+    const q = out.quality;
+    if (!q) { lines.push(`${o.label} quality: not recorded`); continue; }
+    const figures = [stats('train', q.train), stats('validation', q.validation), stats('test (held out)', q.test)].filter(Boolean);
+    lines.push(`${o.label} quality of ${q.target} on ${q.engine || q.dataset_name}: ${figures.join('; ')}`);
+  }
+  return lines;
+};
