@@ -28,7 +28,12 @@ use crate::table::Table;
 
 pub mod validity;
 
-use validity::{FormulaQuality, ModelValidity, OutputValidity, Region, SampleValidity};
+use validity::{
+    CheckedInput, FormulaQuality, ModelValidity, OutputValidity, Region, SampleValidity,
+};
+
+/// Formula variables with their training ranges [min, max].
+pub type InputRanges = Vec<(String, [f64; 2])>;
 
 /// Parameter slots a stored formula may name (k1..k18, as [`crate::sr::predict`] accepts).
 const MAX_K: usize = crate::sr::params::MAX_PARAMS + 2;
@@ -461,7 +466,7 @@ impl RawEmissionModel {
 
     /// Per output (in [`Self::outputs`] order) the used formula variables with their training
     /// ranges, where recorded.
-    pub fn input_ranges(&self) -> Vec<(Output, Vec<(String, [f64; 2])>)> {
+    pub fn input_ranges(&self) -> Vec<(Output, InputRanges)> {
         self.outputs
             .iter()
             .map(|o| {
@@ -556,7 +561,7 @@ impl RawEmissionModel {
                 });
             }
             let inside: Vec<bool> = locations.iter().map(|l| l.inside).collect();
-            let checked: Vec<(&str, &[f64], Option<[f64; 2]>)> = used
+            let checked: Vec<CheckedInput> = used
                 .iter()
                 .map(|&v| {
                     let i = v as usize;

@@ -157,6 +157,9 @@ pub struct ModelValidity {
     pub outputs: BTreeMap<String, OutputValidity>,
 }
 
+/// An input checked per sample: its name, its values and its range (`None`: not checked).
+pub type CheckedInput<'a> = (&'a str, &'a [f64], Option<[f64; 2]>);
+
 /// Per sample of a prediction: whether it lies outside the output's validity region (the
 /// base-map region or some formula input's training range), and why.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
@@ -175,7 +178,7 @@ impl SampleValidity {
     /// Flags from the region test (`inside_region` per sample) and each input's series with
     /// its range (inputs without a range are not checked). A sample is outside a range when
     /// its value is below the minimum, above the maximum or not a number.
-    pub fn of(inside_region: &[bool], inputs: &[(&str, &[f64], Option<[f64; 2]>)]) -> Self {
+    pub fn of(inside_region: &[bool], inputs: &[CheckedInput]) -> Self {
         let n = inside_region.len();
         let mut outside = vec![false; n];
         let mut by = BTreeMap::new();
