@@ -150,6 +150,7 @@ fn job_to_pb(j: &JobRecord) -> pb::Job {
         finished_at: j.finished_at.clone(),
         error: j.error.clone(),
         datasets: j.datasets.clone(),
+        claimed_by: j.claimed_by.clone(),
     }
 }
 
@@ -560,7 +561,7 @@ fn model_to_pb(m: &crate::store::models::ModelRecord) -> pb::Model {
         sources_json: m.sources.to_string(),
         spec_json: m.spec_json.clone(),
         validity_json: crate::models::validity_of(m)
-            .map(|v| v.to_string())
+            .and_then(|v| serde_json::to_string(&v).ok())
             .unwrap_or_default(),
     }
 }

@@ -3,6 +3,7 @@
 //! `vsensor` job). One resource type carries any of the outputs NOx, PM (the raw emission model,
 //! thesis 5.8, 5.13) and phi_b50, phi_b90 (the combustion model, 6.5-6.10).
 
+use calib_worker::emission_model::validity::ModelValidity;
 use calib_worker::emission_model::{CorrectionFormula, RawEmissionModel, RawEmissionModelSpec};
 use calib_worker::job::JobResult;
 use calib_worker::names;
@@ -312,24 +313,11 @@ impl Service {
     }
 }
 
-pub fn view(m: &ModelRecord, with_spec: bool) -> Value {
-    let mut v =
-        json!({"id": m.id, "name": m.name, "created_at": m.created_at, "sources": m.sources});
-    if with_spec {
-        v["spec"] = serde_json::from_str(&m.spec_json).unwrap_or_default();
-    }
-    if let Some(validity) = validity_of(m) {
-        v["validity"] = validity;
-    }
-    v
-}
-
 /// Where a stored model was fitted and how well ([`RawEmissionModel::validity`]: the base-map
 /// region, each formula input's training range and the formulas' quality figures) as JSON;
 /// `None` for a spec that no longer compiles. Models stored before ranges and quality were
 /// recorded have the region and empty `inputs`, `quality` null.
-pub fn validity_of(m: &ModelRecord) -> Option<Value> {
+pub fn validity_of(m: &ModelRecord) -> Option<ModelValidity> {
     let spec: RawEmissionModelSpec = serde_json::from_str(&m.spec_json).ok()?;
-    let model = RawEmissionModel::new(spec).ok()?;
-    serde_json::to_value(model.validity()).ok()
+    Some(RawEmissionModel::new(spec).ok()?.validity())
 }

@@ -214,7 +214,9 @@ fn tail<T: Clone>(values: &[Vec<T>], a: usize) -> Vec<Vec<T>> {
 /// Row-wise functions of columns on a tape: `f` maps the columns' values to K series (one
 /// value per row each, a row's values depending on that row only); each value becomes a leaf
 /// over its row's column variables, with partial derivatives by central differences (relative
-/// step 1e-5 per column, all rows at once). `None` where `f` refuses.
+/// step 1e-7 per column, all rows at once: small, so that a difference rarely straddles a
+/// base-map triangle's edge, see [`super::emissions::FittedEmissions::evaluate_var`]). `None`
+/// where `f` refuses.
 pub fn row_leaves(
     values: &[Vec<Var>],
     f: impl Fn(&[Vec<f64>]) -> Option<Vec<Vec<f64>>>,
@@ -232,7 +234,7 @@ pub fn row_leaves(
         }
         let step: Vec<f64> = v[j]
             .iter()
-            .map(|&x| if x == 0.0 { 1e-8 } else { 1e-5 * x.abs() })
+            .map(|&x| if x == 0.0 { 1e-8 } else { 1e-7 * x.abs() })
             .collect();
         let shifted = |sign: f64| {
             let mut w = v.clone();
