@@ -166,7 +166,7 @@ fn a_fitted_model_starts_near_its_emissions_and_the_optimum_comes_back_inside() 
         "{r:?}"
     );
     // The optimum comes back inside up to the small violations a quadratic penalty leaves
-    // (10 iterations on a 0.5 s grid: 4 % of the samples, slightly outside): under a quarter
+    // (10 iterations on a 0.5 s grid: 3-4 % of the samples, slightly outside): under a quarter
     // of the reference's share outside, and a penalty under 1 % of its cost.
     assert!(
         v.optimized.share_outside < 0.25 * v.reference.share_outside,
