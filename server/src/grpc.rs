@@ -560,6 +560,9 @@ fn model_to_pb(m: &crate::store::models::ModelRecord) -> pb::Model {
         created_at: m.created_at.clone(),
         sources_json: m.sources.to_string(),
         spec_json: m.spec_json.clone(),
+        validity_json: crate::models::validity_of(m)
+            .and_then(|v| serde_json::to_string(&v).ok())
+            .unwrap_or_default(),
     }
 }
 
@@ -807,9 +810,17 @@ impl Calibration for Grpc {
         } else {
             vec![]
         };
+        let share_outside = calib_worker::qss::Output::ALL
+            .iter()
+            .filter_map(|o| {
+                let share = v[o.column()]["validity"]["share_outside"].as_f64()?;
+                Some((o.column().to_string(), share))
+            })
+            .collect();
         Ok(Response::new(pb::Prediction {
             prediction_json: v.to_string(),
             csv,
+            share_outside,
         }))
     }
 

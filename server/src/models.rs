@@ -3,6 +3,7 @@
 //! `vsensor` job). One resource type carries any of the outputs NOx, PM (the raw emission model,
 //! thesis 5.8, 5.13) and phi_b50, phi_b90 (the combustion model, 6.5-6.10).
 
+use calib_worker::emission_model::validity::ModelValidity;
 use calib_worker::emission_model::{CorrectionFormula, RawEmissionModel, RawEmissionModelSpec};
 use calib_worker::job::JobResult;
 use calib_worker::names;
@@ -181,7 +182,13 @@ impl Service {
         let mut fitted_on = Vec::new();
         for o in Output::ALL {
             let Some(src) = new.source(o) else { continue };
-            let (f, datasets) = self.formula(src, o).await?;
+            let (mut f, datasets) = self.formula(src, o).await?;
+            if let Some(q) = f.quality.as_mut() {
+                q.engine = self
+                    .engines_of(std::slice::from_ref(&q.dataset_id))
+                    .await?
+                    .pop();
+            }
             outputs.push((o, f));
             fitted_on.push((o, src, datasets));
         }
@@ -304,4 +311,13 @@ impl Service {
         })?;
         serde_json::to_value(prediction).map_err(Error::internal)
     }
+}
+
+/// Where a stored model was fitted and how well ([`RawEmissionModel::validity`]: the base-map
+/// region, each formula input's training range and the formulas' quality figures) as JSON;
+/// `None` for a spec that no longer compiles. Models stored before ranges and quality were
+/// recorded have the region and empty `inputs`, `quality` null.
+pub fn validity_of(m: &ModelRecord) -> Option<ModelValidity> {
+    let spec: RawEmissionModelSpec = serde_json::from_str(&m.spec_json).ok()?;
+    Some(RawEmissionModel::new(spec).ok()?.validity())
 }

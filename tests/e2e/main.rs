@@ -24,3 +24,4 @@ mod team;
 mod traps;
 mod uploads;
 mod util;
+mod validity;

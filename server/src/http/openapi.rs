@@ -183,7 +183,7 @@ fn success_schema(path: &str, method: &str) -> Option<Value> {
         }
         ("/api/v1/models/{id}/predict", "post") => json!({
             "type": "object",
-            "description": "per-row predictions of every output, with the quasi-static estimate beside",
+            "description": "per-row predictions of every output, with the quasi-static estimate beside; each output's `validity` flags the rows outside the model's validity region (`outside`, `rows_by_reason`: `region` or a formula input, `rows_outside`, `share_outside`)",
         }),
         ("/api/v1/engines", "get") => {
             json!({"type": "object", "properties": {"engines": {"type": "array", "items": {

@@ -149,6 +149,10 @@ pub struct Model<'a> {
     /// The frozen model spec (base maps and correction formulas), in the single-model view.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub spec: Option<Value>,
+    /// Where the model was fitted and how well (docs/api.md, "Validity ranges of models");
+    /// absent for a spec that no longer compiles.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub validity: Option<calib_worker::emission_model::validity::ModelValidity>,
 }
 
 impl<'a> Model<'a> {
@@ -159,6 +163,7 @@ impl<'a> Model<'a> {
             created_at: &m.created_at,
             sources: &m.sources,
             spec: with_spec.then(|| serde_json::from_str(&m.spec_json).unwrap_or_default()),
+            validity: crate::models::validity_of(m),
         }
     }
 }
