@@ -80,7 +80,10 @@ fn ok(p: &QssParams, i: &DatasetInput) -> (QssResult, Table) {
     assert_eq!(out.datasets.len(), 1);
     let d = out.datasets.pop().unwrap();
     assert_eq!(d.kind, DatasetKind::Derived);
-    assert_eq!(d.name, format!("{} qss", i.name));
+    assert_eq!(
+        d.name,
+        qss::derived_name(&i.name, &p.outputs, &out.result.candidates)
+    );
     assert_eq!(d.meta, i.meta);
     (out.result, d.table)
 }
@@ -139,6 +142,7 @@ fn hand_computed_values_on_a_small_table() {
     );
     assert_eq!(t.labels().unwrap(), ["A", "B", "C", "V", "W"]);
     assert_eq!(r.candidates, ["p_2", "u_soi", "dphi_b10_b50"]);
+    assert_eq!(r.dataset, "bench qss (nox, pm; p_2, u_soi, dphi_b10_b50)");
     assert_eq!(r.skipped.len(), 1);
     assert_eq!(r.skipped[0].column, "u_egr");
     assert!(

@@ -394,3 +394,40 @@ fn formulas_are_valid_over_the_box_and_test_rows_are_held_out() {
         "{lo} {hi}"
     );
 }
+
+/// The front marks exactly the reported formula (same text and LaTeX), and every progress report
+/// of the search names the generation's best formula in the service's text syntax.
+#[test]
+fn the_front_marks_the_reported_formula_and_progress_names_the_best_formula() {
+    let d = planted(200, 4, 0.0, |x| x[0] / x[1]);
+    let mut p = small(&["x1", "x2", "x3"]);
+    p.target_mse = Some(1e-24);
+    let p = spec(p, 1, 4);
+    let rec = calib_worker::progress::Recorder::default();
+    let r = Sr::run(
+        &p,
+        std::slice::from_ref(&d),
+        4,
+        &Ctx::new(&rec, CancelFlag::new()),
+    )
+    .unwrap()
+    .result;
+    let chosen: Vec<_> = r.pareto_front.iter().filter(|q| q.chosen).collect();
+    assert_eq!(chosen.len(), 1, "{:?}", r.pareto_front);
+    assert_eq!(chosen[0].text, r.formula.text);
+    assert_eq!(chosen[0].latex, r.formula.latex);
+    assert_eq!(chosen[0].nodes, r.formula.nodes);
+    assert!(r.pareto_front.iter().all(|q| !q.latex.is_empty()));
+    let names: Vec<String> = ["x1", "x2", "x3"].map(String::from).to_vec();
+    let reports = rec.0.lock().unwrap();
+    let evolving: Vec<_> = reports.iter().filter(|q| q.phase == "evolving").collect();
+    assert!(!evolving.is_empty());
+    for q in evolving {
+        let (_, text) = q
+            .message
+            .split_once("best formula ")
+            .unwrap_or_else(|| panic!("no formula in {:?}", q.message));
+        calib_worker::sr::format::parse(text, &names, p.max_params)
+            .unwrap_or_else(|e| panic!("{text:?} does not parse: {e}"));
+    }
+}

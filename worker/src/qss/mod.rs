@@ -406,18 +406,19 @@ fn run(
     ctx.check()?;
     ctx.report_now(0.95, "writing", "building the derived dataset", &[]);
     let derived = derived_table(table, &points, &maps);
-    let name = format!("{} qss", input.name);
+    let candidates: Vec<String> = maps
+        .iter()
+        .filter(|(m, _)| m.output.is_none())
+        .map(|(m, _)| m.column.clone())
+        .collect();
+    let name = derived_name(&input.name, &p.outputs, &candidates);
     let result = QssResult {
         dataset: name.clone(),
         rows: table.rows(),
         base_rows: base.rows,
         points: base.mesh.points().to_vec(),
         triangles: base.mesh.triangles().to_vec(),
-        candidates: maps
-            .iter()
-            .filter(|(m, _)| m.output.is_none())
-            .map(|(m, _)| m.column.clone())
-            .collect(),
+        candidates,
         skipped,
         grid: axes,
         maps: maps.into_iter().map(|(_, o)| o.summary).collect(),
@@ -432,6 +433,18 @@ fn run(
             table: derived,
         }],
     })
+}
+
+/// The derived dataset's name: the source, the scaled outputs and the candidates (named when
+/// there are at most three, else counted), so that qss runs of one source with other outputs or
+/// candidates are told apart in a picker: `bench qss (nox, pm; p_2, u_soi)`.
+pub fn derived_name(source: &str, outputs: &[String], candidates: &[String]) -> String {
+    let of = match candidates.len() {
+        0 => "no candidates".to_string(),
+        1..=3 => candidates.join(", "),
+        n => format!("{n} candidates"),
+    };
+    format!("{source} qss ({}; {of})", outputs.join(", "))
 }
 
 /// (c_m [m/s], p_mf [Pa]) of every row (5.1), (5.2); refuses a row with n_e <= 0.

@@ -46,6 +46,8 @@ pub struct GpSettings {
     /// [`INVALID_PENALTY`]: they may still breed, as stepping stones) and kept out of the hall
     /// of fame, so no reported formula has one.
     pub validity: Option<Validity>,
+    /// The variable names (inputs then lags), for the best formula in the progress message.
+    pub names: Vec<String>,
 }
 
 /// The tree as fitted with linear scaling: `t * k[n] + k[n + 1]`, n = the grammar's number of
@@ -394,8 +396,10 @@ fn record(
         "evolving",
         || {
             format!(
-                "generation {generation} of {}: best fitness {:.6e}",
-                s.generations, stats.best_fitness
+                "generation {generation} of {}: best fitness {:.6e}, best formula {}",
+                s.generations,
+                stats.best_fitness,
+                super::format::text(&best.expr, &s.names)
             )
         },
         &[

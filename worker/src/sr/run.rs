@@ -76,6 +76,12 @@ pub use super::format::Formula;
 pub struct ParetoPoint {
     pub nodes: usize,
     pub text: String,
+    /// The formula in LaTeX (math mode), as `Formula::latex` (empty in results stored before).
+    #[serde(default)]
+    pub latex: String,
+    /// The reported formula (`formula`): the front member the selection rule chose.
+    #[serde(default)]
+    pub chosen: bool,
     /// Sum of the datasets' MSEs on training rows (thesis Sec. 5.5).
     pub train_fitness: f64,
     /// The same on validation rows (the training value if there are none).
@@ -593,6 +599,7 @@ fn run(
             validity: p
                 .refuse_invalid
                 .then(|| validity_of(search_prepared, &pools)),
+            names: names.clone(),
         };
         let search: Vec<Data> = match p.search_rows {
             Some(max) => split_idx
@@ -819,9 +826,12 @@ fn run(
     let formula = format::formula(&best.expr, &names);
     let pareto_front = front
         .iter()
-        .map(|(s, v)| ParetoPoint {
+        .enumerate()
+        .map(|(i, (s, v))| ParetoPoint {
             nodes: s.expr.len(),
             text: format::text(&s.expr, &names),
+            latex: format::latex(&s.expr, &names),
+            chosen: i == chosen,
             train_fitness: s.fitness,
             validation_fitness: *v,
             parameters: (0..datasets)
