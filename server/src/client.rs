@@ -23,17 +23,22 @@ pub struct ClientConfig {
 
 #[derive(Debug, Clone, Args)]
 pub struct UploadArgs {
-    /// The CSV file.
+    /// The CSV file. A `<stem>.meta.json` beside it (as `calib testbench --out` writes:
+    /// `{"name", "kind", "meta"}`) gives the name, kind and engine metadata the flags leave out.
     pub file: PathBuf,
-    /// Dataset kind: static, transient or table.
+    /// Dataset kind: static, transient or table (default: the metadata file's).
     #[arg(long)]
-    pub kind: String,
-    /// Dataset name (default: the file name without `.csv`).
+    pub kind: Option<String>,
+    /// Dataset name (default: the metadata file's, else the file name without `.csv`).
     #[arg(long)]
     pub name: Option<String>,
-    /// A built-in engine whose metadata the dataset carries (see GET /api/v1/engines).
+    /// A built-in engine whose metadata the dataset carries (see GET /api/v1/engines);
+    /// replaces the metadata file's engine metadata.
     #[arg(long)]
     pub engine: Option<String>,
+    /// The metadata file (default: `<stem>.meta.json` beside the CSV, when there is one).
+    #[arg(long)]
+    pub meta: Option<PathBuf>,
     #[command(flatten)]
     pub client: ClientConfig,
 }
@@ -172,19 +177,81 @@ fn print_json(v: &Value) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `calib upload FILE --kind K [--name N] [--engine E]`: prints the stored dataset.
+/// What a `*.meta.json` beside a CSV says (`calib testbench --out`): each part optional.
+#[derive(Debug, Default, PartialEq)]
+pub struct MetaFile {
+    pub name: Option<String>,
+    pub kind: Option<String>,
+    /// Engine metadata as JSON (docs/data-format.md), sent as the upload's `meta`.
+    pub meta: Option<Value>,
+}
+
+/// Reads a metadata file; an error names the file and the offending key.
+pub fn read_meta_file(path: &std::path::Path) -> anyhow::Result<MetaFile> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    parse_meta_file(&text).with_context(|| format!("metadata file {}", path.display()))
+}
+
+/// Parses the JSON of a metadata file: an object with optional `name` and `kind` (strings)
+/// and `meta` (an object, or null for none).
+pub fn parse_meta_file(text: &str) -> anyhow::Result<MetaFile> {
+    let v: Value = serde_json::from_str(text).context("not JSON")?;
+    let Some(obj) = v.as_object() else {
+        bail!("must be a JSON object with `name`, `kind` and `meta`");
+    };
+    let string = |key: &str| -> anyhow::Result<Option<String>> {
+        match obj.get(key) {
+            None | Some(Value::Null) => Ok(None),
+            Some(Value::String(s)) => Ok(Some(s.clone())),
+            Some(other) => bail!("`{key}` must be a string, got {other}"),
+        }
+    };
+    let meta = match obj.get("meta") {
+        None | Some(Value::Null) => None,
+        Some(m @ Value::Object(_)) => Some(m.clone()),
+        Some(other) => bail!("`meta` must be an object of engine metadata or null, got {other}"),
+    };
+    Ok(MetaFile {
+        name: string("name")?,
+        kind: string("kind")?,
+        meta,
+    })
+}
+
+/// `<dir>/<stem>.meta.json` for `<dir>/<stem>.csv`.
+fn meta_path_of(csv: &std::path::Path) -> Option<PathBuf> {
+    let stem = csv.file_stem()?.to_string_lossy().into_owned();
+    Some(csv.with_file_name(format!("{stem}.meta.json")))
+}
+
+/// `calib upload FILE [--kind K] [--name N] [--engine E] [--meta M]`: prints the stored dataset.
 pub async fn upload(a: UploadArgs) -> anyhow::Result<()> {
     let c = Client::new(&a.client)?;
     let bytes = std::fs::read(&a.file).with_context(|| format!("reading {}", a.file.display()))?;
-    let name = a.name.clone().unwrap_or_else(|| {
+    let file = match &a.meta {
+        Some(path) => read_meta_file(path)?,
+        None => match meta_path_of(&a.file).filter(|p| p.is_file()) {
+            Some(path) => read_meta_file(&path)?,
+            None => MetaFile::default(),
+        },
+    };
+    let name = a.name.clone().or(file.name).unwrap_or_else(|| {
         a.file
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default()
     });
-    let mut query = vec![("name", name), ("kind", a.kind.clone())];
+    let Some(kind) = a.kind.clone().or(file.kind) else {
+        bail!(
+            "no dataset kind: give --kind (static, transient or table) or a metadata file with `kind`"
+        );
+    };
+    let mut query = vec![("name", name), ("kind", kind)];
     if let Some(e) = &a.engine {
         query.push(("engine", e.clone()));
+    } else if let Some(m) = &file.meta {
+        query.push(("meta", m.to_string()));
     }
     let query: Vec<String> = query
         .iter()
@@ -244,6 +311,51 @@ pub fn progress_line(p: &Value, width: usize) -> String {
     .to_string()
 }
 
+/// The elapsed time and, once the job is past 1 %, the estimated time left (linear in the
+/// fraction done): `12 s, ETA 30 s`.
+pub fn timing(fraction: f64, elapsed_s: f64) -> String {
+    let mut s = duration(elapsed_s);
+    if fraction > 0.01 && fraction < 1.0 {
+        s.push_str(&format!(
+            ", ETA {}",
+            duration(elapsed_s * (1.0 - fraction) / fraction)
+        ));
+    }
+    s
+}
+
+/// `42 s`, `3 min 05 s`, `2 h 04 min`.
+fn duration(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s} s"),
+        60..3600 => format!("{} min {:02} s", s / 60, s % 60),
+        _ => format!("{} h {:02} min", s / 3600, s / 60 % 60),
+    }
+}
+
+/// Writes one progress line: on a terminal it replaces the current line (carriage return,
+/// erase line) and is cut to `width` characters so that it never wraps; otherwise it is a
+/// plain line of its own.
+pub fn draw(out: &mut impl Write, line: &str, tty: bool, width: usize) -> std::io::Result<()> {
+    if tty {
+        let cut: String = line.chars().take(width.saturating_sub(1).max(1)).collect();
+        write!(out, "\r\x1b[2K{cut}")?;
+        out.flush()
+    } else {
+        writeln!(out, "{line}")
+    }
+}
+
+/// The terminal's width in characters: `COLUMNS` if set, else 80.
+fn terminal_width() -> usize {
+    std::env::var("COLUMNS")
+        .ok()
+        .and_then(|c| c.parse().ok())
+        .filter(|&w| w > 10)
+        .unwrap_or(80)
+}
+
 fn short(x: f64) -> String {
     if x != 0.0 && (x.abs() >= 1e5 || x.abs() < 1e-3) {
         format!("{x:.3e}")
@@ -301,6 +413,8 @@ async fn follow(
     let mut stream = c.send(req).await?.bytes_stream();
     let mut buf = String::new();
     let mut err = std::io::stderr();
+    let started = std::time::Instant::now();
+    let width = terminal_width();
     while let Some(chunk) = stream.next().await {
         buf.push_str(&String::from_utf8_lossy(&chunk?).replace("\r\n", "\n"));
         while let Some(cut) = buf.find("\n\n") {
@@ -313,11 +427,12 @@ async fn follow(
             }
             let data: Value = serde_json::from_str(&data).unwrap_or(Value::Null);
             match event.as_str() {
-                "progress" if tty => {
-                    write!(err, "\r\x1b[2K{}", progress_line(&data, 30))?;
-                    err.flush()?;
+                "progress" => {
+                    let f = data["fraction"].as_f64().unwrap_or(0.0);
+                    let t = timing(f, started.elapsed().as_secs_f64());
+                    let line = format!("{} ({t})", progress_line(&data, 30));
+                    draw(&mut err, &line, tty, width)?;
                 }
-                "progress" => writeln!(err, "{}", progress_line(&data, 30))?,
                 "state" => {
                     let s = data["state"].as_str().unwrap_or("");
                     if matches!(s, "succeeded" | "failed" | "cancelled") {
@@ -413,6 +528,62 @@ mod tests {
         assert_eq!(
             progress_line(&p, 10),
             "[#####-----]  50% search gen 5 best=0.25"
+        );
+    }
+
+    #[test]
+    fn a_terminal_line_is_redrawn_in_place_and_cut_to_the_width() {
+        let mut out = Vec::new();
+        draw(&mut out, "[###---]  50% evolving generation 5", true, 20).unwrap();
+        draw(&mut out, "[######] 100% done", true, 20).unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "\r\x1b[2K[###---]  50% evolv\r\x1b[2K[######] 100% done"
+        );
+        let mut out = Vec::new();
+        draw(&mut out, "a line longer than the width", false, 10).unwrap();
+        draw(&mut out, "b", false, 10).unwrap();
+        assert_eq!(
+            String::from_utf8(out).unwrap(),
+            "a line longer than the width\nb\n"
+        );
+    }
+
+    #[test]
+    fn timing_shows_elapsed_and_a_linear_eta() {
+        assert_eq!(timing(0.25, 10.0), "10 s, ETA 30 s");
+        assert_eq!(timing(0.0, 3.0), "3 s", "no estimate before any progress");
+        assert_eq!(timing(1.0, 65.0), "1 min 05 s");
+        assert_eq!(timing(0.5, 3700.0), "1 h 01 min, ETA 1 h 01 min");
+    }
+
+    #[test]
+    fn meta_files_give_name_kind_and_engine_metadata() {
+        let m = parse_meta_file(
+            r#"{"name": "ld static", "kind": "static", "meta": {"name": "ld", "stroke": 0.1}}"#,
+        )
+        .unwrap();
+        assert_eq!(m.name.as_deref(), Some("ld static"));
+        assert_eq!(m.kind.as_deref(), Some("static"));
+        assert_eq!(m.meta, Some(json!({"name": "ld", "stroke": 0.1})));
+        assert_eq!(
+            parse_meta_file(r#"{"kind": "table", "meta": null}"#).unwrap(),
+            MetaFile {
+                kind: Some("table".into()),
+                ..MetaFile::default()
+            }
+        );
+        let err = |t: &str| format!("{:#}", parse_meta_file(t).unwrap_err());
+        assert!(err("{").starts_with("not JSON"), "{}", err("{"));
+        assert!(err("[1]").contains("JSON object"));
+        assert_eq!(err(r#"{"kind": 3}"#), "`kind` must be a string, got 3");
+        assert_eq!(
+            err(r#"{"meta": "light_duty"}"#),
+            "`meta` must be an object of engine metadata or null, got \"light_duty\""
+        );
+        assert_eq!(
+            meta_path_of(std::path::Path::new("/d/ld_static.csv")).unwrap(),
+            std::path::Path::new("/d/ld_static.meta.json")
         );
     }
 

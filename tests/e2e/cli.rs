@@ -205,6 +205,16 @@ async fn watch_draws_a_growing_bar_and_fails_for_a_cancelled_job() {
     assert!(fills.windows(2).all(|w| w[0] <= w[1]), "{fills:?}");
     assert!(fills.last() > fills.first(), "{fills:?}");
     assert!(stderr(&o).contains("spinning"));
+    // Plain lines: no carriage return or escape code, each with the elapsed time.
+    assert!(!stderr(&o).contains(['\r', '\x1b']), "{:?}", stderr(&o));
+    assert!(
+        stderr(&o)
+            .lines()
+            .filter(|l| l.starts_with('['))
+            .all(|l| l.ends_with(" s)") && l.contains(" (")),
+        "{}",
+        stderr(&o)
+    );
 
     let job = stdout_json(&calib(
         &p,
@@ -251,4 +261,72 @@ async fn the_token_comes_from_the_flag_or_calib_token() {
         &[("CALIB_TOKEN", "s3cret")],
     ));
     assert_eq!(ds["id"], again["id"], "the same bytes: the same dataset");
+}
+
+/// `calib upload` takes name, kind and engine metadata from the `*.meta.json` that
+/// `calib testbench --out` writes beside each CSV; flags override it; a broken metadata file is
+/// refused naming the file and the key, before anything is sent.
+#[tokio::test]
+async fn upload_reads_the_meta_json_that_testbench_out_writes() {
+    let dir = TempDir::new("cli-meta");
+    let out = dir.0.join("sets");
+    let st = Command::new(BIN)
+        .args(["testbench", "--out", out.to_str().unwrap()])
+        .args(["--engine", "light_duty", "--no-transients"])
+        .stderr(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let csv = out.join("light_duty_static.csv");
+    let written: Value =
+        serde_json::from_slice(&std::fs::read(out.join("light_duty_static.meta.json")).unwrap())
+            .unwrap();
+    let p = Proc::serve(&dir.db(), &["--no-worker"]);
+    let ds = stdout_json(&calib(&p, &["upload", csv.to_str().unwrap()], &[]));
+    assert_eq!(ds["name"], written["name"]);
+    assert_eq!(ds["kind"], "static");
+    let (_, stored) = get_json(
+        &p,
+        &format!("/api/v1/datasets/{}", ds["id"].as_str().unwrap()),
+    )
+    .await;
+    assert_eq!(
+        stored["meta"], written["meta"],
+        "the engine metadata of the file"
+    );
+
+    let ds = stdout_json(&calib(
+        &p,
+        &["upload", csv.to_str().unwrap(), "--name", "renamed"],
+        &[],
+    ));
+    assert_eq!(ds["name"], "renamed", "a flag overrides the file");
+    assert_eq!(ds["kind"], "static");
+
+    let bad = dir.0.join("bad.csv");
+    std::fs::write(&bad, qss_static_csv()).unwrap();
+    std::fs::write(
+        dir.0.join("bad.meta.json"),
+        r#"{"kind": "static", "meta": "light_duty"}"#,
+    )
+    .unwrap();
+    let o = calib(&p, &["upload", bad.to_str().unwrap()], &[]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("bad.meta.json") && e.contains("`meta` must be an object"),
+        "{e}"
+    );
+
+    let plain = dir.0.join("plain.csv");
+    std::fs::write(&plain, qss_static_csv()).unwrap();
+    let o = calib(&p, &["upload", plain.to_str().unwrap()], &[]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("give --kind"), "{}", stderr(&o));
+    let (_, list) = get_json(&p, "/api/v1/datasets").await;
+    assert_eq!(
+        list["datasets"].as_array().unwrap().len(),
+        2,
+        "nothing of a refused upload is sent"
+    );
 }
