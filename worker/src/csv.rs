@@ -116,6 +116,22 @@ fn expected_units(name: &str) -> Option<&'static [&'static str]> {
     })
 }
 
+/// The unit of a column the jobs know by meaning, as docs/data-format.md writes it (`-` for a
+/// dimensionless one), or `None` for other columns. Derived columns: `c_m` m/s and `p_mf` Pa
+/// (5.1, 5.2), a base-map value `u0_<u>` has the unit of `u`, a correction factor `gamma_<u>`
+/// (5.6) is dimensionless.
+pub fn unit_of(name: &str) -> Option<&'static str> {
+    match name {
+        "c_m" => Some("m/s"),
+        "p_mf" => Some("Pa"),
+        _ if name.starts_with("gamma_") => Some("-"),
+        _ => match name.strip_prefix("u0_") {
+            Some(u) => unit_of(u),
+            None => expected_units(name).map(|u| u[0]),
+        },
+    }
+}
+
 /// The physical range of a known column, as (lowest, highest, description).
 fn physical_range(name: &str) -> Option<(f64, f64, &'static str)> {
     Some(match name {
@@ -674,6 +690,20 @@ pub fn write(table: &Table) -> Vec<u8> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn units_of_known_derived_and_unknown_columns() {
+        use super::unit_of;
+        assert_eq!(unit_of("n_e"), Some("rpm"));
+        assert_eq!(unit_of("m_f"), Some("kg/s"));
+        assert_eq!(unit_of("u_egr"), Some("-"));
+        assert_eq!(unit_of("u_soi"), Some("degCA"));
+        assert_eq!(unit_of("c_m"), Some("m/s"));
+        assert_eq!(unit_of("u0_p_2"), Some("Pa"));
+        assert_eq!(unit_of("gamma_nox"), Some("-"));
+        assert_eq!(unit_of("u0_mystery"), None);
+        assert_eq!(unit_of("NOX"), None);
+    }
+
     use super::*;
 
     fn refuse(csv: &str, kind: DatasetKind) -> CsvError {

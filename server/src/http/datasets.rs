@@ -27,8 +27,10 @@ fn view_with_stats(rec: &DatasetRecord) -> Value {
         .stats
         .iter()
         .map(|(n, s)| match s {
-            Some(s) => json!({"name": n, "min": s.min, "max": s.max, "mean": s.mean}),
-            None => json!({"name": n, "min": null, "max": null, "mean": null}),
+            Some(s) => json!({"name": n, "min": s.min, "max": s.max, "mean": s.mean,
+                "unit": calib_worker::csv::unit_of(n)}),
+            None => json!({"name": n, "min": null, "max": null, "mean": null,
+                "unit": calib_worker::csv::unit_of(n)}),
         })
         .collect();
     v["stats"] = Value::Array(stats);
