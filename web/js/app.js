@@ -1,8 +1,8 @@
 // The calib dashboard: hash routes over the REST API (docs/api.md). No build step.
 
 import { api, token, watchJob, isTerminal, ApiError } from './api.js';
-import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv } from './dom.js';
-import { liveChart, scatter } from './plot.js';
+import { h, fmt, when, stateBadge, toast, splitCsvLine, parseCsv, datasetLabel, timing } from './dom.js';
+import { liveChart, scatter, lineChart } from './plot.js';
 import { KINDS, kindOf } from './kinds/index.js';
 import { formFields } from './schema.js';
 import { OUTPUTS, modelsOf, srJobFor, srJobLabel, srJobsWithTargets } from './models.js';
@@ -47,7 +47,8 @@ function errorBox(e) {
 
 async function datasetsPage() {
   const [{ datasets }, { engines }] = await Promise.all([api('/datasets'), api('/engines')]);
-  main.replaceChildren(h('h1', {}, 'Datasets'), await demoNotice(datasets), uploadCard(engines), listCard(datasets));
+  // demoNotice gives null when there is nothing to point at: left out, not shown as text.
+  main.replaceChildren(...[h('h1', {}, 'Datasets'), await demoNotice(datasets), uploadCard(engines), listCard(datasets)].filter(Boolean));
 }
 
 /** On an empty database the server queues a testbench job that measures the demo datasets: point at it. */
@@ -62,9 +63,9 @@ async function demoNotice(datasets) {
 function listCard(datasets) {
   if (!datasets.length) return h('div', { class: 'card', id: 'dataset-card' }, h('p', { class: 'muted' }, 'No datasets yet: upload one above.'));
   return h('div', { class: 'card scroll', id: 'dataset-card' }, h('table', { id: 'dataset-list' },
-    h('thead', {}, h('tr', {}, ['name', 'kind', 'rows', 'columns', 'uploaded', 'id'].map((c) => h('th', { class: c === 'rows' ? 'num' : '' }, c)))),
+    h('thead', {}, h('tr', {}, ['name', 'kind', 'engine', 'rows', 'columns', 'uploaded', 'id'].map((c) => h('th', { class: c === 'rows' ? 'num' : '' }, c)))),
     h('tbody', {}, [...datasets].reverse().map((d) => h('tr', {},
-      h('td', {}, h('a', { href: `#/datasets/${d.id}` }, d.name)), h('td', {}, d.kind), h('td', { class: 'num' }, d.rows),
+      h('td', {}, h('a', { href: `#/datasets/${d.id}` }, d.name)), h('td', {}, d.kind), h('td', { class: 'small' }, d.meta?.name || '–'), h('td', { class: 'num' }, d.rows),
       h('td', { class: 'small' }, (d.columns || []).join(', ')), h('td', { class: 'small' }, when(d.created_at)),
       h('td', { class: 'small muted' }, d.id))))));
 }
@@ -151,18 +152,31 @@ async function datasetPage(id) {
   const ds = await api(`/datasets/${encodeURIComponent(id)}`);
   const csv = parseCsv(await api(`/datasets/${encodeURIComponent(id)}/csv`, { as: 'text' }));
   const numeric = csv.header.filter((_, i) => csv.columns[i].some((v) => typeof v === 'number'));
+  const units = new Map((ds.stats || []).map((s) => [s.name, s.unit]));
+  const withUnit = (c) => (units.get(c) && units.get(c) !== '-' ? `${c} [${units.get(c)}]` : c);
   const stats = h('table', { id: 'column-stats' },
-    h('thead', {}, h('tr', {}, h('th', {}, 'column'), ['min', 'mean', 'max'].map((c) => h('th', { class: 'num' }, c)))),
-    h('tbody', {}, (ds.stats || []).map((s) => h('tr', {}, h('td', {}, s.name),
+    h('thead', {}, h('tr', {}, h('th', {}, 'column'), h('th', {}, 'unit'), ['min', 'mean', 'max'].map((c) => h('th', { class: 'num' }, c)))),
+    h('tbody', {}, (ds.stats || []).map((s) => h('tr', {}, h('td', {}, s.name), h('td', { class: 'small' }, s.unit ?? '–'),
       h('td', { class: 'num' }, fmt(s.min)), h('td', { class: 'num' }, fmt(s.mean)), h('td', { class: 'num' }, fmt(s.max))))));
+  // A transient is a time series: its signals are plotted against t (a scatter of n_e against
+  // nox at one speed would be a vertical line).
+  const timeSeries = ds.kind === 'transient' && numeric.includes('t');
   const sel = (id, pick) => h('select', { id }, numeric.map((c) => h('option', { value: c, selected: c === pick }, c)));
-  const xs = sel('scatter-x', numeric.includes('n_e') ? 'n_e' : numeric[0]);
-  const ys = sel('scatter-y', numeric.includes('nox') ? 'nox' : numeric[1] || numeric[0]);
+  const firstOf = (names, fallback) => names.find((n) => numeric.includes(n)) || fallback;
+  const xs = sel('scatter-x', timeSeries ? 't' : firstOf(['n_e'], numeric[0]));
+  const ys = sel('scatter-y', firstOf(timeSeries ? ['nox', 'n_e'] : ['nox'], numeric.find((c) => c !== xs.value) || numeric[0]));
   const plot = h('div', { class: 'plot', 'data-plot': 'scatter' });
+  const plotTitle = h('h2', {}, 'Scatter plot');
   const draw = () => {
     plot.replaceChildren();
     const col = (n) => csv.columns[csv.header.indexOf(n)].map((v) => (typeof v === 'number' ? v : NaN));
-    scatter(plot, [{ label: ds.name, xs: col(xs.value), ys: col(ys.value) }], { xLabel: xs.value, yLabel: ys.value });
+    const against = timeSeries && xs.value === 't';
+    plot.dataset.plot = against ? 'timeseries' : 'scatter';
+    plotTitle.textContent = against ? 'Signal against time' : 'Scatter plot';
+    if (against) {
+      lineChart(plot, { x: col('t'), xLabel: withUnit('t'), yLabel: withUnit(ys.value),
+        series: [{ label: ys.value, values: col(ys.value).map((v) => (Number.isFinite(v) ? v : null)) }] });
+    } else scatter(plot, [{ label: ds.name, xs: col(xs.value), ys: col(ys.value) }], { xLabel: withUnit(xs.value), yLabel: withUnit(ys.value) });
   };
   xs.addEventListener('change', draw);
   ys.addEventListener('change', draw);
@@ -170,18 +184,55 @@ async function datasetPage(id) {
     if (!confirm(`Delete ${ds.name}?`)) return;
     try { await api(`/datasets/${encodeURIComponent(id)}`, { method: 'DELETE' }); location.hash = '#/datasets'; } catch (e) { toast(e.message, true); }
   } }, 'Delete');
+  const csvName = `${ds.name.replace(/[^A-Za-z0-9._-]+/g, '_')}.csv`;
+  const csvLink = h('a', { class: 'button secondary', id: 'dataset-csv', href: `/api/v1/datasets/${encodeURIComponent(id)}/csv`, download: csvName,
+    // With a token the download goes through fetch (a plain link cannot send the Authorization header).
+    onclick: async (e) => {
+      if (!token.get()) return;
+      e.preventDefault();
+      try {
+        const text = await api(`/datasets/${encodeURIComponent(id)}/csv`, { as: 'text' });
+        const url = URL.createObjectURL(new Blob([text], { type: 'text/csv' }));
+        h('a', { href: url, download: csvName }).click();
+        setTimeout(() => URL.revokeObjectURL(url), 10_000);
+      } catch (err) { toast(err.message, true); }
+    } }, 'Download CSV');
   main.replaceChildren(h('h1', {}, ds.name),
     h('div', { class: 'card' }, h('dl', { class: 'kv' },
       h('dt', {}, 'id'), h('dd', {}, ds.id), h('dt', {}, 'kind'), h('dd', {}, ds.kind), h('dt', {}, 'rows'), h('dd', {}, ds.rows),
-      h('dt', {}, 'uploaded'), h('dd', {}, when(ds.created_at)), h('dt', {}, 'sha256'), h('dd', { class: 'small' }, ds.sha256)),
-    h('p', {}, h('a', { class: 'button secondary', href: `#/new/${ds.kind === 'transient' ? 'vsensor' : 'qss'}?dataset=${ds.id}` }, 'Run a job on it'), ' ', del)),
+      h('dt', {}, ds.source_job ? 'produced' : 'uploaded'), h('dd', {}, when(ds.created_at)),
+      h('dt', {}, 'produced by'), h('dd', { id: 'dataset-source' }, ds.source_job ? h('a', { href: `#/jobs/${ds.source_job}` }, ds.source_job) : h('span', { class: 'muted' }, 'an upload')),
+      h('dt', {}, 'sha256'), h('dd', { class: 'small' }, ds.sha256)),
+    h('p', {}, h('a', { class: 'button secondary', href: `#/new/${ds.kind === 'transient' ? 'vsensor' : 'qss'}?dataset=${ds.id}` }, 'Run a job on it'), ' ', csvLink, ' ', del)),
+    engineCard(ds.meta),
     h('div', { class: 'grid2' },
       h('div', { class: 'card scroll' }, h('h2', {}, 'Column statistics'), stats),
-      h('div', { class: 'card' }, h('h2', {}, 'Scatter plot'), h('div', { class: 'row' }, field('x', xs), field('y', ys)), plot)));
+      h('div', { class: 'card' }, plotTitle, h('div', { class: 'row' }, field('x', xs), field('y', ys)), plot)));
   if (numeric.length) draw();
 }
 
+/** The engine metadata a dataset carries (docs/data-format.md), with units. */
+function engineCard(meta) {
+  if (!meta) return h('div', { class: 'card', id: 'dataset-engine' }, h('h2', {}, 'Engine'), h('p', { class: 'muted' }, 'No engine metadata.'));
+  const rows = [
+    ['name', meta.name, ''], ['displacement V_d', meta.displacement * 1e3, 'l'], ['stroke S', meta.stroke * 1e3, 'mm'],
+    ['cylinders n_cyl', meta.cylinders, ''], ['compression ratio r_c', meta.compression_ratio, ''],
+    ['lower heating value H_l', meta.lower_heating_value / 1e6, 'MJ/kg'], ['stoichiometric air/fuel ratio σ_0', meta.stoich_afr, ''],
+  ];
+  return h('div', { class: 'card', id: 'dataset-engine' }, h('h2', {}, 'Engine'), h('dl', { class: 'kv' },
+    rows.map(([k, v, u]) => [h('dt', {}, k), h('dd', { 'data-key': k.split(' ')[0] }, typeof v === 'number' ? fmt(v) + (u ? ` ${u}` : '') : v ?? '–')])));
+}
+
 // ---------------------------------------------------------------- jobs
+
+/** A job's progress in one line: a finished job says how it ended, not its last phase. */
+function progressText(j) {
+  const p = j.progress;
+  if (j.state === 'succeeded') return '100 % done';
+  if (!p) return '–';
+  const pct = `${Math.round(100 * (p.fraction || 0))} %`;
+  return isTerminal(j.state) ? `${j.state} at ${pct} ${p.phase || ''}`.trim() : `${pct} ${p.phase || ''}`.trim();
+}
 
 async function jobsPage() {
   const { jobs } = await api('/jobs');
@@ -189,7 +240,7 @@ async function jobsPage() {
     h('div', { class: 'card scroll' }, jobs.length ? h('table', { id: 'job-list' },
       h('thead', {}, h('tr', {}, ['job', 'kind', 'state', 'progress', 'created', 'finished'].map((c) => h('th', {}, c)))),
       h('tbody', {}, [...jobs].reverse().map((j) => h('tr', {}, h('td', {}, h('a', { href: `#/jobs/${j.id}` }, j.id)), h('td', {}, j.kind),
-        h('td', {}, stateBadge(j.state)), h('td', { class: 'small' }, j.progress ? `${Math.round(100 * (j.progress.fraction || 0))} % ${j.progress.phase || ''}` : '–'),
+        h('td', {}, stateBadge(j.state)), h('td', { class: 'small' }, progressText(j)),
         h('td', { class: 'small' }, when(j.created_at)), h('td', { class: 'small' }, when(j.finished_at))))))
       : h('p', { class: 'muted' }, 'No jobs yet.')));
 }
@@ -267,7 +318,8 @@ async function newJobPage(kindName) {
   const preselect = query.get('dataset');
   const { datasets } = await api('/datasets');
   // Server resources the pickers offer (a model id for vsensor and optimize).
-  const context = { models: (await api('/models').catch(() => null))?.models || [] };
+  const context = { models: (await api('/models').catch(() => null))?.models || [],
+    engines: (await api('/engines').catch(() => null))?.engines || [] };
   // Only the kinds this server runs (a release build has no test-only kinds), each with its
   // contract: the params schema the form is built from and the dataset needs.
   const contracts = new Map(((await api('/kinds').catch(() => null))?.kinds || []).map((k) => [k.kind, k]));
@@ -285,9 +337,12 @@ async function newJobPage(kindName) {
     const inputs = new Map();
     const errs = new Map();
     const usable = [...datasets].reverse().filter((d) => !needs.kinds || needs.kinds.includes(d.kind));
+    // The dataset chosen first: the link's, else the newest of the kind the job is usually run
+    // on (`datasets.prefer`: ivs and sr on a qss derived table), else the newest usable.
+    const first = preselect || (needs.min > 0 ? (usable.find((d) => d.kind === kind.datasets.prefer) || usable[0])?.id : null);
     const dsSel = h('select', { id: 'job-datasets', multiple: needs.max > 1, size: needs.max > 1 ? Math.min(6, Math.max(2, usable.length)) : undefined },
       needs.max <= 1 && needs.min === 0 ? h('option', { value: '' }, '(none)') : null,
-      usable.map((d, i) => h('option', { value: d.id, selected: preselect ? d.id === preselect : i === 0 && needs.min > 0 }, `${d.name} (${d.kind}, ${d.rows} rows)`)));
+      usable.map((d) => h('option', { value: d.id, selected: d.id === first }, datasetLabel(d))));
     const dsErr = h('span', { class: 'err', id: 'err-datasets' });
     const seed = h('input', { id: 'job-seed', value: '0', inputmode: 'numeric' });
     const seedErr = h('span', { class: 'err' });
@@ -323,7 +378,8 @@ async function newJobPage(kindName) {
         h('div', { class: 'field' }, h('label', { for: seed.id }, 'Seed'), seed, h('span', { class: 'help' }, 'Same seed and parameters, same result.'), seedErr)),
       params, general, h('button', { type: 'submit', id: 'job-submit' }, 'Submit'));
     current = { kind, fields, inputs, errs, dsSel, seed, general };
-    kind.wire?.(inputs, context); // fields that follow others (e.g. optimize's inputs follow the case)
+    // Fields that follow others (optimize's inputs follow the case, vsensor's engine the dataset).
+    kind.wire?.(inputs, context, { dsSel, datasets });
     for (const [k, v] of query) { // links may preset a field: #/new/vsensor?model=mdl_...
       const input = inputs.get(k);
       if (input && 'value' in input && input.type !== 'checkbox') input.value = v;
@@ -375,8 +431,11 @@ async function jobPage(id) {
   const pct = h('span', { id: 'job-percent' });
   const phase = h('span', { id: 'job-phase' });
   const message = h('span', { id: 'job-message', class: 'muted' });
+  const clock = h('span', { id: 'job-timing', class: 'small muted' });
+  const live = h('div', { id: 'job-live' }); // the kind's view of a progress report (sr: the best formula)
   const chartBox = h('div', { class: 'plot', 'data-plot': 'live' });
-  const chart = liveChart(chartBox, { names: kind?.metric || null, xLabel: kind?.metricX || 'report' });
+  const chart = liveChart(chartBox, { names: kind?.metric || null, xLabel: kind?.metricX || 'progress report', xKey: kind?.metricXKey,
+    yLabel: kind?.metricY || (kind?.metric || []).join(', ') });
   const cancel = h('button', { type: 'button', class: 'danger', id: 'job-cancel', onclick: async () => {
     cancel.disabled = true;
     try { await api(`/jobs/${encodeURIComponent(id)}/cancel`, { method: 'POST' }); toast('Cancel requested'); } catch (e) { toast(e.message, true); cancel.disabled = false; }
@@ -393,24 +452,41 @@ async function jobPage(id) {
     pct.textContent = `${Math.round(100 * f)} %`;
     phase.textContent = p.phase || '';
     message.textContent = p.message || '';
+    if (kind?.live && !isTerminal(job.state)) live.replaceChildren(kind.live(p) || '');
   };
+  // Elapsed time since the job started and the time left, linear in the fraction done.
+  const tick = () => {
+    if (!job.started_at) { clock.textContent = job.state === 'queued' ? 'queued' : ''; return; }
+    const end = job.finished_at ? Date.parse(job.finished_at) : Date.now();
+    const elapsed = Math.max(0, (end - Date.parse(job.started_at)) / 1000);
+    clock.textContent = isTerminal(job.state) ? `took ${timing(1, elapsed).replace(' elapsed', '')}` : timing(latest.fraction || 0, elapsed);
+  };
+  const ticker = setInterval(tick, 1000);
   const setState = (state, error) => {
     job.state = state;
     badge.replaceChildren(stateBadge(state));
     cancel.hidden = isTerminal(state);
+    if (isTerminal(state)) {
+      live.replaceChildren();
+      // The last report's phase is the one the job was in; a succeeded job is done.
+      if (state === 'succeeded') { phase.textContent = 'done'; pct.textContent = '100 %'; }
+      else phase.textContent = `${state} during ${latest.phase || 'its first phase'}`;
+    }
     errorLine.textContent = error ? (typeof error === 'string' ? error : JSON.stringify(error)) : '';
   };
   main.replaceChildren(h('h1', {}, `${job.kind} job `, h('code', { class: 'small' }, job.id), ' ', badge),
     h('div', { class: 'card' },
       h('dl', { class: 'kv' }, h('dt', {}, 'datasets'), h('dd', {}, job.datasets?.length ? job.datasets.map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d}` }, d)]) : h('span', { class: 'muted' }, 'none')),
         h('dt', {}, 'created'), h('dd', {}, when(job.created_at)), h('dt', {}, 'attempts'), h('dd', {}, job.attempts)),
-      h('h2', {}, 'Progress'), barBox, h('p', {}, pct, ' ', h('strong', {}, phase), ' ', message, ' ', cancel), errorLine, chartBox),
+      h('h2', {}, 'Progress'), barBox, h('p', {}, pct, ' ', h('strong', {}, phase), ' ', message, ' ', cancel), h('p', {}, clock), live, errorLine, chartBox),
     resultBox);
   setProgress(job.progress);
   setState(job.state, job.error);
+  tick();
   const showResult = async () => {
     const result = await api(`/jobs/${encodeURIComponent(id)}/result`);
     setProgress({ ...latest, fraction: 1 });
+    setState(job.state, job.error);
     resultBox.replaceChildren(h('h2', {}, 'Result'));
     const card = h('div', { class: 'card' });
     resultBox.append(card);
@@ -422,11 +498,21 @@ async function jobPage(id) {
     }
     card.append(h('details', {}, h('summary', {}, 'Result JSON'), h('pre', { class: 'json' }, JSON.stringify(result, null, 1).slice(0, 200000))));
   };
+  if (isTerminal(job.state)) clearInterval(ticker);
   if (job.state === 'succeeded') { await showResult(); return; }
   if (isTerminal(job.state)) return;
-  leave = watchJob(id, {
-    onProgress: (p) => { setProgress(p); chart.push(p.metrics); if (job.state === 'queued') setState('running'); },
+  const stream = watchJob(id, {
+    onProgress: (p) => {
+      if (job.state === 'queued') { setState('running'); job.started_at ||= new Date().toISOString(); }
+      setProgress(p); chart.push(p.metrics);
+    },
     onState: async (s) => {
+      if (isTerminal(s.state)) {
+        clearInterval(ticker);
+        // The server's start and end times for "took …".
+        try { Object.assign(job, await api(`/jobs/${encodeURIComponent(id)}`), { state: s.state }); } catch { /* keep the local times */ }
+        tick();
+      }
       setState(s.state, s.error);
       if (s.state === 'succeeded') {
         try { await showResult(); } catch (e) { resultBox.replaceChildren(errorBox(e)); }
@@ -434,6 +520,7 @@ async function jobPage(id) {
     },
     onError: (e) => toast(`Event stream: ${e.message}`, true),
   });
+  leave = () => { clearInterval(ticker); stream(); };
 }
 
 // ---------------------------------------------------------------- models

@@ -84,3 +84,48 @@ export function parseCsv(text) {
   }
   return { header, columns };
 }
+
+/**
+ * A dataset as pickers and lists name it: `name (kind, engine, rows rows)`, with the job that
+ * produced it when a job did (derived datasets of one source are told apart by it).
+ */
+export function datasetLabel(d) {
+  const engine = d.meta?.name || 'no engine';
+  return `${d.name} (${d.kind}, ${engine}, ${d.rows} rows${d.source_job ? `, from ${d.source_job}` : ''})`;
+}
+
+/** `42 s`, `3 min 05 s`, `2 h 04 min` (as the terminal client writes durations). */
+export function duration(seconds) {
+  const s = Math.max(0, Math.round(seconds));
+  if (s < 60) return `${s} s`;
+  if (s < 3600) return `${Math.floor(s / 60)} min ${String(s % 60).padStart(2, '0')} s`;
+  return `${Math.floor(s / 3600)} h ${String(Math.floor(s / 60) % 60).padStart(2, '0')} min`;
+}
+
+/**
+ * Elapsed time and the estimated time left, linear in the fraction done (none before 1 %):
+ * `12 s elapsed, about 30 s left`.
+ */
+export function timing(fraction, elapsedS) {
+  const left = fraction > 0.01 && fraction < 1 ? `, about ${duration((elapsedS * (1 - fraction)) / fraction)} left` : '';
+  return `${duration(elapsedS)} elapsed${left}`;
+}
+
+/**
+ * A formula's LaTeX rendered as mathematics by the vendored KaTeX (`vendor/katex`), in a
+ * `span.math` (`display`: a `div`); the LaTeX stays in `data-latex`. Without KaTeX or LaTeX,
+ * the fallback text is shown.
+ */
+export function math(latex, fallback = '', display = false) {
+  const el = h(display ? 'div' : 'span', { class: 'math', 'data-latex': latex || '' });
+  if (latex && window.katex) {
+    try {
+      window.katex.render(latex, el, { displayMode: display, throwOnError: true, output: 'htmlAndMathml' });
+      return el;
+    } catch (e) {
+      el.title = `not rendered: ${e.message}`;
+    }
+  }
+  el.append(h('code', {}, fallback || latex || ''));
+  return el;
+}

@@ -21,10 +21,12 @@ function fit(el, u, height) {
 }
 
 /**
- * A live line chart of metrics against the report number. `push(metrics)` appends one report
- * (an object name -> value); series appear for the names in `names` (or in the first report).
+ * A live line chart of metrics against the report number, or against the metric `xKey` when a
+ * report has it (sr and ivs: the generation). `push(metrics)` appends one report (an object
+ * name -> value); series appear for the names in `names` (or in the first report). Both axes
+ * are labelled (`yLabel`, default the names charted).
  */
-export function liveChart(el, { names = null, xLabel = 'report', height = 240 } = {}) {
+export function liveChart(el, { names = null, xLabel = 'progress report', xKey = null, yLabel = '', height = 240 } = {}) {
   let u = null;
   let keys = names;
   const data = [];
@@ -43,14 +45,18 @@ export function liveChart(el, { names = null, xLabel = 'report', height = 240 } 
         u = fit(el, new uPlot({
           width: widthOf(el), height,
           scales: { x: { time: false } },
-          axes: axes(xLabel),
+          axes: axes(xLabel, yLabel || keys.join(', ')),
           series: [{ label: xLabel }, ...keys.map((k, i) => ({ label: k, stroke: colors[i % colors.length], width: 2 }))],
         }, data, el), height);
       }
-      data[0].push(data[0].length + 1);
+      // x must not decrease (uPlot wants it sorted).
+      const x = xKey && typeof metrics[xKey] === 'number' ? metrics[xKey] : data[0].length + 1;
+      data[0].push(Math.max(x, data[0].length ? data[0][data[0].length - 1] : -Infinity));
       keys.forEach((k, i) => data[i + 1].push(typeof metrics[k] === 'number' ? metrics[k] : null));
       u.setData(data);
       el.dataset.points = data[0].length; // reports charted so far
+      el.dataset.xLabel = xLabel;
+      el.dataset.yLabel = yLabel || keys.join(', ');
     },
     get points() { return data.length ? data[0].length : 0; },
   };
@@ -82,7 +88,7 @@ export function lineChart(el, { x, series, xLabel, yLabel, height = 280, points 
  * A scatter plot of one or more point sets: sets = [{label, xs, ys, color}]. uPlot wants one
  * ascending x: the sets are merged on it with gaps. `identity` adds the line y = x.
  */
-export function scatter(el, sets, { xLabel, yLabel, height = 340, identity = false }) {
+export function scatter(el, sets, { xLabel, yLabel, height = 340, identity = false, zero = false }) {
   const colors = ['#1f6feb', '#d97706', '#16a34a', '#9333ea'];
   const rows = [];
   sets.forEach((s, k) => s.xs.forEach((x, i) => {
@@ -99,6 +105,10 @@ export function scatter(el, sets, { xLabel, yLabel, height = 340, identity = fal
   if (identity) {
     data.push(x.slice());
     series.push({ label: 'y = x', stroke: '#888', dash: [4, 4], width: 1, points: { show: false } });
+  }
+  if (zero) { // residual plots: the line y = 0
+    data.push(x.map(() => 0));
+    series.push({ label: 'y = 0', stroke: '#888', dash: [4, 4], width: 1, points: { show: false } });
   }
   const u = new uPlot({
     width: widthOf(el), height,

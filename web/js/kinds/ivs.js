@@ -8,8 +8,11 @@ export default {
   kind: 'ivs',
   title: 'Input variable selection',
   summary: 'A genetic algorithm searches the subset of candidate inputs whose small neural network predicts the target best on validation rows, penalising subsets larger than n_desired (thesis 4.1, Table 4.1, 5.4).',
-  datasets: { help: 'One or more datasets (one per engine) with the target and candidate columns, e.g. the derived dataset of a qss job.' },
+  datasets: { help: 'One or more datasets (one per engine) with the target and candidate columns, e.g. the derived dataset of a qss job.', prefer: 'derived' },
   metric: ['best', 'mean'],
+  metricX: 'generation',
+  metricXKey: 'generation',
+  metricY: 'fitness J',
   layout: ['target', 'candidates', 'always_in', 'n_desired', 'population', 'generations', 'hidden_neurons', 'restarts',
     'train_fraction', 'split_column', 'mutation', 'elite_fraction', 'crossover_fraction', 'top_k', 'costs'],
   render(result, el) {

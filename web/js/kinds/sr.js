@@ -1,19 +1,29 @@
 // sr: symbolic regression of a model structure with per-dataset parameters (thesis 4.2, 5.5).
 
-import { h, fmt } from '../dom.js';
+import { h, fmt, math } from '../dom.js';
 import { lineChart, scatter } from '../plot.js';
 
 export default {
   kind: 'sr',
   title: 'Symbolic regression',
   summary: 'Genetic programming searches one formula structure for the target; its parameters are calibrated per dataset by local search, and the fitness is the sum of the datasets\u2019 MSEs (thesis 4.2, Table 4.2, 5.5).',
-  datasets: { help: 'One to eight datasets with the target and input columns (one structure, parameters per dataset).' },
+  datasets: { help: 'One to eight datasets with the target and input columns (one structure, parameters per dataset).', prefer: 'derived' },
   metric: ['best'],
+  metricX: 'generation',
+  metricXKey: 'generation',
+  metricY: 'best fitness (sum of MSEs, search scale)',
+  /** While the search runs: the generation's best formula, from the progress message. */
+  live(p) {
+    const m = /best formula (.+)$/.exec(p.message || '');
+    return m ? h('p', { class: 'small' }, 'Current best formula: ', h('code', { id: 'sr-live-formula' }, m[1])) : null;
+  },
   layout: ['target', 'inputs', 'functions', 'population', 'generations', 'max_nodes', 'max_params', 'local_search',
     'train_fraction', 'time_limit_s', 'target_mse', 'formula', 'linear_scaling'],
   render(result, el) {
     const f = result.formula;
-    el.append(h('p', {}, 'Formula (', f.nodes, ' nodes): '), h('pre', { class: 'json', 'data-formula': '' }, f.text),
+    el.append(h('p', {}, 'Formula (', f.nodes, ' nodes): '), h('div', { class: 'formula', id: 'sr-formula' }, math(f.latex, f.text, true)),
+      f.latex_definitions ? h('p', { class: 'small' }, 'where ', math(f.latex_definitions)) : null,
+      h('pre', { class: 'json', 'data-formula': '' }, f.text),
       h('details', {}, h('summary', {}, 'LaTeX, SymPy and C'), h('pre', { class: 'json' },
         f.latex + (f.latex_definitions ? '\nwhere ' + f.latex_definitions : '') + '\n\n' + f.sympy + '\n\n' + (f.c || ''))));
     el.append(h('h3', {}, 'Parameters per dataset'), h('div', { class: 'scroll' }, h('table', { id: 'sr-parameters' },
@@ -32,8 +42,30 @@ export default {
         { label: 'validation', xs: d.validation_points.measured, ys: d.validation_points.predicted },
       ], { xLabel: 'measured', yLabel: 'predicted', identity: true, height: 300 });
     }
+    // Residuals (measured − predicted) against the prediction: structure left in them shows as a trend.
+    const residuals = h('div', { class: 'grid2' });
+    el.append(h('h3', {}, 'Residuals against predicted'), residuals);
+    const minus = (pts) => pts.measured.map((m, i) => m - pts.predicted[i]);
+    for (const d of result.datasets) {
+      const p = h('div', { class: 'plot', 'data-plot': 'sr-residuals' });
+      residuals.append(h('div', {}, h('h4', {}, d.name || d.dataset_id), p));
+      scatter(p, [
+        { label: 'training', xs: d.train_points.predicted, ys: minus(d.train_points) },
+        { label: 'validation', xs: d.validation_points.predicted, ys: minus(d.validation_points) },
+      ], { xLabel: 'predicted', yLabel: 'measured − predicted', zero: true, height: 260 });
+    }
     const front = [...(result.pareto_front || [])].sort((a, b) => a.nodes - b.nodes);
     if (front.length) {
+      // The hall of fame: the best formula of every size on the front, the reported one marked.
+      const chosen = (q) => q.chosen || (!front.some((r) => r.chosen) && q.text === f.text);
+      el.append(h('h3', {}, 'Hall of fame: the front of error against size'), h('div', { class: 'scroll' }, h('table', { id: 'sr-front' },
+        h('thead', {}, h('tr', {}, h('th', {}, ''), h('th', { class: 'num' }, 'size (nodes)'), h('th', { class: 'num' }, 'training error'),
+          h('th', { class: 'num' }, 'validation error'), h('th', {}, 'formula'))),
+        h('tbody', {}, front.map((q) => h('tr', { class: chosen(q) ? 'chosen' : '', 'aria-current': chosen(q) ? 'true' : null, 'data-nodes': q.nodes },
+          h('td', {}, chosen(q) ? h('span', { class: 'mark', title: 'the reported formula (selection rule)' }, '✓ chosen') : ''),
+          h('td', { class: 'num' }, q.nodes), h('td', { class: 'num' }, fmt(q.train_fitness)), h('td', { class: 'num' }, fmt(q.validation_fitness)),
+          h('td', {}, math(q.latex, q.text))))))),
+      h('p', { class: 'small muted' }, 'Errors: the sum of the datasets\u2019 MSEs (thesis 5.5). The chosen formula is the smallest within the selection rule\u2019s margin of the best validation error.'));
       const p = h('div', { class: 'plot', 'data-plot': 'sr-front' });
       el.append(h('h3', {}, 'Error against size (Fig. 5.5)'), p);
       lineChart(p, { x: front.map((q) => q.nodes), xLabel: 'nodes', yLabel: 'fitness', points: true, integerX: true, logY: true,

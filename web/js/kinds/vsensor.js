@@ -38,6 +38,17 @@ export default {
   local: [
     { name: 'filter_window_s', label: 'filter window [s]', type: 'number', default: 0.1, field: 'params.filter', help: 'Window of the pressure-derivative filter, 0.02 to 2 s: the lag bound of an EGR step.' },
   ],
+  /** The engine follows the chosen dataset: the built-in engine whose metadata it carries. */
+  wire(inputs, { engines }, { dsSel, datasets }) {
+    const engine = inputs.get('engine');
+    const follow = () => {
+      const meta = datasets.find((d) => d.id === dsSel.value)?.meta;
+      const match = meta && engines.find((e) => e.name === meta.name || e.meta?.name === meta.name);
+      if (match) engine.value = match.name;
+    };
+    dsSel.addEventListener('change', follow);
+    follow();
+  },
   toParams({ filter_window_s, combustion_model, ...rest }) {
     const params = { ...rest };
     if (combustion_model) params.combustion_model = combustion_model;
