@@ -105,6 +105,7 @@ fn dataset_to_pb(r: &DatasetRecord, with_stats: bool, existing: bool) -> pb::Dat
                         min: s.min,
                         max: s.max,
                         mean: s.mean,
+                        unit: calib_worker::csv::unit_of(n).unwrap_or_default().into(),
                     })
                 })
                 .collect()

@@ -155,7 +155,8 @@ test('dataset page shows column statistics and a scatter plot', T, async () => {
   await page.waitForSelector('#column-stats tbody tr');
   const rows = await page.$$eval('#column-stats tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
   const ne = rows.find((r) => r[0] === 'n_e');
-  assert.deepEqual(ne.slice(1), ['1000', '2444', '4000'], 'min, mean (16 points at 2500 rpm on average, 2 at 2000), max');
+  assert.equal(ne[1], 'rpm', 'the unit (docs/data-format.md)');
+  assert.deepEqual(ne.slice(2), ['1000', '2444', '4000'], 'min, mean (16 points at 2500 rpm on average, 2 at 2000), max');
   await page.selectOption('#scatter-x', 'm_f');
   await page.selectOption('#scatter-y', 'p_2');
   const canvas = page.locator('[data-plot=scatter] canvas').first();
@@ -184,9 +185,13 @@ test('a spin job moves the progress bar live and charts its metric', T, async ()
   assert.ok(new Set(mid).size >= 3, `the bar moved through several widths: ${seen}`);
   assert.ok(seen.every((w, i) => i === 0 || w >= seen[i - 1]), `never backwards: ${seen}`);
   assert.equal(await barWidth(), 100);
-  assert.equal(await page.textContent('#job-phase'), 'spinning');
+  assert.equal(await page.textContent('#job-phase'), 'done', 'a finished job shows its end, not its last phase');
   const ink = await inked(page.locator('[data-plot=live] canvas').first());
   assert.ok(ink.n > 200, `metric chart drawn: ${JSON.stringify(ink)}`);
+  const live = page.locator('[data-plot=live]');
+  assert.equal(await live.getAttribute('data-x-label'), 'progress report');
+  assert.ok((await live.getAttribute('data-y-label')).length > 0, 'the y axis is labelled');
+  await page.waitForSelector('#job-timing >> text=/^took \\d+ s$/');
   await shot('04-spin');
 });
 
@@ -404,6 +409,22 @@ test('a real sr job runs to the end: formula, parameters per dataset, fits and t
   const rows = await page.$$eval('#sr-parameters tbody tr', (trs) => trs.map((tr) => tr.cells[0].textContent));
   assert.equal(rows.length, 2, `a parameter row per dataset: ${rows}`);
   assert.match(rows.join(' '), /planted_a/, 'datasets are named');
+  // The hall of fame: a row per front member, the reported formula's marked, formulas as mathematics.
+  const fame = await page.$$eval('#sr-front tbody tr', (trs) => trs.map((tr) => ({ chosen: tr.classList.contains('chosen'),
+    nodes: Number(tr.dataset.nodes), mark: tr.cells[0].textContent, katex: !!tr.cells[4].querySelector('.katex-html'),
+    shown: tr.cells[4].querySelector('.katex-html')?.textContent || tr.cells[4].textContent })));
+  assert.equal(fame.length, result.pareto_front.length, 'one row per front member');
+  assert.deepEqual(fame.filter((r) => r.chosen).map((r) => r.nodes), [result.formula.nodes], 'exactly the reported formula is marked');
+  assert.equal(fame.find((r) => r.chosen).mark, '✓ chosen');
+  assert.ok(fame.every((r) => r.katex), 'every formula rendered by KaTeX');
+  assert.ok(fame.every((r) => !/\\[a-z]+|[{}^]/.test(r.shown)), `no raw LaTeX shown: ${fame.map((r) => r.shown)}`);
+  assert.ok(await page.isVisible('#sr-formula .katex-display'), 'the reported formula as displayed mathematics');
+  assert.equal(await page.getAttribute('#sr-formula .math', 'data-latex'), result.formula.latex);
+  assert.equal((await page.$$('[data-plot=sr-residuals]')).length, 2, 'one residual plot per dataset');
+  for (const canvas of await page.locator('[data-plot=sr-residuals] canvas').all()) {
+    const ink = await inked(canvas);
+    assert.ok(ink.n > 300, `residuals drawn: ${JSON.stringify(ink)}`);
+  }
   await shot('09-sr');
 });
 
@@ -704,6 +725,145 @@ test('a real vsensor job from its form: measured, estimated and quasi-static cur
   await page.waitForSelector('#param-emission_model');
   const offered = await page.$$eval('#param-emission_model option', (os) => os.map((o) => o.value));
   assert.deepEqual(offered, ['ground_truth', model.id], 'emission models only');
+});
+
+test('the datasets page shows no stray null and lists each dataset’s engine', T, async () => {
+  await page.goto(server.url + '/#/datasets');
+  await page.waitForSelector('#dataset-list');
+  const texts = await page.$eval('#main', (m) => [...m.childNodes].filter((n) => n.nodeType === 3).map((n) => n.textContent.trim()).filter(Boolean));
+  assert.deepEqual(texts, [], 'no text nodes (a literal null) between the cards');
+  assert.ok(!/\bnull\b/.test(await page.textContent('#main')), 'no "null" anywhere');
+  const { engines } = await (await page.request.get(`${server.url}/api/v1/engines`)).json();
+  const light = engines.find((e) => e.name === 'light_duty').meta.name;
+  const bench = await page.$$eval('#dataset-list tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)).find((r) => r[0] === 'bench'));
+  assert.equal(bench[2], light, 'the engine column');
+});
+
+/** A qss job on `ds` through the API; returns [job id, result]. */
+async function qssOn(ds, params) {
+  const r = await page.request.post(`${server.url}/api/v1/jobs`, { data: { kind: 'qss', datasets: [ds], params } });
+  const { id } = await r.json();
+  for (let i = 0; i < 300; i++) {
+    const j = await (await page.request.get(`${server.url}/api/v1/jobs/${id}`)).json();
+    if (j.state === 'succeeded') return [id, await (await page.request.get(`${server.url}/api/v1/jobs/${id}/result`)).json()];
+    assert.ok(!['failed', 'cancelled'].includes(j.state), JSON.stringify(j));
+    await page.waitForTimeout(100);
+  }
+  throw new Error('qss did not finish');
+}
+
+test('pickers name each dataset by name, kind, engine and producing job; ivs and sr start on a derived table', T, async () => {
+  const { datasets } = await (await page.request.get(`${server.url}/api/v1/datasets`)).json();
+  const bench = datasets.find((d) => d.name === 'bench');
+  // Two qss runs of one source with other outputs and candidates: two names, not "bench qss" twice.
+  const [jobA, a] = await qssOn(bench.id, { outputs: ['nox'], candidates: ['p_2'] });
+  const [jobB, b] = await qssOn(bench.id, { outputs: ['nox', 'pm'], candidates: ['u_soi'] });
+  assert.equal(a.produced_datasets[0].name, 'bench qss (nox; p_2)');
+  assert.equal(b.produced_datasets[0].name, 'bench qss (nox, pm; u_soi)');
+  const { engines } = await (await page.request.get(`${server.url}/api/v1/engines`)).json();
+  const light = engines.find((e) => e.name === 'light_duty').meta.name;
+  for (const kind of ['sr', 'ivs']) {
+    await page.goto(`${server.url}/#/new/${kind}`);
+    await page.waitForSelector('#job-datasets option', { state: 'attached' });
+    const chosen = await page.$$eval('#job-datasets option:checked', (os) => os.map((o) => o.value));
+    assert.deepEqual(chosen, [b.produced_datasets[0].id], `${kind} starts on the newest derived table`);
+    const labels = await page.$$eval('#job-datasets option', (os) => os.map((o) => o.text));
+    assert.ok(labels.includes(`bench qss (nox; p_2) (derived, ${light}, 18 rows, from ${jobA})`), labels.join('\n'));
+    assert.ok(labels.includes(`bench qss (nox, pm; u_soi) (derived, ${light}, 18 rows, from ${jobB})`), labels.join('\n'));
+    const derived = labels.filter((l) => l.includes('(derived,'));
+    assert.equal(new Set(derived).size, derived.length, `no two derived tables read the same: ${derived}`);
+  }
+  await page.goto(`${server.url}/#/new/qss`);
+  await page.waitForSelector('#job-datasets option', { state: 'attached' });
+  const labels = await page.$$eval('#job-datasets option', (os) => os.map((o) => o.text));
+  assert.ok(labels.includes(`bench (static, ${light}, 18 rows)`), labels.join('\n'));
+  await shot('17-pickers');
+});
+
+/** A transient of 2 s at 10 Hz with a NOx step at 1 s, for `engine`. */
+async function uploadTransient(name, engine) {
+  let csv = 't,n_e,m_f,nox\n';
+  for (let i = 0; i < 20; i++) csv += `${(i / 10).toFixed(1)},2000,${i < 10 ? 1e-3 : 2e-3},${i < 10 ? 1e-5 : 3e-5}\n`;
+  const r = await page.request.post(`${server.url}/api/v1/datasets?name=${encodeURIComponent(name)}&kind=transient&engine=${engine}`,
+    { data: csv, headers: { 'Content-Type': 'text/csv' } });
+  assert.ok([200, 201].includes(r.status()), await r.text());
+  return (await r.json()).id;
+}
+
+test('dataset page: units, engine metadata, the producing job, a CSV download and a transient against time', T, async () => {
+  const { datasets } = await (await page.request.get(`${server.url}/api/v1/datasets`)).json();
+  const derived = datasets.find((d) => d.name === 'bench qss (nox; p_2)');
+  await page.goto(`${server.url}/#/datasets/${derived.id}`);
+  await page.waitForSelector('#column-stats tbody tr');
+  const units = Object.fromEntries(await page.$$eval('#column-stats tbody tr', (trs) => trs.map((tr) => [tr.cells[0].textContent, tr.cells[1].textContent])));
+  assert.equal(units.n_e, 'rpm');
+  assert.equal(units.c_m, 'm/s');
+  assert.equal(units.u0_p_2, 'Pa');
+  assert.equal(units.gamma_nox, '-');
+  assert.equal(units.mu_nox, '–', 'a column data-format.md gives no unit');
+  assert.equal(await page.textContent('#dataset-source a'), derived.source_job);
+  assert.equal(await page.getAttribute('#dataset-source a', 'href'), `#/jobs/${derived.source_job}`);
+  const light = (await (await page.request.get(`${server.url}/api/v1/engines`)).json()).engines.find((e) => e.name === 'light_duty').meta;
+  assert.equal(await page.textContent('#dataset-engine dd[data-key=name]'), light.name);
+  assert.equal(await page.textContent('#dataset-engine dd[data-key=displacement]'), `${Number((light.displacement * 1e3).toPrecision(4))} l`);
+  const [download] = await Promise.all([page.waitForEvent('download'), page.click('#dataset-csv')]);
+  const served = await (await page.request.get(`${server.url}/api/v1/datasets/${derived.id}/csv`)).text();
+  const { readFileSync } = await import('node:fs');
+  assert.equal(readFileSync(await download.path(), 'utf8'), served, 'the download is the dataset’s CSV');
+  assert.match(download.suggestedFilename(), /\.csv$/);
+  // A transient: a signal against time by default.
+  const step = await uploadTransient('nox step', 'light_duty');
+  await page.goto(`${server.url}/#/datasets/${step}`);
+  await page.waitForSelector('[data-plot=timeseries] canvas');
+  assert.equal(await page.inputValue('#scatter-x'), 't');
+  assert.equal(await page.inputValue('#scatter-y'), 'nox');
+  const ink = await inked(page.locator('[data-plot=timeseries] canvas').first());
+  assert.ok(ink.n > 300, `drawn: ${JSON.stringify(ink)}`);
+  await shot('18-transient');
+  await page.selectOption('#scatter-x', 'n_e');
+  await page.waitForSelector('[data-plot=scatter] canvas');
+});
+
+test('vsensor’s engine follows the chosen dataset', T, async () => {
+  const heavy = await uploadTransient('heavy step', 'heavy_duty');
+  const light = await uploadTransient('light step', 'light_duty');
+  await page.goto(`${server.url}/#/new/vsensor?dataset=${heavy}`);
+  await page.waitForSelector('#param-engine');
+  assert.equal(await page.inputValue('#param-engine'), 'heavy_duty');
+  await page.selectOption('#job-datasets', light);
+  assert.equal(await page.inputValue('#param-engine'), 'light_duty');
+  await page.selectOption('#job-datasets', heavy);
+  assert.equal(await page.inputValue('#param-engine'), 'heavy_duty');
+});
+
+test('a running sr job shows its current best formula, the elapsed time and the time left', T, async () => {
+  const ids = await uploadPlanted();
+  await page.goto(`${server.url}/#/new/sr`);
+  await page.waitForSelector('#job-submit');
+  await page.selectOption('#job-datasets', ids);
+  await page.fill('#param-target', 'y');
+  await page.fill('#param-inputs', 'x1, x2, x3');
+  await page.fill('#param-population', '300');
+  await page.fill('#param-generations', '500');
+  await page.click('#job-submit');
+  await page.waitForSelector('#sr-live-formula', { timeout: 30_000 });
+  const formula = await page.textContent('#sr-live-formula');
+  assert.ok(formula.length > 0, 'a formula');
+  assert.match(await page.textContent('#job-message'), /best formula \S/, 'taken from the progress message');
+  await page.waitForSelector('#job-timing >> text=/\\d+ s elapsed, about .+ left/', { timeout: 20_000 });
+  const live = page.locator('[data-plot=live]');
+  assert.equal(await live.getAttribute('data-x-label'), 'generation');
+  assert.match(await live.getAttribute('data-y-label'), /best fitness/);
+  await shot('19-sr-live');
+  await page.click('#job-cancel');
+  await page.waitForSelector('#job-state >> text=cancelled', { timeout: 20_000 });
+  assert.match(await page.textContent('#job-phase'), /^cancelled during /);
+  assert.equal(await page.$('#sr-live-formula'), null, 'no live formula once the job ended');
+  await page.click('nav >> text=Jobs');
+  await page.waitForSelector('#job-list');
+  const progress = await page.$$eval('#job-list tbody tr', (trs) => trs.map((tr) => [tr.cells[2].textContent, tr.cells[3].textContent]));
+  assert.ok(progress.filter(([s]) => s === 'succeeded').every(([, p]) => p === '100 % done'), JSON.stringify(progress));
+  assert.ok(progress.some(([s, p]) => s === 'cancelled' && /^cancelled at \d+ % /.test(p)), JSON.stringify(progress));
 });
 
 test('on an empty database the datasets page points at the job measuring the demo data', T, async () => {

@@ -69,6 +69,7 @@ async fn upload_raw_and_multipart_dedupe_list_get_csv_delete(backend: Backend) {
         (Some(1.0e-5), Some(6.0e-5))
     );
     assert!((nox["mean"].as_f64().unwrap() - 10.0e-5 / 3.0).abs() < 1e-18);
+    assert_eq!(nox["unit"], "kg/s", "the unit of docs/data-format.md");
 
     // CSV back: values round-trip exactly.
     let back = client()

@@ -46,6 +46,17 @@ async fn upload_submit_watch_result_health_reflection() {
         .unwrap()
         .into_inner();
     assert_eq!((ds.rows, ds.existing, ds.stats.len()), (3, false, 4));
+    let unit = |n: &str| {
+        ds.stats
+            .iter()
+            .find(|s| s.name == n)
+            .map(|s| s.unit.clone())
+    };
+    assert_eq!(
+        unit("n_e").as_deref(),
+        Some("rpm"),
+        "units as docs/data-format.md"
+    );
     let again = c
         .upload_dataset(upload_stream(meta.clone(), small_static_csv(), 1000))
         .await
