@@ -419,6 +419,8 @@ test('a real sr job runs to the end: formula, parameters per dataset, fits and t
   assert.ok(fame.every((r) => r.katex), 'every formula rendered by KaTeX');
   assert.ok(fame.every((r) => !/\\[a-z]+|[{}^]/.test(r.shown)), `no raw LaTeX shown: ${fame.map((r) => r.shown)}`);
   assert.ok(await page.isVisible('#sr-formula .katex-display'), 'the reported formula as displayed mathematics');
+  const stray = await page.$eval('#job-result .card', (c) => [...c.childNodes].filter((n) => n.nodeType === 3 && n.textContent.trim()).map((n) => n.textContent));
+  assert.deepEqual(stray, [], 'no stray text (a literal null) in the result view');
   assert.equal(await page.getAttribute('#sr-formula .math', 'data-latex'), result.formula.latex);
   assert.equal((await page.$$('[data-plot=sr-residuals]')).length, 2, 'one residual plot per dataset');
   for (const canvas of await page.locator('[data-plot=sr-residuals] canvas').all()) {

@@ -11,7 +11,7 @@ export default {
   metric: ['best'],
   metricX: 'generation',
   metricXKey: 'generation',
-  metricY: 'best fitness (sum of MSEs, search scale)',
+  metricY: 'best fitness',
   /** While the search runs: the generation's best formula, from the progress message. */
   live(p) {
     const m = /best formula (.+)$/.exec(p.message || '');
@@ -22,7 +22,7 @@ export default {
   render(result, el) {
     const f = result.formula;
     el.append(h('p', {}, 'Formula (', f.nodes, ' nodes): '), h('div', { class: 'formula', id: 'sr-formula' }, math(f.latex, f.text, true)),
-      f.latex_definitions ? h('p', { class: 'small' }, 'where ', math(f.latex_definitions)) : null,
+      f.latex_definitions ? h('p', { class: 'small' }, 'where ', math(f.latex_definitions)) : '', // (append() would write null)
       h('pre', { class: 'json', 'data-formula': '' }, f.text),
       h('details', {}, h('summary', {}, 'LaTeX, SymPy and C'), h('pre', { class: 'json' },
         f.latex + (f.latex_definitions ? '\nwhere ' + f.latex_definitions : '') + '\n\n' + f.sympy + '\n\n' + (f.c || ''))));
