@@ -65,6 +65,9 @@ pub struct ColumnSummary<'a> {
     pub min: Option<f64>,
     pub max: Option<f64>,
     pub mean: Option<f64>,
+    /// The column's unit per docs/data-format.md (`-`: dimensionless); null for a column it
+    /// does not name.
+    pub unit: Option<&'static str>,
 }
 
 /// A dataset as the routes show it: the list view, and with `stats` the full one.
@@ -127,6 +130,7 @@ impl<'a> Dataset<'a> {
                 min: s.map(|s| s.min),
                 max: s.map(|s| s.max),
                 mean: s.map(|s| s.mean),
+                unit: calib_worker::csv::unit_of(name),
             })
             .collect();
         Dataset {
