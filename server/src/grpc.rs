@@ -439,6 +439,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "cost_interval", q.cost_interval);
             put(&mut p, "constraints", q.constraints.map(constraints_json));
             put(&mut p, "gradient", q.gradient);
+            put(&mut p, "tail", q.tail);
             merge_extra(&mut p, &q.extra_json)?;
             "optimize"
         }

@@ -635,6 +635,7 @@ mod tests {
                     ..Default::default()
                 }),
                 gradient: Some("central".into()),
+                tail: Some(0.3),
             })],
             #[cfg(feature = "test-jobs")]
             JobKind::Spin => vec![],

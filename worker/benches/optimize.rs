@@ -15,12 +15,16 @@
 //!   with u_vtg, u_egr, each with the exact gradient and with forward differences (the previous
 //!   default) in the same run: wall times, final costs, the totals beside each other and beside
 //!   the thesis's Table 7.5; the exact job also on one thread (the same bits).
+//! - the window's end: the default jobs of the load step and the load drop (and the load drop
+//!   with u_soi alone) with the window cost alone (tail 0) and with the default tail: window
+//!   and horizon totals, final cost, wall time (`-- window_end`: only this part).
 
 use std::time::Instant;
 
 use calib_worker::mvem::EngineParams;
+use calib_worker::optimize::cost::TotalsRow;
 use calib_worker::optimize::engine::{EngineCase, EngineProblem};
-use calib_worker::optimize::params::{OptimizeParams, OptimizeSpec};
+use calib_worker::optimize::params::{Case, OptimizeParams, OptimizeSpec};
 use calib_worker::optimize::problem::{Parametrisation, TimeGrid, TransientProblem};
 use calib_worker::optimize::run::{OptimizeResult, optimize};
 use calib_worker::optimize::solver::{
@@ -299,7 +303,54 @@ fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
     println!("  thesis Table 7.5: {thesis}");
 }
 
+/// The window's end: per case (load step and load drop with their default inputs, the load drop
+/// with u_soi alone) the default job with the thesis's window cost alone (tail 0) and with the
+/// default tail, in the same run: wall time, final cost, window and horizon totals as % of
+/// the reference. `cargo bench -p calib-worker --bench optimize -- window_end` runs only this.
+fn window_end() {
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    for (case, inputs) in [
+        (Case::LoadStep, None),
+        (Case::LoadDrop, None),
+        (Case::LoadDrop, Some(vec!["u_soi".to_string()])),
+    ] {
+        for tail in [0.0, OptimizeParams::default().tail] {
+            let spec = OptimizeParams {
+                case,
+                inputs: inputs.clone(),
+                tail,
+                ..OptimizeParams::default()
+            }
+            .resolve()
+            .unwrap();
+            let (wall, r) = job(&spec, &ctx);
+            let pct = |rows: &[TotalsRow]| {
+                let p = rows[1].percent;
+                format!(
+                    "m_f {:.1} %, NOx {:.1} %, PM {:.1} %",
+                    p.m_f, p.m_nox, p.m_pm
+                )
+            };
+            println!(
+                "window end, {case:?} {}, tail {tail} s: {wall:.1} s wall, {} evaluations, start {:.5} (reference {:.5}) \
+                 -> cost {:.5}; window {}; horizon {}",
+                r.inputs.join(", "),
+                r.evaluations,
+                r.stages[0].result.start_cost,
+                r.reference_cost,
+                r.optimized_cost,
+                pct(&r.totals),
+                pct(&r.totals_horizon)
+            );
+        }
+    }
+}
+
 fn main() {
+    window_end();
+    if std::env::args().any(|a| a == "window_end") {
+        return;
+    }
     engine_case_1(
         &["u_soi", "p_f", "u_vtg", "u_egr"],
         true,

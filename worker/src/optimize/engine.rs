@@ -4,7 +4,8 @@
 //!
 //! Each simulation starts from a clone of the engine as it stands when the window opens (all
 //! runs agree before t0: the inputs there are the reference's) and steps the fixed-step
-//! integrator to the end of the cost interval (the window by default, (7.55)), so the cost is a
+//! integrator to the end of the cost interval (the window (7.55) and its tail by default, on
+//! which the inputs return to the reference, [`EngineCase::shooting_value`]), so the cost is a
 //! deterministic, smooth function of q. Finite-difference gradients go further
 //! ([`EngineCase::costs_along_axes`]): a perturbed run starts from the unperturbed run's state
 //! where the perturbed segment opens.
@@ -57,6 +58,9 @@ pub struct EngineCase {
     /// unless `cost_interval` is the horizon.
     window: [f64; 2],
     cost_interval: CostInterval,
+    /// The window's tail [s]: the optimised inputs blend back to the reference over
+    /// [t1, t1 + tail], and the window cost integrates up to t1 + tail ([`EngineCase::shooting_value`]).
+    tail: f64,
     /// Cost evaluations simulate up to (not including) this step: the one after the sample at t1
     /// (the end of the horizon when the cost integrates over it).
     end_step: usize,
@@ -224,9 +228,12 @@ impl EngineCase {
             constraints: spec.constraints.clone(),
             window: spec.window,
             cost_interval: spec.cost_interval,
-            // the sample at t1 is recorded by step round(t1 / STEP)
+            tail: spec.tail,
+            // the sample at t1 + tail is recorded by step round((t1 + tail) / STEP)
             end_step: match spec.cost_interval {
-                CostInterval::Window => (((spec.window[1] / STEP).round() as usize) + 1).min(steps),
+                CostInterval::Window => {
+                    ((((spec.window[1] + spec.tail) / STEP).round() as usize) + 1).min(steps)
+                }
                 CostInterval::Horizon => steps,
             },
             prefix: Prefix {
@@ -458,11 +465,12 @@ impl EngineCase {
         mut checkpoints: Option<&mut Vec<Prefix>>,
     ) -> Option<Prefix> {
         let modify = |t: f64, cmd: &mut Command, t_l: &mut f64| {
-            if let Some((par, q)) = shooting
-                && let Some(k) = par.grid.segment_at(t)
-            {
+            if let Some((par, q)) = shooting {
                 for (c, &input) in inputs.iter().enumerate() {
-                    set_value(cmd, t_l, input, q[par.index(c, k)]);
+                    let reference = command_value(cmd, *t_l, input);
+                    if let Some(v) = self.shooting_value(par, q, c, t, reference) {
+                        set_value(cmd, t_l, input, v);
+                    }
                 }
             }
         };
@@ -521,9 +529,10 @@ impl EngineCase {
             let t = k as f64 * STEP;
             let mut cmd: Command<Var> = self.commands[k].lift();
             let mut t_l = Var::cst(self.load[k]);
-            if let Some(seg) = par.grid.segment_at(t) {
-                for (c, &input) in inputs.iter().enumerate() {
-                    set_value(&mut cmd, &mut t_l, input, qv[par.index(c, seg)]);
+            for (c, &input) in inputs.iter().enumerate() {
+                let reference = command_value(&self.commands[k], self.load[k], input);
+                if let Some(v) = self.shooting_value(par, &qv, c, t, reference) {
+                    set_value(&mut cmd, &mut t_l, input, v);
                 }
             }
             cmd.fuel = Fuel::Torque {
@@ -553,22 +562,71 @@ impl EngineCase {
         Some((cost.val(), g))
     }
 
-    /// The cost of a run: (7.59) or (7.62) over the cost interval, plus the path-constraint
-    /// penalty (0 when off).
-    pub fn cost_of<T: Real>(&self, tr: &Transient<T>) -> T {
+    /// Input `c` at time t [s] under the shooting parameters q (f64, or the tape's inputs):
+    /// inside the window its segment's value; on the tail after t1 a linear blend from the last
+    /// segment's value u_N to the reference u_ref(t),
+    /// u(t) = u_N (1 - s) + u_ref(t) s with s = (t - t1) / tail in [0, 1);
+    /// `None` elsewhere (the reference). The tail is the standard remedy against the end effect
+    /// of a finite-horizon cost: the horizon is extended by a stretch on which a known
+    /// controller (here the ECU's commands) takes over, so the cost counts what the state left
+    /// at t1 costs under it, a terminal cost by simulation (Mayne, Rawlings, Rao and Scokaert,
+    /// "Constrained model predictive control: stability and optimality", Automatica 36, 2000,
+    /// section 3: the terminal cost as the cost-to-go of a local controller); the blend keeps
+    /// the inputs continuous at t1 so no jump back to the ECU excites the gas path.
+    pub fn shooting_value<T: Real>(
+        &self,
+        par: &Parametrisation,
+        q: &[T],
+        c: usize,
+        t: f64,
+        reference: f64,
+    ) -> Option<T> {
+        if let Some(k) = par.grid.segment_at(t) {
+            return Some(q[par.index(c, k)]);
+        }
+        let s = (t - par.grid.t1) / self.tail;
+        (t > par.grid.t1 && s < 1.0)
+            .then(|| q[par.index(c, par.grid.segments - 1)] * (1.0 - s) + reference * s)
+    }
+
+    /// The named terms of the cost of a run over the cost interval (the window and its tail,
+    /// or the horizon); [`EngineCase::cost_of`] is their sum.
+    pub fn cost_terms<T: Real>(&self, tr: &Transient<T>) -> CostTerms<T> {
         let windowed;
         let tr = match self.cost_interval {
             CostInterval::Window => {
-                windowed = tr.window(self.window[0], self.window[1]);
+                windowed = tr.window(self.window[0], self.window[1] + self.tail);
                 &windowed
             }
             CostInterval::Horizon => tr,
         };
-        let j = match self.cost {
-            Cost::Emissions { w } => emission_cost(tr, w),
-            Cost::Driveability { w1, w2 } => driveability_cost(tr, w1, w2, self.p.fuel.h_l),
-        };
-        j + self.constraints.penalty(tr)
+        CostTerms {
+            objective: match self.cost {
+                Cost::Emissions { w } => emission_cost(tr, w),
+                Cost::Driveability { w1, w2 } => driveability_cost(tr, w1, w2, self.p.fuel.h_l),
+            },
+            path: self.constraints.penalty(tr),
+        }
+    }
+
+    /// The cost of a run: the sum of [`EngineCase::cost_terms`].
+    pub fn cost_of<T: Real>(&self, tr: &Transient<T>) -> T {
+        self.cost_terms(tr).total()
+    }
+}
+
+/// The terms of the cost of one run, each over the cost interval; the cost is their sum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostTerms<T> {
+    /// (7.59) or (7.62).
+    pub objective: T,
+    /// The path-constraint penalty ([`super::cost::PathConstraints::penalty`], 0 when off).
+    pub path: T,
+}
+
+impl<T: Real> CostTerms<T> {
+    pub fn total(&self) -> T {
+        self.objective + self.path
     }
 }
 

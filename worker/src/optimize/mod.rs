@@ -10,17 +10,20 @@
 //! 2. [`engine::EngineCase::new`] settles the engine under the baseline ECU and records the ECU
 //!    run (commands and delivered torque); for each grid an [`engine::EngineProblem`] implements
 //!    [`TransientProblem`]: `cost(q)` replays the reference commands from a clone of the engine
-//!    at the opening of the window with the optimised inputs piecewise constant inside it
-//!    (fixed-step integrator, so finite differences are not spoilt by step-size noise) up to
-//!    the end of the window, the fuel from the torque controller (7.52) for the reference
+//!    at the opening of the window with the optimised inputs piecewise constant inside it and
+//!    blending back to the reference over the window's tail after it
+//!    ([`engine::EngineCase::shooting_value`]; fixed-step integrator, so finite differences are
+//!    not spoilt by step-size noise) up to the end of the tail, the fuel from the torque controller (7.52) for the reference
 //!    torque, fills a [`cost::Transient`] with the emissions of the chosen model (the ground
 //!    truth, or a fitted raw emission model, [`emissions`]) and returns
-//!    [`cost::emission_cost`] or [`cost::driveability_cost`] over the window (7.55) plus
-//!    [`cost::PathConstraints::penalty`]. Its gradient is exact by default
+//!    [`cost::emission_cost`] or [`cost::driveability_cost`] over the window (7.55) and its
+//!    tail plus [`cost::PathConstraints::penalty`] (the named terms of
+//!    [`engine::EngineCase::cost_terms`]). Its gradient is exact by default
 //!    ([`engine::EngineCase::cost_gradient`]: the same replay recorded on a reverse-mode tape,
 //!    [`crate::mvem::ad`]); its finite-difference gradient (param `gradient`) restarts each
 //!    perturbed run from the state where the perturbed segment opens.
-//! 3. [`refine`] runs the grids from the reference (progress as one overall fraction);
+//! 3. [`refine`] runs the grids from the reference (its segment means or midpoint values, the
+//!    cheaper; progress as one overall fraction);
 //!    [`engine::Run::totals`] and [`cost::totals_table`] give the Table 7.5-7.7 rows over the
 //!    window, beside the whole horizon and, with a fitted model, the ground truth.
 

@@ -198,9 +198,17 @@ pub struct OptimizeParams {
     /// Default: the case's.
     #[serde(default)]
     pub cost: Option<CostSpec>,
-    /// Where the cost integrates. Default: the window.
+    /// Where the cost integrates. Default: the window (and its tail).
     #[serde(default)]
     pub cost_interval: CostInterval,
+    /// The window's tail [s]: after t1 each optimised input returns linearly from its last
+    /// segment's value to the reference over this time, and the window cost integrates over
+    /// [t0, t1 + tail] (clipped at the end of the horizon), so the last segments pay for what
+    /// they leave behind (see [`super::engine`]). 0: the cost of (7.55) alone, which the
+    /// optimum exploits at the window's end. Default 0.5.
+    #[serde(default = "default_tail")]
+    #[schemars(range(min = 0.0, max = 2.0))]
+    pub tail: f64,
     /// "ground_truth" (the virtual engine's emissions) or a fitted raw emission model: its id
     /// (the server replaces it by the stored spec) or the spec itself.
     #[serde(default)]
@@ -229,6 +237,9 @@ fn default_grid() -> f64 {
 fn default_max_iterations() -> usize {
     100
 }
+fn default_tail() -> f64 {
+    0.5
+}
 
 impl Default for OptimizeParams {
     fn default() -> Self {
@@ -243,6 +254,7 @@ impl Default for OptimizeParams {
             grids: None,
             cost: None,
             cost_interval: CostInterval::Window,
+            tail: default_tail(),
             emission_model: EmissionModelChoice::default(),
             max_iterations: default_max_iterations(),
             constraints: PathConstraints::default(),
@@ -267,6 +279,8 @@ pub struct OptimizeSpec {
     pub grids: Vec<TimeGrid>,
     pub cost: Cost,
     pub cost_interval: CostInterval,
+    /// The window's tail [s] (`OptimizeParams::tail`), clipped at the end of the horizon.
+    pub tail: f64,
     pub emission_model: EmissionModelChoice,
     pub max_iterations: usize,
     pub constraints: PathConstraints,
@@ -499,6 +513,11 @@ impl OptimizeParams {
             )
         })?;
         check(
+            self.tail.is_finite() && (0.0..=2.0).contains(&self.tail),
+            "params.tail",
+            || format!("must lie in [0, 2] s, got {}", self.tail),
+        )?;
+        check(
             self.grid.is_finite() && self.grid > 0.0,
             "params.grid",
             || format!("must be positive, got {}", self.grid),
@@ -575,6 +594,7 @@ impl OptimizeParams {
             grids,
             cost,
             cost_interval: self.cost_interval,
+            tail: self.tail.min(transient.duration - t1),
             emission_model: self.emission_model.clone(),
             max_iterations: self.max_iterations,
             constraints: self.constraints.clone(),
@@ -645,6 +665,10 @@ mod tests {
             EmissionModelChoice::Named("ground_truth".into())
         );
         assert_eq!(s.cost_interval, CostInterval::Window);
+        assert_eq!(s.tail, 0.5);
+        // The tail is clipped at the end of the 4 s horizon.
+        let clipped = parse(r#"{"window": [0.4, 3.6]}"#).resolve().unwrap().tail;
+        assert!((clipped - 0.4).abs() < 1e-12, "{clipped}");
         assert_eq!(
             parse(r#"{"cost_interval": "horizon"}"#)
                 .resolve()
@@ -778,6 +802,8 @@ mod tests {
             ),
             (r#"{"window": [1.0, 0.5]}"#, "params.window"),
             (r#"{"window": [0.3, 4.5]}"#, "params.window"),
+            (r#"{"tail": -0.1}"#, "params.tail"),
+            (r#"{"tail": 2.5}"#, "params.tail"),
             (r#"{"grid": 0}"#, "params.grid"),
             (r#"{"grid": 0.001}"#, "params.grid"),
             (r#"{"grid": 0.3}"#, "params.grid"),

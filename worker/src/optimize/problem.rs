@@ -88,13 +88,32 @@ impl Parametrisation {
         }
     }
 
-    /// Parameters sampling `reference(channel, t)` at the segment midpoints (the start of the
-    /// coarsest grid: "initial values ... equal to those of the smoothed inputs", 7.3.4).
+    /// Parameters sampling `reference(channel, t)` at the segment midpoints (how [`Self::resample`]
+    /// carries an optimum to a finer grid).
     pub fn sample(&self, reference: &dyn Fn(usize, f64) -> f64) -> Vec<f64> {
         let mut q = vec![0.0; self.n()];
         for c in 0..self.channels {
             for k in 0..self.grid.segments {
                 q[self.index(c, k)] = reference(c, self.grid.midpoint(k));
+            }
+        }
+        q
+    }
+
+    /// Parameters holding the mean of `reference(channel, t)` over each segment (midpoint rule
+    /// on `points` sub-intervals per segment): the start of the coarsest grid, the piecewise
+    /// constant trajectory closest to the reference in the mean-square sense (on a coarse grid
+    /// the value at a midpoint can be far from what the reference does over the segment).
+    pub fn segment_means(&self, reference: &dyn Fn(usize, f64) -> f64, points: usize) -> Vec<f64> {
+        let mut q = vec![0.0; self.n()];
+        let h = self.grid.step() / points as f64;
+        for c in 0..self.channels {
+            for k in 0..self.grid.segments {
+                let a = self.grid.t0 + k as f64 * self.grid.step();
+                let sum: f64 = (0..points)
+                    .map(|j| reference(c, a + (j as f64 + 0.5) * h))
+                    .sum();
+                q[self.index(c, k)] = sum / points as f64;
             }
         }
         q
@@ -181,8 +200,10 @@ impl Observer for StageProgress<'_, '_> {
     }
 }
 
-/// Coarse-to-fine solution (7.3.3): the first grid starts from the reference trajectory
-/// sampled at its segment midpoints; each grid's optimum, resampled, starts the next finer grid.
+/// Coarse-to-fine solution (7.3.3): the first grid starts from the cheaper of the reference
+/// trajectory's mean over each of its segments ([`Parametrisation::segment_means`], 2 ms
+/// sub-intervals for the 2 ms steps of the engine's commands) and its values at the segment
+/// midpoints ([`Parametrisation::sample`]); each grid's optimum, resampled, starts the next finer grid.
 /// `make(&parametrisation)` builds the problem on one grid. Grids must share the window.
 pub fn refine<P: TransientProblem>(
     grids: &[TimeGrid],
@@ -197,11 +218,23 @@ pub fn refine<P: TransientProblem>(
     let mut previous: Option<(Parametrisation, Vec<f64>)> = None;
     for (i, grid) in grids.iter().enumerate() {
         let par = Parametrisation::new(*grid, channels);
+        let problem = make(&par);
         let start = match &previous {
-            None => par.sample(reference),
+            // Two candidates for the coarsest grid, the cheaper one starts: the reference's mean
+            // over each segment and its value at the midpoints (either can be far from the
+            // reference's cost when a segment spans the load step).
+            None => {
+                let means =
+                    par.segment_means(reference, (grid.step() / 2e-3).round().max(1.0) as usize);
+                let midpoints = par.sample(reference);
+                if problem.cost(&midpoints) < problem.cost(&means) {
+                    midpoints
+                } else {
+                    means
+                }
+            }
             Some((p, q)) => p.resample(q, &par),
         };
-        let problem = make(&par);
         let stage = StageProgress {
             outer: ctx,
             stage: i,
@@ -296,6 +329,22 @@ mod tests {
         assert_eq!(g.segment_at(2.31), None);
         let counts: Vec<usize> = default_refinement(g).iter().map(|g| g.segments).collect();
         assert_eq!(counts, vec![5, 10, 20]);
+    }
+
+    #[test]
+    fn segment_means_average_the_reference_over_each_segment() {
+        // Grid 0.3-2.3 s in 0.4 s segments; channel 0 a step 0 -> 1 at 0.5 s, channel 1 the
+        // ramp t: the first segment [0.3, 0.7] holds the step for half its length (mean 0.5,
+        // where its midpoint 0.5 s samples 1); the midpoint rule is exact for the ramp.
+        let par = Parametrisation::new(TimeGrid::with_step([0.3, 2.3], 0.4), 2);
+        let reference = |c: usize, t: f64| if c == 1 { t } else { f64::from(t >= 0.5) };
+        let q = par.segment_means(&reference, 200);
+        assert_eq!(par.sample(&reference)[0], 1.0);
+        assert!((q[0] - 0.5).abs() < 1e-12, "{q:?}");
+        assert!(q[1..5].iter().all(|&v| v == 1.0), "{q:?}");
+        for k in 0..5 {
+            assert!((q[par.index(1, k)] - par.grid.midpoint(k)).abs() < 1e-12);
+        }
     }
 
     #[test]

@@ -260,8 +260,10 @@ fn load_drop_with_throttle_and_driveability_with_load_torque_run_and_never_worse
     assert!((r.reference.torque[0] - 0.8 * 440.0).abs() < 1.0);
     // Case 3: (7.62) with the load torque free: the power term raises the torque, and so the
     // work, within the engine's maximum torque (Table 7.7: E_mech 101-134 % of the reference).
+    // (8 iterations: with the tail, whose cost the load torque's last segment shares, 3 left
+    // E_mech at 99.99 %.)
     let r =
-        solve_case(r#"{"case": "driveability", "grid": 0.5, "grids": [0.5], "max_iterations": 3}"#);
+        solve_case(r#"{"case": "driveability", "grid": 0.5, "grids": [0.5], "max_iterations": 8}"#);
     assert!(r.optimized_cost < r.stages[0].result.start_cost);
     assert_eq!(r.inputs, ["u_vtg", "u_egr", "t_l"]);
     let (gas_path, load) = r.q.split_at(6);
@@ -373,6 +375,15 @@ fn a_fitted_emission_model_is_optimised_and_reported_beside_the_ground_truth() {
     assert!(
         model_pm < 90.0 && true_pm < 95.0,
         "PM by the model {model_pm:.1} %, true {true_pm:.1} %"
+    );
+    // Over the whole horizon too, by the model: the tail keeps the optimum from buying the
+    // window's savings with emissions after it.
+    let hz = &r.totals_horizon;
+    let (j, j_ref) = (emission_total(&hz[1].totals), emission_total(&hz[0].totals));
+    assert!(
+        j < j_ref,
+        "horizon (7.59) by the model {j} vs the reference's {j_ref}: {:?}",
+        hz[1].percent
     );
     assert_eq!(r.optimized.nox_model.len(), r.optimized.t.len());
     assert_eq!(r.optimized.pm_model.len(), r.optimized.t.len());
@@ -579,4 +590,159 @@ fn exact_gradients_match_the_difference_oracle_with_a_fitted_model() {
         ..OptimizeParams::default()
     };
     check_exact_gradient(&params.resolve().unwrap(), 1e-6);
+}
+
+#[test]
+fn the_tail_returns_the_inputs_continuously_to_the_reference() {
+    // The load step's window 0.3-2.3 s on a 0.5 s grid, u_egr at 0.9 on every segment: after
+    // t1 the command falls linearly to the reference over the 0.5 s tail (half way at 2.55 s,
+    // to within one 2 ms step of the blend), the reference's from 2.8 s on; the cost counts
+    // the tail (tail 0 gives a cost over the window alone, which is smaller).
+    let spec = spec(&["u_egr"], 0.5, 1);
+    assert_eq!(spec.tail, 0.5);
+    let case = EngineCase::new(&spec, EngineParams::light_duty(), &silent()).unwrap();
+    let par = Parametrisation::new(spec.grids[0], 1);
+    let problem = EngineProblem {
+        case: &case,
+        inputs: spec.inputs.clone(),
+        par,
+        cancel: CancelFlag::new(),
+    };
+    let q = vec![0.9; par.n()];
+    let run = problem.run(&q).unwrap();
+    let reference = case.simulate(&[Input::UEgr], None, None).unwrap();
+    let (t, u, u_ref) = (&run.series.t, &run.series.u_egr, &reference.series.u_egr);
+    let at = |time: f64| t.iter().position(|&x| (x - time).abs() < 1e-6).unwrap();
+    assert_eq!(u[at(2.3) - 1], 0.9);
+    let half = at(2.55);
+    let mid = 0.5 * (0.9 + u_ref[half]);
+    assert!(
+        (u[half] - mid).abs() <= (0.9 - u_ref[half]).abs() * 2e-3 / 0.5 * 1.01,
+        "u_egr {} at 2.55 s, half way {mid}",
+        u[half]
+    );
+    // Continuous: no step between samples larger than the blend's slope allows (10 ms of 0.5 s).
+    let window_end = at(2.3);
+    for i in window_end..at(2.8) {
+        let slope_bound = (0.9 - u_ref[i]).abs().max((0.9 - u_ref[i + 1]).abs()) * 0.01 / 0.5;
+        let moved = (u[i + 1] - u[i]).abs() - (u_ref[i + 1] - u_ref[i]).abs();
+        assert!(
+            moved <= slope_bound * 1.01 + 1e-12,
+            "jump at {} s: {} -> {}",
+            t[i],
+            u[i],
+            u[i + 1]
+        );
+    }
+    for i in at(2.81)..t.len() {
+        assert_eq!(u[i], u_ref[i], "at {} s", t[i]);
+    }
+    let short = EngineCase::new(
+        &OptimizeSpec {
+            tail: 0.0,
+            ..spec.clone()
+        },
+        EngineParams::light_duty(),
+        &silent(),
+    )
+    .unwrap();
+    let window_only = short.cost(&[Input::UEgr], &par, &q, &CancelFlag::new());
+    assert!(
+        window_only < problem.cost(&q),
+        "{window_only} vs {}",
+        problem.cost(&q)
+    );
+}
+
+/// (7.59) with w = 10 from the totals of a row [g]: NOx + w PM.
+fn emission_total(t: &crate::mvem::Totals) -> f64 {
+    t.m_nox + 10.0 * t.m_pm * 1e-3
+}
+
+#[test]
+fn horizon_totals_improve_on_the_reference_on_the_load_step_and_the_load_drop() {
+    // The default formulation (window cost plus the 0.5 s tail) against the window cost alone
+    // (tail 0), 20 iterations per grid of the default refinement. Measured (ours): load step
+    // horizon NOx 92 %, PM 66 % (tail 0: 94 %, 83 %), (7.59) over the horizon 80 % of the
+    // reference's (tail 0: 89 %); load drop horizon NOx 75 %, PM 119 %, (7.59) 79 % (tail 0:
+    // 83 %): the load drop's optimum trades PM for NOx (0.64 -> 0.99 mg in the window, while
+    // NOx falls from 0.074 to 0.023 g), which w = 10 prices as a gain.
+    let run = |json: &str| solve_case(json);
+    let ((step, step0), (drop, drop0)) = rayon::join(
+        || {
+            rayon::join(
+                || run(r#"{"max_iterations": 20}"#),
+                || run(r#"{"max_iterations": 20, "tail": 0}"#),
+            )
+        },
+        || {
+            rayon::join(
+                || run(r#"{"case": "load_drop", "max_iterations": 20}"#),
+                || run(r#"{"case": "load_drop", "max_iterations": 20, "tail": 0}"#),
+            )
+        },
+    );
+    for (name, r, window_only) in [("load step", &step, &step0), ("load drop", &drop, &drop0)] {
+        let h = &r.totals_horizon;
+        let (j, j_ref) = (emission_total(&h[1].totals), emission_total(&h[0].totals));
+        let j0 = emission_total(&window_only.totals_horizon[1].totals);
+        assert!(
+            j < 0.9 * j_ref,
+            "{name}: horizon (7.59) {j} vs the reference's {j_ref}"
+        );
+        assert!(
+            j < j0,
+            "{name}: horizon (7.59) {j} with the tail, {j0} without"
+        );
+        assert!(h[1].percent.m_nox < 100.0, "{name}: {:?}", h[1].percent);
+        assert!(
+            (h[1].percent.e_mech - 100.0).abs() < 0.1,
+            "{name}: same work"
+        );
+        // The window's figures still improve on the reference.
+        assert!(r.optimized_cost < 0.8 * r.reference_cost, "{name}");
+    }
+    // The load step's window-end soot: the horizon PM with the tail well below the reference,
+    // and below the window-only optimum's.
+    let pm = |r: &OptimizeResult| r.totals_horizon[1].percent.m_pm;
+    assert!(
+        pm(&step) < 75.0 && pm(&step) < pm(&step0) - 5.0,
+        "{} vs {}",
+        pm(&step),
+        pm(&step0)
+    );
+}
+
+#[test]
+fn the_first_grid_starts_from_the_cheaper_of_segment_means_and_midpoints() {
+    use crate::optimize::problem::refine;
+    // The load step's coarsest grid (5 segments of 0.4 s): both candidates, costed, and the
+    // job's first stage starts at the cheaper.
+    let spec = spec(&["u_vtg", "u_egr"], 0.4, 1);
+    let case = EngineCase::new(&spec, EngineParams::light_duty(), &silent()).unwrap();
+    let par = Parametrisation::new(spec.grids[0], 2);
+    let names = [Input::UVtg, Input::UEgr];
+    let reference = |c: usize, t: f64| case.reference(names[c], t);
+    let problem = |par: &Parametrisation| EngineProblem {
+        case: &case,
+        inputs: spec.inputs.clone(),
+        par: *par,
+        cancel: CancelFlag::new(),
+    };
+    let means = problem(&par).cost(&par.segment_means(&reference, 200));
+    let midpoints = problem(&par).cost(&par.sample(&reference));
+    assert_ne!(means, midpoints);
+    let r = refine(
+        &spec.grids,
+        2,
+        &reference,
+        problem,
+        &SolverOptions {
+            max_iterations: 1,
+            ..SolverOptions::default()
+        },
+        &silent(),
+    )
+    .unwrap();
+    assert_eq!(r.stages[0].result.start_cost, means.min(midpoints));
 }
