@@ -523,6 +523,18 @@ test('a real optimize job from its form: the live cost chart, trajectories, tota
   assert.match(totals[1][0], /optimized \(u_egr\)/);
   assert.equal(totals[1][2], `${Number(result.totals[1].totals.m_nox.toPrecision(4))} (${result.totals[1].percent.m_nox.toFixed(1)} %)`, 'NOx as the result says');
   assert.match(totals[0][1], /\(100\.0 %\)/);
+  // The horizon's totals beside the window's (same row of the page), as the result says; no
+  // ground-truth table with the ground truth as the emission model.
+  const horizon = await page.$$eval('#optimize-totals-horizon tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+  assert.equal(horizon[1][3], `${Number(result.totals_horizon[1].totals.m_pm.toPrecision(4))} (${result.totals_horizon[1].percent.m_pm.toFixed(1)} %)`, 'horizon PM as the result says');
+  const [win, hor] = [await page.locator('#optimize-totals').boundingBox(), await page.locator('#optimize-totals-horizon').boundingBox()];
+  assert.ok(Math.abs(win.y - hor.y) < 2 && hor.x > win.x + win.width - 1, `side by side: ${JSON.stringify([win, hor])}`);
+  assert.match(await page.textContent('#optimize-totals-scopes'), /Window 0\.3-2\.3 s.*Horizon 0-3\.99 s/s);
+  assert.equal(await page.$('#optimize-totals-ground-truth'), null);
+  // The cost chart's scale: linear unless the costs span more than a decade.
+  const costs = result.stages.flatMap((s) => s.result.history.map((r) => r.cost));
+  assert.ok(Math.max(...costs) < 10 * Math.min(...costs), `${costs}`);
+  assert.equal(await page.getAttribute('[data-plot=optimize-history]', 'data-scale'), 'linear');
   // Solver statistics.
   const stats = await page.textContent('#optimize-stats');
   assert.match(stats, new RegExp(`iterations${result.iterations}`));
@@ -704,6 +716,37 @@ test('a real vsensor job from its form: measured, estimated and quasi-static cur
   await page.waitForSelector('#param-emission_model');
   const offered = await page.$$eval('#param-emission_model option', (os) => os.map((o) => o.value));
   assert.deepEqual(offered, ['ground_truth', model.id], 'emission models only');
+});
+
+test('an optimize job with a fitted model shows window, horizon and ground-truth totals side by side, its cost chart log-scaled when it spans decades', T, async () => {
+  // The emission cost needs NOx and PM: the prerequisites' NOx formula and one on gamma_pm.
+  const { qssJob, srJob } = await modelPrerequisites();
+  const qss = await (await page.request.get(`${server.url}/api/v1/jobs/${qssJob}/result`)).json();
+  const [pmJob] = await restJob({ kind: 'sr', datasets: [qss.produced_datasets[0].id], seed: 5,
+    params: { target: 'gamma_pm', inputs: ['gamma_x_o2', 'gamma_phi_b50'], population: 60, generations: 4 } });
+  const mr = await page.request.post(`${server.url}/api/v1/models`, { data: { name: 'light duty NOx and PM', qss_job: qssJob, nox: { sr_job: srJob }, pm: { sr_job: pmJob } } });
+  assert.equal(mr.status(), 201, await mr.text());
+  const model = await mr.json();
+  const [id, result] = await restJob({ kind: 'optimize', params: { inputs: ['u_egr'], grid: 0.5, grids: [0.5], max_iterations: 6, emission_model: model.id } });
+  await page.goto(`${server.url}/#/jobs/${encodeURIComponent(id)}`);
+  await page.waitForSelector('#optimize-totals-ground-truth');
+  const boxes = [];
+  for (const t of ['#optimize-totals', '#optimize-totals-horizon', '#optimize-totals-ground-truth']) {
+    const rows = await page.$$eval(`${t} tbody tr`, (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+    assert.equal(rows.length, 2, t);
+    boxes.push(await page.locator(t).boundingBox());
+  }
+  const truth = await page.$$eval('#optimize-totals-ground-truth tbody tr', (trs) => trs.map((tr) => [...tr.cells].map((c) => c.textContent)));
+  assert.equal(truth[1][3], `${Number(result.totals_ground_truth[1].totals.m_pm.toPrecision(4))} (${result.totals_ground_truth[1].percent.m_pm.toFixed(1)} %)`);
+  // Side by side on the desktop viewport: the three start on one line, left to right.
+  assert.ok(boxes.every((b) => Math.abs(b.y - boxes[0].y) < 2) && boxes[0].x < boxes[1].x && boxes[1].x < boxes[2].x, JSON.stringify(boxes));
+  const costs = result.stages.flatMap((s) => s.result.history.map((r) => r.cost));
+  const decades = Math.max(...costs) > 10 * Math.min(...costs);
+  assert.equal(await page.getAttribute('[data-plot=optimize-history]', 'data-scale'), decades ? 'log' : 'linear', `${costs}`);
+  if (decades) assert.match(await page.textContent('#job-result'), /Cost per iteration, grid after grid \(log scale\)/);
+  await shot('13b-optimize-fitted');
+  const ink = await inked(page.locator('[data-plot=optimize-history] canvas').first());
+  assert.ok(ink.n > 300, JSON.stringify(ink));
 });
 
 test('on an empty database the datasets page points at the job measuring the demo data', T, async () => {

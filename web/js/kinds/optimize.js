@@ -49,7 +49,7 @@ export default {
   datasets: { help: 'None: the engine is simulated.' },
   metric: ['cost'],
   metricX: 'report',
-  layout: ['engine', 'case', 'inputs', 'window', 'grid', 'grids', 'cost_type', 'w', 'w1', 'w2', 'max_iterations', 'emission_model'],
+  layout: ['engine', 'case', 'inputs', 'window', 'tail', 'grid', 'grids', 'cost_type', 'w', 'w1', 'w2', 'max_iterations', 'emission_model'],
   fields: {
     engine: { type: 'enum', options: ['light_duty', 'heavy_duty'], help: 'Built-in engine. The built-in cases run at 2250 and 2750 rpm: the heavy-duty engine (600-2500 rpm) takes the load step only.' },
     case: { options: [
@@ -116,11 +116,21 @@ export default {
       'Cost ', h('strong', {}, fmt(result.reference_cost)), ' (reference) → ', h('strong', { id: 'optimize-cost' }, fmt(result.optimized_cost)),
       ` (optimized, ${Number.isFinite(change) ? (change > 0 ? '+' : '') + change.toFixed(1) : '–'} %).`));
 
-    el.append(h('h3', {}, 'Totals (as Tables 7.5-7.7)'), h('div', { class: 'scroll' }, h('table', { id: 'optimize-totals' },
+    // The window's totals (what the cost integrates, as Tables 7.5-7.7) beside the whole
+    // horizon's (what the window's inputs leave behind after it) and, with a fitted model, the
+    // virtual engine's own emissions over the window.
+    const totalsTable = (id, rows) => h('div', { class: 'scroll' }, h('table', { id },
       h('thead', {}, h('tr', {}, h('th', {}, 'run'), QUANTITIES.map(([, label, unit]) => h('th', { class: 'num' }, `${label} [${unit}]`)))),
-      h('tbody', {}, result.totals.map((row, i) => h('tr', {}, h('td', {}, i === 0 ? 'reference' : `optimized (${row.label})`),
-        QUANTITIES.map(([key]) => h('td', { class: 'num' }, fmt(row.totals[key]), ' ', h('span', { class: 'muted' }, `(${pct(row.percent[key])})`)))))))),
-    h('p', { class: 'small muted' }, 'In brackets: the percentage of the reference run. E_mech matters for the driveability case, whose load torque is optimised.'));
+      h('tbody', {}, rows.map((row, i) => h('tr', {}, h('td', {}, i === 0 ? 'reference' : `optimized (${row.label})`),
+        QUANTITIES.map(([key]) => h('td', { class: 'num' }, fmt(row.totals[key]), ' ', h('span', { class: 'muted' }, `(${pct(row.percent[key])})`))))))));
+    const [t0, t1] = [result.grid.t0, result.grid.t1];
+    const horizon = result.reference.t.length ? result.reference.t[result.reference.t.length - 1] : null;
+    const scopes = [[`Window ${fmt(t0)}-${fmt(t1)} s`, 'optimize-totals', result.totals],
+      [`Horizon 0-${fmt(horizon)} s`, 'optimize-totals-horizon', result.totals_horizon],
+      [`Ground truth, window ${fmt(t0)}-${fmt(t1)} s`, 'optimize-totals-ground-truth', result.totals_ground_truth]].filter(([, , rows]) => rows && rows.length);
+    el.append(h('h3', {}, 'Totals (as Tables 7.5-7.7)'),
+      h('div', { class: 'side-by-side', id: 'optimize-totals-scopes' }, scopes.map(([title, id, rows]) => h('div', { class: 'scope' }, h('h4', {}, title), totalsTable(id, rows)))),
+      h('p', { class: 'small muted' }, 'In brackets: the percentage of the reference run. The window is what the cost integrates (with the tail after it, on which the inputs return to the reference); the horizon shows what the window\u2019s inputs leave behind after it; the ground truth, with a fitted emission model, the virtual engine\u2019s own emissions. E_mech matters for the driveability case, whose load torque is optimised.'));
 
     el.append(h('h3', {}, 'Trajectories: reference (solid) and optimized (dashed) (as Fig. 7.8-7.17)'));
     timePanels(el, [{ label: 'reference', t: result.reference.t, series: result.reference },
@@ -145,9 +155,13 @@ export default {
       series.forEach((vals, j) => vals.push(j === i ? rec.cost : null));
     }));
     if (x.length > 1) {
-      const p = h('div', { class: 'plot', 'data-plot': 'optimize-history' });
-      el.append(h('h4', {}, 'Cost per iteration, grid after grid'), p);
-      lineChart(p, { x, xLabel: 'iteration (all grids)', yLabel: 'cost', points: true, integerX: true,
+      // A log scale when the costs span more than a decade (e.g. a start far outside a fitted
+      // model's range) and all are positive, so the later iterations are not a flat line.
+      const costs = series.flat().filter((v) => v !== null);
+      const logY = costs.every((v) => v > 0) && Math.max(...costs) > 10 * Math.min(...costs);
+      const p = h('div', { class: 'plot', 'data-plot': 'optimize-history', 'data-scale': logY ? 'log' : 'linear' });
+      el.append(h('h4', {}, `Cost per iteration, grid after grid${logY ? ' (log scale)' : ''}`), p);
+      lineChart(p, { x, xLabel: 'iteration (all grids)', yLabel: 'cost', points: true, integerX: true, logY,
         series: stages.map((s, i) => ({ label: `grid ${i + 1} (${s.grid.segments} segments)`, values: series[i] })) });
     }
   },
