@@ -16,7 +16,11 @@
 //! case the request is the optimised load torque T_l instead. The fuel is capped at the
 //! full-load flow only: the ECU's smoke limiter is left out, or the optimiser would lower NOx by
 //! starving the engine of fuel and torque; inputs that leave too little air for the request are
-//! punished by the soot they produce (and, past the cap, by the torque they lose). The reference
+//! punished by the soot they produce (and, past the cap, by the torque they lose). The lost
+//! work itself is not priced by (7.59): in the load drop with u_soi alone the optimum retards
+//! injection and the window's work falls to 91 % of the reference's (measured: NOx 35 %, PM
+//! 555 %, fuel 115 %; the NOx saved, 0.047 g, outweighs w = 10 times the PM added, 0.029 g);
+//! our reading: late injection at the 80 % load before the drop needs more fuel than the cap. The reference
 //! row is the replay of the ECU's commands under this rule, which reproduces the ECU run
 //! (tested).
 
