@@ -92,12 +92,6 @@ fn err(
     }
 }
 
-/// The unit of a column of the table of docs/data-format.md as the service writes it (`-` for
-/// a dimensionless one); `None` for a column the table does not name.
-pub fn unit_of(name: &str) -> Option<&'static str> {
-    expected_units(name).map(|u| if u[0].is_empty() { "-" } else { u[0] })
-}
-
 /// The unit a known column must carry when its header names one, and the spellings accepted.
 fn expected_units(name: &str) -> Option<&'static [&'static str]> {
     const DIMLESS: &[&str] = &["-", "1", ""];

@@ -277,6 +277,8 @@ fn formula(text: &str, inputs: &[&str], k: &[f64]) -> CorrectionFormula {
             .enumerate()
             .map(|(i, &v)| (format!("k{}", i + 1), v))
             .collect(),
+        validity_box: Default::default(),
+        quality: None,
     }
 }
 
