@@ -529,19 +529,9 @@ fn check_exact_gradient_resolving(spec: &OptimizeSpec, tol: f64, share: f64) {
         cancel: CancelFlag::new(),
     };
     let (lb, ub) = problem.bounds();
-    // The reference's midpoint values, moved by 1e-3 of the range into the interior: at the
-    // reference's own values the cost is not generic (on the load step's first u_vtg segment
-    // its one-sided slopes differ by about 6e-6, 1e-5 of the gradient's norm, beyond what the
-    // curvature explains, and central differences average them), while 1e-3 of the range away
-    // the exact gradient and the oracle agree to 1e-7.
     let mut q = par.sample(&|c, t| case.reference(names[c], t));
     for (i, qi) in q.iter_mut().enumerate() {
-        let nudged = *qi + 1e-3 * (ub[i] - lb[i]);
-        *qi = if *qi > lb[i] && nudged < ub[i] {
-            nudged
-        } else {
-            qi.clamp(lb[i], ub[i])
-        };
+        *qi = qi.clamp(lb[i], ub[i]);
     }
     // Active bounds: one segment of each input on the bound an optimum goes to (VTG, throttle
     // open, EGR closed, rail pressure up, injection early; the load torque is left free).
