@@ -648,4 +648,4 @@ impl RawEmissionModel {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

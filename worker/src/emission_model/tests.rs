@@ -41,7 +41,8 @@ fn qss_of(noise: &NoiseModel) -> (Table, QssResult, Table) {
     (table, result, out.datasets[0].table.clone())
 }
 
-fn formula(text: &str, inputs: &[&str], k: &[f64]) -> CorrectionFormula {
+/// A correction formula with parameters k1, k2, ... = `k`.
+pub(crate) fn formula(text: &str, inputs: &[&str], k: &[f64]) -> CorrectionFormula {
     CorrectionFormula {
         formula: text.into(),
         inputs: inputs.iter().map(|s| s.to_string()).collect(),

@@ -4,7 +4,8 @@ use std::sync::Arc;
 use super::grid::{MAX_AXIS_POINTS, fuel_flow};
 use super::*;
 use crate::combustion::NoiseModel;
-use crate::emission_model::{CorrectionFormula, RawEmissionModel, RawEmissionModelSpec};
+use crate::emission_model::tests::formula;
+use crate::emission_model::{RawEmissionModel, RawEmissionModelSpec};
 use crate::meta::{DatasetKind, EngineMeta};
 use crate::method::{DatasetInput, Method};
 use crate::mvem::EngineParams;
@@ -265,20 +266,6 @@ fn the_dcm_reader_refuses_what_it_cannot_read_with_the_line() {
         let e = dcm::read(text).unwrap_err();
         assert_eq!(e.line, line, "{e}");
         assert!(e.to_string().contains(words), "{e}");
-    }
-}
-
-fn formula(text: &str, inputs: &[&str], k: &[f64]) -> CorrectionFormula {
-    CorrectionFormula {
-        formula: text.into(),
-        inputs: inputs.iter().map(|s| s.to_string()).collect(),
-        parameters: k
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| (format!("k{}", i + 1), v))
-            .collect(),
-        validity_box: Default::default(),
-        quality: None,
     }
 }
 
