@@ -22,10 +22,20 @@
 //! error (single objective R^2), calib by validation error on its Pareto front; both models are
 //! scored on the same held-out test rows.
 //!
-//! `cargo bench --bench sr_operon -- [interp] [power] [ratio] [gas]` runs a subset.
+//! 5. `suite`: the selection suite of `tests/support/sr_suite.rs` (eight planted formulas over
+//!    x1..x5 with distractors, 0 %, 1 % and 5 % noise, seeds 1 and 2, population 500, 50
+//!    generations, both on the same 210 training rows; calib also validates on 90): how often
+//!    each reports the exact formula (numbers rounded to 3 significant digits, predictions on
+//!    500 fresh points within `sr_suite::tolerance` of the truth's, exactly the truth's
+//!    columns) and how often it reads a distractor.
+//!
+//! `cargo bench --bench sr_operon -- [interp] [power] [ratio] [gas] [suite]` runs a subset;
+//! `SR_SUITE_NOISE=5` (per cent, comma separated) runs only those noise levels of the suite.
 
 #[path = "common/sr.rs"]
 mod common;
+#[path = "../tests/support/sr_suite.rs"]
+mod suite;
 use common::{columns, cpu_seconds, dataset, interpreter_set, python_has, python_json, sr};
 
 use std::collections::BTreeMap;
@@ -765,6 +775,134 @@ fn recalibrated(pb: &Problem, calib: &Outcome) {
     );
 }
 
+// ---------------------------------------------------------------- 5. selection suite
+
+/// Operon on a suite case (training rows only; the test rows are the fresh noise-free ones):
+/// the verdict on its model with numbers rounded to 3 significant digits.
+fn operon_suite(
+    dir: &Path,
+    case: &suite::Case,
+    noise: f64,
+    s: &suite::Split,
+    population: usize,
+    generations: usize,
+    seed: u64,
+) -> Option<(suite::Verdict, String)> {
+    let header: Vec<String> = suite::NAMES
+        .iter()
+        .map(|n| n.to_string())
+        .chain(["y".into()])
+        .collect();
+    for (split, (x, y)) in [("train", &s.train), ("test", &s.fresh)] {
+        let refs: Vec<&[f64]> = x.iter().map(Vec::as_slice).chain([&y[..]]).collect();
+        write_csv(&dir.join(format!("suite_{split}.csv")), &header, &refs);
+    }
+    let settings = [
+        "symbols=add,mul,div,exp,powabs".to_string(),
+        format!("population={population}"),
+        format!("generations={generations}"),
+        "max_length=25".into(),
+        "iterations=10".into(),
+        format!("threads={}", rayon::current_num_threads()),
+        format!("seed={seed}"),
+        "round=3".into(),
+    ];
+    let mut args = vec!["sr", dir.to_str().unwrap(), "suite"];
+    args.extend(settings.iter().map(String::as_str));
+    let o = operon(&args)?;
+    let r = &o["rounded"];
+    let vars: Vec<usize> = r["variables"]
+        .as_array()?
+        .iter()
+        .filter_map(|v| suite::NAMES.iter().position(|n| Some(*n) == v.as_str()))
+        .collect();
+    let f: Vec<f64> = r["predicted"]
+        .as_array()?
+        .iter()
+        .map(|v| v.as_f64().unwrap_or(f64::NAN))
+        .collect();
+    let v = suite::verdict(case, noise, &vars, &f, &s.fresh.1);
+    Some((v, r["model"].as_str().unwrap_or("").to_string()))
+}
+
+/// The suite's noise levels: 0, 1 and 5 %, or those `SR_SUITE_NOISE` lists in per cent
+/// (e.g. `SR_SUITE_NOISE=5` runs only the 5 % level).
+fn suite_noise_levels() -> Vec<f64> {
+    match std::env::var("SR_SUITE_NOISE") {
+        Ok(list) => list
+            .split(',')
+            .map(|v| {
+                v.trim()
+                    .parse::<f64>()
+                    .expect("SR_SUITE_NOISE: per cent values, comma separated")
+                    / 100.0
+            })
+            .collect(),
+        Err(_) => vec![0.0, 0.01, 0.05],
+    }
+}
+
+fn selection_suite(dir: &Path, with_operon: bool) {
+    let (population, generations, seeds) = (500, 50, [1u64, 2]);
+    println!(
+        "== 5. selection suite: {} planted formulas x seeds {seeds:?}, x4 x5 (and unused x1..x3) distractors, \
+         population {population}, {generations} generations; exact = rounded to 3 digits, within \
+         1e-3 + 0.2 noise relative RMS of the truth on 500 fresh points, the truth's columns",
+        suite::CASES.len()
+    );
+    let mut table = Vec::new();
+    for noise in suite_noise_levels() {
+        let (mut ce, mut cd, mut oe, mut od, mut n, mut on) = (0, 0, 0, 0, 0, 0);
+        for case in &suite::CASES {
+            for &seed in &seeds {
+                let s = suite::split(case, noise, seed);
+                let t = Instant::now();
+                let r = suite::run_calib(&s, population, generations, seed);
+                let v = suite::calib_verdict(
+                    case,
+                    noise,
+                    &r.formula.text,
+                    &r.datasets[0].parameters,
+                    &s.fresh,
+                );
+                let wall = t.elapsed().as_secs_f64();
+                (ce, cd, n) = (ce + v.exact as usize, cd + v.distractor as usize, n + 1);
+                println!(
+                    "   {:>4.0} % {:<14} seed {seed} calib  exact {:<5} distractor {:<5} err {:.1e} {wall:>5.1} s  {}",
+                    noise * 100.0,
+                    case.name,
+                    v.exact,
+                    v.distractor,
+                    v.error,
+                    r.formula.text
+                );
+                if with_operon
+                    && let Some((v, model)) =
+                        operon_suite(dir, case, noise, &s, population, generations, seed)
+                {
+                    (oe, od, on) = (oe + v.exact as usize, od + v.distractor as usize, on + 1);
+                    println!(
+                        "   {:>4.0} % {:<14} seed {seed} Operon exact {:<5} distractor {:<5} err {:.1e}  {model}",
+                        noise * 100.0,
+                        case.name,
+                        v.exact,
+                        v.distractor,
+                        v.error
+                    );
+                }
+            }
+        }
+        table.push((noise, ce, cd, n, oe, od, on));
+    }
+    println!("   noise | calib exact | calib distractor | Operon exact | Operon distractor");
+    for (noise, ce, cd, n, oe, od, on) in table {
+        println!(
+            "   {:>4.0} % | {ce:>5} / {n:<3} | {cd:>8} / {n:<3}  | {oe:>6} / {on:<3} | {od:>8} / {on:<3}",
+            noise * 100.0
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args()
         .skip(1)
@@ -798,6 +936,9 @@ fn main() {
     }
     if want("gas") {
         gas_turbine(&dir, with_operon);
+    }
+    if want("suite") {
+        selection_suite(&dir, with_operon);
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

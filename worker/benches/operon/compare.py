@@ -9,6 +9,9 @@ object on stdout.
   compare.py sr DIR PROBLEM key=value...   Operon's SymbolicRegressor on DIR/PROBLEM_{train,val,test}.csv
                                            (inputs first, target last; header line), JSON with wall
                                            time, evaluation counts and MSE/R2/MAE per split.
+                                           With round=N also the model with its numbers rounded
+                                           to N significant digits: predictions on the test
+                                           rows and the columns it reads (needs sympy).
   compare.py interp DIR                    Operon's EvaluateTrees on the trees of DIR/trees.txt
                                            (one infix tree per line) over DIR/rows.csv: node
                                            evaluations per second (float32: pyoperon evaluates in
@@ -89,7 +92,27 @@ def sr(directory, problem, settings):
     for name, (x, y) in splits.items():
         f = reg.predict(x).astype(np.float64)
         out[name] = metrics(y, f)
+    if "round" in settings and "test" in splits:
+        out["rounded"] = rounded(reg, header[:-1], splits["test"][0], int(settings["round"]))
     print(json.dumps(out))
+
+
+def rounded(reg, names, x, digits):
+    """The model with every number rounded to `digits` significant digits (sympy), its
+    predictions on `x` and the columns it still reads (a term whose factor rounds to 0 goes)."""
+    import sympy
+
+    text = reg.get_model_string(reg.model_, 12, names=names).replace("^", "**")
+    symbols = {n: sympy.Symbol(n) for n in names}
+    e = sympy.sympify(text, locals={**symbols, "abs": sympy.Abs, "exp": sympy.exp,
+                                    "log": sympy.log, "sqrt": sympy.sqrt})
+    e = e.xreplace({a: sympy.Float(float(f"{float(a):.{digits - 1}e}")) for a in e.atoms(sympy.Float)})
+    e = sympy.sympify(str(e), locals=symbols)
+    used = sorted(str(v) for v in e.free_symbols)
+    f = sympy.lambdify([symbols[n] for n in names], e, "numpy")
+    pred = np.broadcast_to(np.asarray(f(*[x[:, i] for i in range(len(names))]), dtype=np.float64),
+                           (x.shape[0],))
+    return {"model": str(e), "variables": used, "predicted": [float(v) for v in pred]}
 
 
 def interp(directory):

@@ -14,7 +14,12 @@
 //! validation rows, and the Pareto front of validation error against nodes is formed; the
 //! reported formula is the smallest front member within `selection_standard_errors` standard
 //! errors of the best validation fitness (the one-standard-error rule, from the paired
-//! squared residuals) or within `selection_tolerance` of it, whichever is wider. Formulas come
+//! squared residuals) or within `selection_tolerance` of it, whichever is wider. Before the
+//! choice every front member is refitted from several starts (structured exponent starts 0,
+//! +-1, +-0.5, 2, seeded random ones) and pruned of near-neutral parts (an exponent ~0 or near a
+//! half integer, a tiny term, a factor ~1, a column raised to ~0), each pruning kept if its
+//! validation error stays within the same margin of the formula it came from ([`refine`]); if
+//! the chosen formula has such a pruning, the pruned one is reported. Formulas come
 //! as text (parsed back by [`format::parse`]), LaTeX and a
 //! sympy string ([`format`]).
 //!
@@ -44,6 +49,7 @@ pub mod gp;
 pub mod interval;
 pub mod local_search;
 pub mod params;
+pub mod refine;
 pub mod run;
 pub mod simplify;
 pub mod tree;

@@ -14,6 +14,7 @@ use super::gp::{self, GenerationStats, GpSettings, StopReason};
 use super::interval::{self, Validity};
 use super::local_search::{Effort, LocalSearch, Method, fit_all, fitness};
 use super::params::{Split, SrParams};
+use super::refine;
 use super::simplify::{Simplified, simplify};
 use super::tree::Grammar;
 use crate::method::{self, DatasetInfo, DatasetInput, JobError, Output};
@@ -436,6 +437,86 @@ fn squared_residuals(
         .collect()
 }
 
+/// What the final refit of a front member is judged by: validation error within the
+/// selection rule's margin of the formula it came from, and validity over the box.
+struct Judge<'a> {
+    p: &'a SrParams,
+    validity: &'a Validity,
+    val: &'a [Data],
+    floor: f64,
+}
+
+impl Judge<'_> {
+    /// The formula `s` (validation fitness `v`) refitted from several starts
+    /// ([`refine::multistart`], kept if its training fitness is lower and it is valid) and the
+    /// chain of its accepted near-neutral prunings ([`refine::prune`]): a pruned formula is
+    /// accepted if it is valid over the box (with `refuse_invalid`) and its validation fitness
+    /// exceeds the refitted formula's by at most `selection_tolerance` (relative) or
+    /// `selection_standard_errors` paired standard errors, whichever is wider, errors below the
+    /// floor equal (as in [`pareto_choice`]).
+    #[allow(clippy::too_many_arguments)]
+    fn refine(
+        &self,
+        ev: &mut Evaluator,
+        s: &Simplified,
+        v: f64,
+        train: &[Data],
+        seed: u64,
+        key: u64,
+        stop: &dyn Fn() -> bool,
+    ) -> Refined {
+        let valid = |c: &Simplified| {
+            !self.p.refuse_invalid || self.validity.check(&c.expr, &c.params).is_ok()
+        };
+        let mut base = (s.clone(), v);
+        let ms = refine::multistart(ev, &s.expr, &s.params, train, seed, key, 4);
+        if ms.fitness < s.fitness && valid(&ms) {
+            let vm = fitness(ev, &ms.expr, self.val, &ms.params);
+            if vm.is_finite() {
+                base = (ms, vm);
+            }
+        }
+        let eff = |x: f64| x.max(self.floor);
+        let base_res = squared_residuals(ev, &base.0.expr, &base.0.params, self.val);
+        let (tol, se) = (self.p.selection_tolerance, self.p.selection_standard_errors);
+        let mut accept = |ev: &mut Evaluator, c: &Simplified| {
+            if !valid(c) {
+                return false;
+            }
+            let vc = fitness(ev, &c.expr, self.val, &c.params);
+            if !vc.is_finite() {
+                return false;
+            }
+            let mut margin = tol * eff(base.1);
+            if se > 0.0 {
+                let res = squared_residuals(ev, &c.expr, &c.params, self.val);
+                margin = margin.max(se * paired_standard_error(&res, &base_res));
+            }
+            eff(vc) <= eff(base.1) + margin + 1e-300
+        };
+        let chain = refine::prune(ev, &base.0, train, seed, key, &mut accept, stop)
+            .into_iter()
+            .map(|c| {
+                let vc = fitness(ev, &c.expr, self.val, &c.params);
+                (c, vc)
+            })
+            .collect();
+        Refined {
+            member: s.clone(),
+            base,
+            chain,
+        }
+    }
+}
+
+/// A front member after [`Judge::refine`]: the member, the member or its better refit, with validation
+/// fitness, and its accepted prunings in order.
+struct Refined {
+    member: Simplified,
+    base: (Simplified, f64),
+    chain: Vec<(Simplified, f64)>,
+}
+
 /// The `sr` kind.
 pub struct Sr;
 
@@ -706,14 +787,54 @@ fn run(
             "no formula gave finite values on the validation rows".into(),
         ));
     }
-    scored.sort_by(|a, b| {
+    let by_size = |a: &(Simplified, f64), b: &(Simplified, f64)| {
         a.0.expr
             .len()
             .cmp(&b.0.expr.len())
             .then(a.1.total_cmp(&b.1))
-    });
+    };
+    scored.sort_by(by_size);
     let floor: f64 = val_or_train.iter().map(Data::mse_floor).sum();
-    let (front, chosen) = {
+    // Accepted prunings: a formula -> the end of its pruning chain (`Judge::refine`).
+    let mut pruned_to: Vec<(Simplified, (Simplified, f64))> = Vec::new();
+    if p.formula.is_none() {
+        // The front's members refitted from several starts and pruned of near-neutral parts
+        // (`refine`); the results join the candidates and the front is formed again.
+        let (front, _) = pareto_choice(scored.clone(), |s| s.expr.len(), floor, 0.0, |_, _, _| 0.0);
+        ctx.report_now(
+            0.97,
+            "simplifying",
+            format!("refitting {} front members", front.len()),
+            &[],
+        );
+        let judge = Judge {
+            p,
+            validity: &validity,
+            val: val_or_train,
+            floor,
+        };
+        let refined: Vec<Refined> = front
+            .par_iter()
+            .enumerate()
+            .map_init(Evaluator::new, |ev, (i, (s, v))| {
+                judge.refine(ev, s, *v, &train, seed, i as u64, &|| ctx.is_cancelled())
+            })
+            .collect();
+        ctx.check()?;
+        for r in refined {
+            if let Some(last) = r.chain.last() {
+                pruned_to.push((r.base.0.clone(), last.clone()));
+                pruned_to.push((r.member.clone(), last.clone()));
+                for c in &r.chain[..r.chain.len() - 1] {
+                    pruned_to.push((c.0.clone(), last.clone()));
+                }
+            }
+            scored.push(r.base);
+            scored.extend(r.chain);
+        }
+        scored.sort_by(by_size);
+    }
+    let (mut front, mut chosen) = {
         let se = p.selection_standard_errors;
         let mut residuals: BTreeMap<usize, Vec<Vec<f64>>> = BTreeMap::new();
         let mut of = |front: &[(Simplified, f64)], i: usize| {
@@ -739,6 +860,22 @@ fn run(
             },
         )
     };
+    // The chosen formula's accepted pruning is reported instead (or the front member that
+    // dominates it): the simple formula the data supports.
+    if let Some((_, (to, vt))) = pruned_to.iter().find(|(from, _)| *from == front[chosen].0) {
+        let eff = |v: f64| v.max(floor);
+        let n = to.expr.len();
+        match (0..front.len()).find(|&j| front[j].0.expr.len() <= n && eff(front[j].1) <= eff(*vt))
+        {
+            Some(j) => chosen = j,
+            None => {
+                // Not dominated: it takes its size's place on the front.
+                front.retain(|(s, _)| s.expr.len() != n);
+                chosen = front.partition_point(|(s, _)| s.expr.len() < n);
+                front.insert(chosen, (to.clone(), *vt));
+            }
+        }
+    }
     let (best, best_val) = front[chosen].clone();
 
     // Per-dataset fits of the chosen formula.

@@ -343,7 +343,12 @@ fn data_constant(
 }
 
 /// The exact rewrites together: merge, fold, strength reduction, compact.
-fn tidy(ev: &mut Evaluator, e: &Expr, params: &[Vec<f64>], data: &[Data]) -> (Expr, Vec<Vec<f64>>) {
+pub(super) fn tidy(
+    ev: &mut Evaluator,
+    e: &Expr,
+    params: &[Vec<f64>],
+    data: &[Data],
+) -> (Expr, Vec<Vec<f64>>) {
     let (e, p) = merge_parameter_subtrees(e, params);
     let e = fold(&e);
     let e = fold(&strength_reduce(ev, &e, &p, data));
