@@ -87,7 +87,7 @@ fn main() {
         print_front(&front, &sets);
 
         let mut inputs = front.always_in.clone();
-        inputs.extend(front.front[CHOSEN].entries[0].inputs.clone());
+        inputs.extend(front.of_size(CHOSEN).expect("evaluated")[0].inputs.clone());
         let names: Vec<&str> = inputs.iter().map(String::as_str).collect();
         let t = Instant::now();
         let fit = chapter5::sr(SrParams::new(target, &names), &sets, SEED);

@@ -4,7 +4,8 @@
 //! feed-forward torque controller (7.2) for the requested load torque; speed is imposed by the
 //! test bench.
 
-use super::engine::{Command, Engine, Fuel, Sample};
+use super::engine::{Command, Engine, Fuel, Sample, Settings};
+use super::maps::Map2;
 use super::params::EngineParams;
 use super::smooth::smin;
 
@@ -130,7 +131,7 @@ impl Ecu {
     /// An engine and ECU at the steady state for `load_torque` at `n` rpm.
     pub fn steady(
         p: &EngineParams,
-        settings: super::engine::Settings,
+        settings: Settings,
         n: f64,
         load_torque: f64,
     ) -> (Engine, Ecu, Sample) {
@@ -152,5 +153,65 @@ impl Ecu {
         let mut engine = Engine::new(p.clone(), settings, &cmd0);
         let s = ecu.settle(&mut engine, n, load_torque, 12.0);
         (engine, ecu, s)
+    }
+
+    /// The steady (VTG, EGR) positions [-] of this ECU at speed `n` [rpm] and load fraction
+    /// `load` = m_f / m_f,full(n) [-]: the engine runs under the ECU with the fuel held at that
+    /// load (`Fuel::Flow`) for 12 s with quasi-static walls (as [`Ecu::settle`]), and the PI
+    /// outputs once their errors have settled are what a feed-forward table should hold by
+    /// itself (the VTG PI acts on 1 - u_vtg, [`Ecu::command`], so both are positions).
+    pub fn steady_positions(p: &EngineParams, n: f64, load: f64) -> (f64, f64) {
+        let settings = Settings::default();
+        let h = settings.step;
+        let m_f_cyc = load * p.ecu.full_load.eval(n);
+        let flow = m_f_cyc * p.cylinder.cylinders as f64 * n / 120.0;
+        let mut ecu = Ecu {
+            m_f_cyc,
+            ..Ecu::default()
+        };
+        let start = Sample {
+            m_ei: 1.0,
+            ..Sample::default()
+        };
+        let mut cmd = ecu.command(p, &start, n, 0.0, 0.0, h);
+        cmd.fuel = Fuel::Flow(flow);
+        let mut engine = Engine::new(p.clone(), settings, &cmd);
+        engine.quasi_static_walls = true;
+        let mut s = engine.step(&cmd);
+        for _ in 0..(12.0 / h).round() as usize {
+            cmd = ecu.command(p, &s, n, 0.0, 0.0, h);
+            cmd.fuel = Fuel::Flow(flow);
+            s = engine.step(&cmd);
+            ecu.observe(p, &s);
+        }
+        (cmd.u_vtg, cmd.u_egr)
+    }
+
+    /// The feed-forward tables (VTG, EGR) that [`Ecu::steady_positions`] gives over the grid of
+    /// `p`'s tables, rounded to three decimals as the literals in
+    /// [`EngineParams`](super::params::EngineParams) are (`cargo run -p calib-worker --example
+    /// feedforward_tables` prints them; a test checks the literals against this).
+    pub fn feedforward_tables(p: &EngineParams) -> (Map2, Map2) {
+        let round3 = |v: f64| (v * 1000.0).round() / 1000.0;
+        let grid = &p.ecu.vtg;
+        let (vtg, egr): (Vec<Vec<f64>>, Vec<Vec<f64>>) = grid
+            .speeds
+            .iter()
+            .map(|&n| {
+                grid.loads
+                    .iter()
+                    .map(|&l| {
+                        let (v, e) = Self::steady_positions(p, n, l);
+                        (round3(v), round3(e))
+                    })
+                    .unzip()
+            })
+            .unzip();
+        let table = |values| Map2 {
+            speeds: grid.speeds.clone(),
+            loads: grid.loads.clone(),
+            values,
+        };
+        (table(vtg), table(egr))
     }
 }

@@ -78,6 +78,16 @@ pub struct Map2 {
 }
 
 impl Map2 {
+    /// The largest |difference| between the values of two maps over the same grid [-].
+    pub fn max_difference(&self, other: &Map2) -> f64 {
+        self.values
+            .iter()
+            .flatten()
+            .zip(other.values.iter().flatten())
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    }
+
     pub fn eval(&self, n: f64, load: f64) -> f64 {
         let (i, fi) = locate(&self.speeds, n);
         let (j, fj) = locate(&self.loads, load);

@@ -425,3 +425,27 @@ fn the_built_in_engine_metadata_is_the_model_geometry() {
         assert_eq!(meta, model);
     }
 }
+
+#[test]
+fn feedforward_tables_are_the_steady_pi_outputs() {
+    // The literals of both built-in engines are what the ECU's PI controllers settle to with
+    // those very tables (`--example feedforward_tables` regenerates them): within 0.002, the
+    // three-decimal rounding plus what 12 s of settling leaves.
+    for name in EngineParams::BUILTIN {
+        let p = EngineParams::builtin(name).unwrap();
+        assert_eq!(
+            (&p.ecu.vtg.speeds, &p.ecu.vtg.loads),
+            (&p.ecu.egr.speeds, &p.ecu.egr.loads)
+        );
+        let (vtg, egr) = Ecu::feedforward_tables(&p);
+        assert_eq!(
+            (vtg.values.len(), egr.values[0].len()),
+            (p.ecu.vtg.values.len(), 6)
+        );
+        let (dv, de) = (
+            vtg.max_difference(&p.ecu.vtg),
+            egr.max_difference(&p.ecu.egr),
+        );
+        assert!(dv <= 0.002 && de <= 0.002, "{name}: vtg {dv}, egr {de}");
+    }
+}

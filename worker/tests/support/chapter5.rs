@@ -120,7 +120,7 @@ pub fn sr(p: SrParams, datasets: &[DatasetInput], seed: u64) -> SrResult {
 
 /// The best subset of `size` selected inputs on the front, sorted.
 pub fn best_of_size(r: &IvsResult, size: usize) -> Vec<String> {
-    let mut v = r.front[size].entries[0].inputs.clone();
+    let mut v = r.of_size(size).expect("evaluated")[0].inputs.clone();
     v.sort();
     v
 }
