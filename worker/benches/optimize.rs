@@ -14,7 +14,11 @@
 //!   four inputs (u_vtg, u_egr, p_f, u_soi: 80 parameters at 100 ms, grids 0.4/0.2/0.1 s) and
 //!   with u_vtg, u_egr, each with the exact gradient and with forward differences (the previous
 //!   default) in the same run: wall times, final costs, the totals beside each other and beside
-//!   the thesis's Table 7.5; the exact job also on one thread (the same bits).
+//!   the thesis's Table 7.5; the exact job also on one thread (the same bits). The exact gradient
+//!   records the run in two halves on two threads; the previous one-tape recording (1 thread)
+//!   is timed beside it, and the exact job again with every grid converged to the final
+//!   tolerance (the previous refinement rule) beside the default coarse-grid tolerance. Each
+//!   job prints its wall and CPU time and the load average (the machine may be shared).
 //! - the window's end: the default jobs of the load step and the load drop (and the load drop
 //!   with u_soi alone) with the window cost alone (tail 0) and with the default tail: window
 //!   and horizon totals, final cost, wall time (`-- window_end`: only this part).
@@ -170,11 +174,46 @@ fn mean_seconds(reps: usize, mut f: impl FnMut()) -> f64 {
     t.elapsed().as_secs_f64() / reps as f64
 }
 
-/// The job on the current pool: wall time and result.
+/// CPU time of the process so far [s] (user + system, all threads; Linux's /proc, in clock
+/// ticks of 10 ms), or NaN elsewhere.
+fn cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            // the fields after the command name (which ends at the last ')')
+            let rest = s.get(s.rfind(')')? + 2..)?.to_string();
+            let f: Vec<&str> = rest.split_whitespace().collect();
+            let ticks = |i: usize| f.get(i)?.parse::<f64>().ok();
+            // utime and stime are fields 14 and 15 of the line, 12 and 13 after the name
+            Some((ticks(11)? + ticks(12)?) / 100.0)
+        })
+        .unwrap_or(f64::NAN)
+}
+
+/// The load average over the last minute (Linux's /proc), or NaN.
+fn load() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+/// The job on the current pool with the default solver options: wall time and result.
 fn job(spec: &OptimizeSpec, ctx: &Ctx) -> (f64, OptimizeResult) {
-    let t = Instant::now();
-    let r = optimize(spec, &SolverOptions::default(), ctx).unwrap();
-    (t.elapsed().as_secs_f64(), r)
+    job_with(spec, &SolverOptions::default(), ctx)
+}
+
+/// The job with `options`: wall time and result; prints the CPU time and the load.
+fn job_with(spec: &OptimizeSpec, options: &SolverOptions, ctx: &Ctx) -> (f64, OptimizeResult) {
+    let (t, cpu) = (Instant::now(), cpu_seconds());
+    let r = optimize(spec, options, ctx).unwrap();
+    let wall = t.elapsed().as_secs_f64();
+    println!(
+        "  (job: {wall:.2} s wall, {:.2} s CPU, load average {:.1})",
+        cpu_seconds() - cpu,
+        load()
+    );
+    (wall, r)
 }
 
 fn print_job(label: &str, wall: f64, one_eval: f64, threads: usize, r: &OptimizeResult) {
@@ -233,25 +272,34 @@ fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
     let exact = mean_seconds(5, || {
         std::hint::black_box(problem.cost_gradient(&q, &CancelFlag::new()));
     });
+    let one_tape = mean_seconds(5, || {
+        std::hint::black_box(case.cost_gradient_one_tape(&names, &par, &q, &CancelFlag::new()));
+    });
     let threads = rayon::current_num_threads();
     let plain = gradient_values_per_second(&Restarting(&problem), &q, 1);
     let restart1 = gradient_values_per_second(&problem, &q, 1);
     let restart_n = gradient_values_per_second(&problem, &q, threads);
     let n = par.n() as f64;
     println!(
-        "engine case 1, {} ({} parameters at {} s): one evaluation (window 0.3-2.3 s) {:.2} ms",
+        "engine case 1, {} ({} parameters at {} s; load average {:.1}): one evaluation (window 0.3-2.3 s and \
+         the tail) {:.2} ms",
         inputs.join(", "),
         par.n(),
         (last.step() * 1e3).round() / 1e3,
+        load(),
         one_eval * 1e3,
     );
     println!(
-        "  gradient cost in equivalent evaluations (wall, same run): exact (reverse mode, 1 thread) {:.1} ms = {:.1} \
-         evaluations; forward differences {:.1} restarting at t0 on 1 thread, {:.1} restarting at the segment \
-         on 1 thread, {:.1} on {threads} threads: exact is {:.1}x faster than the baseline, {:.1}x than FD on \
-         {threads} threads",
+        "  gradient cost in equivalent evaluations (wall, same run): exact (reverse mode, the run split in two \
+         halves on {threads} threads) {:.1} ms = {:.1} evaluations, on one tape (1 thread, the previous exact \
+         gradient) {:.1} ms = {:.1} ({:.2}x); forward differences {:.1} restarting at t0 on 1 thread, {:.1} \
+         restarting at the segment on 1 thread, {:.1} on {threads} threads: exact is {:.1}x faster than the \
+         baseline, {:.1}x than FD on {threads} threads",
         exact * 1e3,
         exact / one_eval,
+        one_tape * 1e3,
+        one_tape / one_eval,
+        one_tape / exact,
         (n + 1.0) / plain / one_eval,
         (n + 1.0) / restart1 / one_eval,
         (n + 1.0) / restart_n / one_eval,
@@ -267,6 +315,19 @@ fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
     );
     let (wall, r) = job(&spec, &ctx);
     print_job("exact gradient", wall, one_eval, threads, &r);
+    // the previous rule: every grid converged to the final tolerance
+    let full = SolverOptions {
+        coarse_gradient_tolerance: 0.0,
+        ..SolverOptions::default()
+    };
+    let (wall_full, r_full) = job_with(&spec, &full, &ctx);
+    print_job(
+        "exact gradient, coarse grids converged fully (the previous rule)",
+        wall_full,
+        one_eval,
+        threads,
+        &r_full,
+    );
     let fd_spec = params(inputs, Differences::Forward).resolve().unwrap();
     let (wall_fd, r_fd) = job(&fd_spec, &ctx);
     print_job(
@@ -278,6 +339,20 @@ fn engine_case_1(inputs: &[&str], single: bool, thesis: &str) {
     );
     let pct = |a: f64, b: f64| 100.0 * (a / b - 1.0);
     let (e, f) = (r.totals[1].totals, r_fd.totals[1].totals);
+    let g = r_full.totals[1].totals;
+    println!(
+        "  coarse tolerance vs the previous rule: {:.2}x faster ({} vs {} iterations); final cost {:.6} vs {:.6} \
+         ({:+.3} %); window totals m_f {:+.2} %, NOx {:+.2} %, PM {:+.2} %",
+        wall_full / wall,
+        r.iterations,
+        r_full.iterations,
+        r.optimized_cost,
+        r_full.optimized_cost,
+        pct(r.optimized_cost, r_full.optimized_cost),
+        pct(e.m_f, g.m_f),
+        pct(e.m_nox, g.m_nox),
+        pct(e.m_pm, g.m_pm),
+    );
     println!(
         "  exact vs FD: {:.2}x faster; final cost {:+.3} %; window totals m_f {:+.2} %, NOx {:+.2} %, PM {:+.2} %, \
          E_mech {:+.2} %",

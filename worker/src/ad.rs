@@ -227,32 +227,28 @@ pub fn local_derivative(x: f64, f: impl FnOnce(Var) -> Var) -> f64 {
         0.0
     } else {
         TAPE.with(|t| {
-            let t = t.borrow();
-            let lo = xv.i as usize;
-            let mut adj = vec![0.0; y.i as usize + 1 - lo];
-            adj[y.i as usize - lo] = 1.0;
-            for k in (lo..=y.i as usize).rev() {
+            let t = &mut *t.borrow_mut();
+            let (lo, hi) = (xv.i as usize, y.i as usize);
+            let adj = &mut t.adj;
+            adj.clear();
+            adj.resize(hi + 1 - lo, 0.0);
+            adj[hi - lo] = 1.0;
+            for k in (lo..=hi).rev() {
                 let a = adj[k - lo];
                 if a == 0.0 {
                     continue;
                 }
-                for e in t.start[k] as usize..t.start[k + 1] as usize {
-                    let p = t.parent[e] as usize;
-                    if p >= lo {
-                        adj[p - lo] += a * t.partial[e];
+                let node = &t.nodes[k];
+                for (p, d) in node.parent.iter().zip(node.partial) {
+                    if let Some(slot) = (*p as usize).checked_sub(lo) {
+                        adj[slot] += a * d;
                     }
                 }
             }
             adj[0]
         })
     };
-    TAPE.with(|t| {
-        let mut t = t.borrow_mut();
-        let end = t.start[mark] as usize;
-        t.start.truncate(mark + 1);
-        t.parent.truncate(end);
-        t.partial.truncate(end);
-    });
+    TAPE.with(|t| t.borrow_mut().nodes.truncate(mark));
     d
 }
 
@@ -292,8 +288,9 @@ pub fn leaf_n<T: Real, const M: usize, const P: usize>(
     std::array::from_fn(|o| T::custom(y[o], &edges[o]))
 }
 
-/// Index of a constant (a value on no tape).
-const CONST: u32 = u32::MAX;
+/// Index of a constant: node 0 of every tape, a sink without parents whose adjoint is never
+/// read (constant operands point at it, so every node has exactly two parent slots).
+const CONST: u32 = 0;
 
 /// A value recorded on the thread's [`Tape`] (or a constant).
 #[derive(Debug, Clone, Copy)]
@@ -314,97 +311,139 @@ impl PartialEq for Var {
     }
 }
 
-/// The operations of one recording: node k has the parents `parent[start[k]..start[k + 1]]`
-/// with the partial derivatives `partial[..]` of the same range.
+/// One recorded operation: two parents with their partial derivatives (a unary operation's
+/// second parent is the sink [`CONST`] with partial 0; an operation with more operands is a
+/// chain of such nodes, see [`Var::custom`]). Fixed-size nodes in one array: a recording pushes
+/// 24 bytes per operation and allocates nothing once the array has grown, and the reverse sweep
+/// reads the array backwards without indirection.
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    parent: [u32; 2],
+    partial: [f64; 2],
+}
+
+const SINK: Node = Node {
+    parent: [CONST; 2],
+    partial: [0.0; 2],
+};
+
+/// The operations of one recording (node 0 the sink of constants) and the adjoint buffer of
+/// the reverse sweep, both kept across recordings on a thread.
 #[derive(Debug, Default)]
 pub struct Tape {
-    start: Vec<u32>,
-    parent: Vec<u32>,
-    partial: Vec<f64>,
+    nodes: Vec<Node>,
+    adj: Vec<f64>,
 }
 
 thread_local! {
-    static TAPE: RefCell<Tape> = RefCell::new(Tape { start: vec![0], ..Tape::default() });
+    static TAPE: RefCell<Tape> = const {
+        RefCell::new(Tape {
+            nodes: Vec::new(),
+            adj: Vec::new(),
+        })
+    };
 }
 
 impl Tape {
-    fn push(&mut self, edges: &[(u32, f64)]) -> u32 {
-        for &(p, d) in edges {
-            if p != CONST {
-                self.parent.push(p);
-                self.partial.push(d);
-            }
+    #[inline]
+    fn push(&mut self, node: Node) -> u32 {
+        if self.nodes.is_empty() {
+            self.nodes.push(SINK);
         }
-        self.start.push(self.parent.len() as u32);
-        (self.start.len() - 2) as u32
+        self.nodes.push(node);
+        (self.nodes.len() - 1) as u32
     }
 
     /// Clears the thread's tape (its memory is kept for the next recording).
     pub fn clear() {
         TAPE.with(|t| {
             let mut t = t.borrow_mut();
-            t.start.clear();
-            t.start.push(0);
-            t.parent.clear();
-            t.partial.clear();
+            t.nodes.clear();
+            t.nodes.push(SINK);
         });
     }
 
-    /// Number of nodes on the thread's tape.
+    /// Number of nodes on the thread's tape (the sink included).
     pub fn len() -> usize {
-        TAPE.with(|t| t.borrow().start.len() - 1)
+        TAPE.with(|t| t.borrow().nodes.len().max(1))
     }
 }
 
 /// d output / d input for each of `inputs` by one reverse sweep over the thread's tape.
 pub fn gradient(output: Var, inputs: &[Var]) -> Vec<f64> {
-    TAPE.with(|t| {
-        let t = t.borrow();
-        let n = t.start.len() - 1;
-        let mut adj = vec![0.0; n];
-        if output.i != CONST {
-            adj[output.i as usize] = 1.0;
-            for k in (0..=output.i as usize).rev() {
-                let a = adj[k];
-                if a == 0.0 {
-                    continue;
-                }
-                for e in t.start[k] as usize..t.start[k + 1] as usize {
-                    adj[t.parent[e] as usize] += a * t.partial[e];
-                }
+    TAPE.with(|t| t.borrow_mut().sweep(&[(output, 1.0)], inputs))
+}
+
+impl Tape {
+    /// sum_m w_m d output_m / d input for each of `inputs` (`seeds[m] = (output_m, w_m)`), by
+    /// one reverse sweep over this tape: the vector-Jacobian product, which carries the adjoint
+    /// of a recording that another one continues ([`Tape::replace`]).
+    pub fn sweep(&mut self, seeds: &[(Var, f64)], inputs: &[Var]) -> Vec<f64> {
+        let adj = &mut self.adj;
+        adj.clear();
+        let top = seeds.iter().map(|s| s.0.i as usize).max().unwrap_or(0);
+        adj.resize(top + 1, 0.0);
+        for &(v, w) in seeds {
+            adj[v.i as usize] += w;
+        }
+        for (k, node) in self.nodes.iter().enumerate().take(top + 1).skip(1).rev() {
+            let a = adj[k];
+            if a == 0.0 {
+                continue;
             }
+            adj[node.parent[0] as usize] += a * node.partial[0];
+            adj[node.parent[1] as usize] += a * node.partial[1];
         }
         inputs
             .iter()
-            .map(|x| if x.i == CONST { 0.0 } else { adj[x.i as usize] })
+            .map(|x| {
+                if x.i == CONST {
+                    0.0
+                } else {
+                    adj.get(x.i as usize).copied().unwrap_or(0.0)
+                }
+            })
             .collect()
-    })
+    }
+
+    /// Makes `tape` the thread's tape and returns the one it replaces: a recording moves out of
+    /// its thread to be swept elsewhere ([`Tape::sweep`]), and a tape's memory moves back in for
+    /// the next recording. `Var`s refer to the tape they were recorded on.
+    pub fn replace(tape: Tape) -> Tape {
+        TAPE.with(|t| std::mem::replace(&mut *t.borrow_mut(), tape))
+    }
 }
 
 impl Var {
     /// An independent variable: a new node without parents.
     pub fn input(v: f64) -> Var {
-        let i = TAPE.with(|t| t.borrow_mut().push(&[]));
+        let i = TAPE.with(|t| t.borrow_mut().push(SINK));
         Var { v, i }
     }
 
     /// A node of value `v` with the given parents and partial derivatives: for results of
     /// iterative solves (the implicit function theorem) and other hand-derived operations.
+    /// More than two recorded parents become a chain: each node adds one parent to the
+    /// previous (partial 1), the last is the result.
     pub fn custom(v: f64, edges: &[(Var, f64)]) -> Var {
-        if edges.iter().all(|(x, _)| x.i == CONST) {
+        let mut recorded = edges.iter().filter(|(x, _)| x.i != CONST);
+        let Some(&(first, d0)) = recorded.next() else {
             return Var { v, i: CONST };
-        }
+        };
         let i = TAPE.with(|t| {
             let mut t = t.borrow_mut();
-            for &(x, d) in edges {
-                if x.i != CONST {
-                    t.parent.push(x.i);
-                    t.partial.push(d);
-                }
+            let (second, d1) = recorded.next().map_or((CONST, 0.0), |&(x, d)| (x.i, d));
+            let mut i = t.push(Node {
+                parent: [first.i, second],
+                partial: [d0, d1],
+            });
+            for &(x, d) in recorded {
+                i = t.push(Node {
+                    parent: [i, x.i],
+                    partial: [1.0, d],
+                });
             }
-            let len = t.parent.len() as u32;
-            t.start.push(len);
-            (t.start.len() - 2) as u32
+            i
         });
         Var { v, i }
     }
@@ -414,7 +453,12 @@ impl Var {
         if self.i == CONST {
             return Var { v, i: CONST };
         }
-        let i = TAPE.with(|t| t.borrow_mut().push(&[(self.i, d)]));
+        let i = TAPE.with(|t| {
+            t.borrow_mut().push(Node {
+                parent: [self.i, CONST],
+                partial: [d, 0.0],
+            })
+        });
         Var { v, i }
     }
 
@@ -423,7 +467,12 @@ impl Var {
         if a.i == CONST && b.i == CONST {
             return Var { v, i: CONST };
         }
-        let i = TAPE.with(|t| t.borrow_mut().push(&[(a.i, da), (b.i, db)]));
+        let i = TAPE.with(|t| {
+            t.borrow_mut().push(Node {
+                parent: [a.i, b.i],
+                partial: [da, db],
+            })
+        });
         Var { v, i }
     }
 }
@@ -700,6 +749,56 @@ mod tests {
             (g[0] - dx).abs() < 1e-12 && (g[1] - dy).abs() < 1e-12,
             "{g:?}"
         );
+    }
+
+    #[test]
+    fn a_recording_continued_on_another_tape_carries_its_adjoint_back() {
+        // z = f(u, y) with u = x y + sin x: recorded whole on one tape, and in two parts, u
+        // on a first tape moved off its thread, z on a second with u's value as an input;
+        // the first tape swept with u's adjoint as the seed gives the same derivative.
+        let (x0, y0) = (0.7, 1.3);
+        Tape::clear();
+        let (x, y) = (Var::input(x0), Var::input(y0));
+        let u = x * y + x.sin();
+        let whole = gradient(f(u, y), &[x, y]);
+        Tape::clear();
+        let (x, y) = (Var::input(x0), Var::input(y0));
+        let u = x * y + x.sin();
+        let mut first = Tape::replace(Tape::default());
+        let (u2, y2) = (Var::input(u.val()), Var::input(y0));
+        let z = f(u2, y2);
+        let [du, dy2] = gradient(z, &[u2, y2])[..] else {
+            unreachable!()
+        };
+        let carried = first.sweep(&[(u, du)], &[x, y]);
+        let parts = [carried[0], carried[1] + dy2];
+        for (a, b) in parts.iter().zip(&whole) {
+            assert!((a - b).abs() <= 1e-15 * b.abs(), "{parts:?} vs {whole:?}");
+        }
+        // a seed on a constant or past the tape contributes nothing
+        assert_eq!(first.sweep(&[(Var::cst(1.0), 1.0)], &[x]), vec![0.0]);
+        assert_eq!(Tape::default().sweep(&[(u, 1.0)], &[x]), vec![0.0]);
+    }
+
+    #[test]
+    fn an_operation_of_many_operands_is_a_chain_with_the_same_derivative() {
+        Tape::clear();
+        let xs: Vec<Var> = (0..5).map(|k| Var::input(k as f64)).collect();
+        let edges: Vec<(Var, f64)> = xs
+            .iter()
+            .enumerate()
+            .map(|(k, &x)| (x, k as f64 + 0.5))
+            .chain([(Var::cst(3.0), 7.0)])
+            .collect();
+        let before = Tape::len();
+        let y = Var::custom(1.0, &edges);
+        assert_eq!(
+            Tape::len() - before,
+            4,
+            "five recorded operands: four nodes"
+        );
+        assert_eq!(gradient(y * 2.0, &xs), vec![1.0, 3.0, 5.0, 7.0, 9.0]);
+        assert!(Var::custom(2.0, &[(Var::cst(1.0), 1.0)]).is_const());
     }
 
     #[test]

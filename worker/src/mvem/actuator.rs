@@ -50,11 +50,16 @@ impl<T: Real> Actuator<T> {
 
     /// The same actuator over another scalar (values as constants).
     pub fn lift<U: Real>(&self) -> Actuator<U> {
+        self.map(&mut |v| U::cst(v.val()))
+    }
+
+    /// The same actuator with every value mapped by `f`.
+    pub fn map<U: Real>(&self, f: &mut impl FnMut(T) -> U) -> Actuator<U> {
         Actuator {
             p: self.p,
             decay: self.decay,
-            desired: self.desired.lift(),
-            position: U::cst(self.position.val()),
+            desired: self.desired.map(f),
+            position: f(self.position),
         }
     }
 }

@@ -61,14 +61,15 @@ impl<const K: usize, T: Real> DelayLine<K, T> {
 
     /// The same history over another scalar (values as constants).
     pub fn lift<U: Real>(&self) -> DelayLine<K, U> {
+        self.map(&mut |v| U::cst(v.val()))
+    }
+
+    /// The same history with every value mapped by `f` (newest record first).
+    pub fn map<U: Real>(&self, f: &mut impl FnMut(T) -> U) -> DelayLine<K, U> {
         DelayLine {
             h: self.h,
             cap: self.cap,
-            buf: self
-                .buf
-                .iter()
-                .map(|r| r.map(|v| U::cst(v.val())))
-                .collect(),
+            buf: self.buf.iter().map(|r| r.map(&mut *f)).collect(),
         }
     }
 }
@@ -105,13 +106,14 @@ impl<T: Real> TransportDelay<T> {
     /// Records one step: `volume` [m^3] entered the pipe carrying burnt-gas fraction `x`.
     /// The same history over another scalar (values as constants).
     pub fn lift<U: Real>(&self) -> TransportDelay<U> {
+        self.map(&mut |v| U::cst(v.val()))
+    }
+
+    /// The same pipe with every value mapped by `f` (the volume first, then the records).
+    pub fn map<U: Real>(&self, f: &mut impl FnMut(T) -> U) -> TransportDelay<U> {
         TransportDelay {
-            cum: U::cst(self.cum.val()),
-            buf: self
-                .buf
-                .iter()
-                .map(|(c, x)| (U::cst(c.val()), U::cst(x.val())))
-                .collect(),
+            cum: f(self.cum),
+            buf: self.buf.iter().map(|&(c, x)| (f(c), f(x))).collect(),
             cap: self.cap,
         }
     }

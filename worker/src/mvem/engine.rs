@@ -487,41 +487,84 @@ impl Engine {
     /// The engine over another scalar: the same state, as constants (the start of a recorded
     /// run).
     pub fn lift(&self) -> Engine<Var> {
+        let mut e = self.map(&mut Var::cst);
+        e.lu = self.lu.as_ref().map(VarLu::lift);
+        e
+    }
+
+    /// The engine with every state value an input of the thread's recording, in the order of
+    /// [`Engine::map`] (the start of a recording that continues another one: see
+    /// [`Engine::<Var>::recorded_values`]). The integrator's factorisation is carried as a
+    /// constant, which is exact when the next step refreshes it ([`Engine::refreshes_jacobian`]).
+    pub fn lift_as_inputs(&self) -> Engine<Var> {
+        let mut e = self.map(&mut Var::input);
+        e.lu = self.lu.as_ref().map(VarLu::lift);
+        e
+    }
+}
+
+impl Engine<Var> {
+    /// The recorded values of the state, in the order [`Engine::lift_as_inputs`] makes inputs of
+    /// them.
+    pub fn recorded_values(&self) -> Vec<Var> {
+        let mut out = Vec::new();
+        let _ = self.map(&mut |v: Var| {
+            out.push(v);
+            v.val()
+        });
+        out
+    }
+}
+
+impl<T: Real> Engine<T> {
+    /// The engine with every state value mapped by `f` (in a fixed order: the ODE state, the
+    /// delay lines, the actuators, the controllers, the combustion terms), without the cached
+    /// factorisation of the integrator.
+    pub fn map<U: Real>(&self, f: &mut impl FnMut(T) -> U) -> Engine<U> {
         Engine {
             p: self.p.clone(),
             settings: self.settings,
             t: self.t,
-            y: self.y.map(Var::cst),
+            y: self.y.map(&mut *f),
             air: self.air,
             exh: self.exh,
             psi_thr: self.psi_thr,
             psi_egr: self.psi_egr,
             psi_orifice: self.psi_orifice,
-            cyl: self.cyl.lift(),
-            pipe2: self.pipe2.lift(),
-            pipe3: self.pipe3.lift(),
-            act_vtg: self.act_vtg.lift(),
-            act_egr: self.act_egr.lift(),
-            act_thr: self.act_thr.lift(),
-            act_dcv: self.act_dcv.lift(),
-            act_pcv: self.act_pcv.lift(),
+            cyl: self.cyl.map(f),
+            pipe2: self.pipe2.map(f),
+            pipe3: self.pipe3.map(f),
+            act_vtg: self.act_vtg.map(f),
+            act_egr: self.act_egr.map(f),
+            act_thr: self.act_thr.map(f),
+            act_dcv: self.act_dcv.map(f),
+            act_pcv: self.act_pcv.map(f),
             rail_ctrl: RailController {
-                integral: Var::cst(self.rail_ctrl.integral),
+                integral: f(self.rail_ctrl.integral),
             },
             wall_lag: LagCompensator {
-                z: Var::cst(self.wall_lag.z),
+                z: f(self.wall_lag.z),
             },
             geometry: self.geometry.clone(),
-            burn_offset: Var::cst(self.burn_offset),
-            last_m_f_cyc: Var::cst(self.last_m_f_cyc),
+            burn_offset: f(self.burn_offset),
+            last_m_f_cyc: f(self.last_m_f_cyc),
             quasi_static_walls: self.quasi_static_walls,
             steps: self.steps,
-            lu: self.lu.as_ref().map(VarLu::lift),
+            lu: None,
         }
     }
-}
 
-impl<T: Real> Engine<T> {
+    /// Whether the next step refactors the integrator's matrix (so it uses nothing of the
+    /// cached factorisation).
+    pub fn refreshes_jacobian(&self) -> bool {
+        match self.settings.method {
+            Method::LinearlyImplicitEuler { jacobian_every } => {
+                self.lu.is_none() || self.steps.is_multiple_of(jacobian_every.max(1) as u64)
+            }
+            Method::Rk4 => true,
+        }
+    }
+
     /// Gas-path flows at state `y` for the given actuator positions.
     fn flows(&self, y: &State<T>, n: f64, u_vtg: T, u_egr: T, u_thr: T) -> Flows<T> {
         let p = &self.p;

@@ -97,7 +97,13 @@ impl<T: Real> Transient<T> {
 
     /// The transient over another scalar (values as constants).
     pub fn lift<U: Real>(&self) -> Transient<U> {
-        let c = |v: &Vec<T>| v.iter().map(|x| U::cst(x.val())).collect();
+        self.map(&mut |x| U::cst(x.val()))
+    }
+
+    /// The transient with every sampled value mapped by `f` (series by series, in the order of
+    /// the fields).
+    pub fn map<U: Real>(&self, f: &mut impl FnMut(T) -> U) -> Transient<U> {
+        let mut c = |v: &Vec<T>| -> Vec<U> { v.iter().map(|&x| f(x)).collect() };
         Transient {
             t: self.t.clone(),
             m_f: c(&self.m_f),

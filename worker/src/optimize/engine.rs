@@ -28,6 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cost::{Totals, Transient, driveability_cost, emission_cost};
 use rayon::prelude::*;
+use std::sync::Mutex;
 
 use super::emissions::FittedEmissions;
 use super::params::{Cost, CostInterval, Input, OptimizeSpec};
@@ -45,6 +46,34 @@ pub const STEP: f64 = 2e-3;
 /// The transient is sampled (emission model, cost quadrature, output) every this many steps:
 /// 10 ms, the period `simulate` evaluates emissions at.
 pub const SAMPLE_EVERY: usize = 5;
+/// The fraction of the recorded steps the first of the two halves of an exact gradient records
+/// ([`EngineCase::cost_gradient`]): the second half also replays the first in `f64` and sweeps
+/// its own tape before the first's can be swept, so the first takes the larger share.
+const SPLIT: f64 = 0.6;
+
+/// A run being recorded on the thread's tape: the parameters (the tape's inputs), the engine,
+/// the samples so far and the fitted model's columns.
+struct Recording {
+    q: Vec<Var>,
+    engine: Engine<Var>,
+    transient: Transient<Var>,
+    columns: Vec<Vec<Var>>,
+}
+
+impl Recording {
+    /// The recorded values the rest of a run depends on, in the order the second half of a split
+    /// gradient makes inputs of them: the engine state ([`Engine::lift_as_inputs`]), the samples
+    /// ([`Transient::map`]), the columns.
+    fn values(&self) -> Vec<Var> {
+        let mut out = self.engine.recorded_values();
+        let _ = self.transient.map(&mut |v: Var| {
+            out.push(v);
+            v.val()
+        });
+        out.extend(self.columns.iter().flatten());
+        out
+    }
+}
 
 /// The case prepared for optimisation: the engine settled at the initial load, the reference
 /// commands of the ECU run (one per step), and the state at the opening of the window.
@@ -75,6 +104,8 @@ pub struct EngineCase {
     validity: Option<ValidityPenalty>,
     /// The replay up to the first step inside the window: state, samples so far, step index.
     prefix: Prefix,
+    /// Tapes of earlier exact gradients, kept for their memory.
+    tapes: Mutex<Vec<Tape>>,
 }
 
 /// A replay in progress: the engine state, the step it stands at and the samples so far (the
@@ -255,6 +286,7 @@ impl EngineCase {
             },
             fitted,
             validity,
+            tapes: Mutex::new(Vec::new()),
         };
         // advance the shared prefix to the first step inside the window
         let t0 = spec.window[0];
@@ -541,6 +573,14 @@ impl EngineCase {
     /// cost evaluations' work, where forward sensitivities or dual numbers carry one derivative
     /// per parameter through every step (as finite differences do). `None` once `cancel` is
     /// raised; the cost `NaN` (gradient zero) when the fitted model refuses the samples.
+    ///
+    /// Two threads (rayon's `join`): the run is recorded in two halves, the first (about
+    /// 60 % of the steps) from the window's opening, the second from the `f64` run's state
+    /// where the first stops, every value of that state (and the samples so far) an input of
+    /// the second tape. The second tape is swept first; its adjoints of those inputs seed the
+    /// sweep of the first tape ([`Tape::sweep`]), and the two parts of dJ/dq add up. The chain
+    /// rule makes that the one-tape derivative ([`EngineCase::cost_gradient_one_tape`]) up to
+    /// the rounding of the sums; the work is the same on any pool, so the bits are too.
     pub fn cost_gradient(
         &self,
         inputs: &[Input],
@@ -548,62 +588,190 @@ impl EngineCase {
         q: &[f64],
         cancel: &CancelFlag,
     ) -> Option<(f64, Vec<f64>)> {
+        let (k0, end) = (self.prefix.step, self.end_step);
+        let target = k0 + ((end.saturating_sub(k0)) as f64 * SPLIT) as usize;
+        // the split: the first step at or after the target where the integrator refactors its
+        // matrix, so the second half needs nothing of the first's factorisation
+        let split_here = |k: usize, e: bool| k >= end || (k >= target && e);
+        let (tape_a, tape_b) = (self.spare_tape(), self.spare_tape());
+        let (first, second) = rayon::join(
+            || {
+                let spare = Tape::replace(tape_a);
+                Tape::clear();
+                let mut rec = self.start_recording(q);
+                let mut k = k0;
+                while !split_here(k, rec.engine.refreshes_jacobian()) {
+                    if k.is_multiple_of(100) && cancel.is_cancelled() {
+                        break;
+                    }
+                    self.record_step(&mut rec, inputs, par, k);
+                    k += 1;
+                }
+                let outputs = rec.values();
+                (Tape::replace(spare), rec.q, outputs, k)
+            },
+            || {
+                let mut run = self.prefix.clone();
+                run.series = None;
+                let mut run =
+                    self.replay(run, inputs, Some((par, q)), Some(cancel), target, None)?;
+                let shooting = Some((par, q));
+                while !split_here(run.step, run.engine.refreshes_jacobian()) {
+                    self.replay(run.clone(), inputs, shooting, None, run.step + 1, None)
+                        .map(|r| run = r)?;
+                }
+                let spare = Tape::replace(tape_b);
+                Tape::clear();
+                let mut rec = Recording {
+                    q: q.iter().map(|&v| Var::input(v)).collect(),
+                    engine: run.engine.lift_as_inputs(),
+                    transient: run.transient.map(&mut Var::input),
+                    columns: run
+                        .model_columns
+                        .iter()
+                        .map(|c| c.iter().map(|&v| Var::input(v)).collect())
+                        .collect(),
+                };
+                let carried = rec.values();
+                let mut result = None;
+                for k in run.step..end {
+                    if k.is_multiple_of(100) && cancel.is_cancelled() {
+                        Tape::replace(spare);
+                        return None;
+                    }
+                    self.record_step(&mut rec, inputs, par, k);
+                }
+                let mut wrt = rec.q.clone();
+                wrt.extend(&carried);
+                if let Some(cost) = self.recorded_cost(rec) {
+                    result = Some((cost.val(), ad::gradient(cost, &wrt)));
+                }
+                Some((Tape::replace(spare), result, run.step))
+            },
+        );
+        let (mut tape_a, qa, outputs, split_a) = first;
+        let Some((tape_b, result, split_b)) = second else {
+            self.return_tapes([tape_a]);
+            return None;
+        };
+        if cancel.is_cancelled() {
+            self.return_tapes([tape_a, tape_b]);
+            return None;
+        }
+        assert_eq!(split_a, split_b, "both halves split at the same step");
+        let Some((cost, gb)) = result else {
+            self.return_tapes([tape_a, tape_b]);
+            return Some((f64::NAN, vec![0.0; q.len()]));
+        };
+        let (gq, carried) = gb.split_at(q.len());
+        let seeds: Vec<(Var, f64)> = outputs.into_iter().zip(carried.iter().copied()).collect();
+        let ga = tape_a.sweep(&seeds, &qa);
+        self.return_tapes([tape_a, tape_b]);
+        Some((cost, gq.iter().zip(&ga).map(|(b, a)| a + b).collect()))
+    }
+
+    /// [`EngineCase::cost_gradient`] on one tape: the whole run recorded and swept on the
+    /// calling thread (the baseline of the two-thread split; the same derivative up to the
+    /// rounding of the adjoint sums).
+    pub fn cost_gradient_one_tape(
+        &self,
+        inputs: &[Input],
+        par: &Parametrisation,
+        q: &[f64],
+        cancel: &CancelFlag,
+    ) -> Option<(f64, Vec<f64>)> {
         Tape::clear();
-        let qv: Vec<Var> = q.iter().map(|&v| Var::input(v)).collect();
-        let mut engine = self.prefix.engine.lift();
-        let mut tr: Transient<Var> = self.prefix.transient.lift();
-        let mut columns: Vec<Vec<Var>> = self
-            .prefix
-            .model_columns
-            .iter()
-            .map(|c| c.iter().map(|&v| Var::cst(v)).collect())
-            .collect();
+        let mut rec = self.start_recording(q);
         for k in self.prefix.step..self.end_step {
             if k.is_multiple_of(100) && cancel.is_cancelled() {
                 return None;
             }
-            let t = k as f64 * STEP;
-            let mut cmd: Command<Var> = self.commands[k].lift();
-            let mut t_l = Var::cst(self.load[k]);
-            for (c, &input) in inputs.iter().enumerate() {
-                let reference = command_value(&self.commands[k], self.load[k], input);
-                if let Some(v) = self.shooting_value(par, &qv, c, t, reference) {
-                    set_value(&mut cmd, &mut t_l, input, v);
-                }
+            self.record_step(&mut rec, inputs, par, k);
+        }
+        let qv = rec.q.clone();
+        Some(match self.recorded_cost(rec) {
+            Some(cost) => (cost.val(), ad::gradient(cost, &qv)),
+            None => (f64::NAN, vec![0.0; q.len()]),
+        })
+    }
+
+    /// A tape with memory from earlier gradients (or a new one).
+    fn spare_tape(&self) -> Tape {
+        self.tapes
+            .lock()
+            .ok()
+            .and_then(|mut t| t.pop())
+            .unwrap_or_default()
+    }
+
+    fn return_tapes<const M: usize>(&self, tapes: [Tape; M]) {
+        if let Ok(mut t) = self.tapes.lock() {
+            t.extend(tapes);
+        }
+    }
+
+    /// A recording at the opening of the window: q as the tape's inputs, the prefix as
+    /// constants.
+    fn start_recording(&self, q: &[f64]) -> Recording {
+        Recording {
+            q: q.iter().map(|&v| Var::input(v)).collect(),
+            engine: self.prefix.engine.lift(),
+            transient: self.prefix.transient.lift(),
+            columns: self
+                .prefix
+                .model_columns
+                .iter()
+                .map(|c| c.iter().map(|&v| Var::cst(v)).collect())
+                .collect(),
+        }
+    }
+
+    /// Records step k of the replay (as [`EngineCase::advance`] steps it).
+    fn record_step(&self, rec: &mut Recording, inputs: &[Input], par: &Parametrisation, k: usize) {
+        let t = k as f64 * STEP;
+        let mut cmd: Command<Var> = self.commands[k].lift();
+        let mut t_l = Var::cst(self.load[k]);
+        for (c, &input) in inputs.iter().enumerate() {
+            let reference = command_value(&self.commands[k], self.load[k], input);
+            if let Some(v) = self.shooting_value(par, &rec.q, c, t, reference) {
+                set_value(&mut cmd, &mut t_l, input, v);
             }
-            cmd.fuel = Fuel::Torque {
-                torque: t_l,
-                max_flow: self.max_flow,
-            };
-            let s = engine.step(&cmd);
-            if k.is_multiple_of(SAMPLE_EVERY) {
-                push_sample(&mut tr, &s, &self.geo, self.fitted.is_none());
-                if let Some(f) = &self.fitted {
-                    f.record_var(&mut columns, &s);
+        }
+        cmd.fuel = Fuel::Torque {
+            torque: t_l,
+            max_flow: self.max_flow,
+        };
+        let s = rec.engine.step(&cmd);
+        if k.is_multiple_of(SAMPLE_EVERY) {
+            push_sample(&mut rec.transient, &s, &self.geo, self.fitted.is_none());
+            if let Some(f) = &self.fitted {
+                f.record_var(&mut rec.columns, &s);
+            }
+        }
+    }
+
+    /// The recorded cost of a finished recording; `None` when the fitted model refuses the
+    /// samples.
+    fn recorded_cost(&self, rec: Recording) -> Option<Var> {
+        let Recording {
+            mut transient,
+            columns,
+            ..
+        } = rec;
+        match &self.fitted {
+            None => Some(self.cost_of(&transient)),
+            Some(f) => {
+                let (ei, fsn) = f.evaluate_var(&columns)?;
+                transient.mu_nox = ei;
+                transient.fsn = fsn;
+                match &self.validity {
+                    Some(v) => {
+                        Some(self.cost_of(&transient) + v.penalty_var(&transient.t, &columns)?)
+                    }
+                    None => Some(self.cost_of(&transient)),
                 }
             }
         }
-        let cost = match &self.fitted {
-            None => self.cost_of(&tr),
-            Some(f) => match f.evaluate_var(&columns) {
-                Some((ei, fsn)) => {
-                    tr.mu_nox = ei;
-                    tr.fsn = fsn;
-                    let penalty = self
-                        .validity
-                        .as_ref()
-                        .map(|v| v.penalty_var(&tr.t, &columns));
-                    match penalty {
-                        Some(Some(p)) => self.cost_of(&tr) + p,
-                        Some(None) => return Some((f64::NAN, vec![0.0; q.len()])),
-                        None => self.cost_of(&tr),
-                    }
-                }
-                None => return Some((f64::NAN, vec![0.0; q.len()])),
-            },
-        };
-        let g = ad::gradient(cost, &qv);
-        Some((cost.val(), g))
     }
 
     /// Input `c` at time t [s] under the shooting parameters q (f64, or the tape's inputs):

@@ -241,7 +241,19 @@ pub fn refine<P: TransientProblem>(
             stages: grids.len(),
         };
         let inner = ctx.with_observer(&stage);
-        let result = minimize(&problem, &start, options, &inner)?;
+        let coarse = SolverOptions {
+            gradient_tolerance: options
+                .gradient_tolerance
+                .max(options.coarse_gradient_tolerance),
+            ..options.clone()
+        };
+        let last = i + 1 == grids.len();
+        let result = minimize(
+            &problem,
+            &start,
+            if last { options } else { &coarse },
+            &inner,
+        )?;
         ctx.report_now(
             (i + 1) as f64 / grids.len() as f64,
             "refine",

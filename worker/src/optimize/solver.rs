@@ -18,8 +18,8 @@
 //! run on the rayon pool (the thesis's 8-computer cluster) through
 //! [`TransientProblem::costs_along_axes`], which the engine problem overrides to restart each
 //! perturbed run where its segment begins. Results do not depend on the thread count: each
-//! perturbed cost is computed alone and collected in order, and an exact gradient is one
-//! sequential recording.
+//! perturbed cost is computed alone and collected in order, and the engine's exact gradient
+//! does the same work on any pool (two halves of the run recorded on two threads).
 //!
 //! Guarantees (tested): the returned point is inside the bounds and its cost is never above the
 //! start (only Armijo-decreasing steps are accepted), the same bits come out for any thread count,
@@ -55,6 +55,13 @@ pub struct SolverOptions {
     pub max_iterations: usize,
     /// Stop when the infinity norm of the scaled projected gradient, q - P(q - g), is below this.
     pub gradient_tolerance: f64,
+    /// The gradient tolerance on every grid but the finest in a coarse-to-fine refinement
+    /// ([`super::problem::refine`]; the larger of the two applies): a coarse grid's optimum is
+    /// only the start of the next grid, which moves it again, so converging it further than
+    /// the finer grid's first steps do is wasted work (on the load step, 1e-3 stops the 0.4 s
+    /// grid at 24 iterations instead of 41, within 0.003 % of its optimum).
+    #[serde(default = "coarse_gradient_tolerance")]
+    pub coarse_gradient_tolerance: f64,
     /// Stop when an iteration lowers the cost by less than this fraction of max(|J|, 1e-12).
     pub progress_tolerance: f64,
     pub differences: Differences,
@@ -68,11 +75,16 @@ impl Default for SolverOptions {
         SolverOptions {
             max_iterations: 200,
             gradient_tolerance: 1e-5,
+            coarse_gradient_tolerance: coarse_gradient_tolerance(),
             progress_tolerance: 1e-10,
             differences: Differences::Exact,
             fd_step: None,
         }
     }
+}
+
+fn coarse_gradient_tolerance() -> f64 {
+    1e-3
 }
 
 /// Why the solver stopped.
@@ -451,11 +463,6 @@ struct Step {
     alpha: f64,
 }
 
-/// Armijo search along the projection arc P(z + alpha d), from `alpha0`: accept when
-/// f(z_a) <= f + 1e-4 g'(z_a - z) and f(z_a) < f, halving alpha (at most 40 trials). With
-/// `extrapolate`, a first trial that is accepted is followed by doubled steps (at most 4) as
-/// long as they keep lowering the cost: one evaluation each, against n for a gradient, so
-/// an underestimated step is cheaper to stretch here than to repeat in another iteration.
 /// Where a line search starts: the point, its cost and gradient.
 struct Base<'a> {
     z: &'a [f64],
@@ -463,6 +470,30 @@ struct Base<'a> {
     g: &'a [f64],
 }
 
+impl Base<'_> {
+    /// The point P(z + alpha d) on the projection arc and the decrease g'(z_a - z) the
+    /// Armijo test compares against.
+    fn arc_point(&self, s: &Scaled, d: &[f64], alpha: f64) -> (Vec<f64>, f64) {
+        let mut za: Vec<f64> = self.z.iter().zip(d).map(|(z, d)| z + alpha * d).collect();
+        s.project(&mut za);
+        let decrease: f64 = self
+            .g
+            .iter()
+            .zip(za.iter().zip(self.z))
+            .map(|(g, (a, b))| g * (a - b))
+            .sum();
+        (za, decrease)
+    }
+}
+
+/// Armijo search along the projection arc P(z + alpha d), from `alpha0`: accept when
+/// f(z_a) <= f + 1e-4 g'(z_a - z) and f(z_a) < f, halving alpha (at most 40 trials). With
+/// `extrapolate`, a first trial that is accepted is followed by doubled steps (at most 4) as
+/// long as they keep lowering the cost: one evaluation each, against n for a gradient, so
+/// an underestimated step is cheaper to stretch here than to repeat in another iteration.
+/// The first trial and the first doubled one are evaluated at once (rayon's `join`, so on two
+/// threads when there are two): the search takes the same steps as one trial at a time and
+/// spends one evaluation more when the first trial fails.
 fn line_search(
     s: &mut Scaled,
     base: Base,
@@ -471,15 +502,9 @@ fn line_search(
     extrapolate: bool,
     ctx: &Ctx,
 ) -> Result<Option<Step>, Cancelled> {
-    let Base { z, f, g } = base;
+    let (z, f) = (base.z, base.f);
     let trial = |s: &mut Scaled, alpha: f64| -> (Vec<f64>, f64, f64) {
-        let mut za: Vec<f64> = z.iter().zip(d).map(|(z, d)| z + alpha * d).collect();
-        s.project(&mut za);
-        let decrease: f64 = g
-            .iter()
-            .zip(za.iter().zip(z))
-            .map(|(g, (a, b))| g * (a - b))
-            .sum();
+        let (za, decrease) = base.arc_point(s, d, alpha);
         if za.iter().zip(z).all(|(a, b)| a == b) {
             return (za, f, decrease);
         }
@@ -487,10 +512,35 @@ fn line_search(
         (za, fa, decrease)
     };
     let accepted = |fa: f64, decrease: f64| fa < f && fa <= f + 1e-4 * decrease;
+    // the first trial and its doubling together, the doubling kept for the extrapolation
+    let paired = |s: &mut Scaled, alpha: f64| {
+        let (first, second) = (
+            base.arc_point(s, d, alpha),
+            base.arc_point(s, d, 2.0 * alpha),
+        );
+        let moves = |za: &[f64]| !za.iter().zip(z).all(|(a, b)| a == b);
+        let cost = |za: &[f64]| {
+            if moves(za) {
+                finite_or_inf(s.problem.cost(&s.unscale(za)))
+            } else {
+                f
+            }
+        };
+        let (f1, f2) = rayon::join(|| cost(&first.0), || cost(&second.0));
+        s.evaluations += usize::from(moves(&first.0)) + usize::from(moves(&second.0));
+        ((first.0, f1, first.1), (second.0, f2, second.1))
+    };
+    let mut doubled = None;
     let mut alpha = alpha0;
     for k in 0..40 {
         ctx.check()?;
-        let (za, fa, decrease) = trial(s, alpha);
+        let (za, fa, decrease) = if extrapolate && k == 0 {
+            let (first, second) = paired(s, alpha);
+            doubled = Some(second);
+            first
+        } else {
+            trial(s, alpha)
+        };
         if za.iter().zip(z).all(|(a, b)| a == b) {
             return Ok(None);
         }
@@ -504,7 +554,10 @@ fn line_search(
                 for _ in 0..4 {
                     ctx.check()?;
                     let a = 2.0 * best.alpha;
-                    let (zb, fb, decrease) = trial(s, a);
+                    let (zb, fb, decrease) = match doubled.take() {
+                        Some(t) => t,
+                        None => trial(s, a),
+                    };
                     if zb == best.z || !(accepted(fb, decrease) && fb < best.f) {
                         break;
                     }

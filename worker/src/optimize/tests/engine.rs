@@ -529,9 +529,19 @@ fn check_exact_gradient_resolving(spec: &OptimizeSpec, tol: f64, share: f64) {
         cancel: CancelFlag::new(),
     };
     let (lb, ub) = problem.bounds();
+    // The reference's midpoint values, moved by 1e-3 of the range into the interior: at the
+    // reference's own values the cost is not generic (on the load step's first u_vtg segment
+    // its one-sided slopes differ by about 6e-6, 1e-5 of the gradient's norm, beyond what the
+    // curvature explains, and central differences average them), while 1e-3 of the range away
+    // the exact gradient and the oracle agree to 1e-7.
     let mut q = par.sample(&|c, t| case.reference(names[c], t));
     for (i, qi) in q.iter_mut().enumerate() {
-        *qi = qi.clamp(lb[i], ub[i]);
+        let nudged = *qi + 1e-3 * (ub[i] - lb[i]);
+        *qi = if *qi > lb[i] && nudged < ub[i] {
+            nudged
+        } else {
+            qi.clamp(lb[i], ub[i])
+        };
     }
     // Active bounds: one segment of each input on the bound an optimum goes to (VTG, throttle
     // open, EGR closed, rail pressure up, injection early; the load torque is left free).
@@ -638,6 +648,74 @@ fn exact_gradients_match_the_difference_oracle_with_the_validity_penalty() {
         ..OptimizeParams::default()
     };
     check_exact_gradient_resolving(&params.resolve().unwrap(), 1e-6, 0.5);
+}
+
+#[test]
+fn the_two_thread_gradient_is_the_one_tape_gradient_on_any_pool() {
+    // The exact gradient records the run in two halves on two threads, the second from the
+    // f64 state where the first stops, and carries the adjoint of that state back: the same
+    // cost bits and the same derivative as the whole run on one tape up to the rounding of
+    // the adjoint sums (1e-9 of the norm: the recorded difference Jacobian of the integrator
+    // has partials of about 1e7 times the values it differences, which amplifies the rounding
+    // of sums taken in another order), on a ground truth and a fitted model, and the same bits
+    // on a pool of one thread as on two.
+    use crate::optimize::emissions::EmissionModelChoice;
+    for emission_model in [
+        EmissionModelChoice::default(),
+        EmissionModelChoice::Fitted(Box::new(bench_model())),
+    ] {
+        let spec = OptimizeParams {
+            inputs: Some(vec!["u_vtg".into(), "u_egr".into(), "u_soi".into()]),
+            grid: 0.5,
+            grids: Some(vec![0.5]),
+            emission_model,
+            ..OptimizeParams::default()
+        }
+        .resolve()
+        .unwrap();
+        let case = EngineCase::new(&spec, EngineParams::light_duty(), &silent()).unwrap();
+        let par = Parametrisation::new(spec.grids[0], spec.inputs.len());
+        let names: Vec<Input> = spec.inputs.iter().map(|i| i.0).collect();
+        let mut q = par.sample(&|c, t| case.reference(names[c], t));
+        q[1] *= 0.9;
+        let cancel = CancelFlag::new();
+        let (c1, g1) = case
+            .cost_gradient_one_tape(&names, &par, &q, &cancel)
+            .unwrap();
+        let on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| case.cost_gradient(&names, &par, &q, &cancel).unwrap())
+        };
+        let (c2, g2) = on(2);
+        assert_eq!(c2.to_bits(), c1.to_bits(), "the same cost bits");
+        let norm = g1.iter().map(|g| g * g).sum::<f64>().sqrt();
+        assert!(norm > 0.0);
+        for (i, (a, b)) in g2.iter().zip(&g1).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-9 * norm,
+                "component {i}: split {a} vs one tape {b} (norm {norm:.3e})"
+            );
+        }
+        let (c_one, g_one) = on(1);
+        assert_eq!(
+            (
+                c_one.to_bits(),
+                g_one.iter().map(|g| g.to_bits()).collect::<Vec<_>>()
+            ),
+            (
+                c2.to_bits(),
+                g2.iter().map(|g| g.to_bits()).collect::<Vec<_>>()
+            ),
+            "the same bits on one thread"
+        );
+        // a raised flag stops both halves
+        let raised = CancelFlag::new();
+        raised.cancel();
+        assert!(case.cost_gradient(&names, &par, &q, &raised).is_none());
+    }
 }
 
 #[test]

@@ -493,3 +493,61 @@ proptest::proptest! {
         proptest::prop_assert!(r.x.iter().enumerate().all(|(i, v)| *v >= p.lb[i] && *v <= p.ub[i]));
     }
 }
+
+#[test]
+fn grids_before_the_finest_stop_at_the_coarse_tolerance() {
+    // The toy load step on two grids: the coarse grid stops at the first iterate whose
+    // projected gradient is below coarse_gradient_tolerance, the finest converges to
+    // gradient_tolerance; with the coarse tolerance at 0 the coarse grid converges as far as the
+    // finest (the rule before it), which takes more iterations there.
+    use crate::optimize::problem::{TimeGrid, refine};
+    use crate::optimize::testproblems::ToyLoadStep;
+    let grids = [
+        TimeGrid::with_step([0.3, 2.3], 0.4),
+        TimeGrid::with_step([0.3, 2.3], 0.2),
+    ];
+    let ctx = Ctx::new(&Silent, CancelFlag::new());
+    let make = |par: &crate::optimize::problem::Parametrisation| ToyLoadStep {
+        par: *par,
+        dt: 2e-3,
+    };
+    let run = |coarse: f64| {
+        let options = SolverOptions {
+            coarse_gradient_tolerance: coarse,
+            ..SolverOptions::default()
+        };
+        refine(&grids, 4, &ToyLoadStep::reference, make, &options, &ctx).unwrap()
+    };
+    let options = SolverOptions::default();
+    assert_eq!(options.coarse_gradient_tolerance, 1e-3);
+    let r = run(options.coarse_gradient_tolerance);
+    let pg = |s: &crate::optimize::problem::RefinementStage| {
+        s.result
+            .history
+            .iter()
+            .map(|h| h.projected_gradient)
+            .collect::<Vec<f64>>()
+    };
+    let first = pg(&r.stages[0]);
+    assert_eq!(
+        r.stages[0].result.termination,
+        Termination::ProjectedGradient
+    );
+    assert!(*first.last().unwrap() <= 1e-3, "{first:?}");
+    assert!(
+        first[..first.len() - 1].iter().all(|&g| g > 1e-3),
+        "stops at the first iterate below the coarse tolerance: {first:?}"
+    );
+    let last = r.stages[1].result.termination;
+    assert!(
+        last != Termination::ProjectedGradient || *pg(&r.stages[1]).last().unwrap() <= 1e-5,
+        "the finest grid converges to the final tolerance"
+    );
+    let full = run(0.0);
+    let first_full = pg(&full.stages[0]);
+    assert!(
+        full.stages[0].result.termination != Termination::ProjectedGradient
+            || *first_full.last().unwrap() <= options.gradient_tolerance
+    );
+    assert!(full.stages[0].result.iterations > r.stages[0].result.iterations);
+}
