@@ -68,7 +68,7 @@ fn network() {
     let is_val: Vec<bool> = (0..300).map(|k| k % 10 >= 7).collect();
     let data = Prepared::new(&cols, t.column("y").unwrap(), &is_val);
     let fit = |restarts, seed| Fitness {
-        datasets: vec![data.clone()],
+        datasets: vec![vec![data.clone()]],
         always_in: 2,
         n_desired: 3,
         hidden: 5,
@@ -172,7 +172,7 @@ fn recovery() {
             let (mut found, mut subsets) = (0, 0);
             for seed in 1..=seeds {
                 let r = ivs(&p, seed, &[planted::planted_input("d", 300, seed)]);
-                let mut best = r.front[3].entries[0].inputs.clone();
+                let mut best = r.of_size(3).expect("evaluated")[0].inputs.clone();
                 best.sort();
                 found += (best == planted::DRIVERS) as usize;
                 subsets += r.unique_subsets;
@@ -483,7 +483,7 @@ fn thesis() {
     let start = Instant::now();
     let r = ivs(&p, 1, &inputs);
     let dt = start.elapsed().as_secs_f64();
-    let mut best = r.front[3].entries[0].inputs.clone();
+    let mut best = r.of_size(3).expect("evaluated")[0].inputs.clone();
     best.sort();
     println!(
         "  wall {dt:.1} s, {} networks ({:.0} networks/s; thesis ~0.1 networks/s = {:.0}x), {} unique subsets, {} cache hits",
@@ -498,10 +498,12 @@ fn thesis() {
         best == planted::DRIVERS
     );
     fit_vs_baseline();
-    for size in 1..r.front.len().min(7) {
-        if let Some(e) = r.front[size].entries.first() {
-            println!("    size {size}: {:?} mse_sum {:.5}", e.inputs, e.mse_sum);
-        }
+    for f in r.front.iter().filter(|f| (1..7).contains(&f.size)) {
+        let e = &f.entries[0];
+        println!(
+            "    size {}: {:?} mse_sum {:.5}",
+            f.size, e.inputs, e.mse_sum
+        );
     }
 }
 
@@ -601,7 +603,11 @@ fn exhaustive(input: &DatasetInput, inputs: &[&str], r: &IvsResult) {
         .map(|v| *v != 0.0)
         .collect();
     let fit = Fitness {
-        datasets: vec![Prepared::new(&cols, t.column("NOX").unwrap(), &is_val)],
+        datasets: vec![vec![Prepared::new(
+            &cols,
+            t.column("NOX").unwrap(),
+            &is_val,
+        )]],
         always_in: 0,
         n_desired: inputs.len(),
         hidden: 5,

@@ -27,7 +27,7 @@ fn ivs(p: &IvsParams, seed: u64, inputs: &[DatasetInput]) -> IvsResult {
 }
 
 fn best_of_size(r: &IvsResult, size: usize) -> Vec<String> {
-    let mut v = r.front[size].entries[0].inputs.clone();
+    let mut v = r.of_size(size).expect("evaluated")[0].inputs.clone();
     v.sort();
     v
 }
@@ -48,7 +48,7 @@ fn the_planted_subset_is_the_best_of_size_three() {
         if best == DRIVERS {
             found += 1;
         }
-        let entry = &r.front[3].entries[0];
+        let entry = &r.of_size(3).expect("evaluated")[0];
         eprintln!(
             "seed {seed}: {best:?} J {:.5} R2 {:.4} ({} subsets)",
             entry.fitness, entry.datasets[0].score.r2, r.unique_subsets
@@ -75,7 +75,7 @@ fn two_engines_sum_their_errors_and_still_find_the_drivers() {
     ];
     let r = ivs(&small(Mutation::Point), 5, &inputs);
     assert_eq!(best_of_size(&r, 3), DRIVERS);
-    let e = &r.front[3].entries[0];
+    let e = &r.of_size(3).expect("evaluated")[0];
     assert_eq!(e.datasets.len(), 2);
     assert_eq!(e.datasets[1].dataset, "heavy");
     assert_eq!(
@@ -229,4 +229,44 @@ fn constant_columns_and_row_counters_are_not_default_candidates() {
             .iter()
             .any(|c| c == "bench_id" || c == "measurement_no")
     );
+    // A short search over 40 candidates evaluates only small subsets: the front lists the
+    // sizes it has subsets of, in increasing order, each with entries, and looks them up by size.
+    let sizes: Vec<usize> = r.front.iter().map(|f| f.size).collect();
+    assert!(sizes.windows(2).all(|w| w[0] < w[1]), "{sizes:?}");
+    assert!(r.front.iter().all(|f| !f.entries.is_empty()), "{sizes:?}");
+    let largest = sizes[sizes.len() - 1];
+    assert!(largest < 40, "{sizes:?}");
+    assert_eq!(r.of_size(largest).unwrap()[0].inputs.len(), largest);
+    assert!(r.of_size(largest + 1).is_none());
+}
+
+/// k-fold cross-validation on a small set: on 60 rows one random split of 42 training and 18
+/// validation rows misleads the selection on some seeds (a near-copy or pure noise beats a
+/// driver on those 18 rows); with 5 folds every row validates once and the planted subset is
+/// the best of size three on every seed tried.
+#[test]
+fn five_folds_find_the_planted_subset_on_small_data_where_one_split_does_not() {
+    let hits = |folds: usize| {
+        (1..=4u64)
+            .filter(|&seed| {
+                let p = IvsParams {
+                    folds,
+                    ..small(Mutation::Point)
+                };
+                let r = ivs(&p, seed, &[planted_input("d", 60, seed)]);
+                assert_eq!(r.settings.folds, folds);
+                assert_eq!(
+                    r.networks_trained,
+                    r.unique_subsets * 2 * folds,
+                    "restarts x folds networks per subset"
+                );
+                let best = best_of_size(&r, 3);
+                eprintln!("folds {folds}, seed {seed}: {best:?}");
+                best == DRIVERS
+            })
+            .count()
+    };
+    let (one, five) = (hits(1), hits(5));
+    assert_eq!(five, 4, "five folds: {five} of 4 seeds");
+    assert!(one < five, "one split: {one} of 4 seeds");
 }

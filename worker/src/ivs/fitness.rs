@@ -138,7 +138,9 @@ pub fn penalty(selected: usize, n_desired: usize) -> f64 {
 /// Everything the fitness needs, shared read-only by the parallel evaluations.
 #[derive(Debug, Clone)]
 pub struct Fitness {
-    pub datasets: Vec<Prepared>,
+    /// Per dataset its folds: one split (train/validation rows), or k of k-fold
+    /// cross-validation, each validating on its own rows once.
+    pub datasets: Vec<Vec<Prepared>>,
     /// Number of always-in columns (the first model columns of every dataset).
     pub always_in: usize,
     pub n_desired: usize,
@@ -152,7 +154,7 @@ pub struct Fitness {
 impl Fitness {
     /// Networks trained per evaluated subset.
     pub fn networks_per_subset(&self) -> usize {
-        self.restarts * self.datasets.len()
+        self.restarts * self.datasets.iter().map(Vec::len).sum::<usize>()
     }
 
     /// Fitness of `subset` (one flag per candidate). Each start's initial weights come from a
@@ -175,38 +177,30 @@ impl Fitness {
                 .fold(0u64, |a, (i, &b)| a | ((b as u64) << i))
         }));
         let mut scores = Vec::with_capacity(self.datasets.len());
-        for (d, data) in self.datasets.iter().enumerate() {
-            let (xt, xv) = (
-                gather(&data.train, &chosen, data.train_rows()),
-                gather(&data.validation, &chosen, data.validation_rows()),
-            );
-            let train = Samples {
-                x: &xt,
-                y: &data.train_y,
-                inputs: chosen.len(),
-            };
-            let validation = Samples {
-                x: &xv,
-                y: &data.validation_y,
-                inputs: chosen.len(),
-            };
-            let mut mse = f64::INFINITY;
-            for start in 0..self.restarts {
-                key[1] = d as u64;
-                key[2] = start as u64;
-                let net = Mlp::random(chosen.len(), self.hidden, &mut Rng::derive(self.seed, &key));
-                mse = mse.min(train_lm(net, train, validation, &self.lm, cancel).validation_mse);
+        for (d, folds) in self.datasets.iter().enumerate() {
+            // Per fold the best start's validation MSE; the dataset's score is their mean, its
+            // R^2 pooled over the folds (1 - sum SSE / sum SST, in target units).
+            let (mut mse_sum, mut units_sum, mut sse, mut sst) = (0.0, 0.0, 0.0, 0.0);
+            for (f, data) in folds.iter().enumerate() {
+                key[1] = d as u64 | (f as u64) << 32;
+                let mse = self.best_start(data, &chosen, &mut key, cancel);
+                let scale = data.target_std * data.target_std;
+                let rows = data.validation_rows() as f64;
+                let mean = data.validation_y.iter().sum::<f64>() / rows;
+                mse_sum += mse;
+                units_sum += mse * scale;
+                sse += mse * rows * scale;
+                sst += data
+                    .validation_y
+                    .iter()
+                    .map(|v| (v - mean).powi(2))
+                    .sum::<f64>()
+                    * scale;
             }
-            let mean = data.validation_y.iter().sum::<f64>() / data.validation_rows() as f64;
-            let sst = data
-                .validation_y
-                .iter()
-                .map(|v| (v - mean).powi(2))
-                .sum::<f64>();
-            let sse = mse * data.validation_rows() as f64;
+            let k = folds.len() as f64;
             scores.push(Score {
-                validation_mse: mse,
-                validation_mse_units: mse * data.target_std * data.target_std,
+                validation_mse: mse_sum / k,
+                validation_mse_units: units_sum / k,
                 r2: if sst > 0.0 { 1.0 - sse / sst } else { 0.0 },
             });
         }
@@ -218,6 +212,40 @@ impl Fitness {
             selected,
             scores,
         }
+    }
+}
+
+impl Fitness {
+    /// The lowest validation MSE of `restarts` networks on one split; `key[1]` names the
+    /// dataset and fold, `key[2]` gets the start.
+    fn best_start(
+        &self,
+        data: &Prepared,
+        chosen: &[usize],
+        key: &mut [u64],
+        cancel: &CancelFlag,
+    ) -> f64 {
+        let (xt, xv) = (
+            gather(&data.train, chosen, data.train_rows()),
+            gather(&data.validation, chosen, data.validation_rows()),
+        );
+        let train = Samples {
+            x: &xt,
+            y: &data.train_y,
+            inputs: chosen.len(),
+        };
+        let validation = Samples {
+            x: &xv,
+            y: &data.validation_y,
+            inputs: chosen.len(),
+        };
+        let mut mse = f64::INFINITY;
+        for start in 0..self.restarts {
+            key[2] = start as u64;
+            let net = Mlp::random(chosen.len(), self.hidden, &mut Rng::derive(self.seed, key));
+            mse = mse.min(train_lm(net, train, validation, &self.lm, cancel).validation_mse);
+        }
+        mse
     }
 }
 
@@ -246,7 +274,7 @@ mod tests {
         let cols: [&[f64]; 4] = [&driver, &driver, &noise, &constant];
         let data = Prepared::new(&cols, &y, &is_val);
         Fitness {
-            datasets: vec![data],
+            datasets: vec![vec![data]],
             always_in: 0,
             n_desired: 2,
             hidden: 4,
@@ -268,7 +296,7 @@ mod tests {
         );
         assert!(driver.scores[0].r2 > 0.99);
         let ratio = driver.scores[0].validation_mse_units / driver.scores[0].validation_mse;
-        assert!((ratio - f.datasets[0].target_std.powi(2)).abs() < 1e-9);
+        assert!((ratio - f.datasets[0][0].target_std.powi(2)).abs() < 1e-9);
         for subset in [
             [true, true, false, false],
             [false, false, false, true],

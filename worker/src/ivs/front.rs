@@ -81,9 +81,9 @@ impl FrontBuilder<'_> {
         }
     }
 
-    /// For every size from 0 (always-in columns only) to the largest evaluated, the `top_k`
-    /// lowest-error subsets of that size (ties broken by the bit string, so the order is fixed).
-    /// Sizes never evaluated get an empty list.
+    /// For every size evaluated, from 0 (always-in columns only) up, the `top_k` lowest-error
+    /// subsets of that size (ties broken by the bit string, so the order is fixed). Sizes never
+    /// evaluated are left out, so every listed size has entries.
     pub fn by_size(&self, cache: &BTreeMap<Vec<bool>, Evaluation>, top_k: usize) -> Vec<FrontSize> {
         let largest = cache.values().map(|e| e.selected).max().unwrap_or(0);
         let mut sizes: Vec<Vec<(&Vec<bool>, &Evaluation)>> = vec![Vec::new(); largest + 1];
@@ -93,6 +93,7 @@ impl FrontBuilder<'_> {
         sizes
             .into_iter()
             .enumerate()
+            .filter(|(_, v)| !v.is_empty())
             .map(|(size, mut v)| {
                 v.sort_by(|a, b| a.1.mse_sum.total_cmp(&b.1.mse_sum).then(a.0.cmp(b.0)));
                 FrontSize {
@@ -166,18 +167,20 @@ mod tests {
             costs: Some(vec![1.0, 10.0, 0.5]),
         };
         let front = b.by_size(&cache, 2);
-        assert_eq!(front.len(), 4);
-        assert!(front[0].entries.is_empty());
+        // Size 0 was never evaluated: it is left out, not listed empty.
+        let sizes: Vec<usize> = front.iter().map(|f| f.size).collect();
+        assert_eq!(sizes, vec![1, 2, 3]);
+        assert!(front.iter().all(|f| !f.entries.is_empty()));
         assert_eq!(
-            front[1]
+            front[0]
                 .entries
                 .iter()
                 .map(|e| e.inputs.clone())
                 .collect::<Vec<_>>(),
             vec![vec!["b"], vec!["a"]]
         );
-        assert_eq!(front[2].entries[0].cost, Some(11.0));
-        assert_eq!(front[1].entries[0].datasets[0].dataset, "d1");
+        assert_eq!(front[1].entries[0].cost, Some(11.0));
+        assert_eq!(front[0].entries[0].datasets[0].dataset, "d1");
         let by_cost = b.by_cost(&cache).unwrap();
         let picked: Vec<(Vec<String>, f64)> = by_cost
             .iter()

@@ -98,6 +98,15 @@ pub struct IvsParams {
     /// random `train_fraction` split. Never a candidate.
     #[serde(default)]
     pub split_column: Option<String>,
+    /// Folds of k-fold cross-validation. 1 (default, the thesis's two-way split): one split by
+    /// `train_fraction` or `split_column`. k >= 2: each dataset's rows are dealt at random (from
+    /// the seed) into k folds; each fold validates, once, networks trained on the other folds,
+    /// and a subset's error on a dataset is the mean over the folds (its R^2 pooled over them).
+    /// On small data one random split is a fragile basis for the selection; k folds judge every
+    /// row, at k times the networks. Not with `split_column`.
+    #[serde(default = "default_folds")]
+    #[schemars(range(min = 1, max = 20))]
+    pub folds: usize,
     /// Reading of the mutation rates (4.1), (4.2). Default `point`: in the recovery benchmark
     /// (`benches/ivs.rs`, planted inputs, 10 seeds, restarts 2) it found the planted subset in
     /// 10/10 runs at population 150 x 25 generations (`per_bit`: 9/10) while training ~6x fewer
@@ -147,6 +156,9 @@ fn default_hidden() -> usize {
 fn default_restarts() -> usize {
     3
 }
+fn default_folds() -> usize {
+    1
+}
 fn default_train_fraction() -> f64 {
     0.7
 }
@@ -183,6 +195,7 @@ impl IvsParams {
             restarts: default_restarts(),
             train_fraction: default_train_fraction(),
             split_column: None,
+            folds: default_folds(),
             mutation: default_mutation(),
             costs: None,
             elite_fraction: default_elite(),
@@ -240,6 +253,14 @@ impl IvsParams {
         in_range(self.generations, 1, 10_000, "params.generations")?;
         in_range(self.hidden_neurons, 1, 50, "params.hidden_neurons")?;
         in_range(self.restarts, 1, 50, "params.restarts")?;
+        in_range(self.folds, 1, 20, "params.folds")?;
+        check(
+            self.folds == 1 || self.split_column.is_none(),
+            "params.folds",
+            || {
+                "k-fold cross-validation deals the rows itself: give folds or split_column, not both".into()
+            },
+        )?;
         check(
             self.train_fraction > 0.0 && self.train_fraction < 1.0,
             "params.train_fraction",
@@ -388,6 +409,9 @@ pub struct IvsSettings {
     pub restarts: usize,
     pub train_fraction: f64,
     pub split_column: Option<String>,
+    /// Folds of the cross-validation (1: one split).
+    #[serde(default = "default_folds")]
+    pub folds: usize,
     pub mutation: Mutation,
     /// Individuals per generation kept, made by crossover, made by mutation.
     pub elite: usize,
@@ -405,9 +429,11 @@ pub struct IvsSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct DatasetSplit {
     pub dataset: String,
+    /// Training and validation rows (with k folds: of the first fold; every row validates once).
     pub train_rows: usize,
     pub validation_rows: usize,
-    /// Mean and standard deviation of the target on the training rows [target units].
+    /// Mean and standard deviation of the target on the (first fold's) training rows [target
+    /// units].
     pub target_mean: f64,
     pub target_std: f64,
 }
@@ -422,8 +448,9 @@ pub struct IvsResult {
     pub datasets: Vec<DatasetSplit>,
     /// The subset with the lowest fitness J.
     pub best: FrontEntry,
-    /// Per number of selected candidates, from 0 (always-in columns only) to the largest
-    /// evaluated, the `top_k` best subsets (validation MSE normalised and in target units, R^2).
+    /// Per number of selected candidates evaluated, from 0 (always-in columns only) up, the
+    /// `top_k` best subsets (validation MSE normalised and in target units, R^2). A size the
+    /// search never evaluated is not listed; look sizes up with [`IvsResult::of_size`].
     pub front: Vec<FrontSize>,
     /// Subsets not beaten in both cost and error, cheapest first (only when costs were given).
     pub cost_front: Option<Vec<FrontEntry>>,
@@ -435,6 +462,17 @@ pub struct IvsResult {
     /// Columns left out of the default candidates because they cannot inform a model, each
     /// with the reason (constant in every dataset; a row counter).
     pub excluded: Vec<Excluded>,
+}
+
+impl IvsResult {
+    /// The best subsets with `size` selected candidates, best first; `None` when the search
+    /// evaluated no subset of that size.
+    pub fn of_size(&self, size: usize) -> Option<&[FrontEntry]> {
+        self.front
+            .iter()
+            .find(|f| f.size == size)
+            .map(|f| f.entries.as_slice())
+    }
 }
 
 /// A column left out of the default candidates.
@@ -464,47 +502,66 @@ fn uninformative(columns: &[&[f64]]) -> Option<String> {
     counter.then(|| "a row counter (integers stepping by 1 with the row order)".into())
 }
 
-/// Which rows validate: the split column's non-zero rows, or a seeded random share.
+/// Which rows validate, per fold: with one fold the split column's non-zero rows or a seeded
+/// random share; with k folds the rows dealt at random into k folds, each validating once.
 fn validation_rows(
     p: &IvsParams,
     seed: u64,
     index: usize,
     input: &DatasetInput,
-) -> Result<Vec<bool>, SpecError> {
+) -> Result<Vec<Vec<bool>>, SpecError> {
     let n = input.table.rows();
-    let is_validation = match &p.split_column {
+    let mut order: Vec<usize> = (0..n).collect();
+    Rng::derive(seed, &[SPLIT_KEY, index as u64]).shuffle(&mut order);
+    let folds: Vec<Vec<bool>> = match &p.split_column {
         Some(col) => {
             let c = input
                 .table
                 .column(col)
                 .ok_or_else(|| SpecError::missing_column("params.split_column", &input.id, col))?;
-            c.iter().map(|v| *v != 0.0).collect()
+            vec![c.iter().map(|v| *v != 0.0).collect()]
         }
-        None => {
-            let mut order: Vec<usize> = (0..n).collect();
-            Rng::derive(seed, &[SPLIT_KEY, index as u64]).shuffle(&mut order);
+        None if p.folds == 1 => {
             let train = ((p.train_fraction * n as f64).round() as usize)
                 .max(2)
                 .min(n.saturating_sub(1));
             let mut v = vec![true; n];
             order[..train].iter().for_each(|&k| v[k] = false);
-            v
+            vec![v]
         }
+        None => (0..p.folds)
+            .map(|f| {
+                let mut v = vec![false; n];
+                order
+                    .iter()
+                    .skip(f)
+                    .step_by(p.folds)
+                    .for_each(|&k| v[k] = true);
+                v
+            })
+            .collect(),
     };
-    let val = is_validation.iter().filter(|v| **v).count();
-    let field = if p.split_column.is_some() {
-        "params.split_column"
-    } else {
-        "datasets"
+    let field = match (&p.split_column, p.folds) {
+        (Some(_), _) => "params.split_column",
+        (None, 1) => "datasets",
+        _ => "params.folds",
     };
-    check(n - val >= 2 && val >= 1, field, || {
-        format!(
-            "dataset {} gives {} training and {val} validation rows; at least 2 and 1 are needed",
-            input.id,
-            n - val
-        )
-    })?;
-    Ok(is_validation)
+    for (f, is_validation) in folds.iter().enumerate() {
+        let val = is_validation.iter().filter(|v| **v).count();
+        check(n - val >= 2 && val >= 1, field, || {
+            let fold = if p.folds > 1 {
+                format!(" in fold {} of {}", f + 1, p.folds)
+            } else {
+                String::new()
+            };
+            format!(
+                "dataset {} gives {} training and {val} validation rows{fold}; at least 2 and 1 are needed",
+                input.id,
+                n - val
+            )
+        })?;
+    }
+    Ok(folds)
 }
 
 /// The `ivs` kind.
@@ -582,19 +639,22 @@ fn run(
     let mut prepared = Vec::new();
     let mut splits = Vec::new();
     for (d, input) in inputs.iter().enumerate() {
-        let is_validation = validation_rows(p, seed, d, input)?;
         let t = &input.table;
         let col = |name: &String| t.column(name).expect("resolved columns exist");
         let model: Vec<&[f64]> = r.always_in.iter().chain(&r.candidates).map(col).collect();
-        let data = fitness::Prepared::new(&model, col(&p.target), &is_validation);
+        let folds: Vec<fitness::Prepared> = validation_rows(p, seed, d, input)?
+            .iter()
+            .map(|is_validation| fitness::Prepared::new(&model, col(&p.target), is_validation))
+            .collect();
+        let first = &folds[0];
         splits.push(DatasetSplit {
             dataset: input.id.clone(),
-            train_rows: data.train_rows(),
-            validation_rows: data.validation_rows(),
-            target_mean: data.target_mean,
-            target_std: data.target_std,
+            train_rows: first.train_rows(),
+            validation_rows: first.validation_rows(),
+            target_mean: first.target_mean,
+            target_std: first.target_std,
         });
-        prepared.push(data);
+        prepared.push(folds);
     }
     let lm = network::LmOptions {
         max_epochs: p.max_epochs,
@@ -656,6 +716,7 @@ fn run(
             restarts: p.restarts,
             train_fraction: p.train_fraction,
             split_column: p.split_column.clone(),
+            folds: p.folds,
             mutation: p.mutation,
             elite,
             crossover,

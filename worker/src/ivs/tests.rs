@@ -93,6 +93,22 @@ fn validate_refuses_each_bad_field_with_its_path() {
             },
             "params.split_column",
         ),
+        (IvsParams { folds: 0, ..base() }, "params.folds"),
+        (
+            IvsParams {
+                folds: 21,
+                ..base()
+            },
+            "params.folds",
+        ),
+        (
+            IvsParams {
+                folds: 5,
+                split_column: Some("year".into()),
+                ..base()
+            },
+            "params.folds",
+        ),
         (
             IvsParams {
                 split_column: Some("".into()),
@@ -203,6 +219,17 @@ fn validate_refuses_each_bad_field_with_its_path() {
     ];
     for (p, field) in cases {
         assert_eq!(refused(p), field);
+    }
+}
+
+/// A `table` dataset `d` holding `t`.
+fn table_input(t: Table) -> DatasetInput {
+    DatasetInput {
+        id: "d".into(),
+        name: "d".into(),
+        kind: DatasetKind::Table,
+        meta: None,
+        table: Arc::new(t),
     }
 }
 
@@ -343,23 +370,18 @@ fn too_few_rows_for_a_split_are_refused_at_run_time() {
         column("x2", &[0.0, 5.0, 1.0]),
         column("s", &[1.0, 1.0, 0.0]),
     ]);
-    let input = DatasetInput {
-        id: "d".into(),
-        name: "d".into(),
-        kind: DatasetKind::Table,
-        meta: None,
-        table: Arc::new(t),
-    };
+    let input = table_input(t);
     let ctx = Ctx::new(&Silent, CancelFlag::new());
-    let field = |p: &IvsParams, input: &DatasetInput| match Ivs::run(
+    let error = |p: &IvsParams, input: &DatasetInput| match Ivs::run(
         p,
         std::slice::from_ref(input),
         1,
         &ctx,
     ) {
-        Err(JobError::Invalid(e)) => e.field,
+        Err(JobError::Invalid(e)) => e,
         other => panic!("{:?}", other.map(|_| ())),
     };
+    let field = |p: &IvsParams, input: &DatasetInput| error(p, input).field;
     let p = IvsParams {
         n_desired: 1,
         candidates: names(&["x1", "x2"]),
@@ -389,9 +411,46 @@ fn too_few_rows_for_a_split_are_refused_at_run_time() {
     // A random split of two rows cannot have two training rows and a validation row.
     let two = DatasetInput {
         table: Arc::new(input.table.filter_rows(&[true, true, false])),
-        ..input
+        ..input.clone()
     };
     assert_eq!(field(&p, &two), "datasets");
+    // Three rows in five folds leave folds without a validation row; the error names the fold.
+    let five = IvsParams {
+        folds: 5,
+        ..p.clone()
+    };
+    let err = error(&five, &input);
+    assert_eq!(err.field, "params.folds");
+    assert!(err.message.contains("fold 4 of 5"), "{}", err.message);
+}
+
+#[test]
+fn k_folds_validate_every_row_exactly_once_in_folds_of_equal_size() {
+    let rows = 23;
+    let t = Table::from_columns(vec![("y".to_string(), (0..rows).map(f64::from).collect())]);
+    let input = table_input(t);
+    let p = IvsParams {
+        folds: 5,
+        ..IvsParams::new("y")
+    };
+    let folds = validation_rows(&p, 7, 0, &input).unwrap();
+    assert_eq!(folds.len(), 5);
+    let mut sizes: Vec<usize> = folds
+        .iter()
+        .map(|f| f.iter().filter(|v| **v).count())
+        .collect();
+    sizes.sort();
+    assert_eq!(sizes, [4, 4, 5, 5, 5]);
+    for row in 0..rows as usize {
+        assert_eq!(folds.iter().filter(|f| f[row]).count(), 1, "row {row}");
+    }
+    // Seeded: the same seed deals the same folds, another seed others.
+    assert_eq!(validation_rows(&p, 7, 0, &input).unwrap(), folds);
+    assert_ne!(validation_rows(&p, 8, 0, &input).unwrap(), folds);
+    // One fold is the thesis's split by train_fraction: 0.7 of 23 rows train.
+    let one = validation_rows(&IvsParams::new("y"), 7, 0, &input).unwrap();
+    assert_eq!(one.len(), 1);
+    assert_eq!(one[0].iter().filter(|v| !**v).count(), 16);
 }
 
 /// Cancels its flag on the first progress report (as a cancel request arriving mid-run would).
@@ -414,13 +473,7 @@ fn a_cancel_during_the_search_stops_it_before_the_next_generation() {
             })
             .collect(),
     );
-    let input = DatasetInput {
-        id: "d".into(),
-        name: "d".into(),
-        kind: DatasetKind::Table,
-        meta: None,
-        table: Arc::new(t),
-    };
+    let input = table_input(t);
     let flag = CancelFlag::new();
     let observer = CancelOnReport(flag.clone());
     let p = IvsParams {
