@@ -5,6 +5,9 @@
 //!
 //! Run: `cargo bench -p calib-server --features test-jobs --bench service`.
 
+#[path = "common/mod.rs"]
+mod common;
+use common::{qss_csv, stats};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -35,29 +38,6 @@ fn wide_csv(rows: usize, cols: usize, salt: u64) -> Vec<u8> {
         s.push('\n');
     }
     s.into_bytes()
-}
-
-fn qss_csv() -> Vec<u8> {
-    let mut s = String::from("point_id,n_e,m_f,base_map,p_2,u_soi,nox,pm\n");
-    let mut k = 0;
-    for i in 0..8 {
-        for j in 0..8 {
-            k += 1;
-            let (n, mf) = (1000.0 + 400.0 * i as f64, 0.4e-3 + 0.45e-3 * j as f64);
-            s.push_str(&format!(
-                "B{k},{n},{mf},1,{},-2,{},{}\n",
-                1e5 + 2e7 * mf + 10.0 * n,
-                0.01 * mf,
-                0.5 + 100.0 * mf
-            ));
-        }
-    }
-    s.into_bytes()
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
 }
 
 async fn upload(c: &reqwest::Client, base: &str, q: &str, body: Vec<u8>) -> Value {
@@ -164,7 +144,7 @@ async fn main() {
         assert!(v["id"].is_string());
         store.push(t.elapsed().as_secs_f64());
     }
-    let store = median(store);
+    let store = stats(store).0;
     println!(
         "upload 300x45 CSV ({} KiB): parse {:.2} ms, parse+validate+hash+store over HTTP {:.2} ms (median), ratio {:.1}x",
         csvs[0].len() / 1024,
@@ -210,7 +190,7 @@ async fn main() {
         let (_, d) = run_job(&c, &base, &json!({"kind": "qss", "datasets": [id]})).await;
         lat.push(d.as_secs_f64());
     }
-    let lat = median(lat);
+    let lat = stats(lat).0;
     println!(
         "qss job (64 rows): compute {:.2} ms, submit->succeeded {:.2} ms (median of {reps}), ratio {:.1}x",
         compute * 1e3,
@@ -250,7 +230,7 @@ async fn main() {
         }
         println!(
             "SSE fan-out to {watchers} watchers: {events} events each, {complete}/{watchers} complete, delivery spread median {:.2} ms, max {:.2} ms",
-            median(spread.clone()) * 1e3,
+            stats(spread.clone()).0 * 1e3,
             spread.iter().cloned().fold(0.0, f64::max) * 1e3
         );
     }

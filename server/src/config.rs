@@ -67,6 +67,17 @@ pub struct WorkerConfig {
     /// submission with the parameter that drives the size.
     #[arg(long, env = "CALIB_MAX_JOB_MEMORY", default_value = "4GiB", value_parser = parse_size)]
     pub max_job_memory: usize,
+    /// Find jobs queued and events written by other processes by polling alone (jobs every
+    /// 250 ms, events every 150 ms), not by watching the database for commits (SQLite:
+    /// `PRAGMA data_version` every 5 ms; PostgreSQL: LISTEN/NOTIFY). Slower; for comparison.
+    #[arg(long, env = "CALIB_POLL_ONLY")]
+    pub poll_only: bool,
+    /// How often an idle worker looks in the database for jobs besides the change watch [ms]:
+    /// it finds jobs whose worker died (their lease expired) this way, and every job under
+    /// `--poll-only`.
+    #[arg(long, env = "CALIB_POLL_MS", default_value_t = 250,
+          value_parser = clap::value_parser!(u64).range(1..=3_600_000))]
+    pub poll_ms: u64,
 }
 
 impl WorkerConfig {

@@ -4,7 +4,9 @@
 //! job that has watchers, one feed task here reads new rows and shares them with all of
 //! that job's watchers, so 100 watchers cost one query per poll, not 100. An in-process
 //! runner pokes the feed after each write so watchers see events at once; events from a
-//! separate `calib worker` process arrive within one poll interval.
+//! separate `calib worker` process wake the feed through the store's change watch
+//! (`store::changes`, relayed by `runner::relay_changes`), or arrive within one poll interval
+//! when that is off (`--poll-only`).
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, Weak};
@@ -87,6 +89,14 @@ impl EventHub {
     pub fn poke(&self, job_id: &str) {
         let feeds = self.feeds.lock().unwrap_or_else(|e| e.into_inner());
         if let Some(f) = feeds.get(job_id).and_then(Weak::upgrade) {
+            f.poke.notify_one();
+        }
+    }
+
+    /// Wakes every feed (their jobs' new events were announced without naming the job).
+    pub fn poke_all(&self) {
+        let feeds = self.feeds.lock().unwrap_or_else(|e| e.into_inner());
+        for f in feeds.values().filter_map(Weak::upgrade) {
             f.poke.notify_one();
         }
     }

@@ -152,6 +152,7 @@ fn job_to_pb(j: &JobRecord) -> pb::Job {
         error: j.error.clone(),
         datasets: j.datasets.clone(),
         claimed_by: j.claimed_by.clone(),
+        parent: j.parent.clone(),
     }
 }
 
@@ -295,6 +296,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "restarts", q.restarts);
             put(&mut p, "train_fraction", q.train_fraction);
             put(&mut p, "split_column", q.split_column);
+            put(&mut p, "folds", q.folds);
             put(&mut p, "mutation", q.mutation);
             if !q.costs.is_empty() {
                 p["costs"] = json!(q.costs);
@@ -463,6 +465,24 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
     };
     let mut v = json!({"kind": kind, "datasets": spec.datasets, "params": p});
     put(&mut v, "seed", spec.seed);
+    if let Some(sw) = spec.sweep {
+        let mut s = json!({});
+        if !sw.seeds.is_empty() {
+            s["seeds"] = json!(sw.seeds);
+        }
+        if !sw.inputs.is_empty() {
+            s["inputs"] = json!(sw.inputs.into_iter().map(|l| l.values).collect::<Vec<_>>());
+        }
+        if let Some(f) = sw.ivs_front {
+            let mut front = json!({"job": f.job});
+            put(&mut front, "top", f.top);
+            if !f.sizes.is_empty() {
+                front["sizes"] = json!(f.sizes);
+            }
+            s["ivs_front"] = front;
+        }
+        v["sweep"] = s;
+    }
     Ok(v)
 }
 
@@ -689,7 +709,7 @@ impl Calibration for Grpc {
         let q = request.into_inner();
         let jobs = self
             .service
-            .jobs(q.state.as_deref(), q.kind.as_deref())
+            .jobs_where(q.state.as_deref(), q.kind.as_deref(), q.parent.as_deref())
             .await
             .map_err(status)?;
         Ok(Response::new(pb::ListJobsResponse {
@@ -919,10 +939,15 @@ impl Calibration for Grpc {
         let id = request.into_inner().id;
         let (job, result_json) = self.service.result(&id).await.map_err(status)?;
         // A result that does not read back as its type (logged by `load`) still comes as JSON.
-        let summary = results::load(&job.kind, result_json.clone())
-            .await
-            .ok()
-            .and_then(|stored| summary(&stored));
+        // A sweep's result is gathered, not a kind's typed result: no summary.
+        let summary = if job.kind == crate::store::sweeps::SWEEP_KIND {
+            None
+        } else {
+            results::load(&job.kind, result_json.clone())
+                .await
+                .ok()
+                .and_then(|stored| summary(&stored))
+        };
         Ok(Response::new(pb::JobResult {
             id: job.id,
             kind: job.kind,

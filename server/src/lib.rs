@@ -23,6 +23,7 @@ pub mod schema;
 pub mod service;
 pub mod spec;
 pub mod store;
+pub mod sweep;
 pub mod upload;
 pub mod util;
 
@@ -50,7 +51,7 @@ fn runner_config(w: &WorkerConfig) -> RunnerConfig {
     RunnerConfig {
         max_jobs: w.max_jobs,
         lease: w.lease(),
-        poll: std::time::Duration::from_millis(250),
+        poll: std::time::Duration::from_millis(w.poll_ms),
         time_limit: w.job_time_limit(),
     }
 }
@@ -78,6 +79,7 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
             runner_config(&cfg.worker),
         ))
     };
+    let relay = (!cfg.worker.poll_only).then(|| (store.clone(), hub.clone()));
     let service = Service {
         store,
         hub,
@@ -112,11 +114,22 @@ pub async fn serve(cfg: ServeConfig, shutdown: CancellationToken) -> anyhow::Res
     let net = cfg.net();
     tracing::info!(%addr, db = %store::display_db(&cfg.worker.db), "calib listening (REST and gRPC)");
     let sd = shutdown.clone();
+    let relay = relay.map(|(store, hub)| {
+        tokio::spawn(runner::relay_changes(
+            store,
+            runner.clone(),
+            Some(hub),
+            sd.clone(),
+        ))
+    });
     let done = tokio::spawn(async move {
         let worker = runner.map(|r| tokio::spawn(r.run(sd.clone())));
         net::serve(listener, app, net, sd.clone()).await;
         if let Some(w) = worker {
             w.await?;
+        }
+        if let Some(r) = relay {
+            r.await?;
         }
         anyhow::Ok(())
     });
@@ -188,9 +201,19 @@ async fn app(
 pub async fn work(cfg: WorkerConfig, shutdown: CancellationToken) -> anyhow::Result<()> {
     let store = Store::open_with(&cfg.db, cfg.db_connections).await?;
     let pool = Arc::new(ComputePool::new(cfg.threads)?);
-    Runner::new(store, None, pool, runner_config(&cfg))
-        .run(shutdown)
-        .await;
+    let runner = Runner::new(store.clone(), None, pool, runner_config(&cfg));
+    let relay = (!cfg.poll_only).then(|| {
+        tokio::spawn(runner::relay_changes(
+            store,
+            Some(runner.clone()),
+            None,
+            shutdown.clone(),
+        ))
+    });
+    runner.run(shutdown).await;
+    if let Some(r) = relay {
+        r.await?;
+    }
     Ok(())
 }
 

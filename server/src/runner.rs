@@ -29,7 +29,8 @@ pub struct RunnerConfig {
     pub max_jobs: usize,
     /// How long a claim holds without a heartbeat.
     pub lease: Duration,
-    /// How often to look for new jobs when idle (in-process submissions wake it at once).
+    /// How often to look for new jobs when idle (submissions in this process, and through
+    /// [`relay_changes`] those of other processes, wake it at once).
     pub poll: Duration,
     /// Wall-clock limit of one job (`--max-job-seconds`).
     pub time_limit: Option<Duration>,
@@ -50,6 +51,52 @@ pub struct Runner {
     wake: Notify,
 }
 
+/// Relays the commits of other connections (see [`crate::store::changes`]) to this process:
+/// a queued job wakes the runner, a job's new events wake its feed. Runs until `shutdown`;
+/// when the database cannot be watched it says so and leaves both to their polls, trying again
+/// after a second.
+pub async fn relay_changes(
+    store: Store,
+    runner: Option<Arc<Runner>>,
+    hub: Option<EventHub>,
+    shutdown: CancellationToken,
+) {
+    use crate::store::changes::Change;
+    loop {
+        let watched = async {
+            let mut changes = store.changes(hub.is_some()).await?;
+            loop {
+                match changes.next().await? {
+                    Change::Queued => {
+                        if let Some(r) = &runner {
+                            r.wake();
+                        }
+                    }
+                    Change::Events(job) => {
+                        if let Some(h) = &hub {
+                            match job {
+                                Some(id) => h.poke(&id),
+                                None => h.poke_all(),
+                            }
+                        }
+                    }
+                }
+            }
+        };
+        let failed: anyhow::Result<()> = tokio::select! {
+            r = watched => r,
+            _ = shutdown.cancelled() => return,
+        };
+        if let Err(e) = failed {
+            tracing::warn!(error = %e, "watching the database for changes failed; polling until it works again");
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+            _ = shutdown.cancelled() => return,
+        }
+    }
+}
+
 struct ChannelObserver(mpsc::UnboundedSender<Progress>);
 impl Observer for ChannelObserver {
     fn observe(&self, progress: &Progress) {
@@ -58,6 +105,23 @@ impl Observer for ChannelObserver {
 }
 
 type RunOutcome = std::thread::Result<Result<JobOutput, JobError>>;
+
+/// Where one attempt's time went, logged with its end (`load_ms` … `finish_ms`).
+#[derive(Default)]
+struct Timings {
+    /// Parsing the spec and loading the input datasets.
+    load: Duration,
+    /// From handing the job to the pool until its result came back.
+    compute: Duration,
+    /// Progress writes (transactions, while the job computes) and the time they took.
+    progress: (u32, Duration),
+    /// Storing the produced datasets and serialising the result.
+    store: Duration,
+}
+
+fn ms(d: Duration) -> f64 {
+    (d.as_secs_f64() * 1e5).round() / 100.0
+}
 
 impl Runner {
     pub fn new(
@@ -135,8 +199,13 @@ impl Runner {
                     let me = self.clone();
                     let sd = shutdown.clone();
                     tasks.spawn(async move {
-                        let _permits = (permit, others);
+                        let permits = (permit, others);
                         me.execute(job, sd).await;
+                        drop(permits);
+                        // The job's memory is free now; give it back rather than keep its
+                        // peak resident (its slot is free already: the next claim need not wait).
+                        let _ =
+                            tokio::task::spawn_blocking(crate::memory::release_free_memory).await;
                     });
                 }
                 Ok(None) => {
@@ -181,6 +250,8 @@ impl Runner {
     #[tracing::instrument(skip_all, fields(job = %job.id, kind = %job.kind, attempt = job.attempts))]
     async fn execute(self: Arc<Self>, job: Claimed, shutdown: CancellationToken) {
         tracing::info!("job started");
+        let mut timings = Timings::default();
+        let loading = std::time::Instant::now();
         let spec = match serde_json::from_str(&job.spec_json)
             .map_err(|e| e.to_string())
             .and_then(|v| {
@@ -198,6 +269,7 @@ impl Runner {
                             error: format!("stored spec is invalid: {e}"),
                             result_json: None,
                         },
+                        &timings,
                     )
                     .await;
             }
@@ -212,10 +284,12 @@ impl Runner {
                             error: e.to_string(),
                             result_json: None,
                         },
+                        &timings,
                     )
                     .await;
             }
         };
+        timings.load = loading.elapsed();
 
         let cancel = CancelFlag::new();
         self.running
@@ -241,8 +315,12 @@ impl Runner {
         }
 
         let lease_ms = self.cfg.lease.as_millis() as i64;
-        let mut heartbeat = tokio::time::interval(self.cfg.lease / 3);
-        let mut cancel_poll = tokio::time::interval(Duration::from_millis(250));
+        // The claim has just set the lease (and a job cancelled while queued is never
+        // claimed): the first heartbeat and the first look at the flag are a period away.
+        let beat = self.cfg.lease / 3;
+        let mut heartbeat = tokio::time::interval_at(tokio::time::Instant::now() + beat, beat);
+        let look = Duration::from_millis(250);
+        let mut cancel_poll = tokio::time::interval_at(tokio::time::Instant::now() + look, look);
         let mut lost = false;
         // Past the limit and its grace, a job that did not stop by itself is cancelled.
         let hard_stop = self
@@ -260,7 +338,14 @@ impl Runner {
             tokio::select! {
                 biased;
                 out = &mut rrx => break out.unwrap_or_else(|_| Ok(Err(JobError::Failed("the job's thread ended without a result".into())))),
-                Some(p) = prx.recv() => self.progress(&job, &p).await,
+                Some(p) = prx.recv() => {
+                    // Reports that arrived while the last write ran go in one transaction.
+                    let mut batch = vec![p];
+                    while let Ok(p) = prx.try_recv() {
+                        batch.push(p);
+                    }
+                    self.progress(&job, &batch, &mut timings).await
+                }
                 _ = heartbeat.tick() => match self.store.heartbeat(&job.id, &job.token, lease_ms).await {
                     Ok(Lease::Held { cancel_requested }) => if cancel_requested { cancel.cancel() },
                     Ok(Lease::Lost) => { tracing::warn!("lease lost; stopping"); lost = true; cancel.cancel() }
@@ -274,8 +359,13 @@ impl Runner {
                 }
             }
         };
+        timings.compute = started.elapsed();
+        let mut rest = Vec::new();
         while let Ok(p) = prx.try_recv() {
-            self.progress(&job, &p).await;
+            rest.push(p);
+        }
+        if !rest.is_empty() {
+            self.progress(&job, &rest, &mut timings).await;
         }
         self.running
             .lock()
@@ -291,6 +381,7 @@ impl Runner {
                 self.cfg.time_limit.map_or(0.0, |l| l.as_secs_f64())
             )
         };
+        let storing = std::time::Instant::now();
         let finish = match outcome {
             Ok(Ok(output)) => match self.store_output(&job.id, output).await {
                 Ok(result_json) if timed_out => Finish::Failed {
@@ -331,18 +422,28 @@ impl Runner {
                 }
             }
         };
-        self.end(&job, finish).await;
-        // The job's memory is free now; give it back rather than keep its peak resident.
-        let _ = tokio::task::spawn_blocking(crate::memory::release_free_memory).await;
+        timings.store = storing.elapsed();
+        self.end(&job, finish, &timings).await;
     }
 
-    async fn progress(&self, job: &Claimed, p: &Progress) {
-        let json = serde_json::to_string(p).unwrap_or_default();
-        match self.store.record_progress(&job.id, &job.token, &json).await {
+    async fn progress(&self, job: &Claimed, batch: &[Progress], timings: &mut Timings) {
+        let t = std::time::Instant::now();
+        let json: Vec<String> = batch
+            .iter()
+            .map(|p| serde_json::to_string(p).unwrap_or_default())
+            .collect();
+        let json: Vec<&str> = json.iter().map(String::as_str).collect();
+        match self
+            .store
+            .record_progress_batch(&job.id, &job.token, &json)
+            .await
+        {
             Ok(Some(_)) => self.poke(&job.id),
             Ok(None) => {}
             Err(e) => tracing::warn!(error = %e, "recording progress failed"),
         }
+        timings.progress.0 += 1;
+        timings.progress.1 += t.elapsed();
     }
 
     fn poke(&self, id: &str) {
@@ -351,7 +452,7 @@ impl Runner {
         }
     }
 
-    async fn end(&self, job: &Claimed, finish: Finish) {
+    async fn end(&self, job: &Claimed, finish: Finish, timings: &Timings) {
         let id = job.id.as_str();
         let what = match &finish {
             Finish::Succeeded { .. } => "succeeded".to_string(),
@@ -359,8 +460,20 @@ impl Runner {
             Finish::Cancelled => "cancelled".into(),
             Finish::Requeue => "requeued".into(),
         };
-        match self.store.finish(id, &job.token, finish).await {
-            Ok(true) => tracing::info!(job = %id, "job {what}"),
+        let t = std::time::Instant::now();
+        let ended = self.store.finish(id, &job.token, finish).await;
+        let finish_ms = ms(t.elapsed());
+        match ended {
+            Ok(true) => tracing::info!(
+                job = %id,
+                load_ms = ms(timings.load),
+                compute_ms = ms(timings.compute),
+                progress_writes = timings.progress.0,
+                progress_ms = ms(timings.progress.1),
+                store_ms = ms(timings.store),
+                finish_ms,
+                "job {what}"
+            ),
             Ok(false) => tracing::warn!(job = %id, "lease lost before the job could end ({what})"),
             Err(e) => tracing::error!(job = %id, error = %e, "ending the job failed"),
         }

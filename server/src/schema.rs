@@ -490,26 +490,35 @@ mod tests {
                 candidates: list(&["p_2"]),
                 grid: Some(40),
             })],
-            JobKind::Ivs => vec![Params::Ivs(pb::IvsParams {
-                target: "y".into(),
-                candidates: list(&["a", "b"]),
-                always_in: list(&["c"]),
-                n_desired: Some(2),
-                population: Some(40),
-                generations: Some(5),
-                hidden_neurons: Some(4),
-                restarts: Some(2),
-                train_fraction: Some(0.6),
-                split_column: Some("year".into()),
-                mutation: Some("per_bit".into()),
-                costs: [("a".to_string(), 1.0)].into(),
-                elite_fraction: Some(0.2),
-                crossover_fraction: Some(0.3),
-                extra_json: String::new(),
-                top_k: Some(4),
-                max_epochs: Some(50),
-                max_fail: Some(5),
-            })],
+            JobKind::Ivs => {
+                let ivs = pb::IvsParams {
+                    target: "y".into(),
+                    candidates: list(&["a", "b"]),
+                    always_in: list(&["c"]),
+                    n_desired: Some(2),
+                    population: Some(40),
+                    generations: Some(5),
+                    hidden_neurons: Some(4),
+                    restarts: Some(2),
+                    train_fraction: Some(0.6),
+                    split_column: Some("year".into()),
+                    mutation: Some("per_bit".into()),
+                    costs: [("a".to_string(), 1.0)].into(),
+                    elite_fraction: Some(0.2),
+                    crossover_fraction: Some(0.3),
+                    extra_json: String::new(),
+                    top_k: Some(4),
+                    max_epochs: Some(50),
+                    max_fail: Some(5),
+                    folds: None,
+                };
+                let folded = pb::IvsParams {
+                    split_column: None,
+                    folds: Some(5),
+                    ..ivs.clone()
+                };
+                vec![Params::Ivs(ivs), Params::Ivs(folded)]
+            }
             JobKind::Sr => {
                 let sr = pb::SrParams {
                     target: "y".into(),
@@ -735,6 +744,7 @@ mod tests {
                     datasets: vec!["ds_1".into(); kind.dataset_count().0],
                     seed: Some(7),
                     params: Some(params),
+                    sweep: None,
                 })
                 .unwrap_or_else(|e| panic!("{k}: {e}"));
                 let mut rest = grpc.clone();

@@ -17,6 +17,8 @@ use crate::spec::{self, SpecRefusal};
 use crate::store::Store;
 use crate::store::datasets::{DatasetRecord, DeleteError, NewDataset};
 use crate::store::jobs::{CancelError, JobRecord};
+use crate::store::sweeps::{NewChild, SWEEP_KIND};
+use crate::sweep;
 use crate::upload::{self, Chunks, UploadLimits};
 
 /// Metadata of an upload (query string of a raw CSV upload, the `meta` part of a multipart one).
@@ -99,6 +101,14 @@ impl JobLimits {
 
 fn invalid(field: &str, message: impl Into<String>) -> Error {
     Error::invalid(field, message)
+}
+
+/// A job spec in JSON as the worker's typed spec, refused as the service refuses.
+fn parse_spec(value: serde_json::Value) -> Result<calib_worker::job::JobSpec, Error> {
+    spec::from_value(value).map_err(|r| match r {
+        SpecRefusal::Malformed(m) => Error::Malformed(m),
+        SpecRefusal::Invalid(e) => Error::Invalid(e),
+    })
 }
 
 impl Service {
@@ -310,27 +320,15 @@ impl Service {
         ))
     }
 
-    /// Parses, validates against the input datasets, and queues a job.
+    /// Parses, validates against the input datasets, and queues a job; a spec with a `sweep`
+    /// field queues a sweep and its children instead ([`Service::submit_sweep`]).
     pub async fn submit(&self, mut value: serde_json::Value) -> Result<JobRecord, Error> {
-        self.resolve_model(&mut value).await?;
-        let spec = spec::from_value(value).map_err(|r| match r {
-            SpecRefusal::Malformed(m) => Error::Malformed(m),
-            SpecRefusal::Invalid(e) => Error::Invalid(e),
-        })?;
-        let mut infos = Vec::with_capacity(spec.datasets.len());
-        let mut rows = Vec::with_capacity(spec.datasets.len());
-        for (i, id) in spec.datasets.iter().enumerate() {
-            let Some(rec) = self.store.dataset(id).await? else {
-                return Err(Error::unknown(format!("datasets[{i}]"), "dataset", id));
-            };
-            rows.push(rec.rows as usize);
-            infos.push(DatasetInfo {
-                id: rec.id,
-                kind: rec.kind,
-                columns: rec.columns,
-                meta: rec.meta,
-            });
+        if let Some(sweep) = value.as_object_mut().and_then(|o| o.remove("sweep")) {
+            return self.submit_sweep(value, sweep).await;
         }
+        self.resolve_model(&mut value).await?;
+        let spec = parse_spec(value)?;
+        let (infos, rows) = self.dataset_infos(&spec.datasets).await?;
         spec.check_inputs(&infos)?;
         self.limits.admit(&spec, &rows)?;
         let json = spec::to_json(&spec);
@@ -345,6 +343,121 @@ impl Service {
         Ok(rec)
     }
 
+    /// The stored datasets `ids` names, as the job checks see them, with their row counts;
+    /// an unknown id is refused at `datasets[i]`.
+    async fn dataset_infos(&self, ids: &[String]) -> Result<(Vec<DatasetInfo>, Vec<usize>), Error> {
+        let mut infos = Vec::with_capacity(ids.len());
+        let mut rows = Vec::with_capacity(ids.len());
+        for (i, id) in ids.iter().enumerate() {
+            let Some(rec) = self.store.dataset(id).await? else {
+                return Err(Error::unknown(format!("datasets[{i}]"), "dataset", id));
+            };
+            rows.push(rec.rows as usize);
+            infos.push(DatasetInfo {
+                id: rec.id,
+                kind: rec.kind,
+                columns: rec.columns,
+                meta: rec.meta,
+            });
+        }
+        Ok((infos, rows))
+    }
+
+    /// Queues a sweep (docs/api.md, "Sweeps"): `value` is the children's spec, `sweep` what
+    /// they vary. Every child is validated, checked against the datasets and admitted as a
+    /// job of its own before any is queued; a refusal of a child's inputs names the sweep
+    /// field they came from.
+    async fn submit_sweep(
+        &self,
+        value: serde_json::Value,
+        sweep: serde_json::Value,
+    ) -> Result<JobRecord, Error> {
+        let sweep: sweep::SweepSpec = serde_path_to_error::deserialize(sweep).map_err(|e| {
+            let p = e.path().to_string();
+            let field = if p == "." {
+                "sweep".into()
+            } else {
+                format!("sweep.{p}")
+            };
+            invalid(&field, e.into_inner().to_string())
+        })?;
+        let kind = value
+            .get("kind")
+            .and_then(|k| k.as_str())
+            .unwrap_or_default()
+            .to_string();
+        let mut subsets = sweep::given_subsets(&sweep)?;
+        if let Some(front) = &sweep.ivs_front {
+            let job = self
+                .store
+                .job(&front.job)
+                .await?
+                .ok_or_else(|| Error::unknown("sweep.ivs_front.job", "job", &front.job))?;
+            if job.kind != "ivs" || job.state != crate::store::jobs::JobState::Succeeded {
+                return Err(invalid(
+                    "sweep.ivs_front.job",
+                    format!(
+                        "job {} is a {} job that is {}, not a succeeded ivs job",
+                        job.id,
+                        job.kind,
+                        job.state.as_str()
+                    ),
+                ));
+            }
+            let (_, json) = self.result(&job.id).await?;
+            let stored = crate::results::load("ivs", json).await?;
+            let calib_worker::job::JobResult::Ivs(ivs) = stored.result else {
+                return Err(Error::internal(anyhow::anyhow!(
+                    "an ivs result of another kind"
+                )));
+            };
+            subsets = sweep::front_subsets(front, &ivs)?;
+        }
+        let seed = value.get("seed").and_then(|s| s.as_u64()).unwrap_or(0);
+        let plan = sweep::plan(&kind, seed, &sweep, subsets)?;
+        let mut children = Vec::with_capacity(plan.len());
+        let mut infos = None;
+        for child in &plan {
+            let mut v = value.clone();
+            v["seed"] = json!(child.seed);
+            if let Some((inputs, _)) = &child.inputs {
+                if !v.get("params").is_some_and(|p| p.is_object()) {
+                    v["params"] = json!({});
+                }
+                v["params"]["inputs"] = json!(inputs);
+            }
+            let spec = parse_spec(v).map_err(|e| sweep::child_refusal(e, child))?;
+            if infos.is_none() {
+                infos = Some(self.dataset_infos(&spec.datasets).await?);
+            }
+            let (infos, rows) = infos.as_ref().expect("loaded above");
+            spec.check_inputs(infos)
+                .map_err(|e| sweep::child_refusal(Error::from(e), child))?;
+            self.limits
+                .admit(&spec, rows)
+                .map_err(|e| sweep::child_refusal(e, child))?;
+            children.push(NewChild {
+                kind: spec.kind.as_str().to_string(),
+                spec_json: spec::to_json(&spec),
+                datasets: spec.datasets.clone(),
+            });
+        }
+        // The parent's spec: the children's (first child's, normalised) with the sweep.
+        let mut parent: serde_json::Value =
+            serde_json::from_str(&children[0].spec_json).map_err(Error::internal)?;
+        parent["sweep"] = serde_json::to_value(&sweep).map_err(Error::internal)?;
+        let datasets = children[0].datasets.clone();
+        let rec = self
+            .store
+            .insert_sweep(&parent.to_string(), &datasets, &children, self.max_attempts)
+            .await?
+            .map_err(|missing| Error::unknown("datasets", "dataset", &missing))?;
+        if let Some(r) = &self.runner {
+            r.wake();
+        }
+        Ok(rec)
+    }
+
     /// Jobs, optionally of one state and one kind.
     pub async fn jobs(
         &self,
@@ -352,6 +465,19 @@ impl Service {
         kind: Option<&str>,
     ) -> Result<Vec<JobRecord>, Error> {
         Ok(self.store.jobs(state, kind).await?)
+    }
+
+    /// Jobs, optionally of one state, one kind and one sweep (`parent`, which must exist).
+    pub async fn jobs_where(
+        &self,
+        state: Option<&str>,
+        kind: Option<&str>,
+        parent: Option<&str>,
+    ) -> Result<Vec<JobRecord>, Error> {
+        if let Some(p) = parent {
+            self.job(p).await?;
+        }
+        Ok(self.store.jobs_where(state, kind, parent).await?)
     }
 
     pub async fn job(&self, id: &str) -> Result<JobRecord, Error> {
@@ -382,9 +508,15 @@ impl Service {
         self.health.check(&self.store).await
     }
 
-    /// The result JSON of a succeeded job; 409 before that.
+    /// The result JSON of a succeeded job; 409 before that. A sweep's is gathered from its
+    /// children once it ended, whatever its final state.
     pub async fn result(&self, id: &str) -> Result<(JobRecord, String), Error> {
         let job = self.job(id).await?;
+        if job.kind == SWEEP_KIND && job.state.is_terminal() {
+            let r = sweep::gather(&self.store, &job).await?;
+            let json = serde_json::to_string(&r).map_err(Error::internal)?;
+            return Ok((job, json));
+        }
         match self.store.result(id).await? {
             Some(r) => Ok((job, r)),
             None => Err(Error::conflict(

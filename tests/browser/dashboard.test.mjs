@@ -430,6 +430,48 @@ test('a real sr job runs to the end: formula, parameters per dataset, fits and t
   await shot('09-sr');
 });
 
+test('a sweep shows its children: state, seed, inputs, score, the best marked and linked both ways', T, async () => {
+  const ids = await uploadPlanted();
+  const spec = { kind: 'sr', datasets: ids, params: { target: 'y', population: 30, generations: 3 },
+    sweep: { seeds: [1, 2], inputs: [['x1'], ['x1', 'x2']] } };
+  const r = await page.request.post(`${server.url}/api/v1/jobs`, { data: spec });
+  assert.equal(r.status(), 202, await r.text());
+  const parent = (await r.json()).id;
+  await page.goto(`${server.url}/#/jobs/${parent}`);
+  await page.waitForSelector('#job-state >> text=succeeded', { timeout: 40_000 });
+  await page.waitForSelector('#sweep-children tbody tr');
+  const result = await (await page.request.get(`${server.url}/api/v1/jobs/${parent}/result`)).json();
+  const rows = await page.$$eval('#sweep-children tbody tr', (trs) => trs.map((tr) => ({ id: tr.dataset.child, best: tr.classList.contains('chosen'),
+    mark: tr.cells[0].textContent, href: tr.cells[1].querySelector('a').getAttribute('href'), state: tr.cells[2].dataset.state,
+    seed: tr.cells[3].textContent, inputs: tr.cells[4].textContent, score: tr.cells[5].textContent, formula: tr.cells[6].textContent })));
+  assert.equal(rows.length, 4, 'one row per child');
+  assert.deepEqual(rows.map((x) => x.id), result.children.map((c) => c.id));
+  assert.deepEqual(rows.map((x) => [x.seed, x.inputs]), [['1', 'x1'], ['2', 'x1'], ['1', 'x1, x2'], ['2', 'x1, x2']]);
+  assert.ok(rows.every((x) => x.state === 'succeeded' && x.href === `#/jobs/${x.id}` && x.score !== ''), JSON.stringify(rows));
+  assert.deepEqual(rows.map((x) => x.formula), result.children.map((c) => c.formula));
+  // The best is the child of least validation error, and the only one marked.
+  const least = result.children.reduce((a, b) => (b.validation_error < a.validation_error ? b : a));
+  assert.deepEqual(rows.filter((x) => x.best).map((x) => x.id), [least.id]);
+  assert.equal(rows.find((x) => x.best).mark, '✓ best');
+  assert.equal(await page.getAttribute('#sweep-best', 'href'), `#/jobs/${least.id}`);
+  await shot('09b-sweep');
+  await page.click('#sweep-best');
+  await page.waitForSelector('#job-parent');
+  assert.equal(await page.getAttribute('#job-parent', 'href'), `#/jobs/${parent}`, 'a child links its sweep');
+  // A long sweep shows its children live; cancel on the sweep's page cancels every child.
+  const long = { ...spec, params: { ...spec.params, inputs: ['x1', 'x2'], population: 400, generations: 100000 }, sweep: { seeds: [1, 2, 3] } };
+  const lr = await page.request.post(`${server.url}/api/v1/jobs`, { data: long });
+  const lp = (await lr.json()).id;
+  await page.goto(`${server.url}/#/jobs/${lp}`);
+  await page.waitForSelector('#sweep-children td[data-state=running]', { timeout: 20_000 });
+  assert.equal((await page.$$('#sweep-children tbody tr')).length, 3);
+  await page.click('#job-cancel');
+  await page.waitForSelector('#job-state >> text=cancelled', { timeout: 20_000 });
+  await page.waitForFunction(() => { const s = [...document.querySelectorAll('#sweep-children td[data-state]')].map((td) => td.dataset.state);
+    return s.length === 3 && s.every((x) => x === 'cancelled'); }, null, { timeout: 10_000 });
+  assert.match(await page.textContent('#sweep-summary'), /0 succeeded, 3 failed or cancelled; no best/);
+});
+
 test('a real simulate job: trajectories on a shared time axis and the totals', T, async () => {
   await page.goto(`${server.url}/#/new/simulate`);
   await page.waitForSelector('#param-speed');

@@ -90,6 +90,7 @@ async fn upload_submit_watch_result_health_reflection() {
             datasets: vec!["ds_nope".into()],
             seed: None,
             params: Some(pb::job_spec::Params::Qss(pb::QssParams::default())),
+            sweep: None,
         })
         .await
         .unwrap_err();
@@ -99,6 +100,7 @@ async fn upload_submit_watch_result_health_reflection() {
             datasets: vec![],
             seed: None,
             params: None,
+            sweep: None,
         })
         .await
         .unwrap_err();
@@ -122,6 +124,7 @@ async fn upload_submit_watch_result_health_reflection() {
                 candidates: None,
                 grid: Some(5),
             })),
+            sweep: None,
         })
         .await
         .unwrap()
@@ -177,6 +180,7 @@ async fn upload_submit_watch_result_health_reflection() {
         .list_jobs(pb::ListJobsRequest {
             state: None,
             kind: Some("qss".into()),
+            parent: None,
         })
         .await
         .unwrap()

@@ -148,6 +148,7 @@ async fn hostile_specs_get_clean_refusals_and_accepted_jobs_end() {
                     datasets: vec![ds.clone()],
                     seed: Some(1),
                     params: Some(params),
+                    sweep: None,
                 })
                 .await;
             match r {

@@ -376,8 +376,8 @@ async fn openapi_lists_every_route() {
         .expect("the result schemas");
     assert_eq!(
         results.len(),
-        kinds["kinds"].as_array().unwrap().len(),
-        "one result schema per kind"
+        kinds["kinds"].as_array().unwrap().len() + 1,
+        "one result schema per kind, and a sweep's"
     );
     assert!(schemas.contains_key("QssResult") && schemas.contains_key("OptimizeResult"));
     // No reference points at a schema the document lacks.

@@ -479,6 +479,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
                     engine: Some("light_duty".into()),
                     ..Default::default()
                 })),
+                sweep: None,
             },
         )
         .await;
@@ -518,6 +519,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
                     engine: Some("light_duty".into()),
                     ..Default::default()
                 })),
+                sweep: None,
             })
             .await
             .unwrap_err();
@@ -564,6 +566,7 @@ async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
                     extra_json: r#"{"grids": [0.5]}"#.into(),
                     ..Default::default()
                 })),
+                sweep: None,
             },
         )
         .await;

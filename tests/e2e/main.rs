@@ -20,6 +20,7 @@ mod predict;
 mod process;
 mod refusals;
 mod robustness;
+mod sweeps;
 mod team;
 mod traps;
 mod uploads;

@@ -13,6 +13,7 @@ crate::on_both_backends!(
     a_separate_worker_process_runs_jobs_and_the_api_streams_them,
     sigint_with_open_streams_exits_promptly_and_requeues_running_jobs,
     a_job_that_crashes_the_worker_fails_alone,
+    an_idle_worker_that_polls_once_a_minute_starts_a_new_job_at_once,
 );
 
 async fn sigkill_mid_job_then_restart_runs_it_to_the_end(backend: Backend) {
@@ -90,6 +91,49 @@ async fn a_separate_worker_process_runs_jobs_and_the_api_streams_them(backend: B
         events.iter().filter(|e| e.1 == "progress").count() >= 2,
         "{events:?}"
     );
+}
+
+/// The change watch: a `calib worker` that looks for jobs only once a minute (`--poll-ms`)
+/// still claims a job submitted to the API process at once, each time it is idle.
+async fn an_idle_worker_that_polls_once_a_minute_starts_a_new_job_at_once(backend: Backend) {
+    let dir = TempDir::new("wake");
+    let Some(db) = dir.db_on(backend).await else {
+        return;
+    };
+    let api = Proc::serve(&db, &["--no-worker"]);
+    let worker = Proc::spawn(
+        &["worker", "--db", db.to_str().unwrap(), "--poll-ms", "60000"],
+        &[],
+    );
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    while !worker.log.lock().unwrap().contains("runner started") {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the worker did not start"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // Past its first look at the queue: idle until the next poll, a minute away.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    for _ in 0..3 {
+        let submitted = std::time::Instant::now();
+        let (st, job) = post_json(
+            &api,
+            "/api/v1/jobs",
+            &json!({"kind": "spin", "params": {"seconds": 0.05}}),
+        )
+        .await;
+        assert_eq!(st, 202, "{job}");
+        let id = job["id"].as_str().unwrap();
+        let done = wait_state(&api, id, &["succeeded", "failed"], Duration::from_secs(20)).await;
+        assert_eq!(done["state"], "succeeded", "{done}");
+        let took = submitted.elapsed();
+        assert!(
+            took < Duration::from_secs(10),
+            "a job waited {took:?} for a worker polling once a minute"
+        );
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
 }
 
 async fn sigint_with_open_streams_exits_promptly_and_requeues_running_jobs(backend: Backend) {

@@ -10,7 +10,7 @@ use crate::util::*;
 
 const JOBS: usize = 200;
 
-/// ~200 small jobs over three workers (a quarter of them read a 1.3 MB dataset uploaded to
+/// ~200 small jobs and a sweep of 4 sr children over three workers (a quarter of them read a 1.3 MB dataset uploaded to
 /// the API process); one worker is killed with SIGKILL mid-job. Every job
 /// succeeds exactly once (one terminal event, one result, one "job succeeded" line in all the
 /// workers' logs together), and the killed worker's jobs finish on the other workers.
@@ -78,6 +78,26 @@ async fn three_workers_on_postgres_survive_a_sigkill_and_run_every_job_once() {
         assert_eq!(st, 202, "{job}");
         ids.push(job["id"].as_str().unwrap().to_string());
     }
+    // And a sweep: sr over 4 seeds on a small table, its children claimed by any worker.
+    let (st, xy) = upload(&api, "name=xy&kind=table", &crate::sweeps::xy_csv()).await;
+    assert_eq!(st, 201, "{xy}");
+    let (st, sweep) = post_json(
+        &api,
+        "/api/v1/jobs",
+        &json!({"kind": "sr", "datasets": [xy["id"]], "sweep": {"seeds": [1, 2, 3, 4]},
+                "params": {"target": "y", "inputs": ["x1", "x2"], "population": 30, "generations": 3}}),
+    )
+    .await;
+    assert_eq!(st, 202, "{sweep}");
+    let sweep = sweep["id"].as_str().unwrap().to_string();
+    let (_, kids) = get_json(&api, &format!("/api/v1/jobs?parent={sweep}")).await;
+    let kids: Vec<String> = kids["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|k| k["id"].as_str().unwrap().to_string())
+        .collect();
+    assert_eq!(kids.len(), 4);
 
     // Wait until the first worker runs a job, then kill it.
     let mark = format!("% pid={} %", pids[0]);
@@ -134,7 +154,8 @@ async fn three_workers_on_postgres_survive_a_sigkill_and_run_every_job_once() {
             .fetch_all(&pg)
             .await
             .unwrap();
-    assert_eq!(rows.len(), JOBS);
+    // The spin jobs, the sweep and its 4 children.
+    assert_eq!(rows.len(), JOBS + 5);
     for (id, state, _, _) in &rows {
         assert_eq!(state, "succeeded", "{id}");
     }
@@ -144,13 +165,17 @@ async fn three_workers_on_postgres_survive_a_sigkill_and_run_every_job_once() {
     .fetch_all(&pg)
     .await
     .unwrap();
-    assert_eq!(terminal.len(), JOBS);
+    assert_eq!(terminal.len(), JOBS + 5);
     assert!(terminal.iter().all(|(_, n)| *n == 1), "{terminal:?}");
     let results: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM job_results")
         .fetch_one(&pg)
         .await
         .unwrap();
-    assert_eq!(results, JOBS as i64);
+    assert_eq!(
+        results,
+        JOBS as i64 + 4,
+        "a sweep's result is gathered when read"
+    );
 
     // No job completed twice: across all workers' logs, one "job succeeded" line per job.
     let mut done_by: BTreeMap<String, Vec<usize>> = BTreeMap::new();
@@ -165,7 +190,7 @@ async fn three_workers_on_postgres_survive_a_sigkill_and_run_every_job_once() {
             done_by.entry(id.to_string()).or_default().push(k);
         }
     }
-    let ids_set: BTreeSet<&String> = ids.iter().collect();
+    let ids_set: BTreeSet<&String> = ids.iter().chain(&kids).collect();
     assert_eq!(done_by.keys().collect::<BTreeSet<_>>(), ids_set);
     for (id, by) in &done_by {
         assert_eq!(by.len(), 1, "{id} succeeded {} times ({by:?})", by.len());
@@ -195,6 +220,29 @@ async fn three_workers_on_postgres_survive_a_sigkill_and_run_every_job_once() {
             "worker {k} ran nothing"
         );
     }
+    // The sweep reports its 4 children and the best by validation error.
+    let (_, r) = get_json(&api, &format!("/api/v1/jobs/{sweep}/result")).await;
+    assert_eq!(
+        (
+            r["succeeded"].as_u64(),
+            r["failed"].as_array().map(Vec::len)
+        ),
+        (Some(4), Some(0)),
+        "{r}"
+    );
+    let least = r["children"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .min_by(|a, b| {
+            a["validation_error"]
+                .as_f64()
+                .unwrap()
+                .total_cmp(&b["validation_error"].as_f64().unwrap())
+        })
+        .unwrap()["id"]
+        .clone();
+    assert_eq!(r["best"], least, "{r}");
     // Nothing was written beside any process: no blobs/ folder, no database file.
     for d in std::iter::once(&api_dir).chain(&worker_dirs) {
         let entries: Vec<_> = std::fs::read_dir(&d.0).unwrap().collect();

@@ -268,6 +268,7 @@ async fn vsensor_refuses_a_model_of_another_engine_unless_allowed() {
             allow_engine_mismatch: allow,
             ..Default::default()
         })),
+        sweep: None,
     };
     let e = c.submit_job(spec(&heavy, None)).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::InvalidArgument, "{e:?}");

@@ -436,6 +436,16 @@ async function jobPage(id) {
     try { await api(`/jobs/${encodeURIComponent(id)}/cancel`, { method: 'POST' }); toast('Cancel requested'); } catch (e) { toast(e.message, true); cancel.disabled = false; }
   } }, 'Cancel');
   const resultBox = h('section', { id: 'job-result' });
+  const childrenBox = h('section', { id: 'job-children' }); // a sweep's children while it runs
+  // Only the latest fetch is shown, and none once the sweep succeeded (its result lists them).
+  let childrenFetch = 0;
+  const showChildren = async () => {
+    if (!kind?.children) return;
+    const n = ++childrenFetch;
+    const box = h('div');
+    try { await kind.children(job, box); } catch (e) { box.replaceChildren(errorBox(e)); }
+    if (n === childrenFetch && job.state !== 'succeeded') childrenBox.replaceChildren(box);
+  };
   const errorLine = h('p', { class: 'field-error', id: 'job-error' });
   let latest = job.progress || {};
   const setProgress = (p) => {
@@ -472,8 +482,9 @@ async function jobPage(id) {
   main.replaceChildren(h('h1', {}, `${job.kind} job `, h('code', { class: 'small' }, job.id), ' ', badge),
     h('div', { class: 'card' },
       h('dl', { class: 'kv' }, h('dt', {}, 'datasets'), h('dd', {}, job.datasets?.length ? job.datasets.map((d, i) => [i ? ', ' : '', h('a', { href: `#/datasets/${d}` }, d)]) : h('span', { class: 'muted' }, 'none')),
-        h('dt', {}, 'created'), h('dd', {}, when(job.created_at)), h('dt', {}, 'attempts'), h('dd', {}, job.attempts)),
-      h('h2', {}, 'Progress'), barBox, h('p', {}, pct, ' ', h('strong', {}, phase), ' ', message, ' ', cancel), h('p', {}, clock), live, errorLine, chartBox),
+        h('dt', {}, 'created'), h('dd', {}, when(job.created_at)), h('dt', {}, 'attempts'), h('dd', {}, job.attempts),
+        job.parent ? [h('dt', {}, 'sweep'), h('dd', {}, h('a', { href: `#/jobs/${job.parent}`, id: 'job-parent' }, job.parent))] : ''),
+      h('h2', {}, 'Progress'), barBox, h('p', {}, pct, ' ', h('strong', {}, phase), ' ', message, ' ', cancel), h('p', {}, clock), live, errorLine, chartBox, childrenBox),
     resultBox);
   setProgress(job.progress);
   setState(job.state, job.error);
@@ -494,12 +505,13 @@ async function jobPage(id) {
     card.append(h('details', {}, h('summary', {}, 'Result JSON'), h('pre', { class: 'json' }, JSON.stringify(result, null, 1).slice(0, 200000))));
   };
   if (isTerminal(job.state)) clearInterval(ticker);
+  await showChildren();
   if (job.state === 'succeeded') { await showResult(); return; }
   if (isTerminal(job.state)) return;
   const stream = watchJob(id, {
     onProgress: (p) => {
       if (job.state === 'queued') { setState('running'); job.started_at ||= new Date().toISOString(); }
-      setProgress(p); chart.push(p.metrics);
+      setProgress(p); chart.push(p.metrics); showChildren();
     },
     onState: async (s) => {
       if (isTerminal(s.state)) {
@@ -509,6 +521,7 @@ async function jobPage(id) {
         tick();
       }
       setState(s.state, s.error);
+      if (isTerminal(s.state) && kind?.children) { if (s.state === 'succeeded') { childrenFetch++; childrenBox.replaceChildren(); } else await showChildren(); }
       if (s.state === 'succeeded') {
         try { await showResult(); } catch (e) { resultBox.replaceChildren(errorBox(e)); }
       }

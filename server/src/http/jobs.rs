@@ -24,7 +24,8 @@ pub fn view(j: &JobRecord) -> Value {
     super::views::to_value(&super::views::Job::from(j))
 }
 
-/// Submit a job `{"kind", "datasets", "params", "seed"}`; 202 with the queued job.
+/// Submit a job `{"kind", "datasets", "params", "seed"}`, or with `"sweep"` a sweep of such jobs;
+/// 202 with the queued job (a sweep: the parent, kind `sweep`).
 #[utoipa::path(post, operation_id = "jobs_submit", path = "/api/v1/jobs", tag = "jobs",
     responses((status = 202, description = "queued"), (status = 400, description = "not JSON"), (status = 415, description = "not `Content-Type: application/json`"),
               (status = 404, description = "unknown dataset id"), (status = 422, description = "invalid, with the field path")))]
@@ -43,16 +44,20 @@ pub async fn submit(
 pub struct ListQuery {
     state: Option<String>,
     kind: Option<String>,
+    parent: Option<String>,
 }
 
-/// List jobs, optionally filtered by `?state=` and `?kind=`.
+/// List jobs, optionally filtered by `?state=`, `?kind=` and `?parent=` (a sweep's children).
 #[utoipa::path(get, operation_id = "jobs_list", path = "/api/v1/jobs", tag = "jobs",
-    params(("state" = Option<String>, Query), ("kind" = Option<String>, Query)), responses((status = 200, description = "jobs")))]
+    params(("state" = Option<String>, Query), ("kind" = Option<String>, Query), ("parent" = Option<String>, Query)),
+    responses((status = 200, description = "jobs"), (status = 404, description = "unknown parent")))]
 pub async fn list(
     State(svc): State<Service>,
     Query(q): Query<ListQuery>,
 ) -> Result<Json<Value>, ApiError> {
-    let jobs = svc.jobs(q.state.as_deref(), q.kind.as_deref()).await?;
+    let jobs = svc
+        .jobs_where(q.state.as_deref(), q.kind.as_deref(), q.parent.as_deref())
+        .await?;
     Ok(Json(
         json!({"jobs": jobs.iter().map(view).collect::<Vec<_>>()}),
     ))

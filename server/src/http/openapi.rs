@@ -56,6 +56,10 @@ fn components() -> Map<String, Value> {
                 },
             }),
         );
+        if matches!(k, JobKind::Sr | JobKind::Ivs) {
+            // api.md, "Sweeps": the spec as the children's template, `sweep` what varies.
+            c[&name]["properties"]["sweep"] = component("SweepSpec");
+        }
         mapping.insert(
             k.as_str().into(),
             json!(format!("#/components/schemas/{name}")),
@@ -102,6 +106,8 @@ fn components() -> Map<String, Value> {
             },
         }),
     );
+    add_schema::<crate::sweep::SweepSpec>(&mut c);
+    add_schema::<crate::sweep::SweepResult>(&mut c);
     add_schema::<super::views::Job>(&mut c);
     add_schema::<super::views::Dataset>(&mut c);
     add_schema::<super::views::Model>(&mut c);
@@ -211,7 +217,8 @@ fn success_schema(path: &str, method: &str) -> Option<Value> {
         ("/api/v1/kinds/{kind}", "get") => component("KindContract"),
         ("/api/v1/jobs/{id}/result", "get") => json!({
             "description": "The result of the job's kind (`<Kind>Result`), with `produced_datasets` naming the datasets it stored. A number that is not finite (NaN, e.g. an R² without validation rows) is sent as null.",
-            "anyOf": JobKind::ALL.iter().map(|&k| schema::result_ref(k)).collect::<Vec<_>>(),
+            "anyOf": JobKind::ALL.iter().map(|&k| schema::result_ref(k))
+                .chain([component("SweepResult")]).collect::<Vec<_>>(),
         }),
         _ => return None,
     })

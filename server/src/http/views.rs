@@ -37,6 +37,8 @@ pub struct Job<'a> {
     /// The worker that claimed the latest attempt: its id, host, process id and threads
     /// (`w-... host=... pid=... threads=...`); `null` before any claim.
     pub claimed_by: Option<&'a str>,
+    /// The sweep this job is a child of (`null` for a job submitted on its own).
+    pub parent: Option<&'a str>,
 }
 
 impl<'a> From<&'a JobRecord> for Job<'a> {
@@ -54,6 +56,7 @@ impl<'a> From<&'a JobRecord> for Job<'a> {
             error: j.error.as_deref(),
             cancel_requested: j.cancel_requested,
             claimed_by: j.claimed_by.as_deref(),
+            parent: j.parent.as_deref(),
         }
     }
 }

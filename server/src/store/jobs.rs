@@ -64,6 +64,8 @@ pub struct JobRecord {
     pub spec_json: String,
     /// The worker that claimed the latest attempt (`<id> host=... pid=... threads=...`).
     pub claimed_by: Option<String>,
+    /// The sweep this job is a child of.
+    pub parent: Option<String>,
 }
 
 /// One stored event.
@@ -121,7 +123,7 @@ pub enum CancelError {
     Db(#[from] anyhow::Error),
 }
 
-pub(super) const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json, claimed_by";
+pub(super) const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json, claimed_by, parent";
 
 async fn job_datasets(conn: &mut SqliteConnection, id: &str) -> anyhow::Result<Vec<String>> {
     Ok(
@@ -150,6 +152,7 @@ pub(super) struct JobRow {
     cancel_requested: bool,
     spec_json: String,
     claimed_by: Option<String>,
+    parent: Option<String>,
 }
 
 impl JobRow {
@@ -175,12 +178,13 @@ impl JobRow {
             cancel_requested: self.cancel_requested,
             spec_json: self.spec_json,
             claimed_by: self.claimed_by,
+            parent: self.parent,
         })
     }
 }
 
 /// Appends an event in the caller's transaction; returns its sequence number.
-async fn append_event(
+pub(super) async fn append_event(
     conn: &mut SqliteConnection,
     id: &str,
     event: &str,
@@ -278,17 +282,28 @@ impl Store {
         state: Option<&str>,
         kind: Option<&str>,
     ) -> anyhow::Result<Vec<JobRecord>> {
+        self.jobs_where(state, kind, None).await
+    }
+
+    /// Jobs, optionally of one state, one kind and one sweep (`parent`), in queue order.
+    pub async fn jobs_where(
+        &self,
+        state: Option<&str>,
+        kind: Option<&str>,
+        parent: Option<&str>,
+    ) -> anyhow::Result<Vec<JobRecord>> {
         let pool = match &self.db {
             Db::Sqlite(pool) => pool,
-            Db::Postgres(pg) => return pg::jobs(pg, state, kind).await,
+            Db::Postgres(pg) => return pg::jobs(pg, state, kind, parent).await,
         };
         let mut conn = pool.acquire().await?;
         let q = format!(
-            "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR kind = ?2) ORDER BY num"
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE (?1 IS NULL OR state = ?1) AND (?2 IS NULL OR kind = ?2) AND (?3 IS NULL OR parent = ?3) ORDER BY num"
         );
         let rows = sqlx::query_as::<_, JobRow>(sqlx::AssertSqlSafe(q))
             .bind(state)
             .bind(kind)
+            .bind(parent)
             .fetch_all(&mut *conn)
             .await?;
         let mut out = Vec::with_capacity(rows.len());
@@ -301,6 +316,9 @@ impl Store {
 
     /// Cancels a queued job at once (it never starts) or flags a running one.
     pub async fn request_cancel(&self, id: &str) -> Result<JobState, CancelError> {
+        if let Some(swept) = self.cancel_sweep(id).await {
+            return swept;
+        }
         let pool = match &self.db {
             Db::Sqlite(pool) => pool,
             Db::Postgres(pg) => return pg::request_cancel(pg, id).await,
@@ -328,6 +346,7 @@ impl Store {
                         &state_event(JobState::Cancelled, None),
                     )
                     .await?;
+                    super::sweeps::child_ended_sqlite(&mut tx, id).await?;
                 }
                 JobState::Running => {
                     sqlx::query("UPDATE jobs SET cancel_requested = 1 WHERE id = ?")
@@ -404,6 +423,7 @@ impl Store {
                     &state_event(JobState::Failed, Some(&error)),
                 )
                 .await?;
+                super::sweeps::child_ended_sqlite(&mut tx, &id).await?;
                 tx.commit().await?;
                 continue;
             }
@@ -489,13 +509,29 @@ impl Store {
         token: &str,
         progress_json: &str,
     ) -> anyhow::Result<Option<u64>> {
+        self.record_progress_batch(id, token, &[progress_json])
+            .await
+    }
+
+    /// Records progress reports of the attempt holding `token` in one transaction, as one
+    /// event each in their order (the job's progress is then the last). Returns the last
+    /// event's sequence number, or `None` when the lease was lost (the events are dropped).
+    pub async fn record_progress_batch(
+        &self,
+        id: &str,
+        token: &str,
+        reports: &[&str],
+    ) -> anyhow::Result<Option<u64>> {
+        let Some(last) = reports.last() else {
+            anyhow::bail!("no progress to record for job {id}");
+        };
         let pool = match &self.db {
             Db::Sqlite(pool) => pool,
-            Db::Postgres(pg) => return pg::record_progress(pg, id, token, progress_json).await,
+            Db::Postgres(pg) => return pg::record_progress(pg, id, token, reports).await,
         };
         let mut tx = pool.begin_with("BEGIN IMMEDIATE").await?;
         let held = sqlx::query("UPDATE jobs SET progress_json = ? WHERE id = ? AND lease_token = ? AND state = 'running'")
-            .bind(progress_json)
+            .bind(last)
             .bind(id)
             .bind(token)
             .execute(&mut *tx)
@@ -504,7 +540,10 @@ impl Store {
         if held == 0 {
             return Ok(None);
         }
-        let seq = append_event(&mut tx, id, "progress", progress_json).await?;
+        let mut seq = 0;
+        for r in reports {
+            seq = append_event(&mut tx, id, "progress", r).await?;
+        }
         tx.commit().await?;
         Ok(Some(seq))
     }
@@ -581,6 +620,7 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         append_event(&mut tx, id, "state", &state_event(state, error)).await?;
+        super::sweeps::child_ended_sqlite(&mut tx, id).await?;
         tx.commit().await?;
         Ok(true)
     }
@@ -631,7 +671,74 @@ mod tests {
         a_lone_crash_counts_at_once,
         many_claimers_take_each_job_once,
         cancel_and_requeue,
+        progress_batches_are_one_event_each_and_fenced,
     );
+
+    /// Reports written together get one event each, in order; the job's progress is the
+    /// last; an attempt that lost its lease writes none; an empty batch is refused.
+    async fn progress_batches_are_one_event_each_and_fenced(s: &Store, _: &std::path::Path) {
+        let id = queue(s, 3).await;
+        let c = s
+            .claim("w1", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        let reports = [
+            r#"{"fraction":0.1,"phase":"a"}"#,
+            r#"{"fraction":0.2,"phase":"b"}"#,
+            r#"{"fraction":0.3,"phase":"c"}"#,
+        ];
+        assert_eq!(
+            s.record_progress_batch(&id, &c.token, &reports)
+                .await
+                .unwrap(),
+            Some(3)
+        );
+        assert_eq!(
+            s.record_progress(&id, &c.token, r#"{"fraction":0.4,"phase":"d"}"#)
+                .await
+                .unwrap(),
+            Some(4)
+        );
+        let events = s.events_after(&id, 0).await.unwrap();
+        let phases: Vec<String> = events
+            .iter()
+            .map(|e| {
+                serde_json::from_str::<serde_json::Value>(&e.data).unwrap()["phase"].to_string()
+            })
+            .collect();
+        assert_eq!(phases, [r#""a""#, r#""b""#, r#""c""#, r#""d""#]);
+        assert_eq!(
+            events.iter().map(|e| e.seq).collect::<Vec<_>>(),
+            [1, 2, 3, 4]
+        );
+        assert_eq!(s.job(&id).await.unwrap().unwrap().progress["phase"], "d");
+        let err = s
+            .record_progress_batch(&id, &c.token, &[])
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("no progress to record"), "{err}");
+        lapse(s).await;
+        let again = s
+            .claim("w2", 60_000, &["spin"], true)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            s.record_progress_batch(&id, &c.token, &reports)
+                .await
+                .unwrap(),
+            None,
+            "the old attempt's reports are refused"
+        );
+        assert_eq!(s.events_after(&id, 0).await.unwrap().len(), 4);
+        assert_eq!(
+            s.record_progress_batch(&id, &again.token, &reports[..1])
+                .await
+                .unwrap(),
+            Some(5)
+        );
+    }
 
     async fn queue(store: &Store, max_attempts: u32) -> String {
         store

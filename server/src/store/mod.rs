@@ -46,11 +46,13 @@ macro_rules! on_both_backends {
     )*};
 }
 
+pub mod changes;
 pub mod columnar;
 pub mod datasets;
 pub mod jobs;
 pub mod models;
 mod pg;
+pub mod sweeps;
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;

@@ -49,18 +49,31 @@ async fn job_datasets(conn: &mut PgConnection, id: &str) -> anyhow::Result<Vec<S
     .await?)
 }
 
+/// Announces a queued job of `kind` to listening workers when the caller's transaction commits.
+pub(super) async fn notify_queued(conn: &mut PgConnection, kind: &str) -> anyhow::Result<()> {
+    sqlx::query("SELECT pg_notify('calib_jobs', $1)")
+        .bind(kind)
+        .execute(&mut *conn)
+        .await?;
+    Ok(())
+}
+
 /// Appends an event in the caller's transaction, which must hold the job's row lock (so two
 /// appends to one job never race for a sequence number); returns its sequence number.
-async fn append_event(
+pub(super) async fn append_event(
     conn: &mut PgConnection,
     id: &str,
     event: &str,
     data: &str,
 ) -> anyhow::Result<u64> {
+    // The NOTIFY is delivered when the transaction commits (see `changes`).
     let seq: i64 = sqlx::query_scalar(
-        "INSERT INTO job_events (job_id, seq, event, data, at)
-         VALUES ($1, (SELECT COALESCE(MAX(seq), 0) + 1 FROM job_events WHERE job_id = $1), $2, $3, $4)
-         RETURNING seq",
+        "WITH e AS (
+           INSERT INTO job_events (job_id, seq, event, data, at)
+           VALUES ($1, (SELECT COALESCE(MAX(seq), 0) + 1 FROM job_events WHERE job_id = $1), $2, $3, $4)
+           RETURNING seq
+         ), n AS (SELECT pg_notify('calib_events', $1))
+         SELECT seq FROM e, n",
     )
     .bind(id)
     .bind(event)
@@ -110,6 +123,7 @@ pub(super) async fn insert_job(
             .execute(&mut *tx)
             .await?;
     }
+    notify_queued(&mut tx, kind).await?;
     tx.commit().await?;
     Ok(Ok(job(pool, &id)
         .await?
@@ -134,6 +148,7 @@ pub(super) async fn jobs(
     pool: &PgPool,
     state: Option<&str>,
     kind: Option<&str>,
+    parent: Option<&str>,
 ) -> anyhow::Result<Vec<JobRecord>> {
     // One round trip: each job's datasets come as an array beside it.
     let q = format!(
@@ -141,11 +156,13 @@ pub(super) async fn jobs(
                 ARRAY(SELECT d.dataset_id FROM job_datasets d WHERE d.job_id = jobs.id ORDER BY d.position) AS dataset_ids
          FROM jobs
          WHERE ($1::TEXT IS NULL OR state = $1) AND ($2::TEXT IS NULL OR kind = $2)
+           AND ($3::TEXT IS NULL OR parent = $3)
          ORDER BY num"
     );
     let rows = sqlx::query(sqlx::AssertSqlSafe(q))
         .bind(state)
         .bind(kind)
+        .bind(parent)
         .fetch_all(pool)
         .await?;
     rows.iter()
@@ -183,6 +200,7 @@ pub(super) async fn request_cancel(pool: &PgPool, id: &str) -> Result<JobState, 
                     &state_event(JobState::Cancelled, None),
                 )
                 .await?;
+                super::sweeps::child_ended_pg(&mut tx, id).await?;
             }
             JobState::Running => {
                 sqlx::query("UPDATE jobs SET cancel_requested = TRUE WHERE id = $1")
@@ -263,6 +281,7 @@ pub(super) async fn claim(
                 &state_event(JobState::Failed, Some(&error)),
             )
             .await?;
+            super::sweeps::child_ended_pg(&mut tx, &row.id).await?;
             tx.commit().await?;
             continue;
         }
@@ -345,14 +364,15 @@ pub(super) async fn record_progress(
     pool: &PgPool,
     id: &str,
     token: &str,
-    progress_json: &str,
+    reports: &[&str],
 ) -> anyhow::Result<Option<u64>> {
+    let last = reports.last().copied().unwrap_or("{}");
     let mut tx = pool.begin().await?;
-    // The UPDATE locks the row for the append below.
+    // The UPDATE locks the row for the appends below.
     let held = sqlx::query(
         "UPDATE jobs SET progress_json = $1 WHERE id = $2 AND lease_token = $3 AND state = 'running'",
     )
-    .bind(progress_json)
+    .bind(last)
     .bind(id)
     .bind(token)
     .execute(&mut *tx)
@@ -361,7 +381,10 @@ pub(super) async fn record_progress(
     if held == 0 {
         return Ok(None);
     }
-    let seq = append_event(&mut tx, id, "progress", progress_json).await?;
+    let mut seq = 0;
+    for r in reports {
+        seq = append_event(&mut tx, id, "progress", r).await?;
+    }
     tx.commit().await?;
     Ok(Some(seq))
 }
@@ -408,13 +431,15 @@ pub(super) async fn finish(
         }
         Finish::Cancelled => (JobState::Cancelled, None),
         Finish::Requeue => {
-            sqlx::query(
+            let kind: String = sqlx::query_scalar(
                 "UPDATE jobs SET state = 'queued', lease_owner = NULL, lease_token = NULL,
-                 lease_until = NULL, lease_solo = FALSE, attempts = GREATEST(attempts - 1, 0) WHERE id = $1",
+                 lease_until = NULL, lease_solo = FALSE, attempts = GREATEST(attempts - 1, 0) WHERE id = $1
+                 RETURNING kind",
             )
             .bind(id)
-            .execute(&mut *tx)
+            .fetch_one(&mut *tx)
             .await?;
+            notify_queued(&mut tx, &kind).await?;
             tx.commit().await?;
             return Ok(true);
         }
@@ -446,6 +471,7 @@ pub(super) async fn finish(
     .execute(&mut *tx)
     .await?;
     append_event(&mut tx, id, "state", &state_event(state, error)).await?;
+    super::sweeps::child_ended_pg(&mut tx, id).await?;
     tx.commit().await?;
     Ok(true)
 }

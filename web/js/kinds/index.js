@@ -9,7 +9,8 @@ import optimize from './optimize.js';
 import vsensor from './vsensor.js';
 import testbench from './testbench.js';
 import spin from './spin.js';
+import sweep from './sweep.js';
 
-export const KINDS = [qss, ivs, sr, simulate, optimize, vsensor, testbench, spin];
+export const KINDS = [qss, ivs, sr, simulate, optimize, vsensor, testbench, spin, sweep];
 
 export const kindOf = (name) => KINDS.find((k) => k.kind === name);
