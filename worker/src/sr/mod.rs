@@ -18,8 +18,9 @@
 //! choice every front member is refitted from several starts (structured exponent starts 0,
 //! +-1, +-0.5, 2, seeded random ones) and pruned of near-neutral parts (an exponent ~0 or near a
 //! half integer, a tiny term, a factor ~1, a column raised to ~0), each pruning kept if its
-//! validation error stays within the same margin of the formula it came from ([`refine`]); if
-//! the chosen formula has such a pruning, the pruned one is reported. Formulas come
+//! validation error stays within the same margin of the formula it came from, or if Schwarz's
+//! criterion (BIC) on the training rows prefers it ([`refine`]); if the chosen formula has such
+//! a pruning, the pruned one is reported. Formulas come
 //! as text (parsed back by [`format::parse`]), LaTeX and a
 //! sympy string ([`format`]).
 //!

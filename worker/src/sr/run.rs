@@ -453,7 +453,10 @@ impl Judge<'_> {
     /// accepted if it is valid over the box (with `refuse_invalid`) and its validation fitness
     /// exceeds the refitted formula's by at most `selection_tolerance` (relative) or
     /// `selection_standard_errors` paired standard errors, whichever is wider, errors below the
-    /// floor equal (as in [`pareto_choice`]).
+    /// floor equal (as in [`pareto_choice`]); or, whatever the validation rows say, if
+    /// Schwarz's criterion on the training rows prefers it ([`schwarz_prefers_smaller`]): a
+    /// part the training fit does not need is not kept on the strength of a validation gain
+    /// of about one standard error, which chance gives a distractor one time in six.
     #[allow(clippy::too_many_arguments)]
     fn refine(
         &self,
@@ -479,9 +482,21 @@ impl Judge<'_> {
         let eff = |x: f64| x.max(self.floor);
         let base_res = squared_residuals(ev, &base.0.expr, &base.0.params, self.val);
         let (tol, se) = (self.p.selection_tolerance, self.p.selection_standard_errors);
+        let train_floor: f64 = train.iter().map(Data::mse_floor).sum();
+        let train_rows: usize = train.iter().map(Data::rows).sum();
         let mut accept = |ev: &mut Evaluator, c: &Simplified| {
             if !valid(c) {
                 return false;
+            }
+            let removed =
+                base.0.expr.params_used().len() as f64 - c.expr.params_used().len() as f64;
+            if schwarz_prefers_smaller(
+                train_rows,
+                (removed * train.len() as f64).max(1.0),
+                base.0.fitness.max(train_floor),
+                c.fitness.max(train_floor),
+            ) {
+                return true;
             }
             let vc = fitness(ev, &c.expr, self.val, &c.params);
             if !vc.is_finite() {
@@ -507,6 +522,15 @@ impl Judge<'_> {
             chain,
         }
     }
+}
+
+/// Whether Schwarz's criterion (BIC, n ln(MSE) + k ln(n) for Gaussian errors) prefers the
+/// smaller of two nested fits on `rows` training rows: the larger one's `extra` parameters
+/// (at least 1: every pruning removes structure) must lower n ln(MSE) by more than
+/// `extra` ln(n). `mse_larger` and `mse_smaller` are the fits' training errors (floored).
+fn schwarz_prefers_smaller(rows: usize, extra: f64, mse_larger: f64, mse_smaller: f64) -> bool {
+    let n = rows.max(1) as f64;
+    n * (mse_smaller / mse_larger).ln() <= extra * n.ln()
 }
 
 /// A front member after [`Judge::refine`]: the member, the member or its better refit, with validation
@@ -1025,6 +1049,19 @@ mod tests {
     /// An exact 15-node formula at 2.2e-32 against a 21-node one at 1.6e-32, both
     /// rounding on a target of scale 1: the smaller is reported. Above the floor the relative
     /// tolerance decides as before.
+    #[test]
+    fn schwarz_charges_log_n_per_parameter() {
+        // 210 rows: one parameter is worth ln(210) = 5.347 in n ln(MSE), a ratio of
+        // exp(5.347 / 210) = 1.02579 in the MSE.
+        assert!(schwarz_prefers_smaller(210, 1.0, 1.0, 1.0257));
+        assert!(!schwarz_prefers_smaller(210, 1.0, 1.0, 1.0259));
+        // Two parameters: the square of that ratio, 1.05225.
+        assert!(schwarz_prefers_smaller(210, 2.0, 1.0, 1.0522));
+        assert!(!schwarz_prefers_smaller(210, 2.0, 1.0, 1.0524));
+        // Equal errors (e.g. both at the floor): the smaller fit.
+        assert!(schwarz_prefers_smaller(90, 1.0, 1e-30, 1e-30));
+    }
+
     #[test]
     fn errors_below_the_precision_floor_are_equal_in_selection() {
         let y: Vec<f64> = (0..90).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
