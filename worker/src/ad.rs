@@ -462,6 +462,16 @@ impl Var {
         Var { v, i }
     }
 
+    /// As [`Var::unary`], the partial computed only if `self` is recorded (for partials that
+    /// cost a call of their own).
+    #[inline]
+    fn unary_lazy(self, v: f64, d: impl FnOnce() -> f64) -> Var {
+        if self.i == CONST {
+            return Var { v, i: CONST };
+        }
+        self.unary(v, d())
+    }
+
     #[inline]
     fn binary(a: Var, b: Var, v: f64, da: f64, db: f64) -> Var {
         if a.i == CONST && b.i == CONST {
@@ -560,6 +570,17 @@ impl SubAssign for Var {
     }
 }
 
+/// d(x^e)/dx = e x^(e-1) [-], from the power v = x^e already computed: e v / x, one division
+/// instead of a second power (the power itself where x = 0 or v is not finite).
+#[inline]
+fn power_base_partial(x: f64, e: f64, v: f64) -> f64 {
+    if x != 0.0 && v.is_finite() {
+        e * v / x
+    } else {
+        e * x.powf(e - 1.0)
+    }
+}
+
 /// The integrator's factorisation with the inverse and the Jacobian it was made of (for the
 /// adjoint of the solve).
 #[derive(Debug, Clone)]
@@ -612,21 +633,32 @@ impl Real for Var {
         self.unary(v, 0.5 / v)
     }
     fn sin(self) -> Self {
-        self.unary(self.v.sin(), self.v.cos())
+        self.unary_lazy(self.v.sin(), || self.v.cos())
     }
     fn cos(self) -> Self {
-        self.unary(self.v.cos(), -self.v.sin())
+        self.unary_lazy(self.v.cos(), || -self.v.sin())
     }
     fn powf(self, e: f64) -> Self {
-        self.unary(self.v.powf(e), e * self.v.powf(e - 1.0))
+        let v = self.v.powf(e);
+        self.unary_lazy(v, || power_base_partial(self.v, e, v))
     }
     fn powi(self, e: i32) -> Self {
-        self.unary(self.v.powi(e), e as f64 * self.v.powi(e - 1))
+        let v = self.v.powi(e);
+        self.unary_lazy(v, || power_base_partial(self.v, e as f64, v))
     }
     fn powr(self, e: Self) -> Self {
         let v = self.v.powf(e.v);
-        let dln = if self.v > 0.0 { v * self.v.ln() } else { 0.0 };
-        Var::binary(self, e, v, e.v * self.v.powf(e.v - 1.0), dln)
+        let d_base = if self.i == CONST {
+            0.0
+        } else {
+            power_base_partial(self.v, e.v, v)
+        };
+        let d_exponent = if e.i != CONST && self.v > 0.0 {
+            v * self.v.ln()
+        } else {
+            0.0
+        };
+        Var::binary(self, e, v, d_base, d_exponent)
     }
     fn abs(self) -> Self {
         if self.v < 0.0 { -self } else { self }
