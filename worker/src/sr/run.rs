@@ -1046,9 +1046,6 @@ mod tests {
         0.0
     }
 
-    /// An exact 15-node formula at 2.2e-32 against a 21-node one at 1.6e-32, both
-    /// rounding on a target of scale 1: the smaller is reported. Above the floor the relative
-    /// tolerance decides as before.
     #[test]
     fn schwarz_charges_log_n_per_parameter() {
         // 210 rows: one parameter is worth ln(210) = 5.347 in n ln(MSE), a ratio of
@@ -1062,6 +1059,9 @@ mod tests {
         assert!(schwarz_prefers_smaller(90, 1.0, 1e-30, 1e-30));
     }
 
+    /// An exact 15-node formula at 2.2e-32 against a 21-node one at 1.6e-32, both
+    /// rounding on a target of scale 1: the smaller is reported. Above the floor the relative
+    /// tolerance decides as before.
     #[test]
     fn errors_below_the_precision_floor_are_equal_in_selection() {
         let y: Vec<f64> = (0..90).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
