@@ -514,7 +514,7 @@ fn real() {
     const STRIDE: usize = 8;
     let dir = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/real/gas_turbine_uci551/"
+        "/../tests/data/gas_turbine_uci551/"
     );
     let inputs = ["AT", "AP", "AH", "AFDP", "GTEP", "TIT", "TAT", "TEY", "CDP"];
     let mut cols: Vec<Vec<f64>> = vec![vec![]; inputs.len() + 2];

@@ -504,7 +504,7 @@ fn read_years(years: &[u32]) -> (Vec<Vec<f64>>, Vec<f64>) {
     let mut y = Vec::new();
     for year in years {
         let path = format!(
-            "{}/../../shared/data/real/gas_turbine_uci551/gt_{year}.csv",
+            "{}/../tests/data/gas_turbine_uci551/gt_{year}.csv",
             env!("CARGO_MANIFEST_DIR")
         );
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));

@@ -7,7 +7,7 @@
 //!
 //! Sets (each README next to the data says where it comes from and under which licence):
 //! - `vw_nox`, `vw_pm`: VW 1.9 TDI hot map (ORNL via NREL ADVISOR), reachable points only (982),
-//!   NOx and PM [g/s] from speed [rpm] and torque [N m] (`../shared/data/real`).
+//!   NOx and PM [g/s] from speed [rpm] and torque [N m] (`tests/data`).
 //! - `gas_random`: gas-turbine NOx (UCI 551), all five years, 9 inputs, random held-out rows.
 //! - `gas_years`: the same, the paper's protocol: fit 2011-2013 (calib validates on 2013),
 //!   held out 2014-2015.
@@ -60,10 +60,7 @@ fn read(path: &str) -> Table {
 }
 
 fn real(rel: &str) -> String {
-    format!(
-        "{}/../../shared/data/real/{rel}",
-        env!("CARGO_MANIFEST_DIR")
-    )
+    format!("{}/../tests/data/{rel}", env!("CARGO_MANIFEST_DIR"))
 }
 
 /// One problem: the rows calib gets (`fit`, with the validation flag where the split is fixed)

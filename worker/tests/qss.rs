@@ -629,14 +629,14 @@ fn validate_refuses_bad_parameters() {
     );
 }
 
-/// The VW 1.9 l TDI hot map (ORNL, shared/data/real): base maps from a coarse sub-grid (every
+/// The VW 1.9 l TDI hot map (ORNL, tests/data): base maps from a coarse sub-grid (every
 /// 200 rpm and 10 ft lbf) must predict the held-out points of the fine grid: gamma close to 1,
 /// and closer than the nearest base point's value would be (linear beats constant).
 #[test]
 fn base_maps_of_a_real_engine_map_predict_held_out_points() {
     let path = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/real/diesel_vw19tdi_engine_map_ornl/vw19tdi_hot_map_long.csv"
+        "/../tests/data/diesel_vw19tdi_engine_map_ornl/vw19tdi_hot_map_long.csv"
     );
     let Ok(bytes) = std::fs::read(path) else {
         panic!("shared data missing at {path}");

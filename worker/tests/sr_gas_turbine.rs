@@ -27,7 +27,7 @@ fn years(list: &[u32]) -> Vec<(String, Vec<f64>)> {
         .collect();
     for y in list {
         let path = format!(
-            "{}/../../shared/data/real/gas_turbine_uci551/gt_{y}.csv",
+            "{}/../tests/data/gas_turbine_uci551/gt_{y}.csv",
             env!("CARGO_MANIFEST_DIR")
         );
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
