@@ -42,8 +42,9 @@ fn the_exactness_check_knows_the_truth() {
 fn planted_formulas_come_back_exactly_without_distractors() {
     let (population, generations) = (300, 30);
     let mut failures = Vec::new();
-    // Measured 8, 7, 7 of 8 (seed 1); the floors leave room for another machine's rounding.
-    for (noise, floor) in [(0.0, 7), (0.01, 6), (0.05, 5)] {
+    // Measured 8, 8, 7 of 8 (seed 1; 8, 7, 7 before the Schwarz rule for prunings); the floors
+    // leave room for another machine's rounding.
+    for (noise, floor) in [(0.0, 7), (0.01, 7), (0.05, 6)] {
         let mut exact = 0;
         for case in &CASES {
             let s = split(case, noise, 1);
