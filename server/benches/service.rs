@@ -11,15 +11,12 @@ use common::{qss_csv, stats};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use calib_server::config::{Cli, Command};
 use calib_worker::csv;
 use calib_worker::meta::{DatasetKind, EngineMeta};
 use calib_worker::method::{DatasetInput, Method};
 use calib_worker::progress::{CancelFlag, Ctx, Silent};
-use clap::Parser;
 use futures_util::StreamExt;
 use serde_json::{Value, json};
-use tokio_util::sync::CancellationToken;
 
 fn wide_csv(rows: usize, cols: usize, salt: u64) -> Vec<u8> {
     let mut s = String::from("n_e,m_f");
@@ -111,21 +108,8 @@ async fn main() {
     let dir = std::env::temp_dir().join(format!("calib-bench-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let db = dir.join("calib.db");
-    let Command::Serve(cfg) = Cli::parse_from([
-        "calib",
-        "serve",
-        "--addr",
-        "127.0.0.1:0",
-        "--db",
-        db.to_str().unwrap(),
-        "--no-demo",
-    ])
-    .command
-    else {
-        unreachable!()
-    };
-    let shutdown = CancellationToken::new();
-    let running = calib_server::serve(cfg, shutdown.clone()).await.unwrap();
+    let running = common::serve_in_process(db.to_str().unwrap(), &["--no-demo"]).await;
+    let shutdown = running.shutdown.clone();
     let base = format!("http://{}", running.addr);
     let c = reqwest::Client::new();
 

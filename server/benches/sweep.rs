@@ -92,21 +92,8 @@ async fn main() {
     let _ = std::fs::remove_dir_all(&dir);
     let db = dir.join("calib.db");
     let db_s = db.to_str().unwrap().to_string();
-    let Command::Serve(cfg) = Cli::parse_from([
-        "calib",
-        "serve",
-        "--addr",
-        "127.0.0.1:0",
-        "--db",
-        &db_s,
-        "--no-worker",
-    ])
-    .command
-    else {
-        unreachable!()
-    };
-    let shutdown = CancellationToken::new();
-    let running = calib_server::serve(cfg, shutdown.clone()).await.unwrap();
+    let running = common::serve_in_process(&db_s, &["--no-worker"]).await;
+    let shutdown = running.shutdown.clone();
     let base = format!("http://{}", running.addr);
     let c = reqwest::Client::new();
 

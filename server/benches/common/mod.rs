@@ -44,3 +44,16 @@ pub fn ms_of(ts: &str) -> i64 {
     let days = era * 146_097 + doe - 719_468;
     ((days * 24 + n(11, 13)) * 60 + n(14, 16)) * 60_000 + n(17, 19) * 1000 + n(20, 23)
 }
+
+/// `calib serve` in this process on a free loopback port with the SQLite file `db` and the
+/// further `flags` (e.g. `--no-worker`, `--no-demo`).
+pub async fn serve_in_process(db: &str, flags: &[&str]) -> calib_server::Running {
+    use calib_server::config::{Cli, Command};
+    use clap::Parser;
+    let args = ["calib", "serve", "--addr", "127.0.0.1:0", "--db", db];
+    let Command::Serve(cfg) = Cli::parse_from(args.iter().chain(flags)).command else {
+        unreachable!("`serve` parses as the serve command")
+    };
+    let shutdown = tokio_util::sync::CancellationToken::new();
+    calib_server::serve(cfg, shutdown).await.unwrap()
+}
