@@ -128,9 +128,11 @@ impl Service {
         Ok((f, job.datasets))
     }
 
-    /// Refuses (at `<output>.sr_job`) an sr job fitted on a dataset that the qss job
-    /// `qss_job` did not produce: its correction factors are relative to other base maps than
-    /// the ones the model uses.
+    /// Refuses (at `<output>.sr_job`) an sr job whose dataset `src.dataset` (the one whose
+    /// parameters the model takes) the qss job `qss_job` did not produce: its correction
+    /// factors are relative to other base maps than the ones the model uses. The job's other
+    /// datasets may come from other engines' qss jobs (one structure, parameters per engine,
+    /// thesis Sec. 5.5).
     async fn check_fitted_on(
         &self,
         output: Output,
@@ -139,7 +141,8 @@ impl Service {
         qss_job: &str,
     ) -> Result<(), Error> {
         let sr_field = format!("{}.sr_job", output.column());
-        for (i, id) in datasets.iter().enumerate() {
+        let chosen = datasets.iter().enumerate().skip(src.dataset).take(1);
+        for (i, id) in chosen {
             let source = self.store.dataset(id).await?.and_then(|d| d.source_job);
             if source.as_deref() != Some(qss_job) {
                 let origin = match &source {

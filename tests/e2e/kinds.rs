@@ -66,6 +66,25 @@ fn assert_reads_typed(kind: &str, result: &Value) {
     }
 }
 
+/// Waits for the first start's testbench job (queued on an empty database) and returns the
+/// demo datasets by name -> id.
+pub(crate) async fn demo_datasets(p: &Proc) -> std::collections::BTreeMap<String, String> {
+    let (_, jobs) = get_json(p, "/api/v1/jobs?kind=testbench").await;
+    let bench = jobs["jobs"][0]["id"].as_str().expect("a testbench job");
+    let j = wait_state(p, bench, &["succeeded", "failed"], Duration::from_secs(300)).await;
+    assert_eq!(j["state"], "succeeded", "{j}");
+    let (_, list) = get_json(p, "/api/v1/datasets").await;
+    list["datasets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| {
+            let s = |k: &str| d[k].as_str().unwrap().to_string();
+            (s("name"), s("id"))
+        })
+        .collect()
+}
+
 #[tokio::test]
 async fn first_start_seeds_the_test_bench_data_and_every_method_runs_on_it() {
     let dir = TempDir::new("demo");
@@ -695,5 +714,77 @@ async fn a_model_keeps_the_maps_its_formulas_use_and_refuses_a_missing_one() {
     assert_eq!(
         e.message(),
         "nox: the qss result has no base map of `u_soi` [field nox]"
+    );
+}
+
+/// The thesis's PM chain through the service (5.8), (5.12), 6.3: qss on both engines' static
+/// sets, sr for gamma_PM over c_m, p_mf, gamma_m_air, gamma_p_f and gamma_phi_B90 at the
+/// default budget on both derived tables (one structure, parameters per engine, Sec. 5.5), the
+/// light-duty model from its qss job and its parameters, and the model as a virtual sensor on
+/// the light-duty load step at 2250 rpm: its integrated PM error is at most half the
+/// quasi-static one (base maps alone).
+#[tokio::test]
+async fn the_pm_virtual_sensor_with_the_thesis_inputs_halves_the_quasi_static_error() {
+    let dir = TempDir::new("pm-chain");
+    let p = Proc::serve_with_demo(&dir.db());
+    let demo = demo_datasets(&p).await;
+    let id_of = |name: &str| demo[name].clone();
+    let light = id_of("light_duty static");
+    let heavy = id_of("heavy_duty static");
+    let step = id_of("light_duty load step 20-80 % at 2250 rpm");
+    // One qss job per engine; the sr structure is shared, its parameters per engine (5.5).
+    let mut qss_jobs = vec![];
+    let mut derived = vec![];
+    for ds in [&light, &heavy] {
+        let (job, qss) = run_id(
+            &p,
+            json!({"kind": "qss", "datasets": [ds], "params": {"outputs": ["nox", "pm", "phi_b90"]}}),
+        )
+        .await;
+        qss_jobs.push(job);
+        derived.push(qss["produced_datasets"][0]["id"].clone());
+    }
+    let qss_job = &qss_jobs[0];
+    let (sr_job, sr) = run_id(
+        &p,
+        json!({"kind": "sr", "datasets": derived, "seed": 1,
+               "params": {"target": "gamma_pm",
+                          "inputs": ["c_m", "p_mf", "gamma_m_air", "gamma_p_f", "gamma_phi_b90"]}}),
+    )
+    .await;
+    let (st, m) = post_json(
+        &p,
+        "/api/v1/models",
+        &json!({"name": "ld pm", "qss_job": qss_job, "pm": {"sr_job": sr_job}}),
+    )
+    .await;
+    assert_eq!(st, 201, "{m}");
+    let vs = run(
+        &p,
+        json!({"kind": "vsensor", "datasets": [step], "params": {"model": m["id"], "engine": "light_duty"}}),
+    )
+    .await;
+    let pm = vs["signals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["name"] == "pm")
+        .expect("a pm signal")
+        .clone();
+    let (model, qs) = (
+        pm["error"]["integral_relative_error"].as_f64().unwrap(),
+        pm["quasi_static_error"]["integral_relative_error"]
+            .as_f64()
+            .unwrap(),
+    );
+    eprintln!(
+        "PM chain: {} (validation R2 {}); integrated PM error {model} vs quasi-static {qs}, ratio {}",
+        sr["formula"]["text"],
+        sr["datasets"][0]["validation"]["r2"],
+        model.abs() / qs.abs()
+    );
+    assert!(
+        model.abs() <= 0.5 * qs.abs(),
+        "integrated PM error {model} vs quasi-static {qs}"
     );
 }

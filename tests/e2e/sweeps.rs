@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use serde_json::{Value, json};
 
+use crate::kinds::demo_datasets;
 use crate::util::*;
 
 crate::on_both_backends!(
@@ -82,26 +83,7 @@ async fn sweeps_of_sr_and_ivs_on_the_demo_data_report_the_best_child(backend: Ba
         return;
     };
     let p = Proc::serve_with_demo(&db);
-    let (_, jobs) = get_json(&p, "/api/v1/jobs?kind=testbench").await;
-    let bench = jobs["jobs"][0]["id"].as_str().unwrap().to_string();
-    let j = wait_state(
-        &p,
-        &bench,
-        &["succeeded", "failed"],
-        Duration::from_secs(300),
-    )
-    .await;
-    assert_eq!(j["state"], "succeeded", "{j}");
-    let (_, list) = get_json(&p, "/api/v1/datasets").await;
-    let light = list["datasets"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|d| d["name"] == "light_duty static")
-        .unwrap()["id"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let light = demo_datasets(&p).await["light_duty static"].clone();
     let qss = submit(&p, json!({"kind": "qss", "datasets": [light]})).await;
     wait_state(&p, &qss, &["succeeded"], Duration::from_secs(120)).await;
     let (_, q) = get_json(&p, &format!("/api/v1/jobs/{qss}/result")).await;

@@ -1,5 +1,5 @@
 //! Traps that make wrong models easy: a model refuses an sr job on
-//! another target than the output's correction factor and one fitted on datasets another
+//! another target than the output's correction factor and one whose chosen dataset another
 //! job produced, over REST and gRPC; a `vsensor` job refuses a model of another engine than
 //! its dataset's unless told otherwise.
 
@@ -92,6 +92,29 @@ async fn a_model_refuses_sr_jobs_on_another_target_or_on_another_jobs_datasets()
             copy["id"].as_str().unwrap(),
             "not produced by a job",
             &qss_a,
+        ],
+    );
+
+    // One structure over two qss jobs' tables (thesis Sec. 5.5, parameters per table): a model
+    // takes the parameters of the table its qss job produced, and is refused the other's.
+    let two = json!({"kind": "sr", "datasets": [derived_a, derived_b], "seed": 1,
+                     "params": {"target": "gamma_nox", "inputs": ["gamma_p_2", "gamma_u_soi"],
+                                "formula": "k1 * gamma_u_soi"}});
+    let (sr_two, _) = run_id(&p, two).await;
+    let pick = |qss: &str, i: usize| json!({"name": "m", "qss_job": qss, "nox": {"sr_job": sr_two, "dataset": i}});
+    for (qss, i) in [(&qss_a, 0), (&qss_b, 1)] {
+        let (st, m) = post_json(&p, "/api/v1/models", &pick(qss, i)).await;
+        assert_eq!(st, 201, "{qss} with datasets[{i}]: {m}");
+    }
+    let (st, e) = post_json(&p, "/api/v1/models", &pick(&qss_a, 1)).await;
+    assert_refused(
+        st,
+        &e,
+        "nox.sr_job",
+        &[
+            derived_b.as_str().unwrap(),
+            "(datasets[1])",
+            &format!("not by the qss job {qss_a}"),
         ],
     );
 
