@@ -552,6 +552,7 @@ mod tests {
                     simplify_tolerance: Some(0.01),
                     selection_tolerance: Some(0.05),
                     selection_standard_errors: Some(2.0),
+                    validity_margin: Some(0.2),
                 };
                 let by_column = pb::SrParams {
                     split: None,

@@ -395,6 +395,67 @@ fn formulas_are_valid_over_the_box_and_test_rows_are_held_out() {
     );
 }
 
+/// `validity_margin`: y = sqrt(x1) x2 with x1 observed in [0.02, 2]. Without a margin (the
+/// default) the search returns the exact law, whose cusp at x1 = 0 is just outside the rows;
+/// with a margin of 0.1 (x1 down to -0.18) the reported formula is valid on the widened box and
+/// still fits, and the reported `validity_box` stays the observed range.
+#[test]
+fn the_reported_formula_is_valid_a_margin_beyond_the_rows() {
+    use calib_worker::sr::format;
+    use calib_worker::sr::interval::{Interval, bounds};
+    let mut rng = Rng::new(8);
+    let x1: Vec<f64> = (0..300).map(|_| rng.range(0.02, 2.0)).collect();
+    let x2: Vec<f64> = (0..300).map(|_| rng.range(0.5, 2.0)).collect();
+    let y: Vec<f64> = x1.iter().zip(&x2).map(|(a, b)| a.sqrt() * b).collect();
+    let d = dataset(
+        "ds0",
+        DatasetKind::Table,
+        vec![("y", y), ("x1", x1), ("x2", x2)],
+    );
+    let names = ["x1".to_string(), "x2".to_string()];
+    let on = |r: &SrResult, b: &[Interval]| {
+        let e = format::parse(&r.formula.text, &names, 10).unwrap();
+        let mut k = vec![0.0; 10];
+        for (n, v) in &r.datasets[0].parameters {
+            k[n[1..].parse::<usize>().unwrap() - 1] = *v;
+        }
+        bounds(&e, b, &k, f64::INFINITY)
+    };
+    let fit_box = |r: &SrResult| {
+        let b = &r.datasets[0].validity_box;
+        [
+            Interval::new(b["x1"][0], b["x1"][1]),
+            Interval::new(b["x2"][0], b["x2"][1]),
+        ]
+    };
+    let widened = |b: [Interval; 2]| {
+        b.map(|i| Interval::new(i.lo - 0.1 * (i.hi - i.lo), i.hi + 0.1 * (i.hi - i.lo)))
+    };
+
+    let exact = sr(small(&["x1", "x2"]), std::slice::from_ref(&d), 3);
+    eprintln!("margin 0: {}", exact.formula.text);
+    assert!(exact.datasets[0].validation.as_ref().unwrap().r2 > 0.999999);
+    assert!(on(&exact, &fit_box(&exact)).is_ok());
+    assert!(
+        on(&exact, &widened(fit_box(&exact))).is_err(),
+        "{}",
+        exact.formula.text
+    );
+
+    let mut p = small(&["x1", "x2"]);
+    p.validity_margin = 0.1;
+    let r = sr(p, std::slice::from_ref(&d), 3);
+    eprintln!(
+        "margin 0.1: {} {:?}",
+        r.formula.text, r.datasets[0].validation
+    );
+    let b = fit_box(&r);
+    assert!(b[0].lo >= 0.02 && b[0].lo < 0.05, "{b:?}");
+    assert!(on(&r, &widened(b)).is_ok(), "{}", r.formula.text);
+    assert!(r.datasets[0].valid_on_box);
+    assert!(r.datasets[0].validation.as_ref().unwrap().r2 > 0.99);
+}
+
 /// The front marks exactly the reported formula (same text and LaTeX), and every progress report
 /// of the search names the generation's best formula in the service's text syntax.
 #[test]

@@ -208,6 +208,27 @@ impl Validity {
         }
     }
 
+    /// The boxes widened by `margin` times each input's range on both sides (a point range by
+    /// `margin` times its magnitude), the limit unchanged: where a formula should stay valid
+    /// beyond the rows it was fitted on. A range that ends exactly at 0 keeps that end (zero
+    /// torque, a closed valve: a physical bound the data reach); one that ends near 0 does not.
+    pub fn widened(&self, margin: f64) -> Validity {
+        let widen = |i: &Interval| {
+            let w = margin * if i.hi > i.lo { i.hi - i.lo } else { i.mag() };
+            let lo = if i.lo == 0.0 { 0.0 } else { i.lo - w };
+            let hi = if i.hi == 0.0 { 0.0 } else { i.hi + w };
+            Interval::new(lo, hi)
+        };
+        Validity {
+            boxes: self
+                .boxes
+                .iter()
+                .map(|b| b.iter().map(widen).collect())
+                .collect(),
+            limit: self.limit,
+        }
+    }
+
     /// The first reason `e` with each dataset's parameters is not valid over that dataset's box.
     pub fn check(&self, e: &Expr, params: &[Vec<f64>]) -> Result<(), Invalid> {
         for (b, p) in self.boxes.iter().zip(params) {
@@ -242,6 +263,48 @@ mod tests {
         let e = parse(text, &names, 8).unwrap();
         let b: Vec<Interval> = vars.iter().map(|&(l, h)| Interval::new(l, h)).collect();
         bounds(&e, &b, params, 1e12)
+    }
+
+    #[test]
+    fn a_widened_box_reaches_a_zero_the_rows_nearly_touch_not_one_they_start_at() {
+        // The gas turbine's ambient temperature, 0.29..37 degC in training: |AT|^0.5 is valid
+        // on the rows' box, not on the box widened by 10 % of the range (-3.38..40.67).
+        let v = Validity {
+            boxes: vec![vec![Interval::new(0.29, 37.0), Interval::new(2.0, 2.0)]],
+            limit: 1e12,
+        };
+        let w = v.widened(0.1);
+        let (a, b) = (w.boxes[0][0], w.boxes[0][1]);
+        assert!(
+            (a.lo + 3.381).abs() < 1e-9 && (a.hi - 40.671).abs() < 1e-9,
+            "{a:?}"
+        );
+        assert!(
+            (b.lo - 1.8).abs() < 1e-12 && (b.hi - 2.2).abs() < 1e-12,
+            "{b:?}"
+        );
+        let names = ["x1".to_string(), "x2".to_string()];
+        let e = parse("x1 ^ 0.5 * x2", &names, 8).unwrap();
+        assert_eq!(v.check(&e, &[vec![]]), Ok(()));
+        assert_eq!(w.check(&e, &[vec![]]), Err(Invalid::BaseSign));
+        // A range from exactly 0 (torque) keeps its bound: x^0.8 stays valid there.
+        let t = Validity {
+            boxes: vec![vec![Interval::new(0.0, 165.0), Interval::new(-3.0, 0.0)]],
+            limit: 1e12,
+        }
+        .widened(0.1);
+        let (a, b) = (t.boxes[0][0], t.boxes[0][1]);
+        assert!(a.lo == 0.0 && (a.hi - 181.5).abs() < 1e-9, "{a:?}");
+        assert!((b.lo + 3.3).abs() < 1e-9 && b.hi == 0.0, "{b:?}");
+        let e = parse("x1 ^ 0.8", &names, 8).unwrap();
+        assert_eq!(t.check(&e, &[vec![]]), Ok(()));
+        // x1 in [0.5, 2] (the planted suite's inputs) stays positive: 1 / x1 remains valid.
+        let e = parse("1 / x1", &names, 8).unwrap();
+        let s = Validity {
+            boxes: vec![vec![Interval::new(0.5, 2.0), Interval::new(1.0, 1.0)]],
+            limit: 1e12,
+        };
+        assert_eq!(s.widened(0.1).check(&e, &[vec![]]), Ok(()));
     }
 
     #[test]

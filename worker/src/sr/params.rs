@@ -79,9 +79,19 @@ pub struct SrParams {
     /// Refuse trees that have a pole (a denominator that can be 0), a log/pow/sqrt base that
     /// changes sign or reaches a pole, an overflow, or values beyond 1e9 times the data's
     /// largest magnitude anywhere in the box of the inputs' observed ranges (interval
-    /// arithmetic, not only on the rows; `sr::interval`).
+    /// arithmetic, not only on the rows; `sr::interval`); see also `validity_margin`.
     #[serde(default = "default_true")]
     pub refuse_invalid: bool,
+    /// With `refuse_invalid`, the box the search and the final formula are checked on is each
+    /// input's observed range widened by this share of the range on both sides, so that the
+    /// formula stays valid somewhat beyond the rows: for data a model will extrapolate from (a
+    /// temperature observed in [0.3, 37] degC may well reach 0; a range that starts at exactly
+    /// 0, such as torque, keeps that bound). 0 (default) checks the observed box: a wider box
+    /// also refuses true laws with a cusp just outside the rows (sqrt(x), x from 0.02). The
+    /// reported validity box is the observed range.
+    #[serde(default = "default_validity_margin")]
+    #[schemars(range(min = 0.0, max = 10.0))]
+    pub validity_margin: f64,
     /// How rows are split into training and validation: `random`, `ordered`, or
     /// `{"column": name}` (rows where the column is non-zero validate).
     #[serde(default)]
@@ -180,6 +190,9 @@ fn default_true() -> bool {
 fn default_train_fraction() -> f64 {
     0.7
 }
+fn default_validity_margin() -> f64 {
+    0.0
+}
 fn default_tournament_size() -> usize {
     5
 }
@@ -223,6 +236,7 @@ impl SrParams {
             train_fraction: default_train_fraction(),
             test_fraction: None,
             refuse_invalid: true,
+            validity_margin: default_validity_margin(),
             split: Split::Random,
             time_limit_s: None,
             target_mse: None,
@@ -435,6 +449,7 @@ impl SrParams {
             10.0,
             "params.selection_standard_errors",
         )?;
+        in_range(self.validity_margin, 0.0, 10.0, "params.validity_margin")?;
         Ok(())
     }
 
@@ -667,6 +682,10 @@ mod tests {
         assert_eq!(
             with(&|p| p.selection_standard_errors = -0.5),
             "params.selection_standard_errors"
+        );
+        assert_eq!(
+            with(&|p| p.validity_margin = -0.1),
+            "params.validity_margin"
         );
         let mut ok = base.clone();
         ok.lags.insert("x1".into(), vec![1, 3]);

@@ -56,9 +56,9 @@ pub struct DatasetFit {
     /// (Empty in results stored before held-out test rows existed.)
     #[serde(default)]
     pub test_points: Points,
-    /// Each input's range [min, max] over the rows the job used (training and validation):
-    /// the box over which the formula was checked (`sr::interval`). Empty in results stored
-    /// before the check existed.
+    /// Each input's range [min, max] over the rows the job used (training and validation).
+    /// The formula was checked on this box widened by `validity_margin` of each range on both
+    /// sides (`sr::interval`). Empty in results stored before the check existed.
     #[serde(default)]
     pub validity_box: BTreeMap<String, [f64; 2]>,
     /// The formula with these parameters has no pole, sign change of a log/pow/sqrt base or
@@ -612,8 +612,11 @@ fn run(
         split_idx.push((tr, va));
         pools.push(pool);
     }
-    // The box of each dataset's rows the job uses (training and validation; not the test rows).
+    // The box of each dataset's rows the job uses (training and validation; not the test rows),
+    // reported. The search's trees and the final candidates (simplified, refined, pruned) must
+    // be valid on it widened by `validity_margin` (`guard`; the same box for a margin of 0).
     let validity = validity_of(&prepared, &pools);
+    let guard = validity.widened(p.validity_margin);
     // Scale-free search: columns divided by powers of ten (`decade`), common to all datasets
     // (one structure); the found trees are written back in the data's units (`unscale`).
     let max_abs = |f: &dyn Fn(&Prepared) -> &[f64]| {
@@ -703,7 +706,7 @@ fn run(
             linear_scaling: p.linear_scaling,
             validity: p
                 .refuse_invalid
-                .then(|| validity_of(search_prepared, &pools)),
+                .then(|| validity_of(search_prepared, &pools).widened(p.validity_margin)),
             names: names.clone(),
         };
         let search: Vec<Data> = match p.search_rows {
@@ -802,14 +805,20 @@ fn run(
         .map(|(v, s)| (s, v))
         .collect();
     scored.retain(|(s, v)| s.fitness.is_finite() && v.is_finite());
-    if p.formula.is_none() && p.refuse_invalid {
-        // Simplification refits: keep only formulas still valid over the box.
-        scored.retain(|(s, _)| validity.check(&s.expr, &s.params).is_ok());
-    }
     if scored.is_empty() {
         return Err(JobError::Failed(
             "no formula gave finite values on the validation rows".into(),
         ));
+    }
+    if p.formula.is_none() && p.refuse_invalid {
+        // Simplification refits: keep only formulas still valid over the widened box.
+        scored.retain(|(s, _)| guard.check(&s.expr, &s.params).is_ok());
+        if scored.is_empty() {
+            return Err(JobError::Failed(format!(
+                "no formula found is valid on the inputs' observed box widened by validity_margin = {} of each range; a smaller margin or refuse_invalid: false allows them",
+                p.validity_margin
+            )));
+        }
     }
     let by_size = |a: &(Simplified, f64), b: &(Simplified, f64)| {
         a.0.expr
@@ -833,7 +842,7 @@ fn run(
         );
         let judge = Judge {
             p,
-            validity: &validity,
+            validity: &guard,
             val: val_or_train,
             floor,
         };
