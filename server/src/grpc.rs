@@ -329,6 +329,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
             put(&mut p, "test_fraction", q.test_fraction);
             put(&mut p, "refuse_invalid", q.refuse_invalid);
             put(&mut p, "validity_margin", q.validity_margin);
+            put(&mut p, "folds", q.folds);
             match (q.split, q.split_column) {
                 (Some(_), Some(_)) => {
                     return Err(Status::invalid_argument(

@@ -553,13 +553,19 @@ mod tests {
                     selection_tolerance: Some(0.05),
                     selection_standard_errors: Some(2.0),
                     validity_margin: Some(0.2),
+                    folds: None,
                 };
                 let by_column = pb::SrParams {
                     split: None,
                     split_column: Some("year".into()),
                     ..sr.clone()
                 };
-                vec![Params::Sr(sr), Params::Sr(by_column)]
+                let folded = pb::SrParams {
+                    folds: Some(5),
+                    lags: Default::default(),
+                    ..sr.clone()
+                };
+                vec![Params::Sr(sr), Params::Sr(by_column), Params::Sr(folded)]
             }
             JobKind::Simulate => {
                 let ecu = pb::SimulateParams {

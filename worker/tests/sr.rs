@@ -456,6 +456,122 @@ fn the_reported_formula_is_valid_a_margin_beyond_the_rows() {
     assert!(r.datasets[0].validation.as_ref().unwrap().r2 > 0.99);
 }
 
+/// `folds`: the validation of `k1 * x1 + k2` refitted on 30 rows with 5 folds is, row by row,
+/// the prediction of the least-squares line through the other four folds' rows (hand-computed
+/// here from the reported out-of-fold values: each fold is a contiguous block of them).
+#[test]
+fn k_fold_validation_predicts_each_fold_from_a_fit_on_the_others() {
+    let mut rng = Rng::new(30);
+    let x: Vec<f64> = (0..30).map(|_| rng.range(0.0, 3.0)).collect();
+    let y: Vec<f64> = x
+        .iter()
+        .map(|x| 2.0 * x + 1.0 + 0.3 * rng.normal())
+        .collect();
+    let d = dataset(
+        "ds0",
+        DatasetKind::Table,
+        vec![("y", y.clone()), ("x1", x.clone())],
+    );
+    let mut p = SrParams::new("y", &["x1"]);
+    p.formula = Some("k1 * x1 + k2".into());
+    p.folds = Some(5);
+    let r = sr(p, std::slice::from_ref(&d), 1);
+    let fit = &r.datasets[0];
+    assert_eq!(fit.train.rows, 30, "every row trains");
+    let v = &fit.validation_points;
+    assert_eq!(v.measured.len(), 30, "every row validates once");
+    let row = |m: f64| y.iter().position(|yi| yi.to_bits() == m.to_bits()).unwrap();
+    let rows: Vec<usize> = v.measured.iter().map(|&m| row(m)).collect();
+    let mut sorted = rows.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, (0..30).collect::<Vec<_>>());
+    let mut sse = 0.0;
+    for f in 0..5 {
+        let held = &rows[f * 6..(f + 1) * 6];
+        let others: Vec<usize> = (0..30).filter(|r| !held.contains(r)).collect();
+        let n = others.len() as f64;
+        let (sx, sy) = others
+            .iter()
+            .fold((0.0, 0.0), |(a, b), &r| (a + x[r], b + y[r]));
+        let (mx, my) = (sx / n, sy / n);
+        let sxy: f64 = others.iter().map(|&r| (x[r] - mx) * (y[r] - my)).sum();
+        let sxx: f64 = others.iter().map(|&r| (x[r] - mx) * (x[r] - mx)).sum();
+        let (slope, icpt) = (sxy / sxx, my - sxy / sxx * mx);
+        for (j, &r) in held.iter().enumerate() {
+            let want = slope * x[r] + icpt;
+            let got = v.predicted[f * 6 + j];
+            assert!(
+                (got - want).abs() < 1e-9,
+                "fold {f} row {r}: {got} vs {want}"
+            );
+            sse += (y[r] - want).powi(2);
+        }
+    }
+    let val = fit.validation.as_ref().unwrap();
+    assert!(
+        (val.mse - sse / 30.0).abs() < 1e-9 * val.mse,
+        "{} vs {}",
+        val.mse,
+        sse / 30.0
+    );
+    assert!(
+        val.mse > fit.train.mse,
+        "out-of-fold error exceeds the in-sample error"
+    );
+    assert_eq!(r.validation_fitness, Some(val.mse));
+}
+
+/// `folds` in a search: a planted formula at 5 % noise with distractors comes back exactly,
+/// selected by 5-fold cross-validation, and the same seed gives the same bits.
+#[test]
+fn k_fold_selection_recovers_a_planted_formula() {
+    let d = planted(300, 3, 0.05, |x| x[0] * x[1] / x[2]);
+    let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);
+    p.folds = Some(5);
+    let r = sr(p.clone(), std::slice::from_ref(&d), 2);
+    eprintln!("{} {:?}", r.formula.text, r.datasets[0].validation);
+    let mut vars = r.formula.variables.clone();
+    vars.sort();
+    assert_eq!(vars, ["x1", "x2", "x3"], "{}", r.formula.text);
+    assert!(r.formula.nodes <= 7, "{}", r.formula.text);
+    assert_eq!(r.datasets[0].validation.as_ref().unwrap().rows, 300);
+    let again = sr(p, std::slice::from_ref(&d), 2);
+    assert_eq!(
+        serde_json::to_string(&again.formula).unwrap(),
+        serde_json::to_string(&r.formula).unwrap()
+    );
+    assert_eq!(
+        again.datasets[0].validation_points.predicted,
+        r.datasets[0].validation_points.predicted
+    );
+}
+
+/// `folds` on too few rows is refused at `params.folds`, naming the dataset and the rows needed.
+#[test]
+fn k_folds_need_two_rows_per_fold() {
+    let d = planted(9, 4, 0.0, |x| x[0]);
+    let mut p = small(&["x1"]);
+    p.folds = Some(5);
+    let p = spec(p, 1, 1);
+    let r = Sr::run(
+        &p,
+        std::slice::from_ref(&d),
+        1,
+        &Ctx::new(&Silent, CancelFlag::new()),
+    );
+    match r {
+        Err(JobError::Invalid(e)) => {
+            assert_eq!(e.field, "params.folds");
+            assert!(
+                e.message
+                    .contains("ds0 has 9 rows for 5 folds; at least 10"),
+                "{e}"
+            );
+        }
+        other => panic!("{:?}", other.map(|_| ())),
+    }
+}
+
 /// The front marks exactly the reported formula (same text and LaTeX), and every progress report
 /// of the search names the generation's best formula in the service's text syntax.
 #[test]

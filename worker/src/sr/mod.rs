@@ -45,9 +45,11 @@
 pub mod eval;
 pub mod expr;
 
+pub mod folds;
 pub mod format;
 pub mod gp;
 pub mod interval;
+pub mod job;
 pub mod local_search;
 pub mod params;
 pub mod refine;
@@ -55,6 +57,7 @@ pub mod run;
 pub mod simplify;
 pub mod tree;
 
+pub use job::Sr;
 pub use local_search::Method;
 pub use params::{Split, SrParams};
-pub use run::{Sr, SrResult, predict};
+pub use run::{SrResult, predict};

@@ -96,6 +96,15 @@ pub struct SrParams {
     /// `{"column": name}` (rows where the column is non-zero validate).
     #[serde(default)]
     pub split: Split,
+    /// k-fold cross-validation chooses the formula's size instead of one validation split
+    /// (small data, where one split is a fragile basis; `sr::folds`): the search runs on each
+    /// fold's complement, the fronts predict their folds, and the search on all rows (after
+    /// `test_fraction`) reports its best formula within the chosen size. k + 1 searches;
+    /// `train_fraction` is then not used; folds are seeded random rows (contiguous blocks for
+    /// an `ordered` split); not with a `column` split or `lags`.
+    #[serde(default)]
+    #[schemars(range(min = 2, max = 20))]
+    pub folds: Option<usize>,
     /// Stop after this wall time [s] (results then depend on the machine's speed).
     #[serde(default)]
     #[schemars(extend("exclusiveMinimum" = 0))]
@@ -238,6 +247,7 @@ impl SrParams {
             refuse_invalid: true,
             validity_margin: default_validity_margin(),
             split: Split::Random,
+            folds: None,
             time_limit_s: None,
             target_mse: None,
             lags: BTreeMap::new(),
@@ -450,6 +460,19 @@ impl SrParams {
             "params.selection_standard_errors",
         )?;
         in_range(self.validity_margin, 0.0, 10.0, "params.validity_margin")?;
+        if let Some(k) = self.folds {
+            in_range(k, 2, 20, "params.folds")?;
+            check(
+                !matches!(self.split, Split::Column(_)),
+                "params.folds",
+                || {
+                    "k-fold selection draws its own validation rows; it cannot be combined with a column split".into()
+                },
+            )?;
+            check(self.lags.is_empty(), "params.folds", || {
+                "k-fold selection does not build lagged inputs; use lags without folds".into()
+            })?;
+        }
         Ok(())
     }
 
@@ -686,6 +709,21 @@ mod tests {
         assert_eq!(
             with(&|p| p.validity_margin = -0.1),
             "params.validity_margin"
+        );
+        assert_eq!(with(&|p| p.folds = Some(1)), "params.folds");
+        assert_eq!(
+            with(&|p| {
+                p.folds = Some(5);
+                p.split = Split::Column("year".into());
+            }),
+            "params.folds"
+        );
+        assert_eq!(
+            with(&|p| {
+                p.folds = Some(5);
+                p.lags.insert("x1".into(), vec![1]);
+            }),
+            "params.folds"
         );
         let mut ok = base.clone();
         ok.lags.insert("x1".into(), vec![1, 3]);

@@ -1,4 +1,4 @@
-//! The `sr` job: rows prepared per dataset (lags, split), the search or a refit, simplification
+//! One `sr` run: rows prepared per dataset (lags, split), the search or a refit, simplification
 //! of the hall of fame, the Pareto front of validation error against size, and the result.
 
 use std::collections::BTreeMap;
@@ -17,7 +17,7 @@ use super::params::{Split, SrParams};
 use super::refine;
 use super::simplify::{Simplified, simplify};
 use super::tree::Grammar;
-use crate::method::{self, DatasetInfo, DatasetInput, JobError, Output};
+use crate::method::{DatasetInput, JobError, Output};
 use crate::progress::Ctx;
 use crate::rng::Rng;
 use crate::spec::SpecError;
@@ -199,7 +199,7 @@ fn split_rows(
 
 /// The rows `test_fraction` holds out (ascending) and the others: the last rows for an
 /// `ordered` split, seeded random rows otherwise.
-fn test_rows(p: &SrParams, n: usize, rng: &mut Rng) -> (Vec<usize>, Vec<usize>) {
+pub(super) fn test_rows(p: &SrParams, n: usize, rng: &mut Rng) -> (Vec<usize>, Vec<usize>) {
     let Some(f) = p.test_fraction else {
         return ((0..n).collect(), vec![]);
     };
@@ -274,7 +274,7 @@ fn data(d: &Prepared, rows: &[usize]) -> Data {
     Data::select(&refs, &d.y, rows)
 }
 
-fn stats(y: &[f64], f: &[f64]) -> FitStats {
+pub(super) fn stats(y: &[f64], f: &[f64]) -> FitStats {
     let n = y.len().max(1) as f64;
     let mean = y.iter().sum::<f64>() / n;
     let sse: f64 = y.iter().zip(f).map(|(a, b)| (a - b) * (a - b)).sum();
@@ -398,7 +398,7 @@ fn pareto_choice<T>(
 /// cross-validated model choice (Breiman et al. 1984; Hastie, Tibshirani and Friedman, The
 /// Elements of Statistical Learning, 2nd ed., sec. 7.10): a difference the validation rows
 /// cannot resolve does not buy a larger formula.
-fn paired_standard_error(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+pub(super) fn paired_standard_error(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(ra, rb)| {
@@ -541,39 +541,15 @@ struct Refined {
     chain: Vec<(Simplified, f64)>,
 }
 
-/// The `sr` kind.
-pub struct Sr;
-
-impl method::Method for Sr {
-    const KIND: &'static str = "sr";
-    const DATASETS: (usize, usize) = (1, super::params::MAX_DATASETS);
-    type Params = SrParams;
-    type Result = SrResult;
-
-    fn validate(p: &SrParams) -> Result<(), SpecError> {
-        p.validate()
-    }
-
-    fn check_inputs(p: &SrParams, datasets: &[DatasetInfo]) -> Result<(), SpecError> {
-        p.check_inputs(datasets)
-    }
-
-    /// Runs an `sr` job on 1..=8 datasets.
-    fn run(
-        p: &SrParams,
-        inputs: &[DatasetInput],
-        seed: u64,
-        ctx: &Ctx,
-    ) -> Result<Output<SrResult>, JobError> {
-        run(p, inputs, seed, ctx)
-    }
-}
-
-fn run(
+/// One `sr` run: the search (or the refit), simplification, the front and the choice; with
+/// `bound` the reported formula is the front's best of at most that many nodes instead of the
+/// selection rule's (`folds` chooses the bound by cross-validation).
+pub(super) fn run_bounded(
     p: &SrParams,
     inputs: &[DatasetInput],
     seed: u64,
     ctx: &Ctx,
+    bound: Option<usize>,
 ) -> Result<Output<SrResult>, JobError> {
     let start = Instant::now();
     let names = p.variable_names();
@@ -908,6 +884,12 @@ fn run(
                 front.insert(chosen, (to.clone(), *vt));
             }
         }
+    }
+    if let Some(b) = bound {
+        chosen = front
+            .iter()
+            .rposition(|(s, _)| s.expr.len() <= b)
+            .unwrap_or(0);
     }
     let (best, best_val) = front[chosen].clone();
 
