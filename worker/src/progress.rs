@@ -30,6 +30,27 @@ impl Observer for Silent {
     fn observe(&self, _: &Progress) {}
 }
 
+/// One stage of a method that runs others in turn: forwards their reports to `parent` with
+/// the fraction mapped into [offset, offset + share] and the message prefixed (e.g. "fold 2
+/// of 5: ").
+pub struct Stage<'a> {
+    pub parent: &'a dyn Observer,
+    pub offset: f64,
+    pub share: f64,
+    pub prefix: String,
+}
+
+impl Observer for Stage<'_> {
+    fn observe(&self, p: &Progress) {
+        self.parent.observe(&Progress {
+            fraction: self.offset + self.share * p.fraction,
+            phase: p.phase.clone(),
+            message: format!("{}{}", self.prefix, p.message),
+            metrics: p.metrics.clone(),
+        });
+    }
+}
+
 /// Raised from outside (a cancel request, shutdown, a lost lease); checked by the method.
 #[derive(Debug, Clone, Default)]
 pub struct CancelFlag(Arc<AtomicBool>);
@@ -90,6 +111,11 @@ impl<'a> Ctx<'a> {
             last: Mutex::new(None),
             deadline: self.deadline,
         }
+    }
+
+    /// The observer this context reports to (for a [`Stage`] of it).
+    pub fn observer(&self) -> &'a dyn Observer {
+        self.observer
     }
 
     /// Whether the job's wall-clock limit has passed.

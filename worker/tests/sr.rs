@@ -546,6 +546,39 @@ fn k_fold_selection_recovers_a_planted_formula() {
     );
 }
 
+/// `folds` reports every search's progress in turn: fractions never go back, and the messages
+/// name the fold and then the run on all rows.
+#[test]
+fn k_fold_progress_runs_through_the_folds_then_all_rows() {
+    let d = planted(60, 5, 0.01, |x| x[0] * x[1]);
+    let mut p = small(&["x1", "x2"]);
+    p.folds = Some(3);
+    p.generations = 3;
+    let p = spec(p, 1, 1);
+    let rec = calib_worker::progress::Recorder::default();
+    Sr::run(
+        &p,
+        std::slice::from_ref(&d),
+        1,
+        &Ctx::new(&rec, CancelFlag::new()),
+    )
+    .unwrap();
+    let reports = rec.0.lock().unwrap();
+    assert!(
+        reports.windows(2).all(|w| w[0].fraction <= w[1].fraction),
+        "{:?}",
+        reports.iter().map(|r| r.fraction).collect::<Vec<_>>()
+    );
+    let first = |needle: &str| reports.iter().position(|r| r.message.starts_with(needle));
+    let (f1, f3, all) = (
+        first("fold 1 of 3: "),
+        first("fold 3 of 3: "),
+        first("all rows, at most "),
+    );
+    assert!(f1 < f3 && f3 < all && f1.is_some(), "{f1:?} {f3:?} {all:?}");
+    assert_eq!(reports.last().unwrap().fraction, 1.0);
+}
+
 /// `folds` on too few rows is refused at `params.folds`, naming the dataset and the rows needed.
 #[test]
 fn k_folds_need_two_rows_per_fold() {

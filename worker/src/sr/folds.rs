@@ -15,7 +15,7 @@ use std::sync::Arc;
 use super::params::{Split, SrParams};
 use super::run::{Points, SrResult, paired_standard_error, run_bounded, stats};
 use crate::method::{DatasetInput, JobError, Output};
-use crate::progress::{Ctx, Silent};
+use crate::progress::{Ctx, Stage};
 use crate::rng::Rng;
 use crate::spec::SpecError;
 use crate::table::Table;
@@ -95,6 +95,7 @@ pub fn run(
     seed: u64,
     ctx: &Ctx,
 ) -> Result<Output<SrResult>, JobError> {
+    let start = std::time::Instant::now();
     let rows: Vec<Rows> = inputs
         .iter()
         .map(|d| Rows::of(p, d))
@@ -145,15 +146,16 @@ pub fn run(
         train_fractions: None,
         ..p.clone()
     };
+    let stage = |i: usize, prefix: String| Stage {
+        parent: ctx.observer(),
+        offset: i as f64 / (k + 1) as f64,
+        share: 1.0 / (k + 1) as f64,
+        prefix,
+    };
     let mut fronts = Vec::new();
+    let mut fold_counts = Vec::new();
     for f in 0..k {
         ctx.check()?;
-        ctx.report_now(
-            f as f64 / (k + 1) as f64,
-            "folds",
-            format!("search on the rows outside fold {} of {k}", f + 1),
-            &[],
-        );
         let fit_inputs: Vec<DatasetInput> = orders
             .iter()
             .zip(&rows)
@@ -167,14 +169,16 @@ pub fn run(
             })
             .collect();
         let fold_seed = Rng::derive(seed, &[0xF01D, 0xFF, f as u64]).next_u64();
+        let observer = stage(f, format!("fold {} of {k}: ", f + 1));
         let r = run_bounded(
             &per_fold,
             &fit_inputs,
             fold_seed,
-            &ctx.with_observer(&Silent),
+            &ctx.with_observer(&observer),
             None,
         )?
         .result;
+        fold_counts.push(r.counts.clone());
         let held: Vec<DatasetInput> = orders
             .iter()
             .zip(&rows)
@@ -269,18 +273,19 @@ pub fn run(
         .expect("the best meets its own bound");
     let (bound, oof) = &curve[chosen];
 
-    ctx.report_now(
-        k as f64 / (k + 1) as f64,
-        "folds",
-        format!("search on all rows, formulas of at most {bound} nodes"),
-        &[],
-    );
+    let observer = stage(k, format!("all rows, at most {bound} nodes: "));
     let all = SrParams {
         folds: None,
         train_fraction: 1.0,
         ..p.clone()
     };
-    let mut out = run_bounded(&all, inputs, seed, ctx, Some(*bound))?;
+    let mut out = run_bounded(
+        &all,
+        inputs,
+        seed,
+        &ctx.with_observer(&observer),
+        Some(*bound),
+    )?;
     // The validation is the cross-validation: out-of-fold predictions of the chosen bound.
     let r = &mut out.result;
     let cv_error = |nodes: usize| {
@@ -299,6 +304,15 @@ pub fn run(
         fit.validation_points = d.clone();
     }
     r.validation_fitness = Some(errors[chosen]);
+    // The work of every search.
+    for c in &fold_counts {
+        r.counts.trees_evaluated += c.trees_evaluated;
+        r.counts.duplicates_reused += c.duplicates_reused;
+        r.counts.local_search_calls += c.local_search_calls;
+        r.counts.local_search_evaluations += c.local_search_evaluations;
+        r.counts.node_evaluations += c.node_evaluations;
+    }
+    r.counts.elapsed_s = start.elapsed().as_secs_f64();
     r.settings = p.clone();
     Ok(out)
 }

@@ -391,8 +391,9 @@ fn record(
         mean_nodes: pop.iter().map(|i| i.expr.len()).sum::<usize>() as f64 / pop.len() as f64,
         elapsed_s: start.elapsed().as_secs_f64(),
     };
+    // The search is the job's first 95 %; simplification and the front follow (`sr::run`).
     ctx.report(
-        generation as f64 / s.generations.max(1) as f64,
+        0.95 * generation as f64 / s.generations.max(1) as f64,
         "evolving",
         || {
             format!(
