@@ -30,13 +30,15 @@
 //! validate 2013 in one table). Refit mode (`formula`) fits a given formula's parameters on the
 //! datasets, e.g. another engine's (portability, Fig. 5.9 uses the parameters of one engine on
 //! the other: evaluate with [`predict`]). `train_fractions` adds the sweep of Fig. 5.6.
+//! `folds` = k replaces the one validation split by k-fold cross-validation of the formula's
+//! size: one search per fold and one on all rows ([`folds`]; [`job`] dispatches).
 //!
 //! Real data ([`interval`], [`run`]): columns whose largest magnitude is outside [0.1, 10] are
 //! divided by a power of ten for the search (the thesis's constants and parameter starts in
 //! [-1, 1] then fit any units), and the found trees are written back in the data's units.
 //! Trees with a pole, a sign change of a log/pow/sqrt base, an overflow or values of insane
-//! magnitude anywhere in the box of the inputs' observed ranges are penalised in the search and
-//! never reported; each dataset's box is in the result. `test_fraction` holds rows out of
+//! magnitude anywhere in the box of the inputs' observed ranges (widened by `validity_margin`)
+//! are penalised in the search and never reported; each dataset's box is in the result. `test_fraction` holds rows out of
 //! everything and reports them separately.
 //!
 //! Determinism: same params and seed give the same bits on any number of threads. A
