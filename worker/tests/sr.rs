@@ -546,6 +546,17 @@ fn k_fold_selection_recovers_a_planted_formula() {
     );
 }
 
+/// `folds` on noise-free data returns the exact formula, with out-of-fold errors at rounding.
+#[test]
+fn k_fold_selection_takes_the_exact_formula_of_noise_free_data() {
+    let d = planted(200, 7, 0.0, |x| x[0] * x[1] / x[2]);
+    let mut p = small(&["x1", "x2", "x3"]);
+    p.folds = Some(3);
+    let r = sr(p, std::slice::from_ref(&d), 1);
+    assert_eq!(r.formula.nodes, 5, "{}", r.formula.text);
+    assert!(r.datasets[0].validation.as_ref().unwrap().mse < 1e-25);
+}
+
 /// `folds` reports every search's progress in turn: fractions never go back, and the messages
 /// name the fold and then the run on all rows.
 #[test]

@@ -12,6 +12,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
+use super::eval::Data;
 use super::params::{Split, SrParams};
 use super::run::{Points, SrResult, paired_standard_error, run_bounded, stats};
 use crate::method::{DatasetInput, JobError, Output};
@@ -254,7 +255,14 @@ pub fn run(
             .sum();
         if e.is_finite() { e } else { f64::INFINITY }
     };
-    let errors: Vec<f64> = curve.iter().map(|(_, c)| error(c)).collect();
+    // Errors below f64 precision of the targets are equal (`Data::mse_floor`, as in the
+    // single-split selection): rounding does not decide between an exact formula and a larger one.
+    let floor: f64 = rows
+        .iter()
+        .zip(&pools)
+        .map(|(r, pool)| Data::select(&[], &r.y, pool).mse_floor())
+        .sum();
+    let errors: Vec<f64> = curve.iter().map(|(_, c)| error(c).max(floor)).collect();
     let best = (0..curve.len())
         .min_by(|&a, &b| errors[a].total_cmp(&errors[b]))
         .filter(|&i| errors[i].is_finite())
