@@ -14,59 +14,32 @@ use std::sync::Arc;
 
 use super::eval::Data;
 use super::params::{Split, SrParams};
-use super::run::{Points, SrResult, paired_standard_error, run_bounded, stats};
+use super::run::{Points, Prepared, SrResult, paired_standard_error, prepare, run_bounded, stats};
 use crate::method::{DatasetInput, JobError, Output};
 use crate::progress::{Ctx, Stage};
 use crate::rng::Rng;
 use crate::spec::SpecError;
 use crate::table::Table;
 
-/// One dataset's usable rows as columns (inputs then target), all rows with finite values.
-struct Rows {
-    cols: Vec<Vec<f64>>,
-    y: Vec<f64>,
-}
-
-impl Rows {
-    fn of(p: &SrParams, d: &DatasetInput) -> Result<Self, SpecError> {
-        let col = |name: &str, field: &str| {
-            d.table
-                .column(name)
-                .ok_or_else(|| SpecError::missing_column(field, &d.id, name))
-        };
-        let mut inputs = Vec::new();
-        for (i, name) in p.inputs.iter().enumerate() {
-            inputs.push(col(name, &format!("params.inputs[{i}]"))?);
-        }
-        let target = col(&p.target, "params.target")?;
-        let keep: Vec<usize> = (0..d.table.rows())
-            .filter(|&r| target[r].is_finite() && inputs.iter().all(|c| c[r].is_finite()))
-            .collect();
-        Ok(Rows {
-            cols: inputs
-                .iter()
-                .map(|c| keep.iter().map(|&r| c[r]).collect())
-                .collect(),
-            y: keep.iter().map(|&r| target[r]).collect(),
-        })
-    }
-
-    /// The rows `rows` as a dataset named like `d`, with the job's column names.
-    fn input(&self, p: &SrParams, d: &DatasetInput, rows: &[usize]) -> DatasetInput {
-        let mut cols: Vec<(String, Vec<f64>)> = p
-            .inputs
-            .iter()
-            .zip(&self.cols)
-            .map(|(n, c)| (n.clone(), rows.iter().map(|&r| c[r]).collect()))
-            .collect();
-        cols.push((p.target.clone(), rows.iter().map(|&r| self.y[r]).collect()));
-        DatasetInput {
-            id: d.id.clone(),
-            name: d.name.clone(),
-            kind: d.kind,
-            meta: d.meta.clone(),
-            table: Arc::new(Table::from_columns(cols)),
-        }
+/// Rows `rows` of one dataset's usable rows (`run::prepare`: inputs, target) as a dataset named
+/// like `d`, with the job's column names.
+fn subset(p: &SrParams, d: &DatasetInput, usable: &Prepared, rows: &[usize]) -> DatasetInput {
+    let mut cols: Vec<(String, Vec<f64>)> = p
+        .inputs
+        .iter()
+        .zip(&usable.cols)
+        .map(|(n, c)| (n.clone(), rows.iter().map(|&r| c[r]).collect()))
+        .collect();
+    cols.push((
+        p.target.clone(),
+        rows.iter().map(|&r| usable.y[r]).collect(),
+    ));
+    DatasetInput {
+        id: d.id.clone(),
+        name: d.name.clone(),
+        kind: d.kind,
+        meta: d.meta.clone(),
+        table: Arc::new(Table::from_columns(cols)),
     }
 }
 
@@ -97,9 +70,11 @@ pub fn run(
     ctx: &Ctx,
 ) -> Result<Output<SrResult>, JobError> {
     let start = std::time::Instant::now();
-    let rows: Vec<Rows> = inputs
+    // Without lags (refused with folds) a dataset's usable rows are its rows with finite
+    // inputs and target.
+    let rows: Vec<Prepared> = inputs
         .iter()
-        .map(|d| Rows::of(p, d))
+        .map(|d| prepare(p, d))
         .collect::<Result<_, _>>()?;
     // The same held-out test rows as the final run draws (`run::test_rows`).
     let pools: Vec<Vec<usize>> = rows
@@ -153,22 +128,25 @@ pub fn run(
         share: 1.0 / (k + 1) as f64,
         prefix,
     };
+    let names = p.variable_names();
+    let none = BTreeMap::new();
     let mut fronts = Vec::new();
     let mut fold_counts = Vec::new();
     for f in 0..k {
         ctx.check()?;
-        let fit_inputs: Vec<DatasetInput> = orders
+        // Per dataset: the other folds' rows (the search's) and the fold's own.
+        let (fit_inputs, held): (Vec<DatasetInput>, Vec<DatasetInput>) = orders
             .iter()
             .zip(&rows)
             .zip(inputs)
-            .map(|((o, r), d)| {
+            .map(|((o, usable), d)| {
                 let (a, b) = fold_rows(o, f);
                 let mut rest = o[..a].to_vec();
                 rest.extend_from_slice(&o[b..]);
                 rest.sort_unstable();
-                r.input(p, d, &rest)
+                (subset(p, d, usable, &rest), subset(p, d, usable, &o[a..b]))
             })
-            .collect();
+            .unzip();
         let fold_seed = Rng::derive(seed, &[0xF01D, 0xFF, f as u64]).next_u64();
         let observer = stage(f, format!("fold {} of {k}: ", f + 1));
         let r = run_bounded(
@@ -180,17 +158,6 @@ pub fn run(
         )?
         .result;
         fold_counts.push(r.counts.clone());
-        let held: Vec<DatasetInput> = orders
-            .iter()
-            .zip(&rows)
-            .zip(inputs)
-            .map(|((o, rw), d)| {
-                let (a, b) = fold_rows(o, f);
-                rw.input(p, d, &o[a..b])
-            })
-            .collect();
-        let names = p.variable_names();
-        let none = BTreeMap::new();
         let members = r
             .pareto_front
             .iter()

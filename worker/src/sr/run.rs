@@ -134,14 +134,14 @@ pub struct SrResult {
 }
 
 /// One dataset's usable rows: variables (inputs then lags) and target, all rows.
-struct Prepared {
-    cols: Vec<Vec<f64>>,
-    y: Vec<f64>,
+pub(super) struct Prepared {
+    pub(super) cols: Vec<Vec<f64>>,
+    pub(super) y: Vec<f64>,
     validation_flag: Option<Vec<bool>>,
     dropped: usize,
 }
 
-fn prepare(p: &SrParams, input: &DatasetInput) -> Result<Prepared, SpecError> {
+pub(super) fn prepare(p: &SrParams, input: &DatasetInput) -> Result<Prepared, SpecError> {
     let t = &input.table;
     let col = |name: &str, field: &str| -> Result<&[f64], SpecError> {
         t.column(name)
