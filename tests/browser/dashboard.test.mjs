@@ -411,10 +411,10 @@ test('a real sr job runs to the end: formula, parameters per dataset, fits and t
   assert.match(rows.join(' '), /planted_a/, 'datasets are named');
   // The hall of fame: a row per front member, the reported formula's marked, formulas as mathematics.
   const fame = await page.$$eval('#sr-front tbody tr', (trs) => trs.map((tr) => ({ chosen: tr.classList.contains('chosen'),
-    nodes: Number(tr.dataset.nodes), mark: tr.cells[0].textContent, katex: !!tr.cells[4].querySelector('.katex-html'),
+    size: Number(tr.dataset.size), mark: tr.cells[0].textContent, katex: !!tr.cells[4].querySelector('.katex-html'),
     shown: tr.cells[4].querySelector('.katex-html')?.textContent || tr.cells[4].textContent })));
   assert.equal(fame.length, result.pareto_front.length, 'one row per front member');
-  assert.deepEqual(fame.filter((r) => r.chosen).map((r) => r.nodes), [result.formula.nodes], 'exactly the reported formula is marked');
+  assert.deepEqual(fame.filter((r) => r.chosen).map((r) => r.size), [result.formula.size], 'exactly the reported formula is marked');
   assert.equal(fame.find((r) => r.chosen).mark, '✓ chosen');
   assert.ok(fame.every((r) => r.katex), 'every formula rendered by KaTeX');
   assert.ok(fame.every((r) => !/\\[a-z]+|[{}^]/.test(r.shown)), `no raw LaTeX shown: ${fame.map((r) => r.shown)}`);

@@ -20,9 +20,8 @@
 //! them, drawn once, as calib's search does on the gas sets: `search_rows`), the baselines on all
 //! of them. Budget: population 1000, 100 generations, 25 nodes, 10 LM iterations per tree for both
 //! searches (Operon: add mul div exp powabs; its |a|^b is calib's (4.6)), 2 threads each.
-//! Operon's length counts a weighted variable w x as one node where calib counts three (k, x,
-//! the product), so the same 25 lets Operon write larger formulas; calib with
-//! `SR_REAL_PARAMS='{"max_nodes": 45}'` is about equal in that count.
+//! Sizes are comparable: Operon's length counts a weighted variable w x as one node, and so
+//! does calib's size (`Formula::size`, the nodes with each k x counted as one).
 //!
 //! Operon is pyoperon 0.6.2 through `benches/operon/compare.py`, the trees scikit-learn's
 //! `GradientBoostingRegressor` through `benches/operon/baselines.py`; where either is missing
@@ -310,7 +309,7 @@ fn calib(s: &Set, seed: u64) -> Outcome {
         seed,
         r2,
         mae,
-        size: Some(r.formula.nodes),
+        size: Some(r.formula.size),
         wall_s,
         cpu_s,
         model: r.formula.text.clone(),

@@ -126,6 +126,32 @@ fn noise_free_product_comes_back_exactly() {
     assert!(r.validation_fitness.unwrap() < 1e-24);
 }
 
+/// `max_nodes` bounds the size, in which a weighted variable k x counts one node: the planted
+/// 1.7 x1 - 0.6 x2 (7 nodes, size 3) comes back within `max_nodes: 5`, which no tree of 7
+/// nodes would fit if every node counted.
+#[test]
+fn a_weighted_sum_fits_in_a_size_of_five() {
+    let d = planted(200, 5, 0.0, |x| 1.7 * x[0] - 0.6 * x[1]);
+    let mut p = small(&["x1", "x2", "x3"]);
+    p.max_nodes = 5;
+    p.target_mse = Some(1e-24);
+    let r = sr(p, std::slice::from_ref(&d), 5);
+    eprintln!("{} {:?}", r.formula.text, r.datasets[0].parameters);
+    assert_eq!(
+        (r.formula.size, r.formula.nodes),
+        (3, 7),
+        "{}",
+        r.formula.text
+    );
+    assert_eq!(r.formula.variables, ["x1", "x2"]);
+    assert!(r.validation_fitness.unwrap() < 1e-20, "{r:?}");
+    assert!(
+        r.pareto_front.iter().all(|q| q.size <= 5),
+        "{:?}",
+        r.pareto_front
+    );
+}
+
 #[test]
 fn noise_free_ratio_comes_back_exactly() {
     let r = exact(&["x1", "x2", "x3"], |x| x[0] / x[1], 4);

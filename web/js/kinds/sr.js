@@ -3,6 +3,10 @@
 import { h, fmt, math } from '../dom.js';
 import { lineChart, scatter } from '../plot.js';
 
+/** A formula's size as the search bounds it (nodes, a weighted variable k·x counting one);
+ * results stored before `size` existed have only `nodes`. */
+const size = (q) => q.size || q.nodes;
+
 export default {
   kind: 'sr',
   title: 'Symbolic regression',
@@ -21,7 +25,7 @@ export default {
     'train_fraction', 'time_limit_s', 'target_mse', 'formula', 'linear_scaling'],
   render(result, el) {
     const f = result.formula;
-    el.append(h('p', {}, 'Formula (', f.nodes, ' nodes): '), h('div', { class: 'formula', id: 'sr-formula' }, math(f.latex, f.text, true)),
+    el.append(h('p', {}, 'Formula (size ', size(f), ', ', f.nodes, ' nodes): '), h('div', { class: 'formula', id: 'sr-formula' }, math(f.latex, f.text, true)),
       f.latex_definitions ? h('p', { class: 'small' }, 'where ', math(f.latex_definitions)) : '', // (append() would write null)
       h('pre', { class: 'json', 'data-formula': '' }, f.text),
       h('details', {}, h('summary', {}, 'LaTeX, SymPy and C'), h('pre', { class: 'json' },
@@ -54,21 +58,21 @@ export default {
         { label: 'validation', xs: d.validation_points.predicted, ys: minus(d.validation_points) },
       ], { xLabel: 'predicted', yLabel: 'measured − predicted', zero: true, height: 260 });
     }
-    const front = [...(result.pareto_front || [])].sort((a, b) => a.nodes - b.nodes);
+    const front = [...(result.pareto_front || [])].sort((a, b) => size(a) - size(b));
     if (front.length) {
       // The hall of fame: the best formula of every size on the front, the reported one marked.
       const chosen = (q) => q.chosen || (!front.some((r) => r.chosen) && q.text === f.text);
       el.append(h('h3', {}, 'Hall of fame: the front of error against size'), h('div', { class: 'scroll' }, h('table', { id: 'sr-front' },
-        h('thead', {}, h('tr', {}, h('th', {}, ''), h('th', { class: 'num' }, 'size (nodes)'), h('th', { class: 'num' }, 'training error'),
+        h('thead', {}, h('tr', {}, h('th', {}, ''), h('th', { class: 'num', title: 'nodes, a weighted variable k·x counting one' }, 'size'), h('th', { class: 'num' }, 'training error'),
           h('th', { class: 'num' }, 'validation error'), h('th', {}, 'formula'))),
-        h('tbody', {}, front.map((q) => h('tr', { class: chosen(q) ? 'chosen' : '', 'aria-current': chosen(q) ? 'true' : null, 'data-nodes': q.nodes },
+        h('tbody', {}, front.map((q) => h('tr', { class: chosen(q) ? 'chosen' : '', 'aria-current': chosen(q) ? 'true' : null, 'data-size': size(q) },
           h('td', {}, chosen(q) ? h('span', { class: 'mark', title: 'the reported formula (selection rule)' }, '✓ chosen') : ''),
-          h('td', { class: 'num' }, q.nodes), h('td', { class: 'num' }, fmt(q.train_fitness)), h('td', { class: 'num' }, fmt(q.validation_fitness)),
+          h('td', { class: 'num' }, size(q)), h('td', { class: 'num' }, fmt(q.train_fitness)), h('td', { class: 'num' }, fmt(q.validation_fitness)),
           h('td', {}, math(q.latex, q.text))))))),
       h('p', { class: 'small muted' }, 'Errors: the sum of the datasets\u2019 MSEs (thesis 5.5). The chosen formula is the smallest within the selection rule\u2019s margin of the best validation error.'));
       const p = h('div', { class: 'plot', 'data-plot': 'sr-front' });
       el.append(h('h3', {}, 'Error against size (Fig. 5.5)'), p);
-      lineChart(p, { x: front.map((q) => q.nodes), xLabel: 'nodes', yLabel: 'fitness', points: true, integerX: true, logY: true,
+      lineChart(p, { x: front.map(size), xLabel: 'size', yLabel: 'fitness', points: true, integerX: true, logY: true,
         series: [{ label: 'training', values: front.map((q) => q.train_fitness) }, { label: 'validation', values: front.map((q) => q.validation_fitness) }] });
     }
   },

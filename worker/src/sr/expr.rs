@@ -108,6 +108,14 @@ impl Expr {
         self.nodes.is_empty()
     }
 
+    /// The formula's size as the search bounds and ranks it: its nodes, with a weighted
+    /// variable, a parameter times a variable (`k1 * x`, either order), counted as one node,
+    /// as Operon's length counts its weighted leaves. So a size bound buys the same
+    /// expressiveness in calib's explicit k1..k8 as in a search with weighted variables.
+    pub fn complexity(&self) -> usize {
+        complexity(&self.nodes)
+    }
+
     /// Start index of the subtree whose root is node `end` (inclusive range `start..=end`).
     pub fn subtree_start(&self, end: usize) -> usize {
         subtree_start(&self.nodes, end)
@@ -202,6 +210,21 @@ pub fn children(nodes: &[Node], i: usize) -> ([usize; 2], usize) {
 }
 
 /// True if `nodes` is exactly one postfix tree.
+/// [`Expr::complexity`] of a postfix node list.
+pub fn complexity(nodes: &[Node]) -> usize {
+    let weighted = nodes
+        .windows(3)
+        .filter(|w| {
+            matches!(
+                w,
+                [Node::Param(_), Node::Var(_), Node::Func(Func::Mul)]
+                    | [Node::Var(_), Node::Param(_), Node::Func(Func::Mul)]
+            )
+        })
+        .count();
+    nodes.len() - 2 * weighted
+}
+
 pub fn is_well_formed(nodes: &[Node]) -> bool {
     let mut depth = 0usize;
     for n in nodes {
@@ -217,6 +240,24 @@ pub fn is_well_formed(nodes: &[Node]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_weighted_variable_counts_as_one_node() {
+        use Node::*;
+        let mul = Func(super::Func::Mul);
+        let add = Func(super::Func::Add);
+        // k1 * x1 + x2 * k2: 7 nodes, two weighted variables
+        let e = Expr::new(vec![Param(0), Var(0), mul, Var(1), Param(1), mul, add]);
+        assert_eq!((e.len(), e.complexity()), (7, 3));
+        // (k1 * x1) * x2: the outer product is not a weighted variable
+        let e = Expr::new(vec![Param(0), Var(0), mul, Var(1), mul]);
+        assert_eq!(e.complexity(), 3);
+        // k1 * k2, x1 * x2, k1 + x1, 2 * x1: no weighted variable
+        for pair in [[Param(0), Param(1)], [Var(0), Var(1)], [Const(2.0), Var(0)]] {
+            assert_eq!(Expr::new(vec![pair[0], pair[1], mul]).complexity(), 3);
+        }
+        assert_eq!(Expr::new(vec![Param(0), Var(0), add]).complexity(), 3);
+    }
 
     fn sample() -> Expr {
         // (x0 + k0) * exp(x1)

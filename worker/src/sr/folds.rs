@@ -1,8 +1,8 @@
 //! k-fold cross-validated choice of the formula's size (`folds`): one validation split of a
 //! few hundred rows is a fragile basis for choosing between formulas. The search runs once per
 //! fold on the other folds' rows; each fold's Pareto front (training error against size)
-//! predicts the fold's own rows, which gives the cross-validated error of "the best formula of
-//! at most s nodes" for every size bound s. The bound is chosen by the one-standard-error rule
+//! predicts the fold's own rows, which gives the cross-validated error of "the best formula
+//! of size at most s" for every size bound s. The bound is chosen by the one-standard-error rule
 //! (as the single-split selection), and the search on all rows reports its best formula within
 //! that bound. The search itself must not see the rows that judge it: scoring the fronts of a
 //! search on all rows by refitting their parameters per fold favours structures fitted to the
@@ -45,12 +45,12 @@ fn subset(p: &SrParams, d: &DatasetInput, usable: &Prepared, rows: &[usize]) -> 
 
 /// One fold's front: each member's size and, per dataset, its predictions of the fold's rows.
 struct FoldFront {
-    /// (nodes, per dataset the fold's rows measured and predicted), ascending in nodes.
+    /// (size, per dataset the fold's rows measured and predicted), ascending in size.
     members: Vec<(usize, Vec<Points>)>,
 }
 
 impl FoldFront {
-    /// Predictions of the best member with at most `bound` nodes (the front's error falls
+    /// Predictions of the best member of size at most `bound` (the front's error falls
     /// with size), if any.
     fn within(&self, bound: usize) -> Option<&[Points]> {
         self.members
@@ -177,7 +177,7 @@ pub fn run(
                         }
                     })
                     .collect();
-                (m.nodes, per_dataset)
+                (m.size, per_dataset)
             })
             .collect();
         fronts.push(FoldFront { members });
@@ -248,7 +248,7 @@ pub fn run(
         .expect("the best meets its own bound");
     let (bound, oof) = &curve[chosen];
 
-    let observer = stage(k, format!("all rows, at most {bound} nodes: "));
+    let observer = stage(k, format!("all rows, size at most {bound}: "));
     let all = SrParams {
         folds: None,
         train_fraction: 1.0,
@@ -263,16 +263,16 @@ pub fn run(
     )?;
     // The validation is the cross-validation: out-of-fold predictions of the chosen bound.
     let r = &mut out.result;
-    let cv_error = |nodes: usize| {
+    let cv_error = |size: usize| {
         curve
             .iter()
             .rev()
             .zip(errors.iter().rev())
-            .find(|((b, _), _)| *b <= nodes)
+            .find(|((b, _), _)| *b <= size)
             .map_or(f64::INFINITY, |(_, e)| *e)
     };
     for point in &mut r.pareto_front {
-        point.validation_fitness = cv_error(point.nodes);
+        point.validation_fitness = cv_error(point.size);
     }
     for (fit, d) in r.datasets.iter_mut().zip(oof) {
         fit.validation = Some(stats(&d.measured, &d.predicted));

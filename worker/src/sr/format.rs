@@ -61,6 +61,11 @@ pub struct Formula {
     /// (by their identifiers) then `parameters`.
     pub c: String,
     pub nodes: usize,
+    /// The size the search bounds (`max_nodes`) and ranks by: the nodes, with each weighted
+    /// variable (a parameter times a variable, `k1 * x`) counted as one, as Operon counts its
+    /// weighted leaves (0 in results stored before it).
+    #[serde(default)]
+    pub size: usize,
     pub variables: Vec<String>,
     pub parameters: Vec<String>,
     /// How each variable the formula uses is written in text, sympy, C and LaTeX.
@@ -79,6 +84,7 @@ pub fn formula(e: &Expr, names: &[String]) -> Formula {
         sympy: sympy(e, names),
         c: c_function(e, names, "calib_formula"),
         nodes: e.len(),
+        size: e.complexity(),
         variables: vars.iter().map(|&v| names[v as usize].clone()).collect(),
         parameters: e
             .params_used()

@@ -17,6 +17,7 @@ use super::eval::{Data, Evaluator};
 use std::collections::HashMap;
 
 use super::expr::{Expr, Func, Node};
+use super::format::MAX_FORMULA_NODES;
 use super::interval::Validity;
 use super::local_search::{Effort, LocalSearch, fit_all};
 use super::tree::Grammar;
@@ -116,13 +117,13 @@ pub const INVALID_PENALTY: f64 = 2.0;
 
 /// Better: lower fitness, ties broken by fewer nodes (lexicographic parsimony).
 fn better(a: &Individual, b: &Individual) -> bool {
-    a.fitness < b.fitness || (a.fitness == b.fitness && a.expr.len() < b.expr.len())
+    a.fitness < b.fitness || (a.fitness == b.fitness && a.expr.complexity() < b.expr.complexity())
 }
 
 fn order(a: &Individual, b: &Individual) -> std::cmp::Ordering {
     a.fitness
         .total_cmp(&b.fitness)
-        .then(a.expr.len().cmp(&b.expr.len()))
+        .then(a.expr.complexity().cmp(&b.expr.complexity()))
 }
 
 struct Evaluated {
@@ -227,7 +228,7 @@ fn offspring(
     } else {
         g.tree_mutation(&a.expr, rng, s.initial_max_depth, s.max_nodes)
     };
-    if expr.len() > s.max_nodes {
+    if expr.complexity() > s.max_nodes || expr.len() > MAX_FORMULA_NODES {
         let fresh = g.random_tree(rng, s.initial_max_depth, s.max_nodes);
         return (fresh, random_params(s, rng, datasets));
     }
@@ -271,6 +272,9 @@ pub fn evolve(
                 return None;
             }
             let mut rng = Rng::derive(seed, &[0, i as u64]);
+            // New trees are bounded by their nodes, offspring by their size (`Expr::complexity`):
+            // weighted variables grow by crossover. Bounding new trees by size too gave the
+            // planted suite 8/7/6 exact with a distractor, against 8/8/7.
             let expr = s
                 .grammar
                 .random_tree(&mut rng, s.initial_max_depth, s.max_nodes);
@@ -357,7 +361,7 @@ fn absorb(out: &mut GpOutcome, results: Vec<Option<Evaluated>>) -> Option<Vec<In
         out.effort.calls += r.effort.calls;
         out.effort.evaluations += r.effort.evaluations;
         out.node_evaluations += r.node_evals;
-        let size = r.ind.expr.len();
+        let size = r.ind.expr.complexity();
         if r.ind.fitness.is_finite() && r.ind.valid {
             let slot = &mut out.hall_of_fame[size];
             if slot.as_ref().is_none_or(|h| r.ind.fitness < h.fitness) {
@@ -387,8 +391,9 @@ fn record(
         generation,
         best_fitness: best.fitness,
         median_fitness: f[f.len() / 2],
-        best_nodes: best.expr.len(),
-        mean_nodes: pop.iter().map(|i| i.expr.len()).sum::<usize>() as f64 / pop.len() as f64,
+        best_nodes: best.expr.complexity(),
+        mean_nodes: pop.iter().map(|i| i.expr.complexity()).sum::<usize>() as f64
+            / pop.len() as f64,
         elapsed_s: start.elapsed().as_secs_f64(),
     };
     // The search is the job's first 95 %; simplification and the front follow (`sr::run`).

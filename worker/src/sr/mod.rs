@@ -11,7 +11,8 @@
 //! trees ([`expr`]) over chunks of rows with vectorisable exp/log ([`crate::fastmath`]).
 //!
 //! After the search, the best tree of every size is simplified ([`simplify`]), scored on the
-//! validation rows, and the Pareto front of validation error against nodes is formed; the
+//! validation rows, and the Pareto front of validation error against size is formed (size:
+//! nodes, with a weighted variable `k * x` counted as one, [`expr::Expr::complexity`]); the
 //! reported formula is the smallest front member within `selection_standard_errors` standard
 //! errors of the best validation fitness (the one-standard-error rule, from the paired
 //! squared residuals) or within `selection_tolerance` of it, whichever is wider. Before the

@@ -47,7 +47,8 @@ pub struct SrParams {
     #[serde(default = "default_generations")]
     #[schemars(range(min = 0, max = 1_000_000))]
     pub generations: usize,
-    /// Maximal tree size [nodes]; larger offspring are replaced by new random trees.
+    /// Maximal tree size [nodes, with a weighted variable `k * x` counted as one node, as
+    /// Operon counts its weighted leaves]; larger offspring are replaced by new random trees.
     #[serde(default = "default_max_nodes")]
     #[schemars(range(min = 1, max = 255))]
     pub max_nodes: usize,
@@ -378,10 +379,10 @@ impl SrParams {
         if let Some(f) = &self.formula {
             let e = format::parse(f, &names, self.max_params)
                 .map_err(|e| SpecError::new("params.formula", format!("{e}")))?;
-            check(e.nodes.len() <= self.max_nodes, "params.formula", || {
+            check(e.complexity() <= self.max_nodes, "params.formula", || {
                 format!(
-                    "has {} nodes, more than params.max_nodes = {}",
-                    e.nodes.len(),
+                    "has size {} (nodes, a weighted variable k * x counting one), more than params.max_nodes = {}",
+                    e.complexity(),
                     self.max_nodes
                 )
             })?;

@@ -76,6 +76,10 @@ pub use super::format::Formula;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct ParetoPoint {
     pub nodes: usize,
+    /// The size the front is ordered by and `max_nodes` bounds ([`Formula::size`]; 0 in
+    /// results stored before it).
+    #[serde(default)]
+    pub size: usize,
     pub text: String,
     /// The formula in LaTeX (math mode), as `Formula::latex` (empty in results stored before).
     #[serde(default)]
@@ -542,7 +546,7 @@ struct Refined {
 }
 
 /// One `sr` run: the search (or the refit), simplification, the front and the choice; with
-/// `bound` the reported formula is the front's best of at most that many nodes instead of the
+/// `bound` the reported formula is the front's best of at most that size instead of the
 /// selection rule's (`folds` chooses the bound by cross-validation).
 pub(super) fn run_bounded(
     p: &SrParams,
@@ -798,8 +802,8 @@ pub(super) fn run_bounded(
     }
     let by_size = |a: &(Simplified, f64), b: &(Simplified, f64)| {
         a.0.expr
-            .len()
-            .cmp(&b.0.expr.len())
+            .complexity()
+            .cmp(&b.0.expr.complexity())
             .then(a.1.total_cmp(&b.1))
     };
     scored.sort_by(by_size);
@@ -809,7 +813,13 @@ pub(super) fn run_bounded(
     if p.formula.is_none() {
         // The front's members refitted from several starts and pruned of near-neutral parts
         // (`refine`); the results join the candidates and the front is formed again.
-        let (front, _) = pareto_choice(scored.clone(), |s| s.expr.len(), floor, 0.0, |_, _, _| 0.0);
+        let (front, _) = pareto_choice(
+            scored.clone(),
+            |s| s.expr.complexity(),
+            floor,
+            0.0,
+            |_, _, _| 0.0,
+        );
         ctx.report_now(
             0.97,
             "simplifying",
@@ -857,7 +867,7 @@ pub(super) fn run_bounded(
         };
         pareto_choice(
             scored,
-            |s| s.expr.len(),
+            |s| s.expr.complexity(),
             floor,
             p.selection_tolerance,
             |front, i, best| {
@@ -873,14 +883,15 @@ pub(super) fn run_bounded(
     // dominates it): the simple formula the data supports.
     if let Some((_, (to, vt))) = pruned_to.iter().find(|(from, _)| *from == front[chosen].0) {
         let eff = |v: f64| v.max(floor);
-        let n = to.expr.len();
-        match (0..front.len()).find(|&j| front[j].0.expr.len() <= n && eff(front[j].1) <= eff(*vt))
+        let n = to.expr.complexity();
+        match (0..front.len())
+            .find(|&j| front[j].0.expr.complexity() <= n && eff(front[j].1) <= eff(*vt))
         {
             Some(j) => chosen = j,
             None => {
                 // Not dominated: it takes its size's place on the front.
-                front.retain(|(s, _)| s.expr.len() != n);
-                chosen = front.partition_point(|(s, _)| s.expr.len() < n);
+                front.retain(|(s, _)| s.expr.complexity() != n);
+                chosen = front.partition_point(|(s, _)| s.expr.complexity() < n);
                 front.insert(chosen, (to.clone(), *vt));
             }
         }
@@ -888,7 +899,7 @@ pub(super) fn run_bounded(
     if let Some(b) = bound {
         chosen = front
             .iter()
-            .rposition(|(s, _)| s.expr.len() <= b)
+            .rposition(|(s, _)| s.expr.complexity() <= b)
             .unwrap_or(0);
     }
     let (best, best_val) = front[chosen].clone();
@@ -981,6 +992,7 @@ pub(super) fn run_bounded(
         .enumerate()
         .map(|(i, (s, v))| ParetoPoint {
             nodes: s.expr.len(),
+            size: s.expr.complexity(),
             text: format::text(&s.expr, &names),
             latex: format::latex(&s.expr, &names),
             chosen: i == chosen,
