@@ -390,6 +390,21 @@ fn time_limit_stops_early_and_says_so() {
     assert!(!r.formula.sympy.is_empty() && !r.formula.latex.is_empty());
 }
 
+/// With `folds`, `time_limit_s` bounds the job, not each of its k + 1 searches: 5 folds under
+/// a limit of 1.5 s end in about 1.5 s, where a limit per search would take 9 s.
+#[test]
+fn time_limit_bounds_all_the_searches_of_k_folds_together() {
+    let d = planted(300, 14, 0.05, |x| x[0].exp() * x[1] / (x[2] + 1.0));
+    let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);
+    p.generations = 100_000;
+    p.folds = Some(5);
+    p.time_limit_s = Some(1.5);
+    let r = sr(p, std::slice::from_ref(&d), 2);
+    assert_eq!(r.stop, Some(calib_worker::sr::gp::StopReason::TimeLimit));
+    assert!(r.counts.elapsed_s < 4.5, "{}", r.counts.elapsed_s);
+    assert!(!r.formula.text.is_empty());
+}
+
 #[test]
 fn formulas_are_valid_over_the_box_and_test_rows_are_held_out() {
     // x1 crosses zero: a pole-free answer may not divide by it or raise it to a power < 1.

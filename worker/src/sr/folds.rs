@@ -115,11 +115,20 @@ pub fn run(
         let n = o.len();
         (f * n / k, (f + 1) * n / k)
     };
-    let per_fold = SrParams {
+    // `time_limit_s` bounds the job: each of the k + 1 searches gets an equal share of the
+    // time the ones before it left.
+    let time_share = |search: usize| {
+        p.time_limit_s.map(|limit| {
+            let left = limit - start.elapsed().as_secs_f64();
+            (left / (k + 1 - search) as f64).max(1e-3)
+        })
+    };
+    let per_fold = |f: usize| SrParams {
         folds: None,
         test_fraction: None,
         train_fraction: 1.0,
         train_fractions: None,
+        time_limit_s: time_share(f),
         ..p.clone()
     };
     let stage = |i: usize, prefix: String| Stage {
@@ -150,7 +159,7 @@ pub fn run(
         let fold_seed = Rng::derive(seed, &[0xF01D, 0xFF, f as u64]).next_u64();
         let observer = stage(f, format!("fold {} of {k}: ", f + 1));
         let r = run_bounded(
-            &per_fold,
+            &per_fold(f),
             &fit_inputs,
             fold_seed,
             &ctx.with_observer(&observer),
@@ -252,6 +261,7 @@ pub fn run(
     let all = SrParams {
         folds: None,
         train_fraction: 1.0,
+        time_limit_s: time_share(k),
         ..p.clone()
     };
     let mut out = run_bounded(

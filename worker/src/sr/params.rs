@@ -106,7 +106,8 @@ pub struct SrParams {
     #[serde(default)]
     #[schemars(range(min = 2, max = 20))]
     pub folds: Option<usize>,
-    /// Stop after this wall time [s] (results then depend on the machine's speed).
+    /// Stop after this wall time [s] (with `folds`, of all its searches together; results
+    /// then depend on the machine's speed).
     #[serde(default)]
     #[schemars(extend("exclusiveMinimum" = 0))]
     pub time_limit_s: Option<f64>,
