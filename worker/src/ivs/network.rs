@@ -10,9 +10,10 @@
 //! and the flat loops are what the compiler vectorises.
 //!
 //! A training runs compiled for the best SIMD level the CPU has (pulp's run-time dispatch, as
-//! the sr interpreter does). Every loop is plain scalar code that the compiler vectorises
-//! across independent elements only; no `mul_add`, and Rust never contracts `a * b + c`, so
-//! every level computes the same bits (tested).
+//! the sr interpreter does). The J'J kernel is written with pulp's vector types, every other
+//! loop is plain scalar code that the compiler vectorises; all of them work across independent
+//! elements only (no sum is split across lanes), no `mul_add`, and Rust never contracts
+//! `a * b + c`, so every level computes the same bits (tested).
 
 use crate::fastmath;
 use crate::progress::CancelFlag;
@@ -133,70 +134,101 @@ impl Mlp {
 
     /// Mean square error on `data` (the value training reports for the same weights).
     pub fn mse(&self, data: Samples) -> f64 {
+        let cols = Columns::new(data);
         let mut e = vec![0.0; data.rows()];
         let mut act = vec![0.0; data.rows() * self.hidden];
-        self.forward(data, &mut e, &mut act) / data.rows().max(1) as f64
+        self.forward(&cols, &mut e, &mut act) / data.rows().max(1) as f64
     }
 
     /// The forward pass over `data`: residuals e = y - yhat into `e`, the hidden activations
-    /// into `act` (row k's at `act[k*hidden..]`), and the sum of squared residuals. The net
-    /// inputs of all rows first, then one activation loop over all of them (it vectorises),
-    /// then the outputs.
+    /// into `act` (neuron j's of all rows at `act[j*rows..]`), and the sum of squared
+    /// residuals. Each stage is a loop over all rows (they vectorise): per neuron the net
+    /// inputs one input column at a time, then the activations, then the outputs one neuron at
+    /// a time. Every row's sums are in the order of [`Mlp::predict`].
     #[inline(always)]
-    fn forward(&self, data: Samples, e: &mut [f64], act: &mut [f64]) -> f64 {
+    fn forward(&self, data: &Columns, e: &mut [f64], act: &mut [f64]) -> f64 {
         let n = self.inputs;
         let h = self.hidden;
+        let m = data.y.len();
         let (hidden, out) = self.weights.split_at(h * (n + 1));
-        if h == 0 {
-            act.fill(0.0);
-        }
-        for (k, zk) in act.chunks_exact_mut(h.max(1)).take(data.rows()).enumerate() {
-            let x = data.row(k);
-            for (z, w) in zk.iter_mut().zip(hidden.chunks_exact(n + 1)) {
-                *z = net_input(w, x);
+        for (z, w) in act
+            .chunks_exact_mut(m.max(1))
+            .zip(hidden.chunks_exact(n + 1))
+        {
+            z.fill(w[n]);
+            for (&wi, x) in w.iter().zip(data.x.chunks_exact(m.max(1))) {
+                for (zk, &xk) in z.iter_mut().zip(x) {
+                    *zk += wi * xk;
+                }
             }
         }
         for a in act.iter_mut() {
             *a = tansig(*a);
         }
-        let mut sse = 0.0;
-        for k in 0..data.rows() {
-            let mut y = out[h];
-            for (a, v) in act[k * h..(k + 1) * h].iter().zip(out) {
-                y += v * a;
+        e.fill(out[h]);
+        for (a, &v) in act.chunks_exact(m.max(1)).zip(out) {
+            for (ek, &ak) in e.iter_mut().zip(a) {
+                *ek += v * ak;
             }
-            e[k] = data.y[k] - y;
-            sse += e[k] * e[k];
+        }
+        let mut sse = 0.0;
+        for (ek, &yk) in e.iter_mut().zip(data.y) {
+            *ek = yk - *ek;
+            sse += *ek * *ek;
         }
         sse
     }
 
-    /// The transposed Jacobian (d yhat / d weights)' as `rows` contiguous columns of
-    /// `weights.len()` values (row k's derivatives at `jt[k*p..]`), from the activations of
-    /// [`Mlp::forward`].
+    /// The Jacobian d yhat / d weights, row k's `weights.len()` derivatives at `jac[k*stride..]`
+    /// (the `stride - weights.len()` values after them are left alone), from the activations
+    /// of [`Mlp::forward`]; `d` is scratch for the hidden neurons' v_j (1 - a_j^2).
     #[inline(always)]
-    fn jacobian(&self, data: Samples, act: &[f64], jt: &mut [f64]) {
+    fn jacobian(&self, data: Samples, act: &[f64], d: &mut [f64], jac: &mut [f64], stride: usize) {
         let n = self.inputs;
         let h = self.hidden;
-        let p = self.weights.len();
+        let m = data.rows();
         let out = &self.weights[h * (n + 1)..];
-        for (k, col) in jt.chunks_exact_mut(p).take(data.rows()).enumerate() {
+        for ((dj, aj), &v) in d
+            .chunks_exact_mut(m.max(1))
+            .zip(act.chunks_exact(m.max(1)))
+            .zip(out)
+        {
+            for (dk, &a) in dj.iter_mut().zip(aj) {
+                *dk = v * (1.0 - a * a);
+            }
+        }
+        for (k, row) in jac.chunks_exact_mut(stride).take(m).enumerate() {
             let x = data.row(k);
-            let (hid, rest) = col.split_at_mut(h * (n + 1));
-            for (j, (c, &a)) in hid
-                .chunks_exact_mut(n + 1)
-                .zip(&act[k * h..(k + 1) * h])
-                .enumerate()
-            {
-                let d = out[j] * (1.0 - a * a);
+            let (hid, rest) = row.split_at_mut(h * (n + 1));
+            for (j, c) in hid.chunks_exact_mut(n + 1).enumerate() {
+                let dk = d[j * m + k];
                 for (ci, &xi) in c.iter_mut().zip(x) {
-                    *ci = d * xi;
+                    *ci = dk * xi;
                 }
-                c[n] = d;
-                rest[j] = a;
+                c[n] = dk;
+                rest[j] = act[j * m + k];
             }
             rest[h] = 1.0;
         }
+    }
+}
+
+/// Samples stored by column: input i of all rows at `x[i*rows..(i+1)*rows]`.
+struct Columns<'a> {
+    x: Vec<f64>,
+    y: &'a [f64],
+}
+
+impl<'a> Columns<'a> {
+    fn new(data: Samples<'a>) -> Self {
+        let m = data.rows();
+        let mut x = vec![0.0; data.inputs * m];
+        for k in 0..m {
+            for (i, &v) in data.row(k).iter().enumerate() {
+                x[i * m + k] = v;
+            }
+        }
+        Columns { x, y: data.y }
     }
 }
 
@@ -211,75 +243,165 @@ fn net_input(w: &[f64], x: &[f64]) -> f64 {
     z
 }
 
-/// The upper triangle of J'J (row-major p x p) and J'e from the transposed Jacobian (one
-/// contiguous column of p values per row), four rows at a time (each pass over the triangle
-/// does four multiply-adds per load and store of an accumulator instead of one: the
-/// row-by-row pass was memory-bound), the remainder row by row.
+/// Vectors per row of a [`normal_equations`] tile (4 J'J rows x 2 vectors: 8 sums in
+/// registers; one vector per row was slower, 17 % on the J'J time).
+const TILE_VECTORS: usize = 2;
+
+/// The upper triangle of J'J and J'e (p = `jte.len()`) from the Jacobian (row k's p derivatives at
+/// `jac[k*stride..]`, the values after them zero; `stride` a multiple of 4 and of
+/// [`TILE_VECTORS`] vectors). J'J goes to `upper` (row a at `upper[a*upper_stride..]`,
+/// `upper_stride` >= p; some entries below the diagonal get values too, never read).
+///
+/// J'J in tiles of 4 rows x [`TILE_VECTORS`] vectors whose sums stay in registers over all
+/// Jacobian rows (each Jacobian value loaded serves 4 or 2 vectors' entries), written with
+/// pulp's vector types, lane by lane: the Jacobian rows four at a time
+/// (`acc += a0*b0 + a1*b1 + a2*b2 + a3*b3`), the remainder one at a time. So each entry is the
+/// same sum in the same order at every vector width, and as in a row-by-row pass over the
+/// triangle with four rows per step (the form before the tiles; the compiler did not keep its
+/// accumulators in registers).
 #[inline(always)]
-fn normal_equations(jt: &[f64], p: usize, e: &[f64], upper: &mut [f64], jte: &mut [f64]) {
-    upper.fill(0.0);
-    jte.fill(0.0);
+fn normal_equations<S: pulp::Simd>(
+    simd: S,
+    jac: &[f64],
+    stride: usize,
+    e: &[f64],
+    upper: &mut [f64],
+    upper_stride: usize,
+    jte: &mut [f64],
+) {
+    let p = jte.len();
+    let lanes = S::F64_LANES;
+    let width = TILE_VECTORS * lanes;
+    debug_assert!(stride.is_multiple_of(width) && stride.is_multiple_of(4) && stride >= p);
     let m = e.len();
-    let col = |k: usize| &jt[k * p..(k + 1) * p];
-    let mut k = 0;
-    while k + 4 <= m {
-        let (r0, r1, r2, r3) = (col(k), col(k + 1), col(k + 2), col(k + 3));
-        let (e0, e1, e2, e3) = (e[k], e[k + 1], e[k + 2], e[k + 3]);
-        for a in 0..p {
-            let (a0, a1, a2, a3) = (r0[a], r1[a], r2[a], r3[a]);
-            let row = &mut upper[a * p + a..(a + 1) * p];
-            for ((((acc, &b0), &b1), &b2), &b3) in row
-                .iter_mut()
-                .zip(&r0[a..])
-                .zip(&r1[a..])
-                .zip(&r2[a..])
-                .zip(&r3[a..])
+    let full = m / 4 * 4;
+    let (vectors, _) = S::as_simd_f64s(&jac[..m * stride]);
+    let row = |k: usize| &jac[k * stride..(k + 1) * stride];
+    let zero = simd.splat_f64s(0.0);
+    for a0 in (0..p).step_by(4) {
+        for b0 in (a0 / width * width..p).step_by(width) {
+            let mut acc = [[zero; TILE_VECTORS]; 4];
+            for (rows, rv) in jac[..full * stride]
+                .chunks_exact(4 * stride)
+                .zip(vectors.chunks_exact(4 * stride / lanes))
             {
-                *acc += a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3;
+                let b: [[S::f64s; TILE_VECTORS]; 4] = std::array::from_fn(|q| {
+                    let o = (q * stride + b0) / lanes;
+                    std::array::from_fn(|v| rv[o + v])
+                });
+                for (ai, acc) in acc.iter_mut().enumerate() {
+                    let x: [S::f64s; 4] =
+                        std::array::from_fn(|q| simd.splat_f64s(rows[q * stride + a0 + ai]));
+                    for (v, acc) in acc.iter_mut().enumerate() {
+                        let t = simd.add_f64s(
+                            simd.add_f64s(
+                                simd.add_f64s(
+                                    simd.mul_f64s(x[0], b[0][v]),
+                                    simd.mul_f64s(x[1], b[1][v]),
+                                ),
+                                simd.mul_f64s(x[2], b[2][v]),
+                            ),
+                            simd.mul_f64s(x[3], b[3][v]),
+                        );
+                        *acc = simd.add_f64s(*acc, t);
+                    }
+                }
             }
-            jte[a] += a0 * e0 + a1 * e1 + a2 * e2 + a3 * e3;
+            for k in full..m {
+                let o = (k * stride + b0) / lanes;
+                for (ai, acc) in acc.iter_mut().enumerate() {
+                    let x = simd.splat_f64s(jac[k * stride + a0 + ai]);
+                    for (v, acc) in acc.iter_mut().enumerate() {
+                        *acc = simd.add_f64s(*acc, simd.mul_f64s(x, vectors[o + v]));
+                    }
+                }
+            }
+            for (a, acc) in (a0..p.min(a0 + 4)).zip(&acc) {
+                let out = &mut upper[a * upper_stride..(a + 1) * upper_stride];
+                for (v, &acc) in acc.iter().enumerate() {
+                    let lo = b0 + v * lanes;
+                    if lo < upper_stride {
+                        simd.partial_store_f64s(&mut out[lo..upper_stride.min(lo + lanes)], acc);
+                    }
+                }
+            }
         }
-        k += 4;
     }
-    for (r, &ek) in jt.chunks_exact(p).zip(e).skip(k) {
-        for (a, &ra) in r.iter().enumerate() {
-            for (acc, &rb) in upper[a * p + a..(a + 1) * p].iter_mut().zip(&r[a..]) {
-                *acc += ra * rb;
-            }
-            jte[a] += ra * ek;
+    jte.fill(0.0);
+    for k in (0..full).step_by(4) {
+        let (r0, r1, r2, r3) = (row(k), row(k + 1), row(k + 2), row(k + 3));
+        let (e0, e1, e2, e3) = (e[k], e[k + 1], e[k + 2], e[k + 3]);
+        for (a, g) in jte.iter_mut().enumerate() {
+            *g += r0[a] * e0 + r1[a] * e1 + r2[a] * e2 + r3[a] * e3;
+        }
+    }
+    for (k, &ek) in e.iter().enumerate().skip(full) {
+        for (g, &r) in jte.iter_mut().zip(row(k)) {
+            *g += r * ek;
         }
     }
 }
 
-/// Solves A x = b for a symmetric positive definite A given by its upper triangle
-/// (row-major p x p, overwritten by the Cholesky factor R with A = R'R, in outer-product
-/// form so that every inner loop runs along a contiguous row), then R'y = b and R x = y;
-/// `b` becomes x. False (and `b` unspecified) when a pivot is not positive and finite.
+/// Solves A x = b for a symmetric positive definite A given by its upper triangle (row i at
+/// `a[i*stride..]`, `stride` a multiple of 4 and >= p, the values after column p zero),
+/// overwritten by the Cholesky factor R with A = R'R, then R'y = b and R x = y; `b` becomes x.
+/// False (and `b` unspecified) when a pivot is not positive and finite.
+///
+/// The factorisation is the outer-product form (pivot i scales row i by 1/r_ii and subtracts
+/// r_ik times it from each row k > i), with the pivots taken four at a time: the four are
+/// applied to their own rows one by one, then to each row below in one pass along the row
+/// (`v = (((v - f0*u0) - f1*u1) - f2*u2) - f3*u3`). Every entry receives the same
+/// subtractions in the same order as with one pivot at a time, so the same bits. The passes
+/// along rows below start at the multiple of 4 at or before the diagonal and run to `stride`,
+/// in whole vectors: the few entries they touch below the diagonal are never read.
 #[inline(always)]
-fn cholesky_solve(a: &mut [f64], p: usize, b: &mut [f64]) -> bool {
-    for i in 0..p {
-        let d = a[i * p + i];
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
+fn cholesky_solve(a: &mut [f64], stride: usize, p: usize, b: &mut [f64]) -> bool {
+    debug_assert!(stride.is_multiple_of(4) && stride >= p);
+    for i0 in (0..p).step_by(4) {
+        let i1 = p.min(i0 + 4);
+        for i in i0..i1 {
+            let d = a[i * stride + i];
+            if !(d > 0.0 && d.is_finite()) {
+                return false;
+            }
+            let r = d.sqrt();
+            let (done, rest) = a.split_at_mut((i + 1) * stride);
+            let row = &mut done[i * stride..];
+            row[i] = r;
+            for v in &mut row[i + 1..p] {
+                *v /= r;
+            }
+            for (k, below) in (i + 1..i1).zip(rest.chunks_exact_mut(stride)) {
+                let f = row[k];
+                for (v, &u) in below[k..p].iter_mut().zip(&row[k..p]) {
+                    *v -= f * u;
+                }
+            }
         }
-        let r = d.sqrt();
-        let (done, rest) = a.split_at_mut((i + 1) * p);
-        let row = &mut done[i * p + i..];
-        row[0] = r;
-        for v in &mut row[1..] {
-            *v /= r;
+        if i1 == p {
+            break;
         }
-        for (kk, below) in rest.chunks_exact_mut(p).enumerate() {
-            let k = i + 1 + kk;
-            let f = row[k - i];
-            for (v, &u) in below[k..].iter_mut().zip(&row[k - i..]) {
-                *v -= f * u;
+        // i1 = i0 + 4 here, a multiple of 4, so every row below starts its pass at >= i1
+        let (block, rest) = a.split_at_mut(i1 * stride);
+        let u: [&[f64]; 4] =
+            std::array::from_fn(|q| &block[(i0 + q) * stride..(i0 + q + 1) * stride]);
+        for (k, below) in (i1..p).zip(rest.chunks_exact_mut(stride)) {
+            let f = u.map(|u| u[k]);
+            let j0 = k / 4 * 4;
+            for ((((v, &u0), &u1), &u2), &u3) in below[j0..]
+                .iter_mut()
+                .zip(&u[0][j0..])
+                .zip(&u[1][j0..])
+                .zip(&u[2][j0..])
+                .zip(&u[3][j0..])
+            {
+                *v = (((*v - f[0] * u0) - f[1] * u1) - f[2] * u2) - f[3] * u3;
             }
         }
     }
     // R'y = b, column by column of R' (rows of R)
     for i in 0..p {
-        let row = &a[i * p..(i + 1) * p];
+        let row = &a[i * stride..i * stride + p];
         let y = b[i] / row[i];
         b[i] = y;
         for (bj, &r) in b[i + 1..].iter_mut().zip(&row[i + 1..]) {
@@ -288,7 +410,7 @@ fn cholesky_solve(a: &mut [f64], p: usize, b: &mut [f64]) -> bool {
     }
     // R x = y, from the last row up
     for i in (0..p).rev() {
-        let row = &a[i * p..(i + 1) * p];
+        let row = &a[i * stride..i * stride + p];
         let mut s = b[i];
         for (&r, &x) in row[i + 1..].iter().zip(&b[i + 1..]) {
             s -= r * x;
@@ -369,14 +491,14 @@ struct Train<'a> {
 impl pulp::WithSimd for Train<'_> {
     type Output = Trained;
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _: S) -> Trained {
-        self.run()
+    fn with_simd<S: pulp::Simd>(self, simd: S) -> Trained {
+        self.run(simd)
     }
 }
 
 impl Train<'_> {
     #[inline(always)]
-    fn run(self) -> Trained {
+    fn run<S: pulp::Simd>(self, simd: S) -> Trained {
         let Train {
             mut net,
             train,
@@ -387,6 +509,7 @@ impl Train<'_> {
         let p = net.weights.len();
         let m = train.rows();
         let h = net.hidden;
+        let (train_cols, val_cols) = (Columns::new(train), Columns::new(validation));
         let mut e = vec![0.0; m];
         let mut act = vec![0.0; m * h];
         // the trial's forward pass, kept when the trial is accepted: the next epoch's
@@ -396,15 +519,22 @@ impl Train<'_> {
         let mut e_val = vec![0.0; validation.rows()];
         let mut act_val = vec![0.0; validation.rows() * h];
         let val_rows = validation.rows().max(1) as f64;
-        let mut jt = vec![0.0; p * m];
-        let mut jtj = vec![0.0; p * p];
+        // a multiple of 4 and of the tile width of `normal_equations`
+        // the Jacobian's row stride (whole tiles of `normal_equations`), J'J's (whole
+        // vectors of four for `cholesky_solve`)
+        let tile = 4 * TILE_VECTORS * S::F64_LANES;
+        let stride = p.div_ceil(tile) * tile;
+        let cs = p.div_ceil(4) * 4;
+        let mut d = vec![0.0; m * h];
+        let mut jac = vec![0.0; stride * m];
+        let mut jtj = vec![0.0; cs * cs];
         let mut jte = vec![0.0; p];
-        let mut a = vec![0.0; p * p];
+        let mut a = vec![0.0; cs * cs];
         let mut step = vec![0.0; p];
         let mut mu = opts.mu;
-        let mut sse = net.forward(train, &mut e, &mut act) / m.max(1) as f64 * m as f64;
+        let mut sse = net.forward(&train_cols, &mut e, &mut act) / m.max(1) as f64 * m as f64;
         let mut best = Trained {
-            validation_mse: net.forward(validation, &mut e_val, &mut act_val) / val_rows,
+            validation_mse: net.forward(&val_cols, &mut e_val, &mut act_val) / val_rows,
             training_mse: sse / m.max(1) as f64,
             net: net.clone(),
             epochs: 0,
@@ -415,8 +545,8 @@ impl Train<'_> {
             if cancel.is_cancelled() {
                 break;
             }
-            net.jacobian(train, &act, &mut jt);
-            normal_equations(&jt, p, &e, &mut jtj, &mut jte);
+            net.jacobian(train, &act, &mut d, &mut jac, stride);
+            normal_equations(simd, &jac, stride, &e, &mut jtj, cs, &mut jte);
             let grad_norm = jte.iter().map(|g| g * g).sum::<f64>().sqrt();
             if 2.0 * grad_norm / (m.max(1) as f64) < opts.min_grad {
                 break;
@@ -425,14 +555,14 @@ impl Train<'_> {
             while mu <= opts.mu_max {
                 a.copy_from_slice(&jtj);
                 for i in 0..p {
-                    a[i * p + i] += mu;
+                    a[i * cs + i] += mu;
                 }
                 step.copy_from_slice(&jte);
-                if cholesky_solve(&mut a, p, &mut step) {
+                if cholesky_solve(&mut a, cs, p, &mut step) {
                     for ((t, w), s) in trial.weights.iter_mut().zip(&net.weights).zip(&step) {
                         *t = w + s;
                     }
-                    let new_sse = trial.forward(train, &mut e_trial, &mut act_trial)
+                    let new_sse = trial.forward(&train_cols, &mut e_trial, &mut act_trial)
                         / m.max(1) as f64
                         * m as f64;
                     if new_sse.is_finite() && new_sse < sse {
@@ -451,7 +581,7 @@ impl Train<'_> {
             if !stepped {
                 break;
             }
-            let val = net.forward(validation, &mut e_val, &mut act_val) / val_rows;
+            let val = net.forward(&val_cols, &mut e_val, &mut act_val) / val_rows;
             if val < best.validation_mse {
                 best.validation_mse = val;
                 best.training_mse = sse / m as f64;
@@ -612,16 +742,45 @@ mod tests {
 
     #[test]
     fn cholesky_solve_recovers_a_hand_computed_solution() {
-        // A = [[4, 2, 2], [2, 5, 3], [2, 3, 6]] (upper triangle given), x = [1, -2, 3]
-        let mut a = vec![4.0, 2.0, 2.0, 0.0, 5.0, 3.0, 0.0, 0.0, 6.0];
+        // A = [[4, 2, 2], [2, 5, 3], [2, 3, 6]] (upper triangle given, stride 4), x = [1, -2, 3]
+        let mut a = vec![
+            4.0, 2.0, 2.0, 0.0, 0.0, 5.0, 3.0, 0.0, 0.0, 0.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+        ];
         let mut b = vec![4.0 - 4.0 + 6.0, 2.0 - 10.0 + 9.0, 2.0 - 6.0 + 18.0];
-        assert!(cholesky_solve(&mut a, 3, &mut b));
+        assert!(cholesky_solve(&mut a, 4, 3, &mut b));
         for (got, want) in b.iter().zip([1.0, -2.0, 3.0]) {
             assert!((got - want).abs() < 1e-14, "{b:?}");
         }
         // not positive definite
-        let mut a = vec![1.0, 2.0, 0.0, 1.0];
-        assert!(!cholesky_solve(&mut a, 2, &mut [1.0, 1.0]));
+        let mut a = vec![1.0, 2.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0];
+        assert!(!cholesky_solve(&mut a, 4, 2, &mut [1.0, 1.0]));
+    }
+
+    #[test]
+    fn cholesky_solve_solves_a_random_system_of_several_pivot_blocks() {
+        let mut rng = Rng::new(2);
+        for p in [5usize, 8, 13] {
+            let stride = p.div_ceil(4) * 4;
+            // A = M'M + I
+            let mat: Vec<f64> = (0..p * p).map(|_| rng.range(-1.0, 1.0)).collect();
+            let full = |i: usize, j: usize| {
+                (0..p).map(|k| mat[k * p + i] * mat[k * p + j]).sum::<f64>()
+                    + if i == j { 1.0 } else { 0.0 }
+            };
+            let mut a = vec![0.0; stride * stride];
+            for i in 0..p {
+                for j in i..p {
+                    a[i * stride + j] = full(i, j);
+                }
+            }
+            let rhs: Vec<f64> = (0..p).map(|_| rng.range(-1.0, 1.0)).collect();
+            let mut x = rhs.clone();
+            assert!(cholesky_solve(&mut a, stride, p, &mut x));
+            for (i, &r) in rhs.iter().enumerate() {
+                let ax: f64 = (0..p).map(|j| full(i, j) * x[j]).sum();
+                assert!((ax - r).abs() < 1e-12, "p {p}, row {i}: {ax} vs {r}");
+            }
+        }
     }
 
     #[test]
