@@ -243,22 +243,68 @@ fn net_input(w: &[f64], x: &[f64]) -> f64 {
     z
 }
 
-/// Vectors per row of a [`normal_equations`] tile (4 J'J rows x 2 vectors: 8 sums in
-/// registers; one vector per row was slower, 17 % on the J'J time).
-const TILE_VECTORS: usize = 2;
+/// One tile of J'J for [`normal_equations`]: rows a0..a0+4, N vectors of columns from b0
+/// (both within the Jacobian's row `stride`), summed over all `m` Jacobian rows: four rows at
+/// a time (`acc += a0*b0 + a1*b1 + a2*b2 + a3*b3`, lane by lane), the remainder one at a
+/// time. The sums stay in registers; each Jacobian value loaded serves 4 or N vectors' entries.
+#[inline(always)]
+fn tile<S: pulp::Simd, const N: usize>(
+    simd: S,
+    jac: &[f64],
+    stride: usize,
+    m: usize,
+    a0: usize,
+    b0: usize,
+) -> [[S::f64s; N]; 4] {
+    let lanes = S::F64_LANES;
+    let full = m / 4 * 4;
+    let (vectors, _) = S::as_simd_f64s(&jac[..m * stride]);
+    let mut acc = [[simd.splat_f64s(0.0); N]; 4];
+    for (rows, rv) in jac[..full * stride]
+        .chunks_exact(4 * stride)
+        .zip(vectors.chunks_exact(4 * stride / lanes))
+    {
+        let b: [[S::f64s; N]; 4] = std::array::from_fn(|q| {
+            let o = (q * stride + b0) / lanes;
+            std::array::from_fn(|v| rv[o + v])
+        });
+        for (ai, acc) in acc.iter_mut().enumerate() {
+            let x: [S::f64s; 4] =
+                std::array::from_fn(|q| simd.splat_f64s(rows[q * stride + a0 + ai]));
+            for (v, acc) in acc.iter_mut().enumerate() {
+                let t = simd.add_f64s(
+                    simd.add_f64s(
+                        simd.add_f64s(simd.mul_f64s(x[0], b[0][v]), simd.mul_f64s(x[1], b[1][v])),
+                        simd.mul_f64s(x[2], b[2][v]),
+                    ),
+                    simd.mul_f64s(x[3], b[3][v]),
+                );
+                *acc = simd.add_f64s(*acc, t);
+            }
+        }
+    }
+    for k in full..m {
+        let o = (k * stride + b0) / lanes;
+        for (ai, acc) in acc.iter_mut().enumerate() {
+            let x = simd.splat_f64s(jac[k * stride + a0 + ai]);
+            for (v, acc) in acc.iter_mut().enumerate() {
+                *acc = simd.add_f64s(*acc, simd.mul_f64s(x, vectors[o + v]));
+            }
+        }
+    }
+    acc
+}
 
-/// The upper triangle of J'J and J'e (p = `jte.len()`) from the Jacobian (row k's p derivatives at
-/// `jac[k*stride..]`, the values after them zero; `stride` a multiple of 4 and of
-/// [`TILE_VECTORS`] vectors). J'J goes to `upper` (row a at `upper[a*upper_stride..]`,
-/// `upper_stride` >= p; some entries below the diagonal get values too, never read).
+/// The upper triangle of J'J and J'e (p = `jte.len()`) from the Jacobian (row k's p
+/// derivatives at `jac[k*stride..]`, the values after them zero; `stride` a multiple of 4 and
+/// of the vector width). J'J goes to `upper`, row a at `upper[a*stride..]`; some entries just
+/// below the diagonal get values too, never read.
 ///
-/// J'J in tiles of 4 rows x [`TILE_VECTORS`] vectors whose sums stay in registers over all
-/// Jacobian rows (each Jacobian value loaded serves 4 or 2 vectors' entries), written with
-/// pulp's vector types, lane by lane: the Jacobian rows four at a time
-/// (`acc += a0*b0 + a1*b1 + a2*b2 + a3*b3`), the remainder one at a time. So each entry is the
-/// same sum in the same order at every vector width, and as in a row-by-row pass over the
-/// triangle with four rows per step (the form before the tiles; the compiler did not keep its
-/// accumulators in registers).
+/// J'J by [`tile`]s of 4 rows x 2 vectors (x 1 vector where one is left at the end of a row),
+/// written with pulp's vector types, lane by lane: a tile row starts at the vector holding its
+/// diagonal entry. Each entry is the same sum in the same order at every vector width, and as
+/// in a row-by-row pass over the triangle with four rows per step (the form before the tiles:
+/// the compiler did not keep its accumulators in registers).
 #[inline(always)]
 fn normal_equations<S: pulp::Simd>(
     simd: S,
@@ -266,64 +312,33 @@ fn normal_equations<S: pulp::Simd>(
     stride: usize,
     e: &[f64],
     upper: &mut [f64],
-    upper_stride: usize,
     jte: &mut [f64],
 ) {
     let p = jte.len();
     let lanes = S::F64_LANES;
-    let width = TILE_VECTORS * lanes;
-    debug_assert!(stride.is_multiple_of(width) && stride.is_multiple_of(4) && stride >= p);
+    debug_assert!(stride.is_multiple_of(lanes) && stride.is_multiple_of(4) && stride >= p);
     let m = e.len();
     let full = m / 4 * 4;
-    let (vectors, _) = S::as_simd_f64s(&jac[..m * stride]);
     let row = |k: usize| &jac[k * stride..(k + 1) * stride];
-    let zero = simd.splat_f64s(0.0);
+    let mut store = |a: usize, b0: usize, acc: &[S::f64s]| {
+        if a < p {
+            let out = &mut upper[a * stride + b0..a * stride + b0 + acc.len() * lanes];
+            S::as_mut_simd_f64s(out).0.copy_from_slice(acc);
+        }
+    };
     for a0 in (0..p).step_by(4) {
-        for b0 in (a0 / width * width..p).step_by(width) {
-            let mut acc = [[zero; TILE_VECTORS]; 4];
-            for (rows, rv) in jac[..full * stride]
-                .chunks_exact(4 * stride)
-                .zip(vectors.chunks_exact(4 * stride / lanes))
-            {
-                let b: [[S::f64s; TILE_VECTORS]; 4] = std::array::from_fn(|q| {
-                    let o = (q * stride + b0) / lanes;
-                    std::array::from_fn(|v| rv[o + v])
-                });
-                for (ai, acc) in acc.iter_mut().enumerate() {
-                    let x: [S::f64s; 4] =
-                        std::array::from_fn(|q| simd.splat_f64s(rows[q * stride + a0 + ai]));
-                    for (v, acc) in acc.iter_mut().enumerate() {
-                        let t = simd.add_f64s(
-                            simd.add_f64s(
-                                simd.add_f64s(
-                                    simd.mul_f64s(x[0], b[0][v]),
-                                    simd.mul_f64s(x[1], b[1][v]),
-                                ),
-                                simd.mul_f64s(x[2], b[2][v]),
-                            ),
-                            simd.mul_f64s(x[3], b[3][v]),
-                        );
-                        *acc = simd.add_f64s(*acc, t);
-                    }
-                }
+        let mut b0 = a0 / lanes * lanes;
+        while b0 + lanes < p {
+            let acc = tile::<S, 2>(simd, jac, stride, m, a0, b0);
+            for (ai, acc) in acc.iter().enumerate() {
+                store(a0 + ai, b0, acc);
             }
-            for k in full..m {
-                let o = (k * stride + b0) / lanes;
-                for (ai, acc) in acc.iter_mut().enumerate() {
-                    let x = simd.splat_f64s(jac[k * stride + a0 + ai]);
-                    for (v, acc) in acc.iter_mut().enumerate() {
-                        *acc = simd.add_f64s(*acc, simd.mul_f64s(x, vectors[o + v]));
-                    }
-                }
-            }
-            for (a, acc) in (a0..p.min(a0 + 4)).zip(&acc) {
-                let out = &mut upper[a * upper_stride..(a + 1) * upper_stride];
-                for (v, &acc) in acc.iter().enumerate() {
-                    let lo = b0 + v * lanes;
-                    if lo < upper_stride {
-                        simd.partial_store_f64s(&mut out[lo..upper_stride.min(lo + lanes)], acc);
-                    }
-                }
+            b0 += 2 * lanes;
+        }
+        if b0 < p {
+            let acc = tile::<S, 1>(simd, jac, stride, m, a0, b0);
+            for (ai, acc) in acc.iter().enumerate() {
+                store(a0 + ai, b0, acc);
             }
         }
     }
@@ -520,16 +535,15 @@ impl Train<'_> {
         let mut act_val = vec![0.0; validation.rows() * h];
         let val_rows = validation.rows().max(1) as f64;
         // a multiple of 4 and of the tile width of `normal_equations`
-        // the Jacobian's row stride (whole tiles of `normal_equations`), J'J's (whole
-        // vectors of four for `cholesky_solve`)
-        let tile = 4 * TILE_VECTORS * S::F64_LANES;
-        let stride = p.div_ceil(tile) * tile;
-        let cs = p.div_ceil(4) * 4;
+        // the row stride of the Jacobian and of J'J: whole vectors for `normal_equations`,
+        // groups of four for `cholesky_solve`
+        let q = 4.max(S::F64_LANES);
+        let stride = p.div_ceil(q) * q;
         let mut d = vec![0.0; m * h];
         let mut jac = vec![0.0; stride * m];
-        let mut jtj = vec![0.0; cs * cs];
+        let mut jtj = vec![0.0; stride * stride];
         let mut jte = vec![0.0; p];
-        let mut a = vec![0.0; cs * cs];
+        let mut a = vec![0.0; stride * stride];
         let mut step = vec![0.0; p];
         let mut mu = opts.mu;
         let mut sse = net.forward(&train_cols, &mut e, &mut act) / m.max(1) as f64 * m as f64;
@@ -546,7 +560,7 @@ impl Train<'_> {
                 break;
             }
             net.jacobian(train, &act, &mut d, &mut jac, stride);
-            normal_equations(simd, &jac, stride, &e, &mut jtj, cs, &mut jte);
+            normal_equations(simd, &jac, stride, &e, &mut jtj, &mut jte);
             let grad_norm = jte.iter().map(|g| g * g).sum::<f64>().sqrt();
             if 2.0 * grad_norm / (m.max(1) as f64) < opts.min_grad {
                 break;
@@ -555,10 +569,10 @@ impl Train<'_> {
             while mu <= opts.mu_max {
                 a.copy_from_slice(&jtj);
                 for i in 0..p {
-                    a[i * cs + i] += mu;
+                    a[i * stride + i] += mu;
                 }
                 step.copy_from_slice(&jte);
-                if cholesky_solve(&mut a, cs, p, &mut step) {
+                if cholesky_solve(&mut a, stride, p, &mut step) {
                     for ((t, w), s) in trial.weights.iter_mut().zip(&net.weights).zip(&step) {
                         *t = w + s;
                     }
