@@ -6,8 +6,15 @@
 //! trust-region method, runs to convergence without a validation stop, and was ~40x slower in
 //! a trial. The linear algebra is written out on flat slices too (the normal equations, a
 //! Cholesky factorisation in outer-product form, the two triangular solves): for the 10-60
-//! weights of these networks nalgebra's dynamic-size Cholesky was 12 % of the training time,
-//! and the flat loops are what the compiler vectorises.
+//! weights of these networks nalgebra's dynamic-size Cholesky was 12 % of the training time
+//! of the first hand-written version, and the flat loops are what the compiler vectorises.
+//!
+//! Where the time goes (bench `thesis`, the 720 networks of 3-10 inputs, p = 26-61 weights, of
+//! the comparison with the baseline): ~13 epochs per training, ~2.1 mu trials per epoch (each
+//! a Cholesky solve and a forward pass). J'J ~40 % of the time, the Cholesky solves ~23 %, the
+//! trials' forward passes ~18 %, the Jacobian ~10 %, the validation passes ~3 %. Before J'J
+//! was tiled and the forward pass ran by columns the same fit took 1.75x as long, with J'J at
+//! 45 % and the forward passes at 22 %. All of it gives the bits of the row-by-row version.
 //!
 //! A training runs compiled for the best SIMD level the CPU has (pulp's run-time dispatch, as
 //! the sr interpreter does). The J'J kernel is written with pulp's vector types, every other
