@@ -13,8 +13,9 @@
 //! the comparison with the baseline): ~13 epochs per training, ~2.1 mu trials per epoch (each
 //! a Cholesky solve and a forward pass). J'J ~40 % of the time, the Cholesky solves ~23 %, the
 //! trials' forward passes ~18 %, the Jacobian ~10 %, the validation passes ~3 %. Before J'J
-//! was tiled and the forward pass ran by columns the same fit took 1.75x as long, with J'J at
-//! 45 % and the forward passes at 22 %. All of it gives the bits of the row-by-row version.
+//! was tiled and the forward pass ran by columns the same fit took ~1.6x as long (1.7x the
+//! baseline's networks/s in the bench, now 2.6x), with J'J at 45 % and the forward passes at
+//! 22 %. All of it gives the bits of the row-by-row version.
 //!
 //! A training runs compiled for the best SIMD level the CPU has (pulp's run-time dispatch, as
 //! the sr interpreter does). The J'J kernel is written with pulp's vector types, every other
