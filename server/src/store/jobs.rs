@@ -125,6 +125,20 @@ pub enum CancelError {
 
 pub(super) const JOB_COLUMNS: &str = "id, kind, state, progress_json, attempts, max_attempts, created_at, started_at, finished_at, error, cancel_requested, spec_json, claimed_by, parent";
 
+/// The job `id` as `conn` sees it (in a transaction: as that transaction left it).
+async fn job_in(conn: &mut SqliteConnection, id: &str) -> anyhow::Result<Option<JobRecord>> {
+    let q = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?");
+    let Some(row) = sqlx::query_as::<_, JobRow>(sqlx::AssertSqlSafe(q))
+        .bind(id)
+        .fetch_optional(&mut *conn)
+        .await?
+    else {
+        return Ok(None);
+    };
+    let ds = job_datasets(conn, id).await?;
+    Ok(Some(row.into_record(ds)?))
+}
+
 async fn job_datasets(conn: &mut SqliteConnection, id: &str) -> anyhow::Result<Vec<String>> {
     Ok(
         sqlx::query_scalar(
@@ -252,11 +266,13 @@ impl Store {
                 .execute(&mut *tx)
                 .await?;
         }
-        tx.commit().await?;
-        Ok(Ok(self
-            .job(&id)
+        // The record as inserted (queued), read before the commit: a worker may claim the job
+        // the moment it is committed.
+        let rec = job_in(&mut tx, &id)
             .await?
-            .ok_or_else(|| anyhow::anyhow!("job vanished"))?))
+            .ok_or_else(|| anyhow::anyhow!("job vanished"))?;
+        tx.commit().await?;
+        Ok(Ok(rec))
     }
 
     pub async fn job(&self, id: &str) -> anyhow::Result<Option<JobRecord>> {
@@ -264,17 +280,7 @@ impl Store {
             Db::Sqlite(pool) => pool,
             Db::Postgres(pg) => return pg::job(pg, id).await,
         };
-        let mut conn = pool.acquire().await?;
-        let q = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?");
-        let Some(row) = sqlx::query_as::<_, JobRow>(sqlx::AssertSqlSafe(q))
-            .bind(id)
-            .fetch_optional(&mut *conn)
-            .await?
-        else {
-            return Ok(None);
-        };
-        let ds = job_datasets(&mut conn, id).await?;
-        Ok(Some(row.into_record(ds)?))
+        job_in(&mut *pool.acquire().await?, id).await
     }
 
     pub async fn jobs(

@@ -124,14 +124,21 @@ pub(super) async fn insert_job(
             .await?;
     }
     notify_queued(&mut tx, kind).await?;
-    tx.commit().await?;
-    Ok(Ok(job(pool, &id)
+    // The record as inserted (queued), read before the commit: a worker may claim the job the
+    // moment it is committed.
+    let rec = job_in(&mut tx, &id)
         .await?
-        .ok_or_else(|| anyhow::anyhow!("job vanished"))?))
+        .ok_or_else(|| anyhow::anyhow!("job vanished"))?;
+    tx.commit().await?;
+    Ok(Ok(rec))
 }
 
 pub(super) async fn job(pool: &PgPool, id: &str) -> anyhow::Result<Option<JobRecord>> {
-    let mut conn = pool.acquire().await?;
+    job_in(&mut *pool.acquire().await?, id).await
+}
+
+/// The job `id` as `conn` sees it (in a transaction: as that transaction left it).
+async fn job_in(conn: &mut PgConnection, id: &str) -> anyhow::Result<Option<JobRecord>> {
     let q = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = $1");
     let Some(row) = sqlx::query_as::<_, JobRow>(sqlx::AssertSqlSafe(q))
         .bind(id)
@@ -140,7 +147,7 @@ pub(super) async fn job(pool: &PgPool, id: &str) -> anyhow::Result<Option<JobRec
     else {
         return Ok(None);
     };
-    let ds = job_datasets(&mut conn, id).await?;
+    let ds = job_datasets(conn, id).await?;
     Ok(Some(row.into_record(ds)?))
 }
 
