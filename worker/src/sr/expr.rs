@@ -209,7 +209,6 @@ pub fn children(nodes: &[Node], i: usize) -> ([usize; 2], usize) {
     }
 }
 
-/// True if `nodes` is exactly one postfix tree.
 /// [`Expr::complexity`] of a postfix node list.
 pub fn complexity(nodes: &[Node]) -> usize {
     let weighted = nodes
@@ -225,6 +224,7 @@ pub fn complexity(nodes: &[Node]) -> usize {
     nodes.len() - 2 * weighted
 }
 
+/// True if `nodes` is exactly one postfix tree.
 pub fn is_well_formed(nodes: &[Node]) -> bool {
     let mut depth = 0usize;
     for n in nodes {

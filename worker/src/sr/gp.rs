@@ -84,6 +84,7 @@ pub struct GenerationStats {
     pub best_fitness: f64,
     /// Median training fitness of the population (+inf counts as the worst).
     pub median_fitness: f64,
+    /// Size (`Expr::complexity`) of the best tree, and the population's mean size.
     pub best_nodes: usize,
     pub mean_nodes: f64,
     pub elapsed_s: f64,
@@ -101,7 +102,7 @@ pub enum StopReason {
 /// What the search found.
 #[derive(Debug, Clone)]
 pub struct GpOutcome {
-    /// Best individual of every tree size (index = number of nodes) seen during the run.
+    /// Best individual of every tree size (index = `Expr::complexity`) seen during the run.
     pub hall_of_fame: Vec<Option<Individual>>,
     pub history: Vec<GenerationStats>,
     pub trees_evaluated: u64,
@@ -115,7 +116,8 @@ pub struct GpOutcome {
 /// Factor on the fitness of a tree that is not valid over the boxes (see `GpSettings::validity`).
 pub const INVALID_PENALTY: f64 = 2.0;
 
-/// Better: lower fitness, ties broken by fewer nodes (lexicographic parsimony).
+/// Better: lower fitness, ties broken by the smaller size (`Expr::complexity`; lexicographic
+/// parsimony).
 fn better(a: &Individual, b: &Individual) -> bool {
     a.fitness < b.fitness || (a.fitness == b.fitness && a.expr.complexity() < b.expr.complexity())
 }
