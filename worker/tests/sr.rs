@@ -625,7 +625,7 @@ fn k_fold_progress_runs_through_the_folds_then_all_rows() {
     let (f1, f3, all) = (
         first("fold 1 of 3: "),
         first("fold 3 of 3: "),
-        first("all rows, at most "),
+        first("all rows, size at most "),
     );
     assert!(f1 < f3 && f3 < all && f1.is_some(), "{f1:?} {f3:?} {all:?}");
     assert_eq!(reports.last().unwrap().fraction, 1.0);
