@@ -64,6 +64,11 @@ impl Data {
         self.cols.len()
     }
 
+    /// The mean of input column `i` over the rows (padding excluded).
+    pub fn column_mean(&self, i: usize) -> f64 {
+        self.cols[i][..self.rows].iter().sum::<f64>() / self.rows.max(1) as f64
+    }
+
     /// The smallest mean squared error that means anything for this target in f64: (64 eps
     /// rms(y))^2, with rms(y) the root mean square of the target (its scale, offset included).
     /// A formula of a few dozen nodes rounds to about that; errors below it are equal.

@@ -298,10 +298,49 @@ pub fn neutral_edits(
     out
 }
 
-/// Greedy pruning of `base` (already refitted): every near-neutral edit is tidied, refitted
+/// The formula with one column replaced everywhere by its mean on the training rows (a
+/// parameter valued each dataset's mean if one is free, else the mean over all of them), for
+/// every column it reads: does it need that input at all? A distractor can enter where no
+/// part is near neutral, e.g. as `x1 * x2 * (k1 + k2 x4)` with a small k2 fitted to noise.
+pub fn column_ablations(
+    e: &Expr,
+    params: &[Vec<f64>],
+    train: &[Data],
+) -> Vec<(Expr, Vec<Vec<f64>>)> {
+    let used = e.params_used();
+    let free = (0..params.first().map_or(0, Vec::len) as u8).find(|k| !used.contains(k));
+    let mut out = Vec::new();
+    for v in e.vars_used() {
+        let means: Vec<f64> = train.iter().map(|d| d.column_mean(v as usize)).collect();
+        let (by, ps) = match free {
+            Some(k) => {
+                let mut ps = params.to_vec();
+                for (p, m) in ps.iter_mut().zip(&means) {
+                    p[k as usize] = *m;
+                }
+                (Node::Param(k), ps)
+            }
+            None => (
+                Node::Const(means.iter().sum::<f64>() / means.len().max(1) as f64),
+                params.to_vec(),
+            ),
+        };
+        let nodes = e
+            .nodes
+            .iter()
+            .map(|&n| if n == Node::Var(v) { by } else { n })
+            .collect();
+        out.push((Expr::new(nodes), ps));
+    }
+    out
+}
+
+/// Greedy pruning of `base` (already refitted): every near-neutral edit, then every column
+/// ablation ([`column_ablations`]), is tidied, refitted
 /// from several starts and offered to `accept` (which compares it with `base`, e.g. by
 /// validation error, and may refuse formulas invalid over the box); the first accepted edit
-/// that makes the formula smaller or equal in size with fewer parameters is taken, and the
+/// that makes the formula smaller, or equal in size with fewer columns (then fewer
+/// parameters), is taken, and the
 /// search goes on from it. Returns the accepted formulas in order (empty if none). `stop` is
 /// polled between refits.
 pub fn prune(
@@ -317,20 +356,23 @@ pub fn prune(
     let mut cur = base.clone();
     let mut step = 0u64;
     'outer: while !stop() {
-        for (edit, ep) in neutral_edits(ev, &cur.expr, &cur.params, train) {
+        let edits = neutral_edits(ev, &cur.expr, &cur.params, train);
+        let ablations = column_ablations(&cur.expr, &cur.params, train);
+        for (edit, ep) in edits.into_iter().chain(ablations) {
             if stop() {
                 break 'outer;
             }
             let (cand, cp) = tidy(ev, &edit, &ep, train);
+            let fewer = |e: &Expr| (e.vars_used().len(), e.params_used().len());
             let simpler = cand.len() < cur.expr.len()
-                || (cand.len() == cur.expr.len()
-                    && cand.params_used().len() < cur.expr.params_used().len());
+                || (cand.len() == cur.expr.len() && fewer(&cand) < fewer(&cur.expr));
             if !simpler {
                 continue;
             }
             step += 1;
             let fitted = multistart(ev, &cand, &cp, train, seed, key ^ (step << 32), 2);
-            if fitted.fitness.is_finite() && accept(ev, &fitted) {
+            let ok = fitted.fitness.is_finite() && accept(ev, &fitted);
+            if ok {
                 chain.push(fitted.clone());
                 cur = fitted;
                 continue 'outer;
@@ -371,7 +413,9 @@ mod tests {
         vec![v]
     }
 
-    /// Prunes `f` (parameters `values`) with every edit accepted; the chain's last formula.
+    /// Prunes `f` (parameters `values`) with every edit accepted that keeps the training
+    /// fitness within 10 % of the refitted formula's (so dropping a column it needs is
+    /// refused); the chain's last formula.
     fn pruned(f: &str, values: &[f64], d: &Data) -> Option<Simplified> {
         let mut ev = Evaluator::new();
         let e = parse(f, &names(), 8).unwrap();
@@ -384,16 +428,48 @@ mod tests {
             0,
             0,
         );
+        let limit = 1.1 * base.fitness + 1e-30;
         let chain = prune(
             &mut ev,
             &base,
             std::slice::from_ref(d),
             1,
             0,
-            &mut |_, _| true,
+            &mut |_, c| c.fitness <= limit,
             &|| false,
         );
         chain.last().cloned()
+    }
+
+    /// y = 2 x1 + 0.3 fitted as `k1 x1 + k2 x4`: x4 stands in for the offset. Dropping its term
+    /// loses the offset and is refused; replacing x4 by its mean (a free parameter) gives the
+    /// truth, refitted exactly (then the factor 2.00 snaps). Every column the formula reads gets one ablation, valued its mean.
+    #[test]
+    fn a_column_standing_in_for_a_constant_is_ablated() {
+        let n = names();
+        let d = data(0.0, |x| 2.0 * x[0] + 0.3);
+        let s = pruned("k1 * x1 + k2 * x4", &[2.0, 0.2], &d).unwrap();
+        assert_eq!(text(&s.expr, &n), "2 * x1 + k1", "k1 = 2.00 snaps too");
+        let k = &s.params[0];
+        assert!((k[0] - 0.3).abs() < 1e-9, "{k:?}");
+        assert!(s.fitness < 1e-20, "{}", s.fitness);
+        let e = parse("k1 * x1 + k2 * x4", &n, 8).unwrap();
+        let ablations = column_ablations(&e, &start(&[2.0, 0.2]), std::slice::from_ref(&d));
+        assert_eq!(ablations.len(), 2);
+        let mean4 = d.column_mean(3);
+        assert!((0.5..2.0).contains(&mean4));
+        assert_eq!(text(&ablations[1].0, &n), "k1 * x1 + k2 * k3");
+        assert_eq!(ablations[1].1[0][2], mean4);
+        // no parameter free: the mean itself
+        let full = start(&[2.0, 0.2, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]);
+        let e = parse(
+            "k1 * x1 + k2 * x4 + k3 + k4 + k5 + k6 + k7 + k8 + k9 + k10",
+            &n,
+            10,
+        )
+        .unwrap();
+        let ablations = column_ablations(&e, &full, std::slice::from_ref(&d));
+        assert!(ablations[1].0.nodes.contains(&Node::Const(mean4)));
     }
 
     /// The relativistic mass m / sqrt(1 - (v/c)^2) with c = 2.5 as `k1 x1 (k2 + k3 x2^k4)^k5`:

@@ -90,6 +90,17 @@ fn fold_identities(nodes: &[Node], i: usize) -> Vec<Node> {
         // (X * k) * c = X * (k * c) with k a parameter, so that the merge step folds the
         // literal c (e.g. a unit factor of the scale-free search) into k.
         Func::Mul if let Some(m) = absorb(&a, &b).or_else(|| absorb(&b, &a)) => m,
+        // |c|^Y = exp(Y ln|c|) (4.6), exact, with ln|c| moved next to a parameter factor of Y
+        // so that the merge step folds it: c^(k x) becomes exp(k' x).
+        Func::Pow
+            if let [Node::Const(c)] = a[..]
+                && c != 0.0
+                && c.is_finite()
+                && let Some(mut m) = absorb(&b, &[Node::Const(c.abs().ln())]) =>
+        {
+            m.push(Node::Func(Func::Exp));
+            m
+        }
         // |X|^Y * |X|^Y = |X|^(2 Y) (4.6), exact.
         Func::Mul if a == b && a.last() == Some(&Node::Func(Func::Pow)) => {
             let ([ia, ib], _) = children(&a, a.len() - 1);
@@ -496,6 +507,30 @@ mod tests {
         )
         .unwrap();
         assert_eq!(text(&fold(&e), &n), "x1 * 6 + 1 + x2 / x3");
+    }
+
+    /// |c|^(k x) = exp(k ln|c| x) (4.6): the literal base folds into the weight, exactly.
+    #[test]
+    fn a_literal_base_to_a_weighted_power_becomes_an_exponential() {
+        let n = names();
+        let d = data(|a, b, _| b * (-a).exp());
+        let e = parse("0.437 ^ (k1 * x1) * x2", &n, 8).unwrap();
+        let k = 1.0 / 0.437f64.ln().abs();
+        let s = simplify(
+            &mut Evaluator::new(),
+            &e,
+            &[vec![k]],
+            std::slice::from_ref(&d),
+            1e-6,
+            &|| false,
+        );
+        assert_eq!(text(&s.expr, &n), "exp((-1) * x1) * x2", "k' = -1 snaps");
+        assert!(s.fitness < 1e-20, "{}", s.fitness);
+        // the sign of the base does not matter (4.6); without a weight nothing changes
+        let e = fold(&parse("(-2) ^ (x1 * k1)", &n, 8).unwrap());
+        assert_eq!(text(&e, &n), "exp(x1 * (k1 * 0.6931471805599453))");
+        let e = fold(&parse("2 ^ x1", &n, 8).unwrap());
+        assert_eq!(text(&e, &n), "2^x1");
     }
 
     /// A division by what folds to zero is its numerator (4.5), never a literal `/ 0`.
