@@ -361,6 +361,7 @@ pub fn spec_to_json(spec: pb::JobSpec) -> Result<Value, Status> {
                 q.point_mutation_probability,
             );
             put(&mut p, "linear_scaling", q.linear_scaling);
+            put(&mut p, "weighted_variables", q.weighted_variables);
             put(&mut p, "search_rows", q.search_rows);
             put(&mut p, "simplify_tolerance", q.simplify_tolerance);
             put(&mut p, "selection_tolerance", q.selection_tolerance);

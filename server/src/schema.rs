@@ -554,6 +554,7 @@ mod tests {
                     selection_standard_errors: Some(2.0),
                     validity_margin: Some(0.2),
                     folds: None,
+                    weighted_variables: Some(0.5),
                 };
                 let by_column = pb::SrParams {
                     split: None,

@@ -30,7 +30,8 @@
 //!    columns) and how often it reads a distractor.
 //!
 //! `cargo bench --bench sr_operon -- [interp] [power] [ratio] [gas] [suite]` runs a subset;
-//! `SR_SUITE_NOISE=5` (per cent, comma separated) runs only those noise levels of the suite.
+//! `SR_SUITE_NOISE=5` (per cent, comma separated) runs only those noise levels of the suite,
+//! `SR_SUITE_SEEDS=1,2,3,4` those seeds (default 1, 2).
 
 #[path = "common/sr.rs"]
 mod common;
@@ -843,7 +844,18 @@ fn suite_noise_levels() -> Vec<f64> {
 }
 
 fn selection_suite(dir: &Path, with_operon: bool) {
-    let (population, generations, seeds) = (500, 50, [1u64, 2]);
+    let (population, generations) = (500, 50);
+    let seeds: Vec<u64> = match std::env::var("SR_SUITE_SEEDS") {
+        Ok(s) => s
+            .split(',')
+            .map(|x| {
+                x.trim()
+                    .parse()
+                    .expect("SR_SUITE_SEEDS: seeds, comma separated")
+            })
+            .collect(),
+        Err(_) => vec![1, 2],
+    };
     println!(
         "== 5. selection suite: {} planted formulas x seeds {seeds:?}, x4 x5 (and unused x1..x3) distractors, \
          population {population}, {generations} generations; exact = rounded to 3 digits, within \

@@ -22,7 +22,8 @@ export default {
     return m ? h('p', { class: 'small' }, 'Current best formula: ', h('code', { id: 'sr-live-formula' }, m[1])) : null;
   },
   layout: ['target', 'inputs', 'functions', 'population', 'generations', 'max_nodes', 'max_params', 'local_search',
-    'train_fraction', 'time_limit_s', 'target_mse', 'formula', 'linear_scaling'],
+    'train_fraction', 'time_limit_s', 'target_mse', 'formula', 'linear_scaling',
+    'weighted_variables'],
   render(result, el) {
     const f = result.formula;
     el.append(h('p', {}, 'Formula (size ', size(f), ', ', f.nodes, ' nodes): '), h('div', { class: 'formula', id: 'sr-formula' }, math(f.latex, f.text, true)),

@@ -4,7 +4,8 @@
 //! A population of expression trees over the functions of the spec (default plus, times,
 //! protected divide (4.5), exp, power (4.6)) and the terminals input columns, random constants
 //! and parameters k1..k8 is evolved by subtree crossover, point mutation and tree mutation with
-//! elitism ([`gp`]). Every tree's parameters are calibrated separately for every dataset by a
+//! elitism ([`gp`]); with `weighted_variables` new trees carry weighted variables `k * x`
+//! ([`tree`]). Every tree's parameters are calibrated separately for every dataset by a
 //! local search ([`local_search`]: Levenberg-Marquardt on the exact reverse-mode Jacobian by
 //! default, or the thesis's Nelder-Mead), and its fitness is the sum of the datasets' MSEs
 //! (thesis Sec. 5.5): one structure, parameters per dataset. The interpreter ([`eval`]) evaluates postfix
@@ -18,7 +19,9 @@
 //! squared residuals) or within `selection_tolerance` of it, whichever is wider. Before the
 //! choice every front member is refitted from several starts (structured exponent starts 0,
 //! +-1, +-0.5, 2, seeded random ones) and pruned of near-neutral parts (an exponent ~0 or near a
-//! half integer, a tiny term, a factor ~1, a column raised to ~0), each pruning kept if its
+//! half integer, a tiny term, a factor ~1, a column raised to ~0) and then of columns it may
+//! not need (each column in turn replaced by its mean, [`refine::column_ablations`]), each
+//! pruning kept if its
 //! validation error stays within the same margin of the formula it came from, or if Schwarz's
 //! criterion (BIC) on the training rows prefers it ([`refine`]); if the chosen formula has such
 //! a pruning, the pruned one is reported. Formulas come

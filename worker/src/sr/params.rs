@@ -149,6 +149,14 @@ pub struct SrParams {
     /// linear scaling; not in the thesis). Formulas then carry up to max_params + 2 parameters.
     #[serde(default)]
     pub linear_scaling: bool,
+    /// Probability that a variable leaf of a new random tree is a weighted variable `k * x`
+    /// with a parameter of its own while one of the max_params is free (Operon's leaves are
+    /// all weighted; not in the thesis). 0 (default): bare variables, weights only by
+    /// evolution. On the real sets of the `sr_real` bench 0.5 gave higher held-out R² on
+    /// every set; on planted formulas with distractor columns it recovered fewer exactly.
+    #[serde(default)]
+    #[schemars(range(min = 0.0, max = 1.0))]
+    pub weighted_variables: f64,
     /// The search's fitness uses a seeded random subset of at most this many training rows per
     /// dataset (large data); simplification and the reported fits use all training rows.
     #[serde(default)]
@@ -261,6 +269,7 @@ impl SrParams {
             crossover_probability: default_crossover(),
             point_mutation_probability: default_point_mutation(),
             linear_scaling: false,
+            weighted_variables: 0.0,
             search_rows: None,
             simplify_tolerance: default_simplify_tolerance(),
             selection_tolerance: default_selection_tolerance(),
@@ -437,6 +446,12 @@ impl SrParams {
             0.0,
             1.0,
             "params.point_mutation_probability",
+        )?;
+        in_range(
+            self.weighted_variables,
+            0.0,
+            1.0,
+            "params.weighted_variables",
         )?;
         check(
             self.crossover_probability + self.point_mutation_probability <= 1.0,

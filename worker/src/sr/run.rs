@@ -668,7 +668,8 @@ pub(super) fn run_bounded(
         (vec![ind], vec![], None, counts)
     } else {
         let settings = GpSettings {
-            grammar: Grammar::new(&p.function_set(), names.len(), p.max_params),
+            grammar: Grammar::new(&p.function_set(), names.len(), p.max_params)
+                .with_weighted_variables(p.weighted_variables),
             population: p.population,
             generations: p.generations,
             max_nodes: p.max_nodes,

@@ -12,6 +12,9 @@ pub struct Grammar {
     pub binary: Vec<Func>,
     pub vars: usize,
     pub params: usize,
+    /// Probability that a variable leaf of a new random tree is a weighted variable
+    /// (`k * x` with a parameter of its own while one is free).
+    pub weighted: f64,
 }
 
 /// Probability that a terminal is an input variable / a parameter (the rest are constants).
@@ -34,6 +37,15 @@ impl Grammar {
                 .collect(),
             vars,
             params,
+            weighted: 0.0,
+        }
+    }
+
+    /// The grammar with a share `p` of weighted variable leaves in new trees.
+    pub fn with_weighted_variables(self, p: f64) -> Self {
+        Grammar {
+            weighted: p,
+            ..self
         }
     }
 
@@ -53,6 +65,17 @@ impl Grammar {
         }
     }
 
+    /// The lowest parameter index not used in `nodes`, or a random one when all are.
+    fn free_param(&self, rng: &mut Rng, nodes: &[Node], taken: u64) -> u8 {
+        let used = taken | param_mask(nodes);
+        let free = (!used).trailing_zeros() as usize;
+        if free < self.params {
+            free as u8
+        } else {
+            rng.below(self.params) as u8
+        }
+    }
+
     fn function(&self, rng: &mut Rng) -> Func {
         let n = self.unary.len() + self.binary.len();
         let i = rng.below(n);
@@ -64,18 +87,31 @@ impl Grammar {
     }
 
     /// Appends a random tree of depth <= `depth` in postfix order: `full` puts functions on
-    /// every level above the last, otherwise (grow) each node is a function or a terminal.
-    fn build(&self, rng: &mut Rng, depth: usize, full: bool, out: &mut Vec<Node>) {
+    /// every level above the last, otherwise (grow) each node is a function or a terminal. A
+    /// weighted variable (`k * x`, three nodes, see [`Grammar::weighted`]) is one leaf; its k
+    /// is the lowest parameter not in `taken` or the tree so far, while there is one.
+    fn build(&self, rng: &mut Rng, depth: usize, full: bool, taken: u64, out: &mut Vec<Node>) {
         let n_funcs = self.unary.len() + self.binary.len();
         let n_terms = 3; // variables, constants, parameters as terminal kinds
         let leaf = depth <= 1 || n_funcs == 0 || (!full && rng.below(n_funcs + n_terms) >= n_funcs);
         if leaf {
-            out.push(self.terminal(rng));
+            let t = self.terminal(rng);
+            if matches!(t, Node::Var(_))
+                && self.params > 0
+                && self.weighted > 0.0
+                && rng.uniform() < self.weighted
+            {
+                out.push(Node::Param(self.free_param(rng, out, taken)));
+                out.push(t);
+                out.push(Node::Func(Func::Mul));
+            } else {
+                out.push(t);
+            }
             return;
         }
         let f = self.function(rng);
         for _ in 0..f.arity() {
-            self.build(rng, depth - 1, full, out);
+            self.build(rng, depth - 1, full, taken, out);
         }
         out.push(Node::Func(f));
     }
@@ -84,6 +120,18 @@ impl Grammar {
     /// half-and-half: depth uniform in 2..=max_depth, grow or full at random; too large
     /// trees are redrawn).
     pub fn random_tree(&self, rng: &mut Rng, max_depth: usize, max_nodes: usize) -> Expr {
+        self.random_subtree(rng, max_depth, max_nodes, 0)
+    }
+
+    /// [`Grammar::random_tree`] for a tree that will sit beside the parameters in `taken` (a
+    /// bit per index): its weighted variables take other parameters while there are any.
+    fn random_subtree(
+        &self,
+        rng: &mut Rng,
+        max_depth: usize,
+        max_nodes: usize,
+        taken: u64,
+    ) -> Expr {
         let mut out = Vec::with_capacity(max_nodes);
         for attempt in 0..64 {
             out.clear();
@@ -94,7 +142,7 @@ impl Grammar {
                 2 + rng.below(top - 1)
             };
             let full = attempt < 32 && rng.uniform() < 0.5;
-            self.build(rng, depth, full, &mut out);
+            self.build(rng, depth, full, taken, &mut out);
             if out.len() <= max_nodes {
                 return Expr::new(out);
             }
@@ -162,15 +210,79 @@ impl Grammar {
         max_nodes: usize,
     ) -> Expr {
         let at = rng.below(e.len());
-        let new = self.random_tree(rng, max_depth, max_nodes);
+        let new = self.random_subtree(rng, max_depth, max_nodes, param_mask(&e.nodes));
         e.replace_subtree(at, &new.nodes)
     }
+}
+
+/// The parameter indices in `nodes`, a bit per index.
+fn param_mask(nodes: &[Node]) -> u64 {
+    nodes.iter().fold(0, |m, n| match n {
+        Node::Param(p) => m | 1 << p,
+        _ => m,
+    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::sr::expr::is_well_formed;
+
+    /// With every variable leaf weighted, each variable of a new tree sits in `k * x`, and the
+    /// k are distinct while the parameters last (also beside the host's in tree mutation).
+    #[test]
+    fn weighted_variable_leaves_take_parameters_of_their_own() {
+        let g =
+            Grammar::new(&[Func::Add, Func::Mul, Func::Exp], 3, 16).with_weighted_variables(1.0);
+        let mut rng = Rng::new(7);
+        let mut weighted = 0;
+        for _ in 0..500 {
+            let e = g.random_tree(&mut rng, 4, 40);
+            let mut ks = Vec::new();
+            for (i, n) in e.nodes.iter().enumerate() {
+                if let Node::Var(_) = n {
+                    assert!(
+                        matches!(e.nodes[i - 1], Node::Param(_))
+                            && e.nodes[i + 1] == Node::Func(Func::Mul),
+                        "{:?}",
+                        e.nodes
+                    );
+                    let Node::Param(k) = e.nodes[i - 1] else {
+                        unreachable!()
+                    };
+                    ks.push(k);
+                    weighted += 1;
+                }
+            }
+            let n = ks.len();
+            ks.sort_unstable();
+            ks.dedup();
+            assert_eq!(ks.len(), n, "{:?}", e.nodes);
+            let host = Expr::new(vec![Node::Param(0), Node::Var(0), Node::Func(Func::Mul)]);
+            let m = g.tree_mutation(&host, &mut rng, 3, 40);
+            for i in 1..m.len().saturating_sub(1) {
+                let host_leaf = i == 1 && m.nodes[..3] == host.nodes[..];
+                if let (Node::Param(k), Node::Var(_), Node::Func(Func::Mul)) =
+                    (m.nodes[i - 1], m.nodes[i], m.nodes[i + 1])
+                {
+                    assert!(host_leaf || k != 0, "{:?}", m.nodes);
+                }
+            }
+        }
+        assert!(weighted > 500, "{weighted}");
+        // without weights, no draw is spent: the same trees as a grammar that never had them
+        let plain = Grammar::new(&[Func::Add, Func::Mul, Func::Exp], 3, 16);
+        let (mut a, mut b) = (Rng::new(3), Rng::new(3));
+        for _ in 0..50 {
+            assert_eq!(
+                plain.random_tree(&mut a, 5, 25),
+                plain
+                    .clone()
+                    .with_weighted_variables(0.0)
+                    .random_tree(&mut b, 5, 25)
+            );
+        }
+    }
 
     #[test]
     fn random_trees_and_operators_keep_trees_well_formed_and_bounded() {
