@@ -83,6 +83,12 @@ pub trait Real:
     fn rsub(self, a: f64) -> Self {
         Self::cst(a) - self
     }
+    /// Linear interpolation `self + (b - self) f` (computed so), recorded as one operation of
+    /// partials 1 - f and f (three as written): the delay lines' lookups and the actuators' lag.
+    #[inline]
+    fn lerp(self, b: Self, f: f64) -> Self {
+        self + (b - self) * f
+    }
     /// One step of the linearly implicit Euler scheme: with `jacobian` given, refactors
     /// A = I - h J into `lu`; returns A^-1 h f (h f when A is singular). The `Var` version
     /// records the adjoint of the solve, d(dy) = A^-1 (h df + h dJ dy).
@@ -386,11 +392,15 @@ impl Tape {
         for &(v, w) in seeds {
             adj[v.i as usize] += w;
         }
-        for (k, node) in self.nodes.iter().enumerate().take(top + 1).skip(1).rev() {
+        // An index loop: the iterator chain this was (enumerate, take, skip, rev) swept the same
+        // tape in about 1.5 times the time.
+        let nodes = &self.nodes[..(top + 1).min(self.nodes.len())];
+        for k in (1..nodes.len()).rev() {
             let a = adj[k];
             if a == 0.0 {
                 continue;
             }
+            let node = &nodes[k];
             adj[node.parent[0] as usize] += a * node.partial[0];
             adj[node.parent[1] as usize] += a * node.partial[1];
         }
@@ -706,6 +716,10 @@ impl Real for Var {
     }
     fn rsub(self, a: f64) -> Self {
         self.unary(a - self.v, -1.0)
+    }
+    #[inline]
+    fn lerp(self, b: Self, f: f64) -> Self {
+        Var::binary(self, b, self.v + (b.v - self.v) * f, 1.0 - f, f)
     }
     fn w_solve(
         lu: &mut Option<VarLu>,

@@ -44,7 +44,7 @@ impl<T: Real> Actuator<T> {
     pub fn step(&mut self, u_des: T) -> T {
         self.desired.push([u_des]);
         let u = self.desired.at(self.p.delay)[0];
-        self.position = u + (self.position - u) * self.decay;
+        self.position = u.lerp(self.position, self.decay);
         self.position
     }
 

@@ -50,7 +50,7 @@ impl<const K: usize, T: Real> DelayLine<K, T> {
         let (a, b) = (&self.buf[i], &self.buf[i + 1]);
         let mut out = [T::cst(0.0); K];
         for j in 0..K {
-            out[j] = a[j] + (b[j] - a[j]) * f;
+            out[j] = a[j].lerp(b[j], f);
         }
         out
     }
