@@ -65,6 +65,37 @@ mod ix {
     pub const PF: usize = 11;
 }
 
+/// Which states each quantity of the right-hand side depends on (bit i: state i), for the
+/// Jacobian's perturbed evaluations ([`Engine::rhs_reusing`]): the pressures, the flow
+/// components of [`Engine::flows`], and the rows of each balance.
+mod dep {
+    use super::ix::*;
+
+    pub const fn bit(i: usize) -> u16 {
+        1 << i
+    }
+    pub const P21: u16 = bit(M21) | bit(T21);
+    pub const P2: u16 = bit(M2) | bit(T2);
+    pub const P3: u16 = bit(M3) | bit(T3);
+    pub const P4: u16 = bit(M4) | bit(T4);
+    pub const COMPRESSOR: u16 = P21 | bit(WTC);
+    pub const THROTTLE: u16 = P21 | P2;
+    pub const EGR: u16 = P3 | P2;
+    pub const CYLINDER: u16 = P2 | P3;
+    pub const TURBINE: u16 = bit(WTC) | P3 | P4;
+    /// The boost receiver: its state, the compressor, the throttle.
+    pub const R21: u16 = P21 | COMPRESSOR | THROTTLE;
+    /// The intake receiver: its state, the throttle (and T21), the EGR, the cylinder flow,
+    /// the exhaust's burnt-gas fraction.
+    pub const R2: u16 = P2 | bit(X2) | THROTTLE | EGR | CYLINDER | bit(X3);
+    /// The exhaust receiver: its state, the turbine, the EGR, the manifold's heat loss (T3).
+    pub const R3: u16 = P3 | bit(X3) | TURBINE | EGR;
+    /// The after-turbine receiver: its state, the turbine, the tail pipe.
+    pub const R4: u16 = P4 | TURBINE;
+    /// The turbocharger: its speed, the turbine and compressor powers.
+    pub const RWTC: u16 = bit(WTC) | TURBINE | COMPRESSOR;
+}
+
 /// The integration method (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Method {
@@ -169,6 +200,9 @@ pub struct Flows<T = f64> {
     pub m_tail: T,
     pub q_manifold: T,
 }
+
+/// The right-hand side dy/dt at a state and the flows there ([`Engine::rhs`]).
+type Rhs<T> = (State<T>, Flows<T>);
 
 /// Everything held constant over one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -567,151 +601,267 @@ impl<T: Real> Engine<T> {
 
     /// Gas-path flows at state `y` for the given actuator positions.
     fn flows(&self, y: &State<T>, n: f64, u_vtg: T, u_egr: T, u_thr: T) -> Flows<T> {
+        self.flows_reusing(y, n, u_vtg, u_egr, u_thr, None)
+    }
+
+    /// [`Engine::flows`], with `reuse = Some((base, changed))`: `base` the flows at a state that
+    /// differs from `y` only in the states of the bit set `changed` (bit i: state i), each
+    /// quantity that depends on none of them taken from `base` (the same inputs, so the same
+    /// value: the Jacobian's perturbed evaluations, [`Engine::jacobian`]).
+    fn flows_reusing(
+        &self,
+        y: &State<T>,
+        n: f64,
+        u_vtg: T,
+        u_egr: T,
+        u_thr: T,
+        reuse: Option<(&Flows<T>, u16)>,
+    ) -> Flows<T> {
+        // the base's value of a quantity that depends on the states `mask` only, when none of
+        // them changed
+        let kept = |mask: u16| {
+            reuse
+                .filter(|&(_, changed)| changed & mask == 0)
+                .map(|r| r.0)
+        };
         let p = &self.p;
         let g = &p.gas;
         let r = &p.receivers;
         let (t21, t2, t3, t4) = (y[ix::T21], y[ix::T2], y[ix::T3], y[ix::T4]);
-        let p_21 = r.boost.pressure(self.air, y[ix::M21], t21);
-        let p_2 = r.intake.pressure(self.air, y[ix::M2], t2);
-        let p_3 = r.exhaust.pressure(self.exh, y[ix::M3], t3);
-        let p_4 = r.after_turbine.pressure(self.exh, y[ix::M4], t4);
-        let comp = Compressor::with_orifice(
-            &p.compressor,
-            g.kappa_air,
-            g.cp_air,
-            g.r_air,
-            self.psi_orifice,
+        let p_21 =
+            kept(dep::P21).map_or_else(|| r.boost.pressure(self.air, y[ix::M21], t21), |b| b.p_21);
+        let p_2 =
+            kept(dep::P2).map_or_else(|| r.intake.pressure(self.air, y[ix::M2], t2), |b| b.p_2);
+        let p_3 =
+            kept(dep::P3).map_or_else(|| r.exhaust.pressure(self.exh, y[ix::M3], t3), |b| b.p_3);
+        let p_4 = kept(dep::P4).map_or_else(
+            || r.after_turbine.pressure(self.exh, y[ix::M4], t4),
+            |b| b.p_4,
         );
-        let c = comp.eval(y[ix::WTC], g.p_amb, g.t_amb, p_21);
-        let t_ic = p.intercooler.outlet(c.mass_flow, c.t_out);
-        let m_thr =
-            self.psi_thr
-                .mass_flow(throttle_area(&p.throttle, u_thr), p_21, t21, p_2, g.r_air);
-        let m_egr = self
-            .psi_egr
-            .mass_flow(egr_area(&p.egr_valve, u_egr), p_3, t3, p_2, g.r_exh);
-        let t_egr = p.egr_cooler.outlet(m_egr, t3);
-        let lambda_l = p.cylinder.volumetric_efficiency(n, p_2, p_3);
-        let m_ei = p.cylinder.intake_flow(lambda_l, n, p_2 / (t2 * g.r_air));
-        let turb = Turbine {
-            p: &p.turbine,
-            kappa: g.kappa_exh,
-            cp: g.cp_exh(),
-            r: g.r_exh,
+        let (m_c, t_c, power_c, surge_ratio, t_ic) = match kept(dep::COMPRESSOR) {
+            Some(b) => (b.m_c, b.t_c, b.power_c, b.surge_ratio, b.t_ic),
+            None => {
+                let comp = Compressor::with_orifice(
+                    &p.compressor,
+                    g.kappa_air,
+                    g.cp_air,
+                    g.r_air,
+                    self.psi_orifice,
+                );
+                let c = comp.eval(y[ix::WTC], g.p_amb, g.t_amb, p_21);
+                let t_ic = p.intercooler.outlet(c.mass_flow, c.t_out);
+                (c.mass_flow, c.t_out, c.power, c.surge_ratio, t_ic)
+            }
         };
-        let tu = turb.eval(u_vtg.clamp(0.0, 1.0), y[ix::WTC], p_3, t3, p_4);
-        let m_tail = p.tailpipe.mass_flow(p_4, t4, g.p_amb, g.r_exh);
+        let m_thr = kept(dep::THROTTLE).map_or_else(
+            || {
+                self.psi_thr
+                    .mass_flow(throttle_area(&p.throttle, u_thr), p_21, t21, p_2, g.r_air)
+            },
+            |b| b.m_thr,
+        );
+        let (m_egr, t_egr) = match kept(dep::EGR) {
+            Some(b) => (b.m_egr, b.t_egr),
+            None => {
+                let m_egr =
+                    self.psi_egr
+                        .mass_flow(egr_area(&p.egr_valve, u_egr), p_3, t3, p_2, g.r_exh);
+                (m_egr, p.egr_cooler.outlet(m_egr, t3))
+            }
+        };
+        let (lambda_l, m_ei) = match kept(dep::CYLINDER) {
+            Some(b) => (b.lambda_l, b.m_ei),
+            None => {
+                let lambda_l = p.cylinder.volumetric_efficiency(n, p_2, p_3);
+                (
+                    lambda_l,
+                    p.cylinder.intake_flow(lambda_l, n, p_2 / (t2 * g.r_air)),
+                )
+            }
+        };
+        let (m_t, t_t, power_t) = match kept(dep::TURBINE) {
+            Some(b) => (b.m_t, b.t_t, b.power_t),
+            None => {
+                let turb = Turbine {
+                    p: &p.turbine,
+                    kappa: g.kappa_exh,
+                    cp: g.cp_exh(),
+                    r: g.r_exh,
+                };
+                let tu = turb.eval(u_vtg.clamp(0.0, 1.0), y[ix::WTC], p_3, t3, p_4);
+                (tu.mass_flow, tu.t_out, tu.power)
+            }
+        };
+        let m_tail = kept(dep::P4).map_or_else(
+            || p.tailpipe.mass_flow(p_4, t4, g.p_amb, g.r_exh),
+            |b| b.m_tail,
+        );
+        let q_manifold = kept(dep::bit(ix::T3)).map_or_else(
+            || t3.rsub(p.exhaust.manifold_t_wall) * p.exhaust.manifold_ha,
+            |b| b.q_manifold,
+        );
         Flows {
             p_21,
             p_2,
             p_3,
             p_4,
-            m_c: c.mass_flow,
-            t_c: c.t_out,
-            power_c: c.power,
-            surge_ratio: c.surge_ratio,
+            m_c,
+            t_c,
+            power_c,
+            surge_ratio,
             t_ic,
             m_thr,
             m_egr,
             t_egr,
             m_ei,
             lambda_l,
-            m_t: tu.mass_flow,
-            t_t: tu.t_out,
-            power_t: tu.power,
+            m_t,
+            t_t,
+            power_t,
             m_tail,
-            q_manifold: t3.rsub(p.exhaust.manifold_t_wall) * p.exhaust.manifold_ha,
+            q_manifold,
         }
     }
 
     /// The right-hand side dy/dt for the inputs held over a step.
-    fn rhs(&self, y: &State<T>, h: &Held<T>) -> (State<T>, Flows<T>) {
+    fn rhs(&self, y: &State<T>, h: &Held<T>) -> Rhs<T> {
+        let (d, f, _) = self.rhs_reusing(y, h, None);
+        (d, f)
+    }
+
+    /// [`Engine::rhs`], with `reuse = Some((base, changed))` as in [`Engine::flows_reusing`]:
+    /// `base` the right-hand side and flows at a state that differs from `y` only in the states
+    /// of the bit set `changed`; the rows of the balances that depend on none of them are
+    /// `base`'s. Also returns the bit set of the rows computed afresh.
+    fn rhs_reusing(
+        &self,
+        y: &State<T>,
+        h: &Held<T>,
+        reuse: Option<(&Rhs<T>, u16)>,
+    ) -> (State<T>, Flows<T>, u16) {
         let p = &self.p;
         let r = &p.receivers;
-        let f = self.flows(y, h.n, h.u_vtg, h.u_egr, h.u_thr);
+        let f = self.flows_reusing(
+            y,
+            h.n,
+            h.u_vtg,
+            h.u_egr,
+            h.u_thr,
+            reuse.map(|(b, changed)| (&b.1, changed)),
+        );
+        let (mut d, mut fresh) = match reuse {
+            Some((b, _)) => (b.0, 0u16),
+            None => (State::<T>::from_element(T::cst(0.0)), u16::MAX),
+        };
+        // whether the rows `rows`, which depend on the states `mask`, are to be computed
+        let mut due = |mask: u16, rows: u16| {
+            let due = reuse.is_none_or(|(_, changed)| changed & mask != 0);
+            if due {
+                fresh |= rows;
+            }
+            due
+        };
         let zero = T::cst(0.0);
-        let mut d = State::<T>::from_element(zero);
-        let r21 = r.boost.rates(
-            self.air,
-            y[ix::M21],
-            y[ix::T21],
-            zero,
-            &[Inflow {
-                m: f.m_c,
-                t: f.t_ic,
-                x: zero,
-            }],
-            f.m_thr,
-            zero,
-            zero,
-        );
-        d[ix::M21] = r21.dm;
-        d[ix::T21] = r21.dt;
-        let r2 = r.intake.rates(
-            self.air,
-            y[ix::M2],
-            y[ix::T2],
-            y[ix::X2],
-            &[
-                Inflow {
-                    m: f.m_thr,
-                    t: y[ix::T21],
+        if due(dep::R21, dep::bit(ix::M21) | dep::bit(ix::T21)) {
+            let r21 = r.boost.rates(
+                self.air,
+                y[ix::M21],
+                y[ix::T21],
+                zero,
+                &[Inflow {
+                    m: f.m_c,
+                    t: f.t_ic,
                     x: zero,
-                },
-                Inflow {
-                    m: f.m_egr,
-                    t: f.t_egr,
-                    x: y[ix::X3],
-                },
-            ],
-            f.m_ei,
-            zero,
-            h.x_pipe2,
-        );
-        d[ix::M2] = r2.dm;
-        d[ix::T2] = r2.dt;
-        d[ix::X2] = r2.dx;
-        let r3 = r.exhaust.rates(
-            self.exh,
-            y[ix::M3],
-            y[ix::T3],
-            y[ix::X3],
-            &[Inflow {
-                m: h.m_out,
-                t: h.t_eo,
-                x: h.x_out,
-            }],
-            f.m_t + f.m_egr,
-            f.q_manifold,
-            h.x_pipe3,
-        );
-        d[ix::M3] = r3.dm;
-        d[ix::T3] = r3.dt;
-        d[ix::X3] = r3.dx;
-        let r4 = r.after_turbine.rates(
-            self.exh,
-            y[ix::M4],
-            y[ix::T4],
-            zero,
-            &[Inflow {
-                m: f.m_t,
-                t: f.t_t,
-                x: zero,
-            }],
-            f.m_tail,
-            zero,
-            zero,
-        );
-        d[ix::M4] = r4.dm;
-        d[ix::T4] = r4.dt;
-        // Turbocharger inertia (B.42) as a power balance: Theta w dw/dt = P_t - P_c - k w^2.
-        let tc = &p.turbo;
-        let w = y[ix::WTC];
-        d[ix::WTC] = (f.power_t - f.power_c) / (smax(w, tc.w_floor, 0.5 * tc.w_floor) * tc.inertia)
-            - w * tc.damping / tc.inertia;
-        let w_e = h.n * std::f64::consts::PI / 30.0;
-        d[ix::PF] = p.rail.dp_dt(y[ix::PF], w_e, h.m_f, h.u_dcv, h.u_pcv);
-        (d, f)
+                }],
+                f.m_thr,
+                zero,
+                zero,
+            );
+            d[ix::M21] = r21.dm;
+            d[ix::T21] = r21.dt;
+        }
+        if due(
+            dep::R2,
+            dep::bit(ix::M2) | dep::bit(ix::T2) | dep::bit(ix::X2),
+        ) {
+            let r2 = r.intake.rates(
+                self.air,
+                y[ix::M2],
+                y[ix::T2],
+                y[ix::X2],
+                &[
+                    Inflow {
+                        m: f.m_thr,
+                        t: y[ix::T21],
+                        x: zero,
+                    },
+                    Inflow {
+                        m: f.m_egr,
+                        t: f.t_egr,
+                        x: y[ix::X3],
+                    },
+                ],
+                f.m_ei,
+                zero,
+                h.x_pipe2,
+            );
+            d[ix::M2] = r2.dm;
+            d[ix::T2] = r2.dt;
+            d[ix::X2] = r2.dx;
+        }
+        if due(
+            dep::R3,
+            dep::bit(ix::M3) | dep::bit(ix::T3) | dep::bit(ix::X3),
+        ) {
+            let r3 = r.exhaust.rates(
+                self.exh,
+                y[ix::M3],
+                y[ix::T3],
+                y[ix::X3],
+                &[Inflow {
+                    m: h.m_out,
+                    t: h.t_eo,
+                    x: h.x_out,
+                }],
+                f.m_t + f.m_egr,
+                f.q_manifold,
+                h.x_pipe3,
+            );
+            d[ix::M3] = r3.dm;
+            d[ix::T3] = r3.dt;
+            d[ix::X3] = r3.dx;
+        }
+        if due(dep::R4, dep::bit(ix::M4) | dep::bit(ix::T4)) {
+            let r4 = r.after_turbine.rates(
+                self.exh,
+                y[ix::M4],
+                y[ix::T4],
+                zero,
+                &[Inflow {
+                    m: f.m_t,
+                    t: f.t_t,
+                    x: zero,
+                }],
+                f.m_tail,
+                zero,
+                zero,
+            );
+            d[ix::M4] = r4.dm;
+            d[ix::T4] = r4.dt;
+        }
+        if due(dep::RWTC, dep::bit(ix::WTC)) {
+            // Turbocharger inertia (B.42) as a power balance: Theta w dw/dt = P_t - P_c - k w^2.
+            let tc = &p.turbo;
+            let w = y[ix::WTC];
+            d[ix::WTC] = (f.power_t - f.power_c)
+                / (smax(w, tc.w_floor, 0.5 * tc.w_floor) * tc.inertia)
+                - w * tc.damping / tc.inertia;
+        }
+        if due(dep::bit(ix::PF), dep::bit(ix::PF)) {
+            let w_e = h.n * std::f64::consts::PI / 30.0;
+            d[ix::PF] = p.rail.dp_dt(y[ix::PF], w_e, h.m_f, h.u_dcv, h.u_pcv);
+        }
+        (d, f, fresh)
     }
 
     /// Torque model at the current combustion event for fuel `m_f` [kg/s], with the burn
@@ -1021,11 +1171,11 @@ impl<T: Real> Engine<T> {
         let h = self.settings.step;
         match self.settings.method {
             Method::LinearlyImplicitEuler { jacobian_every } => {
-                let (f, _) = self.rhs(&self.y, held);
+                let base = self.rhs(&self.y, held);
                 let refresh =
                     self.lu.is_none() || self.steps.is_multiple_of(jacobian_every.max(1) as u64);
-                let j = refresh.then(|| self.jacobian(&self.y, held, &f));
-                let dy = T::w_solve(&mut self.lu, j.as_ref(), h, &f.into());
+                let j = refresh.then(|| self.jacobian(&self.y, held, &base));
+                let dy = T::w_solve(&mut self.lu, j.as_ref(), h, &base.0.into());
                 for (y, d) in self.y.iter_mut().zip(dy) {
                     *y += d;
                 }
@@ -1045,19 +1195,25 @@ impl<T: Real> Engine<T> {
         self.sanitize();
     }
 
-    /// Forward-difference Jacobian of the held right-hand side, by columns (`j[i]` = df/dy_i).
-    fn jacobian(&self, y: &State<T>, held: &Held<T>, f: &State<T>) -> [[T; N]; N] {
-        const SCALE: [f64; N] = [
-            1e-4, 300.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1e4, 1e8,
-        ];
+    /// Forward-difference Jacobian of the held right-hand side, by columns (`j[i]` = df/dy_i),
+    /// at `y` where the right-hand side and flows are `base`. Each perturbed evaluation
+    /// recomputes only what depends on the perturbed state ([`Engine::rhs_reusing`]); a row it
+    /// takes from `base` has the difference (f_r - f_r) / d, a constant 0 (in the same
+    /// operations, so the same bits as the dense evaluation), which records nothing.
+    fn jacobian(&self, y: &State<T>, held: &Held<T>, base: &Rhs<T>) -> [[T; N]; N] {
+        let f = &base.0;
         let mut j = [[T::cst(0.0); N]; N];
         for (i, col) in j.iter_mut().enumerate() {
-            let d = (y[i].abs() + SCALE[i]) * 1e-7;
+            let d = jacobian_step(y, i);
             let mut yp = *y;
             yp[i] += d;
-            let (fp, _) = self.rhs(&yp, held);
+            let (fp, _, fresh) = self.rhs_reusing(&yp, held, Some((base, dep::bit(i))));
             for (r, c) in col.iter_mut().enumerate() {
-                *c = (fp[r] - f[r]) / d;
+                *c = if fresh & dep::bit(r) != 0 {
+                    (fp[r] - f[r]) / d
+                } else {
+                    T::cst((fp[r].val() - f[r].val()) / d.val())
+                };
             }
         }
         j
@@ -1088,6 +1244,15 @@ impl<T: Real> Engine<T> {
             self.act_thr.position,
         )
     }
+}
+
+/// The forward-difference step of state i in [`Engine::jacobian`]: 1e-7 (|y_i| + scale_i),
+/// in the state's units.
+fn jacobian_step<T: Real>(y: &State<T>, i: usize) -> T {
+    const SCALE: [f64; N] = [
+        1e-4, 300.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1.0, 1e-4, 300.0, 1e4, 1e8,
+    ];
+    (y[i].abs() + SCALE[i]) * 1e-7
 }
 
 /// The fuel flow [kg/s] of the feed-forward controller (7.2, Table 7.2) for the values of the
@@ -1169,5 +1334,65 @@ impl<T: Real> Flows<T> {
             m_tail: g(self.m_tail),
             q_manifold: g(self.q_manifold),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_jacobian_reusing_the_unperturbed_evaluation_is_the_dense_one_bit_for_bit() {
+        // Away from a steady state (a VTG and EGR step), every column against the full
+        // right-hand side at the perturbed state: the same bits, and the skipped rows zero.
+        let mut cmd = Command {
+            n: 2000.0,
+            dn_dt: 0.0,
+            u_vtg: 0.6,
+            u_egr: 0.2,
+            u_thr: 1.0,
+            p_f_des: 1e8,
+            u_soi: -4.0,
+            fuel: Fuel::Flow(4e-3),
+        };
+        let mut e = Engine::new(EngineParams::light_duty(), Settings::default(), &cmd);
+        e.settle(&cmd, 0.3);
+        (cmd.u_vtg, cmd.u_egr) = (0.3, 0.5);
+        for _ in 0..15 {
+            e.step(&cmd);
+        }
+        let f = e.current_flows(cmd.n);
+        let held = Held {
+            n: cmd.n,
+            u_vtg: e.act_vtg.position,
+            u_egr: e.act_egr.position,
+            u_thr: e.act_thr.position,
+            u_dcv: e.act_dcv.position,
+            u_pcv: e.act_pcv.position,
+            m_f: 4e-3,
+            m_out: f.m_ei + 4e-3,
+            t_eo: e.y[ix::T3] + 50.0,
+            x_out: 0.35,
+            x_pipe2: e.y[ix::X2] * 1.1,
+            x_pipe3: e.y[ix::X3] * 0.9,
+        };
+        let base = e.rhs(&e.y, &held);
+        let j = e.jacobian(&e.y, &held, &base);
+        let mut zeros = 0;
+        for (i, col) in j.iter().enumerate() {
+            let d = jacobian_step(&e.y, i);
+            let mut yp = e.y;
+            yp[i] += d;
+            let (fp, _) = e.rhs(&yp, &held);
+            for (r, c) in col.iter().enumerate() {
+                assert_eq!(
+                    c.to_bits(),
+                    ((fp[r] - base.0[r]) / d).to_bits(),
+                    "J[{r}][{i}]"
+                );
+                zeros += usize::from(*c == 0.0);
+            }
+        }
+        assert!(zeros > 40, "{zeros} zeros: the sparsity the reuse skips");
     }
 }
