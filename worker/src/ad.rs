@@ -434,9 +434,11 @@ impl Var {
     /// A node of value `v` with the given parents and partial derivatives: for results of
     /// iterative solves (the implicit function theorem) and other hand-derived operations.
     /// More than two recorded parents become a chain: each node adds one parent to the
-    /// previous (partial 1), the last is the result.
+    /// previous (partial 1), the last is the result. Edges of partial 0 are left out.
     pub fn custom(v: f64, edges: &[(Var, f64)]) -> Var {
-        let mut recorded = edges.iter().filter(|(x, _)| x.i != CONST);
+        // an edge of partial 0 adds nothing to the adjoint (the integrator's solve has many:
+        // its matrix's inverse is block-sparse where the Jacobian is)
+        let mut recorded = edges.iter().filter(|(x, d)| x.i != CONST && *d != 0.0);
         let Some(&(first, d0)) = recorded.next() else {
             return Var { v, i: CONST };
         };

@@ -66,7 +66,7 @@ mod ix {
 }
 
 /// Which states each quantity of the right-hand side depends on (bit i: state i), for the
-/// Jacobian's perturbed evaluations ([`Engine::rhs_reusing`]): the pressures, the flow
+/// Jacobian's perturbed evaluations ([`Engine::rates`]): the pressures, the flow
 /// components of [`Engine::flows`], and the rows of each balance.
 mod dep {
     use super::ix::*;
@@ -607,7 +607,8 @@ impl<T: Real> Engine<T> {
     /// [`Engine::flows`], with `reuse = Some((base, changed))`: `base` the flows at a state that
     /// differs from `y` only in the states of the bit set `changed` (bit i: state i), each
     /// quantity that depends on none of them taken from `base` (the same inputs, so the same
-    /// value: the Jacobian's perturbed evaluations, [`Engine::jacobian`]).
+    /// value: the Jacobian's perturbed evaluations, [`Engine::jacobian`], recompute only what
+    /// the perturbed state changes).
     fn flows_reusing(
         &self,
         y: &State<T>,
@@ -723,34 +724,28 @@ impl<T: Real> Engine<T> {
         }
     }
 
-    /// The right-hand side dy/dt for the inputs held over a step.
+    /// The right-hand side dy/dt for the inputs held over a step, and the flows.
     fn rhs(&self, y: &State<T>, h: &Held<T>) -> Rhs<T> {
-        let (d, f, _) = self.rhs_reusing(y, h, None);
-        (d, f)
+        let f = self.flows(y, h.n, h.u_vtg, h.u_egr, h.u_thr);
+        (self.rates(y, h, &f, None).0, f)
     }
 
-    /// [`Engine::rhs`], with `reuse = Some((base, changed))` as in [`Engine::flows_reusing`]:
-    /// `base` the right-hand side and flows at a state that differs from `y` only in the states
-    /// of the bit set `changed`; the rows of the balances that depend on none of them are
-    /// `base`'s. Also returns the bit set of the rows computed afresh.
-    fn rhs_reusing(
+    /// The right-hand side dy/dt at `y` from the flows `f` there (the balances of the
+    /// receivers, the turbocharger and the rail). With `reuse = Some((base, changed))`, `base`
+    /// the right-hand side at a state that differs from `y` only in the states of the bit set
+    /// `changed`: the rows that depend on none of them are `base`'s (as in
+    /// [`Engine::flows_reusing`]). Also returns the bit set of the rows computed afresh.
+    fn rates(
         &self,
         y: &State<T>,
         h: &Held<T>,
-        reuse: Option<(&Rhs<T>, u16)>,
-    ) -> (State<T>, Flows<T>, u16) {
+        f: &Flows<T>,
+        reuse: Option<(&State<T>, u16)>,
+    ) -> (State<T>, u16) {
         let p = &self.p;
         let r = &p.receivers;
-        let f = self.flows_reusing(
-            y,
-            h.n,
-            h.u_vtg,
-            h.u_egr,
-            h.u_thr,
-            reuse.map(|(b, changed)| (&b.1, changed)),
-        );
         let (mut d, mut fresh) = match reuse {
-            Some((b, _)) => (b.0, 0u16),
+            Some((b, _)) => (*b, 0u16),
             None => (State::<T>::from_element(T::cst(0.0)), u16::MAX),
         };
         // whether the rows `rows`, which depend on the states `mask`, are to be computed
@@ -861,7 +856,7 @@ impl<T: Real> Engine<T> {
             let w_e = h.n * std::f64::consts::PI / 30.0;
             d[ix::PF] = p.rail.dp_dt(y[ix::PF], w_e, h.m_f, h.u_dcv, h.u_pcv);
         }
-        (d, f, fresh)
+        (d, fresh)
     }
 
     /// Torque model at the current combustion event for fuel `m_f` [kg/s], with the burn
@@ -1109,7 +1104,7 @@ impl<T: Real> Engine<T> {
             power_t: f0.power_t,
         };
         // integrate the gas path over [t, t + h]
-        self.integrate(&held);
+        self.integrate(&held, &f0);
         // record this step's events in the histories
         let mut r = [T::cst(0.0); rec::K];
         r[rec::M_EI] = f0.m_ei;
@@ -1167,11 +1162,13 @@ impl<T: Real> Engine<T> {
         self.burn_offset = phi - self.p.burn.phi_b50(u_soi, n, m_f_cyc, p_f);
     }
 
-    fn integrate(&mut self, held: &Held<T>) {
+    /// One step of the integrator from the state `y` where the flows are `f0` (those the step
+    /// computed for its events: the same inputs).
+    fn integrate(&mut self, held: &Held<T>, f0: &Flows<T>) {
         let h = self.settings.step;
         match self.settings.method {
             Method::LinearlyImplicitEuler { jacobian_every } => {
-                let base = self.rhs(&self.y, held);
+                let base = (self.rates(&self.y, held, f0, None).0, *f0);
                 let refresh =
                     self.lu.is_none() || self.steps.is_multiple_of(jacobian_every.max(1) as u64);
                 let j = refresh.then(|| self.jacobian(&self.y, held, &base));
@@ -1183,7 +1180,7 @@ impl<T: Real> Engine<T> {
             Method::Rk4 => {
                 let y = self.y;
                 let shifted = |k: &State<T>, c: f64| State::<T>::from_fn(|i, _| y[i] + k[i] * c);
-                let k1 = self.rhs(&y, held).0;
+                let k1 = self.rates(&y, held, f0, None).0;
                 let k2 = self.rhs(&shifted(&k1, 0.5 * h), held).0;
                 let k3 = self.rhs(&shifted(&k2, 0.5 * h), held).0;
                 let k4 = self.rhs(&shifted(&k3, h), held).0;
@@ -1197,7 +1194,7 @@ impl<T: Real> Engine<T> {
 
     /// Forward-difference Jacobian of the held right-hand side, by columns (`j[i]` = df/dy_i),
     /// at `y` where the right-hand side and flows are `base`. Each perturbed evaluation
-    /// recomputes only what depends on the perturbed state ([`Engine::rhs_reusing`]); a row it
+    /// recomputes only what depends on the perturbed state ([`Engine::rates`]); a row it
     /// takes from `base` has the difference (f_r - f_r) / d, a constant 0 (in the same
     /// operations, so the same bits as the dense evaluation), which records nothing.
     fn jacobian(&self, y: &State<T>, held: &Held<T>, base: &Rhs<T>) -> [[T; N]; N] {
@@ -1207,7 +1204,10 @@ impl<T: Real> Engine<T> {
             let d = jacobian_step(y, i);
             let mut yp = *y;
             yp[i] += d;
-            let (fp, _, fresh) = self.rhs_reusing(&yp, held, Some((base, dep::bit(i))));
+            let changed = dep::bit(i);
+            let (u_vtg, u_egr, u_thr) = (held.u_vtg, held.u_egr, held.u_thr);
+            let fl = self.flows_reusing(&yp, held.n, u_vtg, u_egr, u_thr, Some((&base.1, changed)));
+            let (fp, fresh) = self.rates(&yp, held, &fl, Some((&base.0, changed)));
             for (r, c) in col.iter_mut().enumerate() {
                 *c = if fresh & dep::bit(r) != 0 {
                     (fp[r] - f[r]) / d
