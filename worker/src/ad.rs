@@ -238,7 +238,7 @@ pub fn local_derivative(x: f64, f: impl FnOnce(Var) -> Var) -> f64 {
             let adj = &mut t.adj;
             adj.clear();
             adj.resize(hi + 1 - lo, 0.0);
-            adj[hi - lo] = 1.0;
+            adj[hi - lo] = y.s;
             for k in (lo..=hi).rev() {
                 let a = adj[k - lo];
                 if a == 0.0 {
@@ -298,10 +298,14 @@ pub fn leaf_n<T: Real, const M: usize, const P: usize>(
 /// read (constant operands point at it, so every node has exactly two parent slots).
 const CONST: u32 = 0;
 
-/// A value recorded on the thread's [`Tape`] (or a constant).
+/// A value recorded on the thread's [`Tape`] (or a constant): `v` = s x_i with x_i the value of
+/// node `i` as far as derivatives go, d v = s d x_i. The scale `s` carries the linear
+/// operations with a constant (x c, x / c, -x, x + c, x - c, c - x) without recording a node:
+/// a third of the operations of the engine model were one of them. 0 for a constant.
 #[derive(Debug, Clone, Copy)]
 pub struct Var {
     v: f64,
+    s: f64,
     i: u32,
 }
 
@@ -390,7 +394,7 @@ impl Tape {
         let top = seeds.iter().map(|s| s.0.i as usize).max().unwrap_or(0);
         adj.resize(top + 1, 0.0);
         for &(v, w) in seeds {
-            adj[v.i as usize] += w;
+            adj[v.i as usize] += w * v.s;
         }
         // An index loop: the iterator chain this was (enumerate, take, skip, rev) swept the same
         // tape in about 1.5 times the time.
@@ -428,7 +432,23 @@ impl Var {
     /// An independent variable: a new node without parents.
     pub fn input(v: f64) -> Var {
         let i = TAPE.with(|t| t.borrow_mut().push(SINK));
-        Var { v, i }
+        Var { v, s: 1.0, i }
+    }
+
+    /// The value `v` of derivative d x_i: a node's own value.
+    #[inline]
+    fn node(v: f64, i: u32) -> Var {
+        Var { v, s: 1.0, i }
+    }
+
+    /// `self` linearly transformed to the value `v` of derivative `k` d self, without a node.
+    #[inline]
+    fn linear(self, v: f64, k: f64) -> Var {
+        Var {
+            v,
+            s: self.s * k,
+            i: self.i,
+        }
     }
 
     /// A node of value `v` with the given parents and partial derivatives: for results of
@@ -438,18 +458,21 @@ impl Var {
     pub fn custom(v: f64, edges: &[(Var, f64)]) -> Var {
         // an edge of partial 0 adds nothing to the adjoint (the integrator's solve has many:
         // its matrix's inverse is block-sparse where the Jacobian is)
-        let mut recorded = edges.iter().filter(|(x, d)| x.i != CONST && *d != 0.0);
-        let Some(&(first, d0)) = recorded.next() else {
-            return Var { v, i: CONST };
+        let mut recorded = edges
+            .iter()
+            .map(|&(x, d)| (x, d * x.s))
+            .filter(|(x, d)| x.i != CONST && *d != 0.0);
+        let Some((first, d0)) = recorded.next() else {
+            return Var::cst(v);
         };
         let i = TAPE.with(|t| {
             let mut t = t.borrow_mut();
-            let (second, d1) = recorded.next().map_or((CONST, 0.0), |&(x, d)| (x.i, d));
+            let (second, d1) = recorded.next().map_or((CONST, 0.0), |(x, d)| (x.i, d));
             let mut i = t.push(Node {
                 parent: [first.i, second],
                 partial: [d0, d1],
             });
-            for &(x, d) in recorded {
+            for (x, d) in recorded {
                 i = t.push(Node {
                     parent: [i, x.i],
                     partial: [1.0, d],
@@ -457,21 +480,21 @@ impl Var {
             }
             i
         });
-        Var { v, i }
+        Var::node(v, i)
     }
 
     #[inline]
     fn unary(self, v: f64, d: f64) -> Var {
         if self.i == CONST {
-            return Var { v, i: CONST };
+            return Var::cst(v);
         }
         let i = TAPE.with(|t| {
             t.borrow_mut().push(Node {
                 parent: [self.i, CONST],
-                partial: [d, 0.0],
+                partial: [d * self.s, 0.0],
             })
         });
-        Var { v, i }
+        Var::node(v, i)
     }
 
     /// As [`Var::unary`], the partial computed only if `self` is recorded (for partials that
@@ -479,7 +502,7 @@ impl Var {
     #[inline]
     fn unary_lazy(self, v: f64, d: impl FnOnce() -> f64) -> Var {
         if self.i == CONST {
-            return Var { v, i: CONST };
+            return Var::cst(v);
         }
         self.unary(v, d())
     }
@@ -487,15 +510,21 @@ impl Var {
     #[inline]
     fn binary(a: Var, b: Var, v: f64, da: f64, db: f64) -> Var {
         if a.i == CONST && b.i == CONST {
-            return Var { v, i: CONST };
+            return Var::cst(v);
+        }
+        if b.i == CONST {
+            return a.unary(v, da);
+        }
+        if a.i == CONST {
+            return b.unary(v, db);
         }
         let i = TAPE.with(|t| {
             t.borrow_mut().push(Node {
                 parent: [a.i, b.i],
-                partial: [da, db],
+                partial: [da * a.s, db * b.s],
             })
         });
-        Var { v, i }
+        Var::node(v, i)
     }
 }
 
@@ -538,35 +567,35 @@ impl Neg for Var {
     type Output = Var;
     #[inline]
     fn neg(self) -> Var {
-        self.unary(-self.v, -1.0)
+        self.linear(-self.v, -1.0)
     }
 }
 impl Add<f64> for Var {
     type Output = Var;
     #[inline]
     fn add(self, b: f64) -> Var {
-        self.unary(self.v + b, 1.0)
+        self.linear(self.v + b, 1.0)
     }
 }
 impl Sub<f64> for Var {
     type Output = Var;
     #[inline]
     fn sub(self, b: f64) -> Var {
-        self.unary(self.v - b, 1.0)
+        self.linear(self.v - b, 1.0)
     }
 }
 impl Mul<f64> for Var {
     type Output = Var;
     #[inline]
     fn mul(self, b: f64) -> Var {
-        self.unary(self.v * b, b)
+        self.linear(self.v * b, b)
     }
 }
 impl Div<f64> for Var {
     type Output = Var;
     #[inline]
     fn div(self, b: f64) -> Var {
-        self.unary(self.v / b, 1.0 / b)
+        self.linear(self.v / b, 1.0 / b)
     }
 }
 impl AddAssign for Var {
@@ -624,7 +653,11 @@ impl Real for Var {
     }
     #[inline]
     fn cst(v: f64) -> Self {
-        Var { v, i: CONST }
+        Var {
+            v,
+            s: 0.0,
+            i: CONST,
+        }
     }
     #[inline]
     fn val(self) -> f64 {
@@ -717,7 +750,7 @@ impl Real for Var {
         self.unary(v, -v / self.v)
     }
     fn rsub(self, a: f64) -> Self {
-        self.unary(a - self.v, -1.0)
+        self.linear(a - self.v, -1.0)
     }
     #[inline]
     fn lerp(self, b: Self, f: f64) -> Self {
@@ -826,6 +859,21 @@ mod tests {
         // a seed on a constant or past the tape contributes nothing
         assert_eq!(first.sweep(&[(Var::cst(1.0), 1.0)], &[x]), vec![0.0]);
         assert_eq!(Tape::default().sweep(&[(u, 1.0)], &[x]), vec![0.0]);
+    }
+
+    #[test]
+    fn linear_operations_with_constants_record_no_node() {
+        Tape::clear();
+        let x = Var::input(0.7);
+        let before = Tape::len();
+        let y = (-(x * 3.0 + 1.0) / 2.0).rsub(4.0) - 0.5;
+        assert_eq!(Tape::len(), before, "scaled, not recorded");
+        assert_eq!(y.val(), 4.0 - (-(0.7 * 3.0 + 1.0) / 2.0) - 0.5);
+        let z = y * x + y.exp();
+        let dz = 1.5 * 0.7 + y.val() + 1.5 * y.val().exp();
+        assert!((gradient(z, &[x])[0] - dz).abs() < 1e-12);
+        assert_eq!(gradient(y, &[x]), vec![1.5]);
+        assert_eq!(local_derivative(0.3, |x| -(x * 4.0)), -4.0);
     }
 
     #[test]
