@@ -245,6 +245,7 @@ pub fn local_derivative(x: f64, f: impl FnOnce(Var) -> Var) -> f64 {
                     continue;
                 }
                 let node = &t.nodes[k];
+                assert!(node.parent[0] != BLOCK, "no solve in a local derivative");
                 for (p, d) in node.parent.iter().zip(node.partial) {
                     if let Some(slot) = (*p as usize).checked_sub(lo) {
                         adj[slot] += a * d;
@@ -323,7 +324,8 @@ impl PartialEq for Var {
 
 /// One recorded operation: two parents with their partial derivatives (a unary operation's
 /// second parent is the sink [`CONST`] with partial 0; an operation with more operands is a
-/// chain of such nodes, see [`Var::custom`]). Fixed-size nodes in one array: a recording pushes
+/// chain of such nodes, see [`Var::custom`]; the integrator's solve is a block of N nodes
+/// whose first is a marker, [`BLOCK`]). Fixed-size nodes in one array: a recording pushes
 /// 24 bytes per operation and allocates nothing once the array has grown, and the reverse sweep
 /// reads the array backwards without indirection.
 #[derive(Debug, Clone, Copy)]
@@ -337,11 +339,14 @@ const SINK: Node = Node {
     partial: [0.0; 2],
 };
 
-/// The operations of one recording (node 0 the sink of constants) and the adjoint buffer of
-/// the reverse sweep, both kept across recordings on a thread.
+/// The operations of one recording (node 0 the sink of constants), the integrator's solves
+/// recorded as blocks ([`Solve`]) with the factorisations they use, and the adjoint buffer of
+/// the reverse sweep, all kept across recordings on a thread.
 #[derive(Debug, Default)]
 pub struct Tape {
     nodes: Vec<Node>,
+    solves: Vec<Solve>,
+    factors: Vec<Factor>,
     adj: Vec<f64>,
 }
 
@@ -349,9 +354,37 @@ thread_local! {
     static TAPE: RefCell<Tape> = const {
         RefCell::new(Tape {
             nodes: Vec::new(),
+            solves: Vec::new(),
+            factors: Vec::new(),
             adj: Vec::new(),
         })
     };
+}
+
+/// `parent[0]` of the first of the N nodes of a recorded solve (its `parent[1]` the index of
+/// the [`Solve`]); the other N - 1 are placeholders without parents.
+const BLOCK: u32 = u32::MAX;
+
+/// One step of the integrator's solve, dy = h M f with M = (I - h J)^-1 ([`Real::w_solve`]),
+/// recorded as one block of N output nodes: its adjoint is g = h M^T dy_bar, added to f
+/// (f_bar += g) and to the Jacobian (J_bar_ab += g_a dy_b), from d dy = h M (df + dJ dy). The
+/// N^2 + N^2 edges this has as single nodes take about 1 + N / 12 nodes' room as a block.
+#[derive(Debug, Clone)]
+struct Solve {
+    /// The [`Factor`] of M and J.
+    factor: u32,
+    h: f64,
+    dy: [f64; N],
+    /// f as (node, scale) ([`Var`]).
+    f: [(u32, f64); N],
+}
+
+/// A factorisation of I - h J in the recording: the inverse M and J's recorded entries as
+/// (row a, column b, node, scale) ([`Var`]).
+#[derive(Debug, Clone)]
+struct Factor {
+    inverse: Matrix,
+    jacobian: Vec<(u8, u8, u32, f64)>,
 }
 
 impl Tape {
@@ -370,6 +403,8 @@ impl Tape {
             let mut t = t.borrow_mut();
             t.nodes.clear();
             t.nodes.push(SINK);
+            t.solves.clear();
+            t.factors.clear();
         });
     }
 
@@ -392,7 +427,8 @@ impl Tape {
         let adj = &mut self.adj;
         adj.clear();
         let top = seeds.iter().map(|s| s.0.i as usize).max().unwrap_or(0);
-        adj.resize(top + 1, 0.0);
+        // room for the outputs of a solve that begins at or below the top
+        adj.resize(top + 1 + N, 0.0);
         for &(v, w) in seeds {
             adj[v.i as usize] += w * v.s;
         }
@@ -400,11 +436,16 @@ impl Tape {
         // tape in about 1.5 times the time.
         let nodes = &self.nodes[..(top + 1).min(self.nodes.len())];
         for k in (1..nodes.len()).rev() {
+            let node = &nodes[k];
+            if node.parent[0] == BLOCK {
+                let solve = &self.solves[node.parent[1] as usize];
+                solve.sweep(&self.factors[solve.factor as usize], k, adj);
+                continue;
+            }
             let a = adj[k];
             if a == 0.0 {
                 continue;
             }
-            let node = &nodes[k];
             adj[node.parent[0] as usize] += a * node.partial[0];
             adj[node.parent[1] as usize] += a * node.partial[1];
         }
@@ -425,6 +466,62 @@ impl Tape {
     /// the next recording. `Var`s refer to the tape they were recorded on.
     pub fn replace(tape: Tape) -> Tape {
         TAPE.with(|t| std::mem::replace(&mut *t.borrow_mut(), tape))
+    }
+}
+
+impl Solve {
+    /// The adjoint of the solve whose outputs are the nodes k..k + N: see [`Solve`].
+    fn sweep(&self, factor: &Factor, k: usize, adj: &mut [f64]) {
+        let bar = SVector::<f64, N>::from_column_slice(&adj[k..k + N]);
+        if bar.iter().all(|&b| b == 0.0) {
+            return;
+        }
+        let g = factor.inverse.tr_mul(&bar) * self.h;
+        for (&(i, s), &ga) in self.f.iter().zip(g.iter()) {
+            adj[i as usize] += ga * s;
+        }
+        for &(a, b, i, s) in &factor.jacobian {
+            adj[i as usize] += g[a as usize] * self.dy[b as usize] * s;
+        }
+    }
+}
+
+impl Tape {
+    /// Records a solve of outputs `dy` (see [`Solve`]): N nodes, the first the block's marker.
+    fn push_solve(&mut self, factor: u32, h: f64, dy: [f64; N], f: &[Var; N]) -> [Var; N] {
+        if self.nodes.is_empty() {
+            self.nodes.push(SINK);
+        }
+        let first = self.nodes.len() as u32;
+        self.nodes.push(Node {
+            parent: [BLOCK, self.solves.len() as u32],
+            partial: [0.0; 2],
+        });
+        self.nodes.extend([SINK; N - 1]);
+        self.solves.push(Solve {
+            factor,
+            h,
+            dy,
+            f: f.map(|x| (x.i, x.s)),
+        });
+        std::array::from_fn(|r| Var::node(dy[r], first + r as u32))
+    }
+
+    /// Records a factorisation: its index.
+    fn push_factor(&mut self, inverse: Matrix, jacobian: &[[Var; N]; N]) -> u32 {
+        let mut entries = Vec::new();
+        for (b, col) in jacobian.iter().enumerate() {
+            for (a, x) in col.iter().enumerate() {
+                if x.i != CONST && x.s != 0.0 {
+                    entries.push((a as u8, b as u8, x.i, x.s));
+                }
+            }
+        }
+        self.factors.push(Factor {
+            inverse,
+            jacobian: entries,
+        });
+        (self.factors.len() - 1) as u32
     }
 }
 
@@ -629,6 +726,8 @@ pub struct VarLu {
     lu: Lu,
     inverse: Option<Matrix>,
     jacobian: [[Var; N]; N],
+    /// Its [`Factor`] on the thread's tape, once a solve has used it.
+    factor: Option<u32>,
 }
 
 impl VarLu {
@@ -638,6 +737,7 @@ impl VarLu {
             lu: *lu,
             inverse: lu.try_inverse(),
             jacobian: [[Var::cst(0.0); N]; N],
+            factor: None,
         }
     }
 }
@@ -769,40 +869,29 @@ impl Real for Var {
                 inverse: fac.try_inverse(),
                 lu: fac,
                 jacobian: *j,
+                factor: None,
             });
         }
         let fv = SVector::<f64, N>::from_fn(|r, _| f[r].v);
         let solved = lu
-            .as_ref()
+            .as_mut()
             .and_then(|c| c.lu.solve(&(fv * h)).map(|dy| (c, dy)));
         let Some((c, dy)) = solved else {
             return f.map(|x| x * h);
         };
-        let Some(m) = c.inverse.as_ref() else {
+        let Some(m) = c.inverse else {
             return f.map(|x| x * h);
         };
-        // dy = A^-1 h f with A = I - h J: d dy = h M (df + dJ dy). Recorded through the
-        // intermediates w_a = f_a + sum_b J_ab dy_b (dy constant; only their derivatives matter,
-        // the value is f_a), so a step costs N (N + 1) + N^2 edges instead of N (N + N^2).
-        let mut edges: Vec<(Var, f64)> = Vec::with_capacity(N + 1);
-        let w: [Var; N] = std::array::from_fn(|a| {
-            edges.clear();
-            edges.push((f[a], 1.0));
-            for (b, col) in c.jacobian.iter().enumerate() {
-                // column b, row a: J_ab
-                edges.push((col[a], dy[b]));
-            }
-            Var::custom(f[a].v, &edges)
-        });
-        let mut out = [Var::cst(0.0); N];
-        for (i, o) in out.iter_mut().enumerate() {
-            edges.clear();
-            for (a, wa) in w.iter().enumerate() {
-                edges.push((*wa, h * m[(i, a)]));
-            }
-            *o = Var::custom(dy[i], &edges);
-        }
-        out
+        // dy = A^-1 h f with A = I - h J: d dy = h M (df + dJ dy), recorded as one block
+        // (Solve) whose sweep applies it transposed.
+        TAPE.with(|t| {
+            let mut t = t.borrow_mut();
+            let factor = match c.factor {
+                Some(k) => k,
+                None => *c.factor.insert(t.push_factor(m, &c.jacobian)),
+            };
+            t.push_solve(factor, h, dy.into(), f)
+        })
     }
 }
 
