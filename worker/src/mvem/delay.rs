@@ -40,6 +40,13 @@ impl<const K: usize, T: Real> DelayLine<K, T> {
     /// The record `age` seconds older than the newest one (linear interpolation; clamped to the
     /// oldest record when the history is shorter, as before the start everything was steady).
     pub fn at(&self, age: f64) -> [T; K] {
+        self.at_fields(age, u32::MAX)
+    }
+
+    /// [`DelayLine::at`] with the derivatives of the fields in the bit set `fields` only (bit
+    /// j: field j): the others are constants of the same values. For a lookup of which only
+    /// those fields feed a recorded value (the recording then skips the rest).
+    pub fn at_fields(&self, age: f64, fields: u32) -> [T; K] {
         let k = (age.max(0.0) / self.h).max(0.0);
         let i = k.floor() as usize;
         let last = self.buf.len() - 1;
@@ -50,7 +57,11 @@ impl<const K: usize, T: Real> DelayLine<K, T> {
         let (a, b) = (&self.buf[i], &self.buf[i + 1]);
         let mut out = [T::cst(0.0); K];
         for j in 0..K {
-            out[j] = a[j].lerp(b[j], f);
+            out[j] = if !T::TAPED || fields & (1 << j) != 0 {
+                a[j].lerp(b[j], f)
+            } else {
+                T::cst(a[j].val().lerp(b[j].val(), f))
+            };
         }
         out
     }

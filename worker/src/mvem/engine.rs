@@ -963,10 +963,23 @@ impl<T: Real> Engine<T> {
             .delays_deg
             .map(|d| CylinderParams::delay_time(d, n));
         let age = |d: f64| d - hstep;
-        let rec_exin = self.cyl.at(age(d_ex_in));
-        let rec_ivc = self.cyl.at(age(d_in_co));
-        let rec_coex = self.cyl.at(age(d_co_ex));
-        let rec_inex = self.cyl.at(age(d_in_co + d_co_ex));
+        // each lookup with the derivatives of the fields this step reads from it
+        let fields = |f: &[usize]| f.iter().fold(0u32, |m, &j| m | 1 << j);
+        let rec_exin = self
+            .cyl
+            .at_fields(age(d_ex_in), fields(&[rec::M_RG, rec::X_OUT]));
+        let rec_ivc = self.cyl.at_fields(
+            age(d_in_co),
+            fields(&[rec::AIR_IN, rec::BG_IN, rec::P2, rec::T_IVC]),
+        );
+        let rec_coex = self.cyl.at_fields(
+            age(d_co_ex),
+            fields(&[rec::M_F, rec::X_CO, rec::E, rec::E_COMB, rec::LAMBDA]),
+        );
+        let rec_inex = self.cyl.at_fields(
+            age(d_in_co + d_co_ex),
+            fields(&[rec::M_EI, rec::T2, rec::X2]),
+        );
         let p_f = self.y[ix::PF];
         let every = (self.settings.combustion_period / hstep).round() as u64;
         if every > 0 && self.steps.is_multiple_of(every) {
