@@ -14,6 +14,14 @@
 //! is differentiable. Iterative solves are not differentiated through their iterations but by
 //! the implicit function theorem at the converged value ([`Var::custom`]), and the linear solve
 //! of the integrator by its own adjoint ([`Real::w_solve`]).
+//!
+//! What a recording costs is mostly the tape's size (24 bytes a node, written once and read
+//! once), so it records as little as the derivative needs: a linear operation with a constant
+//! only scales the [`Var`] (no node), a linear interpolation is one node ([`Real::lerp`]), an
+//! edge of partial 0 is left out, and the integrator's solve is one block of N nodes whose
+//! sweep is a matrix-vector product (`Solve`). The engine model's side of the same
+//! (recomputing in the Jacobian's perturbed evaluations only what the perturbed state changes,
+//! history lookups with the derivatives of the fields a step reads) is in `mvem::engine`.
 
 use std::cell::RefCell;
 use std::fmt::Debug;
