@@ -14,6 +14,14 @@
 //! is differentiable. Iterative solves are not differentiated through their iterations but by
 //! the implicit function theorem at the converged value ([`Var::custom`]), and the linear solve
 //! of the integrator by its own adjoint ([`Real::w_solve`]).
+//!
+//! What a recording costs is mostly the tape's size (24 bytes a node, written once and read
+//! once), so it records as little as the derivative needs: a linear operation with a constant
+//! only scales the [`Var`] (no node), a linear interpolation is one node ([`Real::lerp`]), an
+//! edge of partial 0 is left out, and the integrator's solve is one block of N nodes whose
+//! sweep is a matrix-vector product (`Solve`). The engine model's side of the same
+//! (recomputing in the Jacobian's perturbed evaluations only what the perturbed state changes,
+//! history lookups with the derivatives of the fields a step reads) is in `mvem::engine`.
 
 use std::cell::RefCell;
 use std::fmt::Debug;
@@ -82,6 +90,12 @@ pub trait Real:
     }
     fn rsub(self, a: f64) -> Self {
         Self::cst(a) - self
+    }
+    /// Linear interpolation `self + (b - self) f` (computed so), recorded as one operation of
+    /// partials 1 - f and f (three as written): the delay lines' lookups and the actuators' lag.
+    #[inline]
+    fn lerp(self, b: Self, f: f64) -> Self {
+        self + (b - self) * f
     }
     /// One step of the linearly implicit Euler scheme: with `jacobian` given, refactors
     /// A = I - h J into `lu`; returns A^-1 h f (h f when A is singular). The `Var` version
@@ -232,13 +246,14 @@ pub fn local_derivative(x: f64, f: impl FnOnce(Var) -> Var) -> f64 {
             let adj = &mut t.adj;
             adj.clear();
             adj.resize(hi + 1 - lo, 0.0);
-            adj[hi - lo] = 1.0;
+            adj[hi - lo] = y.s;
             for k in (lo..=hi).rev() {
                 let a = adj[k - lo];
                 if a == 0.0 {
                     continue;
                 }
                 let node = &t.nodes[k];
+                assert!(node.parent[0] != BLOCK, "no solve in a local derivative");
                 for (p, d) in node.parent.iter().zip(node.partial) {
                     if let Some(slot) = (*p as usize).checked_sub(lo) {
                         adj[slot] += a * d;
@@ -292,10 +307,14 @@ pub fn leaf_n<T: Real, const M: usize, const P: usize>(
 /// read (constant operands point at it, so every node has exactly two parent slots).
 const CONST: u32 = 0;
 
-/// A value recorded on the thread's [`Tape`] (or a constant).
+/// A value recorded on the thread's [`Tape`] (or a constant): `v` = s x_i with x_i the value of
+/// node `i` as far as derivatives go, d v = s d x_i. The scale `s` carries the linear
+/// operations with a constant (x c, x / c, -x, x + c, x - c, c - x) without recording a node:
+/// a third of the operations of the engine model were one of them. 0 for a constant.
 #[derive(Debug, Clone, Copy)]
 pub struct Var {
     v: f64,
+    s: f64,
     i: u32,
 }
 
@@ -313,7 +332,8 @@ impl PartialEq for Var {
 
 /// One recorded operation: two parents with their partial derivatives (a unary operation's
 /// second parent is the sink [`CONST`] with partial 0; an operation with more operands is a
-/// chain of such nodes, see [`Var::custom`]). Fixed-size nodes in one array: a recording pushes
+/// chain of such nodes, see [`Var::custom`]; the integrator's solve is a block of N nodes
+/// whose first is a marker, [`BLOCK`]). Fixed-size nodes in one array: a recording pushes
 /// 24 bytes per operation and allocates nothing once the array has grown, and the reverse sweep
 /// reads the array backwards without indirection.
 #[derive(Debug, Clone, Copy)]
@@ -327,11 +347,14 @@ const SINK: Node = Node {
     partial: [0.0; 2],
 };
 
-/// The operations of one recording (node 0 the sink of constants) and the adjoint buffer of
-/// the reverse sweep, both kept across recordings on a thread.
+/// The operations of one recording (node 0 the sink of constants), the integrator's solves
+/// recorded as blocks ([`Solve`]) with the factorisations they use, and the adjoint buffer of
+/// the reverse sweep, all kept across recordings on a thread.
 #[derive(Debug, Default)]
 pub struct Tape {
     nodes: Vec<Node>,
+    solves: Vec<Solve>,
+    factors: Vec<Factor>,
     adj: Vec<f64>,
 }
 
@@ -339,9 +362,37 @@ thread_local! {
     static TAPE: RefCell<Tape> = const {
         RefCell::new(Tape {
             nodes: Vec::new(),
+            solves: Vec::new(),
+            factors: Vec::new(),
             adj: Vec::new(),
         })
     };
+}
+
+/// `parent[0]` of the first of the N nodes of a recorded solve (its `parent[1]` the index of
+/// the [`Solve`]); the other N - 1 are placeholders without parents.
+const BLOCK: u32 = u32::MAX;
+
+/// One step of the integrator's solve, dy = h M f with M = (I - h J)^-1 ([`Real::w_solve`]),
+/// recorded as one block of N output nodes: its adjoint is g = h M^T dy_bar, added to f
+/// (f_bar += g) and to the Jacobian (J_bar_ab += g_a dy_b), from d dy = h M (df + dJ dy). The
+/// N^2 + N^2 edges this has as single nodes take about 1 + N / 12 nodes' room as a block.
+#[derive(Debug, Clone)]
+struct Solve {
+    /// The [`Factor`] of M and J.
+    factor: u32,
+    h: f64,
+    dy: [f64; N],
+    /// f as (node, scale) ([`Var`]).
+    f: [(u32, f64); N],
+}
+
+/// A factorisation of I - h J in the recording: the inverse M and J's recorded entries as
+/// (row a, column b, node, scale) ([`Var`]).
+#[derive(Debug, Clone)]
+struct Factor {
+    inverse: Matrix,
+    jacobian: Vec<(u8, u8, u32, f64)>,
 }
 
 impl Tape {
@@ -360,6 +411,8 @@ impl Tape {
             let mut t = t.borrow_mut();
             t.nodes.clear();
             t.nodes.push(SINK);
+            t.solves.clear();
+            t.factors.clear();
         });
     }
 
@@ -382,11 +435,21 @@ impl Tape {
         let adj = &mut self.adj;
         adj.clear();
         let top = seeds.iter().map(|s| s.0.i as usize).max().unwrap_or(0);
-        adj.resize(top + 1, 0.0);
+        // room for the outputs of a solve that begins at or below the top
+        adj.resize(top + 1 + N, 0.0);
         for &(v, w) in seeds {
-            adj[v.i as usize] += w;
+            adj[v.i as usize] += w * v.s;
         }
-        for (k, node) in self.nodes.iter().enumerate().take(top + 1).skip(1).rev() {
+        // An index loop: the iterator chain this was (enumerate, take, skip, rev) swept the same
+        // tape in about 1.5 times the time.
+        let nodes = &self.nodes[..(top + 1).min(self.nodes.len())];
+        for k in (1..nodes.len()).rev() {
+            let node = &nodes[k];
+            if node.parent[0] == BLOCK {
+                let solve = &self.solves[node.parent[1] as usize];
+                solve.sweep(&self.factors[solve.factor as usize], k, adj);
+                continue;
+            }
             let a = adj[k];
             if a == 0.0 {
                 continue;
@@ -414,30 +477,107 @@ impl Tape {
     }
 }
 
+impl Solve {
+    /// The adjoint of the solve whose outputs are the nodes k..k + N: see [`Solve`].
+    fn sweep(&self, factor: &Factor, k: usize, adj: &mut [f64]) {
+        let bar = SVector::<f64, N>::from_column_slice(&adj[k..k + N]);
+        if bar.iter().all(|&b| b == 0.0) {
+            return;
+        }
+        let g = factor.inverse.tr_mul(&bar) * self.h;
+        for (&(i, s), &ga) in self.f.iter().zip(g.iter()) {
+            adj[i as usize] += ga * s;
+        }
+        for &(a, b, i, s) in &factor.jacobian {
+            adj[i as usize] += g[a as usize] * self.dy[b as usize] * s;
+        }
+    }
+}
+
+impl Tape {
+    /// Records a solve of outputs `dy` (see [`Solve`]): N nodes, the first the block's marker.
+    fn push_solve(&mut self, factor: u32, h: f64, dy: [f64; N], f: &[Var; N]) -> [Var; N] {
+        if self.nodes.is_empty() {
+            self.nodes.push(SINK);
+        }
+        let first = self.nodes.len() as u32;
+        self.nodes.push(Node {
+            parent: [BLOCK, self.solves.len() as u32],
+            partial: [0.0; 2],
+        });
+        self.nodes.extend([SINK; N - 1]);
+        self.solves.push(Solve {
+            factor,
+            h,
+            dy,
+            f: f.map(|x| (x.i, x.s)),
+        });
+        std::array::from_fn(|r| Var::node(dy[r], first + r as u32))
+    }
+
+    /// Records a factorisation: its index.
+    fn push_factor(&mut self, inverse: Matrix, jacobian: &[[Var; N]; N]) -> u32 {
+        let mut entries = Vec::new();
+        for (b, col) in jacobian.iter().enumerate() {
+            for (a, x) in col.iter().enumerate() {
+                if x.i != CONST && x.s != 0.0 {
+                    entries.push((a as u8, b as u8, x.i, x.s));
+                }
+            }
+        }
+        self.factors.push(Factor {
+            inverse,
+            jacobian: entries,
+        });
+        (self.factors.len() - 1) as u32
+    }
+}
+
 impl Var {
     /// An independent variable: a new node without parents.
     pub fn input(v: f64) -> Var {
         let i = TAPE.with(|t| t.borrow_mut().push(SINK));
-        Var { v, i }
+        Var { v, s: 1.0, i }
+    }
+
+    /// The value `v` of derivative d x_i: a node's own value.
+    #[inline]
+    fn node(v: f64, i: u32) -> Var {
+        Var { v, s: 1.0, i }
+    }
+
+    /// `self` linearly transformed to the value `v` of derivative `k` d self, without a node.
+    #[inline]
+    fn linear(self, v: f64, k: f64) -> Var {
+        Var {
+            v,
+            s: self.s * k,
+            i: self.i,
+        }
     }
 
     /// A node of value `v` with the given parents and partial derivatives: for results of
     /// iterative solves (the implicit function theorem) and other hand-derived operations.
     /// More than two recorded parents become a chain: each node adds one parent to the
-    /// previous (partial 1), the last is the result.
+    /// previous (partial 1), the last is the result. Edges of partial 0 are left out.
     pub fn custom(v: f64, edges: &[(Var, f64)]) -> Var {
-        let mut recorded = edges.iter().filter(|(x, _)| x.i != CONST);
-        let Some(&(first, d0)) = recorded.next() else {
-            return Var { v, i: CONST };
+        // an edge of partial 0 adds nothing to the adjoint (the integrator's solve has many:
+        // its matrix's inverse is block-sparse where the Jacobian is)
+        let mut recorded = edges
+            .iter()
+            .map(|&(x, d)| (x, d * x.s))
+            .filter(|(x, d)| x.i != CONST && *d != 0.0);
+        let Some((first, d0)) = recorded.next() else {
+            return Var::cst(v);
         };
         let i = TAPE.with(|t| {
             let mut t = t.borrow_mut();
-            let (second, d1) = recorded.next().map_or((CONST, 0.0), |&(x, d)| (x.i, d));
+            let (second, d1) = recorded.next().map_or((CONST, 0.0), |(x, d)| (x.i, d));
             let mut i = t.push(Node {
                 parent: [first.i, second],
                 partial: [d0, d1],
             });
-            for &(x, d) in recorded {
+            for (x, d) in recorded {
                 i = t.push(Node {
                     parent: [i, x.i],
                     partial: [1.0, d],
@@ -445,21 +585,21 @@ impl Var {
             }
             i
         });
-        Var { v, i }
+        Var::node(v, i)
     }
 
     #[inline]
     fn unary(self, v: f64, d: f64) -> Var {
         if self.i == CONST {
-            return Var { v, i: CONST };
+            return Var::cst(v);
         }
         let i = TAPE.with(|t| {
             t.borrow_mut().push(Node {
                 parent: [self.i, CONST],
-                partial: [d, 0.0],
+                partial: [d * self.s, 0.0],
             })
         });
-        Var { v, i }
+        Var::node(v, i)
     }
 
     /// As [`Var::unary`], the partial computed only if `self` is recorded (for partials that
@@ -467,7 +607,7 @@ impl Var {
     #[inline]
     fn unary_lazy(self, v: f64, d: impl FnOnce() -> f64) -> Var {
         if self.i == CONST {
-            return Var { v, i: CONST };
+            return Var::cst(v);
         }
         self.unary(v, d())
     }
@@ -475,15 +615,21 @@ impl Var {
     #[inline]
     fn binary(a: Var, b: Var, v: f64, da: f64, db: f64) -> Var {
         if a.i == CONST && b.i == CONST {
-            return Var { v, i: CONST };
+            return Var::cst(v);
+        }
+        if b.i == CONST {
+            return a.unary(v, da);
+        }
+        if a.i == CONST {
+            return b.unary(v, db);
         }
         let i = TAPE.with(|t| {
             t.borrow_mut().push(Node {
                 parent: [a.i, b.i],
-                partial: [da, db],
+                partial: [da * a.s, db * b.s],
             })
         });
-        Var { v, i }
+        Var::node(v, i)
     }
 }
 
@@ -526,35 +672,35 @@ impl Neg for Var {
     type Output = Var;
     #[inline]
     fn neg(self) -> Var {
-        self.unary(-self.v, -1.0)
+        self.linear(-self.v, -1.0)
     }
 }
 impl Add<f64> for Var {
     type Output = Var;
     #[inline]
     fn add(self, b: f64) -> Var {
-        self.unary(self.v + b, 1.0)
+        self.linear(self.v + b, 1.0)
     }
 }
 impl Sub<f64> for Var {
     type Output = Var;
     #[inline]
     fn sub(self, b: f64) -> Var {
-        self.unary(self.v - b, 1.0)
+        self.linear(self.v - b, 1.0)
     }
 }
 impl Mul<f64> for Var {
     type Output = Var;
     #[inline]
     fn mul(self, b: f64) -> Var {
-        self.unary(self.v * b, b)
+        self.linear(self.v * b, b)
     }
 }
 impl Div<f64> for Var {
     type Output = Var;
     #[inline]
     fn div(self, b: f64) -> Var {
-        self.unary(self.v / b, 1.0 / b)
+        self.linear(self.v / b, 1.0 / b)
     }
 }
 impl AddAssign for Var {
@@ -588,6 +734,8 @@ pub struct VarLu {
     lu: Lu,
     inverse: Option<Matrix>,
     jacobian: [[Var; N]; N],
+    /// Its [`Factor`] on the thread's tape, once a solve has used it.
+    factor: Option<u32>,
 }
 
 impl VarLu {
@@ -597,6 +745,7 @@ impl VarLu {
             lu: *lu,
             inverse: lu.try_inverse(),
             jacobian: [[Var::cst(0.0); N]; N],
+            factor: None,
         }
     }
 }
@@ -612,7 +761,11 @@ impl Real for Var {
     }
     #[inline]
     fn cst(v: f64) -> Self {
-        Var { v, i: CONST }
+        Var {
+            v,
+            s: 0.0,
+            i: CONST,
+        }
     }
     #[inline]
     fn val(self) -> f64 {
@@ -705,7 +858,11 @@ impl Real for Var {
         self.unary(v, -v / self.v)
     }
     fn rsub(self, a: f64) -> Self {
-        self.unary(a - self.v, -1.0)
+        self.linear(a - self.v, -1.0)
+    }
+    #[inline]
+    fn lerp(self, b: Self, f: f64) -> Self {
+        Var::binary(self, b, self.v + (b.v - self.v) * f, 1.0 - f, f)
     }
     fn w_solve(
         lu: &mut Option<VarLu>,
@@ -720,40 +877,29 @@ impl Real for Var {
                 inverse: fac.try_inverse(),
                 lu: fac,
                 jacobian: *j,
+                factor: None,
             });
         }
         let fv = SVector::<f64, N>::from_fn(|r, _| f[r].v);
         let solved = lu
-            .as_ref()
+            .as_mut()
             .and_then(|c| c.lu.solve(&(fv * h)).map(|dy| (c, dy)));
         let Some((c, dy)) = solved else {
             return f.map(|x| x * h);
         };
-        let Some(m) = c.inverse.as_ref() else {
+        let Some(m) = c.inverse else {
             return f.map(|x| x * h);
         };
-        // dy = A^-1 h f with A = I - h J: d dy = h M (df + dJ dy). Recorded through the
-        // intermediates w_a = f_a + sum_b J_ab dy_b (dy constant; only their derivatives matter,
-        // the value is f_a), so a step costs N (N + 1) + N^2 edges instead of N (N + N^2).
-        let mut edges: Vec<(Var, f64)> = Vec::with_capacity(N + 1);
-        let w: [Var; N] = std::array::from_fn(|a| {
-            edges.clear();
-            edges.push((f[a], 1.0));
-            for (b, col) in c.jacobian.iter().enumerate() {
-                // column b, row a: J_ab
-                edges.push((col[a], dy[b]));
-            }
-            Var::custom(f[a].v, &edges)
-        });
-        let mut out = [Var::cst(0.0); N];
-        for (i, o) in out.iter_mut().enumerate() {
-            edges.clear();
-            for (a, wa) in w.iter().enumerate() {
-                edges.push((*wa, h * m[(i, a)]));
-            }
-            *o = Var::custom(dy[i], &edges);
-        }
-        out
+        // dy = A^-1 h f with A = I - h J: d dy = h M (df + dJ dy), recorded as one block
+        // (Solve) whose sweep applies it transposed.
+        TAPE.with(|t| {
+            let mut t = t.borrow_mut();
+            let factor = match c.factor {
+                Some(k) => k,
+                None => *c.factor.insert(t.push_factor(m, &c.jacobian)),
+            };
+            t.push_solve(factor, h, dy.into(), f)
+        })
     }
 }
 
@@ -810,6 +956,21 @@ mod tests {
         // a seed on a constant or past the tape contributes nothing
         assert_eq!(first.sweep(&[(Var::cst(1.0), 1.0)], &[x]), vec![0.0]);
         assert_eq!(Tape::default().sweep(&[(u, 1.0)], &[x]), vec![0.0]);
+    }
+
+    #[test]
+    fn linear_operations_with_constants_record_no_node() {
+        Tape::clear();
+        let x = Var::input(0.7);
+        let before = Tape::len();
+        let y = (-(x * 3.0 + 1.0) / 2.0).rsub(4.0) - 0.5;
+        assert_eq!(Tape::len(), before, "scaled, not recorded");
+        assert_eq!(y.val(), 4.0 - (-(0.7 * 3.0 + 1.0) / 2.0) - 0.5);
+        let z = y * x + y.exp();
+        let dz = 1.5 * 0.7 + y.val() + 1.5 * y.val().exp();
+        assert!((gradient(z, &[x])[0] - dz).abs() < 1e-12);
+        assert_eq!(gradient(y, &[x]), vec![1.5]);
+        assert_eq!(local_derivative(0.3, |x| -(x * 4.0)), -4.0);
     }
 
     #[test]
