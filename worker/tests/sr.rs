@@ -152,6 +152,35 @@ fn a_weighted_sum_fits_in_a_size_of_five() {
     );
 }
 
+/// `weighted_variables`: new trees carry k x leaves, so a weighted sum of four columns (size 7,
+/// 15 nodes) comes back exactly, its weights to 1e-9, beside a distractor column (with bare
+/// variables this budget ends at an inexact 19-node sum: measured, seed 2).
+#[test]
+fn weighted_variable_leaves_recover_a_weighted_sum_of_four_columns() {
+    let w = [1.7, -0.6, 0.9, -2.2];
+    let d = planted(200, 3, 0.0, |x| (0..4).map(|i| w[i] * x[i]).sum());
+    let mut p = small(&["x1", "x2", "x3", "x4", "x5"]);
+    p.weighted_variables = 1.0;
+    p.target_mse = Some(1e-24);
+    let r = sr(p, std::slice::from_ref(&d), 2);
+    eprintln!("{} {:?}", r.formula.text, r.datasets[0].parameters);
+    assert_eq!(
+        r.formula.variables,
+        ["x1", "x2", "x3", "x4"],
+        "{}",
+        r.formula.text
+    );
+    assert!(r.validation_fitness.unwrap() < 1e-20, "{r:?}");
+    let mut k: Vec<f64> = r.datasets[0].parameters.values().copied().collect();
+    k.sort_by(f64::total_cmp);
+    let mut want = w.to_vec();
+    want.sort_by(f64::total_cmp);
+    assert_eq!(k.len(), 4, "{}", r.formula.text);
+    for (a, b) in k.iter().zip(&want) {
+        assert!((a - b).abs() < 1e-9, "{k:?}");
+    }
+}
+
 #[test]
 fn noise_free_ratio_comes_back_exactly() {
     let r = exact(&["x1", "x2", "x3"], |x| x[0] / x[1], 4);
