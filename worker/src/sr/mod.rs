@@ -21,12 +21,10 @@
 //! +-1, +-0.5, 2, seeded random ones) and pruned of near-neutral parts (an exponent ~0 or near a
 //! half integer, a tiny term, a factor ~1, a column raised to ~0) and then of columns it may
 //! not need (each column in turn replaced by its mean, [`refine::column_ablations`]), each
-//! pruning kept if its
-//! validation error stays within the same margin of the formula it came from, or if Schwarz's
-//! criterion (BIC) on the training rows prefers it ([`refine`]); if the chosen formula has such
-//! a pruning, the pruned one is reported. Formulas come
-//! as text (parsed back by [`format::parse`]), LaTeX and a
-//! sympy string ([`format`]).
+//! pruning kept if its validation error stays within the same margin of the formula it came
+//! from, or if Schwarz's criterion (BIC) on the training rows prefers it ([`refine`]); if the
+//! chosen formula has such a pruning, the pruned one is reported. Formulas come as text
+//! (parsed back by [`format::parse`]), LaTeX and a sympy string ([`format`]).
 //!
 //! Training and validation rows: per dataset, `split` = `random` (seeded, `train_fraction` of
 //! the rows train), `ordered` (the first `train_fraction` of the rows train: chronological data)

@@ -300,8 +300,8 @@ pub fn neutral_edits(
 
 /// The formula with one column replaced everywhere by its mean on the training rows (a
 /// parameter valued each dataset's mean if one is free, else the mean over all of them), for
-/// every column it reads: does it need that input at all? A distractor can enter where no
-/// part is near neutral, e.g. as `x1 * x2 * (k1 + k2 x4)` with a small k2 fitted to noise.
+/// every column it reads: does it need that input at all? A column can stand in for what no
+/// part near neutral shows, e.g. `k1 x1 + k2 x4` where k2 x4 stands in for an offset.
 pub fn column_ablations(
     e: &Expr,
     params: &[Vec<f64>],
@@ -336,12 +336,10 @@ pub fn column_ablations(
 }
 
 /// Greedy pruning of `base` (already refitted): every near-neutral edit, then every column
-/// ablation ([`column_ablations`]), is tidied, refitted
-/// from several starts and offered to `accept` (which compares it with `base`, e.g. by
-/// validation error, and may refuse formulas invalid over the box); the first accepted edit
-/// that makes the formula smaller, or equal in size with fewer columns (then fewer
-/// parameters), is taken, and the
-/// search goes on from it. Returns the accepted formulas in order (empty if none). `stop` is
+/// ablation ([`column_ablations`]), is tidied, refitted from several starts and offered to
+/// `accept` (which compares it with `base`, e.g. by validation error, and may refuse formulas
+/// invalid over the box); the first accepted edit that makes the formula smaller, or equal in
+/// size with fewer columns (then fewer parameters), is taken, and the search goes on from it. Returns the accepted formulas in order (empty if none). `stop` is
 /// polled between refits.
 pub fn prune(
     ev: &mut Evaluator,
@@ -371,8 +369,7 @@ pub fn prune(
             }
             step += 1;
             let fitted = multistart(ev, &cand, &cp, train, seed, key ^ (step << 32), 2);
-            let ok = fitted.fitness.is_finite() && accept(ev, &fitted);
-            if ok {
+            if fitted.fitness.is_finite() && accept(ev, &fitted) {
                 chain.push(fitted.clone());
                 cur = fitted;
                 continue 'outer;
@@ -443,7 +440,8 @@ mod tests {
 
     /// y = 2 x1 + 0.3 fitted as `k1 x1 + k2 x4`: x4 stands in for the offset. Dropping its term
     /// loses the offset and is refused; replacing x4 by its mean (a free parameter) gives the
-    /// truth, refitted exactly (then the factor 2.00 snaps). Every column the formula reads gets one ablation, valued its mean.
+    /// truth, refitted exactly (then the factor 2.00 snaps). Every column the formula reads
+    /// gets one ablation, valued its mean.
     #[test]
     fn a_column_standing_in_for_a_constant_is_ablated() {
         let n = names();
