@@ -712,6 +712,14 @@ mod tests {
             "params.point_mutation_probability"
         );
         assert_eq!(
+            with(&|p| p.weighted_variables = 1.5),
+            "params.weighted_variables"
+        );
+        assert_eq!(
+            with(&|p| p.weighted_variables = f64::NAN),
+            "params.weighted_variables"
+        );
+        assert_eq!(
             with(&|p| p.simplify_tolerance = -1.0),
             "params.simplify_tolerance"
         );

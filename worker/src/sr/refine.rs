@@ -201,7 +201,7 @@ pub fn neutral_edits(
     let all_rows = |i: usize, f: &dyn Fn(f64) -> bool| vals[i].iter().flatten().all(|&x| f(x));
     let reads_var = |i: usize| e.subtree(i).nodes.iter().any(|n| matches!(n, Node::Var(_)));
     let used = e.params_used();
-    let free = (0..params.first().map_or(0, Vec::len) as u8).find(|k| !used.contains(k));
+    let free = free_parameter(e, params);
     for &k in &used {
         let v: Vec<f64> = params.iter().map(|ps| ps[k as usize]).collect();
         let r = v[0].round();
@@ -298,6 +298,12 @@ pub fn neutral_edits(
     out
 }
 
+/// The lowest parameter index that `e` does not use among the `params` vectors' width.
+fn free_parameter(e: &Expr, params: &[Vec<f64>]) -> Option<u8> {
+    let used = e.params_used();
+    (0..params.first().map_or(0, Vec::len) as u8).find(|k| !used.contains(k))
+}
+
 /// The formula with one column replaced everywhere by its mean on the training rows (a
 /// parameter valued each dataset's mean if one is free, else the mean over all of them), for
 /// every column it reads: does it need that input at all? A column can stand in for what no
@@ -307,8 +313,7 @@ pub fn column_ablations(
     params: &[Vec<f64>],
     train: &[Data],
 ) -> Vec<(Expr, Vec<Vec<f64>>)> {
-    let used = e.params_used();
-    let free = (0..params.first().map_or(0, Vec::len) as u8).find(|k| !used.contains(k));
+    let free = free_parameter(e, params);
     let mut out = Vec::new();
     for v in e.vars_used() {
         let means: Vec<f64> = train.iter().map(|d| d.column_mean(v as usize)).collect();
